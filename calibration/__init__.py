@@ -1,0 +1,1 @@
+"""Camera calibration files and the hand-eye calibration procedure."""

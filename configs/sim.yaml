@@ -1,0 +1,18 @@
+# The twin: simulated Baxter and D435 in PyBullet.  Paths are relative to this file.
+# To run the same executive on the real robot, use configs/real.yaml instead.
+robot: ../robots/baxter.yaml
+driver:
+  type: sim                  # twin.drivers.sim.SimBaxter
+  arm: right                 # the grasping arm
+  speed_scale: 1.0           # fraction of Baxter's joint velocity limits
+  rate_hz: 100               # setpoint rate, as on the real robot
+camera:
+  type: sim
+  intrinsics: ../calibration/d435.yaml
+  extrinsics: ../calibration/T_base_camera.yaml
+  noise: true                # D435 depth noise model
+# The TCP must stay inside this box (m, base frame): from 2 mm above the table top up.
+workspace:
+  min: [0.25, -0.95, -0.178]
+  max: [1.10, 0.95, 0.60]
+scene: {}                    # overrides of twin.world.SceneConfig (table, object region, time step)

@@ -1,0 +1,517 @@
+"""Typed configuration: the robot description, the camera calibration and the setup.
+
+YAML files are parsed into frozen dataclasses that validate themselves; the rest of the code
+never digs in raw dictionaries.  Every error names the file and the offending key.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import yaml
+
+from twin import paths
+
+
+class ConfigError(ValueError):
+    """A configuration file is missing, unreadable or holds an invalid value."""
+
+
+def load_yaml(path: str | Path) -> dict:
+    """Read a YAML mapping from ``path``.
+
+    Raises:
+        ConfigError: the file is missing, is not valid YAML, or is not a mapping.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: file not found")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML: {exc}") from exc
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping at the top level, got {type(data).__name__}")
+    return data
+
+
+def _get(d: Mapping, key: str, where: str, kind=None, default=dataclasses.MISSING):
+    if key not in d:
+        if default is dataclasses.MISSING:
+            raise ConfigError(f"{where}: missing key {key!r}")
+        return default
+    value = d[key]
+    if kind is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+            raise ConfigError(f"{where}: {key!r} must be a finite number, got {value!r}")
+        return float(value)
+    if kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{where}: {key!r} must be an integer, got {value!r}")
+        return value
+    if kind is str and not isinstance(value, str):
+        raise ConfigError(f"{where}: {key!r} must be a string, got {value!r}")
+    if kind is list and not isinstance(value, list):
+        raise ConfigError(f"{where}: {key!r} must be a list, got {value!r}")
+    if kind is dict and not isinstance(value, dict):
+        raise ConfigError(f"{where}: {key!r} must be a mapping, got {value!r}")
+    return value
+
+
+def _vector(d: Mapping, key: str, where: str, n: int, default=dataclasses.MISSING) -> tuple:
+    value = _get(d, key, where, default=default)
+    try:
+        arr = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{where}: {key!r} must be {n} numbers, got {value!r}") from exc
+    if arr.shape != (n,) or not np.all(np.isfinite(arr)):
+        raise ConfigError(f"{where}: {key!r} must be {n} finite numbers, got {value!r}")
+    return tuple(float(v) for v in arr)
+
+
+# --------------------------------------------------------------------------------------
+# Robot description
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class JointLimit:
+    """Limits of one revolute joint: radians, rad/s, rad/s^2, rad/s^3, N m."""
+
+    lower: float
+    upper: float
+    velocity: float
+    acceleration: float
+    jerk: float
+    effort: float
+
+    def __post_init__(self):
+        if not self.lower < self.upper:
+            raise ConfigError(f"joint limit lower {self.lower} must be below upper {self.upper}")
+        for name in ("velocity", "acceleration", "jerk", "effort"):
+            if getattr(self, name) <= 0:
+                raise ConfigError(f"joint limit {name} must be positive, got {getattr(self, name)}")
+
+
+@dataclass(frozen=True)
+class Mimic:
+    """``joint`` follows ``of`` as ``q_joint = multiplier * q_of``."""
+
+    joint: str
+    of: str
+    multiplier: float
+
+
+@dataclass(frozen=True)
+class GripperConfig:
+    """Baxter electric parallel gripper.  Metres and newtons."""
+
+    joints: tuple[str, str]          # (driven finger, mimic finger)
+    mimic: Mimic
+    finger_travel: float             # m, per finger
+    stroke: float                    # m, both fingers
+    gap_closed: float                # m, pad-to-pad gap fully closed
+    gap_open: float                  # m, pad-to-pad gap fully open
+    force_limit: float               # N, per finger
+    finger_friction: float
+    tcp_offset: float                # m, TCP below the gripper base
+
+    def gap_from_travel(self, travel: float) -> float:
+        """Pad gap (m) for a finger travel ``travel`` (m, 0 = closed)."""
+        return self.gap_closed + (self.gap_open - self.gap_closed) * travel / self.finger_travel
+
+    def travel_from_gap(self, gap: float) -> float:
+        """Finger travel (m) that gives a pad gap of ``gap`` (m), clipped to the stroke."""
+        t = (gap - self.gap_closed) / (self.gap_open - self.gap_closed) * self.finger_travel
+        return float(np.clip(t, 0.0, self.finger_travel))
+
+
+@dataclass(frozen=True)
+class ArmConfig:
+    """One arm: joint names in chain order, their limits, named poses and its gripper."""
+
+    side: str
+    joints: tuple[str, ...]
+    limits: tuple[JointLimit, ...]
+    neutral: tuple[float, ...]
+    parked: tuple[float, ...]
+    tcp_link: str
+    gripper: GripperConfig
+
+    @property
+    def lower(self) -> np.ndarray:
+        return np.array([l.lower for l in self.limits])
+
+    @property
+    def upper(self) -> np.ndarray:
+        return np.array([l.upper for l in self.limits])
+
+    @property
+    def max_velocity(self) -> np.ndarray:
+        return np.array([l.velocity for l in self.limits])
+
+    @property
+    def max_acceleration(self) -> np.ndarray:
+        return np.array([l.acceleration for l in self.limits])
+
+    @property
+    def max_jerk(self) -> np.ndarray:
+        return np.array([l.jerk for l in self.limits])
+
+    @property
+    def max_effort(self) -> np.ndarray:
+        return np.array([l.effort for l in self.limits])
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """The whole robot description (``robots/baxter.yaml``)."""
+
+    name: str
+    urdf_package: str
+    urdf_path: str
+    base_xyz: tuple[float, float, float]
+    base_rpy: tuple[float, float, float]
+    default_arm: str
+    arms: Mapping[str, ArmConfig]
+    source: str = ""
+
+    def arm(self, side: str | None = None) -> ArmConfig:
+        """Return the config of arm ``side`` (default: the grasping arm)."""
+        side = side or self.default_arm
+        if side not in self.arms:
+            raise ConfigError(f"{self.source}: unknown arm {side!r}; arms are {sorted(self.arms)}")
+        return self.arms[side]
+
+    def urdf_file(self) -> Path:
+        """Absolute path of the URDF inside its installed package."""
+        f = paths.package_share(self.urdf_package) / self.urdf_path
+        if not f.is_file():
+            raise FileNotFoundError(f"{self.source}: URDF {self.urdf_path} not found in {f.parent}")
+        return f
+
+    def mesh_search_path(self) -> Path:
+        """Folder to add to PyBullet's search path so ``package://<pkg>/...`` meshes resolve."""
+        return paths.package_share(self.urdf_package).parent
+
+    @classmethod
+    def from_yaml(cls, path: str | Path | None = None) -> "RobotConfig":
+        """Parse a robot description; default ``robots/baxter.yaml``.
+
+        Raises:
+            ConfigError: naming the file and the invalid key.
+        """
+        path = Path(path) if path else paths.ROBOTS_DIR / "baxter.yaml"
+        d = load_yaml(path)
+        w = str(path)
+        urdf = _get(d, "urdf", w, dict)
+        package = _get(urdf, "package", f"{w}: urdf", str)
+        upath = _get(urdf, "path", f"{w}: urdf", str)
+        if Path(upath).is_absolute():
+            raise ConfigError(f"{w}: urdf.path must be relative to the package, got {upath!r}")
+        base = _get(d, "base_pose", w, dict)
+        limits_d = _get(d, "joint_limits", w, dict)
+        neutral_d = _get(d, "neutral", w, dict)
+        parked_d = _get(d, "parked", w, dict, default={})
+        g = _get(d, "gripper", w, dict)
+        arms = {}
+        for side, a in _get(d, "arms", w, dict).items():
+            wa = f"{w}: arms.{side}"
+            joints = tuple(_get(a, "joints", wa, list))
+            if len(joints) != 7:
+                raise ConfigError(f"{wa}: expected 7 joints, got {len(joints)}")
+            suffixes = [j.split("_", 1)[-1] for j in joints]
+            lims, neutral, parked = [], [], []
+            for s in suffixes:
+                if s not in limits_d:
+                    raise ConfigError(f"{w}: joint_limits has no entry {s!r}")
+                ld = limits_d[s]
+                wl = f"{w}: joint_limits.{s}"
+                try:
+                    lims.append(JointLimit(**{k: _get(ld, k, wl, float) for k in
+                                              ("lower", "upper", "velocity", "acceleration",
+                                               "jerk", "effort")}))
+                except ConfigError as exc:
+                    raise ConfigError(f"{wl}: {exc}") from None
+                neutral.append(_get(neutral_d, s, f"{w}: neutral", float))
+                parked.append(_get(parked_d.get(side, neutral_d), s, f"{w}: parked.{side}", float))
+            for name, pose in (("neutral", neutral), ("parked", parked)):
+                for j, q, l in zip(joints, pose, lims):
+                    if not l.lower <= q <= l.upper:
+                        raise ConfigError(f"{w}: {name} {j} = {q} is outside [{l.lower}, {l.upper}]")
+            ga = _get(a, "gripper", wa, dict)
+            gj = tuple(_get(ga, "joints", f"{wa}.gripper", list))
+            m = _get(ga, "mimic", f"{wa}.gripper", dict)
+            mimic = Mimic(_get(m, "joint", wa, str), _get(m, "of", wa, str),
+                          _get(m, "multiplier", wa, float))
+            if len(gj) != 2 or mimic.joint != gj[1] or mimic.of != gj[0]:
+                raise ConfigError(f"{wa}.gripper: joints must be [driven, mimic] matching 'mimic'")
+            gripper = GripperConfig(
+                joints=gj, mimic=mimic,
+                **{k: _get(g, k, f"{w}: gripper", float) for k in
+                   ("finger_travel", "stroke", "gap_closed", "gap_open", "force_limit",
+                    "finger_friction", "tcp_offset")})
+            if not 0 < gripper.gap_closed < gripper.gap_open:
+                raise ConfigError(f"{w}: gripper gap_closed must be positive and below gap_open")
+            arms[side] = ArmConfig(side, joints, tuple(lims), tuple(neutral), tuple(parked),
+                                   _get(a, "tcp_link", wa, str), gripper)
+        default_arm = _get(d, "default_arm", w, str)
+        if default_arm not in arms:
+            raise ConfigError(f"{w}: default_arm {default_arm!r} is not one of {sorted(arms)}")
+        return cls(name=_get(d, "name", w, str), urdf_package=package, urdf_path=upath,
+                   base_xyz=_vector(base, "xyz", f"{w}: base_pose", 3),
+                   base_rpy=_vector(base, "rpy", f"{w}: base_pose", 3),
+                   default_arm=default_arm, arms=arms, source=w)
+
+
+# --------------------------------------------------------------------------------------
+# Camera calibration
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Intrinsics:
+    """Pinhole intrinsics of the colour stream (depth is aligned to colour).
+
+    Pixels: ``u`` = column, ``v`` = row; ``fx, fy, cx, cy`` in pixels; depth range in metres.
+    """
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    depth_min: float = 0.11
+    depth_max: float = 3.0
+
+    def __post_init__(self):
+        if self.width <= 0 or self.height <= 0:
+            raise ConfigError(f"intrinsics: image size must be positive, got {self.width}x{self.height}")
+        if self.fx <= 0 or self.fy <= 0:
+            raise ConfigError(f"intrinsics: focal lengths must be positive, got {self.fx}, {self.fy}")
+        if not 0 < self.depth_min < self.depth_max:
+            raise ConfigError(f"intrinsics: need 0 < depth_min < depth_max, got "
+                              f"{self.depth_min}, {self.depth_max}")
+
+    @property
+    def K(self) -> np.ndarray:
+        """3x3 camera matrix."""
+        return np.array([[self.fx, 0, self.cx], [0, self.fy, self.cy], [0, 0, 1.0]])
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+@dataclass(frozen=True)
+class DepthNoise:
+    """D435-like depth noise (see ``twin.camera.DepthNoiseModel``)."""
+
+    enabled: bool = True
+    baseline: float = 0.050          # m, stereo baseline
+    subpixel: float = 0.08           # px, disparity RMS error
+    focal_px: float = 383.0          # px, focal length of the depth imager
+    edge_dropout: float = 0.5        # probability that a pixel on a depth edge is invalid
+    edge_threshold: float = 0.02     # m, depth jump that counts as an edge
+    quantisation: float = 0.001      # m, depth unit (z16 at scale 1 mm)
+
+
+def load_intrinsics(path: str | Path) -> tuple[Intrinsics, DepthNoise]:
+    """Read ``calibration/<camera>.yaml``: intrinsics and the depth-noise parameters."""
+    path = Path(path)
+    d = load_yaml(path)
+    w = str(path)
+    i = _get(d, "intrinsics", w, dict)
+    wi = f"{w}: intrinsics"
+    try:
+        intr = Intrinsics(width=_get(i, "width", wi, int), height=_get(i, "height", wi, int),
+                          fx=_get(i, "fx", wi, float), fy=_get(i, "fy", wi, float),
+                          cx=_get(i, "cx", wi, float), cy=_get(i, "cy", wi, float),
+                          depth_min=_get(i, "depth_min", wi, float, 0.11),
+                          depth_max=_get(i, "depth_max", wi, float, 3.0))
+    except ConfigError as exc:
+        if str(exc).startswith(w):
+            raise
+        raise ConfigError(f"{w}: {exc}") from None
+    n = _get(d, "depth_noise", w, dict, default={})
+    wn = f"{w}: depth_noise"
+    fields = {f.name: f for f in dataclasses.fields(DepthNoise)}
+    unknown = set(n) - set(fields)
+    if unknown:
+        raise ConfigError(f"{wn}: unknown keys {sorted(unknown)}")
+    kwargs = {}
+    for k, v in n.items():
+        if k == "enabled":
+            if not isinstance(v, bool):
+                raise ConfigError(f"{wn}: 'enabled' must be true or false, got {v!r}")
+            kwargs[k] = v
+        else:
+            kwargs[k] = _get(n, k, wn, float)
+            if kwargs[k] < 0:
+                raise ConfigError(f"{wn}: {k!r} must be non-negative, got {v!r}")
+    return intr, DepthNoise(**kwargs)
+
+
+@dataclass(frozen=True)
+class Extrinsics:
+    """A rigid transform ``T_parent_child`` (4x4, metres) with its frame names."""
+
+    parent: str
+    child: str
+    matrix: np.ndarray = field(repr=False)
+    source: str = ""
+    metadata: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self):
+        m = np.asarray(self.matrix, dtype=float)
+        if m.shape != (4, 4) or not np.all(np.isfinite(m)):
+            raise ConfigError(f"{self.source}: transform must be a finite 4x4 matrix")
+        R = m[:3, :3]
+        if not np.allclose(R @ R.T, np.eye(3), atol=1e-5) or np.linalg.det(R) < 0:
+            raise ConfigError(f"{self.source}: rotation of {self.parent}->{self.child} is not orthonormal")
+        if not np.allclose(m[3], [0, 0, 0, 1]):
+            raise ConfigError(f"{self.source}: last row of the transform must be [0, 0, 0, 1]")
+
+
+def load_extrinsics(path: str | Path, parent: str = "base", child: str | None = None) -> Extrinsics:
+    """Read a transform file (``calibration/*.yaml``) holding ``T_<parent>_<child>``.
+
+    The file stores ``parent``, ``child``, ``translation`` (m) and ``rotation`` as a
+    quaternion ``[x, y, z, w]``; optional metadata (method, date, residuals) is kept.
+
+    Raises:
+        ConfigError: missing keys, wrong frames, or a non-rigid transform.
+    """
+    from scipy.spatial.transform import Rotation
+
+    path = Path(path)
+    d = load_yaml(path)
+    w = str(path)
+    t = _get(d, "transform", w, dict)
+    wt = f"{w}: transform"
+    p, c = _get(t, "parent", wt, str), _get(t, "child", wt, str)
+    if p != parent or (child is not None and c != child):
+        raise ConfigError(f"{w}: holds T_{p}_{c}, expected T_{parent}_{child or '<camera>'}")
+    xyz = _vector(t, "translation", wt, 3)
+    q = np.array(_vector(t, "quaternion_xyzw", wt, 4))
+    if abs(np.linalg.norm(q) - 1.0) > 1e-3:
+        raise ConfigError(f"{wt}: quaternion_xyzw must have unit norm, got norm {np.linalg.norm(q):.4f}")
+    m = np.eye(4)
+    m[:3, :3] = Rotation.from_quat(q / np.linalg.norm(q)).as_matrix()
+    m[:3, 3] = xyz
+    meta = {k: v for k, v in d.items() if k != "transform"}
+    return Extrinsics(parent=p, child=c, matrix=m, source=w, metadata=meta)
+
+
+def save_extrinsics(path: str | Path, ext: Extrinsics, **metadata) -> None:
+    """Write ``ext`` in the format ``load_extrinsics`` reads, with extra metadata keys."""
+    from scipy.spatial.transform import Rotation
+
+    m = np.asarray(ext.matrix)
+    q = Rotation.from_matrix(m[:3, :3]).as_quat()
+    doc = {"transform": {"parent": ext.parent, "child": ext.child,
+                         "translation": [float(v) for v in m[:3, 3]],
+                         "quaternion_xyzw": [float(v) for v in q]}}
+    doc.update(metadata)
+    Path(path).write_text(yaml.safe_dump(doc, sort_keys=False))
+
+
+# --------------------------------------------------------------------------------------
+# Setup: which driver and camera, with which calibration
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class DriverSettings:
+    """The ``driver`` section of a setup file.  ``type`` picks the implementation
+    (``twin.drivers.DRIVERS``); ``options`` are that implementation's own settings."""
+
+    type: str
+    arm: str = "right"
+    speed_scale: float = 1.0          # fraction of the velocity limits
+    rate_hz: float = 100.0            # setpoint streaming rate
+    options: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class CameraSettings:
+    """The ``camera`` section: ``type`` (``sim`` or ``realsense``), calibration files."""
+
+    type: str
+    intrinsics: Path
+    extrinsics: Path
+    noise: bool = True                # twin only: D435 depth noise on
+    options: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class SetupConfig:
+    """A whole setup (``configs/sim.yaml``, ``configs/real.yaml``): robot, driver, camera,
+    workspace and, for the twin, the scene.  Paths inside are relative to the file."""
+
+    robot: RobotConfig
+    driver: DriverSettings
+    camera: CameraSettings
+    workspace: Any                    # twin.safety.Workspace
+    scene: Mapping[str, Any]
+    source: str = ""
+    raw: Mapping[str, Any] = field(default_factory=dict)
+
+    def intrinsics(self) -> tuple[Intrinsics, DepthNoise]:
+        intr, noise = load_intrinsics(self.camera.intrinsics)
+        if not self.camera.noise:
+            noise = dataclasses.replace(noise, enabled=False)
+        return intr, noise
+
+    def extrinsics(self) -> Extrinsics:
+        return load_extrinsics(self.camera.extrinsics, parent="base")
+
+    @classmethod
+    def from_yaml(cls, path: str | Path | None = None) -> "SetupConfig":
+        """Parse a setup file (default ``configs/sim.yaml``).
+
+        Raises:
+            ConfigError: naming the file and the offending key.
+        """
+        from twin.safety import DEFAULT_WORKSPACE, Workspace
+
+        path = Path(path) if path else paths.CONFIGS_DIR / "sim.yaml"
+        d = load_yaml(path)
+        w = str(path)
+        known = {"robot", "driver", "camera", "workspace", "scene", "trial"}
+        unknown = set(d) - known
+        if unknown:
+            raise ConfigError(f"{w}: unknown sections {sorted(unknown)}; known are {sorted(known)}")
+
+        def rel(p):
+            p = Path(p)
+            return p if p.is_absolute() else (path.parent / p).resolve()
+
+        robot = RobotConfig.from_yaml(rel(_get(d, "robot", w, str)) if "robot" in d else None)
+        dd = _get(d, "driver", w, dict)
+        wd = f"{w}: driver"
+        dtype = _get(dd, "type", wd, str)
+        arm = _get(dd, "arm", wd, str, default=robot.default_arm)
+        if arm not in robot.arms:
+            raise ConfigError(f"{wd}: arm {arm!r} is not one of {sorted(robot.arms)}")
+        speed = _get(dd, "speed_scale", wd, float, default=1.0)
+        if not 0 < speed <= 1:
+            raise ConfigError(f"{wd}: speed_scale must be in (0, 1], got {speed}")
+        rate = _get(dd, "rate_hz", wd, float, default=100.0)
+        if not 5 < rate <= 1000:
+            raise ConfigError(f"{wd}: rate_hz must be in (5, 1000] (Baxter times out below 5 Hz), got {rate}")
+        opts = {k: v for k, v in dd.items() if k not in ("type", "arm", "speed_scale", "rate_hz")}
+        driver = DriverSettings(dtype, arm, speed, rate, opts)
+        cd = _get(d, "camera", w, dict)
+        wc = f"{w}: camera"
+        noise = _get(cd, "noise", wc, default=True)
+        if not isinstance(noise, bool):
+            raise ConfigError(f"{wc}: 'noise' must be true or false, got {noise!r}")
+        camera = CameraSettings(type=_get(cd, "type", wc, str, default="sim"),
+                                intrinsics=rel(_get(cd, "intrinsics", wc, str)),
+                                extrinsics=rel(_get(cd, "extrinsics", wc, str)), noise=noise,
+                                options={k: v for k, v in cd.items()
+                                         if k not in ("type", "intrinsics", "extrinsics", "noise")})
+        for f in (camera.intrinsics, camera.extrinsics):
+            if not f.is_file():
+                raise ConfigError(f"{wc}: calibration file {f} not found")
+        ws = Workspace.from_dict(d["workspace"], f"{w}: workspace") if "workspace" in d else DEFAULT_WORKSPACE
+        scene = _get(d, "scene", w, dict, default={})
+        return cls(robot=robot, driver=driver, camera=camera, workspace=ws, scene=scene, source=w, raw=d)

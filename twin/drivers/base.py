@@ -1,0 +1,183 @@
+"""The driver interface: the verbs a grasp executive needs from a robot, simulated or real.
+
+Scene-only verbs (placing objects, resetting the world) are not part of it; they belong to
+``twin.world.World``.  Every motion a driver sends passes ``twin.safety.check_command``, here in
+the base class, so no implementation can skip it.
+"""
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from twin import safety
+from twin.camera import RGBDFrame
+from twin.config import ArmConfig, RobotConfig
+from twin.trajectory import JointTrajectory
+
+
+class DriverError(RuntimeError):
+    """The robot could not do what was asked (not connected, fault, timeout)."""
+
+
+@dataclass
+class ExecutionResult:
+    """What happened while a trajectory ran."""
+
+    completed: bool                       # every setpoint was sent
+    duration: float                       # s, robot time spent
+    setpoints: int                        # number of setpoints sent
+    max_tracking_error: float             # rad, largest |commanded - measured| at the end of a step
+    collisions: list[str] = field(default_factory=list)   # what the arm hit (if the robot can tell)
+    message: str = ""
+
+
+class Driver(abc.ABC):
+    """A robot with arms, electric grippers and a camera.
+
+    Lifecycle: ``connect()`` before use, ``disconnect()`` after; or ``with driver: ...``.
+
+    Args:
+        robot: the robot description (limits, joint names).
+        speed_scale: fraction (0, 1] of the velocity limits that commands may use.
+        workspace: TCP box every setpoint must keep to.
+        kinematics: forward kinematics for the workspace check (``twin.ik.Kinematics``).
+    """
+
+    def __init__(self, robot: RobotConfig, speed_scale: float = 1.0,
+                 workspace: safety.Workspace | None = safety.DEFAULT_WORKSPACE, kinematics=None):
+        if not 0 < speed_scale <= 1:
+            raise ValueError(f"speed_scale must be in (0, 1], got {speed_scale}")
+        self.robot = robot
+        self.speed_scale = speed_scale
+        self.workspace = workspace
+        self.kinematics = kinematics or {}
+        self._connected = False
+
+    # ------------------------------------------------------------------ lifecycle
+    @property
+    def is_connected(self) -> bool:
+        return self._connected
+
+    def connect(self) -> None:
+        """Connect to (and enable) the robot."""
+        if not self._connected:
+            self._connect()
+            self._connected = True
+
+    def disconnect(self) -> None:
+        """Stop and disable the robot and release it.  Safe to call twice."""
+        if self._connected:
+            try:
+                self._disconnect()
+            finally:
+                self._connected = False
+
+    def __enter__(self):
+        self.connect()
+        return self
+
+    def __exit__(self, *exc):
+        self.disconnect()
+
+    def _require(self):
+        if not self._connected:
+            raise DriverError(f"{type(self).__name__} is not connected: call connect() first")
+
+    # ------------------------------------------------------------------ safety
+    def check(self, arm: str, positions, velocities=None, previous=None, dt=None) -> safety.SafeCommand:
+        """Pass one command through the safety layer (``twin.safety.check_command``)."""
+        cfg = self.robot.arm(arm)
+        kin = self.kinematics.get(cfg.side) if isinstance(self.kinematics, dict) else self.kinematics
+        ws = self.workspace if kin is not None else None
+        return safety.check_command(cfg, positions, velocities, previous=previous, dt=dt,
+                                    speed_scale=self.speed_scale, workspace=ws,
+                                    tcp_position=kin.tcp_position if kin is not None else None)
+
+    # ------------------------------------------------------------------ arm
+    def joint_names(self, arm: str) -> tuple[str, ...]:
+        """Names of the arm's 7 joints, in the order every array here uses."""
+        return self.robot.arm(arm).joints
+
+    def arm_config(self, arm: str) -> ArmConfig:
+        return self.robot.arm(arm)
+
+    @abc.abstractmethod
+    def joint_positions(self, arm: str) -> np.ndarray:
+        """Measured joint positions (7, rad)."""
+
+    @abc.abstractmethod
+    def joint_velocities(self, arm: str) -> np.ndarray:
+        """Measured joint velocities (7, rad/s)."""
+
+    def execute_trajectory(self, arm: str, trajectory: JointTrajectory) -> ExecutionResult:
+        """Run ``trajectory`` on ``arm``, streaming its setpoints at its rate (100 Hz).
+
+        The whole trajectory is checked by the safety layer before the first setpoint leaves,
+        and it must start at the arm's current position (within 0.05 rad).
+
+        Raises:
+            safety.SafetyError: a setpoint violates a limit or the workspace (nothing is sent).
+            DriverError: the driver is not connected or the robot faulted.
+        """
+        self._require()
+        if tuple(trajectory.names) != tuple(self.joint_names(arm)):
+            raise DriverError(f"trajectory joints {trajectory.names} do not match the {arm} arm")
+        here = self.joint_positions(arm)
+        gap = np.abs(here - trajectory.positions[0])
+        if gap.max() > 0.05:
+            k = int(np.argmax(gap))
+            raise safety.SafetyError(f"trajectory starts {gap[k]:.3f} rad away from {trajectory.names[k]}'s "
+                                     "current position")
+        checked, prev = [], here
+        for q, qd in zip(trajectory.positions, trajectory.velocities):
+            checked.append(self.check(arm, q, qd, previous=prev, dt=trajectory.dt))
+            prev = q
+        return self._stream(arm, checked, trajectory.dt)
+
+    @abc.abstractmethod
+    def _stream(self, arm: str, setpoints: list[safety.SafeCommand], dt: float) -> ExecutionResult:
+        """Send checked setpoints every ``dt`` seconds."""
+
+    @abc.abstractmethod
+    def stop(self, arm: str | None = None) -> None:
+        """Stop the arm(s) where they are."""
+
+    @abc.abstractmethod
+    def tcp_pose(self, arm: str) -> np.ndarray:
+        """``T_base_tcp`` (4x4, m) of the arm's tool centre point, measured."""
+
+    # ------------------------------------------------------------------ gripper
+    @abc.abstractmethod
+    def gripper_calibrate(self, arm: str) -> None:
+        """Calibrate the electric gripper (needed once after power-up on Baxter)."""
+
+    @abc.abstractmethod
+    def gripper_open(self, arm: str) -> None:
+        """Open fully and wait until open."""
+
+    @abc.abstractmethod
+    def gripper_close(self, arm: str, force: float | None = None) -> None:
+        """Close with at most ``force`` (N per finger; default and maximum the gripper's limit)
+        and wait until the fingers stop."""
+
+    @abc.abstractmethod
+    def gripper_opening(self, arm: str) -> float:
+        """Current gap between the finger pads (m)."""
+
+    @abc.abstractmethod
+    def gripper_is_holding(self, arm: str) -> bool:
+        """True if the fingers stopped on something (not fully closed, squeezing)."""
+
+    def _grip_force(self, arm: str, force: float | None) -> float:
+        limit = self.robot.arm(arm).gripper.force_limit
+        f = limit if force is None else float(force)
+        if not np.isfinite(f) or f <= 0 or f > limit:
+            raise safety.SafetyError(f"gripper force {force!r} N must be in (0, {limit}] N")
+        return f
+
+    # ------------------------------------------------------------------ camera
+    @abc.abstractmethod
+    def capture(self) -> RGBDFrame:
+        """One aligned RGB-D frame from the workspace camera."""

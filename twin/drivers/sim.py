@@ -1,0 +1,159 @@
+"""The simulated Baxter: the driver interface implemented on a ``twin.world.World``."""
+from __future__ import annotations
+
+import numpy as np
+
+from twin import safety
+from twin.camera import RGBDFrame, SimCamera
+from twin.config import SetupConfig
+from twin.drivers.base import Driver, DriverError, ExecutionResult
+from twin.ik import Kinematics
+from twin.world import World
+
+
+class SimBaxter(Driver):
+    """Baxter in the twin.  Setpoints are applied as PyBullet position targets (with the
+    trajectory's velocities as feed-forward) and the physics advances by the setpoint period,
+    so streaming 100 Hz setpoints takes 10 ms of simulated time each.
+
+    Args:
+        world: the scene holding the robot.
+        camera: the simulated D435.
+        noise: add depth noise to captured frames.
+    """
+
+    def __init__(self, world: World, camera: SimCamera, speed_scale: float = 1.0,
+                 workspace: safety.Workspace | None = safety.DEFAULT_WORKSPACE, noise: bool = True,
+                 kinematics: dict | None = None):
+        super().__init__(world.robot_config, speed_scale, workspace, kinematics)
+        self.world = world
+        self.camera = camera
+        self.noise = noise
+
+    @classmethod
+    def from_setup(cls, setup: SetupConfig, world: World | None = None, rng: np.random.Generator | None = None,
+                   **_) -> "SimBaxter":
+        """Build from a setup file's settings; ``world`` is required (the twin owns it)."""
+        if world is None:
+            raise DriverError("the sim driver needs the twin's World")
+        intr, noise = setup.intrinsics()
+        ext = setup.extrinsics()
+        cam = SimCamera(world.client, intr, world.T_world_base, ext.matrix, noise, rng=rng)
+        return cls(world, cam, speed_scale=setup.driver.speed_scale, workspace=setup.workspace,
+                   noise=setup.camera.noise)
+
+    # ------------------------------------------------------------------ lifecycle
+    def _connect(self):
+        if not self.kinematics:
+            self.kinematics = {side: Kinematics(self.robot, side) for side in self.robot.arms}
+        for side in self.robot.arms:
+            self.stop(side)
+
+    def _disconnect(self):
+        for side in self.robot.arms:
+            self.stop(side)
+
+    # ------------------------------------------------------------------ arm
+    def joint_positions(self, arm: str) -> np.ndarray:
+        return self.world.joint_states(self.robot.arm(arm).joints)[0]
+
+    def joint_velocities(self, arm: str) -> np.ndarray:
+        return self.world.joint_states(self.robot.arm(arm).joints)[1]
+
+    def _stream(self, arm, setpoints, dt) -> ExecutionResult:
+        cfg = self.robot.arm(arm)
+        n_sub = max(int(round(dt / self.world.scene.time_step)), 1)
+        fingers = {self.world.joint_index[j] for j in cfg.gripper.joints}
+        fingers |= {self.world.link_index[n] for n in self.world.link_index
+                    if n.startswith(cfg.gripper.joints[0][:2]) and n.endswith("_tip")}
+        collisions: set[str] = set()
+        err = 0.0
+        for sp in setpoints:
+            self.world.hold_joints(cfg.joints, sp.positions, cfg.max_effort,
+                                   velocities=sp.velocities if sp.velocities is not None else None)
+            self.world.step(n_sub)
+            err = max(err, float(np.max(np.abs(self.joint_positions(arm) - sp.positions))))
+            collisions |= self._unexpected_contacts(fingers)
+        return ExecutionResult(True, len(setpoints) * dt, len(setpoints), err, sorted(collisions))
+
+    def _unexpected_contacts(self, finger_links: set[int]) -> set[str]:
+        """Contacts of the arm with the table or objects, other than fingers touching objects."""
+        w = self.world
+        out = set()
+        for cp in w.client.getContactPoints(bodyA=w.robot):
+            other, link = cp[2], cp[3]
+            if other == w.robot or other == w.floor:
+                continue
+            if link in finger_links and other != w.table:
+                continue
+            lname = next((n for n, i in w.link_index.items() if i == link), str(link))
+            oname = "table" if other == w.table else (w.object_name(other) or f"body{other}")
+            out.add(f"{lname}->{oname}")
+        return out
+
+    def stop(self, arm: str | None = None) -> None:
+        for side in ([arm] if arm else list(self.robot.arms)):
+            cfg = self.robot.arm(side)
+            q = self.joint_positions(side)
+            self.world.hold_joints(cfg.joints, q, cfg.max_effort, velocities=[0.0] * 7)
+
+    def tcp_pose(self, arm: str) -> np.ndarray:
+        return self.world.link_pose(self.robot.arm(arm).tcp_link)
+
+    # ------------------------------------------------------------------ gripper
+    def _finger_travel(self, arm) -> float:
+        q, _ = self.world.joint_states(self.robot.arm(arm).gripper.joints)
+        return float((q[0] - q[1]) / 2.0)
+
+    def _drive_fingers(self, arm, travel: float, force: float, max_time: float = 1.0):
+        g = self.robot.arm(arm).gripper
+        self.world.hold_joints(g.joints, [travel, g.mimic.multiplier * travel], [force, force])
+        steps = int(max_time / self.world.scene.time_step)
+        last = self._finger_travel(arm)
+        for i in range(steps):
+            self.world.step()
+            if i % 10 == 9:
+                now = self._finger_travel(arm)
+                if i > 30 and abs(now - last) < 2e-5:
+                    break
+                last = now
+
+    def gripper_calibrate(self, arm: str) -> None:
+        self._require()
+        self.gripper_open(arm)
+
+    def gripper_open(self, arm: str) -> None:
+        self._require()
+        g = self.robot.arm(arm).gripper
+        self._drive_fingers(arm, g.finger_travel, g.force_limit)
+
+    def gripper_close(self, arm: str, force: float | None = None) -> None:
+        self._require()
+        self._drive_fingers(arm, 0.0, self._grip_force(arm, force))
+
+    def gripper_opening(self, arm: str) -> float:
+        return self.robot.arm(arm).gripper.gap_from_travel(self._finger_travel(arm))
+
+    def held_object(self, arm: str) -> str | None:
+        """Name of the object touched by both fingers, if any (twin only)."""
+        w, g = self.world, self.robot.arm(arm).gripper
+        touching = []
+        for j in g.joints:
+            link = w.joint_index[j]
+            tip_name = w.client.getJointInfo(w.robot, link)[12].decode() + "_tip"
+            links = [link] + ([w.link_index[tip_name]] if tip_name in w.link_index else [])
+            bodies = set()
+            for li in links:
+                bodies |= {cp[2] for cp in w.client.getContactPoints(bodyA=w.robot, linkIndexA=li)}
+            touching.append({b for b in bodies if b not in (w.robot, w.table, w.floor)})
+        both = touching[0] & touching[1]
+        return w.object_name(next(iter(both))) if both else None
+
+    def gripper_is_holding(self, arm: str) -> bool:
+        g = self.robot.arm(arm).gripper
+        return self.gripper_opening(arm) > g.gap_closed + 0.0015 and self.held_object(arm) is not None
+
+    # ------------------------------------------------------------------ camera
+    def capture(self) -> RGBDFrame:
+        self._require()
+        return self.camera.render(noise=self.noise, timestamp=self.world.time)

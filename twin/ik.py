@@ -1,0 +1,163 @@
+"""Kinematics of one Baxter arm: forward kinematics and iterated PyBullet inverse kinematics.
+
+A ``Kinematics`` owns its own DIRECT physics client holding a kinematic copy of the robot, so
+solving IK never disturbs the simulation (or needs one: it serves the real robot too).
+Poses are ``T_base_tcp`` (4x4, metres) of the arm's TCP link in the robot base frame.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as pb
+from pybullet_utils.bullet_client import BulletClient
+
+from twin import transforms as tf
+from twin.config import ArmConfig, RobotConfig
+
+
+@dataclass
+class IKResult:
+    """An IK solution: joint positions (rad, the arm's joint order) and its residual error."""
+
+    q: np.ndarray
+    position_error: float        # m
+    orientation_error: float     # degrees
+    success: bool
+    iterations: int
+
+
+class Kinematics:
+    """FK / IK for ``arm`` of the robot described by ``robot``.
+
+    Args:
+        robot: the robot description.
+        arm: which arm ("right" / "left"; default the grasping arm).
+    """
+
+    def __init__(self, robot: RobotConfig, arm: str | None = None):
+        self.robot_config = robot
+        self.arm: ArmConfig = robot.arm(arm)
+        self.client = BulletClient(connection_mode=pb.DIRECT)
+        c = self.client
+        c.setAdditionalSearchPath(str(robot.mesh_search_path()))
+        # Loaded at the identity: IK then works directly in the base frame.
+        self.body = c.loadURDF(str(robot.urdf_file()), [0, 0, 0], [0, 0, 0, 1], useFixedBase=True)
+        self.joint_index, self.link_index = {}, {}
+        movable = []
+        for j in range(c.getNumJoints(self.body)):
+            info = c.getJointInfo(self.body, j)
+            self.joint_index[info[1].decode()] = j
+            self.link_index[info[12].decode()] = j
+            if info[2] != pb.JOINT_FIXED:
+                movable.append((info[3], info[1].decode(), info[8], info[9]))
+        movable.sort()  # qIndex order: the order calculateInverseKinematics returns
+        self.movable = [m[1] for m in movable]
+        self._arm_pos = [self.movable.index(n) for n in self.arm.joints]
+        self.lower = np.array([m[2] for m in movable])
+        self.upper = np.array([m[3] for m in movable])
+        for i, n in enumerate(self.movable):
+            if n in self.arm.joints:
+                k = self.arm.joints.index(n)
+                self.lower[i], self.upper[i] = self.arm.lower[k], self.arm.upper[k]
+        self.tcp = self.link_index[self.arm.tcp_link]
+        self._arm_idx = [self.joint_index[n] for n in self.arm.joints]
+
+    def close(self):
+        if self.client is not None:
+            self.client.disconnect()
+            self.client = None
+
+    def _set(self, q):
+        for j, v in zip(self._arm_idx, q):
+            self.client.resetJointState(self.body, j, float(v))
+
+    def fk(self, q) -> np.ndarray:
+        """``T_base_tcp`` (4x4, m) for arm joint positions ``q`` (7, rad)."""
+        self._set(q)
+        s = self.client.getLinkState(self.body, self.tcp, computeForwardKinematics=True)
+        return tf.from_pos_quat(s[4], s[5])
+
+    def _jacobian(self, q) -> np.ndarray:
+        """Geometric Jacobian (6x7: linear over angular) of the TCP in the base frame."""
+        self._set(q)
+        all_q = [s[0] for s in self.client.getJointStates(self.body, [self.joint_index[n] for n in self.movable])]
+        zeros = [0.0] * len(all_q)
+        # calculateJacobian's point is relative to the link's centre of mass: ask for the link
+        # frame's origin expressed there.
+        ls = self.client.getLinkState(self.body, self.tcp)
+        T_link_com = tf.from_pos_quat(ls[2], ls[3])
+        local = tf.inv(T_link_com)[:3, 3]
+        lin, ang = self.client.calculateJacobian(self.body, self.tcp, local.tolist(), all_q, zeros, zeros)
+        J = np.vstack([np.asarray(lin), np.asarray(ang)])
+        return J[:, self._arm_pos]
+
+    def tcp_position(self, q) -> np.ndarray:
+        """TCP position (3, m, base frame) for ``q``: the safety layer's workspace check."""
+        return self.fk(q)[:3, 3]
+
+    def ik(self, T_base_tcp: np.ndarray, rest: np.ndarray | None = None, seed: np.ndarray | None = None,
+           position_tolerance: float = 5e-4, orientation_tolerance_deg: float = 0.25,
+           max_rounds: int = 20) -> IKResult:
+        """Solve for joint positions that put the TCP at ``T_base_tcp``.
+
+        PyBullet's damped least-squares IK is iterated from ``seed``: each round starts from the
+        previous answer, until the pose error is within the tolerances (m, degrees).  ``rest``
+        (7, rad; default neutral) pulls the null space (elbow, wrist roll) towards a
+        comfortable posture.  The answer always lies within the joint limits.
+        """
+        rest = np.asarray(self.arm.neutral if rest is None else rest, dtype=float)
+        q = np.asarray(rest if seed is None else seed, dtype=float).copy()
+        pos, quat = tf.to_pos_quat(T_base_tcp)
+        rest_all = np.clip(np.zeros(len(self.movable)), self.lower, self.upper)
+        rest_all[self._arm_pos] = rest
+        ranges = self.upper - self.lower
+        # PyBullet's IK gives a posture in the right basin; damped least squares on the 7 arm
+        # joints (Jacobian from PyBullet) then drives the error down to the tolerances.
+        self._set(q)
+        sol = self.client.calculateInverseKinematics(
+            self.body, self.tcp, pos.tolist(), quat.tolist(),
+            lowerLimits=self.lower.tolist(), upperLimits=self.upper.tolist(),
+            jointRanges=ranges.tolist(), restPoses=rest_all.tolist(),
+            maxNumIterations=100, residualThreshold=1e-5)
+        q = np.clip(np.asarray(sol)[self._arm_pos], self.arm.lower, self.arm.upper)
+        best = None
+        for r in range(1, max_rounds + 1):
+            T = self.fk(q)
+            dp = pos - T[:3, 3]
+            dR = T_base_tcp[:3, :3] @ T[:3, :3].T
+            dw = _rotvec(dR)
+            pe, oe = float(np.linalg.norm(dp)), float(np.degrees(np.linalg.norm(dw)))
+            if best is None or pe + oe * 1e-3 < best.position_error + best.orientation_error * 1e-3:
+                best = IKResult(q.copy(), pe, oe, False, r)
+            if pe <= position_tolerance and oe <= orientation_tolerance_deg:
+                best.success = True
+                break
+            J = self._jacobian(q)
+            e = np.concatenate([dp, dw])
+            lam = 1e-3
+            JJt = J @ J.T + lam * np.eye(6)
+            dq = J.T @ np.linalg.solve(JJt, e)
+            # Null-space pull towards the rest posture keeps the elbow and wrist comfortable;
+            # only while far from the target, as its second-order effect would stall convergence.
+            if pe > 5e-3:
+                N = np.eye(7) - J.T @ np.linalg.solve(JJt, J)
+                dq += 0.1 * N @ (rest - q)
+            q = np.clip(q + dq, self.arm.lower, self.arm.upper)
+        return best
+
+
+def _rotvec(R: np.ndarray) -> np.ndarray:
+    """Rotation vector (rad) of a rotation matrix."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(R).as_rotvec()
+
+
+def top_down_pose(p_base: np.ndarray, yaw: float) -> np.ndarray:
+    """``T_base_tcp`` of a top-down grasp at ``p_base`` (m): the approach (TCP z) points down,
+    the fingers close along the horizontal direction at ``yaw`` (rad, about base z)."""
+    y = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    z = np.array([0.0, 0.0, -1.0])
+    x = np.cross(y, z)
+    return tf.make(np.stack([x, y, z], axis=1), p_base)
