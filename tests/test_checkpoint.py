@@ -1,0 +1,134 @@
+"""twin.nets.checkpoint: round trips, mismatch errors naming the file, compact size bound."""
+import pytest
+import torch
+
+from twin import nets
+from twin.nets import checkpoint
+
+SMALL = 64
+
+
+def _x(seed=0, b=2):
+    return torch.randn(b, 4, SMALL, SMALL, generator=torch.Generator().manual_seed(seed))
+
+
+def _trained_like(name, k=None, seed=0):
+    """A model whose scores and BN statistics are no longer at their initial values."""
+    m = nets.build(name, k=k, seed=seed)
+    g = torch.Generator().manual_seed(seed + 100)
+    with torch.no_grad():
+        for p in m.parameters():
+            if p.requires_grad:
+                p.add_(0.05 * torch.randn(p.shape, generator=g))
+        m.train()
+        for i in range(2):
+            m(_x(seed=i))
+    return m.eval()
+
+
+def _same_outputs(a, b, x):
+    with torch.no_grad():
+        return all(torch.allclose(p, q, atol=1e-5) for p, q in zip(a.eval()(x), b.eval()(x)))
+
+
+@pytest.mark.parametrize("name,k", [("sparse-grconvnet", 0.1), ("sparse-ginnet", 0.5)])
+@pytest.mark.parametrize("compact", [True, False])
+def test_sparse_round_trip(tmp_path, name, k, compact):
+    m = _trained_like(name, k)
+    path = checkpoint.save(m, tmp_path / "m.pt", metadata={"epoch": 3, "cmd": ["a", "b"]},
+                           compact=compact)
+    back = checkpoint.load(path, expect_name=name, expect_k=k, expect_in_channels=4)
+    assert nets.is_sparse(back) and back.config.to_dict() == m.config.to_dict()
+    for (n, a), (_, b) in zip(nets.masked_layers(m), nets.masked_layers(back)):
+        ma, mb = a.masks(), b.masks()
+        assert torch.equal(ma[0], mb[0]), n
+        assert torch.equal(a.weight * ma[0], b.weight * mb[0]), n
+    for n, buf in m.named_buffers():  # BN running statistics kept
+        assert torch.equal(buf, dict(back.named_buffers())[n]), n
+    assert nets.count_parameters(back) == nets.count_parameters(m)
+    assert _same_outputs(m, back, _x(7))
+    folded = checkpoint.load(path, fold=True)
+    assert not nets.is_sparse(folded) and _same_outputs(m, folded, _x(7))
+    assert checkpoint.read(path).metadata == {"epoch": 3, "cmd": ["a", "b"]}
+    # a masked model loaded back can train further: scores are trainable
+    assert all(p.requires_grad for n, p in back.named_parameters() if n.endswith("_scores"))
+
+
+def test_dense_and_folded_round_trip(tmp_path):
+    d = _trained_like("grconvnet")
+    back = checkpoint.load(checkpoint.save(d, tmp_path / "d.pt"), expect_name="grconvnet")
+    assert all(torch.equal(a, b) for a, b in zip(d.state_dict().values(),
+                                                 back.state_dict().values()))
+    f = nets.fold(_trained_like("sparse-ginnet", 0.3))
+    back = checkpoint.load(checkpoint.save(f, tmp_path / "f.pt"), expect_name="ginnet")
+    assert _same_outputs(f, back, _x(1))
+    with pytest.raises(ValueError, match="compact"):
+        checkpoint.save(d, tmp_path / "x.pt", compact=True)
+
+
+def test_mismatch_errors_name_the_file_and_the_difference(tmp_path):
+    path = checkpoint.save(nets.build("sparse-grconvnet", k=0.1), tmp_path / "s.pt")
+    cases = [
+        (dict(expect_name="sparse-ginnet"), "expected 'sparse-ginnet'"),
+        (dict(expect_k=0.3), "expected k=0.3"),
+        (dict(expect_in_channels=1), "expected 1"),
+    ]
+    for kwargs, msg in cases:
+        with pytest.raises(checkpoint.CheckpointError, match=msg) as e:
+            checkpoint.load(path, **kwargs)
+        assert str(path) in str(e.value)
+    dense = checkpoint.save(nets.build("grconvnet", in_channels=1), tmp_path / "d.pt")
+    with pytest.raises(checkpoint.CheckpointError, match="1 input channels, expected 4"):
+        checkpoint.load(dense, expect_name="grconvnet", expect_in_channels=4)
+
+
+def test_state_that_does_not_fit_fails_with_the_file_name(tmp_path):
+    path = tmp_path / "tampered.pt"
+    checkpoint.save(nets.build("ginnet"), path)
+    raw = torch.load(path, weights_only=True)
+    raw["config"]["name"] = "grconvnet"
+    torch.save(raw, path)
+    with pytest.raises(checkpoint.CheckpointError, match="does not fit") as e:
+        checkpoint.load(path)
+    assert str(path) in str(e.value)
+
+
+def test_missing_and_corrupt_files(tmp_path):
+    with pytest.raises(checkpoint.CheckpointError, match="no such checkpoint") as e:
+        checkpoint.load(tmp_path / "nope.pt")
+    assert "nope.pt" in str(e.value)
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(checkpoint.CheckpointError, match="bad.pt: not a readable"):
+        checkpoint.load(bad)
+    pickled = tmp_path / "module.pt"
+    torch.save(nets.build("ginnet"), pickled)  # a whole pickled module: refused
+    with pytest.raises(checkpoint.CheckpointError, match="module.pt"):
+        checkpoint.load(pickled)
+    other = tmp_path / "other.pt"
+    torch.save({"weights": torch.zeros(3)}, other)
+    with pytest.raises(checkpoint.CheckpointError, match="other.pt: not a twin-grasp"):
+        checkpoint.load(other)
+
+
+def test_compact_sparse_grconvnet_k10_is_small(tmp_path):
+    dense_sd = tmp_path / "dense_state_dict.pt"
+    torch.save(nets.build("grconvnet").state_dict(), dense_sd)
+    sparse = checkpoint.save(_trained_like("sparse-grconvnet", 0.1), tmp_path / "s.pt")
+    ratio = sparse.stat().st_size / dense_sd.stat().st_size
+    assert ratio <= 0.15, ratio
+
+
+def test_per_layer_k_and_extra_state_round_trip(tmp_path):
+    k = {"default": 0.3, "conv1": 0.9}
+    m = _trained_like("sparse-grconvnet", k)
+    opt = torch.optim.Adam([p for p in m.parameters() if p.requires_grad], lr=1e-3)
+    path = checkpoint.save(m, tmp_path / "k.pt", extra={"optimizer": opt.state_dict(),
+                                                         "torch_rng": torch.get_rng_state()})
+    ck = checkpoint.read(path)
+    assert ck.storage == "full" and set(ck.extra) == {"optimizer", "torch_rng"}
+    back = checkpoint.load(path, expect_k=k)
+    assert back.conv1.k == 0.9 and back.conv2.k == 0.3
+    assert _same_outputs(m, back, _x(2))
+    with pytest.raises(checkpoint.CheckpointError):
+        checkpoint.load(path, expect_k=0.3)

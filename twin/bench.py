@@ -1,0 +1,244 @@
+"""Speed of the grasp networks on this machine: inference latency and training-step time.
+
+    python -m twin.bench --json
+
+Inference: batch 1, 4 x 224 x 224, ``torch.inference_mode``, median of ``--runs`` (>= 30) after
+warm-up, for grconvnet, ginnet and the sparse ones in folded form (what deployment runs), in fp32
+and bf16 autocast. Training: batch 8, forward + backward + Adam step, bf16 autocast (fp32 where
+bf16 is not useful), dense vs Edge-PopUp. Dense and sparse runs are interleaved so that load from
+other processes on a shared machine falls on both alike, and the sparse/dense ratios come from
+the same run.
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import platform
+import statistics
+import time
+from dataclasses import asdict, dataclass
+from typing import Callable, Dict, List, Optional
+
+import torch
+
+from twin import nets
+
+# Targets this project holds itself to on the 2-core AMX-BF16 development machine.
+TARGETS = {
+    "sparse_grconvnet_bf16_inference_ms": 25.0,
+    "sparse_dense_inference_ratio": 1.05,
+    "sparse_dense_train_step_ratio": 1.2,
+}
+
+
+@dataclass
+class Precision:
+    """Whether bf16 autocast is worth using on a device, and why."""
+
+    bf16: bool
+    reason: str
+
+
+def _cpu_flags() -> set:
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("flags"):
+                    return set(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    return set()
+
+
+def bf16_available(device: str = "cpu") -> Precision:
+    """Is bf16 autocast usefully fast here? (Falls back to fp32 where it is not.)
+
+    CPU: yes with AMX-BF16 (oneDNN's bf16 convolutions run several times faster than fp32) or
+    AVX512-BF16, judged from the CPU flags (``/proc/cpuinfo``, what ``lscpu`` shows) and
+    ``torch.backends.cpu.get_cpu_capability()``; without them bf16 is emulated and slower than
+    fp32. CUDA: ``torch.cuda.is_bf16_supported()``.
+    """
+    if str(device).startswith("cuda"):
+        if torch.cuda.is_available() and torch.cuda.is_bf16_supported():
+            return Precision(True, "CUDA device supports bf16")
+        return Precision(False, "CUDA bf16 not supported; using fp32")
+    try:
+        capability = torch.backends.cpu.get_cpu_capability()
+    except Exception:  # older torch
+        capability = "unknown"
+    flags = _cpu_flags()
+    if "amx_bf16" in flags or "AMX" in capability.upper():
+        return Precision(True, f"CPU has AMX-BF16 (torch CPU capability {capability})")
+    if "avx512_bf16" in flags:
+        return Precision(True, f"CPU has AVX512-BF16 (torch CPU capability {capability})")
+    return Precision(False, f"no AMX/AVX512-BF16 on this CPU (capability {capability}); "
+                            "bf16 would be emulated, using fp32")
+
+
+def autocast(device: str, enabled: bool):
+    """bf16 autocast on ``device`` when enabled, else a no-op context."""
+    if not enabled:
+        return contextlib.nullcontext()
+    return torch.autocast("cuda" if str(device).startswith("cuda") else "cpu",
+                          dtype=torch.bfloat16)
+
+
+def inference_model(model: torch.nn.Module) -> torch.nn.Module:
+    """What inference runs: a sparse model folded to the dense architecture, eval mode,
+    channels-last (oneDNN's fast layout: ~4x less layout conversion than NCHW here)."""
+    if nets.is_sparse(model):
+        model = nets.fold(model)
+    return model.eval().to(memory_format=torch.channels_last)
+
+
+def _median_ms(times: List[float]) -> float:
+    return 1000.0 * statistics.median(times)
+
+
+def _interleaved(fns: Dict[str, Callable[[], None]], warmup: int, runs: int) -> Dict[str, float]:
+    """Median wall time (ms) of each function, the functions called in turn run after run."""
+    for _ in range(warmup):
+        for fn in fns.values():
+            fn()
+    times: Dict[str, List[float]] = {n: [] for n in fns}
+    for _ in range(runs):
+        for n, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            times[n].append(time.perf_counter() - t0)
+    return {n: _median_ms(t) for n, t in times.items()}
+
+
+def bench_inference(k: float, runs: int = 30, warmup: int = 10, bf16: bool = True,
+                    seed: int = 0) -> Dict[str, Dict[str, float]]:
+    """Median batch-1 latency (ms) of the four models; sparse ones folded.
+
+    Returns: {precision: {model name: ms}} for 'fp32' and, when ``bf16``, 'bf16'.
+    """
+    g = torch.Generator().manual_seed(seed)
+    x = torch.randn(1, 4, 224, 224, generator=g).contiguous(memory_format=torch.channels_last)
+    models = {}
+    for name in nets.MODEL_NAMES:
+        m = nets.build(name, k=k if name.startswith("sparse-") else None, seed=seed)
+        models[name] = inference_model(m)
+    out: Dict[str, Dict[str, float]] = {}
+    for prec in (["fp32", "bf16"] if bf16 else ["fp32"]):
+        fns = {}
+        for name, m in models.items():
+            def fn(m=m, prec=prec):
+                with torch.inference_mode(), autocast("cpu", prec == "bf16"):
+                    m(x)
+            fns[name] = fn
+        out[prec] = _interleaved(fns, warmup, runs)
+    return out
+
+
+def bench_train_step(k: float, steps: int = 6, warmup: int = 2, bf16: bool = True,
+                     batch_size: int = 8, seed: int = 0,
+                     archs=("grconvnet", "ginnet")) -> Dict[str, float]:
+    """Median time (ms) of one training step (forward, backward, Adam step) at ``batch_size``.
+
+    Returns: {model name: ms} for each arch and its 'sparse-' version.
+    """
+    g = torch.Generator().manual_seed(seed)
+    x = torch.randn(batch_size, 4, 224, 224, generator=g).contiguous(
+        memory_format=torch.channels_last)
+    y = torch.rand(batch_size, 4, 224, 224, generator=g)
+    fns = {}
+    for arch in archs:
+        for name in (arch, "sparse-" + arch):
+            m = nets.build(name, k=k if name.startswith("sparse-") else None, seed=seed)
+            m = m.train().to(memory_format=torch.channels_last)
+            opt = torch.optim.Adam([p for p in m.parameters() if p.requires_grad], lr=1e-3)
+
+            def step(m=m, opt=opt):
+                with autocast("cpu", bf16):
+                    pred = m(x)
+                loss, _ = m.compute_loss(pred, y)
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+            fns[name] = step
+    return _interleaved(fns, warmup, steps)
+
+
+def run_bench(k: float = 0.1, runs: int = 30, train_steps: int = 6,
+              threads: Optional[int] = None) -> dict:
+    """Run both benchmarks and compute the sparse/dense ratios and target checks."""
+    if threads:
+        torch.set_num_threads(threads)
+    prec = bf16_available("cpu")
+    inf = bench_inference(k, runs=runs, bf16=prec.bf16)
+    train = bench_train_step(k, steps=train_steps, bf16=prec.bf16)
+    p = "bf16" if prec.bf16 else "fp32"
+    ratios = {
+        f"inference_{pr}_{arch}": inf[pr][f"sparse-{arch}"] / inf[pr][arch]
+        for pr in inf for arch in ("grconvnet", "ginnet")
+    }
+    ratios.update({f"train_step_{arch}": train[f"sparse-{arch}"] / train[arch]
+                   for arch in ("grconvnet", "ginnet")})
+    checks = {
+        "sparse_grconvnet_bf16_inference_ms": {
+            "value": inf[p]["sparse-grconvnet"],
+            "target": TARGETS["sparse_grconvnet_bf16_inference_ms"]},
+        "sparse_dense_inference_ratio": {
+            "value": max(ratios[f"inference_{p}_grconvnet"], ratios[f"inference_{p}_ginnet"]),
+            "target": TARGETS["sparse_dense_inference_ratio"]},
+        "sparse_dense_train_step_ratio": {
+            "value": max(ratios["train_step_grconvnet"], ratios["train_step_ginnet"]),
+            "target": TARGETS["sparse_dense_train_step_ratio"]},
+    }
+    for c in checks.values():
+        c["ok"] = c["value"] <= c["target"]
+    return {
+        "machine": {"cpu_count": os.cpu_count(), "torch_threads": torch.get_num_threads(),
+                    "torch": torch.__version__, "platform": platform.platform(),
+                    "precision": asdict(prec)},
+        "k": k,
+        "inference_ms": inf,
+        "inference_runs": runs,
+        "train_step_ms": {"precision": p, "batch_size": 8, "steps": train_steps, **train},
+        "sparse_dense_ratios": ratios,
+        "checks": checks,
+    }
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Command-line options of ``python -m twin.bench``."""
+    ap = argparse.ArgumentParser(prog="python -m twin.bench", description=__doc__.split("\n")[0])
+    ap.add_argument("--k", type=float, default=0.1, help="K of the sparse models (default 0.1)")
+    ap.add_argument("--runs", type=int, default=30, help="timed inference runs (>= 30)")
+    ap.add_argument("--train-steps", type=int, default=6, help="timed training steps")
+    ap.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    ap.add_argument("--json", action="store_true", help="print the result as JSON")
+    return ap
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.runs < 30:
+        build_parser().error("--runs must be at least 30")
+    try:
+        nets.check_k(args.k)
+    except ValueError as e:
+        build_parser().error(str(e))
+    result = run_bench(k=args.k, runs=args.runs, train_steps=args.train_steps,
+                       threads=args.threads)
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        for prec, d in result["inference_ms"].items():
+            for name, ms in d.items():
+                print(f"inference {prec:4s} {name:18s} {ms:8.1f} ms")
+        for name, ms in result["train_step_ms"].items():
+            if name.startswith(("grconvnet", "ginnet", "sparse-")):
+                print(f"train step {name:18s} {ms:8.1f} ms")
+        for n, c in result["checks"].items():
+            print(f"{n}: {c['value']:.3f} (target <= {c['target']}) {'ok' if c['ok'] else 'MISS'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,60 @@
+"""``python -m twin.nets --table``: active parameters of the sparse models per K, beside the
+paper's figures (K x base count)."""
+from __future__ import annotations
+
+import argparse
+import json
+
+from twin import nets
+
+PAPER_BASE = {"grconvnet": 1_900_900, "ginnet": 592_300}
+KS = (0.1, 0.3, 0.5, 0.7, 0.9)
+
+
+def parameter_table(ks=KS, in_channels: int = 4):
+    """Rows {k, model, total, maskable, active, paper} for each sparse model and K.
+
+    ``paper`` is the paper's parameter column: K x the base model's count.
+    """
+    rows = []
+    for base in ("grconvnet", "ginnet"):
+        for k in ks:
+            m = nets.build("sparse-" + base, k=k, in_channels=in_channels)
+            c = nets.count_parameters(m)
+            rows.append({"k": k, "model": "sparse-" + base, "total": c.total,
+                         "maskable": c.maskable, "active": c.active,
+                         "paper": int(round(k * PAPER_BASE[base]))})
+    return rows
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Command-line options of ``python -m twin.nets``."""
+    ap = argparse.ArgumentParser(prog="python -m twin.nets", description=__doc__.split("\n")[0])
+    ap.add_argument("--table", action="store_true", help="print the parameter table")
+    ap.add_argument("--json", action="store_true", help="print the table as JSON")
+    ap.add_argument("--in-channels", type=int, default=4)
+    return ap
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    if not (args.table or args.json):
+        build_parser().print_help()
+        return 0
+    rows = parameter_table(in_channels=args.in_channels)
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    print(f"{'model':18s} {'K':>5s} {'active':>10s} {'paper (Kxbase)':>15s} {'diff %':>7s} "
+          f"{'total':>10s}")
+    for r in rows:
+        diff = 100.0 * (r["active"] - r["paper"]) / r["paper"]
+        print(f"{r['model']:18s} {100 * r['k']:4.0f}% {r['active']:10,d} {r['paper']:15,d} "
+              f"{diff:+7.2f} {r['total']:10,d}")
+    print("active = kept conv/deconv weights + biases (non-affine batch norms have none); "
+          "the paper's column is K x the base count, which includes the base's BN affine terms")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
