@@ -1,0 +1,260 @@
+"""The torch Dataset consumed by training and evaluation, and its factory :func:`make_dataset`.
+
+Item ``i`` is ``{"x": (4, S, S) float32 tensor [depth, R, G, B], "y": (4, S, S) float32 tensor
+[pos, cos, sin, width] from :func:`twin.decode.make_targets`, "index": i}``; S = 224 by default.
+``dataset.rectangles(i)`` gives the ground truth in network-input pixels of the *un-augmented*
+crop, for the rectangle metric.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from twin.datasets.augment import AugmentConfig, sample_T_crop_image
+from twin.datasets.base import RawSample, SampleSource
+from twin.datasets.cornell import CornellSource
+from twin.datasets.errors import DatasetFormatError
+from twin.datasets.jacquard import JacquardSource
+from twin.datasets.preprocess import CropBox, Preprocessed, T_net_image_for, preprocess
+from twin.datasets.splits import Split, load_split, make_split, save_split
+from twin.datasets.synthetic import SyntheticConfig, SyntheticSource
+from twin.decode import NET_SIZE, make_targets
+from twin.grasp import GraspRectangle
+
+__all__ = ["GraspDataset", "make_dataset", "make_source", "KINDS", "worker_init_fn"]
+
+KINDS = ("cornell", "jacquard", "twin", "synthetic")
+CROP_CENTRES = ("image", "grasps")
+
+
+class GraspDataset(Dataset):
+    """Network-ready samples from a :class:`SampleSource`.
+
+    Args:
+        source: the samples on disk (or generated).
+        indices: which source samples, in this order (default: all).
+        augment: an AugmentConfig to apply random rotation / zoom / shift in ``__getitem__``
+            (``.rectangles()`` is never augmented); None for no augmentation.
+        rng: the generator augmentation draws from; default ``numpy.random.default_rng(seed)``.
+        seed: seed of the default rng.
+        out_size: network input side S, pixels.
+        crop_side: side of the square crop in image pixels; None = min(H, W) (the whole height of
+            a 640x480 Cornell image, the whole of a square Jacquard image).
+        crop_centre: "image" (centre of the image) or "grasps" (mean centre of the ground-truth
+            rectangles, as the public GR-ConvNet Cornell loader does -- note that it uses labels to
+            place the crop, also at test time).
+        fill: depth fill method for preprocess ("nearest" or "inpaint").
+    """
+
+    def __init__(
+        self,
+        source: SampleSource,
+        indices: list[int] | None = None,
+        *,
+        augment: AugmentConfig | None = None,
+        rng: np.random.Generator | None = None,
+        seed: int = 0,
+        out_size: int = NET_SIZE,
+        crop_side: int | None = None,
+        crop_centre: str = "image",
+        fill: str = "nearest",
+    ):
+        if crop_centre not in CROP_CENTRES:
+            raise ValueError(f"crop_centre must be one of {CROP_CENTRES}, got {crop_centre!r}")
+        self.source = source
+        self.indices = list(range(len(source))) if indices is None else list(indices)
+        self.augment = augment
+        self.rng = np.random.default_rng(seed) if rng is None else rng
+        self.out_size = int(out_size)
+        self.crop_side = crop_side
+        self.crop_centre = crop_centre
+        self.fill = fill
+
+    # ------------------------------------------------------------------ metadata
+    def __len__(self) -> int:
+        return len(self.indices)
+
+    @property
+    def kind(self) -> str:
+        """Dataset kind of the source ("cornell", "jacquard", "twin", "synthetic")."""
+        return self.source.kind
+
+    @property
+    def names(self) -> list[str]:
+        """Sample names of this dataset's items, in item order."""
+        src = self.source.names
+        return [src[k] for k in self.indices]
+
+    def name(self, index: int) -> str:
+        """Stable name of item ``index``."""
+        return self.source.names[self.indices[index]]
+
+    def object_id(self, index: int) -> str:
+        """Object identifier of item ``index``."""
+        return self.source.object_id(self.indices[index])
+
+    # ------------------------------------------------------------------ geometry
+    def crop_box(self, index: int, image_rects: list[GraspRectangle] | None = None) -> CropBox:
+        """The un-augmented square crop of item ``index`` in image pixels."""
+        h, w = self.source.image_shape(self.indices[index])
+        centre = None
+        if self.crop_centre == "grasps":
+            rects = self.source.load_rectangles(self.indices[index]) if image_rects is None else image_rects
+            if rects:
+                centre = tuple(np.mean([r.center for r in rects], axis=0))
+        return CropBox.centred(h, w, self.crop_side, centre)
+
+    def rectangles(self, index: int) -> list[GraspRectangle]:
+        """Ground truth of item ``index`` in network-input pixels (plain crop + resize, no
+        augmentation), for the rectangle metric. Does not decode the images."""
+        src_i = self.indices[index]
+        rects = self.source.load_rectangles(src_i)
+        box = self.crop_box(index, rects)
+        T = T_net_image_for(box, self.out_size)
+        return [r.transformed(T) for r in rects]
+
+    def raw(self, index: int) -> RawSample:
+        """Item ``index`` as loaded, in original image pixels."""
+        return self.source.load(self.indices[index])
+
+    def prepare(self, index: int, augment: bool = True) -> tuple[Preprocessed, list[GraspRectangle]]:
+        """Preprocess item ``index``; returns the network input and the rectangles in its pixels.
+
+        ``augment`` False skips augmentation even if the dataset has it (it draws nothing then).
+        """
+        raw = self.raw(index)
+        box = self.crop_box(index, raw.rectangles)
+        T_crop_image = None
+        if augment and self.augment is not None:
+            T_crop_image = sample_T_crop_image(self.rng, box, self.augment)
+        pre = preprocess(raw.rgb, raw.depth, box, out_size=self.out_size, T_crop_image=T_crop_image,
+                         fill=self.fill)
+        return pre, [r.transformed(pre.T_net_image) for r in raw.rectangles]
+
+    def __getitem__(self, index: int) -> dict[str, Any]:
+        if not -len(self) <= index < len(self):
+            raise IndexError(f"index {index} out of range for {len(self)} items")
+        index = index % len(self)
+        pre, rects = self.prepare(index)
+        y = make_targets(rects, (self.out_size, self.out_size))
+        return {"x": torch.from_numpy(pre.x), "y": torch.from_numpy(y), "index": index}
+
+
+def worker_init_fn(worker_id: int) -> None:
+    """DataLoader ``worker_init_fn``: give each worker its own augmentation generator.
+
+    Every worker holds a copy of the dataset, and with it a copy of the same generator state;
+    without this, all workers would draw the same augmentations. The new generator is seeded from
+    torch's per-worker seed, which is deterministic once ``torch.manual_seed`` is set.
+    """
+    info = torch.utils.data.get_worker_info()
+    if info is not None and isinstance(info.dataset, GraspDataset):
+        info.dataset.rng = np.random.default_rng([info.seed % (2 ** 63), worker_id])
+
+
+def make_source(kind: str, path: str | os.PathLike | None, depth: str = "perfect",
+                **options) -> SampleSource:
+    """The :class:`SampleSource` of a dataset kind.
+
+    Args:
+        kind: "cornell", "jacquard", "twin" (Jacquard layout, any image size) or "synthetic".
+        path: dataset root (ignored for "synthetic").
+        depth: "perfect" or "stereo" (Jacquard / twin only).
+        options: cornell: ``object_map``; jacquard / twin: ``unique``; synthetic: the
+            :class:`SyntheticConfig` fields (e.g. ``n_images``, ``image_size``) and ``synthetic_seed``.
+    """
+    if kind == "cornell":
+        return CornellSource(path, **options)
+    if kind in ("jacquard", "twin"):
+        return JacquardSource(path, depth=depth, kind=kind, **options)
+    if kind == "synthetic":
+        sseed = options.pop("synthetic_seed", 0)
+        return SyntheticSource(SyntheticConfig(**options), seed=sseed)
+    raise ValueError(f"unknown dataset kind {kind!r}; choose from {KINDS}")
+
+
+def make_dataset(
+    kind: str,
+    path: str | os.PathLike | None = None,
+    split: float | None = 0.9,
+    object_wise: bool = False,
+    train: bool = True,
+    seed: int = 0,
+    split_file: str | os.PathLike | None = None,
+    augment: AugmentConfig | bool | None = None,
+    depth: str = "perfect",
+    *,
+    rng: np.random.Generator | None = None,
+    out_size: int = NET_SIZE,
+    crop_side: int | None = None,
+    crop_centre: str = "image",
+    fill: str = "nearest",
+    **source_options,
+) -> GraspDataset:
+    """One side of a train / test split of a grasp dataset, ready for a DataLoader.
+
+    Args:
+        kind: "cornell", "jacquard", "twin" or "synthetic".
+        path: dataset root (ignored for "synthetic").
+        split: train fraction in (0, 1] (the paper uses 0.1 .. 0.9); None = all samples, no split.
+        object_wise: split by objects (Cornell needs ``object_map=`` for real object ids;
+            Jacquard / twin: object = folder) instead of images.
+        train: return the training side (else the test side).
+        seed: seeds the split shuffle and the default augmentation rng.
+        split_file: JSON split file; loaded when it exists (its train fraction and mode must match
+            the arguments, its names must exist in the dataset), else computed and saved there.
+        augment: AugmentConfig, True (default AugmentConfig()) or None / False. Applied to items of
+            whichever side is returned: pass it for the training side only.
+        depth: "perfect" or "stereo" depth file (Jacquard / twin).
+        rng: augmentation generator (overrides ``seed`` for augmentation).
+        out_size, crop_side, crop_centre, fill: see :class:`GraspDataset`.
+        source_options: passed to :func:`make_source`.
+
+    Raises:
+        DatasetNotFoundError: a missing path (named).
+        DatasetFormatError: a malformed file (named, with its line) or a split file that does not
+            fit this dataset.
+        ValueError: unknown kind or bad options.
+    """
+    source = make_source(kind, path, depth=depth, **source_options)
+    names = source.names
+    if split is None:
+        indices = list(range(len(names)))
+    else:
+        if object_wise and isinstance(source, CornellSource):
+            source.warn_if_no_object_map()
+        object_ids = [source.object_id(i) for i in range(len(names))]
+        sp = _get_split(split_file, names, object_ids, float(split), object_wise, seed,
+                        kind=kind, root=None if path is None else str(Path(path)))
+        pos = {n: k for k, n in enumerate(names)}
+        indices = sorted(pos[n] for n in (sp.train if train else sp.test))
+    if augment is True:
+        augment = AugmentConfig()
+    elif augment is False:
+        augment = None
+    return GraspDataset(source, indices, augment=augment, rng=rng, seed=seed, out_size=out_size,
+                        crop_side=crop_side, crop_centre=crop_centre, fill=fill)
+
+
+def _get_split(split_file, names, object_ids, fraction, object_wise, seed, **meta) -> Split:
+    if split_file is not None and Path(split_file).is_file():
+        sp = load_split(split_file)
+        if abs(sp.train_fraction - fraction) > 1e-9 or sp.object_wise != bool(object_wise):
+            raise DatasetFormatError(
+                split_file, f"split is train_fraction={sp.train_fraction}, object_wise={sp.object_wise}; "
+                            f"asked for train_fraction={fraction}, object_wise={bool(object_wise)}")
+        known = set(names)
+        unknown = [n for n in sp.train + sp.test if n not in known]
+        if unknown:
+            raise DatasetFormatError(
+                split_file, f"{len(unknown)} sample name(s) not in this dataset, e.g. {unknown[0]!r}")
+        return sp
+    sp = make_split(names, object_ids, fraction, object_wise, seed)
+    if split_file is not None:
+        save_split(sp, split_file, **meta)
+    return sp
