@@ -98,15 +98,30 @@ class Kinematics:
 
     def ik(self, T_base_tcp: np.ndarray, rest: np.ndarray | None = None, seed: np.ndarray | None = None,
            position_tolerance: float = 5e-4, orientation_tolerance_deg: float = 0.25,
-           max_rounds: int = 20) -> IKResult:
+           max_rounds: int = 30, restarts: int = 3) -> IKResult:
         """Solve for joint positions that put the TCP at ``T_base_tcp``.
 
         PyBullet's damped least-squares IK is iterated from ``seed``: each round starts from the
         previous answer, until the pose error is within the tolerances (m, degrees).  ``rest``
         (7, rad; default neutral) pulls the null space (elbow, wrist roll) towards a
-        comfortable posture.  The answer always lies within the joint limits.
+        comfortable posture.  If that does not converge, it restarts from ``restarts``
+        perturbed rest postures (a fixed sequence, so answers are repeatable).  The answer always
+        lies within the joint limits.
         """
         rest = np.asarray(self.arm.neutral if rest is None else rest, dtype=float)
+        best = self._solve(T_base_tcp, rest, seed, position_tolerance, orientation_tolerance_deg, max_rounds)
+        perturb = np.random.default_rng(0)
+        for _ in range(restarts):
+            if best.success:
+                break
+            start = np.clip(rest + perturb.normal(0, 0.4, 7), self.arm.lower, self.arm.upper)
+            r = self._solve(T_base_tcp, rest, start, position_tolerance, orientation_tolerance_deg, max_rounds)
+            r.iterations += best.iterations
+            if r.success or r.position_error < best.position_error:
+                best = r
+        return best
+
+    def _solve(self, T_base_tcp, rest, seed, position_tolerance, orientation_tolerance_deg, max_rounds):
         q = np.asarray(rest if seed is None else seed, dtype=float).copy()
         pos, quat = tf.to_pos_quat(T_base_tcp)
         rest_all = np.clip(np.zeros(len(self.movable)), self.lower, self.upper)

@@ -1,0 +1,81 @@
+"""Robot description, calibration and setup files parse into validated objects."""
+import numpy as np
+import pytest
+
+from twin.config import ConfigError, RobotConfig, SetupConfig, load_extrinsics, load_intrinsics
+from twin.paths import CALIBRATION_DIR, CONFIGS_DIR
+
+
+def test_robot_description(robot_config):
+    rc = robot_config
+    assert rc.default_arm == "right"
+    arm = rc.arm()
+    assert arm.joints == ("right_s0", "right_s1", "right_e0", "right_e1", "right_w0", "right_w1", "right_w2")
+    assert arm.lower[1] == pytest.approx(-2.147) and arm.upper[3] == pytest.approx(2.618)
+    assert list(arm.max_velocity) == [1.5] * 4 + [4.0] * 3
+    assert arm.neutral == pytest.approx((0.0, -0.55, 0.0, 0.75, 0.0, 1.26, 0.0))
+    assert arm.gripper.mimic.joint == "r_gripper_r_finger_joint" and arm.gripper.mimic.multiplier == -1.0
+    assert arm.tcp_link == "right_gripper"
+    assert arm.gripper.force_limit == 20.0
+    assert not rc.urdf_path.startswith("/")
+
+
+def test_urdf_loads_from_installed_package(robot_config):
+    f = robot_config.urdf_file()
+    assert f.is_file() and f.name == "baxter.urdf"
+    assert "example-robot-data" in str(f)
+
+
+def test_bad_robot_file_names_file_and_key(tmp_path):
+    text = (RobotConfig.from_yaml().source and open(RobotConfig.from_yaml().source).read())
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(text.replace("velocity: 1.5", "velocity: -1.5", 1))
+    with pytest.raises(ConfigError, match=r"bad\.yaml.*velocity"):
+        RobotConfig.from_yaml(bad)
+    bad.write_text(text.replace("neutral: {s0: 0.0, s1: -0.55", "neutral: {s0: 0.0, s1: -5.0"))
+    with pytest.raises(ConfigError, match=r"neutral right_s1"):
+        RobotConfig.from_yaml(bad)
+    with pytest.raises(ConfigError, match="not found"):
+        RobotConfig.from_yaml(tmp_path / "missing.yaml")
+    (tmp_path / "junk.yaml").write_text("a: [1, 2")
+    with pytest.raises(ConfigError, match="not valid YAML"):
+        RobotConfig.from_yaml(tmp_path / "junk.yaml")
+
+
+def test_calibration_files():
+    intr, noise = load_intrinsics(CALIBRATION_DIR / "d435.yaml")
+    assert (intr.width, intr.height, intr.fx) == (640, 480, 614.0)
+    assert noise.enabled and noise.baseline == 0.05
+    ext = load_extrinsics(CALIBRATION_DIR / "T_base_camera.yaml")
+    assert (ext.parent, ext.child) == ("base", "camera_color_optical_frame")
+    # The camera looks down at the workspace: its optical axis points forward and down.
+    z = ext.matrix[:3, 2]
+    assert z[0] > 0.5 and z[2] < -0.5
+
+
+def test_extrinsics_wrong_frames(tmp_path):
+    f = tmp_path / "t.yaml"
+    f.write_text("transform: {parent: world, child: cam, translation: [0, 0, 0], quaternion_xyzw: [0, 0, 0, 1]}")
+    with pytest.raises(ConfigError, match="T_world_cam"):
+        load_extrinsics(f)
+    f.write_text("transform: {parent: base, child: cam, translation: [0, 0, 0], quaternion_xyzw: [0, 0, 1, 1]}")
+    with pytest.raises(ConfigError, match="unit norm"):
+        load_extrinsics(f)
+
+
+def test_setup_file(setup_config, tmp_path):
+    s = setup_config
+    assert s.driver.type == "sim" and s.driver.arm == "right" and s.driver.rate_hz == 100
+    assert s.workspace.contains([0.7, -0.2, -0.1])
+    bad = tmp_path / "s.yaml"
+    text = open(s.source).read().replace("../", str(CONFIGS_DIR.parent) + "/")
+    bad.write_text(text.replace("speed_scale: 1.0", "speed_scale: 3.0"))
+    with pytest.raises(ConfigError, match=r"s\.yaml: driver: speed_scale"):
+        SetupConfig.from_yaml(bad)
+    bad.write_text(text.replace("type: sim                  #", "type: nope #"))
+    from twin.drivers import create_driver
+    with pytest.raises(ConfigError, match="unknown driver type 'nope'"):
+        create_driver(SetupConfig.from_yaml(bad))
+    bad.write_text(text.replace("calibration/d435.yaml", "calibration/missing.yaml"))
+    with pytest.raises(ConfigError, match="missing.yaml not found"):
+        SetupConfig.from_yaml(bad)

@@ -1,0 +1,58 @@
+"""The one safety function: NaN, joint limits, velocity limits, jumps, workspace."""
+import numpy as np
+import pytest
+
+from twin.safety import SafetyError, Workspace, check_command
+
+
+@pytest.fixture
+def arm(robot_config):
+    return robot_config.arm("right")
+
+
+def test_valid_command_passes_and_is_returned(arm):
+    q = np.array(arm.neutral)
+    out = check_command(arm, q, np.zeros(7))
+    assert np.array_equal(out.positions, q) and out.names == arm.joints
+
+
+def test_nan_rejected(arm):
+    q = np.array(arm.neutral)
+    q[2] = np.nan
+    with pytest.raises(SafetyError, match="non-finite.*right_e0"):
+        check_command(arm, q)
+
+
+def test_position_outside_limits_rejected_and_tiny_excess_clipped(arm):
+    q = np.array(arm.neutral)
+    q[1] = arm.upper[1] + 0.1
+    with pytest.raises(SafetyError, match=r"right_s1 = 1\.1470 rad is outside"):
+        check_command(arm, q)
+    q[1] = arm.upper[1] + 1e-4
+    assert check_command(arm, q).positions[1] == arm.upper[1]
+
+
+def test_velocity_and_jump_limits(arm):
+    q = np.array(arm.neutral)
+    qd = np.zeros(7)
+    qd[5] = 5.0
+    with pytest.raises(SafetyError, match="right_w1 velocity 5.000"):
+        check_command(arm, q, qd)
+    qd[5] = 3.0
+    check_command(arm, q, qd)
+    with pytest.raises(SafetyError, match="right_w1 velocity"):
+        check_command(arm, q, qd, speed_scale=0.3)
+    prev = q.copy()
+    prev[0] -= 0.1                       # 0.1 rad in 10 ms = 10 rad/s
+    with pytest.raises(SafetyError, match="right_s0 jumps"):
+        check_command(arm, q, previous=prev, dt=0.01)
+
+
+def test_workspace(arm):
+    ws = Workspace(min=(0.3, -0.9, -0.17), max=(1.0, 0.9, 0.6))
+    q = np.array(arm.neutral)
+    check_command(arm, q, workspace=ws, tcp_position=lambda q: np.array([0.6, -0.8, 0.0]))
+    with pytest.raises(SafetyError, match="leave the workspace"):
+        check_command(arm, q, workspace=ws, tcp_position=lambda q: np.array([0.6, -0.8, -0.2]))
+    with pytest.raises(SafetyError, match="needs the forward kinematics"):
+        check_command(arm, q, workspace=ws)
