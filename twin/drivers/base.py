@@ -7,6 +7,7 @@ the base class, so no implementation can skip it.
 from __future__ import annotations
 
 import abc
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -143,6 +144,11 @@ class Driver(abc.ABC):
     @abc.abstractmethod
     def stop(self, arm: str | None = None) -> None:
         """Stop the arm(s) where they are."""
+
+    def wait(self, seconds: float) -> None:
+        """Hold the current commands for ``seconds`` (robot time: simulated time in the twin)."""
+        self._require()
+        time.sleep(max(float(seconds), 0.0))
 
     @abc.abstractmethod
     def tcp_pose(self, arm: str) -> np.ndarray:

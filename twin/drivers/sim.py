@@ -97,6 +97,10 @@ class SimBaxter(Driver):
             q = self.joint_positions(side)
             self.world.hold_joints(cfg.joints, q, cfg.max_effort, velocities=[0.0] * 7)
 
+    def wait(self, seconds: float) -> None:
+        self._require()
+        self.world.step(int(round(max(seconds, 0.0) / self.world.scene.time_step)))
+
     def tcp_pose(self, arm: str) -> np.ndarray:
         return self.world.link_pose(self.robot.arm(arm).tcp_link)
 

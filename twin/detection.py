@@ -1,0 +1,80 @@
+"""Grasp detection: RGB-D frame -> ranked grasp rectangles in image pixels.
+
+The stage the paper's robot ran on every frame: crop the workspace, preprocess exactly as in
+training, run the (folded) sparse network, decode the top-N grasps and map them back to the
+camera image.  Timings of each part are measured.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from twin.bench import autocast, bf16_available, inference_model
+from twin.camera import RGBDFrame
+from twin.datasets.preprocess import CropBox, preprocess
+from twin.decode import decode, to_image_pixels
+from twin.grasp import GraspRectangle
+from twin.nets import checkpoint
+
+
+@dataclass
+class Detection:
+    """What the network saw and proposed for one frame."""
+
+    grasps: list[GraspRectangle]       # best quality first, camera-image pixels, ``quality`` set
+    grasps_net: list[GraspRectangle]   # the same in network-input pixels (224 x 224)
+    maps: np.ndarray                   # (4, 224, 224) float32: Q, cos 2θ, sin 2θ, width / WIDTH_NORM
+    box: CropBox                       # the workspace crop, image pixels
+    T_net_image: np.ndarray            # (3, 3) image pixels -> network-input pixels
+    timings_ms: dict = field(default_factory=dict)   # preprocess, network, decode, total
+
+
+class GraspDetector:
+    """A grasp network with its pre- and post-processing.
+
+    Args:
+        model: a model from ``twin.nets`` (a sparse one is folded for inference).
+        box: the square workspace crop in image pixels (``twin.perception.workspace_crop``).
+        bf16: bf16 autocast (default: when the CPU/GPU runs it fast).
+        top_n, threshold, min_distance: decoding (``twin.decode.decode``).
+    """
+
+    def __init__(self, model: torch.nn.Module, box: CropBox, bf16: bool | None = None, top_n: int = 5,
+                 threshold: float = 0.1, min_distance: int = 10, device: str = "cpu"):
+        self.device = device
+        self.model = inference_model(model).to(device)
+        self.box = box
+        self.bf16 = bf16_available(device).bf16 if bf16 is None else bf16
+        self.top_n, self.threshold, self.min_distance = top_n, threshold, min_distance
+        self.name = getattr(getattr(model, "config", None), "name", type(model).__name__)
+        self.k = getattr(getattr(model, "config", None), "k", None)
+        self.source: str | None = None
+
+    @classmethod
+    def from_checkpoint(cls, path: str | Path, box: CropBox, **kwargs) -> "GraspDetector":
+        """Load a checkpoint (``twin.nets.checkpoint``); raises ``CheckpointError`` naming the file."""
+        det = cls(checkpoint.load(path, fold=True), box, **kwargs)
+        det.source = str(path)
+        return det
+
+    @torch.inference_mode()
+    def detect(self, frame: RGBDFrame) -> Detection:
+        """Propose grasps for ``frame`` (its rgb and metric depth)."""
+        t0 = time.perf_counter()
+        pre = preprocess(frame.rgb, frame.depth, self.box)
+        x = torch.from_numpy(pre.x)[None].to(self.device).contiguous(memory_format=torch.channels_last)
+        t1 = time.perf_counter()
+        with autocast(self.device, self.bf16):
+            out = self.model(x)
+        maps = torch.cat([o.float() for o in out], dim=1)[0].cpu().numpy()
+        t2 = time.perf_counter()
+        net = decode(*maps, n=self.top_n, threshold=self.threshold, min_distance=self.min_distance)
+        grasps = to_image_pixels(net, pre.T_net_image) if net else []
+        t3 = time.perf_counter()
+        timings = {"preprocess": 1e3 * (t1 - t0), "network": 1e3 * (t2 - t1), "decode": 1e3 * (t3 - t2),
+                   "total": 1e3 * (t3 - t0)}
+        return Detection(grasps, net, maps, pre.box, pre.T_net_image, timings)

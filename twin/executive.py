@@ -1,0 +1,306 @@
+"""The grasp executive: one grasp attempt, as the paper's robot made it.
+
+Stages, each a method with its own timing:
+
+1. ``perceive``  capture a frame; crop, preprocess, run the network, decode the top-N grasps.
+2. ``plan``      for each grasp, best quality first: image -> camera (intrinsics + robust depth)
+                 -> base frame (``T_base_camera`` from calibration) -> top-down pre-grasp, grasp
+                 and lift poses; IK at Cartesian waypoints along the straight approach and lift
+                 (the arm only, within limits, rest posture for the null space); jerk-limited
+                 ruckig trajectories.  The first grasp that is reachable is kept.
+3. ``execute``   open; move to the pre-grasp; descend; close force-limited; lift; hold; verify;
+                 release and return to neutral.
+
+Every attempt ends with one outcome code (``OUTCOMES``).  Success is decided by a judge: in the
+twin from the object's true pose, on the real robot from the gripper (and the operator).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from twin import transforms as tf
+from twin.camera import RGBDFrame
+from twin.detection import Detection, GraspDetector
+from twin.drivers.base import Driver, DriverError
+from twin.grasp import GraspRectangle
+from twin.grasp_geometry import TableGrasp, image_to_table_grasp
+from twin.ik import Kinematics, top_down_pose
+from twin.safety import SafetyError, Workspace
+from twin.trajectory import JointTrajectory, TrajectoryError, plan_joint_motion, plan_path
+
+OUTCOMES = ("success", "no_grasp_detected", "ik_failed", "collision", "no_contact", "slipped", "error")
+
+
+@dataclass(frozen=True)
+class ExecutiveConfig:
+    """How a grasp is carried out.  Metres and seconds."""
+
+    approach_height: float = 0.10      # pre-grasp above the grasp
+    min_clearance: float = 0.06        # pre-grasp at least this above the object's top
+    lift_height: float = 0.15          # lift above the grasp
+    waypoint_spacing: float = 0.01     # IK waypoints along straight lines
+    hold_time: float = 1.0             # hold after the lift before judging
+    max_candidates: int = 5            # grasps tried in planning, best quality first
+    max_joint_step: float = 0.25       # rad between neighbouring IK waypoints (no flips)
+    gripper_force: float | None = None # N; default the gripper's limit
+
+
+@dataclass
+class GraspPlan:
+    """A reachable grasp and the motions that carry it out."""
+
+    index: int                          # which detected grasp (0 = best quality)
+    rect: GraspRectangle                # image pixels
+    grasp: TableGrasp                   # base frame
+    yaw: float                          # rad, the closing direction actually used (grasp.yaw or +pi)
+    approach: JointTrajectory           # current -> pre-grasp (joint space)
+    descent: JointTrajectory            # pre-grasp -> grasp (straight line)
+    lift: JointTrajectory               # grasp -> lift (straight line)
+
+
+@dataclass
+class AttemptResult:
+    """What one attempt did and how it ended."""
+
+    outcome: str
+    success: bool
+    message: str = ""
+    grasp_image: dict = field(default_factory=dict)
+    grasp_base: dict = field(default_factory=dict)
+    timings_ms: dict = field(default_factory=dict)
+    details: dict = field(default_factory=dict)
+    frame: RGBDFrame | None = field(default=None, repr=False)
+    detection: Detection | None = field(default=None, repr=False)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d.pop("frame")
+        d.pop("detection")
+        return d
+
+
+class SuccessJudge(Protocol):
+    """Decides, after the lift and hold, whether the grasp succeeded."""
+
+    def verify(self, driver: Driver, arm: str) -> tuple[bool, str]:
+        """(success, reason)."""
+
+
+class GripperJudge:
+    """Success from the gripper alone (the real robot, where object poses are unknown): the
+    fingers stopped on something and still squeeze it after the lift and hold.  With
+    ``ask_operator`` the operator confirms."""
+
+    def __init__(self, ask_operator: bool = False, ask=input):
+        self.ask_operator = ask_operator
+        self.ask = ask
+
+    def verify(self, driver: Driver, arm: str) -> tuple[bool, str]:
+        holding = driver.gripper_is_holding(arm)
+        gap = driver.gripper_opening(arm)
+        reason = f"gripper {'holding' if holding else 'not holding'}, gap {gap * 1e3:.1f} mm"
+        if self.ask_operator:
+            answer = self.ask(f"{reason}. Is the object held? [y/n] ").strip().lower()
+            return answer.startswith("y"), reason + f"; operator said {answer!r}"
+        return holding, reason
+
+
+def _rect_dict(r: GraspRectangle, index: int) -> dict:
+    return {"index": index, "x": float(r.x), "y": float(r.y), "angle_deg": float(np.degrees(r.angle)),
+            "opening_px": float(r.opening), "jaw_px": float(r.jaw),
+            "quality": None if r.quality is None else float(r.quality)}
+
+
+class GraspExecutive:
+    """Runs grasp attempts with ``driver`` and ``detector``.
+
+    Args:
+        driver: any ``twin.drivers.Driver`` (connected by the caller).
+        detector: the grasp network with its pre/post-processing.
+        arm: the grasping arm.
+        table_z: table top height in the base frame (m).
+        workspace: the grasp positions must lie in this box.
+        kinematics: IK/FK for the arm (default: a new ``Kinematics``).
+        speed_scale: fraction of the velocity limits (default the driver's).
+    """
+
+    def __init__(self, driver: Driver, detector: GraspDetector, arm: str, table_z: float,
+                 workspace: Workspace | None = None, kinematics: Kinematics | None = None,
+                 config: ExecutiveConfig | None = None, speed_scale: float | None = None):
+        self.driver = driver
+        self.detector = detector
+        self.arm = arm
+        self.arm_cfg = driver.arm_config(arm)
+        self.table_z = table_z
+        self.workspace = workspace
+        self.kin = kinematics or Kinematics(driver.robot, arm)
+        self.config = config or ExecutiveConfig()
+        self.speed_scale = driver.speed_scale if speed_scale is None else speed_scale
+
+    # ------------------------------------------------------------------ stages
+    def perceive(self) -> tuple[RGBDFrame, Detection]:
+        """Capture a frame and detect grasps in it."""
+        frame = self.driver.capture()
+        return frame, self.detector.detect(frame)
+
+    def _line(self, start: np.ndarray, end: np.ndarray, yaw: float, q_seed: np.ndarray) -> list[np.ndarray] | None:
+        """IK at waypoints every ``waypoint_spacing`` on the straight line start -> end."""
+        n = max(int(math.ceil(np.linalg.norm(end - start) / self.config.waypoint_spacing)), 1)
+        out, q = [q_seed], q_seed
+        for s in np.linspace(0, 1, n + 1)[1:]:
+            r = self.kin.ik(top_down_pose(start + s * (end - start), yaw), seed=q, rest=q_seed)
+            if not r.success or np.max(np.abs(r.q - q)) > self.config.max_joint_step:
+                return None
+            out.append(r.q)
+            q = r.q
+        return out
+
+    def plan(self, frame: RGBDFrame, detection: Detection) -> tuple[GraspPlan | None, list[str]]:
+        """The first reachable grasp (best quality first) and its trajectories.
+
+        Returns:
+            (plan or None, why each rejected candidate was rejected).
+        """
+        c = self.config
+        reasons = []
+        q_now = self.driver.joint_positions(self.arm)
+        rest = np.array(self.arm_cfg.neutral)
+        for i, rect in enumerate(detection.grasps[:c.max_candidates]):
+            try:
+                g = image_to_table_grasp(rect, frame.depth, frame.intrinsics, frame.T_base_camera, self.table_z)
+            except ValueError as exc:
+                reasons.append(f"#{i}: {exc}")
+                continue
+            if self.workspace is not None and not self.workspace.contains(g.position):
+                reasons.append(f"#{i}: grasp {np.round(g.position, 3).tolist()} outside the workspace")
+                continue
+            pre = g.position.copy()
+            pre[2] = max(g.position[2] + c.approach_height, g.top_z + c.min_clearance)
+            lift = g.position + [0.0, 0.0, c.lift_height]
+            # The gripper is symmetric: of yaw and yaw + pi, try first the one nearer the wrist's rest.
+            options = []
+            for yaw in (g.yaw, g.yaw + math.pi):
+                r = self.kin.ik(top_down_pose(pre, yaw), rest=rest)
+                if r.success:
+                    options.append((abs(r.q[6] - rest[6]), yaw, r.q))
+            if not options:
+                reasons.append(f"#{i}: no IK solution for the pre-grasp {np.round(pre, 3).tolist()}")
+                continue
+            for _, yaw, q_pre in sorted(options, key=lambda o: o[0]):
+                down = self._line(pre, g.position, yaw, q_pre)
+                up = self._line(g.position, lift, yaw, down[-1]) if down else None
+                if down is None or up is None:
+                    reasons.append(f"#{i}: no IK along the straight {'descent' if down is None else 'lift'}")
+                    continue
+                try:
+                    approach = plan_joint_motion(self.arm_cfg, q_now, q_pre, self.speed_scale)
+                    descent = plan_path(self.arm_cfg, down, self.speed_scale)
+                    lift_t = plan_path(self.arm_cfg, up, self.speed_scale)
+                except TrajectoryError as exc:
+                    reasons.append(f"#{i}: {exc}")
+                    continue
+                return GraspPlan(i, rect, g, yaw, approach, descent, lift_t), reasons
+        return None, reasons
+
+    def _run(self, traj: JointTrajectory, what: str, details: dict) -> list[str]:
+        r = self.driver.execute_trajectory(self.arm, traj)
+        details.setdefault("motions", []).append(
+            {"motion": what, "duration_s": round(r.duration, 3), "setpoints": r.setpoints,
+             "max_tracking_error_rad": round(r.max_tracking_error, 4), "collisions": r.collisions})
+        return r.collisions
+
+    def _retreat(self):
+        """Open and go back to neutral (from wherever the arm is, moving up first)."""
+        self.driver.gripper_open(self.arm)
+        q = self.driver.joint_positions(self.arm)
+        T = self.driver.tcp_pose(self.arm)
+        if T[2, 3] < self.table_z + 0.08:
+            up = T[:3, 3] + [0, 0, 0.10]
+            yaw = math.atan2(T[1, 1], T[0, 1])
+            line = self._line(T[:3, 3], up, yaw, q)
+            if line:
+                self.driver.execute_trajectory(self.arm, plan_path(self.arm_cfg, line, self.speed_scale))
+                q = self.driver.joint_positions(self.arm)
+        self.driver.execute_trajectory(self.arm, plan_joint_motion(self.arm_cfg, q, self.arm_cfg.neutral,
+                                                                   self.speed_scale))
+
+    # ------------------------------------------------------------------ one attempt
+    def attempt(self, judge: SuccessJudge) -> AttemptResult:
+        """Perceive, plan, execute and verify one grasp.  Never raises: faults become the
+        ``error`` outcome (after the arm is stopped)."""
+        timings = {"perception": 0.0, "planning": 0.0, "execution": 0.0}
+        details: dict = {}
+        res = AttemptResult("error", False, timings_ms=timings, details=details)
+        try:
+            t0 = time.perf_counter()
+            frame, det = self.perceive()
+            res.frame, res.detection = frame, det
+            timings["perception"] = det.timings_ms["total"]
+            timings["capture"] = 1e3 * (time.perf_counter() - t0) - det.timings_ms["total"]
+            details["n_detected"] = len(det.grasps)
+            if not det.grasps:
+                res.outcome, res.message = "no_grasp_detected", "no grasp above the quality threshold"
+                return res
+            t1 = time.perf_counter()
+            plan, reasons = self.plan(frame, det)
+            timings["planning"] = 1e3 * (time.perf_counter() - t1)
+            details["rejected"] = reasons
+            if plan is None:
+                res.outcome, res.message = "ik_failed", "; ".join(reasons[-3:])
+                return res
+            g = plan.grasp
+            res.grasp_image = _rect_dict(plan.rect, plan.index)
+            res.grasp_base = {"x": float(g.position[0]), "y": float(g.position[1]), "z": float(g.position[2]),
+                              "yaw_deg": float(np.degrees(plan.yaw)), "opening_m": float(g.opening),
+                              "top_z": float(g.top_z)}
+            t2 = time.perf_counter()
+            try:
+                res.outcome, res.success, res.message = self._execute(plan, judge, details)
+            finally:
+                timings["execution"] = 1e3 * (time.perf_counter() - t2)
+        except (SafetyError, TrajectoryError, DriverError, ValueError, RuntimeError) as exc:
+            res.outcome, res.success, res.message = "error", False, f"{type(exc).__name__}: {exc}"
+            try:
+                self.driver.stop(self.arm)
+            except Exception:
+                pass
+        return res
+
+    def _execute(self, plan: GraspPlan, judge: SuccessJudge, details: dict) -> tuple[str, bool, str]:
+        d, arm = self.driver, self.arm
+        finger_table = False
+
+        def arm_hits(collisions):
+            nonlocal finger_table
+            bad = [c for c in collisions if "finger" not in c]
+            finger_table |= any("finger" in c and c.endswith("->table") for c in collisions)
+            return bad
+
+        d.gripper_open(arm)
+        hit = arm_hits(self._run(plan.approach, "approach", details))
+        if hit:
+            self._retreat()
+            return "collision", False, f"arm contact during the approach: {hit}"
+        hit = arm_hits(self._run(plan.descent, "descent", details))
+        if hit:
+            self._retreat()
+            return "collision", False, f"arm contact during the descent: {hit}"
+        d.gripper_close(arm, self.config.gripper_force)
+        details["gap_after_close_m"] = round(d.gripper_opening(arm), 4)
+        if not d.gripper_is_holding(arm):
+            self._retreat()
+            if finger_table:
+                return "collision", False, "the fingers hit the table and closed on nothing"
+            return "no_contact", False, f"the fingers closed on nothing (gap {details['gap_after_close_m'] * 1e3:.1f} mm)"
+        self._run(plan.lift, "lift", details)
+        d.wait(self.config.hold_time)
+        ok, why = judge.verify(d, arm)
+        self._retreat()
+        if ok:
+            return "success", True, why
+        return "slipped", False, why

@@ -1,0 +1,288 @@
+"""The trial runner: repeated grasp attempts on an object set, with a report.
+
+    python -m twin.trial --objects set1 [--trials-per-object N] [--model default|PATH]
+                         [--config FILE] [--seed S] [--gui] [--out DIR] [--resume]
+
+In the twin each attempt places one object anew at a random pose on the table (from a generator
+seeded by ``--seed``, the object and the trial number, so a resumed run places the same way),
+runs the grasp executive and judges success from the object's pose: at least 10 cm above its
+rest height and between the fingers after a 1 s hold.  With a real-robot config the operator
+places the objects and success is judged from the gripper.
+
+Writes as it goes, into ``--out``: ``report.json``, ``attempts.csv``, ``overlays/*.png`` (the
+frame with the chosen rectangle and the Q map) and, at the end, ``summary.png``.
+Exit codes: 0 the run completed; 2 bad input (missing checkpoint, unknown object set,
+malformed config).
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import datetime as dt
+import json
+import os
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from twin import paths
+from twin.config import ConfigError, SetupConfig
+from twin.datasets.preprocess import CropBox
+from twin.detection import GraspDetector
+from twin.drivers import create_driver
+from twin.executive import OUTCOMES, ExecutiveConfig, GraspExecutive, GripperJudge
+from twin.nets.checkpoint import CheckpointError
+from twin.objects import load_object_set
+from twin.perception import workspace_crop
+from twin.world import SceneConfig, World
+
+DEFAULT_MODEL = paths.CHECKPOINTS_DIR / "sparse-grconvnet-k10.pt"
+MODELS = {"default": DEFAULT_MODEL, "sparse-grconvnet": DEFAULT_MODEL,
+          "sparse-ginnet": paths.CHECKPOINTS_DIR / "sparse-ginnet-k50.pt"}
+CSV_FIELDS = ["object", "trial", "success", "outcome", "message", "grasp_x_px", "grasp_y_px", "grasp_angle_deg",
+              "grasp_quality", "base_x", "base_y", "base_z", "base_yaw_deg", "opening_m", "perception_ms",
+              "planning_ms", "execution_ms", "wall_ms"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m twin.trial", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--objects", default="set1", help="object set name or YAML path (default set1)")
+    p.add_argument("--trials-per-object", type=int, default=5, help="attempts per object (default 5)")
+    p.add_argument("--model", default="default",
+                   help="'default' (Sparse-GRConvNet K=10%%), 'sparse-ginnet', or a checkpoint path")
+    p.add_argument("--config", default=None, help="setup file (default configs/sim.yaml)")
+    p.add_argument("--seed", type=int, default=0, help="seed of object placement and sensor noise")
+    p.add_argument("--gui", action="store_true", help="show the twin in the PyBullet GUI")
+    p.add_argument("--out", type=Path, default=Path("trial_out"), help="output folder (default trial_out)")
+    p.add_argument("--resume", action="store_true", help="finish an interrupted run in --out")
+    p.add_argument("--no-bf16", action="store_true", help="run the network in fp32")
+    p.add_argument("--no-overlays", action="store_true", help="do not write an overlay PNG per attempt")
+    return p
+
+
+class TwinJudge:
+    """Success in the twin: the object rose at least ``min_lift`` (m) above its rest height and
+    both fingers touch it, after the hold."""
+
+    def __init__(self, world: World, name: str, min_lift: float = 0.10):
+        self.world, self.name, self.min_lift = world, name, min_lift
+
+    def verify(self, driver, arm):
+        o = self.world.objects[self.name]
+        rise = float(self.world.object_pose(self.name)[2, 3] - o.rest_z)
+        held = driver.held_object(arm) == self.name
+        ok = rise >= self.min_lift and held
+        return ok, f"object {rise * 100:.1f} cm above rest, {'between' if held else 'not between'} the fingers"
+
+
+def resolve_model(model: str) -> Path:
+    """Map ``--model`` to a checkpoint file; raises ``ConfigError`` if it does not exist."""
+    path = MODELS.get(model, Path(model))
+    if not Path(path).is_file():
+        raise ConfigError(f"checkpoint {path} not found (--model {model!r}); give 'default', 'sparse-ginnet' "
+                          "or the path of a checkpoint written by python -m twin.train")
+    return Path(path)
+
+
+def draw_overlay(result, path: Path):
+    """The frame with every detected rectangle (chosen one thick, green) and the Q map beside it."""
+    frame, det = result.frame, result.detection
+    if frame is None:
+        return
+    img = frame.rgb[..., ::-1].copy()
+    if det is not None:
+        b = det.box
+        cv2.rectangle(img, (b.x0, b.y0), (b.x0 + b.side, b.y0 + b.side), (200, 200, 200), 1)
+        chosen = result.grasp_image.get("index")
+        for i, r in enumerate(det.grasps):
+            pts = np.round(r.corners).astype(np.int32)
+            colour, thick = ((0, 220, 0), 2) if i == chosen else ((0, 140, 255), 1)
+            cv2.polylines(img, [pts], True, colour, thick, cv2.LINE_AA)
+            cv2.line(img, tuple(pts[0]), tuple(pts[1]), (0, 0, 255) if i == chosen else colour, thick)
+        q = np.clip(det.maps[0], 0, 1)
+        qimg = cv2.applyColorMap((255 * q).astype(np.uint8), cv2.COLORMAP_JET)
+        qimg = cv2.resize(qimg, (img.shape[0], img.shape[0]), interpolation=cv2.INTER_NEAREST)
+        img = np.hstack([img, qimg])
+    label = f"{result.outcome}"
+    cv2.putText(img, label, (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (0, 0, 0), 3, cv2.LINE_AA)
+    cv2.putText(img, label, (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (255, 255, 255), 1, cv2.LINE_AA)
+    cv2.imwrite(str(path), img)
+
+
+def summarise(attempts: list[dict]) -> dict:
+    """Per-object counts, the overall success rate and timing medians."""
+    per = {}
+    for a in attempts:
+        o = per.setdefault(a["object"], {"attempts": 0, "successes": 0, "outcomes": {}})
+        o["attempts"] += 1
+        o["successes"] += int(a["success"])
+        o["outcomes"][a["outcome"]] = o["outcomes"].get(a["outcome"], 0) + 1
+    n = len(attempts)
+    rate = sum(int(a["success"]) for a in attempts) / n if n else 0.0
+    med = {}
+    for k in ("perception", "planning", "execution", "wall"):
+        vals = [a["timings_ms"][k] for a in attempts if k in a["timings_ms"]]
+        if vals:
+            med[k] = round(statistics.median(vals), 1)
+    outcomes = {o: sum(1 for a in attempts if a["outcome"] == o) for o in OUTCOMES}
+    return {"success_rate": rate, "per_object": per, "outcomes": outcomes, "median_timings_ms": med}
+
+
+def write_report(out: Path, meta: dict, attempts: list[dict]):
+    """report.json (atomically) and attempts.csv from the attempts so far."""
+    report = {**summarise(attempts), "n_attempts": len(attempts), "attempts": attempts, "config": meta}
+    tmp = out / "report.json.tmp"
+    tmp.write_text(json.dumps(report, indent=1))
+    os.replace(tmp, out / "report.json")
+    with open(out / "attempts.csv.tmp", "w", newline="") as f:
+        w = csv.DictWriter(f, CSV_FIELDS)
+        w.writeheader()
+        for a in attempts:
+            gi, gb, t = a["grasp_image"], a["grasp_base"], a["timings_ms"]
+            w.writerow({"object": a["object"], "trial": a["trial"], "success": int(a["success"]),
+                        "outcome": a["outcome"], "message": a["message"], "grasp_x_px": gi.get("x"),
+                        "grasp_y_px": gi.get("y"), "grasp_angle_deg": gi.get("angle_deg"),
+                        "grasp_quality": gi.get("quality"), "base_x": gb.get("x"), "base_y": gb.get("y"),
+                        "base_z": gb.get("z"), "base_yaw_deg": gb.get("yaw_deg"), "opening_m": gb.get("opening_m"),
+                        "perception_ms": t.get("perception"), "planning_ms": t.get("planning"),
+                        "execution_ms": t.get("execution"), "wall_ms": t.get("wall")})
+    os.replace(out / "attempts.csv.tmp", out / "attempts.csv")
+    return report
+
+
+def summary_plot(report: dict, path: Path):
+    """Success rate per object and the outcome counts."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    per = report["per_object"]
+    names = list(per)
+    rates = [100 * per[n]["successes"] / max(per[n]["attempts"], 1) for n in names]
+    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.5), gridspec_kw={"width_ratios": [3, 2]})
+    a.bar(range(len(names)), rates, color="tab:green")
+    a.set_xticks(range(len(names)), names, rotation=45, ha="right")
+    a.set_ylim(0, 105)
+    a.set_ylabel("grasp success (%)")
+    a.set_title(f"{report['config'].get('objects')}: {100 * report['success_rate']:.1f} % overall "
+                f"({report['n_attempts']} attempts)")
+    oc = {k: v for k, v in report["outcomes"].items() if v}
+    b.bar(range(len(oc)), list(oc.values()), color="tab:blue")
+    b.set_xticks(range(len(oc)), list(oc), rotation=30, ha="right")
+    b.set_title("outcomes")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def print_table(report: dict, stream=sys.stdout):
+    print(f"\n{'object':16s} {'attempts':>8s} {'success':>8s} {'rate':>7s}", file=stream)
+    for name, o in report["per_object"].items():
+        print(f"{name:16s} {o['attempts']:8d} {o['successes']:8d} {100 * o['successes'] / o['attempts']:6.1f}%",
+              file=stream)
+    print(f"{'overall':16s} {report['n_attempts']:8d} "
+          f"{sum(o['successes'] for o in report['per_object'].values()):8d} {100 * report['success_rate']:6.1f}%",
+          file=stream)
+    print(f"outcomes: {', '.join(f'{k} {v}' for k, v in report['outcomes'].items() if v)}", file=stream)
+    print(f"median timings (ms): {report['median_timings_ms']}", file=stream)
+
+
+def attempt_rng(seed: int, object_index: int, trial: int) -> np.random.Generator:
+    """The generator of one attempt: independent of the order attempts run in."""
+    return np.random.default_rng(np.random.SeedSequence([seed, object_index, trial]))
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        if args.trials_per_object < 1:
+            raise ConfigError(f"--trials-per-object must be at least 1, got {args.trials_per_object}")
+        setup = SetupConfig.from_yaml(args.config)
+        objects = load_object_set(args.objects)
+        scene_cfg = SceneConfig.from_dict(dict(setup.scene), f"{setup.source}: scene")
+        model_path = resolve_model(args.model)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    out = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "overlays").mkdir(exist_ok=True)
+    done: list[dict] = []
+    if args.resume and (out / "report.json").is_file():
+        try:
+            done = json.loads((out / "report.json").read_text())["attempts"]
+        except (json.JSONDecodeError, KeyError) as exc:
+            print(f"error: {out / 'report.json'} is not a trial report ({exc}); remove it or drop --resume",
+                  file=sys.stderr)
+            return 2
+    elif (out / "report.json").is_file() and not args.resume:
+        print(f"note: {out / 'report.json'} exists and will be overwritten (use --resume to continue it)")
+    finished = {(a["object"], a["trial"]) for a in done}
+
+    sim = setup.driver.type == "sim"
+    intr, _ = setup.intrinsics()
+    T_base_camera = setup.extrinsics().matrix
+    table_z = scene_cfg.table_height - setup.robot.base_xyz[2]
+    box = CropBox(*workspace_crop(intr, T_base_camera, scene_cfg.object_x_range, scene_cfg.object_y_range, table_z))
+    try:
+        detector = GraspDetector.from_checkpoint(model_path, box, bf16=False if args.no_bf16 else None)
+    except CheckpointError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    meta = {"objects": objects.name, "objects_file": objects.source, "trials_per_object": args.trials_per_object,
+            "model": str(model_path), "model_name": detector.name, "k": detector.k, "bf16": detector.bf16,
+            "setup": setup.source, "driver": setup.driver.type, "seed": args.seed,
+            "started": dt.datetime.now().isoformat(timespec="seconds"), "crop_box": [box.x0, box.y0, box.side],
+            "command": " ".join(["python -m twin.trial"] + (argv if argv is not None else sys.argv[1:]))}
+
+    world = World(setup.robot, scene_cfg, gui=args.gui) if sim else None
+    rng = np.random.default_rng(args.seed)
+    driver = create_driver(setup, world=world, rng=rng)
+    todo = [(i, spec, t) for i, spec in enumerate(objects) for t in range(args.trials_per_object)
+            if (spec.name, t) not in finished]
+    from tqdm import tqdm
+
+    with driver:
+        kin = driver.kinematics.get(setup.driver.arm) if isinstance(getattr(driver, "kinematics", None), dict) else None
+        executive = GraspExecutive(driver, detector, setup.driver.arm, table_z, setup.workspace, kinematics=kin,
+                                   config=ExecutiveConfig())
+        driver.gripper_calibrate(setup.driver.arm)
+        bar = tqdm(todo, desc="grasp attempts", unit="attempt", dynamic_ncols=True)
+        for i, spec, t in bar:
+            t0 = time.perf_counter()
+            if sim:
+                world.remove_objects()
+                a_rng = attempt_rng(args.seed, i, t)
+                driver.camera.rng = a_rng
+                world.place_objects([spec], a_rng)
+                judge = TwinJudge(world, spec.name)
+            else:
+                input(f"Place the {spec.name} in the workspace and press Enter ")
+                judge = GripperJudge(ask_operator=True)
+            result = executive.attempt(judge)
+            result.timings_ms["wall"] = 1e3 * (time.perf_counter() - t0)
+            rec = {"object": spec.name, "trial": t, **result.to_dict()}
+            rec["timings_ms"] = {k: round(v, 1) for k, v in rec["timings_ms"].items()}
+            done.append(rec)
+            if not args.no_overlays:
+                draw_overlay(result, out / "overlays" / f"{spec.name}_{t:02d}_{result.outcome}.png")
+            report = write_report(out, meta, done)
+            bar.set_postfix(success=f"{100 * report['success_rate']:.0f}%", last=result.outcome)
+    if world is not None:
+        world.close()
+    report = write_report(out, meta, done)
+    if done:
+        summary_plot(report, out / "summary.png")
+    print_table(report)
+    print(f"report: {out / 'report.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
