@@ -1,0 +1,105 @@
+"""The executive and the trial runner: frame chain, report schema, bad input, a full attempt."""
+import json
+
+import numpy as np
+import pytest
+
+from twin import transforms as tf
+from twin.camera import project, robust_depth
+from twin.grasp_geometry import image_to_table_grasp, table_to_image_grasp
+from twin.nets import build, checkpoint
+from twin.objects import load_object_set
+from twin.trial import DEFAULT_MODEL, main
+from twin.world import World
+
+
+def test_object_position_through_project_deproject_transform(setup_config):
+    """A known object's position -> pixel -> (depth) camera point -> base frame, within 5 mm."""
+    from twin.drivers import create_driver
+
+    with World(setup_config.robot) as w:
+        d = create_driver(setup_config, world=w, rng=np.random.default_rng(0))
+        d.noise = False
+        with d:
+            for name, xy in (("toy_cube", (0.62, -0.15)), ("soap_bar", (0.74, -0.30))):
+                w.remove_objects()
+                w.add_object(load_object_set("set1").get(name), xy, 0.4)
+                w.settle()
+                T = w.object_pose(name)
+                lo, hi = w.client.getAABB(w.objects[name].body)
+                top = np.array([T[0, 3], T[1, 3], hi[2] - w.T_world_base[2, 3]])
+                f = d.capture()
+                uv = project(tf.apply(tf.inv(f.T_base_camera), top), f.intrinsics)
+                g = image_to_table_grasp(
+                    table_to_image_grasp(top, 0.3, 0.04, f.intrinsics, f.T_base_camera),
+                    f.depth, f.intrinsics, f.T_base_camera, w.table_top_z)
+                assert np.linalg.norm(g.position[:2] - top[:2]) < 0.005
+                assert abs(g.top_z - top[2]) < 0.005
+                dyaw = (g.yaw - 0.3 + np.pi / 2) % np.pi - np.pi / 2   # the gripper is symmetric
+                assert abs(np.degrees(dyaw)) < 2.0 and abs(g.opening - 0.04) < 0.003
+                z = robust_depth(f.depth, *uv)
+                assert z > 0
+
+
+@pytest.fixture(scope="module")
+def untrained(tmp_path_factory):
+    p = tmp_path_factory.mktemp("ckpt") / "untrained.pt"
+    checkpoint.save(build("sparse-grconvnet", k=0.1), p)
+    return p
+
+
+def test_report_schema_and_resume(tmp_path, untrained, tmp_path_factory):
+    objs = tmp_path / "two.yaml"
+    objs.write_text(open(load_object_set("set1").source).read().split("  - name: rubber_duck")[0]
+                    .replace("urdf: urdf/", f"urdf: {load_object_set('set1').objects[3].urdf.parent}/"))
+    out = tmp_path / "run"
+    assert main(["--objects", str(objs), "--trials-per-object", "1", "--model", str(untrained),
+                 "--out", str(out), "--no-overlays"]) == 0
+    r = json.loads((out / "report.json").read_text())
+    assert isinstance(r["success_rate"], float)
+    assert set(r["per_object"]) == {"jenga_block", "lego_brick"}
+    for o in r["per_object"].values():
+        assert isinstance(o["attempts"], int) and isinstance(o["successes"], int)
+    assert len(r["attempts"]) == 2
+    for a in r["attempts"]:
+        assert {"object", "trial", "success", "outcome", "grasp_image", "grasp_base", "timings_ms"} <= set(a)
+        assert {"perception", "planning", "execution"} <= set(a["timings_ms"])
+        assert a["outcome"] in ("success", "no_grasp_detected", "ik_failed", "collision", "no_contact",
+                                "slipped", "error")
+    assert r["config"]["objects"] == "set1" and (out / "attempts.csv").is_file()
+    assert (out / "summary.png").is_file()
+    # Resume with more trials runs only the missing ones.
+    assert main(["--objects", str(objs), "--trials-per-object", "2", "--model", str(untrained),
+                 "--out", str(out), "--resume", "--no-overlays"]) == 0
+    r2 = json.loads((out / "report.json").read_text())
+    assert len(r2["attempts"]) == 4
+    assert r2["attempts"][:2] == r["attempts"]
+
+
+def test_bad_input_exits_2(tmp_path, capsys, untrained):
+    assert main(["--model", str(tmp_path / "none.pt"), "--out", str(tmp_path)]) == 2
+    assert "none.pt not found" in capsys.readouterr().err
+    assert main(["--objects", "set99", "--model", str(untrained), "--out", str(tmp_path)]) == 2
+    assert "unknown object set 'set99'" in capsys.readouterr().err
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("driver: [1, 2\n")
+    assert main(["--config", str(bad), "--model", str(untrained), "--out", str(tmp_path)]) == 2
+    assert "not valid YAML" in capsys.readouterr().err
+    bad.write_text("driver: {type: sim}\n")
+    assert main(["--config", str(bad), "--model", str(untrained), "--out", str(tmp_path)]) == 2
+    assert "missing key 'camera'" in capsys.readouterr().err
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(b"not a checkpoint")
+    assert main(["--model", str(junk), "--out", str(tmp_path)]) == 2
+    assert "junk.pt" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(not DEFAULT_MODEL.is_file(), reason="the shipped checkpoint is not in this checkout")
+def test_full_attempt_with_the_shipped_model_succeeds(tmp_path):
+    objs = tmp_path / "cube.yaml"
+    cube = load_object_set("set1").get("toy_cube")
+    objs.write_text(f"name: easy\nobjects:\n  - {{name: toy_cube, urdf: {cube.urdf}, mass: 0.03, friction: 0.9}}\n")
+    out = tmp_path / "run"
+    assert main(["--objects", str(objs), "--trials-per-object", "1", "--seed", "1", "--out", str(out)]) == 0
+    r = json.loads((out / "report.json").read_text())
+    assert r["attempts"][0]["outcome"] == "success", r["attempts"][0]["message"]
