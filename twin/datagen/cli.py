@@ -1,0 +1,54 @@
+"""Command line of the data generator.
+
+    python -m twin.datagen --objects POOL --scenes N --out DIR [--workers W] [--seed S]
+
+POOL: ``train`` (random_urdfs 000-799 rescaled, and primitives), ``validation`` (800-899),
+``primitives``, ``random_urdfs:A-B``, or an object-set name / YAML file for your own objects.
+Run it again with the same arguments (or a larger ``--scenes``) to resume or extend a run.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+
+from twin.config import ConfigError
+from twin.datagen.candidates import CandidateConfig
+from twin.datagen.generate import GenerationConfig, run
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m twin.datagen", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
+    p.add_argument("--objects", required=True, help="object pool (see below)")
+    p.add_argument("--scenes", type=int, required=True, help="scenes 0..N-1 (finished ones are skipped)")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--workers", type=int, default=1, help="parallel processes")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--antipodal", type=int, default=CandidateConfig.antipodal, help="antipodal candidates per scene")
+    p.add_argument("--random", type=int, default=CandidateConfig.random, help="random candidates per scene")
+    p.add_argument("--primitive-fraction", type=float, default=None,
+                   help="share of primitive objects (default: 0.25 for train, 0 otherwise)")
+    p.add_argument("--no-noise", action="store_true", help="stereo depth = perfect depth")
+    p.add_argument("--no-progress", action="store_true")
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    cfg = GenerationConfig(objects=args.objects, seed=args.seed, primitive_fraction=args.primitive_fraction,
+                           candidates=dataclasses.replace(CandidateConfig(), antipodal=args.antipodal,
+                                                          random=args.random),
+                           noise=not args.no_noise)
+    try:
+        s = run(args.out, args.scenes, cfg, workers=args.workers, progress=not args.no_progress)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"{s['scenes_this_run']} scenes in {s['minutes']:.2f} min with {s['workers']} worker(s): "
+          f"{s['scenes_per_minute']:.1f} scenes/minute; {s['grasps_this_run']} successful grasps of "
+          f"{s['attempts_this_run']} attempts")
+    print(f"{args.out}: {s['total_scenes']} scenes, {s['total_scenes_with_grasps']} with grasps, "
+          f"{s['total_grasps']} grasps, {s['total_objects_with_grasps']} objects with grasps"
+          + (f"; {s['errors_this_run']} scene(s) failed (see manifest.jsonl)" if s["errors_this_run"] else ""))
+    return 0

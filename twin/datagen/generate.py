@@ -1,0 +1,321 @@
+"""Generate grasp data: scenes -> attempts -> Jacquard-layout files, in parallel and resumable.
+
+Output folder layout (read by ``twin.datasets.JacquardSource`` / ``make_dataset("twin", ...)``)::
+
+    DIR/run.json                                   the run's settings (checked on resume)
+    DIR/manifest.jsonl                             one line per finished scene, appended
+    DIR/runs.jsonl                                 one line per invocation: scenes, scenes/minute
+    DIR/<object>/<scene>_<object>_RGB.png          the workspace crop, S x S (about 278 px)
+    DIR/<object>/<scene>_<object>_perfect_depth.tiff   float32 m, 0 = nothing
+    DIR/<object>/<scene>_<object>_stereo_depth.tiff    float32 m with D435 noise, 0 = invalid
+    DIR/<object>/<scene>_<object>_mask.png         object pixels 255
+    DIR/<object>/<scene>_<object>_grasps.txt       successful grasps, x;y;theta_deg;opening;jaw (crop px)
+    DIR/<object>/<scene>_<object>_meta.json        object, its pose, camera, every attempt
+
+Scenes with no successful grasp write no image files (a training image needs a grasp) but are
+in the manifest with ``"grasps": 0``.  A scene's files are written under temporary names and
+renamed, the meta file last, and its manifest line is appended after that: a scene is done when
+its manifest line exists.  Scene ``i`` draws everything from
+``np.random.default_rng(SeedSequence(seed, spawn_key=(i,)))`` in a fresh physics client, so the
+output depends only on the seed, never on the number of workers or on interruptions.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import multiprocessing as mp
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from twin.config import ConfigError
+from twin.datagen.candidates import CandidateConfig, sample_candidates
+from twin.datagen.gripper import AttemptConfig, Outcome
+from twin.datagen.objects import ObjectPool, parse_pool
+from twin.datagen.scene import GenerationScene, Randomisation
+from twin.datasets.jacquard import write_jacquard_view
+from twin.grasp_geometry import TableGrasp, image_to_table_grasp
+
+FORMAT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class GenerationConfig:
+    """Settings of one generation run (stored in ``run.json``)."""
+
+    objects: str
+    seed: int = 0
+    primitive_fraction: float | None = None
+    candidates: CandidateConfig = field(default_factory=CandidateConfig)
+    attempt: AttemptConfig = field(default_factory=AttemptConfig)
+    randomisation: Randomisation = field(default_factory=Randomisation)
+    noise: bool = True
+    confirm: int = 1                   # perturbed re-attempts a success must also pass
+    confirm_position: float = 0.002    # m, std of the TCP shift (per horizontal axis)
+    confirm_yaw_deg: float = 3.0       # deg, std of the yaw change
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["format_version"] = FORMAT_VERSION
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "GenerationConfig":
+        d = dict(d)
+        d.pop("format_version", None)
+        return cls(objects=d["objects"], seed=d["seed"], primitive_fraction=d.get("primitive_fraction"),
+                   candidates=CandidateConfig(**{k: tuple(v) if isinstance(v, list) else v
+                                                 for k, v in d["candidates"].items()}),
+                   attempt=AttemptConfig(**d["attempt"]),
+                   randomisation=Randomisation(**{k: tuple(v) if isinstance(v, list) else v
+                                                  for k, v in d["randomisation"].items()}),
+                   noise=d.get("noise", True), confirm=d.get("confirm", 1),
+                   confirm_position=d.get("confirm_position", 0.002),
+                   confirm_yaw_deg=d.get("confirm_yaw_deg", 3.0))
+
+
+def perturb(grasp: TableGrasp, rng: np.random.Generator, position: float, yaw_deg: float) -> TableGrasp:
+    """``grasp`` with its TCP moved horizontally (std ``position``, m) and turned (std ``yaw_deg``)."""
+    p = grasp.position.copy()
+    p[:2] += rng.normal(0.0, position, 2)
+    return dataclasses.replace(grasp, position=p, yaw=grasp.yaw + math.radians(rng.normal(0.0, yaw_deg)))
+
+
+def scene_rng(seed: int, scene: int) -> np.random.Generator:
+    """The generator of scene ``scene`` of a run with ``seed``."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(scene,)))
+
+
+def object_order(pool: ObjectPool, seed: int) -> np.ndarray | None:
+    """The run's shuffled order of random_urdf ids (each used once before any repeats)."""
+    if not pool.random_urdf_ids:
+        return None
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(2 ** 31,)))
+    return rng.permutation(np.array(pool.random_urdf_ids))
+
+
+def _pose_dict(T: np.ndarray) -> dict:
+    from twin import transforms as tf
+
+    pos, quat = tf.to_pos_quat(T)
+    return {"position": pos.tolist(), "quaternion_xyzw": quat.tolist(), "matrix": T.tolist()}
+
+
+def generate_scene(index: int, config: GenerationConfig, out_dir: Path, pool: ObjectPool | None = None,
+                   order: np.ndarray | None = None) -> dict:
+    """Generate scene ``index``: place, render, sample candidates, try them, write the files.
+
+    Returns:
+        The scene's manifest record (also stored in its meta file when it has grasps).
+    """
+    t0 = time.perf_counter()
+    pool = pool or parse_pool(config.objects, config.primitive_fraction)
+    if order is None:
+        order = object_order(pool, config.seed)
+    rng = scene_rng(config.seed, index)
+    obj = pool.sample(index, rng, order)
+    scene = GenerationScene(obj, rng, attempt=config.attempt)
+    record = {"scene": index, "object": obj.name, "grasps": 0, "attempts": 0}
+    try:
+        if not scene.place():
+            record.update(status="unstable", seconds=time.perf_counter() - t0)
+            return record
+        view = scene.render(config.randomisation)
+        if not config.noise:
+            view.stereo_depth = view.depth.copy()
+        T_base_object = scene.object_pose()
+        gripper_cfg = scene.robot.arm().gripper
+        cands = sample_candidates(view.depth, view.mask, view.intrinsics, view.T_base_camera, scene.table_z,
+                                  gripper_cfg, rng, config.candidates)
+        scene.add_gripper()
+        attempts, good = [], []
+        for cand in cands:
+            entry = {"source": cand.source, "rect": cand.rect.to_jacquard_line()}
+            try:
+                tg = image_to_table_grasp(cand.rect, view.stereo_depth, view.intrinsics, view.T_base_camera,
+                                          scene.table_z)
+            except ValueError:
+                entry["outcome"] = "no_depth"
+                attempts.append(entry)
+                continue
+            if tg.opening > gripper_cfg.gap_open + 1e-3 or tg.opening < gripper_cfg.gap_closed:
+                entry["outcome"] = "opening_out_of_range"
+                attempts.append(entry)
+                continue
+            outcome = scene.try_grasp(tg)
+            entry.update(outcome=outcome.value, tcp=tg.position.tolist(), yaw=tg.yaw, opening_m=tg.opening)
+            if outcome is Outcome.SUCCESS:
+                # A label must survive the small errors of the trial (calibration, depth noise):
+                # keep it only if perturbed copies of the grasp succeed too.
+                for _ in range(config.confirm):
+                    again = scene.try_grasp(perturb(tg, rng, config.confirm_position, config.confirm_yaw_deg))
+                    entry.setdefault("confirm", []).append(again.value)
+                    if again is not Outcome.SUCCESS:
+                        outcome = Outcome.SLIPPED
+                        entry["outcome"] = "not_robust"
+                        break
+            attempts.append(entry)
+            if outcome is Outcome.SUCCESS:
+                good.append(cand.rect)
+        record.update(grasps=len(good), attempts=sum("tcp" in a for a in attempts), status="ok")
+        meta = {
+            **record,
+            "format_version": FORMAT_VERSION,
+            "seed": config.seed,
+            "object_spec": obj.to_dict(),
+            "T_base_object": _pose_dict(T_base_object),
+            "rest_z": scene.rest_z,
+            "table_z": scene.table_z,
+            "camera": {"T_base_camera": _pose_dict(view.T_base_camera),
+                       "intrinsics": view.intrinsics.to_dict(), "crop_u0_v0_side": list(view.crop),
+                       "light_direction": list(view.light_direction), **view.meta},
+            "attempt_list": attempts,
+        }
+        if good:
+            record.update(_write_scene(out_dir, index, obj.name, view, good, meta))
+        record["seconds"] = time.perf_counter() - t0
+        return record
+    finally:
+        scene.close()
+
+
+def scene_prefix(index: int, object_name: str) -> str:
+    return f"{index:06d}_{object_name}"
+
+
+def _write_scene(out_dir: Path, index: int, object_name: str, view, rects, meta) -> dict:
+    folder = out_dir / object_name
+    prefix = scene_prefix(index, object_name)
+    tmp = out_dir / ".tmp" / f"{index:06d}"
+    tmp.mkdir(parents=True, exist_ok=True)
+    files = write_jacquard_view(tmp, prefix, view.rgb, view.depth, rects, stereo_depth=view.stereo_depth,
+                                mask=view.mask)
+    meta_tmp = tmp / f"{prefix}_meta.json"
+    meta_tmp.write_text(json.dumps(meta))
+    folder.mkdir(parents=True, exist_ok=True)
+    for p in (files.rgb, files.perfect_depth, files.stereo_depth, files.mask, files.grasps, meta_tmp):
+        os.replace(p, folder / p.name)
+    tmp.rmdir()
+    return {"path": f"{object_name}/{prefix}"}
+
+
+# ---------------------------------------------------------------------- the run
+def _worker(args):
+    index, config, out_dir = args
+    try:
+        return generate_scene(index, config, out_dir, _POOL, _ORDER)
+    except Exception as exc:  # a broken object must not stop a long run; it is logged and skipped
+        return {"scene": index, "status": "error", "error": f"{type(exc).__name__}: {exc}", "grasps": 0,
+                "attempts": 0}
+
+
+_POOL: ObjectPool | None = None
+_ORDER: np.ndarray | None = None
+
+
+def _init_worker(config: GenerationConfig):
+    global _POOL, _ORDER
+    _POOL = parse_pool(config.objects, config.primitive_fraction)
+    _ORDER = object_order(_POOL, config.seed)
+
+
+def read_manifest(out_dir: Path) -> dict[int, dict]:
+    """Finished scenes of a run folder: scene index -> manifest record (last one wins)."""
+    path = Path(out_dir) / "manifest.jsonl"
+    done = {}
+    if path.is_file():
+        for no, line in enumerate(path.read_text().splitlines(), 1):
+            if not line.strip():
+                continue
+            try:
+                r = json.loads(line)
+            except json.JSONDecodeError:
+                continue  # a line cut short by a crash: that scene is generated again
+            done[int(r["scene"])] = r
+    return done
+
+
+def prepare_run(out_dir: Path, config: GenerationConfig) -> None:
+    """Create ``out_dir`` with its ``run.json``, or check that an existing run used the same settings.
+
+    Raises:
+        ConfigError: the folder holds a run with other settings.
+    """
+    out_dir.mkdir(parents=True, exist_ok=True)
+    run = out_dir / "run.json"
+    mine = config.to_dict()
+    if run.is_file():
+        theirs = json.loads(run.read_text())
+        if theirs != json.loads(json.dumps(mine)):
+            diff = sorted(k for k in set(mine) | set(theirs) if json.dumps(mine.get(k)) != json.dumps(theirs.get(k)))
+            raise ConfigError(f"{run}: this folder holds a run with other settings ({', '.join(diff)}); "
+                              "resume with the same --objects/--seed/options or use another --out")
+    else:
+        run.write_text(json.dumps(mine, indent=1))
+
+
+def run(out_dir: str | Path, n_scenes: int, config: GenerationConfig, workers: int = 1,
+        progress: bool = True, retry_errors: bool = True) -> dict:
+    """Generate scenes ``0 .. n_scenes-1`` into ``out_dir``, skipping finished ones.
+
+    Returns:
+        A summary: scenes done this call, totals, scenes per minute.
+    """
+    out_dir = Path(out_dir)
+    prepare_run(out_dir, config)
+    done = read_manifest(out_dir)
+    todo = [i for i in range(n_scenes) if i not in done or (retry_errors and done[i].get("status") == "error")]
+    t0 = time.time()
+    new = []
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n_scenes, initial=n_scenes - len(todo), unit="scene", dynamic_ncols=True)
+    with open(out_dir / "manifest.jsonl", "a") as manifest:
+        tasks = [(i, config, out_dir) for i in todo]
+        if workers <= 1:
+            _init_worker(config)
+            results = map(_worker, tasks)
+            pool = None
+        else:
+            ctx = mp.get_context("spawn" if os.name == "nt" else "fork")
+            pool = ctx.Pool(workers, initializer=_init_worker, initargs=(config,), maxtasksperchild=200)
+            results = pool.imap_unordered(_worker, tasks)
+        try:
+            for r in results:
+                manifest.write(json.dumps(r) + "\n")
+                manifest.flush()
+                new.append(r)
+                if bar is not None:
+                    g = sum(x["grasps"] for x in new)
+                    bar.set_postfix(grasps_per_scene=f"{g / len(new):.1f}",
+                                    spm=f"{len(new) / max(time.time() - t0, 1e-9) * 60:.1f}")
+                    bar.update(1)
+        finally:
+            if pool is not None:
+                pool.terminate()
+                pool.join()
+            if bar is not None:
+                bar.close()
+    minutes = (time.time() - t0) / 60
+    all_done = read_manifest(out_dir)
+    summary = {
+        "time": time.strftime("%Y-%m-%d %H:%M:%S"), "workers": workers, "requested_scenes": n_scenes,
+        "scenes_this_run": len(new), "minutes": minutes,
+        "scenes_per_minute": len(new) / minutes if minutes > 0 and new else 0.0,
+        "grasps_this_run": sum(r["grasps"] for r in new),
+        "attempts_this_run": sum(r["attempts"] for r in new),
+        "total_scenes": len(all_done),
+        "total_scenes_with_grasps": sum(1 for r in all_done.values() if r["grasps"] > 0),
+        "total_grasps": sum(r["grasps"] for r in all_done.values()),
+        "total_objects_with_grasps": len({r["object"] for r in all_done.values() if r["grasps"] > 0}),
+        "errors_this_run": sum(1 for r in new if r.get("status") == "error"),
+    }
+    with open(out_dir / "runs.jsonl", "a") as f:
+        f.write(json.dumps(summary) + "\n")
+    return summary

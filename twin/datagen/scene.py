@@ -1,0 +1,225 @@
+"""One generation scene: the twin's table with one object on it, seen by the trial's camera model
+with a jittered viewpoint and randomised light, plus the free gripper that tries the grasps.
+
+The world is ``twin.world.World`` (same table, object region, time step, solver) without the
+Baxter: during a trial the arm waits at neutral outside the camera's view of the workspace, and
+leaving it out makes each attempt several times cheaper.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from twin import transforms as tf
+from twin.camera import DepthNoiseModel, SimCamera
+from twin.config import DepthNoise, Intrinsics, RobotConfig, load_extrinsics, load_intrinsics
+from twin import paths
+from twin.datagen.gripper import AttemptConfig, FreeGripper
+from twin.datagen.objects import SceneObject
+from twin.grasp_geometry import crop_intrinsics
+from twin.perception import workspace_crop
+from twin.world import SceneConfig, World
+
+TABLE_RGBA = (0.72, 0.6, 0.45, 1.0)   # twin.world.World's table colour
+DEFAULT_LIGHT = (0.5, -0.3, 1.0)       # twin.camera.SimCamera's light direction
+
+
+@dataclass(frozen=True)
+class Randomisation:
+    """Per-scene domain randomisation.  Metres, degrees."""
+
+    camera_translation: float = 0.01     # m, std of the camera position jitter per axis
+    camera_rotation_deg: float = 1.0     # deg, std of the camera orientation jitter per axis
+    light_jitter: float = 0.4            # std added to each light-direction component
+    brightness: tuple[float, float] = (0.85, 1.15)
+    channel_gain: tuple[float, float] = (0.95, 1.05)
+    pixel_noise: float = 2.0             # std of additive RGB noise, 0-255 units
+    table_color_jitter: float = 0.04
+
+
+class GenerationWorld(World):
+    """``World`` with the table and objects but without the robot (see the module docstring)."""
+
+    def _load_robot(self):
+        self.robot = None
+        self.joint_index, self.link_index, self.movable_joints = {}, {"base": -1}, []
+
+
+@dataclass
+class View:
+    """The rendered crop of one scene.
+
+    Attributes:
+        rgb: (S, S, 3) uint8.
+        depth: (S, S) float32, m, perfect depth; 0 = nothing.
+        stereo_depth: (S, S) float32, m, with the D435 noise model; 0 = invalid.
+        mask: (S, S) bool, the object's pixels.
+        intrinsics: of the crop (S x S).
+        T_base_camera: (4, 4) the jittered camera pose used, m.
+        crop: (u0, v0, side) of the crop in the 640x480 frame.
+    """
+
+    rgb: np.ndarray
+    depth: np.ndarray
+    stereo_depth: np.ndarray
+    mask: np.ndarray
+    intrinsics: Intrinsics
+    T_base_camera: np.ndarray
+    crop: tuple[int, int, int]
+    light_direction: tuple[float, float, float] = DEFAULT_LIGHT
+    meta: dict = field(default_factory=dict)
+
+
+def load_camera() -> tuple[Intrinsics, DepthNoise, np.ndarray]:
+    """The trial's camera: ``calibration/d435.yaml`` and ``calibration/T_base_camera.yaml``."""
+    intr, noise = load_intrinsics(paths.CALIBRATION_DIR / "d435.yaml")
+    ext = load_extrinsics(paths.CALIBRATION_DIR / "T_base_camera.yaml", parent="base")
+    return intr, noise, ext.matrix
+
+
+def jitter_pose(T: np.ndarray, rng: np.random.Generator, translation: float, rotation_deg: float) -> np.ndarray:
+    """``T`` moved by Gaussian noise: ``translation`` (m) per axis, ``rotation_deg`` per axis."""
+    dR = Rotation.from_rotvec(np.radians(rng.normal(0.0, rotation_deg, 3))).as_matrix()
+    out = T.copy()
+    out[:3, :3] = dR @ T[:3, :3]
+    out[:3, 3] = T[:3, 3] + rng.normal(0.0, translation, 3)
+    return out
+
+
+class GenerationScene:
+    """A fresh world holding one settled object.
+
+    Args:
+        obj: the object.
+        rng: the scene's generator (placement, camera, light, noise).
+        robot: the robot description (gripper geometry, base pose).
+        scene: table and object region.
+    """
+
+    def __init__(self, obj: SceneObject, rng: np.random.Generator, robot: RobotConfig | None = None,
+                 scene: SceneConfig | None = None, attempt: AttemptConfig | None = None):
+        self.obj = obj
+        self.rng = rng
+        self.robot = robot or RobotConfig.from_yaml()
+        self.world = GenerationWorld(self.robot, scene)
+        self.attempt_config = attempt
+        self.body: int | None = None
+        self.gripper: FreeGripper | None = None
+        self.rest_z = 0.0
+        self._state = None
+
+    @property
+    def client(self):
+        return self.world.client
+
+    @property
+    def table_z(self) -> float:
+        return self.world.table_top_z
+
+    def close(self):
+        self.world.close()
+
+    # ------------------------------------------------------------------ object
+    def place(self, max_tries: int = 5) -> bool:
+        """Drop the object at a random pose in the object region and let it settle.  Retries
+        (new pose) when it rolls out of the region; returns False if it never stays."""
+        w, s = self.world, self.world.scene
+        for _ in range(max_tries):
+            if self.body is not None:
+                self.client.removeBody(self.body)
+            xy = (self.rng.uniform(*s.object_x_range), self.rng.uniform(*s.object_y_range))
+            q = self.obj.initial_orientation(self.rng)
+            T_world = w.T_world_base @ tf.make(Rotation.from_quat(q).as_matrix(), [xy[0], xy[1], 0.0])
+            pos, quat = tf.to_pos_quat(T_world)
+            self.body = self.obj.create(self.client, [pos[0], pos[1], 2.0], quat)
+            lo, _ = self.client.getAABB(self.body)
+            z = s.table_height + 0.002 + (2.0 - lo[2])
+            self.client.resetBasePositionAndOrientation(self.body, [pos[0], pos[1], z], quat.tolist())
+            w.objects = {self.obj.name: _Placed(self.obj.name, self.body)}
+            w.settle(max_time=2.0)
+            T = self.object_pose()
+            margin = 0.03
+            if (s.object_x_range[0] - margin <= T[0, 3] <= s.object_x_range[1] + margin
+                    and s.object_y_range[0] - margin <= T[1, 3] <= s.object_y_range[1] + margin
+                    and T[2, 3] > self.table_z):
+                # Attempts start from the pose the image shows, at rest (as set_object_pose does).
+                self.client.resetBaseVelocity(self.body, [0, 0, 0], [0, 0, 0])
+                self.rest_z = float(T[2, 3])
+                return True
+        return False
+
+    def set_object_pose(self, T_base_object: np.ndarray, settle_time: float = 0.0):
+        """Create the object at rest at a recorded pose (4x4, m, base frame), optionally letting
+        it settle for ``settle_time`` (s).  A recorded pose is already at rest: settling again
+        lets objects that rock or creep move away from where the image shows them."""
+        pos, quat = tf.to_pos_quat(self.world.T_world_base @ T_base_object)
+        self.body = self.obj.create(self.client, pos, quat)
+        self.world.objects = {self.obj.name: _Placed(self.obj.name, self.body)}
+        if settle_time > 0:
+            self.world.settle(max_time=settle_time)
+        self.client.resetBaseVelocity(self.body, [0, 0, 0], [0, 0, 0])
+        self.rest_z = float(self.object_pose()[2, 3])
+
+    def object_pose(self) -> np.ndarray:
+        """``T_base_object`` (4x4, m)."""
+        pos, quat = self.client.getBasePositionAndOrientation(self.body)
+        return tf.inv(self.world.T_world_base) @ tf.from_pos_quat(pos, quat)
+
+    # ------------------------------------------------------------------ camera
+    def render(self, rand: Randomisation | None = None) -> View:
+        """Render the workspace crop with a jittered camera, randomised light and colours.
+
+        The full 640x480 frame is rendered and cropped, as the trial does: TinyRenderer's shading
+        and shadows depend on the projection, so rendering only the crop would look different.
+        Without randomisation the crop equals a ``twin.drivers.sim`` capture of the same scene
+        with the robot present (the robot is out of view and casts no shadow on the workspace).
+        """
+        rand = rand or Randomisation()
+        rng, c = self.rng, self.client
+        intr, noise, T_base_camera = load_camera()
+        T_bc = jitter_pose(T_base_camera, rng, rand.camera_translation, rand.camera_rotation_deg)
+        s = self.world.scene
+        crop = workspace_crop(intr, T_bc, s.object_x_range, s.object_y_range, self.table_z)
+        u0, v0, side = crop
+        table_rgba = list(np.clip(np.array(TABLE_RGBA[:3]) + rng.normal(0, rand.table_color_jitter, 3), 0, 1)) + [1.0]
+        c.changeVisualShape(self.world.table, -1, rgbaColor=table_rgba)
+        light = np.array(DEFAULT_LIGHT) + rng.normal(0, rand.light_jitter, 3)
+        light[2] = max(light[2], 0.3)      # keep the light above the table
+        cam = SimCamera(c, intr, self.world.T_world_base, T_bc)
+        cam.light_direction = tuple(float(v) for v in light)
+        frame = cam.render(noise=False)
+        box = (slice(v0, v0 + side), slice(u0, u0 + side))
+        depth = frame.depth[box].copy()
+        stereo = DepthNoiseModel(noise).apply(depth, rng)
+        rgb = frame.rgb[box].astype(np.float32)
+        rgb *= rng.uniform(*rand.brightness) * rng.uniform(*rand.channel_gain, 3)
+        rgb += rng.normal(0, rand.pixel_noise, rgb.shape)
+        rgb = np.clip(np.round(rgb), 0, 255).astype(np.uint8)
+        mask = frame.segmentation[box] == self.body
+        return View(rgb=rgb, depth=depth, stereo_depth=stereo, mask=mask,
+                    intrinsics=crop_intrinsics(intr, *crop), T_base_camera=T_bc, crop=crop,
+                    light_direction=cam.light_direction, meta={"table_rgba": table_rgba})
+
+    # ------------------------------------------------------------------ gripper
+    def add_gripper(self):
+        """Load the free gripper, parked out of view, and snapshot the scene for the attempts."""
+        g = self.robot.arm().gripper
+        self.gripper = FreeGripper(self.client, g, self.world.T_world_base, self.world.scene.time_step,
+                                   self.attempt_config)
+        self._state = self.client.saveState()
+
+    def try_grasp(self, grasp) -> "Outcome":
+        """Run one attempt from the snapshot taken by ``add_gripper``."""
+        self.client.restoreState(stateId=self._state)
+        return self.gripper.attempt(grasp, self.body, self.world.table, self.rest_z)
+
+
+@dataclass
+class _Placed:
+    """The part of ``twin.world.PlacedObject`` that ``World.settle`` uses."""
+
+    name: str
+    body: int
+
