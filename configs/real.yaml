@@ -1,0 +1,44 @@
+# The real Rethink Baxter with a RealSense D435.  The same executive runs on it as on the twin:
+#   python -m twin.trial --config configs/real.yaml --objects set1
+#   python -m twin.mirror --config configs/real.yaml --gui     # the twin follows the real robot
+# Paths are relative to this file.  See docs/real_robot.md before the first run.
+robot: ../robots/baxter.yaml
+driver:
+  type: baxter                 # twin.drivers.baxter.BaxterDriver (needs ROS + baxter_interface)
+  arm: right                   # the grasping arm
+  speed_scale: 0.3             # fraction of Baxter's joint velocity limits every command may use
+  rate_hz: 100                 # setpoint streaming rate (Baxter times out below 5 Hz)
+  node_name: baxter_grasp_twin # ROS node name (made unique with a suffix)
+  command_timeout: 0.2         # s, Baxter holds position when joint commands stop this long
+  watchdog_timeout: 0.1        # s, the twin stops the arm when setpoints stop this long
+  settle_timeout: 1.0          # s, hold the last setpoint at most this long for the arm to arrive
+  settle_tolerance: 0.01       # rad, tracking error that counts as arrived
+  gripper_timeout: 5.0         # s, wait for gripper calibrate / open / close
+  holding_force_threshold: 5.0 # percent of the gripper's force: above it, the fingers hold something
+  preview: true                # run every trajectory in the twin first; refuse collisions
+  preview_options:             # twin.preview.TwinPreview
+    finger_table_tolerance: 0.001   # m the finger pads may press into the table
+camera:
+  type: realsense              # twin.drivers.realsense.RealSenseCamera (pip install pyrealsense2)
+  serial: ""                   # the D435's serial number (rs-enumerate-devices); "" = first found
+  width: 640
+  height: 480
+  fps: 30
+  # Depth range (and the nominal intrinsics); the device's own colour intrinsics are used.
+  intrinsics: ../calibration/d435.yaml
+  # T_base_camera: replace the design value with your hand-eye calibration
+  # (python -m calibration.handeye writes this format).
+  extrinsics: ../calibration/T_base_camera.yaml
+  noise: false                 # a real camera brings its own
+# The TCP must stay inside this box (m, base frame).  Measure your table: its top must be at
+# the height scene.table_height gives, and min z 2 mm above it.
+workspace:
+  min: [0.25, -0.95, -0.178]
+  max: [1.10, 0.95, 0.60]
+# The twin's table, used by the preview's collision check: set it to the real one
+# (m; table_height above the floor under the pedestal, x from the base origin).
+scene:
+  table_height: 0.75
+  table_x_min: 0.45
+  table_x_max: 1.10
+  table_y_half: 0.70
