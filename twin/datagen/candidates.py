@@ -5,7 +5,9 @@
   noise, or any yaw); the object's extent along the line within the jaw's width gives the width
   to span; the grasp is centred on that extent, opened to the width plus a margin (if the
   gripper opens that far), on the surface point at its centre.
-* Random candidates: a random pixel on (or near) the object, any angle, any opening.
+* Random candidates: a random pixel on the object, any angle, any opening.
+
+Only rectangles inside the image with their centre on the object's mask are kept (``labelable``).
 
 Each becomes a :class:`twin.grasp.GraspRectangle` in the crop's pixels via
 :func:`twin.grasp_geometry.table_to_image_grasp`; the attempt then executes that rectangle the way
@@ -17,7 +19,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
 
 from twin import transforms as tf
 from twin.camera import deproject
@@ -106,9 +107,9 @@ def sample_candidates(depth: np.ndarray, mask: np.ndarray, intr, T_base_camera: 
         z = float(np.max(pts[near, 2])) if near.any() else float(np.max(pts[band, 2]))
         opening = min(width + rng.uniform(*cfg.margin), gripper.gap_open)
         rect = table_to_image_grasp(np.array([mid[0], mid[1], z]), yaw, opening, intr, T_base_camera)
-        out.append(Candidate(rect, "antipodal"))
-    region = ndimage.binary_dilation(mask, iterations=4)
-    rows, cols = np.nonzero(region)
+        if labelable(rect, mask):
+            out.append(Candidate(rect, "antipodal"))
+    rows, cols = np.nonzero(mask)
     px_per_m = intr.fx / float(np.median(depth[mask & (depth > 0)]))
     for _ in range(cfg.random):
         k = int(rng.integers(len(rows)))
@@ -116,5 +117,17 @@ def sample_candidates(depth: np.ndarray, mask: np.ndarray, intr, T_base_camera: 
         jaw_px = JAW_WIDTH * px_per_m
         rect = GraspRectangle.from_params(float(cols[k]), float(rows[k]), rng.uniform(-math.pi / 2, math.pi / 2),
                                           opening_px, jaw_px)
-        out.append(Candidate(rect, "random"))
+        if labelable(rect, mask):
+            out.append(Candidate(rect, "random"))
     return out
+
+
+def labelable(rect: GraspRectangle, mask: np.ndarray) -> bool:
+    """Whether a rectangle can be a label of this image: all corners inside the image and the
+    centre pixel on the object's mask."""
+    h, w = mask.shape
+    c = rect.corners
+    if c[:, 0].min() < 0 or c[:, 1].min() < 0 or c[:, 0].max() > w - 1 or c[:, 1].max() > h - 1:
+        return False
+    x, y = (int(round(v)) for v in rect.center)
+    return bool(mask[y, x])

@@ -1,0 +1,157 @@
+"""Data generation: a tiny run (2 scenes, few candidates, DIRECT) read back by the Jacquard-layout
+loader, the rectangle invariants, the image <-> table grasp rule, determinism and resume."""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+
+from twin.config import ConfigError, Intrinsics
+from twin.datagen.candidates import CandidateConfig
+from twin.datagen.check import check
+from twin.datagen.generate import GenerationConfig, generate_scene, read_manifest, run
+from twin.datagen.objects import parse_pool
+from twin.datasets import make_source
+from twin.datasets.jacquard import JacquardSource, parse_jacquard_grasps
+from twin.datasets.io import read_depth
+from twin.grasp import GraspRectangle
+from twin.grasp_geometry import (MIN_TCP_CLEARANCE, grasp_height, image_to_table_grasp, rectangle_pixels,
+                                 table_to_image_grasp)
+
+SEED = 3
+TINY = GenerationConfig(objects="train", seed=SEED,
+                        candidates=dataclasses.replace(CandidateConfig(), antipodal=5, random=1))
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("twin_data")
+    summary = run(out, 2, TINY, workers=1, progress=False)
+    return out, summary
+
+
+def test_tiny_run_is_read_by_the_jacquard_loader(tiny_run):
+    out, summary = tiny_run
+    assert summary["scenes_this_run"] == 2 and summary["scenes_per_minute"] > 0
+    records = read_manifest(out)
+    assert sorted(records) == [0, 1]
+    written = [r for r in records.values() if r["grasps"] > 0]
+    assert written, "the tiny run should find at least one successful grasp"
+    src = make_source("twin", out, depth="stereo")
+    assert isinstance(src, JacquardSource) and len(src) == len(written)
+    for i in range(len(src)):
+        s = src.load(i)
+        h, w = s.depth.shape
+        assert s.rgb.shape == (h, w, 3) and h == w and 250 <= h <= 300
+        assert s.mask is not None and s.mask.any()
+        assert s.rectangles
+        for r in s.rectangles:
+            c = r.corners
+            assert c[:, 0].min() >= 0 and c[:, 1].min() >= 0 and c[:, 0].max() <= w - 1 and c[:, 1].max() <= h - 1
+            x, y = (int(round(v)) for v in r.center)
+            assert s.mask[y, x], f"{s.name}: grasp centre ({x}, {y}) is off the object's mask"
+            rows, cols = rectangle_pixels(r, s.mask.shape)
+            assert s.mask[rows, cols].any()
+        perfect = read_depth(src.files[i].perfect_depth)
+        assert perfect.dtype == np.float32 and np.nanmax(perfect) < 2.0 and (perfect > 0).mean() > 0.99
+
+
+def test_meta_records_object_pose_and_camera(tiny_run):
+    out, _ = tiny_run
+    for r in read_manifest(out).values():
+        if r["grasps"] == 0:
+            continue
+        meta = json.loads((out / f"{r['path']}_meta.json").read_text())
+        assert meta["object"] == r["object"] and meta["object_spec"]["name"] == r["object"]
+        assert np.asarray(meta["T_base_object"]["matrix"]).shape == (4, 4)
+        assert np.asarray(meta["camera"]["T_base_camera"]["matrix"]).shape == (4, 4)
+        Intrinsics(**meta["camera"]["intrinsics"])
+        assert sum(a["outcome"] == "success" for a in meta["attempt_list"]) == r["grasps"]
+
+
+def test_written_grasp_round_trips_through_the_reader(tmp_path):
+    from twin.datasets.jacquard import write_jacquard_view
+
+    rects = [GraspRectangle.from_params(100.3, 57.25, math.radians(a), 31.5, 12.25) for a in (-80, -20, 0, 35, 89)]
+    files = write_jacquard_view(tmp_path / "obj", "0_obj", np.zeros((64, 64, 3), np.uint8),
+                                np.ones((64, 64), np.float32), rects)
+    back = parse_jacquard_grasps(files.grasps).rectangles
+    assert len(back) == len(rects)
+    for a, b in zip(rects, back):
+        assert np.allclose(a.corners, b.corners, atol=1e-3)          # px
+        assert abs(a.angle - b.angle) < 1e-4                         # rad
+
+
+def test_image_and_table_grasps_invert_each_other(tiny_run):
+    out, _ = tiny_run
+    r = next(r for r in read_manifest(out).values() if r["grasps"] > 0)
+    base = out / r["path"]
+    meta = json.loads(open(f"{base}_meta.json").read())
+    intr = Intrinsics(**meta["camera"]["intrinsics"])
+    T_bc = np.array(meta["camera"]["T_base_camera"]["matrix"])
+    depth = read_depth(f"{base}_perfect_depth.tiff")
+    for rect in parse_jacquard_grasps(f"{base}_grasps.txt").rectangles:
+        g = image_to_table_grasp(rect, depth, intr, T_bc, meta["table_z"])
+        assert g.position[2] >= meta["table_z"] + MIN_TCP_CLEARANCE - 1e-9
+        assert g.top_z >= g.position[2]
+        surface = g.position.copy()
+        from twin.camera import deproject, robust_depth
+        from twin import transforms as tf
+        surface = tf.apply(T_bc, deproject(np.array(rect.center), robust_depth(depth, *rect.center), intr))
+        again = table_to_image_grasp(surface, g.yaw, g.opening, intr, T_bc, jaw=0.016)
+        assert np.hypot(again.x - rect.x, again.y - rect.y) < 1.0                       # px
+        assert math.degrees(abs((again.angle - rect.angle + math.pi / 2) % math.pi - math.pi / 2)) < 2.0
+        assert abs(again.opening - rect.opening) < 0.03 * rect.opening + 0.5            # px
+
+
+def test_closing_direction_sign():
+    """The rectangle's opening edge p0 -> p1 is the image of the closing segment, in that order."""
+    from twin.datagen.scene import load_camera
+    from twin.camera import project
+    from twin import transforms as tf
+
+    intr, _, T_bc = load_camera()
+    c = np.array([0.68, -0.22, -0.17])
+    for yaw in (0.0, 0.7, -1.2):
+        rect = table_to_image_grasp(c, yaw, 0.04, intr, T_bc, jaw=1e-4)
+        a = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+        uv = project(tf.apply(tf.inv(T_bc), np.stack([c - 0.02 * a, c + 0.02 * a])), intr)
+        assert np.allclose(rect.corners[0], uv[0], atol=0.5) and np.allclose(rect.corners[1], uv[1], atol=0.5)
+
+
+def test_grasp_height_rule():
+    assert grasp_height(-0.10, -0.18) == pytest.approx(-0.14)                    # mid-height
+    assert grasp_height(-0.175, -0.18) == pytest.approx(-0.18 + MIN_TCP_CLEARANCE)
+
+
+def test_same_seed_same_scene(tmp_path, tiny_run):
+    out, _ = tiny_run
+    r = read_manifest(out)[0]
+    again = generate_scene(0, TINY, tmp_path)
+    assert again["object"] == r["object"] and again["grasps"] == r["grasps"]
+    if r["grasps"]:
+        assert (tmp_path / f"{r['path']}_grasps.txt").read_text() == (out / f"{r['path']}_grasps.txt").read_text()
+
+
+def test_resume_skips_finished_scenes_and_refuses_other_settings(tiny_run):
+    out, _ = tiny_run
+    assert run(out, 2, TINY, progress=False)["scenes_this_run"] == 0
+    with pytest.raises(ConfigError):
+        run(out, 2, dataclasses.replace(TINY, seed=SEED + 1), progress=False)
+
+
+def test_held_out_objects_are_refused():
+    with pytest.raises(ConfigError):
+        parse_pool("random_urdfs:850-950")
+    assert set(parse_pool("validation").random_urdf_ids) == set(range(800, 900))
+    assert max(parse_pool("train").random_urdf_ids) == 799
+
+
+def test_label_check_re_executes_recorded_grasps(tiny_run):
+    out, _ = tiny_run
+    s = check(out, sample=2, progress=False)
+    assert s["checked"] == 2 and 0.0 <= s["success_fraction"] <= 1.0
+    assert s["scenes"] == 2 and s["scenes_with_grasps"] + s["scenes_without_grasps"] == 2
