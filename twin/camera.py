@@ -77,20 +77,25 @@ def robust_depth(depth: np.ndarray, u: float, v: float, radius: int = 3) -> floa
 # --------------------------------------------------------------------------------------
 # OpenGL matrices for PyBullet
 # --------------------------------------------------------------------------------------
-def projection_matrix(intr: Intrinsics, near: float | None = None, far: float | None = None) -> list:
+def projection_matrix(intr: Intrinsics, near: float | None = None, far: float | None = None,
+                      raster_offset: tuple[float, float] = (0.5, 0.5)) -> list:
     """OpenGL projection matrix (column-major list of 16) reproducing the pinhole model.
 
     Derived so that the pixel centre convention matches OpenCV's: a point that the pinhole
-    model puts at (u, v) is rendered in the pixel whose centre is (u, v).
+    model puts at (u, v) is rendered in the pixel whose centre is (u, v).  ``raster_offset``
+    says where within a pixel the renderer samples it (fractions of a pixel from its left and
+    bottom raster edges): OpenGL samples the centre (0.5, 0.5); PyBullet's TinyRenderer samples
+    the corner (0, 0), which with the centre formula shifts its images by half a pixel.
     """
     n = intr.depth_min if near is None else near
     f = intr.depth_max if far is None else far
     W, H = intr.width, intr.height
+    ox, oy = raster_offset
     P = np.zeros((4, 4))
     P[0, 0] = 2 * intr.fx / W
-    P[0, 2] = 1 - (2 * intr.cx + 1) / W
+    P[0, 2] = 1 - (2 * intr.cx + 2 * ox) / W
     P[1, 1] = 2 * intr.fy / H
-    P[1, 2] = (2 * intr.cy + 1) / H - 1
+    P[1, 2] = (2 * intr.cy + 2 - 2 * oy) / H - 1
     P[2, 2] = -(f + n) / (f - n)
     P[2, 3] = -2 * f * n / (f - n)
     P[3, 2] = -1.0
@@ -183,7 +188,8 @@ class SimCamera:
         self.rng = rng if rng is not None else np.random.default_rng(0)
         self.renderer = pb.ER_TINY_RENDERER if renderer is None else renderer
         self.light_direction = (0.5, -0.3, 1.0)
-        self._proj = projection_matrix(intrinsics)
+        self._proj = projection_matrix(intrinsics, raster_offset=(0.0, 0.0) if self.renderer == pb.ER_TINY_RENDERER
+                                       else (0.5, 0.5))
 
     @property
     def T_world_camera(self) -> np.ndarray:

@@ -439,6 +439,9 @@ class CameraSettings:
     extrinsics: Path
     noise: bool = True                # twin only: D435 depth noise on
     options: Mapping[str, Any] = field(default_factory=dict)
+    # Twin only: the mount the simulated camera renders from, when ``extrinsics`` is a
+    # calibration of it (e.g. a hand-eye result); default: ``extrinsics`` itself.
+    true_extrinsics: Path | None = None
 
 
 @dataclass(frozen=True)
@@ -462,6 +465,11 @@ class SetupConfig:
 
     def extrinsics(self) -> Extrinsics:
         return load_extrinsics(self.camera.extrinsics, parent="base")
+
+    def true_extrinsics(self) -> Extrinsics:
+        """Twin only: where the simulated camera really is (``camera.true_extrinsics``, default
+        ``camera.extrinsics``).  The executive always uses ``extrinsics()``."""
+        return load_extrinsics(self.camera.true_extrinsics or self.camera.extrinsics, parent="base")
 
     @classmethod
     def from_yaml(cls, path: str | Path | None = None) -> "SetupConfig":
@@ -504,12 +512,15 @@ class SetupConfig:
         noise = _get(cd, "noise", wc, default=True)
         if not isinstance(noise, bool):
             raise ConfigError(f"{wc}: 'noise' must be true or false, got {noise!r}")
+        true_ext = _get(cd, "true_extrinsics", wc, str, default=None)
         camera = CameraSettings(type=_get(cd, "type", wc, str, default="sim"),
                                 intrinsics=rel(_get(cd, "intrinsics", wc, str)),
                                 extrinsics=rel(_get(cd, "extrinsics", wc, str)), noise=noise,
                                 options={k: v for k, v in cd.items()
-                                         if k not in ("type", "intrinsics", "extrinsics", "noise")})
-        for f in (camera.intrinsics, camera.extrinsics):
+                                         if k not in ("type", "intrinsics", "extrinsics", "noise",
+                                                      "true_extrinsics")},
+                                true_extrinsics=rel(true_ext) if true_ext is not None else None)
+        for f in (camera.intrinsics, camera.extrinsics) + ((camera.true_extrinsics,) if true_ext else ()):
             if not f.is_file():
                 raise ConfigError(f"{wc}: calibration file {f} not found")
         ws = Workspace.from_dict(d["workspace"], f"{w}: workspace") if "workspace" in d else DEFAULT_WORKSPACE

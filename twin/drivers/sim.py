@@ -20,15 +20,18 @@ class SimBaxter(Driver):
         world: the scene holding the robot.
         camera: the simulated D435.
         noise: add depth noise to captured frames.
+        T_base_camera: the calibration captured frames report (4x4, m), when it differs from
+            the pose the camera renders from (a hand-eye result); default the render pose.
     """
 
     def __init__(self, world: World, camera: SimCamera, speed_scale: float = 1.0,
                  workspace: safety.Workspace | None = safety.DEFAULT_WORKSPACE, noise: bool = True,
-                 kinematics: dict | None = None):
+                 kinematics: dict | None = None, T_base_camera: np.ndarray | None = None):
         super().__init__(world.robot_config, speed_scale, workspace, kinematics)
         self.world = world
         self.camera = camera
         self.noise = noise
+        self.T_base_camera = None if T_base_camera is None else np.asarray(T_base_camera, dtype=float)
 
     @classmethod
     def from_setup(cls, setup: SetupConfig, world: World | None = None, rng: np.random.Generator | None = None,
@@ -37,10 +40,10 @@ class SimBaxter(Driver):
         if world is None:
             raise DriverError("the sim driver needs the twin's World")
         intr, noise = setup.intrinsics()
-        ext = setup.extrinsics()
-        cam = SimCamera(world.client, intr, world.T_world_base, ext.matrix, noise, rng=rng)
+        # The camera renders from the true mount; frames report the calibration in use.
+        cam = SimCamera(world.client, intr, world.T_world_base, setup.true_extrinsics().matrix, noise, rng=rng)
         return cls(world, cam, speed_scale=setup.driver.speed_scale, workspace=setup.workspace,
-                   noise=setup.camera.noise)
+                   noise=setup.camera.noise, T_base_camera=setup.extrinsics().matrix)
 
     # ------------------------------------------------------------------ lifecycle
     def _connect(self):
@@ -160,4 +163,7 @@ class SimBaxter(Driver):
     # ------------------------------------------------------------------ camera
     def capture(self) -> RGBDFrame:
         self._require()
-        return self.camera.render(noise=self.noise, timestamp=self.world.time)
+        frame = self.camera.render(noise=self.noise, timestamp=self.world.time)
+        if self.T_base_camera is not None:
+            frame.T_base_camera = self.T_base_camera.copy()
+        return frame
