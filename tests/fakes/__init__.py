@@ -142,14 +142,21 @@ class FakeHardware:
         self.last_command: dict[str, float] = {}
         self.command_timeout: dict[str, float] = {}
         self.timeouts: list[tuple[str, float]] = []    # (side, gap s) where commands stopped too long
-        self.fail: dict[str, tuple[int, BaseException]] = {}   # "Limb.set_joint_positions" -> (after n, exc)
+        # "Limb.set_joint_positions" -> (after n calls, an exception to raise or a function to call)
+        self.fail: dict[str, tuple[int, object]] = {}
         self.counts: dict[str, int] = {}
         self.camera = FakeCameraState()
 
     def maybe_fail(self, key: str):
+        """Raise ``fail[key][1]`` (an exception) or call it (anything else) once the call
+        ``key`` has run ``fail[key][0]`` times."""
         n = self.counts[key] = self.counts.get(key, 0) + 1
         if key in self.fail and n > self.fail[key][0]:
-            raise self.fail[key][1]
+            what = self.fail[key][1]
+            if isinstance(what, BaseException):
+                raise what
+            del self.fail[key]
+            what()
 
     def hold_object(self, side: str, width: float):
         """Put an object of ``width`` (m) between the ``side`` fingers (closing stops on it)."""

@@ -152,15 +152,20 @@ class BaxterDriver(Driver):
             when not given.
         options: ``BaxterOptions``.
         read_only: connect without enabling the robot (mirror mode); every command is refused.
+        rate_hz: rate (Hz) at which ``wait`` repeats the held position commands; trajectories
+            stream at their own rate.
         clock: monotonic time source (s); ``sleep``: waits that many seconds.  Injectable so
             tests stream on simulated time.
     """
 
     def __init__(self, robot: RobotConfig, rospy, baxter_interface, camera=None, speed_scale: float = 0.3,
                  workspace: safety.Workspace | None = safety.DEFAULT_WORKSPACE, kinematics: dict | None = None,
-                 options: BaxterOptions | None = None, read_only: bool = False,
+                 options: BaxterOptions | None = None, read_only: bool = False, rate_hz: float = 100.0,
                  clock: Callable[[], float] = time.monotonic, sleep: Callable[[float], None] = time.sleep):
         super().__init__(robot, speed_scale, workspace, kinematics)
+        if not 5 < rate_hz <= 1000:
+            raise ValueError(f"rate_hz must be in (5, 1000] (Baxter times out below 5 Hz), got {rate_hz}")
+        self.rate_hz = float(rate_hz)
         self.rospy = rospy
         self.sdk = baxter_interface
         self.camera = camera
@@ -172,7 +177,9 @@ class BaxterDriver(Driver):
         self.fault: str | None = None     # why the robot was last disabled by the driver
         self._robot_enable = None
         self._limbs: dict[str, Any] = {}
+        self._side_of: dict[int, str] = {}                 # id(Limb) -> side
         self._grippers: dict[str, Any] = {}
+        self._last_command: dict[str, np.ndarray] = {}     # side -> last joint positions sent (rad)
         self._own_kinematics = False
         self._camera_started = False
 
@@ -210,7 +217,8 @@ class BaxterDriver(Driver):
         if sleep is not None:
             kw["sleep"] = sleep
         driver = cls(setup.robot, rospy, bi, camera=camera, speed_scale=setup.driver.speed_scale,
-                     workspace=setup.workspace, kinematics=kinematics, options=opts, read_only=read_only, **kw)
+                     workspace=setup.workspace, kinematics=kinematics, options=opts, read_only=read_only,
+                     rate_hz=setup.driver.rate_hz, **kw)
         use_preview = opts.preview if preview is None else preview
         if read_only or not use_preview:
             if not read_only:
@@ -243,6 +251,7 @@ class BaxterDriver(Driver):
                     raise DriverError(f"the robot's {side} limb has no joints {sorted(missing)}; "
                                       f"it reports {list(limb.joint_names())}")
                 self._limbs[side] = limb
+                self._side_of[id(limb)] = side
                 self._grippers[side] = bi.Gripper(side)
             if not self.kinematics and not self.read_only:
                 from twin.ik import Kinematics
@@ -282,7 +291,8 @@ class BaxterDriver(Driver):
             for k in self.kinematics.values():
                 k.close()
             self.kinematics, self._own_kinematics = {}, False
-        self._limbs, self._grippers = {}, {}
+        self._limbs, self._grippers, self._side_of = {}, {}, {}
+        self._last_command.clear()
 
     def _disable(self, fault: str | None):
         if self._robot_enable is not None:
@@ -301,6 +311,7 @@ class BaxterDriver(Driver):
         for side, limb in self._limbs.items():
             with _logged(f"stopping the {side} arm"):
                 limb.exit_control_mode()
+        self._last_command.clear()
 
     def emergency_stop(self, reason: str) -> None:
         """Stop both arms and disable the robot; commands are refused until reconnected."""
@@ -364,23 +375,24 @@ class BaxterDriver(Driver):
         wd = Watchdog(o.watchdog_timeout, watchdog_stop, clock=self.clock)
         sent_at, late, err = [], 0, 0.0
         with wd:
-            t0 = self.clock()
+            due = self.clock()
             for i, sp in enumerate(setpoints):
-                deadline = t0 + i * dt
-                wait = deadline - self.clock()
+                wait = due - self.clock()
                 if wait > 0:
                     self.sleep(wait)
-                elif wait < -dt:
-                    # More than a period behind: shift the rest of the schedule instead of bursting
-                    # setpoints to catch up; the checked step between setpoints stays as planned.
-                    t0 -= wait
-                if -wait > dt / 2:
+                if self.clock() - due > dt / 2:
                     late += 1
                 measured = self.joint_positions(arm)
                 if i:
                     err = max(err, float(np.max(np.abs(measured - setpoints[i - 1].positions))))
                 self._send(limb, wd, names, sp.positions, f"setpoint {i} of {len(setpoints)}")
-                sent_at.append(self.clock())
+                now = self.clock()
+                sent_at.append(now)
+                due += dt
+                if due < now:
+                    # More than a period behind: shift the rest of the schedule rather than burst
+                    # setpoints to catch up, so consecutive setpoints are never closer than planned.
+                    due = now + dt
             # Keep commanding the last setpoint until the arm tracks it, so the motion really ends
             # there (and Baxter's command timeout never fires mid-motion).
             t_end = self.clock()
@@ -415,17 +427,38 @@ class BaxterDriver(Driver):
                                   f"(limit {wd.timeout * 1e3:.0f} ms) before {what}")
             limb.set_joint_positions({n: float(v) for n, v in zip(names, q)}, raw=self.options.raw)
             wd.feed()
+        self._last_command[self._side_of[id(limb)]] = np.array(q, dtype=float)
 
     def stop(self, arm: str | None = None) -> None:
         """Hold the arm(s) where they are (Baxter's position mode at the current angles)."""
         self._require()
         for side in ([self.robot.arm(arm).side] if arm else list(self._limbs)):
             self._limbs[side].exit_control_mode()
+            self._last_command.pop(side, None)
 
     def wait(self, seconds: float) -> None:
-        """Hold still for ``seconds`` (Baxter keeps the last position command)."""
+        """Hold still for ``seconds``: the last position command of each arm is repeated at
+        ``rate_hz``, so the arm keeps holding it actively (with a load in the gripper) instead
+        of dropping to Baxter's command-timeout hold."""
         self._require()
-        self.sleep(max(float(seconds), 0.0))
+        seconds = max(float(seconds), 0.0)
+        held = {side: q for side, q in self._last_command.items() if side in self._limbs}
+        if not held or not self.enabled:
+            self.sleep(seconds)
+            return
+        dt = 1.0 / self.rate_hz
+        with self._guard("holding the arms"):
+            wd = Watchdog(self.options.watchdog_timeout, lambda e: self._stop_all(), clock=self.clock)
+            with wd:
+                t0 = self.clock()
+                k = 0
+                while self.clock() - t0 < seconds:
+                    for side, q in held.items():
+                        self._send(self._limbs[side], wd, self.robot.arm(side).joints, q, "holding")
+                    k += 1
+                    wait = min(t0 + k * dt, t0 + seconds) - self.clock()
+                    if wait > 0:
+                        self.sleep(wait)
 
     def tcp_pose(self, arm: str) -> np.ndarray:
         """``T_base_tcp`` from Baxter's endpoint state (its endpoint is the gripper's TCP frame)."""
