@@ -426,3 +426,54 @@ def test_full_executive_attempt_on_the_fake_baxter(hw):
     assert np.all(v <= 0.3 * arm.max_velocity * 1.05)
     assert not hw.timeouts
     assert hw.log.find("Gripper.right.set_moving_force")[-1].args == (100.0,)
+
+
+def test_trial_runs_on_the_real_config_with_no_code_change(hw, monkeypatch, tmp_path):
+    """``python -m twin.trial --config configs/real.yaml``: the trial's own code, with the fake
+    SDK, a stub detector, the shared twin and a fake clock slipped in at its seams."""
+    import functools
+    import json
+
+    from twin import trial
+    from twin.config import Intrinsics
+    from twin.executive import GripperJudge
+    from twin.grasp_geometry import table_to_image_grasp
+    from twin.paths import OBJECTS_DIR
+
+    setup = shared.real_setup()
+    hw.hold_object(ARM, 0.040)
+    objs = tmp_path / "one.yaml"
+    objs.write_text(f"name: one\nobjects:\n  - name: toy_cube\n    urdf: {OBJECTS_DIR / 'urdf' / 'toy_cube.urdf'}\n")
+    ckpt = tmp_path / "stub.pt"
+    ckpt.write_bytes(b"")
+
+    def stub_detector(path, box, **kw):
+        c = hw.camera
+        intr = Intrinsics(c.width, c.height, c.fx, c.fy, c.ppx, c.ppy)        # what the device reports
+        rect = table_to_image_grasp(np.array([BOX[0], BOX[1], TABLE_Z + BOX[4]]), np.pi / 2, 0.04, intr,
+                                    setup.extrinsics().matrix)
+        det = StubDetector(rect)
+        det.name, det.k, det.bf16 = "stub", 0.1, False
+        return det
+
+    world = shared.preview_world()
+    real_create = trial.create_driver
+    monkeypatch.setattr(trial.GraspDetector, "from_checkpoint", staticmethod(stub_detector))
+    monkeypatch.setattr(trial, "create_driver", lambda s, **ctx: real_create(
+        s, **{**ctx, "world": world, "kinematics": shared.kinematics(), "clock": hw.clock,
+              "sleep": hw.clock.sleep}))
+    monkeypatch.setattr(trial, "GripperJudge", functools.partial(GripperJudge, ask=lambda prompt: "y"))
+    monkeypatch.setattr("builtins.input", lambda prompt="": "")
+    try:
+        rc = trial.main(["--config", str(shared.REAL_CONFIG), "--objects", str(objs), "--trials-per-object", "1",
+                         "--model", str(ckpt), "--out", str(tmp_path / "run"), "--no-overlays"])
+    finally:
+        arm = setup.robot.arm(ARM)
+        world.reset_joints(arm.joints, arm.neutral)
+    assert rc == 0
+    report = json.loads((tmp_path / "run" / "report.json").read_text())
+    assert report["config"]["driver"] == "baxter"
+    assert report["attempts"][0]["outcome"] == "success", report["attempts"][0]["message"]
+    keys = hw.log.keys()
+    assert keys.index("RobotEnable.enable") < keys.index("Gripper.right.calibrate") < keys.index("Gripper.right.close")
+    assert keys[-2:] == ["RobotEnable.disable", "rs.pipeline.stop"]
