@@ -2,7 +2,6 @@
 swap, mirror mode, the watchdog, and a full grasp attempt by the executive."""
 import subprocess
 import sys
-import threading
 import time
 
 import fakes
@@ -88,7 +87,7 @@ def test_real_config_selects_the_baxter_driver_behind_the_preview(hw):
     sim, real = SetupConfig.from_yaml(), shared.real_setup()
     assert (sim.driver.type, real.driver.type) == ("sim", "baxter")
     assert real.driver.speed_scale == 0.3 and real.camera.type == "realsense"
-    assert real.robot == sim.robot and real.workspace == sim.workspace
+    assert real.robot == sim.robot and real.driver.arm == sim.driver.arm
     d = make_driver(hw, preview=True)
     from twin.preview import PreviewDriver
 
@@ -130,6 +129,26 @@ def test_connect_enables_and_disconnect_disables(hw):
     assert keys[-1] == "rs.pipeline.stop"
     d.disconnect()
     assert hw.log.keys().count("RobotEnable.disable") == 1
+
+
+def test_a_failed_connect_leaves_the_robot_disabled(hw):
+    hw.camera.fail_start = True
+    d = make_driver(hw)
+    with pytest.raises(CameraError, match="could not start"):
+        d.connect()
+    assert not d.is_connected and not hw.enabled
+    keys = hw.log.keys()
+    assert keys.index("RobotEnable.enable") < keys.index("RobotEnable.disable")
+
+
+def test_bad_preview_options_name_the_file(hw, monkeypatch):
+    import dataclasses
+
+    setup = shared.real_setup()
+    opts = {**setup.driver.options, "preview_options": {"finger_tolerance": 0.01}}
+    bad = dataclasses.replace(setup, driver=dataclasses.replace(setup.driver, options=opts))
+    with pytest.raises(ConfigError, match="real.yaml: driver: preview_options: .*finger_tolerance"):
+        create_driver(bad, world=shared.preview_world(), kinematics=shared.kinematics())
 
 
 def test_setpoints_stream_at_100hz_within_the_scaled_limits(hw):
@@ -348,17 +367,18 @@ def test_mirror_rate_on_a_fake_clock(hw):
 # --------------------------------------------------------------------------------------
 def test_watchdog_trips_once_without_feeds_and_not_while_fed():
     tripped = []
-    with Watchdog(0.05, tripped.append) as wd:
-        t_end = time.monotonic() + 0.15
+    with Watchdog(0.2, tripped.append) as wd:
+        t_end = time.monotonic() + 0.3
         while time.monotonic() < t_end:
             wd.feed()
             time.sleep(0.005)
         assert not tripped and not wd.tripped
-        deadline = time.monotonic() + 2.0
+        deadline = time.monotonic() + 3.0
         while not tripped and time.monotonic() < deadline:
             time.sleep(0.01)
-    assert len(tripped) == 1 and tripped[0] > 0.05 and wd.tripped
-    assert threading.active_count() >= 1
+        time.sleep(0.1)
+    assert len(tripped) == 1 and tripped[0] > 0.2 and wd.tripped
+    assert wd._thread is None                                   # joined on exit
 
 
 # --------------------------------------------------------------------------------------

@@ -230,7 +230,10 @@ class BaxterDriver(Driver):
         if own_world:
             from twin.world import SceneConfig, World
             world = World(setup.robot, SceneConfig.from_dict(dict(setup.scene), f"{setup.source}: scene"))
-        check = TwinPreview(world, workspace=setup.workspace, **dict(opts.preview_options or {}))
+        try:
+            check = TwinPreview(world, workspace=setup.workspace, **dict(opts.preview_options or {}))
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"{setup.source}: driver: preview_options: {exc}") from None
         return PreviewDriver(driver, check, owns_world=own_world)
 
     # ------------------------------------------------------------------ lifecycle
