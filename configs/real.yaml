@@ -31,9 +31,9 @@ camera:
   extrinsics: ../calibration/T_base_camera.yaml
   noise: false                 # a real camera brings its own
 # The TCP must stay inside this box (m, base frame).  Measure your table: its top must be at
-# the height scene.table_height gives, and min z 2 mm above it.
+# the height scene.table_height gives, and min z 8 mm above it (the pads reach ~5 mm below the TCP).
 workspace:
-  min: [0.25, -0.95, -0.178]
+  min: [0.25, -0.95, -0.172]
   max: [1.10, 0.95, 0.60]
 # The twin's table, used by the preview's collision check: set it to the real one
 # (m; table_height above the floor under the pedestal, x from the base origin).

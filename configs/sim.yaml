@@ -11,8 +11,9 @@ camera:
   intrinsics: ../calibration/d435.yaml
   extrinsics: ../calibration/T_base_camera.yaml
   noise: true                # D435 depth noise model
-# The TCP must stay inside this box (m, base frame): from 2 mm above the table top up.
+# The TCP must stay inside this box (m, base frame): from 8 mm above the table top up
+# (the finger pads reach ~5 mm below the TCP).
 workspace:
-  min: [0.25, -0.95, -0.178]
+  min: [0.25, -0.95, -0.172]
   max: [1.10, 0.95, 0.60]
 scene: {}                    # overrides of twin.world.SceneConfig (table, object region, time step)

@@ -44,8 +44,9 @@ class Workspace:
             raise ConfigError(f"{where}: needs 'min' and 'max', three numbers each ({exc})") from None
 
 
-#: Default TCP box: in front of Baxter, from just above the table top to shoulder height.
-DEFAULT_WORKSPACE = Workspace(min=(0.25, -0.95, -0.178), max=(1.10, 0.95, 0.60))
+#: Default TCP box: in front of Baxter, from 8 mm above the table top (the finger pads reach
+#: ~5 mm below the TCP) to shoulder height.
+DEFAULT_WORKSPACE = Workspace(min=(0.25, -0.95, -0.172), max=(1.10, 0.95, 0.60))
 
 
 @dataclass(frozen=True)

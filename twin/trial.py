@@ -241,7 +241,9 @@ def main(argv=None) -> int:
             "started": dt.datetime.now().isoformat(timespec="seconds"), "crop_box": [box.x0, box.y0, box.side],
             "command": " ".join(["python -m twin.trial"] + (argv if argv is not None else sys.argv[1:]))}
 
-    world = World(setup.robot, scene_cfg, gui=args.gui) if sim else None
+    # In the twin the world is the scene; with a real robot it is the preview / mirror, which
+    # --gui shows (without --gui the driver builds a hidden one itself).
+    world = World(setup.robot, scene_cfg, gui=args.gui) if sim or args.gui else None
     rng = np.random.default_rng(args.seed)
     driver = create_driver(setup, world=world, rng=rng)
     todo = [(i, spec, t) for i, spec in enumerate(objects) for t in range(args.trials_per_object)

@@ -1,0 +1,21 @@
+# The twin with the executive using the hand-eye calibration (calibration/handeye_twin.yaml,
+# written by `python -m calibration.handeye --config configs/sim.yaml --poses 30`) instead of the
+# true mount.  The simulated camera still renders from the true mount (true_extrinsics), so a
+# trial with this file measures what the calibration error costs.  Otherwise as configs/sim.yaml.
+robot: ../robots/baxter.yaml
+driver:
+  type: sim                  # twin.drivers.sim.SimBaxter
+  arm: right                 # the grasping arm
+  speed_scale: 1.0           # fraction of Baxter's joint velocity limits
+  rate_hz: 100               # setpoint rate, as on the real robot
+camera:
+  type: sim
+  intrinsics: ../calibration/d435.yaml
+  extrinsics: ../calibration/handeye_twin.yaml        # what the executive believes
+  true_extrinsics: ../calibration/T_base_camera.yaml  # twin only: where the camera really is
+  noise: true                # D435 depth noise model
+# The TCP must stay inside this box (m, base frame): from 8 mm above the table top up.
+workspace:
+  min: [0.25, -0.95, -0.172]
+  max: [1.10, 0.95, 0.60]
+scene: {}                    # overrides of twin.world.SceneConfig (table, object region, time step)
