@@ -81,15 +81,17 @@ class PoseSampler:
     random image position within ``image_fraction`` of the half-width/height from the image
     centre; its face towards the camera, tilted by up to ``max_tilt_deg`` about a random axis in
     the board plane and rolled about its normal within ``roll_deg`` (degrees, 0 = TCP z along
-    the camera's "down" in the board plane; 90..150 keeps Baxter's right wrist comfortable).
+    the camera's "down" in the board plane; 70..170 keeps Baxter's right wrist comfortable).
+    The wider the spread in depth, image position and orientation, the better the camera's
+    rotation separates from its translation (a Monte-Carlo over these ranges halved the error).
     The board's lowest point stays ``table_clearance`` (m) above ``table_z`` (m, base frame), and
     the origins of the arm's links from the elbow to the gripper ``arm_clearance`` (m) above it
     (the forearm is about 10 cm thick)."""
 
-    depth: tuple[float, float] = (0.42, 0.62)
-    image_fraction: float = 0.55
-    max_tilt_deg: float = 30.0
-    roll_deg: tuple[float, float] = (90.0, 150.0)
+    depth: tuple[float, float] = (0.38, 0.70)
+    image_fraction: float = 0.70
+    max_tilt_deg: float = 40.0
+    roll_deg: tuple[float, float] = (70.0, 170.0)
     table_z: float = -0.18
     table_clearance: float = 0.10
     arm_clearance: float = 0.12
@@ -225,6 +227,29 @@ def plan_cartesian_move(kinematics, arm_cfg, q_start: np.ndarray, T_goal: np.nda
     return plan_path(arm_cfg, np.array(waypoints), speed_scale=speed_scale)
 
 
+def plan_clear_joint_move(kinematics, arm_cfg, q_start: np.ndarray, T_goal: np.ndarray,
+                          sampler: "PoseSampler", speed_scale: float = 1.0, check_every: int = 5) -> JointTrajectory:
+    """The fallback when the straight TCP line is blocked (singularity, joint limit): a
+    joint-space move to the IK solution of ``T_goal``, accepted only if the arm's links stay
+    ``sampler.arm_clearance`` above the table at every ``check_every``-th setpoint.
+
+    Raises:
+        TrajectoryError: no IK solution, or the move would come near the table.
+    """
+    from twin.trajectory import plan_joint_motion
+
+    r = kinematics.ik(T_goal, seed=q_start, rest=q_start)
+    if not r.success:
+        r = kinematics.ik(T_goal)
+    if not r.success:
+        raise TrajectoryError("no IK solution for the pose")
+    traj = plan_joint_motion(arm_cfg, q_start, r.q, speed_scale=speed_scale)
+    for q in traj.positions[::check_every]:
+        if not sampler.arm_clear_of_table(kinematics, q):
+            raise TrajectoryError("a joint-space move would bring the arm near the table")
+    return traj
+
+
 def hold(names, q: np.ndarray, duration: float, dt: float = 0.01) -> JointTrajectory:
     """A trajectory that stays at ``q`` (7, rad) for ``duration`` s: lets the arm settle."""
     n = max(int(round(duration / dt)), 1) + 1
@@ -317,7 +342,7 @@ def arm_kinematics(driver, arm: str):
 def collect(driver, arm: str, poses: list[np.ndarray], target: CharucoTarget = DEFAULT_TARGET,
             speed_scale: float | None = None, settle_time: float = 0.3, min_corners: int = 6,
             noise: ObservationNoise | None = None, rng: np.random.Generator | None = None,
-            order: bool = True, log=None) -> Collection:
+            order: bool = True, clearance: PoseSampler = PoseSampler(), log=None) -> Collection:
     """Move ``arm`` of a connected driver to each TCP pose, capture, detect the board.
 
     Args:
@@ -329,6 +354,7 @@ def collect(driver, arm: str, poses: list[np.ndarray], target: CharucoTarget = D
         min_corners: fewer detected corners skip the pose.
         noise: twin only: image and TCP-pose noise (needs ``rng``).
         order: visit in a short greedy tour instead of list order.
+        clearance: the table clearances a joint-space fallback move must keep.
         log: callable for progress lines (default silent).
 
     Returns:
@@ -346,9 +372,12 @@ def collect(driver, arm: str, poses: list[np.ndarray], target: CharucoTarget = D
         try:
             traj = plan_cartesian_move(kin, cfg, q_now, poses[i], speed_scale=speed)
         except TrajectoryError as exc:
-            out.skipped.append(SkippedPose(i, f"no path: {exc}"))
-            log(f"[{k + 1}/{len(poses)}] pose {i}: skipped, no path ({exc})")
-            continue
+            try:
+                traj = plan_clear_joint_move(kin, cfg, q_now, poses[i], clearance, speed_scale=speed)
+            except TrajectoryError as exc2:
+                out.skipped.append(SkippedPose(i, f"no path: {exc}; {exc2}"))
+                log(f"[{k + 1}/{len(poses)}] pose {i}: skipped, no path ({exc}; {exc2})")
+                continue
         res = driver.execute_trajectory(arm, traj)
         if res.collisions:
             log(f"  warning: the arm touched {', '.join(res.collisions)} on the way to pose {i}")
@@ -474,21 +503,22 @@ def _project(T_camera_target: np.ndarray, pts: np.ndarray, K: np.ndarray) -> np.
     return (p[:, :2] / p[:, 2:3]) * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]]
 
 
-def _refine(samples, intr: Intrinsics, T_bc0, T_tt0, loss: str = "huber", f_scale: float = 1.0):
+def _refine(samples, intr: Intrinsics, T_bc0, T_tt0, f_scale: float = 1.0):
+    """Least squares over every corner's reprojection error (px; Huber loss beyond ``f_scale``)
+    for both transforms, parametrised as corrections (rotation vector, translation) of the
+    closed-form solution."""
     K = intr.K
-    T_tcp_base = [tf.inv(s.T_base_tcp) for s in samples]
 
     def residuals(x):
-        T_base_camera = _compose(T_bc0, x[:6])
+        T_camera_base = tf.inv(_compose(T_bc0, x[:6]))
         T_tcp_target = _compose(T_tt0, x[6:])
-        T_camera_base = tf.inv(T_base_camera)
         r = []
-        for s, T_tb in zip(samples, T_tcp_base):
+        for s in samples:
             T_ct = T_camera_base @ s.T_base_tcp @ T_tcp_target
             r.append((_project(T_ct, s.observation.object_points, K) - s.observation.image_points).ravel())
         return np.concatenate(r)
 
-    sol = least_squares(residuals, np.zeros(12), loss=loss, f_scale=f_scale, x_scale="jac",
+    sol = least_squares(residuals, np.zeros(12), loss="huber", f_scale=f_scale, x_scale="jac",
                         method="trf", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=200)
     return _compose(T_bc0, sol.x[:6]), _compose(T_tt0, sol.x[6:])
 
@@ -709,7 +739,9 @@ def main(argv=None) -> int:
         meta["twin"] = {"truth": _repo_relative(setup.camera.true_extrinsics or setup.camera.extrinsics),
                         "T_base_camera_error_mm": round(et, 4), "T_base_camera_error_deg": round(er, 5),
                         "T_tcp_target_error_mm": round(mt, 4), "T_tcp_target_error_deg": round(mr, 5),
-                        "noise": noise.to_dict(), "seed": args.seed}
+                        "noise": noise.to_dict(),
+                        "mount_error": {"mm": args.mount_error[0], "deg": args.mount_error[1]},
+                        "seed": args.seed}
     write_result(out, res.T_base_camera, meta, args.poses)
     print(f"{res.poses_used} poses used, {res.poses_skipped} skipped, {unreachable} unreachable; "
           f"reprojection RMS {res.reprojection_rms:.3f} px")

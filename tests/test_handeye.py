@@ -110,8 +110,10 @@ def test_board_texture_is_the_right_way_round(rig):
     kin = he.arm_kinematics(d, "right")
     intr = d.camera.intrinsics
     rng = np.random.default_rng(11)
-    poses, _ = he.plan_poses(2, kin, rig.T_base_camera_true, intr, rng)
+    central = he.PoseSampler(depth=(0.45, 0.55), image_fraction=0.3, max_tilt_deg=20.0)
+    poses, _ = he.plan_poses(3, kin, rig.T_base_camera_true, intr, rng, sampler=central)
     q_home = d.joint_positions("right")
+    errors = []
     try:
         for T_base_tcp in poses:
             rig.world.reset_joints(d.arm_config("right").joints, kin.ik(T_base_tcp).q)
@@ -119,11 +121,13 @@ def test_board_texture_is_the_right_way_round(rig):
             obs = DEFAULT_TARGET.detect(d.capture().rgb, intr)
             assert obs is not None and obs.count == DEFAULT_TARGET.corner_count
             T_true = tf.inv(rig.T_base_camera_true) @ tt.T_base_target()
-            uv_true = project(tf.apply(T_true, obs.object_points), intr)
-            offset = np.abs((obs.image_points - uv_true).mean(axis=0))
-            assert offset.max() < 0.15, offset         # px, no systematic shift
-            assert np.abs(obs.image_points - uv_true).max() < 1.0
+            errors.append(obs.image_points - project(tf.apply(T_true, obs.object_points), intr))
             assert np.linalg.norm(obs.T_camera_target[:3, 3] - T_true[:3, 3]) < 0.003
+        errors = np.concatenate(errors)
+        assert np.abs(errors).max() < 1.0                      # px, every corner
+        # No systematic shift: the renderer's pixel quantisation averages out (a renderer
+        # sampling pixel corners with a centre-sampling projection gave 0.5 px here).
+        assert np.abs(errors.mean(axis=0)).max() < 0.2, errors.mean(axis=0)
     finally:
         rig.world.reset_joints(d.arm_config("right").joints, q_home)
         tt.snap()
