@@ -94,8 +94,8 @@ def test_bad_input_exits_2(tmp_path, capsys, untrained):
     assert "junk.pt" in capsys.readouterr().err
 
 
-@pytest.mark.skipif(not DEFAULT_MODEL.is_file(), reason="the shipped checkpoint is not in this checkout")
 def test_full_attempt_with_the_shipped_model_succeeds(tmp_path):
+    assert DEFAULT_MODEL.is_file(), f"the shipped checkpoint {DEFAULT_MODEL} is missing"
     objs = tmp_path / "cube.yaml"
     cube = load_object_set("set1").get("toy_cube")
     objs.write_text(f"name: easy\nobjects:\n  - {{name: toy_cube, urdf: {cube.urdf}, mass: 0.03, friction: 0.9}}\n")
