@@ -529,7 +529,7 @@ def render_markdown(plan: Plan, results) -> str:
         header = ["K (%)"]
         for m in t.models:
             header += [f"{DISPLAY[m.model]} parameters, active (paper)",
-                       f"{DISPLAY[m.model]} accuracy"]
+                       f"{DISPLAY[m.model]} accuracy (%)"]
         rows = []
         for k in ks:
             row = [str(round(k * 100))]

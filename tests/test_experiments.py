@@ -1,5 +1,6 @@
 """experiments.run: table configs built on the locked base, the paper protocol, and a small
-table run end to end at smoke scale on the generated synthetic fixture (then skipped on re-run)."""
+table run end to end at smoke scale on the generated synthetic fixture (then skipped on re-run,
+and resumed after an interruption)."""
 import csv
 import json
 import shutil
@@ -172,4 +173,11 @@ def test_smoke_table_runs_end_to_end_and_resumes(tmp_path, capsys):
     capsys.readouterr()
     assert run.main(argv) == 0
     assert "ran 0, skipped 2" in capsys.readouterr().err
+    assert stamps == {p: p.stat().st_mtime_ns for p in table_dir.glob("*/*.pt")}
+
+    # A cell interrupted after training (no eval.json) resumes: evaluated, not retrained.
+    (table_dir / "sparse-grconvnet_k90_90-10" / "eval.json").unlink()
+    assert run.main(argv) == 0
+    assert "ran 1, skipped 1" in capsys.readouterr().err
+    assert (table_dir / "sparse-grconvnet_k90_90-10" / "eval.json").is_file()
     assert stamps == {p: p.stat().st_mtime_ns for p in table_dir.glob("*/*.pt")}
