@@ -4,6 +4,8 @@ and a refused motion never reaches the robot."""
 import fakes
 import numpy as np
 import pytest
+
+from twin.safety import Workspace
 from fakes import shared
 
 from twin.drivers.baxter import BaxterDriver
@@ -78,9 +80,15 @@ def test_gripper_driven_into_the_table_is_refused_and_nothing_moves(sim):
     down = line(kin, q_pre, p, p - [0, 0, 0.12], 0.0, 12)            # to 2 cm below the table top
     traj = plan_path(arm, down, d.speed_scale)
     q0, t0 = d.joint_positions(ARM), world.time
-    with pytest.raises(PreviewError, match=r"at t=\d+\.\d\d s \(setpoint \d+ of \d+\) r_gripper_._finger\w* "
-                                           r"would hit the table \(\d\.\d mm deep"):
-        d.execute_trajectory(ARM, traj)
+    # The workspace floor (8 mm above the table) would refuse this first; lower it here so that
+    # the preview's own table check is what refuses the motion.
+    saved, d.preview.workspace = d.preview.workspace, Workspace(min=(0.25, -0.95, -0.30), max=(1.1, 0.95, 0.6))
+    try:
+        with pytest.raises(PreviewError, match=r"at t=\d+\.\d\d s \(setpoint \d+ of \d+\) r_gripper_._finger\w* "
+                                               r"would hit the table \(\d\.\d mm deep"):
+            d.execute_trajectory(ARM, traj)
+    finally:
+        d.preview.workspace = saved
     assert world.time == t0                                          # the sim never stepped
     np.testing.assert_allclose(d.joint_positions(ARM), q0, atol=1e-9)
 
