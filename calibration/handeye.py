@@ -318,8 +318,7 @@ class Collection:
 
     samples: list[PoseSample] = field(default_factory=list)
     skipped: list[SkippedPose] = field(default_factory=list)
-    unreachable: int = 0                # planned poses dropped before moving (IK)
-    intrinsics: Intrinsics | None = None
+    intrinsics: Intrinsics | None = None    # of the frames captured (None: no frame)
 
     @property
     def attempted(self) -> int:
@@ -381,6 +380,12 @@ def collect(driver, arm: str, poses: list[np.ndarray], target: CharucoTarget = D
         res = driver.execute_trajectory(arm, traj)
         if res.collisions:
             log(f"  warning: the arm touched {', '.join(res.collisions)} on the way to pose {i}")
+        short = float(np.max(np.abs(driver.joint_positions(arm) - traj.positions[-1])))
+        if short > 0.05:
+            out.skipped.append(SkippedPose(i, f"the arm stopped {short:.2f} rad short of the pose"))
+            log(f"[{k + 1}/{len(poses)}] pose {i}: skipped, the arm stopped {short:.2f} rad short")
+            driver.stop(arm)
+            continue
         driver.execute_trajectory(arm, hold(cfg.joints, traj.positions[-1], settle_time))
         T_before = driver.tcp_pose(arm)
         frame = driver.capture()

@@ -27,11 +27,6 @@ def rig(setup_config):
     rig.close()
 
 
-def _random_T(rng, t_scale=0.3):
-    return tf.make(Rotation.random(random_state=int(rng.integers(1 << 31))).as_matrix(),
-                   rng.normal(0, t_scale, 3))
-
-
 def _synthetic_samples(n, T_base_camera, T_tcp_target, intr, rng, pixel_noise=0.0):
     """Board observations computed from the model itself, around the camera's view."""
     samples = []
