@@ -1,0 +1,136 @@
+"""twin.train / twin.evaluate on a handful of synthetic images (small inputs keep it fast)."""
+import csv
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from twin import evaluate, nets, train
+from twin.nets import checkpoint
+
+# 64 x 64 network input: the nets are fully convolutional, and 16x fewer pixels than 224.
+TINY = ["--dataset", "synthetic", "--synthetic-images", "6", "--split", "0.5",
+        "--batch-size", "2", "--input-size", "64", "--batches-per-epoch", "2", "--seed", "3"]
+
+
+def _run(out, *extra, model="sparse-grconvnet", k="0.5"):
+    args = ["--model", model, *(["--k", k] if k else []), *TINY, "--out", str(out), *extra]
+    return train.main(args)
+
+
+def _log(out):
+    with open(Path(out) / "log.csv") as f:
+        return list(csv.DictReader(f))
+
+
+def test_parser_is_separate_from_main():
+    args = train.build_parser().parse_args(["--model", "grconvnet", "--dataset", "cornell",
+                                            "--path", "x", "--out", "y"])
+    assert args.epochs == 50 and args.batch_size == 8 and args.split == 0.9
+
+
+def test_tiny_run_writes_logs_and_checkpoints(tmp_path):
+    out = tmp_path / "run"
+    assert _run(out, "--epochs", "2") == 0
+    rows = _log(out)
+    assert [r["epoch"] for r in rows] == ["1", "2"]
+    assert all(float(r["train_loss"]) > 0 and r["val_accuracy"] != "" for r in rows)
+    log = json.loads((out / "log.json").read_text())
+    assert len(log["epochs"]) == 2 and "twin.train" in log["command"]
+    for name in ("best.pt", "last.pt"):
+        ck = checkpoint.read(out / name)
+        assert "--model sparse-grconvnet" in ck.metadata["command"]
+        assert ck.metadata["data"]["dataset"] == "synthetic"
+    assert checkpoint.read(out / "best.pt").storage == "compact"
+    assert checkpoint.read(out / "last.pt").storage == "full"
+    model = checkpoint.load(out / "best.pt", expect_name="sparse-grconvnet", expect_k=0.5)
+    assert nets.is_sparse(model)
+
+
+def test_resume_matches_an_uninterrupted_run(tmp_path):
+    # A constant schedule: a cosine one planned over 1 epoch differs from one planned over 2.
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert _run(a, "--epochs", "2", "--no-bf16", "--schedule", "constant") == 0
+    assert _run(b, "--epochs", "1", "--no-bf16", "--schedule", "constant") == 0
+    assert _run(b, "--epochs", "2", "--no-bf16", "--schedule", "constant", "--resume") == 0
+    ra, rb = _log(a), _log(b)
+    assert [r["epoch"] for r in rb] == ["1", "2"]
+    for key in ("train_loss", "val_loss"):
+        assert float(ra[-1][key]) == pytest.approx(float(rb[-1][key]), rel=1e-5)
+    sa = checkpoint.read(a / "last.pt").payload
+    sb = checkpoint.read(b / "last.pt").payload
+    assert all(torch.allclose(sa[n].float(), sb[n].float(), atol=1e-6) for n in sa)
+
+
+def test_evaluate_prints_json(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert _run(out, "--epochs", "1", model="grconvnet", k=None) == 0
+    capsys.readouterr()
+    rc = evaluate.main(["--checkpoint", str(out / "best.pt"), "--dataset", "synthetic",
+                        "--json", "--overlays", str(tmp_path / "ov")])
+    assert rc == 0
+    res = json.loads(capsys.readouterr().out)
+    assert set(res) == {"accuracy", "correct", "n_images"}
+    assert res["n_images"] == 3 and 0 <= res["accuracy"] <= 1  # the held-out half of 6
+    assert len(list((tmp_path / "ov").glob("*.png"))) == 3
+
+
+@pytest.mark.parametrize("extra,msg", [
+    (["--model", "sparse-grconvnet", "--k", "1.5", "--dataset", "synthetic"], "--k"),
+    (["--model", "sparse-grconvnet", "--dataset", "synthetic"], "--k is required"),
+    (["--model", "grconvnet", "--k", "0.1", "--dataset", "synthetic"], "dense"),
+    (["--model", "grconvnet", "--dataset", "cornell", "--path", "/no/such/dir"], "not found"),
+    (["--model", "grconvnet", "--dataset", "synthetic", "--resume"], "nothing|no checkpoint"),
+])
+def test_bad_input_exits_2(tmp_path, capsys, extra, msg):
+    assert train.main([*extra, "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err
+    assert any(m in err for m in msg.split("|")), err
+
+
+def test_evaluate_bad_input_exits_2(tmp_path, capsys):
+    assert evaluate.main(["--checkpoint", str(tmp_path / "none.pt"), "--dataset", "synthetic",
+                          "--json"]) == 2
+    assert "none.pt" in capsys.readouterr().err
+
+
+def test_refuses_to_overwrite_a_run(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert _run(out, "--epochs", "1", model="grconvnet", k=None) == 0
+    assert _run(out, "--epochs", "1", model="grconvnet", k=None) == 2
+    assert "--resume" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(shutil.which("torchrun") is None and
+                    not (Path(sys.executable).parent / "torchrun").exists(),
+                    reason="torchrun not installed")
+def test_same_command_runs_under_torchrun(tmp_path):
+    torchrun = shutil.which("torchrun") or str(Path(sys.executable).parent / "torchrun")
+    out = tmp_path / "ddp"
+    cmd = [torchrun, "--standalone", "--nproc-per-node", "2", "-m", "twin.train",
+           "--model", "sparse-ginnet", "--k", "0.3", *TINY, "--epochs", "1", "--out", str(out)]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
+    log = json.loads((out / "log.json").read_text())
+    assert log["world_size"] == 2
+    assert log["epochs"][0]["val_images"] == 3  # validation shared by both ranks, counted once
+    assert checkpoint.load(out / "best.pt", expect_name="sparse-ginnet")
+
+
+@pytest.mark.slow
+def test_sparse_grconvnet_overfits_a_handful_of_images(tmp_path):
+    """K = 0.5 Sparse-GRConvNet learns 4 synthetic images to >= 90 % rectangle accuracy."""
+    out = tmp_path / "overfit"
+    args = ["--model", "sparse-grconvnet", "--k", "0.5", "--dataset", "synthetic",
+            "--synthetic-images", "4", "--split", "1", "--batch-size", "4",
+            "--input-size", "112", "--batches-per-epoch", "25", "--epochs", "8",
+            "--seed", "0", "--out", str(out)]
+    assert train.main(args) == 0
+    best = max(float(r["val_accuracy"]) for r in _log(out))
+    assert best >= 0.9, _log(out)

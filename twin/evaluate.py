@@ -1,0 +1,240 @@
+"""Rectangle-metric evaluation of a grasp network on a dataset split.
+
+    python -m twin.evaluate --checkpoint C --dataset cornell --path P [--split-file F] \
+        [--overlays DIR] [--top-n N] --json
+
+prints ``{"accuracy": ..., "correct": ..., "n_images": ...}``. An image is correct when one of
+the network's top-N grasps (decoded by ``twin.decode.decode``) has IoU > 0.25 with some
+ground-truth rectangle and an angle within 30° of it (``twin.grasp.is_correct``). Unless given on
+the command line, the split (fraction, object-wise, seed, split file) is the one stored in the
+checkpoint's training metadata, so a model is scored on the images it did not train on.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import List, Optional, Sequence
+
+import numpy as np
+import torch
+
+from twin import nets
+from twin.bench import autocast, bf16_available, inference_model
+
+__all__ = ["EvalResult", "predict_maps", "rectangle_accuracy", "build_parser", "main"]
+
+
+@dataclass
+class EvalResult:
+    """Rectangle-metric result on a set of images.
+
+    accuracy: correct / n_images (0.0 for no images); loss: mean training loss on the images
+    (None if the model has no ``compute_loss``); per_image: the correct flag of each image in
+    dataset order (of the images evaluated).
+    """
+
+    accuracy: float
+    correct: int
+    n_images: int
+    loss: Optional[float] = None
+    per_image: List[bool] = field(default_factory=list, repr=False)
+
+    def to_json(self) -> dict:
+        return {"accuracy": self.accuracy, "correct": self.correct, "n_images": self.n_images}
+
+
+@torch.no_grad()
+def predict_maps(model: torch.nn.Module, x: torch.Tensor, bf16: bool = False,
+                 as_tensor: bool = False):
+    """Maps for a batch: x (B, C, H, W) float32 -> (B, 4, H, W) float32 (pos, cos, sin, width),
+    numpy (or a CPU tensor with ``as_tensor``), computed in eval mode (the model's mode is
+    restored)."""
+    was_training = model.training
+    model.eval()
+    device = next(model.parameters()).device
+    try:
+        with torch.inference_mode(), autocast(device.type, bf16):
+            out = model(x.to(device).contiguous(memory_format=torch.channels_last))
+    finally:
+        model.train(was_training)
+    maps = torch.cat([o.float() for o in out], dim=1).cpu()
+    return maps if as_tensor else maps.numpy()
+
+
+def _overlay(x: np.ndarray, maps: np.ndarray, preds, gts, correct: bool, path: Path) -> None:
+    """Save the input RGB with ground truth (blue) and predictions (green/red), beside Q."""
+    import cv2
+
+    rgb = np.transpose(x[1:4], (1, 2, 0))
+    rgb = (rgb - rgb.min()) / max(float(rgb.max() - rgb.min()), 1e-6)
+    img = np.ascontiguousarray((rgb[:, :, ::-1] * 255).astype(np.uint8))
+    for g in gts:
+        cv2.polylines(img, [np.round(g.corners).astype(np.int32)], True, (255, 0, 0), 1)
+    for p in preds:
+        cv2.polylines(img, [np.round(p.corners).astype(np.int32)], True,
+                      (0, 200, 0) if correct else (0, 0, 255), 2)
+    q = np.clip(maps[0], 0, 1)
+    qimg = cv2.applyColorMap((q * 255).astype(np.uint8), cv2.COLORMAP_JET)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), np.concatenate([img, qimg], axis=1))
+
+
+def rectangle_accuracy(model: torch.nn.Module, dataset, top_n: int = 1, batch_size: int = 8,
+                       bf16: Optional[bool] = None, workers: int = 0,
+                       indices: Optional[Sequence[int]] = None,
+                       iou_threshold: float = 0.25, angle_threshold_deg: float = 30.0,
+                       overlays: Optional[os.PathLike] = None,
+                       progress: bool = False) -> EvalResult:
+    """Rectangle-metric accuracy of ``model`` on ``dataset``.
+
+    Args:
+        model: a grasp network (a sparse one may be passed as is; fold it first for speed).
+        dataset: a ``twin.datasets`` dataset: items {"x", "y", "index"} and ``.rectangles(i)``
+            (ground truth in network-input pixels). It should not augment.
+        top_n: an image is correct if one of its N best grasps matches.
+        batch_size, workers: DataLoader settings.
+        bf16: bf16 autocast; default: where ``bf16_available`` says it is useful.
+        indices: evaluate only these dataset items (e.g. one rank's share).
+        iou_threshold, angle_threshold_deg: the rectangle metric's thresholds.
+        overlays: folder for one PNG per image (input with grasps, and the Q map).
+        progress: show a tqdm bar.
+
+    Returns:
+        an :class:`EvalResult`.
+    """
+    from twin.decode import decode
+    from twin.grasp import is_correct
+
+    if top_n < 1:
+        raise ValueError(f"top_n must be >= 1, got {top_n}")
+    device = next(model.parameters()).device
+    if bf16 is None:
+        bf16 = bf16_available(device.type).bf16
+    subset = dataset if indices is None else torch.utils.data.Subset(dataset, list(indices))
+    loader = torch.utils.data.DataLoader(subset, batch_size=batch_size, shuffle=False,
+                                         num_workers=workers)
+    flags: List[bool] = []
+    loss_sum = 0.0
+    has_loss = hasattr(model, "compute_loss")
+    it = loader
+    if progress:
+        from tqdm import tqdm
+        it = tqdm(loader, desc="evaluate", unit="batch", leave=False)
+    for batch in it:
+        maps_t = predict_maps(model, batch["x"], bf16=bf16, as_tensor=True)
+        if has_loss:
+            loss, _ = model.compute_loss([m.unsqueeze(1) for m in maps_t.unbind(1)],
+                                         batch["y"])
+            loss_sum += float(loss) * len(maps_t)
+        maps = maps_t.numpy()
+        for j, idx in enumerate(batch["index"].tolist()):
+            preds = decode(maps[j, 0], maps[j, 1], maps[j, 2], maps[j, 3], n=top_n)
+            gts = dataset.rectangles(idx)
+            ok = bool(preds) and is_correct(preds, gts, iou_threshold=iou_threshold,
+                                            angle_threshold_deg=angle_threshold_deg, top_n=top_n)
+            flags.append(ok)
+            if overlays is not None:
+                _overlay(batch["x"][j].numpy(), maps[j], preds, gts, ok,
+                         Path(overlays) / f"{idx:05d}_{'ok' if ok else 'miss'}.png")
+    n = len(flags)
+    correct = int(sum(flags))
+    return EvalResult(accuracy=correct / n if n else 0.0, correct=correct, n_images=n,
+                      loss=(loss_sum / n if n and has_loss else None), per_image=flags)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Command-line options of ``python -m twin.evaluate``."""
+    ap = argparse.ArgumentParser(prog="python -m twin.evaluate",
+                                 description="Rectangle-metric accuracy of a checkpoint.")
+    ap.add_argument("--checkpoint", required=True, help="checkpoint file (twin.nets.checkpoint)")
+    ap.add_argument("--dataset", required=True, choices=("cornell", "jacquard", "twin",
+                                                          "synthetic"))
+    ap.add_argument("--path", default=None, help="dataset root (not needed for synthetic)")
+    ap.add_argument("--split", type=float, default=None,
+                    help="train fraction of the split; the test side is evaluated "
+                         "(default: the checkpoint's, else 0.9)")
+    ap.add_argument("--object-wise", action="store_true", default=None,
+                    help="object-wise split (default: the checkpoint's)")
+    ap.add_argument("--split-file", default=None, help="JSON split file (default: the "
+                                                       "checkpoint's, if it used one)")
+    ap.add_argument("--all", action="store_true", help="evaluate every image, no split")
+    ap.add_argument("--seed", type=int, default=None, help="split seed (default: the checkpoint's)")
+    ap.add_argument("--synthetic-images", type=int, default=None,
+                    help="synthetic dataset size (default: the checkpoint's, else 64)")
+    ap.add_argument("--input-size", type=int, default=None,
+                    help="network input side (default: the checkpoint's, else 224)")
+    ap.add_argument("--top-n", type=int, default=1, help="correct if one of the N best matches")
+    ap.add_argument("--overlays", default=None, help="folder for per-image overlay PNGs")
+    ap.add_argument("--batch-size", type=int, default=8)
+    ap.add_argument("--workers", type=int, default=0)
+    ap.add_argument("--no-bf16", action="store_true", help="fp32 even where bf16 is fast")
+    ap.add_argument("--json", action="store_true", help="print the result as JSON")
+    return ap
+
+
+def _fail(msg: str) -> int:
+    print(f"twin.evaluate: error: {msg}", file=sys.stderr)
+    return 2
+
+
+def main(argv=None) -> int:
+    from twin.datasets import make_dataset
+    from twin.datasets.errors import DatasetError
+    from twin.nets import checkpoint as ckpt_io
+
+    args = build_parser().parse_args(argv)
+    if args.top_n < 1:
+        return _fail("--top-n must be >= 1")
+    try:
+        ck = ckpt_io.read(args.checkpoint)
+        model = ckpt_io.model_from(ck, fold=True)
+    except ckpt_io.CheckpointError as e:
+        return _fail(str(e))
+    data_meta = (ck.metadata or {}).get("data", {})
+    if args.dataset != "synthetic" and args.path is None:
+        return _fail(f"--path is required for --dataset {args.dataset}")
+    same_data = data_meta.get("dataset") == args.dataset
+    split = None if args.all else (args.split if args.split is not None else
+                                   (data_meta.get("split", 0.9) if same_data else 0.9))
+    if split is not None and split >= 1.0:
+        split = None  # trained on everything (an overfitting check): score every image
+    object_wise = (args.object_wise if args.object_wise is not None else
+                   bool(data_meta.get("object_wise", False)) if same_data else False)
+    seed = args.seed if args.seed is not None else int(data_meta.get("seed", 0)) if same_data \
+        else 0
+    split_file = args.split_file if args.split_file is not None else (
+        data_meta.get("split_file") if same_data else None)
+    source_options = {}
+    if args.dataset == "synthetic":
+        source_options = dict(data_meta.get("source_options", {})) if same_data else {}
+        if args.synthetic_images is not None:
+            source_options["n_images"] = args.synthetic_images
+    out_size = args.input_size or (int(data_meta.get("input_size", 224)) if same_data else 224)
+    try:
+        ds = make_dataset(args.dataset, args.path, split=split, object_wise=object_wise,
+                          train=False, seed=seed, split_file=split_file, augment=None,
+                          out_size=out_size, **source_options)
+    except (DatasetError, OSError, ValueError) as e:
+        return _fail(str(e))
+    if len(ds) == 0:
+        return _fail("the evaluation split has no images")
+    bf16 = False if args.no_bf16 else bf16_available("cpu").bf16
+    model = inference_model(model)
+    result = rectangle_accuracy(model, ds, top_n=args.top_n, batch_size=args.batch_size,
+                                bf16=bf16, workers=args.workers, overlays=args.overlays,
+                                progress=not args.json)
+    if args.json:
+        print(json.dumps(result.to_json()))
+    else:
+        print(f"{ck.config.name} on {args.dataset} ({len(ds)} test images): "
+              f"{100 * result.accuracy:.2f} % ({result.correct}/{result.n_images}), "
+              f"top-{args.top_n}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,595 @@
+"""Train a grasp network (dense or Edge-PopUp sparse) on Cornell, Jacquard or twin data.
+
+    python -m twin.train --model sparse-grconvnet --k 0.1 --dataset cornell --path P \
+        --split 0.9 --epochs 50 --batch-size 8 --out runs/sgr_k10
+
+Each epoch: ``--batches-per-epoch`` training batches (default: one pass over the training side),
+bf16 autocast where the CPU/GPU makes it fast (``--no-bf16`` turns it off), then the rectangle
+metric on the held-out side (IoU > 0.25, angle < 30°, top-N). Written to ``--out`` as it goes:
+``log.csv`` and ``log.json`` (one record per epoch), ``last.pt`` (full state: model, optimizer,
+schedule, epoch and RNG, for ``--resume``) and ``best.pt`` (best validation accuracy; compact for
+sparse models). Both checkpoints are in the ``twin.nets.checkpoint`` format and store the command
+line. The same command runs under ``torchrun --nproc-per-node N``: DDP over gloo (CPU) or NCCL
+(CUDA), a DistributedSampler, validation shared across ranks, and only rank 0 writes.
+
+Defaults for the sparse models (chosen from the learning-curve probes in
+experiments/results/learning_curves/README.md): see ``SPARSE_DEFAULTS``.
+Bad input (missing dataset path, bad K, ...) prints a message and exits with status 2.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import shlex
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Dict, List, Optional
+
+import numpy as np
+import torch
+
+from twin import nets
+
+# Optimiser defaults per kind of model: name, learning rate, weight decay, schedule.
+DENSE_DEFAULTS = {"optimizer": "adam", "lr": 1e-3, "weight_decay": 0.0, "schedule": "constant"}
+SPARSE_DEFAULTS = {"optimizer": "adam", "lr": 1e-3, "weight_decay": 0.0, "schedule": "cosine"}
+# Model options the sparse models train with by default (see twin.nets.build).
+SPARSE_MODEL_DEFAULTS: Dict[str, Any] = {}
+
+LOG_FIELDS = ["epoch", "step", "train_loss", "train_pos", "train_cos", "train_sin",
+              "train_width", "val_loss", "val_accuracy", "val_correct", "val_images", "lr",
+              "epoch_seconds", "elapsed_seconds"]
+
+
+class UsageError(Exception):
+    """Bad command-line input; main() prints it and exits with status 2."""
+
+
+# ---------------------------------------------------------------------------------- helpers
+
+def parse_loss_weights(text) -> tuple:
+    """'1,1,1,1' -> (1.0, 1.0, 1.0, 1.0) (pos, cos, sin, width); raises ValueError."""
+    if isinstance(text, (tuple, list)):
+        parts = [float(v) for v in text]
+    else:
+        parts = [float(v) for v in str(text).split(",")]
+    if len(parts) != 4 or any(not math.isfinite(v) or v < 0 for v in parts):
+        raise ValueError(f"loss weights must be 4 non-negative numbers pos,cos,sin,width; "
+                         f"got {text!r}")
+    return tuple(parts)
+
+
+def default_settings(model) -> Dict[str, Any]:
+    """The optimiser defaults for a model: SPARSE_DEFAULTS for a sparse one, else DENSE."""
+    return dict(SPARSE_DEFAULTS if nets.is_sparse(model) else DENSE_DEFAULTS)
+
+
+def make_optimizer(model, name: Optional[str] = None, lr: Optional[float] = None,
+                   momentum: float = 0.9, weight_decay: Optional[float] = None):
+    """Optimiser over the model's trainable tensors (for a sparse model: only the scores).
+
+    Args:
+        name: 'adam' or 'sgd' (momentum ``momentum``); default from :func:`default_settings`.
+        lr, weight_decay: default from :func:`default_settings`.
+    """
+    d = default_settings(model)
+    name = name or d["optimizer"]
+    lr = d["lr"] if lr is None else float(lr)
+    wd = d["weight_decay"] if weight_decay is None else float(weight_decay)
+    params = [p for p in model.parameters() if p.requires_grad]
+    if not params:
+        raise ValueError("the model has nothing to train")
+    if name == "adam":
+        return torch.optim.Adam(params, lr=lr, weight_decay=wd)
+    if name == "sgd":
+        return torch.optim.SGD(params, lr=lr, momentum=momentum, weight_decay=wd)
+    raise ValueError(f"unknown optimizer {name!r}; choose adam or sgd")
+
+
+def make_scheduler(opt, name: str = "cosine", total_steps: int = 1, warmup_steps: int = 0):
+    """Per-step learning-rate schedule: linear warm-up over ``warmup_steps``, then cosine decay
+    to 0 at ``total_steps`` ('cosine') or flat ('constant')."""
+    if name not in ("cosine", "constant"):
+        raise ValueError(f"unknown schedule {name!r}; choose cosine or constant")
+    total_steps = max(int(total_steps), 1)
+    warmup_steps = max(int(warmup_steps), 0)
+
+    def factor(step: int) -> float:
+        if warmup_steps and step < warmup_steps:
+            return (step + 1) / warmup_steps
+        if name == "constant":
+            return 1.0
+        t = min(max(step - warmup_steps, 0) / max(total_steps - warmup_steps, 1), 1.0)
+        return 0.5 * (1.0 + math.cos(math.pi * t))
+
+    return torch.optim.lr_scheduler.LambdaLR(opt, factor)
+
+
+# ---------------------------------------------------------------------------- distributed
+
+@dataclass
+class Dist:
+    """Process group facts: rank, world size and device of this process."""
+
+    rank: int = 0
+    world_size: int = 1
+    local_rank: int = 0
+    device: str = "cpu"
+
+    @property
+    def enabled(self) -> bool:
+        return self.world_size > 1
+
+    @property
+    def is_main(self) -> bool:
+        return self.rank == 0
+
+    def barrier(self) -> None:
+        if self.enabled:
+            torch.distributed.barrier()
+
+    def sum(self, values: List[float]) -> List[float]:
+        """Element-wise sum over ranks (identity when not distributed)."""
+        if not self.enabled:
+            return list(values)
+        t = torch.tensor(values, dtype=torch.float64,
+                         device=self.device if self.device.startswith("cuda") else "cpu")
+        torch.distributed.all_reduce(t)
+        return t.tolist()
+
+
+def setup_distributed(cpu: bool = False) -> Dist:
+    """Join the torchrun process group when WORLD_SIZE > 1 (NCCL on CUDA, gloo on CPU)."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    rank = int(os.environ.get("RANK", "0"))
+    local = int(os.environ.get("LOCAL_RANK", "0"))
+    cuda = torch.cuda.is_available() and not cpu
+    device = f"cuda:{local}" if cuda else "cpu"
+    if cuda:
+        torch.cuda.set_device(local)
+    if world > 1 and not torch.distributed.is_initialized():
+        torch.distributed.init_process_group(backend="nccl" if cuda else "gloo")
+    return Dist(rank=rank, world_size=world, local_rank=local, device=device)
+
+
+# ------------------------------------------------------------------------------------ config
+
+@dataclass
+class TrainConfig:
+    """A validated training run, built from the command line by :func:`config_from_args`."""
+
+    model: str
+    k: Optional[float]
+    dataset: str
+    path: Optional[str]
+    out: str
+    split: float = 0.9
+    object_wise: bool = False
+    split_file: Optional[str] = None
+    epochs: int = 50
+    batch_size: int = 8
+    lr: Optional[float] = None
+    optimizer: Optional[str] = None
+    weight_decay: Optional[float] = None
+    momentum: float = 0.9
+    schedule: Optional[str] = None
+    warmup_steps: int = 0
+    batches_per_epoch: Optional[int] = None
+    val_batches: Optional[int] = None
+    top_n: int = 1
+    bf16: bool = True
+    seed: int = 0
+    workers: int = 0
+    resume: bool = False
+    augment: Optional[bool] = None
+    loss_weights: Optional[tuple] = None
+    model_options: Dict[str, Any] = field(default_factory=dict)
+    synthetic_images: int = 64
+    input_size: int = 224
+    cpu: bool = False
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Command-line options of ``python -m twin.train``."""
+    ap = argparse.ArgumentParser(prog="python -m twin.train",
+                                 description="Train GR-ConvNet / GI-NNet, dense or Edge-PopUp "
+                                             "sparse, with rectangle-metric validation.")
+    ap.add_argument("--model", required=True, choices=nets.MODEL_NAMES)
+    ap.add_argument("--k", type=float, default=None,
+                    help="fraction of weights kept, 0 < k <= 1 (sparse models only)")
+    ap.add_argument("--dataset", required=True,
+                    choices=("cornell", "jacquard", "twin", "synthetic"))
+    ap.add_argument("--path", default=None, help="dataset root (not for synthetic)")
+    ap.add_argument("--split", type=float, default=0.9,
+                    help="train fraction (0, 1]; 1 = train on everything and validate on the "
+                         "training images (an overfitting check)")
+    ap.add_argument("--object-wise", action="store_true", help="split by objects, not images")
+    ap.add_argument("--split-file", default=None,
+                    help="JSON split file: used if it exists, else written (by rank 0)")
+    ap.add_argument("--epochs", type=int, default=50)
+    ap.add_argument("--batch-size", type=int, default=8, help="per process")
+    ap.add_argument("--lr", type=float, default=None,
+                    help=f"learning rate (default dense {DENSE_DEFAULTS['lr']}, sparse "
+                         f"{SPARSE_DEFAULTS['lr']})")
+    ap.add_argument("--optimizer", choices=("adam", "sgd"), default=None,
+                    help=f"default dense {DENSE_DEFAULTS['optimizer']}, sparse "
+                         f"{SPARSE_DEFAULTS['optimizer']}")
+    ap.add_argument("--weight-decay", type=float, default=None)
+    ap.add_argument("--momentum", type=float, default=0.9, help="SGD momentum")
+    ap.add_argument("--schedule", choices=("cosine", "constant"), default=None,
+                    help=f"per-step LR schedule (default dense {DENSE_DEFAULTS['schedule']}, "
+                         f"sparse {SPARSE_DEFAULTS['schedule']})")
+    ap.add_argument("--warmup-steps", type=int, default=0, help="linear LR warm-up steps")
+    ap.add_argument("--batches-per-epoch", type=int, default=None,
+                    help="training batches per epoch (default: one pass over the data)")
+    ap.add_argument("--val-batches", type=int, default=None,
+                    help="validate on at most this many batches (default: the whole test side)")
+    ap.add_argument("--top-n", type=int, default=1, help="validation: correct if one of the N "
+                                                         "best grasps matches")
+    ap.add_argument("--no-bf16", action="store_true", help="fp32 even where bf16 is fast")
+    ap.add_argument("--seed", type=int, default=0, help="seeds split, init, order, augmentation")
+    ap.add_argument("--workers", type=int, default=0, help="DataLoader worker processes")
+    ap.add_argument("--out", required=True, help="run folder (logs and checkpoints)")
+    ap.add_argument("--resume", action="store_true", help="continue from RUN_DIR/last.pt")
+    aug = ap.add_mutually_exclusive_group()
+    aug.add_argument("--augment", dest="augment", action="store_true", default=None,
+                     help="random rotation/zoom/shift (default: on for cornell only)")
+    aug.add_argument("--no-augment", dest="augment", action="store_false")
+    ap.add_argument("--loss-weights", default=None,
+                    help="per-map loss weights pos,cos,sin,width (default 1,1,1,1)")
+    ap.add_argument("--model-option", action="append", default=[], metavar="KEY=JSON",
+                    help="extra twin.nets.build option, e.g. init=\"kaiming_normal\"")
+    ap.add_argument("--synthetic-images", type=int, default=64,
+                    help="images of the synthetic dataset (tests)")
+    ap.add_argument("--input-size", type=int, default=224,
+                    help="network input side in pixels (224 in the paper; smaller for tests)")
+    ap.add_argument("--cpu", action="store_true", help="stay on the CPU even if CUDA is there")
+    return ap
+
+
+def config_from_args(args: argparse.Namespace) -> TrainConfig:
+    """Validate parsed arguments; raises UsageError with a message naming the problem."""
+    sparse = args.model.startswith("sparse-")
+    if sparse:
+        if args.k is None:
+            raise UsageError(f"--k is required for {args.model} (fraction kept, e.g. 0.1)")
+        try:
+            nets.check_k(args.k, "--k")
+        except ValueError as e:
+            raise UsageError(str(e)) from e
+    elif args.k is not None:
+        raise UsageError(f"--k is for the sparse models; {args.model} is dense")
+    if args.dataset != "synthetic":
+        if args.path is None:
+            raise UsageError(f"--path is required for --dataset {args.dataset}")
+        if not Path(args.path).exists():
+            raise UsageError(f"dataset path not found: {args.path}")
+    if not 0.0 < args.split <= 1.0:
+        raise UsageError(f"--split must be in (0, 1], got {args.split}")
+    for name in ("epochs", "batch_size", "top_n", "input_size", "synthetic_images"):
+        if getattr(args, name) < 1:
+            raise UsageError(f"--{name.replace('_', '-')} must be >= 1")
+    for name in ("batches_per_epoch", "val_batches"):
+        v = getattr(args, name)
+        if v is not None and v < 1:
+            raise UsageError(f"--{name.replace('_', '-')} must be >= 1")
+    if args.lr is not None and not args.lr > 0:
+        raise UsageError(f"--lr must be > 0, got {args.lr}")
+    if args.workers < 0 or args.warmup_steps < 0:
+        raise UsageError("--workers and --warmup-steps must be >= 0")
+    loss_weights = None
+    if args.loss_weights is not None:
+        try:
+            loss_weights = parse_loss_weights(args.loss_weights)
+        except ValueError as e:
+            raise UsageError(str(e)) from e
+    options = {}
+    for kv in args.model_option:
+        key, sep, val = kv.partition("=")
+        if not sep:
+            raise UsageError(f"--model-option needs KEY=VALUE, got {kv!r}")
+        try:
+            options[key] = json.loads(val)
+        except json.JSONDecodeError as e:
+            raise UsageError(f"--model-option {key}: value is not JSON: {val!r}") from e
+    out = Path(args.out)
+    if args.resume and not (out / "last.pt").is_file():
+        raise UsageError(f"--resume: no checkpoint to resume at {out / 'last.pt'}")
+    if not args.resume and (out / "last.pt").exists():
+        raise UsageError(f"{out} already holds a run (last.pt); pass --resume to continue it "
+                         "or choose another --out")
+    return TrainConfig(
+        model=args.model, k=args.k, dataset=args.dataset, path=args.path, out=str(out),
+        split=args.split, object_wise=args.object_wise, split_file=args.split_file,
+        epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, optimizer=args.optimizer,
+        weight_decay=args.weight_decay, momentum=args.momentum, schedule=args.schedule,
+        warmup_steps=args.warmup_steps, batches_per_epoch=args.batches_per_epoch,
+        val_batches=args.val_batches, top_n=args.top_n, bf16=not args.no_bf16, seed=args.seed,
+        workers=args.workers, resume=args.resume, augment=args.augment,
+        loss_weights=loss_weights, model_options=options,
+        synthetic_images=args.synthetic_images, input_size=args.input_size, cpu=args.cpu)
+
+
+# ------------------------------------------------------------------------------------- data
+
+def data_metadata(cfg: TrainConfig) -> Dict[str, Any]:
+    """What twin.evaluate needs to rebuild the same split (stored in the checkpoints)."""
+    meta = {"dataset": cfg.dataset, "path": cfg.path, "split": cfg.split,
+            "object_wise": cfg.object_wise, "seed": cfg.seed, "split_file": cfg.split_file,
+            "input_size": cfg.input_size}
+    if cfg.dataset == "synthetic":
+        meta["source_options"] = {"n_images": cfg.synthetic_images}
+    return meta
+
+
+def make_datasets(cfg: TrainConfig, dist: Dist):
+    """(train dataset, validation dataset) for the run; rank 0 writes a new split file first."""
+    from twin.datasets import make_dataset
+
+    source_options = {"n_images": cfg.synthetic_images} if cfg.dataset == "synthetic" else {}
+    augment = cfg.augment if cfg.augment is not None else cfg.dataset == "cornell"
+    everything = cfg.split >= 1.0
+    common = dict(split=None if everything else cfg.split, object_wise=cfg.object_wise,
+                  seed=cfg.seed, split_file=None if everything else cfg.split_file,
+                  out_size=cfg.input_size, **source_options)
+    # Only rank 0 may create the split file; the others read it after the barrier.
+    if not dist.is_main:
+        dist.barrier()
+    train = make_dataset(cfg.dataset, cfg.path, train=True, augment=augment or None,
+                         rng=np.random.default_rng([cfg.seed, dist.rank]), **common)
+    if dist.is_main:
+        dist.barrier()
+    val = make_dataset(cfg.dataset, cfg.path, train=False,
+                       augment=None, **common)
+    return train, val
+
+
+def _batches(loader, sampler, n_batches: Optional[int], epoch: int):
+    """Up to ``n_batches`` batches (default: one pass), passing over the data again if needed."""
+    n = len(loader) if n_batches is None else n_batches
+    done, rnd = 0, 0
+    while done < n:
+        if hasattr(sampler, "set_epoch"):
+            sampler.set_epoch(epoch * 1000 + rnd)
+        for batch in loader:
+            yield batch
+            done += 1
+            if done >= n:
+                return
+        rnd += 1
+        if len(loader) == 0:
+            return
+
+
+# ------------------------------------------------------------------------------------ train
+
+def _write_logs(out: Path, records: List[dict], run_info: dict) -> None:
+    with open(out / "log.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=LOG_FIELDS)
+        w.writeheader()
+        for r in records:
+            w.writerow({k: r.get(k) for k in LOG_FIELDS})
+    tmp = out / "log.json.tmp"
+    tmp.write_text(json.dumps({**run_info, "epochs": records}, indent=2))
+    os.replace(tmp, out / "log.json")
+
+
+def train(cfg: TrainConfig, argv: List[str]) -> Dict[str, Any]:
+    """Run the training described by ``cfg``; returns the final log record (rank 0)."""
+    from torch.utils.data import DataLoader, DistributedSampler, RandomSampler
+
+    from twin.bench import autocast, bf16_available
+    from twin.datasets import worker_init_fn
+    from twin.evaluate import rectangle_accuracy
+    from twin.nets import checkpoint as ckpt_io
+
+    dist = setup_distributed(cfg.cpu)
+    device = torch.device(dist.device)
+    torch.manual_seed(cfg.seed * 1000 + dist.rank)
+    precision = bf16_available(device.type)
+    use_bf16 = cfg.bf16 and precision.bf16
+    out = Path(cfg.out)
+    if dist.is_main:
+        out.mkdir(parents=True, exist_ok=True)
+
+    train_ds, val_ds = make_datasets(cfg, dist)
+    if len(train_ds) == 0:
+        raise UsageError("the training side of the split is empty")
+
+    sparse = cfg.model.startswith("sparse-")
+    options = dict(SPARSE_MODEL_DEFAULTS) if sparse else {}
+    options.update(cfg.model_options)
+    if cfg.loss_weights is not None:
+        options["loss_weights"] = cfg.loss_weights
+    options.setdefault("seed", cfg.seed)
+    try:
+        model = nets.build(cfg.model, k=cfg.k, in_channels=4, **options)
+    except ValueError as e:
+        raise UsageError(str(e)) from e
+    model = model.to(device).to(memory_format=torch.channels_last)
+    defaults = default_settings(model)
+    schedule = cfg.schedule or defaults["schedule"]
+    opt = make_optimizer(model, cfg.optimizer, cfg.lr, momentum=cfg.momentum,
+                         weight_decay=cfg.weight_decay)
+    if dist.enabled:
+        sampler = DistributedSampler(train_ds, num_replicas=dist.world_size, rank=dist.rank,
+                                     shuffle=True, seed=cfg.seed, drop_last=True)
+        sampler_gen = None
+    else:
+        sampler_gen = torch.Generator().manual_seed(cfg.seed)
+        sampler = RandomSampler(train_ds, generator=sampler_gen)
+    loader = DataLoader(train_ds, batch_size=cfg.batch_size, sampler=sampler,
+                        num_workers=cfg.workers, worker_init_fn=worker_init_fn,
+                        drop_last=len(train_ds) >= cfg.batch_size * dist.world_size,
+                        persistent_workers=False)
+    n_batches = cfg.batches_per_epoch or len(loader)
+    sched = make_scheduler(opt, schedule, total_steps=cfg.epochs * n_batches,
+                           warmup_steps=cfg.warmup_steps)
+
+    start_epoch, step, best, records = 1, 0, None, []
+    if cfg.resume:
+        ck = ckpt_io.read(out / "last.pt")
+        try:
+            ckpt_io.check_expected(ck, expect_name=cfg.model, expect_k=cfg.k,
+                                   expect_in_channels=4)
+        except ckpt_io.CheckpointError as e:
+            raise UsageError(str(e)) from e
+        model.load_state_dict(ck.payload)
+        ex = ck.extra
+        opt.load_state_dict(ex["optimizer"])
+        sched.load_state_dict(ex["scheduler"])
+        start_epoch, step = int(ex["epoch"]) + 1, int(ex["step"])
+        best = ex.get("best")
+        records = list(ex.get("records", []))
+        torch.set_rng_state(ex["torch_rng"][dist.rank % len(ex["torch_rng"])])
+        if sampler_gen is not None and "sampler_rng" in ex:
+            sampler_gen.set_state(ex["sampler_rng"])
+        if "data_rng" in ex:
+            train_ds.rng.bit_generator.state = ex["data_rng"]
+    net = model
+    if dist.enabled:
+        net = torch.nn.parallel.DistributedDataParallel(
+            model, device_ids=[dist.local_rank] if device.type == "cuda" else None)
+
+    run_info = {"command": " ".join(shlex.quote(a) for a in ["python", "-m", "twin.train",
+                                                             *argv]),
+                "config": {**asdict(cfg), "loss_weights": list(model.loss_weights)},
+                "model": model.config.to_dict(),
+                "optimizer": {"name": cfg.optimizer or defaults["optimizer"],
+                              "lr": opt.param_groups[0]["initial_lr"],
+                              "weight_decay": opt.param_groups[0]["weight_decay"],
+                              "schedule": schedule},
+                "precision": "bf16" if use_bf16 else "fp32",
+                "precision_reason": precision.reason,
+                "world_size": dist.world_size,
+                "parameters": nets.count_parameters(model)._asdict(),
+                "train_images": len(train_ds), "val_images": len(val_ds),
+                "batches_per_epoch": n_batches}
+    metadata_base = {"command": run_info["command"], "data": data_metadata(cfg)}
+
+    if dist.is_main:
+        print(f"{cfg.model}{'' if cfg.k is None else f' k={cfg.k}'}: "
+              f"{run_info['parameters']['active']:,} active parameters; "
+              f"{len(train_ds)} train / {len(val_ds)} val images; {run_info['precision']}; "
+              f"{run_info['optimizer']}", file=sys.stderr)
+
+    t_run = time.perf_counter()
+    elapsed_before = records[-1]["elapsed_seconds"] if records else 0.0
+    record: Dict[str, Any] = records[-1] if records else {}
+    for epoch in range(start_epoch, cfg.epochs + 1):
+        t_epoch = time.perf_counter()
+        net.train()
+        sums = {"loss": 0.0, **{n: 0.0 for n in nets.MAP_NAMES}}
+        seen = 0
+        it = _batches(loader, sampler, n_batches, epoch)
+        if dist.is_main:
+            from tqdm import tqdm
+            it = tqdm(it, total=n_batches, desc=f"epoch {epoch}/{cfg.epochs}", unit="batch",
+                      dynamic_ncols=True, file=sys.stderr)
+        for batch in it:
+            x = batch["x"].to(device, non_blocking=True).contiguous(
+                memory_format=torch.channels_last)
+            y = batch["y"].to(device, non_blocking=True)
+            with autocast(device.type, use_bf16):
+                pred = net(x)
+            loss, parts = model.compute_loss(pred, y)
+            if not torch.isfinite(loss):
+                raise FloatingPointError(f"loss became {float(loss)} at epoch {epoch}, "
+                                         f"step {step}")
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            sched.step()
+            step += 1
+            seen += 1
+            sums["loss"] += float(loss.detach())
+            for n in nets.MAP_NAMES:
+                sums[n] += float(parts[n].detach())
+            if dist.is_main:
+                epochs_left = cfg.epochs - epoch + (n_batches - seen) / n_batches
+                per_epoch = (time.perf_counter() - t_epoch) / max(seen / n_batches, 1e-9)
+                it.set_postfix(loss=f"{sums['loss'] / seen:.4f}",
+                               run_eta=f"{epochs_left * per_epoch / 60:.1f}min")
+        totals = dist.sum([sums["loss"], *[sums[n] for n in nets.MAP_NAMES], float(seen)])
+        n_seen = max(totals[-1], 1.0)
+
+        # Validation: each rank scores its share of the images; counts are summed.
+        n_val = len(val_ds) if cfg.val_batches is None else min(len(val_ds),
+                                                                 cfg.val_batches * cfg.batch_size)
+        shard = list(range(dist.rank, n_val, dist.world_size))
+        eval_model = nets.fold(model.eval()) if sparse else model.eval()
+        eval_model = eval_model.to(device).to(memory_format=torch.channels_last)
+        res = rectangle_accuracy(eval_model, val_ds, top_n=cfg.top_n,
+                                 batch_size=cfg.batch_size, bf16=use_bf16, indices=shard)
+        v = dist.sum([float(res.correct), float(res.n_images),
+                      (res.loss or 0.0) * res.n_images])
+        val_correct, val_images = int(v[0]), int(v[1])
+        val_acc = val_correct / val_images if val_images else None
+        val_loss = v[2] / val_images if val_images else None
+        record = {"epoch": epoch, "step": step,
+                  "train_loss": totals[0] / n_seen,
+                  **{f"train_{n}": totals[1 + i] / n_seen for i, n in enumerate(nets.MAP_NAMES)},
+                  "val_loss": val_loss, "val_accuracy": val_acc, "val_correct": val_correct,
+                  "val_images": val_images, "lr": opt.param_groups[0]["lr"],
+                  "epoch_seconds": time.perf_counter() - t_epoch,
+                  "elapsed_seconds": elapsed_before + time.perf_counter() - t_run}
+        records.append(record)
+        score = (val_acc if val_acc is not None else -record["train_loss"],
+                 -(val_loss if val_loss is not None else record["train_loss"]))
+        improved = best is None or tuple(score) > tuple(best)
+        if improved:
+            best = list(score)
+        rngs = [torch.get_rng_state()]
+        if dist.enabled:
+            gathered = [None] * dist.world_size
+            torch.distributed.all_gather_object(gathered, rngs[0])
+            rngs = gathered
+        if dist.is_main:
+            metrics = {k: record[k] for k in ("train_loss", "val_loss", "val_accuracy")}
+            meta = {**metadata_base, "epoch": epoch, "step": step, "metrics": metrics}
+            if improved:
+                ckpt_io.save(model, out / "best.pt", metadata=meta)
+            extra = {"optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
+                     "epoch": epoch, "step": step, "best": best, "records": records,
+                     "torch_rng": rngs, "data_rng": train_ds.rng.bit_generator.state}
+            if sampler_gen is not None:
+                extra["sampler_rng"] = sampler_gen.get_state()
+            ckpt_io.save(model, out / "last.pt", metadata=meta, extra=extra, compact=False)
+            _write_logs(out, records, run_info)
+            acc_txt = "n/a" if val_acc is None else f"{100 * val_acc:.1f}%"
+            print(f"epoch {epoch}: train loss {record['train_loss']:.4g}, val loss "
+                  f"{'n/a' if val_loss is None else f'{val_loss:.4g}'}, val accuracy {acc_txt} "
+                  f"({val_correct}/{val_images}){' *best*' if improved else ''}",
+                  file=sys.stderr)
+        dist.barrier()
+    if dist.enabled:
+        torch.distributed.destroy_process_group()
+    return record
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        cfg = config_from_args(args)
+        train(cfg, argv)
+    except UsageError as e:
+        print(f"twin.train: error: {e}", file=sys.stderr)
+        return 2
+    except Exception as e:  # dataset errors name their file: report them as bad input
+        from twin.datasets.errors import DatasetError
+        if isinstance(e, DatasetError):
+            print(f"twin.train: error: {e}", file=sys.stderr)
+            return 2
+        raise
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
