@@ -129,6 +129,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--eval-every", type=int, default=50)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", required=True, help="CSV file")
+    ap.add_argument("--save", default=None, help="write the final model here (checkpoint)")
     return ap
 
 
@@ -202,6 +203,9 @@ def main(argv=None) -> int:
                       f"qmax {qmax:.2f} churn {change if change == '' else f'{change:.3f}'} "
                       f"{time.perf_counter() - t_train:.0f}s", flush=True)
                 run_loss, n_run = 0.0, 0
+    if args.save:
+        from twin.nets import checkpoint
+        checkpoint.save(model, args.save, metadata={"probe": vars(args)})
     return 0
 
 
