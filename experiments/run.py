@@ -33,6 +33,7 @@ import contextlib
 import csv
 import io
 import json
+import math
 import os
 import sys
 import time
@@ -342,9 +343,23 @@ class Plan:
     workers: int = 0
     bf16: bool = True
     cpu: bool = False
+    only_splits: Optional[Tuple[float, ...]] = None   # run only these splits (None: all)
+    only_ks: Optional[Tuple[Optional[float], ...]] = None  # only these K (None in it: dense)
 
     def cell_dir(self, cell: Cell) -> Path:
         return self.out / cell.name
+
+    def selects(self, cell: Cell) -> bool:
+        """Whether this invocation runs the cell (--splits / --k narrow a table)."""
+        if self.only_splits is not None and not any(
+                math.isclose(cell.split, s) for s in self.only_splits):
+            return False
+        if self.only_ks is not None and not any(
+                (k is None and cell.k is None) or (k is not None and cell.k is not None
+                                                   and math.isclose(k, cell.k))
+                for k in self.only_ks):
+            return False
+        return True
 
 
 def train_argv(plan: Plan, cell: Cell) -> List[str]:
@@ -402,6 +417,27 @@ def _cell_spec(plan: Plan, cell: Cell) -> dict:
             "scale": plan.scale.name, "cell": asdict(cell), "train_argv": keep}
 
 
+def _same_run(a: dict, b: dict) -> bool:
+    """Two cell specs describe the same training run (they may belong to different tables)."""
+    drop = ("table",)
+    return ({k: v for k, v in a.items() if k not in drop}
+            == {k: v for k, v in b.items() if k not in drop})
+
+
+def find_finished_twin(plan: Plan, cell: Cell, spec: dict) -> Optional[Path]:
+    """The eval.json of a finished cell of another table under the same output root, dataset and
+    scale whose training run is identical (same model, K, split, data and command), or None.
+    Tables share cells (e.g. the K sweep at 90-10), so each run is trained once."""
+    root = plan.out.parent.parent.parent  # <out>/<table>/<dataset>/<scale> -> <out>
+    for f in sorted(root.glob(f"*/{plan.out.parent.name}/{plan.out.name}/{cell.name}/eval.json")):
+        if f.parent == plan.cell_dir(cell) or "reused_from" in json.loads(f.read_text()):
+            continue
+        other = f.parent / "cell.json"
+        if other.is_file() and _same_run(json.loads(other.read_text()), spec):
+            return f
+    return None
+
+
 def run_cell(plan: Plan, cell: Cell, log=None) -> Tuple[dict, bool]:
     """Train and evaluate one cell unless its eval.json exists.
 
@@ -418,8 +454,21 @@ def run_cell(plan: Plan, cell: Cell, log=None) -> Tuple[dict, bool]:
     done = d / "eval.json"
     if done.is_file():
         return json.loads(done.read_text()), False
-    d.mkdir(parents=True, exist_ok=True)
     spec = _cell_spec(plan, cell)
+    twin_cell = find_finished_twin(plan, cell, spec)
+    if twin_cell is not None:
+        # The same training run, finished for another table: take its result, run nothing.
+        record = {**json.loads(twin_cell.read_text()), "table": plan.table.name,
+                  "reused_from": str(twin_cell.parent)}
+        d.mkdir(parents=True, exist_ok=True)
+        (d / "cell.json").write_text(json.dumps(spec, indent=2))
+        tmp = d / "eval.json.tmp"
+        tmp.write_text(json.dumps(record, indent=2))
+        os.replace(tmp, done)
+        print(f"[{plan.table.name}] {cell.name}: same run as {twin_cell.parent}: accuracy "
+              f"{100 * record['accuracy']:.2f} % (reused)", file=log)
+        return record, True
+    d.mkdir(parents=True, exist_ok=True)
     spec_file = d / "cell.json"
     if spec_file.is_file():
         old = json.loads(spec_file.read_text())
@@ -637,8 +686,11 @@ def run_table(plan: Plan, log=None) -> Dict[str, Any]:
         A failing cell stops the table; the outputs then hold the cells finished so far.
     """
     log = log or sys.stderr
-    ran, skipped, failed = [], [], {}
+    ran, skipped, failed, not_selected = [], [], {}, []
     for cell in cells(plan.table):
+        if not plan.selects(cell):
+            not_selected.append(cell.name)
+            continue
         try:
             _, now = run_cell(plan, cell, log=log)
         except Exception as e:  # noqa: BLE001 - report the cell, tabulate what finished
@@ -649,9 +701,11 @@ def run_table(plan: Plan, log=None) -> Dict[str, Any]:
             break
         (ran if now else skipped).append(cell.name)
     outputs = write_outputs(plan)
-    print(f"[{plan.table.name}] ran {len(ran)}, skipped {len(skipped)} finished cell(s); "
-          f"{outputs['markdown']}", file=log)
-    return {"ran": ran, "skipped": skipped, "failed": failed, "outputs": outputs}
+    print(f"[{plan.table.name}] ran {len(ran)}, skipped {len(skipped)} finished cell(s)"
+          + (f", {len(not_selected)} not selected" if not_selected else "")
+          + f"; {outputs['markdown']}", file=log)
+    return {"ran": ran, "skipped": skipped, "failed": failed, "not_selected": not_selected,
+            "outputs": outputs}
 
 
 # -------------------------------------------------------------------------------------- CLI
@@ -674,10 +728,37 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--workers", type=int, default=0, help="DataLoader worker processes")
     ap.add_argument("--no-bf16", action="store_true", help="fp32 even where bf16 is fast")
     ap.add_argument("--cpu", action="store_true", help="stay on the CPU even if CUDA is there")
+    ap.add_argument("--splits", default=None,
+                    help="run only these train fractions, comma-separated (e.g. 0.9); the "
+                         "outputs still show every finished cell")
+    ap.add_argument("--k", default=None,
+                    help="run only these K, comma-separated fractions; 'dense' selects the "
+                         "base models (e.g. 0.1,dense)")
     ap.add_argument("--list", action="store_true", help="list the tables and exit")
     ap.add_argument("--dry-run", action="store_true",
                     help="print each cell's folder, state and training command; run nothing")
     return ap
+
+
+def _float_list(text: Optional[str], flag: str, allow_dense: bool = False):
+    """'0.1,0.3' -> (0.1, 0.3); 'dense' -> None entries where allowed; None -> None."""
+    if text is None:
+        return None
+    out = []
+    for part in text.split(","):
+        part = part.strip()
+        if allow_dense and part == "dense":
+            out.append(None)
+            continue
+        try:
+            v = float(part)
+        except ValueError:
+            raise ValueError(f"{flag}: {part!r} is not a number"
+                             + (" or 'dense'" if allow_dense else "")) from None
+        if not 0.0 < v <= 1.0:
+            raise ValueError(f"{flag}: {v:g} is not a fraction in (0, 1]")
+        out.append(v)
+    return tuple(out)
 
 
 def _fail(msg: str) -> int:
@@ -716,6 +797,11 @@ def main(argv: Optional[List[str]] = None) -> int:
             if skipped:
                 print(f"experiments.run: {args.dataset}: not running {', '.join(skipped)} "
                       f"(tables of another dataset)", file=sys.stderr)
+    try:
+        only_splits = _float_list(args.splits, "--splits")
+        only_ks = _float_list(args.k, "--k", allow_dense=True)
+    except ValueError as e:
+        return _fail(str(e))
     plans = []
     for t in tables:
         dataset = args.dataset or t.dataset
@@ -728,10 +814,13 @@ def main(argv: Optional[List[str]] = None) -> int:
             path = str(Path(args.path).resolve())
         plans.append(Plan(table=t, dataset=dataset, path=path, scale=base.scales[args.scale],
                           out=Path(args.out) / t.name / dataset / args.scale,
-                          workers=args.workers, bf16=not args.no_bf16, cpu=args.cpu))
+                          workers=args.workers, bf16=not args.no_bf16, cpu=args.cpu,
+                          only_splits=only_splits, only_ks=only_ks))
     if args.dry_run:
         for plan in plans:
             for cell in cells(plan.table):
+                if not plan.selects(cell):
+                    continue
                 d = plan.cell_dir(cell)
                 state = ("finished" if (d / "eval.json").is_file() else
                          "resume" if (d / "last.pt").is_file() else "to run")

@@ -132,3 +132,21 @@ def test_per_layer_k_and_extra_state_round_trip(tmp_path):
     assert _same_outputs(m, back, _x(2))
     with pytest.raises(checkpoint.CheckpointError):
         checkpoint.load(path, expect_k=0.3)
+
+
+def test_checkpoint_from_before_the_tail_options_rebuilds_as_drawn(tmp_path):
+    """A checkpoint whose config predates tail_gain / q_head_* rebuilds with the values of
+    then (1, 1, drawn bias), not today's defaults."""
+    old = nets.build("sparse-ginnet", k=0.5, tail_gain=1.0, q_head_gain=1.0, q_head_bias=None)
+    for key in checkpoint.LEGACY_SPARSE_OPTIONS:
+        del old.config.options[key]
+    p = tmp_path / "old.pt"
+    checkpoint.save(old, p)
+    back = checkpoint.load(p)
+    ref = nets.build("sparse-ginnet", k=0.5, tail_gain=1.0, q_head_gain=1.0, q_head_bias=None)
+    got = back.state_dict()
+    for n, t in ref.state_dict().items():
+        if "scores" not in n:  # a compact file keeps the mask, not the scores
+            assert torch.equal(got[n], t), n
+    for (name, a), (_, b) in zip(nets.masked_layers(ref), nets.masked_layers(back)):
+        assert all(torch.equal(x, y) for x, y in zip(a.masks(), b.masks()) if x is not None), name

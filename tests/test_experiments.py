@@ -181,3 +181,44 @@ def test_smoke_table_runs_end_to_end_and_resumes(tmp_path, capsys):
     assert "ran 1, skipped 1" in capsys.readouterr().err
     assert (table_dir / "sparse-grconvnet_k90_90-10" / "eval.json").is_file()
     assert stamps == {p: p.stat().st_mtime_ns for p in table_dir.glob("*/*.pt")}
+
+
+MINI_K = """title: "mini: Sparse-GRConvNet parameters vs accuracy"
+layout: k_by_model
+dataset: synthetic
+models:
+  - {model: sparse-grconvnet, k: [0.1]}
+splits: [0.9]
+"""
+
+
+def test_filters_narrow_a_run_and_tables_share_finished_cells(tmp_path, capsys):
+    d = _configs(tmp_path, mini=MINI, minik=MINI_K)
+    out = tmp_path / "runs"
+    common = ["--config-dir", str(d), "--dataset", "synthetic", "--scale", "smoke",
+              "--out", str(out)]
+    assert run.main(["mini", *common, "--k", "0.1"]) == 0
+    err = capsys.readouterr().err
+    assert "ran 1, skipped 0 finished cell(s), 1 not selected" in err
+    mini = out / "mini" / "synthetic" / "smoke"
+    assert (mini / "sparse-grconvnet_k10_90-10" / "eval.json").is_file()
+    assert not (mini / "sparse-grconvnet_k90_90-10").exists()
+    with open(mini / "results.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [r["accuracy_percent"] != "" for r in rows] == [True, False]
+
+    # The other table's cell is the same training run: its result is taken, nothing trains.
+    assert run.main(["minik", *common]) == 0
+    err = capsys.readouterr().err
+    assert "(reused)" in err and "ran 1," in err
+    cell = out / "minik" / "synthetic" / "smoke" / "sparse-grconvnet_k10_90-10"
+    assert not list(cell.glob("*.pt"))
+    a = json.loads((mini / "sparse-grconvnet_k10_90-10" / "eval.json").read_text())
+    b = json.loads((cell / "eval.json").read_text())
+    assert b["accuracy"] == a["accuracy"] and b["reused_from"].endswith("sparse-grconvnet_k10_90-10")
+    assert b["table"] == "minik"
+
+    assert run.main(["mini", *common, "--k", "0.1,abc"]) == 2
+    assert "--k: 'abc' is not a number or 'dense'" in capsys.readouterr().err
+    assert run.main(["mini", *common, "--splits", "1.5"]) == 2
+    assert "--splits: 1.5 is not a fraction" in capsys.readouterr().err

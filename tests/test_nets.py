@@ -225,6 +225,40 @@ def test_init_options_and_seeds():
     assert isinstance(nets.build("sparse-grconvnet", k=0.5).bn1, NonAffineBatchNorm2d)
 
 
+def test_output_tail_and_q_head_init():
+    """tail_gain='auto' scales conv6's frozen constant by min(1, 0.1 / K); GI-NNet's sigmoid Q
+    head starts at the background level with a 4x constant; explicit values override."""
+    fan6 = 32 * 81  # conv6 is ConvTranspose2d(32 -> 32, k9): fan_in 32 * 9 * 9
+    base = math.sqrt(2) / math.sqrt(fan6)
+    for k, gain in ((0.1, 1.0), (0.05, 1.0), (0.5, 0.2), (0.9, 0.1 / 0.9)):
+        m = nets.build("sparse-grconvnet", k=k)
+        assert math.isclose(m.config.options["tail_gain"], gain)
+        assert torch.allclose(m.conv6.weight.abs(), torch.full_like(m.conv6.weight, base * gain))
+        assert float(m.pos_output.bias.abs().max()) < 1.0  # linear Q head: drawn
+    assert nets.build("sparse-grconvnet", k={"default": 0.1, "conv6": 0.5}).config.options[
+        "tail_gain"] == pytest.approx(0.2)
+    g = nets.build("sparse-ginnet", k=0.5)
+    assert float(g.pos_output.bias) == -3.0
+    fan_h = 32 * 4
+    assert torch.allclose(g.pos_output.weight.abs(),
+                          torch.full_like(g.pos_output.weight, 4 * math.sqrt(2 / fan_h)))
+    assert torch.allclose(g.cos_output.weight.abs(),
+                          torch.full_like(g.cos_output.weight, math.sqrt(2 / fan_h)))
+    with torch.no_grad():
+        q = g.eval()(torch.zeros(1, 4, 64, 64))[0]
+    assert float(q.mean()) < 0.2  # starts near the background, not at sigmoid(0) = 0.5
+    plain = nets.build("sparse-ginnet", k=0.5, tail_gain=1.0, q_head_gain=1.0, q_head_bias=None)
+    assert abs(float(plain.pos_output.bias)) < 1.0
+    assert torch.allclose(plain.conv6.weight.abs(), torch.full_like(plain.conv6.weight, base))
+    for bad in ({"tail_gain": 0}, {"q_head_gain": -1.0}, {"q_head_bias": float("nan")},
+                {"tail_gain": "big"}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            nets.build("sparse-ginnet", k=0.5, **bad)
+    # Dense models are the reference architectures: none of this applies.
+    with pytest.raises(ValueError, match="unknown option"):
+        nets.build("ginnet", tail_gain=1.0)
+
+
 def test_bf16_helper_says_why():
     p = bf16_available("cpu")
     assert isinstance(p, Precision) and isinstance(p.bf16, bool) and p.reason

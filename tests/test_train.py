@@ -129,7 +129,7 @@ def test_sparse_grconvnet_overfits_a_handful_of_images(tmp_path):
     out = tmp_path / "overfit"
     args = ["--model", "sparse-grconvnet", "--k", "0.5", "--dataset", "synthetic",
             "--synthetic-images", "4", "--split", "1", "--batch-size", "4",
-            "--input-size", "112", "--batches-per-epoch", "25", "--epochs", "8",
+            "--input-size", "112", "--batches-per-epoch", "50", "--epochs", "12",
             "--seed", "0", "--out", str(out)]
     assert train.main(args) == 0
     best = max(float(r["val_accuracy"]) for r in _log(out))

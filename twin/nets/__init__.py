@@ -14,6 +14,7 @@ Names: 'grconvnet', 'ginnet' (dense, trainable) and 'sparse-grconvnet', 'sparse-
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Dict, NamedTuple, Optional, Union
 
@@ -43,7 +44,26 @@ _SPARSE_OPTIONS: Dict[str, Any] = {
     "init": "signed_constant",      # frozen weights: +-gain/sqrt(fan_in), or 'kaiming_normal'
     "bias_init": "signed_constant",  # frozen biases: 'zero' | 'signed_constant' | 'uniform'
     "scale_fan": False,              # use K * fan_in in the init constant
+    "tail_gain": "auto",             # frozen conv6 (no batch norm after) x this; see TAIL_REF_K
+    "q_head_gain": 1.0,              # frozen weights of the Q (pos) head x this
+    "q_head_bias": None,             # frozen bias of the Q head set to this value (None: drawn)
 }
+# Per architecture. GI-NNet's Q head ends in a sigmoid: a drawn bias starts Q at ~0.5 on every
+# pixel, and frozen weights of the drawn scale cannot push it far from there. The bias starts at
+# logit 0.047 (-3, the background level, as in focal-loss detectors) and the head's constant is
+# 4x, so the pre-activation can span the sigmoid (see TAIL_REF_K for the measurement).
+_SPARSE_ARCH_OPTIONS: Dict[str, Dict[str, Any]] = {
+    "grconvnet": {},
+    "ginnet": {"q_head_gain": 4.0, "q_head_bias": -3.0},
+}
+
+# conv6 is the last decoder layer and no batch norm follows it, so the scale of what the heads
+# see grows with the fraction kept (about in proportion to K through conv6 and a head). Edge-PopUp
+# learns these dense regression maps readily at K = 10 % and slowly at larger K, where the heads
+# start several times larger; tail_gain="auto" scales conv6's frozen constant by
+# min(1, TAIL_REF_K / K_conv6), giving every K the initial output scale of K = 10 % (and leaving
+# K <= 10 % as drawn). Measured in experiments/results/learning_curves/.
+TAIL_REF_K = 0.1
 
 KType = Union[float, Dict[str, float]]
 
@@ -90,6 +110,7 @@ def model_options(name: str) -> Dict[str, Any]:
     opts = dict(_ARCH_OPTIONS[base])
     if name.startswith("sparse-"):
         opts.update(_SPARSE_OPTIONS)
+        opts.update(_SPARSE_ARCH_OPTIONS[base])
     return opts
 
 
@@ -101,6 +122,38 @@ def _check_name(name: str) -> None:
 def is_sparse(model: nn.Module) -> bool:
     """True if the model has Edge-PopUp masked layers."""
     return any(isinstance(m, MASKED_LAYERS) for m in model.modules())
+
+
+def _init_q_head(model: nn.Module, opts: Dict[str, Any], conv6_k: float) -> None:
+    """Apply the sparse options tail_gain, q_head_gain and q_head_bias (in place); resolves
+    tail_gain='auto' to its number in ``opts``."""
+    if opts["tail_gain"] == "auto":
+        opts["tail_gain"] = min(1.0, TAIL_REF_K / conv6_k)
+    for key in ("tail_gain", "q_head_gain"):
+        g = opts[key]
+        if isinstance(g, bool) or not isinstance(g, (int, float)) or not (
+                math.isfinite(g) and g > 0):
+            raise ValueError(f"{key} must be a positive number, got {g!r}")
+        opts[key] = float(g)
+    gain = opts["q_head_gain"]
+    if opts["tail_gain"] != 1.0:
+        with torch.no_grad():
+            model.conv6.weight.mul_(opts["tail_gain"])
+            model.conv6.bias.mul_(opts["tail_gain"])
+    bias = opts["q_head_bias"]
+    if bias is not None:
+        if isinstance(bias, bool) or not isinstance(bias, (int, float)) or not math.isfinite(bias):
+            raise ValueError(f"q_head_bias must be None or a finite number, got {bias!r}")
+        opts["q_head_bias"] = float(bias)
+    head = model.pos_output
+    with torch.no_grad():
+        if gain != 1.0:
+            head.weight.mul_(float(gain))
+        if bias is not None:
+            head.bias.fill_(float(bias))
+            # ... and its score starts at the top of the layer's, so the mask keeps it at first
+            # (training may still drop it).
+            head.bias_scores.fill_(float(head.weight_scores.abs().max()))
 
 
 def build(name: str, k: Optional[KType] = None, in_channels: int = 4, **options) -> GraspNet:
@@ -117,7 +170,14 @@ def build(name: str, k: Optional[KType] = None, in_channels: int = 4, **options)
             ginnet: dropout (bool); both: loss_weights (pos, cos, sin, width), seed (int; draws
             every initial weight and score). Sparse models also: init ('signed_constant' |
             'kaiming_normal'), bias_init ('zero' | 'signed_constant' | 'uniform'),
-            scale_fan (bool).
+            scale_fan (bool); tail_gain ('auto' or a float > 0: multiplies the frozen weights
+            and bias of conv6, the last decoder layer, which no batch norm follows: it sets the
+            scale of the features every head sees; 'auto' = min(1, TAIL_REF_K / K of conv6));
+            q_head_gain (float > 0: multiplies the frozen weights of the Q
+            head, which no batch norm follows, so it sets the range its pre-activation can
+            reach), q_head_bias (None or a float: the Q head's frozen bias, e.g. a negative
+            prior logit so that a sigmoid Q starts near 0 on the background, as in focal-loss
+            detectors; the mask may still drop it).
 
     Returns:
         the model (train mode), with ``model.config`` (a :class:`ModelConfig`).
@@ -157,6 +217,9 @@ def build(name: str, k: Optional[KType] = None, in_channels: int = 4, **options)
     model = arch(factory, in_channels=in_channels, dropout=opts["dropout"],
                  loss_weights=opts["loss_weights"])
     if sparse:
+        conv6_k = check_k(k.get("conv6", k_default), "k['conv6']") if isinstance(k, dict) \
+            else k_default
+        _init_q_head(model, opts, conv6_k)
         if isinstance(k, dict) and opts["scale_fan"]:
             raise ValueError("per-layer k with scale_fan is not supported (the init constant "
                              "depends on each layer's K); use one k or scale_fan=False")

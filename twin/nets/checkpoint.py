@@ -281,6 +281,10 @@ def _restore_compact(model, ckpt: Checkpoint) -> None:
         b.copy_(sb[n])
 
 
+# The value a sparse option had before it existed (a checkpoint without it was built so).
+LEGACY_SPARSE_OPTIONS = {"tail_gain": 1.0, "q_head_gain": 1.0, "q_head_bias": None}
+
+
 def model_from(ckpt: Checkpoint, fold: bool = False):
     """Build the model a checkpoint describes and load its state.
 
@@ -291,8 +295,14 @@ def model_from(ckpt: Checkpoint, fold: bool = False):
         CheckpointError: the config does not build, or the state does not fit it.
     """
     cfg = ckpt.config
+    options = dict(cfg.options)
+    if cfg.name.startswith("sparse-"):
+        # Options added after a checkpoint was written rebuild as they were then (no change to
+        # the drawn weights), whatever today's defaults are.
+        for key, legacy in LEGACY_SPARSE_OPTIONS.items():
+            options.setdefault(key, legacy)
     try:
-        model = build(cfg.name, k=cfg.k, in_channels=cfg.in_channels, **cfg.options)
+        model = build(cfg.name, k=cfg.k, in_channels=cfg.in_channels, **options)
     except (ValueError, TypeError) as e:
         raise CheckpointError(f"{ckpt.path}: cannot rebuild {_describe(cfg)}: {e}") from e
     if ckpt.storage == "compact":
