@@ -42,6 +42,7 @@ from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 from twin.config import ConfigError, load_yaml
+from twin.nets import MODEL_NAMES
 
 EXPERIMENTS_DIR = Path(__file__).resolve().parent
 CONFIG_DIR = EXPERIMENTS_DIR / "configs"
@@ -345,12 +346,15 @@ class Plan:
     cpu: bool = False
     only_splits: Optional[Tuple[float, ...]] = None   # run only these splits (None: all)
     only_ks: Optional[Tuple[Optional[float], ...]] = None  # only these K (None in it: dense)
+    only_models: Optional[Tuple[str, ...]] = None  # only these model names
 
     def cell_dir(self, cell: Cell) -> Path:
         return self.out / cell.name
 
     def selects(self, cell: Cell) -> bool:
-        """Whether this invocation runs the cell (--splits / --k narrow a table)."""
+        """Whether this invocation runs the cell (--models / --splits / --k narrow a table)."""
+        if self.only_models is not None and cell.model not in self.only_models:
+            return False
         if self.only_splits is not None and not any(
                 math.isclose(cell.split, s) for s in self.only_splits):
             return False
@@ -734,6 +738,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--k", default=None,
                     help="run only these K, comma-separated fractions; 'dense' selects the "
                          "base models (e.g. 0.1,dense)")
+    ap.add_argument("--models", default=None,
+                    help="run only these models, comma-separated (e.g. grconvnet,sparse-ginnet)")
     ap.add_argument("--list", action="store_true", help="list the tables and exit")
     ap.add_argument("--dry-run", action="store_true",
                     help="print each cell's folder, state and training command; run nothing")
@@ -802,6 +808,13 @@ def main(argv: Optional[List[str]] = None) -> int:
         only_ks = _float_list(args.k, "--k", allow_dense=True)
     except ValueError as e:
         return _fail(str(e))
+    only_models = None
+    if args.models is not None:
+        only_models = tuple(m.strip() for m in args.models.split(","))
+        bad = [m for m in only_models if m not in MODEL_NAMES]
+        if bad:
+            return _fail(f"--models: unknown {', '.join(map(repr, bad))}; "
+                         f"models: {', '.join(MODEL_NAMES)}")
     plans = []
     for t in tables:
         dataset = args.dataset or t.dataset
@@ -815,7 +828,8 @@ def main(argv: Optional[List[str]] = None) -> int:
         plans.append(Plan(table=t, dataset=dataset, path=path, scale=base.scales[args.scale],
                           out=Path(args.out) / t.name / dataset / args.scale,
                           workers=args.workers, bf16=not args.no_bf16, cpu=args.cpu,
-                          only_splits=only_splits, only_ks=only_ks))
+                          only_splits=only_splits, only_ks=only_ks,
+                          only_models=only_models))
     if args.dry_run:
         for plan in plans:
             for cell in cells(plan.table):

@@ -222,3 +222,8 @@ def test_filters_narrow_a_run_and_tables_share_finished_cells(tmp_path, capsys):
     assert "--k: 'abc' is not a number or 'dense'" in capsys.readouterr().err
     assert run.main(["mini", *common, "--splits", "1.5"]) == 2
     assert "--splits: 1.5 is not a fraction" in capsys.readouterr().err
+    assert run.main(["mini", *common, "--models", "sparse-gr"]) == 2
+    assert "--models: unknown 'sparse-gr'" in capsys.readouterr().err
+    # A model filter that selects nothing runs nothing and still tabulates.
+    assert run.main(["mini", *common, "--models", "ginnet"]) == 0
+    assert "ran 0, skipped 0 finished cell(s), 2 not selected" in capsys.readouterr().err

@@ -28,12 +28,12 @@ scales:
     batches_per_epoch: null      # one pass over the training side
     val_batches: null            # score the whole test side
     input_size: 224
-  reduced:                 # sized for a 2-core CPU: ~2 min per cell (see experiments/README.md)
+  reduced:                 # sized for a 2-core CPU: ~6 min per cell (see experiments/README.md)
     epochs: {grconvnet: 5, ginnet: 5}
-    batches_per_epoch: 100       # 500 steps of 8 images per cell
+    batches_per_epoch: 50        # 250 steps of 8 images per cell
     val_batches: 4               # per-epoch progress check on 32 test images; the cell's score
                                  # (eval.json) is always on the whole test side
-    input_size: 112              # the same networks (fully convolutional) on half-side input
+    input_size: 224
   smoke:                   # plumbing check: seconds per cell, accuracies mean nothing
     epochs: {grconvnet: 1, ginnet: 1}
     batches_per_epoch: 2

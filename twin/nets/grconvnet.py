@@ -57,6 +57,42 @@ class GraspNet(nn.Module):
             total = total + wi * loss
         return total, parts
 
+    # The stem and the decoder are the same in both architectures. They register their layers
+    # on the model itself (names conv1..bn3 and conv4..width_output) and in this order, which is
+    # the order the frozen weights of a sparse model are drawn in from its seed.
+    def _add_stem(self, f: LayerFactory, in_channels: int, c: int) -> None:
+        """conv1 9x9 -> conv2 4x4/2 -> conv3 4x4/2, each with a batch norm."""
+        self.conv1 = f.conv(in_channels, c, 9, stride=1, padding=4)
+        self.bn1 = f.bn(c)
+        self.conv2 = f.conv(c, 2 * c, 4, stride=2, padding=1)
+        self.bn2 = f.bn(2 * c)
+        self.conv3 = f.conv(2 * c, 4 * c, 4, stride=2, padding=1)
+        self.bn3 = f.bn(4 * c)
+
+    def _add_decoder(self, f: LayerFactory, c: int) -> None:
+        """conv4, conv5 transposed 4x4/2 (with batch norms), conv6 transposed 9x9, four 2x2
+        heads."""
+        self.conv4 = f.deconv(4 * c, 2 * c, 4, stride=2, padding=1, output_padding=1)
+        self.bn4 = f.bn(2 * c)
+        self.conv5 = f.deconv(2 * c, c, 4, stride=2, padding=2, output_padding=1)
+        self.bn5 = f.bn(c)
+        self.conv6 = f.deconv(c, c, 9, stride=1, padding=4)
+        self.pos_output = f.conv(c, 1, 2)
+        self.cos_output = f.conv(c, 1, 2)
+        self.sin_output = f.conv(c, 1, 2)
+        self.width_output = f.conv(c, 1, 2)
+
+    def _stem(self, x: torch.Tensor) -> torch.Tensor:
+        x = F.relu(self.bn1(self.conv1(x)))
+        x = F.relu(self.bn2(self.conv2(x)))
+        return F.relu(self.bn3(self.conv3(x)))
+
+    def _decode(self, x: torch.Tensor) -> torch.Tensor:
+        """conv4 .. conv6: the 32-channel map the heads read."""
+        x = F.relu(self.bn4(self.conv4(x)))
+        x = F.relu(self.bn5(self.conv5(x)))
+        return self.conv6(x)
+
 
 class ResidualBlock(nn.Module):
     """conv3x3 -> BN -> ReLU -> conv3x3 -> BN, plus the input."""
@@ -89,37 +125,19 @@ class GRConvNet(GraspNet):
         super().__init__()
         c = channels
         self.loss_weights = tuple(float(v) for v in loss_weights)
-        self.conv1 = f.conv(in_channels, c, 9, stride=1, padding=4)
-        self.bn1 = f.bn(c)
-        self.conv2 = f.conv(c, 2 * c, 4, stride=2, padding=1)
-        self.bn2 = f.bn(2 * c)
-        self.conv3 = f.conv(2 * c, 4 * c, 4, stride=2, padding=1)
-        self.bn3 = f.bn(4 * c)
+        self._add_stem(f, in_channels, c)
         self.res1 = ResidualBlock(f, 4 * c)
         self.res2 = ResidualBlock(f, 4 * c)
         self.res3 = ResidualBlock(f, 4 * c)
         self.res4 = ResidualBlock(f, 4 * c)
         self.res5 = ResidualBlock(f, 4 * c)
-        self.conv4 = f.deconv(4 * c, 2 * c, 4, stride=2, padding=1, output_padding=1)
-        self.bn4 = f.bn(2 * c)
-        self.conv5 = f.deconv(2 * c, c, 4, stride=2, padding=2, output_padding=1)
-        self.bn5 = f.bn(c)
-        self.conv6 = f.deconv(c, c, 9, stride=1, padding=4)
-        self.pos_output = f.conv(c, 1, 2)
-        self.cos_output = f.conv(c, 1, 2)
-        self.sin_output = f.conv(c, 1, 2)
-        self.width_output = f.conv(c, 1, 2)
+        self._add_decoder(f, c)
         self.dropout = nn.Dropout(p=dropout) if dropout > 0 else nn.Identity()
 
     def features(self, x: torch.Tensor) -> torch.Tensor:
         """The 32-channel map after conv6 (before the heads)."""
-        x = F.relu(self.bn1(self.conv1(x)))
-        x = F.relu(self.bn2(self.conv2(x)))
-        x = F.relu(self.bn3(self.conv3(x)))
-        x = self.res5(self.res4(self.res3(self.res2(self.res1(x)))))
-        x = F.relu(self.bn4(self.conv4(x)))
-        x = F.relu(self.bn5(self.conv5(x)))
-        return self.conv6(x)
+        x = self._stem(x)
+        return self._decode(self.res5(self.res4(self.res3(self.res2(self.res1(x))))))
 
     def forward(self, x: torch.Tensor):
         """x: (B, n, 224, 224) float32 -> (pos, cos, sin, width), each (B, 1, 224, 224)."""
