@@ -42,7 +42,7 @@ from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 from twin.config import ConfigError, load_yaml
-from twin.nets import MODEL_NAMES
+from twin.nets import MODEL_NAMES, model_options
 
 EXPERIMENTS_DIR = Path(__file__).resolve().parent
 CONFIG_DIR = EXPERIMENTS_DIR / "configs"
@@ -417,8 +417,24 @@ def _cell_spec(plan: Plan, cell: Cell) -> dict:
         if argv[i] not in ("--no-bf16", "--cpu"):
             keep.append(argv[i])
         i += 1
+    # The model's default options (init scales etc.) belong to the run too: a finished cell made
+    # under other defaults is another configuration, not one to reuse or resume.
+    options = json.loads(json.dumps(model_options(cell.model)))
     return {"table": plan.table.name, "dataset": plan.dataset, "path": plan.path,
-            "scale": plan.scale.name, "cell": asdict(cell), "train_argv": keep}
+            "scale": plan.scale.name, "cell": asdict(cell), "train_argv": keep,
+            "model_options": options}
+
+
+def _check_same_spec(d: Path, spec: dict) -> None:
+    """Raise RunError if the cell folder ``d`` holds a run of another configuration."""
+    spec_file = d / "cell.json"
+    if not spec_file.is_file():
+        return
+    old = json.loads(spec_file.read_text())
+    if old != spec:
+        diff = sorted(k for k in set(old) | set(spec) if old.get(k) != spec.get(k))
+        raise RunError(f"{d}: holds a run of another configuration ({spec_file}; differs in "
+                       f"{', '.join(diff)}); remove the folder or choose another --out")
 
 
 def _same_run(a: dict, b: dict) -> bool:
@@ -456,9 +472,10 @@ def run_cell(plan: Plan, cell: Cell, log=None) -> Tuple[dict, bool]:
     log = log or sys.stderr
     d = plan.cell_dir(cell)
     done = d / "eval.json"
-    if done.is_file():
-        return json.loads(done.read_text()), False
     spec = _cell_spec(plan, cell)
+    if done.is_file():
+        _check_same_spec(d, spec)
+        return json.loads(done.read_text()), False
     twin_cell = find_finished_twin(plan, cell, spec)
     if twin_cell is not None:
         # The same training run, finished for another table: take its result, run nothing.
@@ -475,10 +492,7 @@ def run_cell(plan: Plan, cell: Cell, log=None) -> Tuple[dict, bool]:
     d.mkdir(parents=True, exist_ok=True)
     spec_file = d / "cell.json"
     if spec_file.is_file():
-        old = json.loads(spec_file.read_text())
-        if old != spec:
-            raise RunError(f"{d}: holds a run of another configuration ({spec_file}); "
-                           "remove the folder or choose another --out")
+        _check_same_spec(d, spec)
     else:
         spec_file.write_text(json.dumps(spec, indent=2))
     argv = train_argv(plan, cell)

@@ -222,6 +222,14 @@ def test_filters_narrow_a_run_and_tables_share_finished_cells(tmp_path, capsys):
     assert "--k: 'abc' is not a number or 'dense'" in capsys.readouterr().err
     assert run.main(["mini", *common, "--splits", "1.5"]) == 2
     assert "--splits: 1.5 is not a fraction" in capsys.readouterr().err
+    # A finished cell made under other model defaults is another configuration: refused, named.
+    spec_file = mini / "sparse-grconvnet_k10_90-10" / "cell.json"
+    spec = json.loads(spec_file.read_text())
+    assert spec["model_options"]["tail_gain"] == "auto"
+    spec["model_options"]["tail_gain"] = 1.0
+    spec_file.write_text(json.dumps(spec))
+    assert run.main(["mini", *common, "--k", "0.1"]) == 1
+    assert "differs in model_options" in capsys.readouterr().err
     assert run.main(["mini", *common, "--models", "sparse-gr"]) == 2
     assert "--models: unknown 'sparse-gr'" in capsys.readouterr().err
     # A model filter that selects nothing runs nothing and still tabulates.

@@ -226,19 +226,23 @@ def test_init_options_and_seeds():
 
 
 def test_output_tail_and_q_head_init():
-    """tail_gain='auto' scales conv6's frozen constant by min(1, 0.1 / K); GI-NNet's sigmoid Q
-    head starts at the background level with a 4x constant; explicit values override."""
+    """tail_gain='auto' scales conv6's frozen constant by min(1, 0.1 / K); the Q-head options
+    set the head's frozen constant and bias (its score at the layer's top, so the mask keeps it
+    at first); the defaults leave the head as drawn."""
     fan6 = 32 * 81  # conv6 is ConvTranspose2d(32 -> 32, k9): fan_in 32 * 9 * 9
     base = math.sqrt(2) / math.sqrt(fan6)
     for k, gain in ((0.1, 1.0), (0.05, 1.0), (0.5, 0.2), (0.9, 0.1 / 0.9)):
-        m = nets.build("sparse-grconvnet", k=k)
-        assert math.isclose(m.config.options["tail_gain"], gain)
-        assert torch.allclose(m.conv6.weight.abs(), torch.full_like(m.conv6.weight, base * gain))
-        assert float(m.pos_output.bias.abs().max()) < 1.0  # linear Q head: drawn
+        for name in ("sparse-grconvnet", "sparse-ginnet"):
+            m = nets.build(name, k=k)
+            assert math.isclose(m.config.options["tail_gain"], gain)
+            assert torch.allclose(m.conv6.weight.abs(),
+                                  torch.full_like(m.conv6.weight, base * gain))
+            assert float(m.pos_output.bias.abs().max()) < 1.0  # drawn
     assert nets.build("sparse-grconvnet", k={"default": 0.1, "conv6": 0.5}).config.options[
         "tail_gain"] == pytest.approx(0.2)
-    g = nets.build("sparse-ginnet", k=0.5)
+    g = nets.build("sparse-ginnet", k=0.5, q_head_bias=-3.0, q_head_gain=4.0)
     assert float(g.pos_output.bias) == -3.0
+    assert bool(g.pos_output.masks()[1].all())  # the set bias starts kept
     fan_h = 32 * 4
     assert torch.allclose(g.pos_output.weight.abs(),
                           torch.full_like(g.pos_output.weight, 4 * math.sqrt(2 / fan_h)))
@@ -247,8 +251,7 @@ def test_output_tail_and_q_head_init():
     with torch.no_grad():
         q = g.eval()(torch.zeros(1, 4, 64, 64))[0]
     assert float(q.mean()) < 0.2  # starts near the background, not at sigmoid(0) = 0.5
-    plain = nets.build("sparse-ginnet", k=0.5, tail_gain=1.0, q_head_gain=1.0, q_head_bias=None)
-    assert abs(float(plain.pos_output.bias)) < 1.0
+    plain = nets.build("sparse-ginnet", k=0.5, tail_gain=1.0)
     assert torch.allclose(plain.conv6.weight.abs(), torch.full_like(plain.conv6.weight, base))
     for bad in ({"tail_gain": 0}, {"q_head_gain": -1.0}, {"q_head_bias": float("nan")},
                 {"tail_gain": "big"}):

@@ -48,21 +48,18 @@ _SPARSE_OPTIONS: Dict[str, Any] = {
     "q_head_gain": 1.0,              # frozen weights of the Q (pos) head x this
     "q_head_bias": None,             # frozen bias of the Q head set to this value (None: drawn)
 }
-# Per architecture. GI-NNet's Q head ends in a sigmoid: a drawn bias starts Q at ~0.5 on every
-# pixel, and frozen weights of the drawn scale cannot push it far from there. The bias starts at
-# logit 0.047 (-3, the background level, as in focal-loss detectors) and the head's constant is
-# 4x, so the pre-activation can span the sigmoid (see TAIL_REF_K for the measurement).
-_SPARSE_ARCH_OPTIONS: Dict[str, Dict[str, Any]] = {
-    "grconvnet": {},
-    "ginnet": {"q_head_gain": 4.0, "q_head_bias": -3.0},
-}
+# Per-architecture overrides of _SPARSE_OPTIONS (none today). A GI-NNet Q head started at the
+# background level (q_head_bias=-3, q_head_gain=4) helped at K = 50 % but stopped K = 10 % from
+# learning (its Q stayed under the peak threshold); the drawn head learns at both once the tail
+# is scaled (experiments/results/learning_curves/README.md), so both options stay at their draw.
+_SPARSE_ARCH_OPTIONS: Dict[str, Dict[str, Any]] = {"grconvnet": {}, "ginnet": {}}
 
 # conv6 is the last decoder layer and no batch norm follows it, so the scale of what the heads
 # see grows with the fraction kept (about in proportion to K through conv6 and a head). Edge-PopUp
 # learns these dense regression maps readily at K = 10 % and slowly at larger K, where the heads
 # start several times larger; tail_gain="auto" scales conv6's frozen constant by
-# min(1, TAIL_REF_K / K_conv6), giving every K the initial output scale of K = 10 % (and leaving
-# K <= 10 % as drawn). Measured in experiments/results/learning_curves/.
+# min(1, TAIL_REF_K / K_conv6), giving every K about the initial output scale of K = 10 % (and
+# leaving K <= 10 % as drawn). Measured in experiments/results/learning_curves/README.md.
 TAIL_REF_K = 0.1
 
 KType = Union[float, Dict[str, float]]
