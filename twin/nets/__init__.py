@@ -48,11 +48,10 @@ _SPARSE_OPTIONS: Dict[str, Any] = {
     "q_head_gain": 1.0,              # frozen weights of the Q (pos) head x this
     "q_head_bias": None,             # frozen bias of the Q head set to this value (None: drawn)
 }
-# Per-architecture overrides of _SPARSE_OPTIONS (none today). A GI-NNet Q head started at the
+# The Q-head options default to the draw for both architectures: a GI-NNet Q head started at the
 # background level (q_head_bias=-3, q_head_gain=4) helped at K = 50 % but stopped K = 10 % from
-# learning (its Q stayed under the peak threshold); the drawn head learns at both once the tail
-# is scaled (experiments/results/learning_curves/README.md), so both options stay at their draw.
-_SPARSE_ARCH_OPTIONS: Dict[str, Dict[str, Any]] = {"grconvnet": {}, "ginnet": {}}
+# learning (its Q stayed under the peak threshold), and the drawn head learns at both once the
+# tail is scaled (experiments/results/learning_curves/README.md).
 
 # conv6 is the last decoder layer and no batch norm follows it, so the scale of what the heads
 # see grows with the fraction kept (about in proportion to K through conv6 and a head). Edge-PopUp
@@ -107,7 +106,6 @@ def model_options(name: str) -> Dict[str, Any]:
     opts = dict(_ARCH_OPTIONS[base])
     if name.startswith("sparse-"):
         opts.update(_SPARSE_OPTIONS)
-        opts.update(_SPARSE_ARCH_OPTIONS[base])
     return opts
 
 
@@ -121,7 +119,7 @@ def is_sparse(model: nn.Module) -> bool:
     return any(isinstance(m, MASKED_LAYERS) for m in model.modules())
 
 
-def _init_q_head(model: nn.Module, opts: Dict[str, Any], conv6_k: float) -> None:
+def _init_output_tail(model: nn.Module, opts: Dict[str, Any], conv6_k: float) -> None:
     """Apply the sparse options tail_gain, q_head_gain and q_head_bias (in place); resolves
     tail_gain='auto' to its number in ``opts``."""
     if opts["tail_gain"] == "auto":
@@ -216,7 +214,7 @@ def build(name: str, k: Optional[KType] = None, in_channels: int = 4, **options)
     if sparse:
         conv6_k = check_k(k.get("conv6", k_default), "k['conv6']") if isinstance(k, dict) \
             else k_default
-        _init_q_head(model, opts, conv6_k)
+        _init_output_tail(model, opts, conv6_k)
         if isinstance(k, dict) and opts["scale_fan"]:
             raise ValueError("per-layer k with scale_fan is not supported (the init constant "
                              "depends on each layer's K); use one k or scale_fan=False")
