@@ -42,7 +42,6 @@ from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 from twin.config import ConfigError, load_yaml
-from twin.nets import MODEL_NAMES, model_options
 
 EXPERIMENTS_DIR = Path(__file__).resolve().parent
 CONFIG_DIR = EXPERIMENTS_DIR / "configs"
@@ -419,6 +418,8 @@ def _cell_spec(plan: Plan, cell: Cell) -> dict:
         i += 1
     # The model's default options (init scales etc.) belong to the run too: a finished cell made
     # under other defaults is another configuration, not one to reuse or resume.
+    from twin.nets import model_options  # torch: imported only when a cell is run
+
     options = json.loads(json.dumps(model_options(cell.model)))
     return {"table": plan.table.name, "dataset": plan.dataset, "path": plan.path,
             "scale": plan.scale.name, "cell": asdict(cell), "train_argv": keep,
@@ -824,6 +825,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         return _fail(str(e))
     only_models = None
     if args.models is not None:
+        from twin.nets import MODEL_NAMES
         only_models = tuple(m.strip() for m in args.models.split(","))
         bad = [m for m in only_models if m not in MODEL_NAMES]
         if bad:
