@@ -12,6 +12,7 @@ from twin.grasp import (
     iou,
     is_correct,
     is_match,
+    miss_reason,
     polygon_area,
     rotation_about,
 )
@@ -196,3 +197,21 @@ def test_is_correct_over_top_n_and_several_ground_truths():
     assert not is_correct([wrong, right], gts, top_n=1)
     assert not is_correct([], gts)
     assert not is_correct([right], [])
+
+
+def test_miss_reason_names_what_failed_and_agrees_with_is_correct():
+    gt = rect(100, 100, 0, 60, 20)
+    cases = {
+        None: [rect(102, 100, 10)],                       # a match
+        "no_grasp": [],
+        "off_target": [rect(300, 300, 0)],
+        "angle": [rect(100, 100, 40)],                    # on the rectangle, 40 deg off
+        "iou": [rect(100, 100, 0, 60, 20).translated(0, 17)],   # right angle, IoU 3/37
+        "angle_and_iou": [rect(100, 100, 60).translated(40, 0)],  # far along, turned
+    }
+    for expected, preds in cases.items():
+        assert miss_reason(preds, [gt]) == expected, expected
+        assert is_correct(preds, [gt]) == (expected is None), expected
+    # top_n: only the first predictions count
+    assert miss_reason([rect(300, 300, 0), rect(100, 100, 0)], [gt], top_n=1) == "off_target"
+    assert miss_reason([rect(300, 300, 0), rect(100, 100, 0)], [gt], top_n=2) is None

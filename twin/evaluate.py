@@ -3,7 +3,8 @@
     python -m twin.evaluate --checkpoint C --dataset cornell --path P [--split-file F] \
         [--overlays DIR] [--top-n N] --json
 
-prints ``{"accuracy": ..., "correct": ..., "n_images": ...}``. An image is correct when one of
+prints ``{"accuracy": ..., "correct": ..., "n_images": ..., "misses": {...}}`` (misses: how
+many images missed for each reason of ``twin.grasp.miss_reason``). An image is correct when one of
 the network's top-N grasps (decoded by ``twin.decode.decode``) has IoU > 0.25 with some
 ground-truth rectangle and an angle within 30° of it (``twin.grasp.is_correct``). Unless given on
 the command line, the split (fraction, object-wise, seed, split file) is the one stored in the
@@ -17,7 +18,7 @@ import os
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import List, Optional, Sequence
+from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 import torch
@@ -34,7 +35,8 @@ class EvalResult:
 
     accuracy: correct / n_images (0.0 for no images); loss: mean training loss on the images
     (None if the model has no ``compute_loss``); per_image: the correct flag of each image in
-    dataset order (of the images evaluated).
+    dataset order (of the images evaluated); misses: how many images missed for each of
+    ``twin.grasp.MISS_REASONS`` (no grasp, off target, wrong angle, too little overlap, both).
     """
 
     accuracy: float
@@ -42,9 +44,11 @@ class EvalResult:
     n_images: int
     loss: Optional[float] = None
     per_image: List[bool] = field(default_factory=list, repr=False)
+    misses: Dict[str, int] = field(default_factory=dict)
 
     def to_json(self) -> dict:
-        return {"accuracy": self.accuracy, "correct": self.correct, "n_images": self.n_images}
+        return {"accuracy": self.accuracy, "correct": self.correct, "n_images": self.n_images,
+                "misses": dict(self.misses)}
 
 
 @torch.no_grad()
@@ -107,7 +111,7 @@ def rectangle_accuracy(model: torch.nn.Module, dataset, top_n: int = 1, batch_si
         an :class:`EvalResult`.
     """
     from twin.decode import decode
-    from twin.grasp import is_correct
+    from twin.grasp import MISS_REASONS, miss_reason
 
     if top_n < 1:
         raise ValueError(f"top_n must be >= 1, got {top_n}")
@@ -118,6 +122,7 @@ def rectangle_accuracy(model: torch.nn.Module, dataset, top_n: int = 1, batch_si
     loader = torch.utils.data.DataLoader(subset, batch_size=batch_size, shuffle=False,
                                          num_workers=workers)
     flags: List[bool] = []
+    misses = {reason: 0 for reason in MISS_REASONS}
     loss_sum = 0.0
     has_loss = hasattr(model, "compute_loss")
     it = loader
@@ -134,8 +139,11 @@ def rectangle_accuracy(model: torch.nn.Module, dataset, top_n: int = 1, batch_si
         for j, idx in enumerate(batch["index"].tolist()):
             preds = decode(maps[j, 0], maps[j, 1], maps[j, 2], maps[j, 3], n=top_n)
             gts = dataset.rectangles(idx)
-            ok = bool(preds) and is_correct(preds, gts, iou_threshold=iou_threshold,
-                                            angle_threshold_deg=angle_threshold_deg, top_n=top_n)
+            reason = miss_reason(preds, gts, iou_threshold=iou_threshold,
+                                 angle_threshold_deg=angle_threshold_deg, top_n=top_n)
+            ok = reason is None
+            if not ok:
+                misses[reason] += 1
             flags.append(ok)
             if overlays is not None:
                 _overlay(batch["x"][j].numpy(), maps[j], preds, gts, ok,
@@ -143,7 +151,8 @@ def rectangle_accuracy(model: torch.nn.Module, dataset, top_n: int = 1, batch_si
     n = len(flags)
     correct = int(sum(flags))
     return EvalResult(accuracy=correct / n if n else 0.0, correct=correct, n_images=n,
-                      loss=(loss_sum / n if n and has_loss else None), per_image=flags)
+                      loss=(loss_sum / n if n and has_loss else None), per_image=flags,
+                      misses=misses)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -233,6 +242,9 @@ def main(argv=None) -> int:
         print(f"{ck.config.name} on {args.dataset} ({len(ds)} test images): "
               f"{100 * result.accuracy:.2f} % ({result.correct}/{result.n_images}), "
               f"top-{args.top_n}")
+        missed = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in result.misses.items() if v)
+        if missed:
+            print(f"misses: {missed}")
     return 0
 
 

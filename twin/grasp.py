@@ -34,6 +34,8 @@ __all__ = [
     "angle_difference",
     "is_match",
     "is_correct",
+    "MISS_REASONS",
+    "miss_reason",
     "rotation_about",
 ]
 
@@ -334,3 +336,52 @@ def is_correct(
         preds = preds[:top_n]
     gts = list(gts)
     return any(is_match(p, g, iou_threshold, angle_threshold_deg) for p in preds for g in gts)
+
+
+#: Why an image missed under the rectangle metric (see :func:`miss_reason`), in report order.
+MISS_REASONS = ("no_grasp", "off_target", "angle", "iou", "angle_and_iou")
+
+
+def miss_reason(
+    preds: Iterable[GraspRectangle],
+    gts: Iterable[GraspRectangle],
+    iou_threshold: float = 0.25,
+    angle_threshold_deg: float = 30.0,
+    top_n: int | None = None,
+) -> str | None:
+    """Why an image is not correct under the rectangle metric, or None when it is correct.
+
+    One of :data:`MISS_REASONS`, judged over the first ``top_n`` predictions and every
+    ground-truth rectangle:
+
+    * ``no_grasp``: the network proposed no grasp (no Q peak above the decoding threshold);
+    * ``off_target``: no prediction overlaps any ground-truth rectangle at all;
+    * ``angle``: a prediction overlaps a rectangle enough (IoU above the threshold) but at the
+      wrong angle;
+    * ``iou``: a prediction has a rectangle's angle but not enough overlap with it;
+    * ``angle_and_iou``: predictions overlap rectangles, but none closely enough in either sense.
+    """
+    preds = list(preds)
+    if top_n is not None:
+        preds = preds[:top_n]
+    gts = list(gts)
+    if not preds:
+        return "no_grasp"
+    overlap = angle_ok = False
+    any_overlap = False
+    for p in preds:
+        for g in gts:
+            o = iou(p, g)
+            a = math.degrees(angle_difference(p.angle, g.angle)) < angle_threshold_deg
+            if o > iou_threshold and a:
+                return None
+            any_overlap |= o > 0.0
+            overlap |= o > iou_threshold
+            angle_ok |= a and o > 0.0
+    if not any_overlap:
+        return "off_target"
+    if overlap:
+        return "angle"
+    if angle_ok:
+        return "iou"
+    return "angle_and_iou"

@@ -10,8 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import pybullet as pb
-from pybullet_utils.bullet_client import BulletClient
 
+from twin import bullet
 from twin import transforms as tf
 from twin.config import ArmConfig, RobotConfig
 
@@ -38,7 +38,7 @@ class Kinematics:
     def __init__(self, robot: RobotConfig, arm: str | None = None):
         self.robot_config = robot
         self.arm: ArmConfig = robot.arm(arm)
-        self.client = BulletClient(connection_mode=pb.DIRECT)
+        self.client = bullet.connect()
         c = self.client
         c.setAdditionalSearchPath(str(robot.mesh_search_path()))
         # Loaded at the identity: IK then works directly in the base frame.

@@ -11,9 +11,9 @@ from pathlib import Path
 
 import numpy as np
 import pybullet as pb
-from pybullet_utils.bullet_client import BulletClient
 from scipy.spatial.transform import Rotation
 
+from twin import bullet
 from twin import paths
 from twin import transforms as tf
 from twin.config import ConfigError, RobotConfig, load_yaml
@@ -95,7 +95,7 @@ class World:
         self.robot_config = robot or RobotConfig.from_yaml()
         self.scene = scene or SceneConfig()
         self.gui = gui
-        self.client = BulletClient(connection_mode=pb.GUI if gui else pb.DIRECT)
+        self.client = bullet.connect(gui)
         c = self.client
         if gui:
             c.configureDebugVisualizer(pb.COV_ENABLE_GUI, 0)

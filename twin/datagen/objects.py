@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 import pybullet as pb
-from pybullet_utils.bullet_client import BulletClient
 
+from twin import bullet
 from twin import paths
 from twin.config import ConfigError
 from twin.objects import (HELD_OUT_RANDOM_URDFS, TRAIN_RANDOM_URDFS, VALIDATION_RANDOM_URDFS,
@@ -115,7 +115,7 @@ class SceneObject:
 @functools.lru_cache(maxsize=None)
 def _urdf_extent(urdf: str) -> float:
     """Largest side (m) of a URDF's axis-aligned box at scale 1, measured once per process."""
-    c = BulletClient(pb.DIRECT)
+    c = bullet.connect()
     try:
         b = c.loadURDF(urdf)
         lo, hi = c.getAABB(b)
