@@ -103,3 +103,19 @@ def test_full_attempt_with_the_shipped_model_succeeds(tmp_path):
     assert main(["--objects", str(objs), "--trials-per-object", "1", "--seed", "1", "--out", str(out)]) == 0
     r = json.loads((out / "report.json").read_text())
     assert r["attempts"][0]["outcome"] == "success", r["attempts"][0]["message"]
+
+
+def test_blocked_descent_is_a_collision_not_a_fault(tmp_path):
+    """The shipped Sparse-GINNet proposes, for the upright spice jar at trial 0, a grasp whose
+    fingers land on the jar's top: the executive reports a blocked descent and retreats, instead
+    of planning the lift from where the arm is not (which the safety layer refuses)."""
+    jar = load_object_set("set1").get("spice_jar")
+    objs = tmp_path / "jar.yaml"
+    objs.write_text(f"name: jar\nobjects:\n  - {{name: spice_jar, urdf: {jar.urdf}, mass: 0.08, "
+                    "friction: 0.8, graspable_width: 0.038}\n")
+    out = tmp_path / "run"
+    assert main(["--objects", str(objs), "--trials-per-object", "1", "--model", "sparse-ginnet",
+                 "--no-overlays", "--out", str(out)]) == 0
+    a = json.loads((out / "report.json").read_text())["attempts"][0]
+    assert a["outcome"] == "collision", a["message"]
+    assert "descent was blocked" in a["message"]

@@ -26,7 +26,7 @@ import numpy as np
 from twin import transforms as tf
 from twin.camera import RGBDFrame
 from twin.detection import Detection, GraspDetector
-from twin.drivers.base import Driver, DriverError
+from twin.drivers.base import START_TOLERANCE, Driver, DriverError
 from twin.grasp import GraspRectangle
 from twin.grasp_geometry import TableGrasp, image_to_table_grasp
 from twin.ik import Kinematics, top_down_pose
@@ -292,6 +292,14 @@ class GraspExecutive:
             return "collision", False, f"arm contact during the descent: {hit}"
         d.gripper_close(arm, self.config.gripper_force)
         details["gap_after_close_m"] = round(d.gripper_opening(arm), 4)
+        short = float(np.max(np.abs(d.joint_positions(arm) - plan.descent.positions[-1])))
+        if short > START_TOLERANCE:
+            # Something (the fingers on the object's top, most often) stopped the descent: the
+            # lift, planned from the grasp pose, would not start where the arm is.
+            details["descent_short_rad"] = round(short, 4)
+            self._retreat()
+            return "collision", False, (f"the descent was blocked {short:.3f} rad short of the grasp "
+                                        "pose (the fingers landed on the object?)")
         if not d.gripper_is_holding(arm):
             self._retreat()
             if finger_table:

@@ -17,6 +17,9 @@ from twin.camera import RGBDFrame
 from twin.config import ArmConfig, RobotConfig
 from twin.trajectory import JointTrajectory
 
+#: A trajectory must start this close to the arm's measured joint positions (rad, every joint).
+START_TOLERANCE = 0.05
+
 
 class DriverError(RuntimeError):
     """The robot could not do what was asked (not connected, fault, timeout)."""
@@ -116,7 +119,7 @@ class Driver(abc.ABC):
         """Run ``trajectory`` on ``arm``, streaming its setpoints at its rate (100 Hz).
 
         The whole trajectory is checked by the safety layer before the first setpoint leaves,
-        and it must start at the arm's current position (within 0.05 rad).
+        and it must start at the arm's current position (within ``START_TOLERANCE`` rad).
 
         Raises:
             safety.SafetyError: a setpoint violates a limit or the workspace (nothing is sent).
@@ -127,7 +130,7 @@ class Driver(abc.ABC):
             raise DriverError(f"trajectory joints {trajectory.names} do not match the {arm} arm")
         here = self.joint_positions(arm)
         gap = np.abs(here - trajectory.positions[0])
-        if gap.max() > 0.05:
+        if gap.max() > START_TOLERANCE:
             k = int(np.argmax(gap))
             raise safety.SafetyError(f"trajectory starts {gap[k]:.3f} rad away from {trajectory.names[k]}'s "
                                      "current position")
