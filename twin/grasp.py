@@ -367,8 +367,7 @@ def miss_reason(
     gts = list(gts)
     if not preds:
         return "no_grasp"
-    overlap = angle_ok = False
-    any_overlap = False
+    any_overlap = overlap = angle_ok = False
     for p in preds:
         for g in gts:
             o = iou(p, g)
