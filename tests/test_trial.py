@@ -105,17 +105,57 @@ def test_full_attempt_with_the_shipped_model_succeeds(tmp_path):
     assert r["attempts"][0]["outcome"] == "success", r["attempts"][0]["message"]
 
 
-def test_blocked_descent_is_a_collision_not_a_fault(tmp_path):
-    """The shipped Sparse-GINNet proposes, for the upright spice jar at trial 0, a grasp whose
-    fingers land on the jar's top: the executive reports a blocked descent and retreats, instead
-    of planning the lift from where the arm is not (which the safety layer refuses)."""
-    jar = load_object_set("set1").get("spice_jar")
-    objs = tmp_path / "jar.yaml"
-    objs.write_text(f"name: jar\nobjects:\n  - {{name: spice_jar, urdf: {jar.urdf}, mass: 0.08, "
-                    "friction: 0.8, graspable_width: 0.038}\n")
-    out = tmp_path / "run"
-    assert main(["--objects", str(objs), "--trials-per-object", "1", "--model", "sparse-ginnet",
-                 "--no-overlays", "--out", str(out)]) == 0
-    a = json.loads((out / "report.json").read_text())["attempts"][0]
-    assert a["outcome"] == "collision", a["message"]
-    assert "descent was blocked" in a["message"]
+class ScriptedDetector:
+    """Proposes one fixed grasp, given in the base frame, whatever the frame shows."""
+
+    name, k, bf16, object_side = "scripted", None, False, None
+
+    def __init__(self, centre, yaw, opening):
+        self.centre, self.yaw, self.opening = np.asarray(centre, float), yaw, opening
+        self.calls = 0
+
+    def detect(self, frame):
+        from twin.datasets.preprocess import CropBox
+        from twin.detection import Detection
+
+        self.calls += 1
+        rect = table_to_image_grasp(self.centre, self.yaw, self.opening, frame.intrinsics,
+                                    frame.T_base_camera).with_quality(0.9)
+        box = CropBox(0, 0, min(frame.rgb.shape[:2]))
+        return Detection([rect], [rect], np.zeros((4, 224, 224), np.float32), box, np.eye(3),
+                         {"preprocess": 0.0, "network": 0.0, "decode": 0.0, "total": 0.0})
+
+
+def test_blocked_descent_is_a_collision_not_a_fault(setup_config):
+    """A grasp centred 12 mm off the axis of an upright spice jar (made heavy, so that it cannot be
+    pushed aside) puts one finger on its top: the executive reports a blocked descent and
+    retreats, instead of planning the lift from where the arm is not (which the safety layer
+    refuses)."""
+    import dataclasses
+
+    from twin.drivers import create_driver
+    from twin.executive import ExecutiveConfig, GraspExecutive
+    from twin.trial import TwinJudge
+
+    jar = dataclasses.replace(load_object_set("set1").get("spice_jar"), mass=3.0, friction=1.0)
+    with World(setup_config.robot) as w:
+        d = create_driver(setup_config, world=w, rng=np.random.default_rng(0))
+        with d:
+            w.add_object(jar, (0.65, -0.20), 0.0)
+            w.settle()
+            T = w.object_pose("spice_jar")
+            lo, hi = w.client.getAABB(w.objects["spice_jar"].body)
+            top = np.array([T[0, 3], T[1, 3], hi[2] - w.T_world_base[2, 3]])
+            det = ScriptedDetector(top + [0.012, 0.0, 0.0], 0.0, 0.046)
+            table_z = w.table_top_z
+            ex = GraspExecutive(d, det, setup_config.driver.arm, table_z, setup_config.workspace,
+                                config=ExecutiveConfig())
+            d.gripper_calibrate(setup_config.driver.arm)
+            r = ex.attempt(TwinJudge(w, "spice_jar"))
+            assert det.calls == 1
+            assert r.outcome == "collision", r.message
+            assert "descent was blocked" in r.message
+            # It retreated to neutral with the gripper open, and the arm still takes commands.
+            q = d.joint_positions(setup_config.driver.arm)
+            neutral = np.array(d.arm_config(setup_config.driver.arm).neutral)
+            assert np.max(np.abs(q - neutral)) < 0.05

@@ -15,7 +15,7 @@ import torch
 
 from twin.bench import autocast, bf16_available, inference_model
 from twin.camera import RGBDFrame
-from twin.datasets.preprocess import CropBox, preprocess
+from twin.datasets.preprocess import CropBox, object_crop, preprocess
 from twin.decode import decode, to_image_pixels
 from twin.grasp import GraspRectangle
 from twin.nets import checkpoint
@@ -28,9 +28,10 @@ class Detection:
     grasps: list[GraspRectangle]       # best quality first, camera-image pixels, ``quality`` set
     grasps_net: list[GraspRectangle]   # the same in network-input pixels (224 x 224)
     maps: np.ndarray                   # (4, 224, 224) float32: Q, cos 2θ, sin 2θ, width / WIDTH_NORM
-    box: CropBox                       # the workspace crop, image pixels
+    box: CropBox                       # the crop the network saw, image pixels
     T_net_image: np.ndarray            # (3, 3) image pixels -> network-input pixels
     timings_ms: dict = field(default_factory=dict)   # preprocess, network, decode, total
+    object_found: bool | None = None   # object-centred crop: whether an object was found
 
 
 class GraspDetector:
@@ -39,13 +40,18 @@ class GraspDetector:
     Args:
         model: a model from ``twin.nets`` (a sparse one is folded for inference).
         box: the square workspace crop in image pixels (``twin.perception.workspace_crop``).
+        object_side: when set, every frame is cropped to a square of this many pixels centred on
+            the object found in the depth image inside ``box`` (``object_crop``), as the network
+            was trained; None crops ``box`` itself.
         bf16: bf16 autocast (default: when the CPU/GPU runs it fast).
         top_n, threshold, min_distance: decoding (``twin.decode.decode``).
     """
 
     def __init__(self, model: torch.nn.Module, box: CropBox, bf16: bool | None = None, top_n: int = 5,
-                 threshold: float = 0.1, min_distance: int = 10, device: str = "cpu"):
+                 threshold: float = 0.1, min_distance: int = 10, device: str = "cpu",
+                 object_side: int | None = None):
         self.device = device
+        self.object_side = None if object_side is None else int(object_side)
         self.model = inference_model(model).to(device)
         self.box = box
         self.bf16 = bf16_available(device).bf16 if bf16 is None else bf16
@@ -56,8 +62,15 @@ class GraspDetector:
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, box: CropBox, **kwargs) -> "GraspDetector":
-        """Load a checkpoint (``twin.nets.checkpoint``); raises ``CheckpointError`` naming the file."""
-        det = cls(checkpoint.load(path, fold=True), box, **kwargs)
+        """Load a checkpoint (``twin.nets.checkpoint``); raises ``CheckpointError`` naming the file.
+
+        A checkpoint trained on object-centred crops (its data metadata says ``crop_centre``
+        "object") gets the same crop here, unless ``object_side`` is given."""
+        ck = checkpoint.read(path)
+        data = (ck.metadata or {}).get("data", {})
+        if "object_side" not in kwargs and data.get("crop_centre") == "object":
+            kwargs["object_side"] = int(data["crop_side"])
+        det = cls(checkpoint.model_from(ck, fold=True), box, **kwargs)
         det.source = str(path)
         return det
 
@@ -65,7 +78,11 @@ class GraspDetector:
     def detect(self, frame: RGBDFrame) -> Detection:
         """Propose grasps for ``frame`` (its rgb and metric depth)."""
         t0 = time.perf_counter()
-        pre = preprocess(frame.rgb, frame.depth, self.box)
+        box, found = self.box, None
+        if self.object_side is not None:
+            oc = object_crop(frame.depth, self.object_side, self.box)
+            box, found = oc.box, oc.found
+        pre = preprocess(frame.rgb, frame.depth, box)
         x = torch.from_numpy(pre.x)[None].to(self.device).contiguous(memory_format=torch.channels_last)
         t1 = time.perf_counter()
         with autocast(self.device, self.bf16):
@@ -77,4 +94,4 @@ class GraspDetector:
         t3 = time.perf_counter()
         timings = {"preprocess": 1e3 * (t1 - t0), "network": 1e3 * (t2 - t1), "decode": 1e3 * (t3 - t2),
                    "total": 1e3 * (t3 - t0)}
-        return Detection(grasps, net, maps, pre.box, pre.T_net_image, timings)
+        return Detection(grasps, net, maps, pre.box, pre.T_net_image, timings, found)

@@ -223,10 +223,14 @@ def main(argv=None) -> int:
         if args.synthetic_images is not None:
             source_options["n_images"] = args.synthetic_images
     out_size = args.input_size or (int(data_meta.get("input_size", 224)) if same_data else 224)
+    # The crop the network was trained with (an object-centred one is found from depth alone).
+    crop = dict(crop_centre=data_meta.get("crop_centre") or "image", crop_side=data_meta.get("crop_side"))
+    if crop["crop_centre"] == "grasps" and not same_data:
+        crop = dict(crop_centre="image", crop_side=None)
     try:
         ds = make_dataset(args.dataset, args.path, split=split, object_wise=object_wise,
                           train=False, seed=seed, split_file=split_file, augment=None,
-                          out_size=out_size, **source_options)
+                          out_size=out_size, **crop, **source_options)
     except (DatasetError, OSError, ValueError) as e:
         return _fail(str(e))
     if len(ds) == 0:

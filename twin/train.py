@@ -34,6 +34,7 @@ import numpy as np
 import torch
 
 from twin import nets
+from twin.datasets.preprocess import CROP_CENTRES
 
 # Optimiser defaults per kind of model: name, learning rate, weight decay, schedule.
 DENSE_DEFAULTS = {"optimizer": "adam", "lr": 1e-3, "weight_decay": 0.0, "schedule": "constant"}
@@ -191,6 +192,8 @@ class TrainConfig:
     model_options: Dict[str, Any] = field(default_factory=dict)
     synthetic_images: int = 64
     input_size: int = 224
+    crop_centre: str = "image"
+    crop_side: Optional[int] = None
     cpu: bool = False
 
 
@@ -248,6 +251,12 @@ def build_parser() -> argparse.ArgumentParser:
                     help="images of the synthetic dataset (tests)")
     ap.add_argument("--input-size", type=int, default=224,
                     help="network input side in pixels (224 in the paper; smaller for tests)")
+    ap.add_argument("--crop-centre", choices=CROP_CENTRES, default="image",
+                    help="where the square crop sits: the image centre, the mean centre of the "
+                         "labels (uses labels, also at test time) or the object found in the depth "
+                         "image (what the grasp detector does on the robot; needs --crop-side)")
+    ap.add_argument("--crop-side", type=int, default=None,
+                    help="crop side in image pixels (default: the image's shorter side)")
     ap.add_argument("--cpu", action="store_true", help="stay on the CPU even if CUDA is there")
     return ap
 
@@ -274,6 +283,10 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
     for name in ("epochs", "batch_size", "top_n", "input_size", "synthetic_images"):
         if getattr(args, name) < 1:
             raise UsageError(f"--{name.replace('_', '-')} must be >= 1")
+    if args.crop_side is not None and args.crop_side < 8:
+        raise UsageError(f"--crop-side must be >= 8 pixels, got {args.crop_side}")
+    if args.crop_centre == "object" and args.crop_side is None:
+        raise UsageError("--crop-centre object needs --crop-side (pixels)")
     for name in ("batches_per_epoch", "val_batches"):
         v = getattr(args, name)
         if v is not None and v < 1:
@@ -312,7 +325,8 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         val_batches=args.val_batches, top_n=args.top_n, bf16=not args.no_bf16, seed=args.seed,
         workers=args.workers, resume=args.resume, augment=args.augment,
         loss_weights=loss_weights, model_options=options,
-        synthetic_images=args.synthetic_images, input_size=args.input_size, cpu=args.cpu)
+        synthetic_images=args.synthetic_images, input_size=args.input_size,
+        crop_centre=args.crop_centre, crop_side=args.crop_side, cpu=args.cpu)
 
 
 # ------------------------------------------------------------------------------------- data
@@ -321,7 +335,7 @@ def data_metadata(cfg: TrainConfig) -> Dict[str, Any]:
     """What twin.evaluate needs to rebuild the same split (stored in the checkpoints)."""
     meta = {"dataset": cfg.dataset, "path": cfg.path, "split": cfg.split,
             "object_wise": cfg.object_wise, "seed": cfg.seed, "split_file": cfg.split_file,
-            "input_size": cfg.input_size}
+            "input_size": cfg.input_size, "crop_centre": cfg.crop_centre, "crop_side": cfg.crop_side}
     if cfg.dataset == "synthetic":
         meta["source_options"] = {"n_images": cfg.synthetic_images}
     return meta
@@ -336,7 +350,8 @@ def make_datasets(cfg: TrainConfig, dist: Dist):
     everything = cfg.split >= 1.0
     common = dict(split=None if everything else cfg.split, object_wise=cfg.object_wise,
                   seed=cfg.seed, split_file=None if everything else cfg.split_file,
-                  out_size=cfg.input_size, **source_options)
+                  out_size=cfg.input_size, crop_centre=cfg.crop_centre, crop_side=cfg.crop_side,
+                  **source_options)
     # Only rank 0 may create the split file; the others read it after the barrier.
     if not dist.is_main:
         dist.barrier()

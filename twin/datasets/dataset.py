@@ -20,7 +20,7 @@ from twin.datasets.base import RawSample, SampleSource
 from twin.datasets.cornell import CornellSource
 from twin.datasets.errors import DatasetFormatError
 from twin.datasets.jacquard import JacquardSource
-from twin.datasets.preprocess import CropBox, Preprocessed, T_net_image_for, preprocess
+from twin.datasets.preprocess import CROP_CENTRES, CropBox, Preprocessed, T_net_image_for, object_crop, preprocess
 from twin.datasets.splits import Split, load_split, make_split, save_split
 from twin.datasets.synthetic import SyntheticConfig, SyntheticSource
 from twin.decode import NET_SIZE, make_targets
@@ -29,7 +29,6 @@ from twin.grasp import GraspRectangle
 __all__ = ["GraspDataset", "make_dataset", "make_source", "KINDS", "worker_init_fn"]
 
 KINDS = ("cornell", "jacquard", "twin", "synthetic")
-CROP_CENTRES = ("image", "grasps")
 
 
 class GraspDataset(Dataset):
@@ -45,9 +44,11 @@ class GraspDataset(Dataset):
         out_size: network input side S, pixels.
         crop_side: side of the square crop in image pixels; None = min(H, W) (the whole height of
             a 640x480 Cornell image, the whole of a square Jacquard image).
-        crop_centre: "image" (centre of the image) or "grasps" (mean centre of the ground-truth
+        crop_centre: "image" (centre of the image), "grasps" (mean centre of the ground-truth
             rectangles, as the public GR-ConvNet Cornell loader does -- note that it uses labels to
-            place the crop, also at test time).
+            place the crop, also at test time) or "object" (centred on the object found in the
+            depth image by :func:`twin.datasets.preprocess.object_crop`, as the grasp detector
+            does on the robot; needs ``crop_side``).
         fill: depth fill method for preprocess ("nearest" or "inpaint").
     """
 
@@ -66,6 +67,8 @@ class GraspDataset(Dataset):
     ):
         if crop_centre not in CROP_CENTRES:
             raise ValueError(f"crop_centre must be one of {CROP_CENTRES}, got {crop_centre!r}")
+        if crop_centre == "object" and crop_side is None:
+            raise ValueError("crop_centre 'object' needs a crop_side (pixels)")
         self.source = source
         self.indices = list(range(len(source))) if indices is None else list(indices)
         self.augment = augment
@@ -74,6 +77,7 @@ class GraspDataset(Dataset):
         self.crop_side = crop_side
         self.crop_centre = crop_centre
         self.fill = fill
+        self._object_boxes: dict[int, CropBox] = {}
 
     # ------------------------------------------------------------------ metadata
     def __len__(self) -> int:
@@ -99,8 +103,17 @@ class GraspDataset(Dataset):
         return self.source.object_id(self.indices[index])
 
     # ------------------------------------------------------------------ geometry
-    def crop_box(self, index: int, image_rects: list[GraspRectangle] | None = None) -> CropBox:
-        """The un-augmented square crop of item ``index`` in image pixels."""
+    def crop_box(self, index: int, image_rects: list[GraspRectangle] | None = None,
+                 depth: np.ndarray | None = None) -> CropBox:
+        """The un-augmented square crop of item ``index`` in image pixels (``depth``: the item's
+        depth image when already loaded, for the "object" centre)."""
+        if self.crop_centre == "object":
+            src_i = self.indices[index]
+            if src_i not in self._object_boxes:
+                if depth is None:
+                    depth = self.source.load(src_i).depth
+                self._object_boxes[src_i] = object_crop(depth, self.crop_side).box
+            return self._object_boxes[src_i]
         h, w = self.source.image_shape(self.indices[index])
         centre = None
         if self.crop_centre == "grasps":
@@ -128,7 +141,7 @@ class GraspDataset(Dataset):
         ``augment`` False skips augmentation even if the dataset has it (it draws nothing then).
         """
         raw = self.raw(index)
-        box = self.crop_box(index, raw.rectangles)
+        box = self.crop_box(index, raw.rectangles, raw.depth)
         T_crop_image = None
         if augment and self.augment is not None:
             T_crop_image = sample_T_crop_image(self.rng, box, self.augment)

@@ -28,10 +28,13 @@ from scipy import ndimage
 from twin.decode import NET_SIZE
 
 __all__ = [
+    "CROP_CENTRES",
     "CropBox",
+    "ObjectCrop",
     "Preprocessed",
     "fill_invalid_depth",
     "invalid_depth_mask",
+    "object_crop",
     "T_crop_image_for",
     "T_net_crop_for",
     "T_net_image_for",
@@ -220,3 +223,111 @@ def preprocess(
     x[1:] = col.transpose(2, 0, 1)
     T_net_image = T_net_crop_for(box.side, out_size) @ T_ci
     return Preprocessed(x=x, T_net_image=T_net_image, box=box, depth_mean=depth_mean)
+
+
+# ----------------------------------------------------------------------------- object-centred crop
+
+#: Crop centring modes of :class:`twin.datasets.dataset.GraspDataset` and the grasp detector.
+CROP_CENTRES = ("image", "grasps", "object")
+
+
+@dataclass(frozen=True)
+class ObjectCrop:
+    """Where :func:`object_crop` put its box and why.
+
+    Attributes:
+        box: the square crop, image pixels.
+        found: True when something stood on the table; False when the box is the search region's
+            centre (an empty or unreadable table).
+        area: pixels of the object region (0 when not found).
+        bbox: (x0, y0, x1, y1) of the object region, image pixels, inclusive; None when not found.
+    """
+
+    box: CropBox
+    found: bool
+    area: int = 0
+    bbox: tuple[int, int, int, int] | None = None
+
+
+def _plane_inverse_depth(u: np.ndarray, v: np.ndarray, z: np.ndarray, iterations: int = 4) -> np.ndarray:
+    """Robust fit of ``1 / z = a u + b v + c`` (the inverse depth of any plane seen by a pinhole
+    camera is affine in the pixel coordinates), ignoring what stands out of the plane."""
+    A = np.stack([u, v, np.ones_like(u)], axis=1)
+    keep = np.ones(len(z), dtype=bool)
+    coef = np.zeros(3)
+    for _ in range(iterations):
+        if keep.sum() < 3:
+            break
+        coef, *_ = np.linalg.lstsq(A[keep], 1.0 / z[keep], rcond=None)
+        gap = 1.0 / np.maximum(A @ coef, 1e-6) - z          # metres the point lies in front of the plane
+        mad = float(np.median(np.abs(gap[keep] - np.median(gap[keep]))))
+        keep = np.abs(gap) < max(0.004, 3.0 * 1.4826 * mad)
+    return coef
+
+
+def object_crop(
+    depth: np.ndarray,
+    side: int,
+    region: CropBox | None = None,
+    *,
+    min_height: float = 0.005,
+    min_area: int = 20,
+    fit_margin: float = 1.15,
+) -> ObjectCrop:
+    """A square crop of ``side`` pixels centred on the object standing on the table.
+
+    Uses only the depth image, so the robot finds the same box at run time as the data set did:
+    the table plane is fitted robustly inside ``region`` (its inverse depth is affine in the
+    pixels), everything more than ``min_height`` metres in front of it is the object, and the box
+    is centred on the bounding box of the largest such blob. An object larger than the box grows
+    it to ``fit_margin`` times its extent (within the image) so that it stays whole.
+
+    Args:
+        depth: (H, W) metres; NaN / 0 / negative = invalid.
+        side: crop side in image pixels.
+        region: where the table and the object may be (default: the whole image).
+        min_height: metres in front of the table plane that count as the object.
+        min_area: smallest blob in pixels that counts as an object (smaller ones are noise).
+        fit_margin: the box side is at least this times the object's extent.
+
+    Returns:
+        :class:`ObjectCrop`; when nothing stands on the table, the box is centred on ``region``.
+    """
+    d = np.asarray(depth, dtype=np.float64)
+    if d.ndim != 2:
+        raise ValueError(f"depth must be (H, W), got {d.shape}")
+    h, w = d.shape
+    side = int(side)
+    if side <= 0:
+        raise ValueError(f"crop side must be positive, got {side}")
+    x0, y0 = (0, 0) if region is None else (max(region.x0, 0), max(region.y0, 0))
+    x1, y1 = (w, h) if region is None else (min(region.x0 + region.side, w), min(region.y0 + region.side, h))
+    centre = ((x0 + x1 - 1) / 2.0, (y0 + y1 - 1) / 2.0)
+    fallback = ObjectCrop(CropBox.centred(h, w, min(side, h, w), centre), False)
+    sub = d[y0:y1, x0:x1]
+    valid = ~invalid_depth_mask(sub)
+    if valid.sum() < 50:
+        return fallback
+    vv, uu = np.nonzero(valid)
+    step = max(1, int(np.sqrt(len(uu) / 4000)))               # a few thousand points fit the plane
+    pick = slice(None, None, step * step)
+    coef = _plane_inverse_depth(uu[pick].astype(np.float64), vv[pick].astype(np.float64),
+                                sub[vv[pick], uu[pick]])
+    gu, gv = np.meshgrid(np.arange(x1 - x0, dtype=np.float64), np.arange(y1 - y0, dtype=np.float64))
+    plane = 1.0 / np.maximum(coef[0] * gu + coef[1] * gv + coef[2], 1e-6)
+    with np.errstate(invalid="ignore"):
+        above = valid & (plane - sub > min_height)
+    above = cv2.morphologyEx(above.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(above, connectivity=8)
+    if n <= 1:
+        return fallback
+    k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    area = int(stats[k, cv2.CC_STAT_AREA])
+    if area < min_area:
+        return fallback
+    bx, by, bw, bh = (int(s) for s in stats[k, :4])
+    bbox = (x0 + bx, y0 + by, x0 + bx + bw - 1, y0 + by + bh - 1)
+    grown = int(np.ceil(fit_margin * max(bw, bh)))
+    box_side = min(max(side, grown), h, w)
+    centre = ((bbox[0] + bbox[2]) / 2.0, (bbox[1] + bbox[3]) / 2.0)
+    return ObjectCrop(CropBox.centred(h, w, box_side, centre), True, area, bbox)
