@@ -155,3 +155,35 @@ def test_label_check_re_executes_recorded_grasps(tiny_run):
     s = check(out, sample=2, progress=False)
     assert s["checked"] == 2 and 0.0 <= s["success_fraction"] <= 1.0
     assert s["scenes"] == 2 and s["scenes_with_grasps"] + s["scenes_without_grasps"] == 2
+
+
+def test_simulated_grasp_trial_of_labels_and_of_a_miss(tiny_run):
+    from twin.datagen.check import execute_rectangle
+    from twin.datagen.gripper import Outcome
+
+    out, _ = tiny_run
+    src = JacquardSource(out)
+    i = next(k for k in range(len(src)) if src.load_rectangles(k))
+    label = src.load_rectangles(i)[0]
+    assert execute_rectangle(out, src.names[i], label) == Outcome.SUCCESS
+    # The same grasp moved 60 px sideways, away from the object: the fingers close on nothing.
+    h, w = src.image_shape(i)
+    dx = 60 if label.x < w / 2 else -60
+    assert execute_rectangle(out, src.names[i], label.translated(dx, 0)) != Outcome.SUCCESS
+
+
+def test_evaluate_sgt_tries_every_image(tiny_run, tmp_path, capsys):
+    from twin import evaluate
+    from twin.nets import build, checkpoint
+
+    out, _ = tiny_run
+    ck = tmp_path / "untrained.pt"
+    checkpoint.save(build("grconvnet"), ck)
+    capsys.readouterr()
+    assert evaluate.main(["--checkpoint", str(ck), "--dataset", "twin", "--path", str(out), "--all",
+                          "--sgt", "--json"]) == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    sgt = res["sgt"]
+    assert sgt["attempted"] == res["n_images"] == 2
+    assert sum(sgt["outcomes"].values()) == 2 and sgt["success_fraction"] == sgt["success"] / 2
+    assert evaluate.main(["--checkpoint", str(ck), "--dataset", "synthetic", "--sgt", "--json"]) == 2

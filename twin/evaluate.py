@@ -8,7 +8,13 @@ many images missed for each reason of ``twin.grasp.miss_reason``). An image is c
 the network's top-N grasps (decoded by ``twin.decode.decode``) has IoU > 0.25 with some
 ground-truth rectangle and an angle within 30° of it (``twin.grasp.is_correct``). Unless given on
 the command line, the split (fraction, object-wise, seed, split file) is the one stored in the
-checkpoint's training metadata, so a model is scored on the images it did not train on.
+checkpoint's training metadata, so a model is scored on the images it did not train on; so is
+the crop (an object-centred one is found from the depth image, as on the robot).
+
+On twin data, ``--sgt`` also tries each image's best grasp in a fresh simulation of its scene
+(Jacquard's simulated grasp trial) and adds ``"sgt": {"success_fraction", "success",
+"attempted", "outcomes"}``: the physics' verdict, which does not depend on how completely the
+scene's grasps were labelled.
 """
 from __future__ import annotations
 
@@ -26,7 +32,7 @@ import torch
 from twin import nets
 from twin.bench import autocast, bf16_available, inference_model
 
-__all__ = ["EvalResult", "predict_maps", "rectangle_accuracy", "build_parser", "main"]
+__all__ = ["EvalResult", "predict_maps", "rectangle_accuracy", "simulated_grasp_trial", "build_parser", "main"]
 
 
 @dataclass
@@ -36,7 +42,9 @@ class EvalResult:
     accuracy: correct / n_images (0.0 for no images); loss: mean training loss on the images
     (None if the model has no ``compute_loss``); per_image: the correct flag of each image in
     dataset order (of the images evaluated); misses: how many images missed for each of
-    ``twin.grasp.MISS_REASONS`` (no grasp, off target, wrong angle, too little overlap, both).
+    ``twin.grasp.MISS_REASONS`` (no grasp, off target, wrong angle, too little overlap, both);
+    best: each image's best grasp in network-input pixels (None where none was decoded), in the
+    order of ``per_image``; indices: the dataset items of ``per_image``.
     """
 
     accuracy: float
@@ -45,6 +53,8 @@ class EvalResult:
     loss: Optional[float] = None
     per_image: List[bool] = field(default_factory=list, repr=False)
     misses: Dict[str, int] = field(default_factory=dict)
+    best: List[Optional[object]] = field(default_factory=list, repr=False)
+    indices: List[int] = field(default_factory=list, repr=False)
 
     def to_json(self) -> dict:
         return {"accuracy": self.accuracy, "correct": self.correct, "n_images": self.n_images,
@@ -122,6 +132,7 @@ def rectangle_accuracy(model: torch.nn.Module, dataset, top_n: int = 1, batch_si
     loader = torch.utils.data.DataLoader(subset, batch_size=batch_size, shuffle=False,
                                          num_workers=workers)
     flags: List[bool] = []
+    best, done = [], []
     misses = {reason: 0 for reason in MISS_REASONS}
     loss_sum = 0.0
     has_loss = hasattr(model, "compute_loss")
@@ -145,6 +156,8 @@ def rectangle_accuracy(model: torch.nn.Module, dataset, top_n: int = 1, batch_si
             if not ok:
                 misses[reason] += 1
             flags.append(ok)
+            best.append(preds[0] if preds else None)
+            done.append(idx)
             if overlays is not None:
                 _overlay(batch["x"][j].numpy(), maps[j], preds, gts, ok,
                          Path(overlays) / f"{idx:05d}_{'ok' if ok else 'miss'}.png")
@@ -152,7 +165,45 @@ def rectangle_accuracy(model: torch.nn.Module, dataset, top_n: int = 1, batch_si
     correct = int(sum(flags))
     return EvalResult(accuracy=correct / n if n else 0.0, correct=correct, n_images=n,
                       loss=(loss_sum / n if n and has_loss else None), per_image=flags,
-                      misses=misses)
+                      misses=misses, best=best, indices=done)
+
+
+def simulated_grasp_trial(dataset, result: EvalResult, data_dir, seed: int = 0,
+                          progress: bool = False) -> dict:
+    """Try each evaluated image's best grasp in a fresh simulation of its twin scene.
+
+    The rectangle metric only credits grasps near a recorded label; this asks the physics instead,
+    as Jacquard's simulated grasp trial does: the object at its recorded pose, the Baxter gripper
+    placed from the predicted rectangle and the scene's noisy depth (the trial executive's rule),
+    then approach, close, lift and shake (``twin.datagen.check.execute_rectangle``). An image
+    without a decoded grasp counts as a failure.
+
+    Returns:
+        ``{"success_fraction", "success", "attempted", "outcomes": {outcome: count}}``.
+    """
+    import collections
+
+    from twin.datagen.check import execute_rectangle
+    from twin.datasets.preprocess import T_net_image_for
+
+    outcomes = collections.Counter()
+    items = list(zip(result.indices, result.best))
+    if progress:
+        from tqdm import tqdm
+        items = tqdm(items, desc="simulated grasps", unit="grasp", leave=False)
+    for idx, rect in items:
+        if rect is None:
+            outcomes["no_grasp"] += 1
+            continue
+        T_image_net = np.linalg.inv(T_net_image_for(dataset.crop_box(idx), dataset.out_size))
+        try:
+            outcome = execute_rectangle(Path(data_dir), dataset.name(idx), rect.transformed(T_image_net), seed)
+            outcomes[outcome.value] += 1
+        except ValueError:          # no usable depth under the grasp
+            outcomes["invalid"] += 1
+    n = sum(outcomes.values())
+    return {"success_fraction": outcomes["success"] / n if n else 0.0, "success": outcomes["success"],
+            "attempted": n, "outcomes": dict(outcomes)}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -182,6 +233,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--workers", type=int, default=0)
     ap.add_argument("--no-bf16", action="store_true", help="fp32 even where bf16 is fast")
     ap.add_argument("--json", action="store_true", help="print the result as JSON")
+    ap.add_argument("--sgt", action="store_true",
+                    help="twin data: also try each image's best grasp in a fresh simulation of its "
+                         "scene (Jacquard's simulated grasp trial) and report the success rate")
     return ap
 
 
@@ -198,6 +252,8 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     if args.top_n < 1:
         return _fail("--top-n must be >= 1")
+    if args.sgt and args.dataset != "twin":
+        return _fail("--sgt needs --dataset twin (each scene is rebuilt from its metadata)")
     try:
         ck = ckpt_io.read(args.checkpoint)
         model = ckpt_io.model_from(ck, fold=True)
@@ -240,8 +296,11 @@ def main(argv=None) -> int:
     result = rectangle_accuracy(model, ds, top_n=args.top_n, batch_size=args.batch_size,
                                 bf16=bf16, workers=args.workers, overlays=args.overlays,
                                 progress=not args.json)
+    out = result.to_json()
+    if args.sgt:
+        out["sgt"] = simulated_grasp_trial(ds, result, args.path, progress=not args.json)
     if args.json:
-        print(json.dumps(result.to_json()))
+        print(json.dumps(out))
     else:
         print(f"{ck.config.name} on {args.dataset} ({len(ds)} test images): "
               f"{100 * result.accuracy:.2f} % ({result.correct}/{result.n_images}), "
@@ -249,6 +308,10 @@ def main(argv=None) -> int:
         missed = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in result.misses.items() if v)
         if missed:
             print(f"misses: {missed}")
+        if args.sgt:
+            sg = out["sgt"]
+            print(f"simulated grasp trial: {100 * sg['success_fraction']:.2f} % ({sg['success']}/{sg['attempted']}); "
+                  f"outcomes: {sg['outcomes']}")
     return 0
 
 

@@ -243,7 +243,8 @@ class GraspExecutive:
             timings["perception"] = det.timings_ms["total"]
             timings["capture"] = 1e3 * (time.perf_counter() - t0) - det.timings_ms["total"]
             details["n_detected"] = len(det.grasps)
-            details["crop_box"] = [det.box.x0, det.box.y0, det.box.side]
+            if det.box is not None:
+                details["crop_box"] = [det.box.x0, det.box.y0, det.box.side]
             if det.object_found is not None:
                 details["object_found"] = det.object_found
             if not det.grasps:

@@ -239,7 +239,7 @@ def main(argv=None) -> int:
             "model": str(model_path), "model_name": detector.name, "k": detector.k, "bf16": detector.bf16,
             "setup": setup.source, "driver": setup.driver.type, "seed": args.seed,
             "started": dt.datetime.now().isoformat(timespec="seconds"), "crop_box": [box.x0, box.y0, box.side],
-            "object_crop_side": detector.object_side,
+            "object_crop_side": getattr(detector, "object_side", None),
             "command": " ".join(["python -m twin.trial"] + (argv if argv is not None else sys.argv[1:]))}
 
     # In the twin the world is the scene; with a real robot it is the preview / mirror, which

@@ -27,15 +27,24 @@ from twin.datagen.objects import SceneObject
 from twin.datagen.scene import GenerationScene
 from twin.datasets.io import read_depth
 from twin.datasets.jacquard import parse_jacquard_grasps
+from twin.grasp import GraspRectangle
 from twin.grasp_geometry import image_to_table_grasp
 
 
 def recheck_grasp(data_dir: Path, path: str, k: int, seed: int = 0) -> dict:
     """Re-execute grasp ``k`` (0-based line) of scene ``path`` ("<object>/<prefix>") in a fresh
     simulation; returns ``{"path", "grasp", "outcome"}``."""
+    rect = parse_jacquard_grasps(f"{Path(data_dir) / path}_grasps.txt").rectangles[k]
+    return {"path": path, "grasp": k, "outcome": execute_rectangle(data_dir, path, rect, seed).value}
+
+
+def execute_rectangle(data_dir: Path, path: str, rect: GraspRectangle, seed: int = 0) -> Outcome:
+    """Try the grasp ``rect`` (image pixels of scene ``path``, "<object>/<prefix>") in a fresh
+    simulation of that scene: the object at its recorded pose, the gripper pose from the rectangle
+    and the scene's ``_stereo_depth.tiff`` with the recorded camera, through
+    ``twin.grasp_geometry.image_to_table_grasp`` (the rule the trial executive uses)."""
     base = Path(data_dir) / path
     meta = json.loads(Path(f"{base}_meta.json").read_text())
-    rect = parse_jacquard_grasps(f"{base}_grasps.txt").rectangles[k]
     depth = read_depth(f"{base}_stereo_depth.tiff")
     cam = meta["camera"]
     intr = Intrinsics(**cam["intrinsics"])
@@ -47,10 +56,9 @@ def recheck_grasp(data_dir: Path, path: str, k: int, seed: int = 0) -> dict:
         scene.set_object_pose(np.array(meta["T_base_object"]["matrix"]))
         tg = image_to_table_grasp(rect, depth, intr, T_base_camera, scene.table_z)
         scene.add_gripper()
-        outcome = scene.try_grasp(tg)
+        return scene.try_grasp(tg)
     finally:
         scene.close()
-    return {"path": path, "grasp": k, "outcome": outcome.value}
 
 
 def _recheck(args):
