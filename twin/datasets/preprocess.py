@@ -318,7 +318,7 @@ def object_crop(
     with np.errstate(invalid="ignore"):
         above = valid & (plane - sub > min_height)
     above = cv2.morphologyEx(above.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(above, connectivity=8)
+    n, _, stats, _ = cv2.connectedComponentsWithStats(above, connectivity=8)
     if n <= 1:
         return fallback
     k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
