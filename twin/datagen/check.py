@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import functools
 import json
 import multiprocessing as mp
 import sys
@@ -38,6 +39,13 @@ def recheck_grasp(data_dir: Path, path: str, k: int, seed: int = 0) -> dict:
     return {"path": path, "grasp": k, "outcome": execute_rectangle(data_dir, path, rect, seed).value}
 
 
+@functools.lru_cache(maxsize=8)
+def _attempt_config(data_dir: str) -> AttemptConfig:
+    """The attempt settings the data in ``data_dir`` was generated with (its ``run.json``)."""
+    run = json.loads((Path(data_dir) / "run.json").read_text())
+    return AttemptConfig(**run["attempt"])
+
+
 def execute_rectangle(data_dir: Path, path: str, rect: GraspRectangle, seed: int = 0) -> Outcome:
     """Try the grasp ``rect`` (image pixels of scene ``path``, "<object>/<prefix>") in a fresh
     simulation of that scene: the object at its recorded pose, the gripper pose from the rectangle
@@ -49,9 +57,8 @@ def execute_rectangle(data_dir: Path, path: str, rect: GraspRectangle, seed: int
     cam = meta["camera"]
     intr = Intrinsics(**cam["intrinsics"])
     T_base_camera = np.array(cam["T_base_camera"]["matrix"])
-    run = json.loads((Path(data_dir) / "run.json").read_text())
     scene = GenerationScene(SceneObject.from_dict(meta["object_spec"]), np.random.default_rng(seed),
-                            attempt=AttemptConfig(**run["attempt"]))
+                            attempt=_attempt_config(str(data_dir)))
     try:
         scene.set_object_pose(np.array(meta["T_base_object"]["matrix"]))
         tg = image_to_table_grasp(rect, depth, intr, T_base_camera, scene.table_z)
