@@ -67,6 +67,41 @@ def test_resume_matches_an_uninterrupted_run(tmp_path):
     assert all(torch.allclose(sa[n].float(), sb[n].float(), atol=1e-6) for n in sa)
 
 
+@pytest.mark.parametrize("source", ["best.pt", "last.pt"])
+def test_init_fine_tunes_from_a_checkpoint(tmp_path, source):
+    # best.pt of a sparse run is compact (scores regenerated), last.pt full
+    first = tmp_path / "first"
+    assert _run(first, "--epochs", "1", "--no-bf16") == 0
+    start = checkpoint.load(first / source, expect_name="sparse-grconvnet", expect_k=0.5)
+    tuned = tmp_path / "tuned"
+    assert _run(tuned, "--epochs", "1", "--no-bf16", "--init", str(first / source)) == 0
+    log = json.loads((tuned / "log.json").read_text())
+    assert log["config"]["init"] == str(first / source) and "--init" in log["command"]
+    assert [e["step"] for e in log["epochs"]] == [2]       # a fresh schedule: step counted from 0
+    end = checkpoint.load(tuned / "last.pt", expect_name="sparse-grconvnet", expect_k=0.5)
+    # it started from the checkpoint: the frozen weights are the checkpoint's, the mask moved on
+    for (_, a), (_, b) in zip(nets.masked_layers(start), nets.masked_layers(end)):
+        assert torch.equal(a.weight, b.weight)
+    assert not all(torch.equal(a.weight_scores, b.weight_scores)
+                   for (_, a), (_, b) in zip(nets.masked_layers(start), nets.masked_layers(end)))
+
+
+@pytest.mark.parametrize("extra,msg", [
+    (["--resume"], "one of them"),
+    (["--model-option", "seed=1"], "--model-option"),
+])
+def test_init_bad_combinations_exit_2(tmp_path, capsys, extra, msg):
+    first = tmp_path / "first"
+    assert _run(first, "--epochs", "1") == 0
+    assert _run(tmp_path / "x", "--init", str(tmp_path / "missing.pt")) == 2
+    assert "missing.pt" in capsys.readouterr().err
+    assert _run(first, "--init", str(first / "last.pt"), *extra) == 2
+    assert msg in capsys.readouterr().err
+    # another architecture than the checkpoint's
+    assert _run(tmp_path / "y", "--init", str(first / "last.pt"), model="sparse-ginnet") == 2
+    assert "sparse-ginnet" in capsys.readouterr().err
+
+
 def test_evaluate_prints_json(tmp_path, capsys):
     out = tmp_path / "run"
     assert _run(out, "--epochs", "1", model="grconvnet", k=None) == 0

@@ -9,7 +9,9 @@ metric on the held-out side (IoU > 0.25, angle < 30°, top-N). Written to ``--ou
 ``log.csv`` and ``log.json`` (one record per epoch), ``last.pt`` (full state: model, optimizer,
 schedule, epoch and RNG, for ``--resume``) and ``best.pt`` (best validation accuracy; compact for
 sparse models). Both checkpoints are in the ``twin.nets.checkpoint`` format and store the command
-line. The same command runs under ``torchrun --nproc-per-node N``: DDP over gloo (CPU) or NCCL
+line. ``--init CHECKPOINT`` fine-tunes: the run starts from that checkpoint's weights (e.g. a
+shipped model, on data generated for your own objects) with a fresh optimizer and schedule. The
+same command runs under ``torchrun --nproc-per-node N``: DDP over gloo (CPU) or NCCL
 (CUDA), a DistributedSampler, validation shared across ranks, and only rank 0 writes.
 
 Defaults for the sparse models (chosen from the learning-curve probes in
@@ -187,6 +189,7 @@ class TrainConfig:
     seed: int = 0
     workers: int = 0
     resume: bool = False
+    init: Optional[str] = None
     augment: Optional[bool] = None
     loss_weights: Optional[tuple] = None
     model_options: Dict[str, Any] = field(default_factory=dict)
@@ -239,6 +242,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--workers", type=int, default=0, help="DataLoader worker processes")
     ap.add_argument("--out", required=True, help="run folder (logs and checkpoints)")
     ap.add_argument("--resume", action="store_true", help="continue from RUN_DIR/last.pt")
+    ap.add_argument("--init", default=None, metavar="CHECKPOINT",
+                    help="fine-tune: start from this checkpoint's weights (full or compact; same "
+                         "--model and --k) with a fresh optimizer and schedule")
     aug = ap.add_mutually_exclusive_group()
     aug.add_argument("--augment", dest="augment", action="store_true", default=None,
                      help="random rotation/zoom/shift (default: on for cornell only)")
@@ -310,6 +316,15 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
             options[key] = json.loads(val)
         except json.JSONDecodeError as e:
             raise UsageError(f"--model-option {key}: value is not JSON: {val!r}") from e
+    if args.init is not None:
+        if args.resume:
+            raise UsageError("--init starts a new run from a checkpoint's weights; --resume continues "
+                             "a run: give one of them")
+        if not Path(args.init).is_file():
+            raise UsageError(f"--init: checkpoint not found: {args.init}")
+        if args.model_option or args.loss_weights is not None:
+            raise UsageError("--init takes the model's settings from the checkpoint; drop "
+                             "--model-option / --loss-weights")
     out = Path(args.out)
     if args.resume and not (out / "last.pt").is_file():
         raise UsageError(f"--resume: no checkpoint to resume at {out / 'last.pt'}")
@@ -323,7 +338,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         weight_decay=args.weight_decay, momentum=args.momentum, schedule=args.schedule,
         warmup_steps=args.warmup_steps, batches_per_epoch=args.batches_per_epoch,
         val_batches=args.val_batches, top_n=args.top_n, bf16=not args.no_bf16, seed=args.seed,
-        workers=args.workers, resume=args.resume, augment=args.augment,
+        workers=args.workers, resume=args.resume, init=args.init, augment=args.augment,
         loss_weights=loss_weights, model_options=options,
         synthetic_images=args.synthetic_images, input_size=args.input_size,
         crop_centre=args.crop_centre, crop_side=args.crop_side, cpu=args.cpu)
@@ -394,6 +409,20 @@ def _write_logs(out: Path, records: List[dict], run_info: dict) -> None:
     os.replace(tmp, out / "log.json")
 
 
+def _init_model(cfg: TrainConfig):
+    """The model of ``--init``: the checkpoint's architecture and weights (a sparse model's scores
+    too; a compact checkpoint's are regenerated so that top-K gives its mask), in training form."""
+    from twin.nets import checkpoint as ckpt_io
+
+    try:
+        ck = ckpt_io.read(cfg.init)
+        ckpt_io.check_expected(ck, expect_name=cfg.model, expect_k=cfg.k, expect_in_channels=4)
+        model = ckpt_io.model_from(ck, fold=False)
+    except ckpt_io.CheckpointError as e:
+        raise UsageError(f"--init: {e}") from e
+    return model
+
+
 def train(cfg: TrainConfig, argv: List[str]) -> Dict[str, Any]:
     """Run the training described by ``cfg``; returns the final log record (rank 0)."""
     from torch.utils.data import DataLoader, DistributedSampler, RandomSampler
@@ -422,10 +451,13 @@ def train(cfg: TrainConfig, argv: List[str]) -> Dict[str, Any]:
     if cfg.loss_weights is not None:
         options["loss_weights"] = cfg.loss_weights
     options.setdefault("seed", cfg.seed)
-    try:
-        model = nets.build(cfg.model, k=cfg.k, in_channels=4, **options)
-    except ValueError as e:
-        raise UsageError(str(e)) from e
+    if cfg.init is not None:
+        model = _init_model(cfg)
+    else:
+        try:
+            model = nets.build(cfg.model, k=cfg.k, in_channels=4, **options)
+        except ValueError as e:
+            raise UsageError(str(e)) from e
     model = model.to(device).to(memory_format=torch.channels_last)
     defaults = default_settings(model)
     schedule = cfg.schedule or defaults["schedule"]

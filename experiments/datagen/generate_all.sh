@@ -10,3 +10,10 @@ python -m twin.datagen --objects train --scenes 600 --out /work/data/twin_train 
 python -m twin.datagen --objects validation --scenes 200 --out /work/data/twin_val --workers "$W" --seed 1 --no-progress
 # 3. Extend the training set (same folder and seed: scenes 0-599 are kept).
 python -m twin.datagen --objects train --scenes "${TRAIN_SCENES:-2400}" --out /work/data/twin_train --workers "$W" --seed 0 --no-progress
+# 4. Denser labels (Jacquard-like, about 45 grasps per scene): 60 more candidates tried on every
+#    written scene of hard-linked copies (the originals stay as they are; a densify pass replaces
+#    the grasp files, it never writes into them).  Resumable in the same way.
+[ -e /work/data/twin_train_dense ] || cp -al /work/data/twin_train /work/data/twin_train_dense
+[ -e /work/data/twin_val_dense ] || cp -al /work/data/twin_val /work/data/twin_val_dense
+python -m twin.datagen.densify --data /work/data/twin_val_dense --workers "$W" --seed 0 --no-progress
+python -m twin.datagen.densify --data /work/data/twin_train_dense --workers "$W" --seed 0 --no-progress

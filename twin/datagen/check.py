@@ -68,6 +68,11 @@ def execute_rectangle(data_dir: Path, path: str, rect: GraspRectangle, seed: int
         scene.close()
 
 
+def _count_grasps(data_dir: Path, path: str) -> int:
+    text = Path(f"{Path(data_dir) / path}_grasps.txt").read_text(encoding="ascii")
+    return sum(1 for line in text.splitlines() if line.strip())
+
+
 def _recheck(args):
     try:
         return recheck_grasp(*args)
@@ -86,7 +91,9 @@ def check(data_dir: str | Path, sample: int, seed: int = 0, workers: int = 1, pr
     if not records:
         raise FileNotFoundError(f"{data_dir / 'manifest.jsonl'}: no generated scenes")
     with_grasps = [r for r in records.values() if r["grasps"] > 0 and "path" in r]
-    pool = [(r["path"], k) for r in with_grasps for k in range(r["grasps"])]
+    # Count from the grasp files: a densify pass (twin.datagen.densify) adds lines to them.
+    counts = {r["path"]: _count_grasps(data_dir, r["path"]) for r in with_grasps}
+    pool = [(path, k) for path, n in counts.items() for k in range(n)]
     rng = np.random.default_rng(seed)
     picks = rng.choice(len(pool), size=min(sample, len(pool)), replace=False) if pool else []
     tasks = [(data_dir, pool[i][0], pool[i][1], seed) for i in picks]
@@ -98,7 +105,7 @@ def check(data_dir: str | Path, sample: int, seed: int = 0, workers: int = 1, pr
         results = _progress(map(_recheck, tasks), len(tasks), progress)
     outcomes = collections.Counter(r["outcome"] for r in results)
     n = sum(outcomes.values())
-    grasps = np.array([r["grasps"] for r in records.values()])
+    grasps = np.array([counts.get(r.get("path"), 0) for r in records.values()])
     statuses = collections.Counter(r.get("status", "ok") for r in records.values())
     return {
         "data": str(data_dir), "checked": n, "success_fraction": outcomes[Outcome.SUCCESS.value] / n if n else 0.0,

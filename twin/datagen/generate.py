@@ -98,6 +98,46 @@ def object_order(pool: ObjectPool, seed: int) -> np.ndarray | None:
     return rng.permutation(np.array(pool.random_urdf_ids))
 
 
+def try_candidates(scene: GenerationScene, cands, stereo_depth: np.ndarray, intr, T_base_camera: np.ndarray,
+                   gripper_cfg, rng: np.random.Generator, config: GenerationConfig) -> tuple[list[dict], list]:
+    """Try each candidate in ``scene`` (its gripper added): the gripper pose from the rectangle and
+    the noisy depth (the trial executive's rule), then the attempt; a success counts only if
+    ``config.confirm`` perturbed copies succeed too.
+
+    Returns:
+        (one record per candidate: source, rectangle, outcome, TCP, ...; the successful rectangles)
+    """
+    attempts, good = [], []
+    for cand in cands:
+        entry = {"source": cand.source, "rect": cand.rect.to_jacquard_line()}
+        try:
+            tg = image_to_table_grasp(cand.rect, stereo_depth, intr, T_base_camera, scene.table_z)
+        except ValueError:
+            entry["outcome"] = "no_depth"
+            attempts.append(entry)
+            continue
+        if tg.opening > gripper_cfg.gap_open + 1e-3 or tg.opening < gripper_cfg.gap_closed:
+            entry["outcome"] = "opening_out_of_range"
+            attempts.append(entry)
+            continue
+        outcome = scene.try_grasp(tg)
+        entry.update(outcome=outcome.value, tcp=tg.position.tolist(), yaw=tg.yaw, opening_m=tg.opening)
+        if outcome is Outcome.SUCCESS:
+            # A label must survive the small errors of the trial (calibration, depth noise):
+            # keep it only if perturbed copies of the grasp succeed too.
+            for _ in range(config.confirm):
+                again = scene.try_grasp(perturb(tg, rng, config.confirm_position, config.confirm_yaw_deg))
+                entry.setdefault("confirm", []).append(again.value)
+                if again is not Outcome.SUCCESS:
+                    outcome = Outcome.SLIPPED
+                    entry["outcome"] = "not_robust"
+                    break
+        attempts.append(entry)
+        if outcome is Outcome.SUCCESS:
+            good.append(cand.rect)
+    return attempts, good
+
+
 def _pose_dict(T: np.ndarray) -> dict:
     from twin import transforms as tf
 
@@ -132,35 +172,8 @@ def generate_scene(index: int, config: GenerationConfig, out_dir: Path, pool: Ob
         cands = sample_candidates(view.depth, view.mask, view.intrinsics, view.T_base_camera, scene.table_z,
                                   gripper_cfg, rng, config.candidates)
         scene.add_gripper()
-        attempts, good = [], []
-        for cand in cands:
-            entry = {"source": cand.source, "rect": cand.rect.to_jacquard_line()}
-            try:
-                tg = image_to_table_grasp(cand.rect, view.stereo_depth, view.intrinsics, view.T_base_camera,
-                                          scene.table_z)
-            except ValueError:
-                entry["outcome"] = "no_depth"
-                attempts.append(entry)
-                continue
-            if tg.opening > gripper_cfg.gap_open + 1e-3 or tg.opening < gripper_cfg.gap_closed:
-                entry["outcome"] = "opening_out_of_range"
-                attempts.append(entry)
-                continue
-            outcome = scene.try_grasp(tg)
-            entry.update(outcome=outcome.value, tcp=tg.position.tolist(), yaw=tg.yaw, opening_m=tg.opening)
-            if outcome is Outcome.SUCCESS:
-                # A label must survive the small errors of the trial (calibration, depth noise):
-                # keep it only if perturbed copies of the grasp succeed too.
-                for _ in range(config.confirm):
-                    again = scene.try_grasp(perturb(tg, rng, config.confirm_position, config.confirm_yaw_deg))
-                    entry.setdefault("confirm", []).append(again.value)
-                    if again is not Outcome.SUCCESS:
-                        outcome = Outcome.SLIPPED
-                        entry["outcome"] = "not_robust"
-                        break
-            attempts.append(entry)
-            if outcome is Outcome.SUCCESS:
-                good.append(cand.rect)
+        attempts, good = try_candidates(scene, cands, view.stereo_depth, view.intrinsics, view.T_base_camera,
+                                        gripper_cfg, rng, config)
         record.update(grasps=len(good), attempts=sum("tcp" in a for a in attempts), status="ok")
         meta = {
             **record,

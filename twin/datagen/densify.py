@@ -1,0 +1,237 @@
+"""Denser labels for generated scenes: try more candidates on scenes already written.
+
+``python -m twin.datagen.densify --data DIR [--antipodal N] [--random M] [--seed S] [--workers W]``
+
+A generated scene keeps only the grasps that its ~20 candidates found; a point of the object
+grasped at another angle, or a second good spot, stays unlabelled, and the rectangle metric then
+counts a network's good grasp there as a miss. Jacquard's labels are denser (about 40 distinct
+grasps per view in its files). This pass rebuilds each scene from its files, as the label check
+does (the object at its recorded pose in a fresh simulation, the camera from the meta file),
+samples new candidates from the written perfect depth and mask with the generator's sampler, tries
+them with the same attempt, confirmation and depth rule, and adds the successes to the scene's
+``_grasps.txt``. The image files are not touched.
+
+Bookkeeping in DIR: ``densify.json`` lists the passes (settings; a pass is resumed by running the
+same command again), ``densify.jsonl`` has one line per finished scene and pass (added grasps,
+attempts, seconds), appended after the scene's grasp file was replaced. The new lines of a scene
+are a deterministic function of (seed, pass settings, scene), and lines already in the file are not
+written twice, so an interrupted pass can be resumed without duplicates. The label check
+(``twin.datagen.check``) samples from the grasp files, so it covers the added grasps.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import hashlib
+import json
+import multiprocessing as mp
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from twin.config import ConfigError, Intrinsics
+from twin.datagen.candidates import CandidateConfig, sample_candidates
+from twin.datagen.check import _attempt_config
+from twin.datagen.generate import GenerationConfig, read_manifest, try_candidates
+from twin.datagen.objects import SceneObject
+from twin.datagen.scene import GenerationScene
+from twin.datasets.io import read_depth, read_mask
+
+__all__ = ["DensifyConfig", "densify_scene", "run", "main"]
+
+
+@dataclasses.dataclass(frozen=True)
+class DensifyConfig:
+    """One densify pass: its seed and candidate counts (the rest of the candidate sampler and the
+    confirmation are those of the generation run, from ``run.json``)."""
+
+    seed: int = 0
+    antipodal: int = 48
+    random: int = 12
+
+    def key(self) -> int:
+        """A stable number for this pass's random streams."""
+        h = hashlib.sha256(json.dumps(dataclasses.asdict(self), sort_keys=True).encode()).digest()
+        return int.from_bytes(h[:4], "little")
+
+
+def _generation_config(data_dir: Path) -> GenerationConfig:
+    path = data_dir / "run.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: not a folder written by python -m twin.datagen")
+    return GenerationConfig.from_dict(json.loads(path.read_text()))
+
+
+def _grasp_lines(path: Path) -> list[str]:
+    return [ln.strip() for ln in path.read_text(encoding="ascii").splitlines() if ln.strip()]
+
+
+def densify_scene(data_dir: Path, record: dict, config: DensifyConfig, gen: GenerationConfig) -> dict:
+    """Try ``config``'s candidates on one written scene and add its new successes to the scene's
+    grasp file (atomically). Returns the scene's ``densify.jsonl`` record."""
+    t0 = time.perf_counter()
+    base = data_dir / record["path"]
+    meta = json.loads(Path(f"{base}_meta.json").read_text())
+    depth = read_depth(f"{base}_perfect_depth.tiff")
+    stereo = read_depth(f"{base}_stereo_depth.tiff")
+    mask = read_mask(f"{base}_mask.png")
+    cam = meta["camera"]
+    intr = Intrinsics(**cam["intrinsics"])
+    T_base_camera = np.array(cam["T_base_camera"]["matrix"])
+    rng = np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(int(record["scene"]), config.key())))
+    candidates = dataclasses.replace(gen.candidates, antipodal=config.antipodal, random=config.random)
+    scene = GenerationScene(SceneObject.from_dict(meta["object_spec"]), rng, attempt=_attempt_config(str(data_dir)))
+    try:
+        scene.set_object_pose(np.array(meta["T_base_object"]["matrix"]))
+        gripper_cfg = scene.robot.arm().gripper
+        cands = sample_candidates(depth, mask, intr, T_base_camera, scene.table_z, gripper_cfg, rng, candidates)
+        scene.add_gripper()
+        attempts, good = try_candidates(scene, cands, stereo, intr, T_base_camera, gripper_cfg, rng, gen)
+    finally:
+        scene.close()
+    grasps = Path(f"{base}_grasps.txt")
+    old = _grasp_lines(grasps)
+    seen = set(old)
+    new = [line for line in (r.to_jacquard_line() for r in good) if line not in seen]
+    if new:
+        tmp = grasps.with_name(grasps.name + ".tmp")
+        tmp.write_text("".join(f"{ln}\n" for ln in old + new), encoding="ascii")
+        os.replace(tmp, grasps)
+    return {"scene": int(record["scene"]), "path": record["path"], "pass": config.key(),
+            "added": len(new), "grasps": len(old) + len(new),
+            "attempts": sum("tcp" in a for a in attempts), "candidates": len(cands),
+            "seconds": time.perf_counter() - t0}
+
+
+def read_done(data_dir: Path, config: DensifyConfig) -> set[int]:
+    """Scenes already densified by this pass."""
+    path = Path(data_dir) / "densify.jsonl"
+    done = set()
+    if path.is_file():
+        for line in path.read_text().splitlines():
+            try:
+                r = json.loads(line)
+            except json.JSONDecodeError:
+                continue            # a line cut short by a crash: that scene is done again
+            if r.get("pass") == config.key():
+                done.add(int(r["scene"]))
+    return done
+
+
+def _register_pass(data_dir: Path, config: DensifyConfig) -> None:
+    path = data_dir / "densify.json"
+    passes = json.loads(path.read_text()) if path.is_file() else []
+    entry = {**dataclasses.asdict(config), "pass": config.key()}
+    if entry not in passes:
+        passes.append(entry)
+        path.write_text(json.dumps(passes, indent=1))
+
+
+_STATE: dict = {}
+
+
+def _init(data_dir: Path, config: DensifyConfig, gen: GenerationConfig) -> None:
+    _STATE.update(data_dir=data_dir, config=config, gen=gen)
+
+
+def _work(record: dict) -> dict:
+    try:
+        return densify_scene(_STATE["data_dir"], record, _STATE["config"], _STATE["gen"])
+    except Exception as exc:   # one broken scene must not stop the pass; it is logged and retried next run
+        return {"scene": int(record["scene"]), "path": record.get("path"), "pass": _STATE["config"].key(),
+                "status": "error", "error": f"{type(exc).__name__}: {exc}", "added": 0}
+
+
+def run(data_dir: str | os.PathLike, config: DensifyConfig, workers: int = 1, progress: bool = True,
+        limit: int | None = None) -> dict:
+    """Densify every written scene of ``data_dir`` not yet done by this pass (at most ``limit``).
+
+    Returns:
+        A summary: scenes this run, grasps added, attempts, scenes per minute, grasps per scene.
+    """
+    data_dir = Path(data_dir)
+    gen = _generation_config(data_dir)
+    records = [r for _, r in sorted(read_manifest(data_dir).items()) if r.get("grasps", 0) > 0 and "path" in r]
+    if not records:
+        raise FileNotFoundError(f"{data_dir / 'manifest.jsonl'}: no scenes with written files")
+    _register_pass(data_dir, config)
+    done = read_done(data_dir, config)
+    todo = [r for r in records if int(r["scene"]) not in done][:limit]
+    t0 = time.time()
+    new = []
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(records), initial=len(records) - len([r for r in records if int(r["scene"]) not in done]),
+                   unit="scene", dynamic_ncols=True)
+    with open(data_dir / "densify.jsonl", "a") as log:
+        if workers <= 1:
+            _init(data_dir, config, gen)
+            results, pool = map(_work, todo), None
+        else:
+            pool = mp.get_context("fork").Pool(workers, initializer=_init, initargs=(data_dir, config, gen),
+                                               maxtasksperchild=200)
+            results = pool.imap_unordered(_work, todo)
+        try:
+            for r in results:
+                if r.get("status") != "error":
+                    log.write(json.dumps(r) + "\n")
+                    log.flush()
+                new.append(r)
+                if bar is not None:
+                    bar.set_postfix(added_per_scene=f"{sum(x['added'] for x in new) / len(new):.1f}")
+                    bar.update(1)
+        finally:
+            if pool is not None:
+                pool.terminate()
+                pool.join()
+            if bar is not None:
+                bar.close()
+    minutes = (time.time() - t0) / 60
+    ok = [r for r in new if r.get("status") != "error"]
+    return {"data": str(data_dir), "pass": {**dataclasses.asdict(config), "key": config.key()},
+            "scenes_this_run": len(ok), "errors": [r for r in new if r.get("status") == "error"],
+            "added": sum(r["added"] for r in ok), "attempts": sum(r["attempts"] for r in ok),
+            "minutes": minutes, "scenes_per_minute": len(ok) / minutes if minutes > 0 and ok else 0.0,
+            "grasps_per_scene_after": float(np.mean([r["grasps"] for r in ok])) if ok else 0.0,
+            "scenes_remaining": len(records) - len(done) - len(ok)}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m twin.datagen.densify", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
+    p.add_argument("--data", required=True, help="a folder written by python -m twin.datagen")
+    p.add_argument("--antipodal", type=int, default=DensifyConfig.antipodal, help="antipodal candidates per scene")
+    p.add_argument("--random", type=int, default=DensifyConfig.random, help="random candidates per scene")
+    p.add_argument("--seed", type=int, default=0, help="the pass's seed (another seed = another pass)")
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--limit", type=int, default=None, help="at most this many scenes this run")
+    p.add_argument("--no-progress", action="store_true")
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.antipodal < 0 or args.random < 0 or args.antipodal + args.random == 0:
+        print("error: --antipodal and --random must be >= 0 and not both 0", file=sys.stderr)
+        return 2
+    cfg = DensifyConfig(seed=args.seed, antipodal=args.antipodal, random=args.random)
+    try:
+        s = run(args.data, cfg, workers=args.workers, progress=not args.no_progress, limit=args.limit)
+    except (FileNotFoundError, ConfigError, KeyError, json.JSONDecodeError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"{s['scenes_this_run']} scenes in {s['minutes']:.2f} min: {s['scenes_per_minute']:.1f} scenes/minute; "
+          f"{s['added']} grasps added from {s['attempts']} attempts; {s['grasps_per_scene_after']:.1f} grasps "
+          f"per scene now; {s['scenes_remaining']} scenes left")
+    for e in s["errors"]:
+        print(f"  scene {e['scene']} ({e['path']}): {e['error']}", file=sys.stderr)
+    return 1 if s["errors"] else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
