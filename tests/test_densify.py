@@ -76,7 +76,7 @@ def test_densify_resumes_and_is_deterministic(generated, tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     shutil.copytree(generated, a)
     shutil.copytree(generated, b)
-    densify.run(a, PASS, progress=False)
+    densify.run(a, PASS, workers=2, progress=False)          # two processes, same result
     first = densify.run(b, PASS, progress=False, limit=1)          # interrupted after one scene
     assert first["scenes_this_run"] == 1 and first["scenes_remaining"] == len(_lines(b)) - 1
     rest = densify.run(b, PASS, progress=False)

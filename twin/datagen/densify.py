@@ -21,10 +21,10 @@ written twice, so an interrupted pass can be resumed without duplicates. The lab
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import hashlib
 import json
-import multiprocessing as mp
 import os
 import sys
 import time
@@ -33,9 +33,9 @@ from pathlib import Path
 import numpy as np
 
 from twin.config import ConfigError, Intrinsics
-from twin.datagen.candidates import CandidateConfig, sample_candidates
+from twin.datagen.candidates import sample_candidates
 from twin.datagen.check import _attempt_config
-from twin.datagen.generate import GenerationConfig, read_manifest, try_candidates
+from twin.datagen.generate import GenerationConfig, imap_tasks, read_manifest, try_candidates
 from twin.datagen.objects import SceneObject
 from twin.datagen.scene import GenerationScene
 from twin.datasets.io import read_depth, read_mask
@@ -168,14 +168,8 @@ def run(data_dir: str | os.PathLike, config: DensifyConfig, workers: int = 1, pr
 
         bar = tqdm(total=len(records), initial=len(records) - len([r for r in records if int(r["scene"]) not in done]),
                    unit="scene", dynamic_ncols=True)
-    with open(data_dir / "densify.jsonl", "a") as log:
-        if workers <= 1:
-            _init(data_dir, config, gen)
-            results, pool = map(_work, todo), None
-        else:
-            pool = mp.get_context("fork").Pool(workers, initializer=_init, initargs=(data_dir, config, gen),
-                                               maxtasksperchild=200)
-            results = pool.imap_unordered(_work, todo)
+    with open(data_dir / "densify.jsonl", "a") as log, \
+            contextlib.closing(imap_tasks(_work, todo, workers, _init, (data_dir, config, gen))) as results:
         try:
             for r in results:
                 if r.get("status") != "error":
@@ -186,9 +180,6 @@ def run(data_dir: str | os.PathLike, config: DensifyConfig, workers: int = 1, pr
                     bar.set_postfix(added_per_scene=f"{sum(x['added'] for x in new) / len(new):.1f}")
                     bar.update(1)
         finally:
-            if pool is not None:
-                pool.terminate()
-                pool.join()
             if bar is not None:
                 bar.close()
     minutes = (time.time() - t0) / 60

@@ -21,6 +21,7 @@ output depends only on the seed, never on the number of workers or on interrupti
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -236,6 +237,23 @@ def _init_worker(config: GenerationConfig):
     _ORDER = object_order(_POOL, config.seed)
 
 
+def imap_tasks(fn, tasks, workers: int, initializer, initargs=()):
+    """``fn`` over ``tasks``, results in completion order: in this process when ``workers <= 1``,
+    else in a pool of that many processes (each set up by ``initializer(*initargs)``, replaced
+    after 200 tasks); the pool is stopped when the generator is closed."""
+    if workers <= 1:
+        initializer(*initargs)
+        yield from map(fn, tasks)
+        return
+    ctx = mp.get_context("spawn" if os.name == "nt" else "fork")
+    pool = ctx.Pool(workers, initializer=initializer, initargs=initargs, maxtasksperchild=200)
+    try:
+        yield from pool.imap_unordered(fn, tasks)
+    finally:
+        pool.terminate()
+        pool.join()
+
+
 def read_manifest(out_dir: Path) -> dict[int, dict]:
     """Finished scenes of a run folder: scene index -> manifest record (last one wins)."""
     path = Path(out_dir) / "manifest.jsonl"
@@ -289,16 +307,9 @@ def run(out_dir: str | Path, n_scenes: int, config: GenerationConfig, workers: i
         from tqdm import tqdm
 
         bar = tqdm(total=n_scenes, initial=n_scenes - len(todo), unit="scene", dynamic_ncols=True)
-    with open(out_dir / "manifest.jsonl", "a") as manifest:
-        tasks = [(i, config, out_dir) for i in todo]
-        if workers <= 1:
-            _init_worker(config)
-            results = map(_worker, tasks)
-            pool = None
-        else:
-            ctx = mp.get_context("spawn" if os.name == "nt" else "fork")
-            pool = ctx.Pool(workers, initializer=_init_worker, initargs=(config,), maxtasksperchild=200)
-            results = pool.imap_unordered(_worker, tasks)
+    tasks = [(i, config, out_dir) for i in todo]
+    with open(out_dir / "manifest.jsonl", "a") as manifest, \
+            contextlib.closing(imap_tasks(_worker, tasks, workers, _init_worker, (config,))) as results:
         try:
             for r in results:
                 manifest.write(json.dumps(r) + "\n")
@@ -310,9 +321,6 @@ def run(out_dir: str | Path, n_scenes: int, config: GenerationConfig, workers: i
                                     spm=f"{len(new) / max(time.time() - t0, 1e-9) * 60:.1f}")
                     bar.update(1)
         finally:
-            if pool is not None:
-                pool.terminate()
-                pool.join()
             if bar is not None:
                 bar.close()
     minutes = (time.time() - t0) / 60
