@@ -159,3 +159,40 @@ def test_blocked_descent_is_a_collision_not_a_fault(setup_config):
             q = d.joint_positions(setup_config.driver.arm)
             neutral = np.array(d.arm_config(setup_config.driver.arm).neutral)
             assert np.max(np.abs(q - neutral)) < 0.05
+
+
+def test_lift_after_a_slightly_short_descent_starts_where_the_arm_is(setup_config):
+    """A descent that ends a little short of the grasp pose (within the start tolerance, as when a
+    finger presses an object's rim) must not lift along the lift planned from the grasp pose: its
+    first setpoint would be a faster step than the joint limits allow, and the safety layer stops
+    the arm.  The executive lifts straight up from the measured joints instead."""
+    from twin.drivers import create_driver
+    from twin.executive import ExecutiveConfig, GraspExecutive
+    from twin.ik import top_down_pose
+    from twin.safety import SafetyError
+    from twin.trajectory import plan_joint_motion, plan_path
+
+    arm = setup_config.driver.arm
+    with World(setup_config.robot) as w:
+        d = create_driver(setup_config, world=w, rng=np.random.default_rng(0))
+        with d:
+            ex = GraspExecutive(d, ScriptedDetector(np.zeros(3), 0.0, 0.04), arm, w.table_top_z,
+                                setup_config.workspace, config=ExecutiveConfig())
+            cfg = d.arm_config(arm)
+            grasp = np.array([0.65, -0.20, w.table_top_z + 0.03])
+            r = ex.kin.ik(top_down_pose(grasp, 0.0), rest=np.array(cfg.neutral))
+            assert r.success
+            d.execute_trajectory(arm, plan_joint_motion(cfg, d.joint_positions(arm), r.q, ex.speed_scale))
+            here = d.joint_positions(arm)
+            # the lift as planned from a grasp pose 0.03 rad (elbow) away from where the arm stopped
+            q_grasp = here.copy()
+            q_grasp[cfg.joints.index(f"{arm}_e1")] += 0.03
+            T = d.tcp_pose(arm)
+            planned = ex._line(T[:3, 3], T[:3, 3] + [0, 0, 0.15], 0.0, q_grasp)
+            with pytest.raises(SafetyError, match="jumps"):
+                d.execute_trajectory(arm, plan_path(cfg, planned, ex.speed_scale))
+            lift = ex._lift_from_here(0.0)
+            assert lift is not None and np.array_equal(lift.positions[0], d.joint_positions(arm))
+            z0 = d.tcp_pose(arm)[2, 3]
+            d.execute_trajectory(arm, lift)
+            assert d.tcp_pose(arm)[2, 3] - z0 == pytest.approx(ex.config.lift_height, abs=0.01)

@@ -33,6 +33,10 @@ from twin.ik import Kinematics, top_down_pose
 from twin.safety import SafetyError, Workspace
 from twin.trajectory import JointTrajectory, TrajectoryError, plan_joint_motion, plan_path
 
+#: A descent that stops more than this short of the grasp pose (rad, any joint) gets its lift
+#: re-planned from the measured joints (beyond ``START_TOLERANCE`` it counts as blocked).
+LIFT_REPLAN_TOLERANCE = 0.005
+
 OUTCOMES = ("success", "no_grasp_detected", "ik_failed", "collision", "no_contact", "slipped", "error")
 
 
@@ -214,6 +218,18 @@ class GraspExecutive:
              "max_tracking_error_rad": round(r.max_tracking_error, 4), "collisions": r.collisions})
         return r.collisions
 
+    def _lift_from_here(self, yaw: float) -> JointTrajectory | None:
+        """A straight lift of ``lift_height`` starting exactly at the arm's measured joints."""
+        q = self.driver.joint_positions(self.arm)
+        p = self.driver.tcp_pose(self.arm)[:3, 3]
+        line = self._line(p, p + [0.0, 0.0, self.config.lift_height], yaw, q)
+        if line is None:
+            return None
+        try:
+            return plan_path(self.arm_cfg, line, self.speed_scale)
+        except TrajectoryError:
+            return None
+
     def _retreat(self):
         """Open and go back to neutral (from wherever the arm is, moving up first)."""
         self.driver.gripper_open(self.arm)
@@ -309,7 +325,17 @@ class GraspExecutive:
             if finger_table:
                 return "collision", False, "the fingers hit the table and closed on nothing"
             return "no_contact", False, f"the fingers closed on nothing (gap {details['gap_after_close_m'] * 1e3:.1f} mm)"
-        self._run(plan.lift, "lift", details)
+        lift = plan.lift
+        if short > LIFT_REPLAN_TOLERANCE:
+            # Stopped a little short (within the start tolerance): the planned lift's first
+            # setpoint could still be a faster step than the joint limits allow, so lift straight
+            # up from where the arm is.
+            details["lift_replanned_from_rad"] = round(short, 4)
+            lift = self._lift_from_here(plan.yaw)
+            if lift is None:
+                self._retreat()
+                return "ik_failed", False, "no IK for a straight lift from where the descent stopped"
+        self._run(lift, "lift", details)
         d.wait(self.config.hold_time)
         ok, why = judge.verify(d, arm)
         self._retreat()
