@@ -9,7 +9,9 @@ Stages, each a method with its own timing:
                  (the arm only, within limits, rest posture for the null space); jerk-limited
                  ruckig trajectories.  The first grasp that is reachable is kept.
 3. ``execute``   open; move to the pre-grasp; descend; close force-limited; lift; hold; verify;
-                 release and return to neutral.
+                 release and return to neutral.  A descent that stops short of the grasp pose
+                 (the fingers on the object) is a collision beyond ``START_TOLERANCE``; a little
+                 short, the lift is re-planned from the measured joints.
 
 Every attempt ends with one outcome code (``OUTCOMES``).  Success is decided by a judge: in the
 twin from the object's true pose, on the real robot from the gripper (and the operator).
