@@ -159,15 +159,15 @@ def run(data_dir: str | os.PathLike, config: DensifyConfig, workers: int = 1, pr
         raise FileNotFoundError(f"{data_dir / 'manifest.jsonl'}: no scenes with written files")
     _register_pass(data_dir, config)
     done = read_done(data_dir, config)
-    todo = [r for r in records if int(r["scene"]) not in done][:limit]
+    remaining = [r for r in records if int(r["scene"]) not in done]
+    todo = remaining[:limit]
     t0 = time.time()
     new = []
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(records), initial=len(records) - len([r for r in records if int(r["scene"]) not in done]),
-                   unit="scene", dynamic_ncols=True)
+        bar = tqdm(total=len(records), initial=len(records) - len(remaining), unit="scene", dynamic_ncols=True)
     with open(data_dir / "densify.jsonl", "a") as log, \
             contextlib.closing(imap_tasks(_work, todo, workers, _init, (data_dir, config, gen))) as results:
         try:
@@ -189,7 +189,7 @@ def run(data_dir: str | os.PathLike, config: DensifyConfig, workers: int = 1, pr
             "added": sum(r["added"] for r in ok), "attempts": sum(r["attempts"] for r in ok),
             "minutes": minutes, "scenes_per_minute": len(ok) / minutes if minutes > 0 and ok else 0.0,
             "grasps_per_scene_after": float(np.mean([r["grasps"] for r in ok])) if ok else 0.0,
-            "scenes_remaining": len(records) - len(done) - len(ok)}
+            "scenes_remaining": len(remaining) - len(ok)}
 
 
 def build_parser() -> argparse.ArgumentParser:
