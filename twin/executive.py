@@ -220,30 +220,35 @@ class GraspExecutive:
              "max_tracking_error_rad": round(r.max_tracking_error, 4), "collisions": r.collisions})
         return r.collisions
 
+    def _up_from_here(self, height: float, yaw: float | None = None) -> JointTrajectory | None:
+        """A straight top-down move ``height`` up, starting exactly at the arm's measured joints
+        (``yaw``: the gripper's, default the current one); None where IK fails along the line.
+
+        Raises:
+            TrajectoryError: no feasible timing for the line.
+        """
+        q = self.driver.joint_positions(self.arm)
+        T = self.driver.tcp_pose(self.arm)
+        if yaw is None:
+            yaw = math.atan2(T[1, 1], T[0, 1])
+        line = self._line(T[:3, 3], T[:3, 3] + [0.0, 0.0, height], yaw, q)
+        return None if line is None else plan_path(self.arm_cfg, line, self.speed_scale)
+
     def _lift_from_here(self, yaw: float) -> JointTrajectory | None:
         """A straight lift of ``lift_height`` starting exactly at the arm's measured joints."""
-        q = self.driver.joint_positions(self.arm)
-        p = self.driver.tcp_pose(self.arm)[:3, 3]
-        line = self._line(p, p + [0.0, 0.0, self.config.lift_height], yaw, q)
-        if line is None:
-            return None
         try:
-            return plan_path(self.arm_cfg, line, self.speed_scale)
+            return self._up_from_here(self.config.lift_height, yaw)
         except TrajectoryError:
             return None
 
     def _retreat(self):
         """Open and go back to neutral (from wherever the arm is, moving up first)."""
         self.driver.gripper_open(self.arm)
+        if self.driver.tcp_pose(self.arm)[2, 3] < self.table_z + 0.08:
+            up = self._up_from_here(0.10)
+            if up is not None:
+                self.driver.execute_trajectory(self.arm, up)
         q = self.driver.joint_positions(self.arm)
-        T = self.driver.tcp_pose(self.arm)
-        if T[2, 3] < self.table_z + 0.08:
-            up = T[:3, 3] + [0, 0, 0.10]
-            yaw = math.atan2(T[1, 1], T[0, 1])
-            line = self._line(T[:3, 3], up, yaw, q)
-            if line:
-                self.driver.execute_trajectory(self.arm, plan_path(self.arm_cfg, line, self.speed_scale))
-                q = self.driver.joint_positions(self.arm)
         self.driver.execute_trajectory(self.arm, plan_joint_motion(self.arm_cfg, q, self.arm_cfg.neutral,
                                                                    self.speed_scale))
 
