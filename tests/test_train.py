@@ -84,6 +84,19 @@ def test_init_fine_tunes_from_a_checkpoint(tmp_path, source):
         assert torch.equal(a.weight, b.weight)
     assert not all(torch.equal(a.weight_scores, b.weight_scores)
                    for (_, a), (_, b) in zip(nets.masked_layers(start), nets.masked_layers(end)))
+    assert end.loss_weights == start.loss_weights == (1.0, 1.0, 1.0, 1.0)
+
+
+def test_init_with_new_loss_weights(tmp_path):
+    first = tmp_path / "first"
+    assert _run(first, "--epochs", "1", "--no-bf16") == 0
+    tuned = tmp_path / "tuned"
+    assert _run(tuned, "--epochs", "1", "--no-bf16", "--init", str(first / "last.pt"),
+                "--loss-weights", "1,1,1,4") == 0
+    log = json.loads((tuned / "log.json").read_text())
+    assert log["model"]["options"]["loss_weights"] == [1.0, 1.0, 1.0, 4.0]
+    for name in ("last.pt", "best.pt"):
+        assert checkpoint.load(tuned / name).loss_weights == (1.0, 1.0, 1.0, 4.0)
 
 
 @pytest.mark.parametrize("extra,msg", [

@@ -250,7 +250,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="random rotation/zoom/shift (default: on for cornell only)")
     aug.add_argument("--no-augment", dest="augment", action="store_false")
     ap.add_argument("--loss-weights", default=None,
-                    help="per-map loss weights pos,cos,sin,width (default 1,1,1,1)")
+                    help="per-map loss weights pos,cos,sin,width (default 1,1,1,1; with --init: the "
+                         "checkpoint's)")
     ap.add_argument("--model-option", action="append", default=[], metavar="KEY=JSON",
                     help="extra twin.nets.build option, e.g. init=\"kaiming_normal\"")
     ap.add_argument("--synthetic-images", type=int, default=64,
@@ -322,9 +323,9 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
                              "a run: give one of them")
         if not Path(args.init).is_file():
             raise UsageError(f"--init: checkpoint not found: {args.init}")
-        if args.model_option or args.loss_weights is not None:
+        if args.model_option:
             raise UsageError("--init takes the model's settings from the checkpoint; drop "
-                             "--model-option / --loss-weights")
+                             "--model-option (--loss-weights may change: it is not architecture)")
     out = Path(args.out)
     if args.resume and not (out / "last.pt").is_file():
         raise UsageError(f"--resume: no checkpoint to resume at {out / 'last.pt'}")
@@ -411,7 +412,8 @@ def _write_logs(out: Path, records: List[dict], run_info: dict) -> None:
 
 def _init_model(cfg: TrainConfig):
     """The model of ``--init``: the checkpoint's architecture and weights (a sparse model's scores
-    too; a compact checkpoint's are regenerated so that top-K gives its mask), in training form."""
+    too; a compact checkpoint's are regenerated so that top-K gives its mask), in training form,
+    with ``--loss-weights`` in place of the checkpoint's loss weights when given."""
     from twin.nets import checkpoint as ckpt_io
 
     try:
@@ -420,6 +422,10 @@ def _init_model(cfg: TrainConfig):
         model = ckpt_io.model_from(ck, fold=False)
     except ckpt_io.CheckpointError as e:
         raise UsageError(f"--init: {e}") from e
+    if cfg.loss_weights is not None:
+        # The loss is a training choice: the new run (and the checkpoints it writes) use these.
+        model.loss_weights = tuple(float(v) for v in cfg.loss_weights)
+        model.config.options["loss_weights"] = model.loss_weights
     return model
 
 
