@@ -1,5 +1,5 @@
 #!/bin/bash
-# Second, longer fine-tuning on the densified twin data, from the end of finetune_dense.sh:
+# Second, longer fine-tuning on the densified twin data, from the end of at_5600_steps/finetune_dense.sh:
 # 12 epochs x 200 batches = 2,400 steps with a fresh cosine schedule, otherwise the settings of
 # the first fine-tuning (bf16, augmentation, seed 0, the same 90/10 image split).
 #   dense GR-ConvNet: Adam 4e-4, loss weights 1,1,1,1 (as before);
