@@ -40,6 +40,10 @@ def test_tiny_run_writes_logs_and_checkpoints(tmp_path):
     rows = _log(out)
     assert [r["epoch"] for r in rows] == ["1", "2"]
     assert all(float(r["train_loss"]) > 0 and r["val_accuracy"] != "" for r in rows)
+    # every validation image is either correct or missed for one reason
+    for r in rows:
+        missed = sum(int(r[f]) for f in train.VAL_MISS_FIELDS)
+        assert int(r["val_correct"]) + missed == int(r["val_images"]) > 0
     log = json.loads((out / "log.json").read_text())
     assert len(log["epochs"]) == 2 and "twin.train" in log["command"]
     for name in ("best.pt", "last.pt"):

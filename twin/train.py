@@ -6,7 +6,9 @@
 Each epoch: ``--batches-per-epoch`` training batches (default: one pass over the training side),
 bf16 autocast where the CPU/GPU makes it fast (``--no-bf16`` turns it off), then the rectangle
 metric on the held-out side (IoU > 0.25, angle < 30°, top-N). Written to ``--out`` as it goes:
-``log.csv`` and ``log.json`` (one record per epoch), ``last.pt`` (full state: model, optimizer,
+``log.csv`` and ``log.json`` (one record per epoch, with the held-out misses by reason:
+``val_miss_angle``, ``val_miss_iou``, ...; a map that collapses while the loss stays low shows
+there first), ``last.pt`` (full state: model, optimizer,
 schedule, epoch and RNG, for ``--resume``) and ``best.pt`` (best validation accuracy; compact for
 sparse models). Both checkpoints are in the ``twin.nets.checkpoint`` format and store the command
 line. ``--init CHECKPOINT`` fine-tunes: the run starts from that checkpoint's weights (e.g. a
@@ -37,6 +39,7 @@ import torch
 
 from twin import nets
 from twin.datasets.preprocess import CROP_CENTRES
+from twin.grasp import MISS_REASONS
 
 # Optimiser defaults per kind of model: name, learning rate, weight decay, schedule.
 DENSE_DEFAULTS = {"optimizer": "adam", "lr": 1e-3, "weight_decay": 0.0, "schedule": "constant"}
@@ -44,9 +47,12 @@ SPARSE_DEFAULTS = {"optimizer": "adam", "lr": 1e-3, "weight_decay": 0.0, "schedu
 # Model options the sparse models train with by default (see twin.nets.build).
 SPARSE_MODEL_DEFAULTS: Dict[str, Any] = {}
 
+#: Why the validation images missed (``twin.grasp.MISS_REASONS``), one column each: a decoded map
+#: that collapses while the loss stays low (a width map near 0 gives "iou" misses) shows here.
+VAL_MISS_FIELDS = [f"val_miss_{reason}" for reason in MISS_REASONS]
 LOG_FIELDS = ["epoch", "step", "train_loss", "train_pos", "train_cos", "train_sin",
-              "train_width", "val_loss", "val_accuracy", "val_correct", "val_images", "lr",
-              "epoch_seconds", "elapsed_seconds"]
+              "train_width", "val_loss", "val_accuracy", "val_correct", "val_images",
+              *VAL_MISS_FIELDS, "lr", "epoch_seconds", "elapsed_seconds"]
 
 
 class UsageError(Exception):
@@ -580,15 +586,17 @@ def train(cfg: TrainConfig, argv: List[str]) -> Dict[str, Any]:
         res = rectangle_accuracy(eval_model, val_ds, top_n=cfg.top_n,
                                  batch_size=cfg.batch_size, bf16=use_bf16, indices=shard)
         v = dist.sum([float(res.correct), float(res.n_images),
-                      (res.loss or 0.0) * res.n_images])
+                      (res.loss or 0.0) * res.n_images,
+                      *[float(res.misses.get(reason, 0)) for reason in MISS_REASONS]])
         val_correct, val_images = int(v[0]), int(v[1])
+        val_misses = {f"val_miss_{reason}": int(n) for reason, n in zip(MISS_REASONS, v[3:])}
         val_acc = val_correct / val_images if val_images else None
         val_loss = v[2] / val_images if val_images else None
         record = {"epoch": epoch, "step": step,
                   "train_loss": totals[0] / n_seen,
                   **{f"train_{n}": totals[1 + i] / n_seen for i, n in enumerate(nets.MAP_NAMES)},
                   "val_loss": val_loss, "val_accuracy": val_acc, "val_correct": val_correct,
-                  "val_images": val_images, "lr": opt.param_groups[0]["lr"],
+                  "val_images": val_images, **val_misses, "lr": opt.param_groups[0]["lr"],
                   "epoch_seconds": time.perf_counter() - t_epoch,
                   "elapsed_seconds": elapsed_before + time.perf_counter() - t_run}
         records.append(record)
@@ -615,9 +623,12 @@ def train(cfg: TrainConfig, argv: List[str]) -> Dict[str, Any]:
             ckpt_io.save(model, out / "last.pt", metadata=meta, extra=extra, compact=False)
             _write_logs(out, records, run_info)
             acc_txt = "n/a" if val_acc is None else f"{100 * val_acc:.1f}%"
+            missed = ", ".join(f"{k[len('val_miss_'):].replace('_', ' ')} {n}"
+                               for k, n in val_misses.items() if n)
             print(f"epoch {epoch}: train loss {record['train_loss']:.4g}, val loss "
                   f"{'n/a' if val_loss is None else f'{val_loss:.4g}'}, val accuracy {acc_txt} "
-                  f"({val_correct}/{val_images}){' *best*' if improved else ''}",
+                  f"({val_correct}/{val_images}{'; missed: ' + missed if missed else ''})"
+                  f"{' *best*' if improved else ''}",
                   file=sys.stderr)
         dist.barrier()
     if dist.enabled:
