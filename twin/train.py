@@ -589,14 +589,16 @@ def train(cfg: TrainConfig, argv: List[str]) -> Dict[str, Any]:
                       (res.loss or 0.0) * res.n_images,
                       *[float(res.misses.get(reason, 0)) for reason in MISS_REASONS]])
         val_correct, val_images = int(v[0]), int(v[1])
-        val_misses = {f"val_miss_{reason}": int(n) for reason, n in zip(MISS_REASONS, v[3:])}
+        val_misses = {reason: int(n) for reason, n in zip(MISS_REASONS, v[3:])}
         val_acc = val_correct / val_images if val_images else None
         val_loss = v[2] / val_images if val_images else None
         record = {"epoch": epoch, "step": step,
                   "train_loss": totals[0] / n_seen,
                   **{f"train_{n}": totals[1 + i] / n_seen for i, n in enumerate(nets.MAP_NAMES)},
                   "val_loss": val_loss, "val_accuracy": val_acc, "val_correct": val_correct,
-                  "val_images": val_images, **val_misses, "lr": opt.param_groups[0]["lr"],
+                  "val_images": val_images,
+                  **{f"val_miss_{reason}": n for reason, n in val_misses.items()},
+                  "lr": opt.param_groups[0]["lr"],
                   "epoch_seconds": time.perf_counter() - t_epoch,
                   "elapsed_seconds": elapsed_before + time.perf_counter() - t_run}
         records.append(record)
@@ -623,8 +625,8 @@ def train(cfg: TrainConfig, argv: List[str]) -> Dict[str, Any]:
             ckpt_io.save(model, out / "last.pt", metadata=meta, extra=extra, compact=False)
             _write_logs(out, records, run_info)
             acc_txt = "n/a" if val_acc is None else f"{100 * val_acc:.1f}%"
-            missed = ", ".join(f"{k[len('val_miss_'):].replace('_', ' ')} {n}"
-                               for k, n in val_misses.items() if n)
+            missed = ", ".join(f"{reason.replace('_', ' ')} {n}"
+                               for reason, n in val_misses.items() if n)
             print(f"epoch {epoch}: train loss {record['train_loss']:.4g}, val loss "
                   f"{'n/a' if val_loss is None else f'{val_loss:.4g}'}, val accuracy {acc_txt} "
                   f"({val_correct}/{val_images}{'; missed: ' + missed if missed else ''})"
