@@ -98,3 +98,48 @@ def test_densify_refuses_a_folder_that_is_not_a_run(tmp_path, capsys):
     assert densify.main(["--data", str(tmp_path), "--no-progress"]) == 2
     assert "run.json" in capsys.readouterr().err
     assert densify.main(["--data", str(tmp_path), "--antipodal", "0", "--random", "0"]) == 2
+
+
+def test_densify_a_subset_of_scenes_matches_the_full_pass(generated, tmp_path):
+    full, part = tmp_path / "full", tmp_path / "part"
+    shutil.copytree(generated, full)
+    shutil.copytree(generated, part)
+    before = _lines(part)
+    written = sorted(int(r["scene"]) for r in read_manifest(part).values() if r["grasps"] > 0)
+    assert written, "the tiny run should write at least one scene"
+    pick = written[-1]
+    path = read_manifest(part)[pick]["path"]
+    densify.run(full, PASS, progress=False)
+    listing = tmp_path / "scenes.txt"
+    listing.write_text(f"# the scene to densify\n{pick}\n")
+    assert densify.main(["--data", str(part), "--scenes", f"@{listing}", "--no-progress", "--seed", "0",
+                         "--antipodal", str(PASS.antipodal), "--random", str(PASS.random)]) == 0
+    after = _lines(part)
+    assert after[path] == _lines(full)[path], "a scene densified alone gets the full pass's grasps"
+    assert {k: v for k, v in after.items() if k != path} == {k: v for k, v in before.items() if k != path}
+    # a full pass afterwards does only the rest, and ends where the full pass ended
+    rest = densify.run(part, PASS, progress=False)
+    assert rest["scenes_this_run"] == len(written) - 1
+    assert _lines(part) == _lines(full)
+
+
+def test_densify_scenes_option_errors_name_the_bad_part(generated, tmp_path, capsys):
+    assert densify.parse_scenes("3, 0-2,2") == [0, 1, 2, 3]
+    for bad, word in (("1-x", "'1-x'"), ("5-2", "'5-2'"), ("", "''"), ("-1", "'-1'")):
+        with pytest.raises(ValueError, match=word):
+            densify.parse_scenes(bad)
+    listing = tmp_path / "scenes.txt"
+    listing.write_text("0\nseven\n")
+    with pytest.raises(ValueError, match=r"scenes\.txt:2: 'seven'"):
+        densify.parse_scenes(f"@{listing}")
+    listing.write_text("# nothing yet\n\n")
+    with pytest.raises(ValueError, match="no scenes"):
+        densify.parse_scenes(f"@{listing}")
+    with pytest.raises(ValueError, match="cannot read"):
+        densify.parse_scenes(f"@{tmp_path / 'absent.txt'}")
+    out = tmp_path / "data"
+    shutil.copytree(generated, out)
+    assert densify.main(["--data", str(out), "--scenes", "999", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "manifest.jsonl" in err and "999" in err and "no written files" in err
+    assert not (out / "densify.jsonl").exists(), "a refused run must not start a pass"

@@ -1,6 +1,7 @@
 """Denser labels for generated scenes: try more candidates on scenes already written.
 
-``python -m twin.datagen.densify --data DIR [--antipodal N] [--random M] [--seed S] [--workers W]``
+``python -m twin.datagen.densify --data DIR [--antipodal N] [--random M] [--seed S] [--workers W]
+[--scenes SPEC]``
 
 A generated scene keeps only the grasps that its ~20 candidates found; a point of the object
 grasped at another angle, or a second good spot, stays unlabelled, and the rectangle metric then
@@ -17,6 +18,11 @@ attempts, seconds), appended after the scene's grasp file was replaced. The new 
 are a deterministic function of (seed, pass settings, scene), and lines already in the file are not
 written twice, so an interrupted pass can be resumed without duplicates. The label check
 (``twin.datagen.check``) samples from the grasp files, so it covers the added grasps.
+
+``--scenes`` restricts a pass to some scenes: scene numbers and ranges (``0-99,250``) or
+``@FILE`` with one number per line (for example the test side of a split, to score a network on
+dense labels without densifying its training scenes). A scene's new grasps do not depend on which
+other scenes are densified, so the scenes done this way are the same as in a full pass.
 """
 from __future__ import annotations
 
@@ -40,7 +46,7 @@ from twin.datagen.objects import SceneObject
 from twin.datagen.scene import GenerationScene
 from twin.datasets.io import read_depth, read_mask
 
-__all__ = ["DensifyConfig", "densify_scene", "run", "main"]
+__all__ = ["DensifyConfig", "densify_scene", "parse_scenes", "run", "main"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -63,6 +69,39 @@ def _generation_config(data_dir: Path) -> GenerationConfig:
     if not path.is_file():
         raise FileNotFoundError(f"{path}: not a folder written by python -m twin.datagen")
     return GenerationConfig.from_dict(json.loads(path.read_text()))
+
+
+def parse_scenes(spec: str) -> list[int]:
+    """Scene numbers of a ``--scenes`` value: ``"0-99,250"`` (ranges inclusive) or ``"@FILE"``
+    (one number per line; blank lines and ``#`` comments ignored). Sorted, without repeats.
+
+    Raises:
+        ValueError: naming the part (and the file) that is not a scene number or range.
+    """
+    if spec.startswith("@"):
+        path = Path(spec[1:])
+        try:
+            text = path.read_text()
+        except OSError as exc:
+            raise ValueError(f"--scenes {spec}: cannot read {path}: {exc.strerror or exc}") from exc
+        parts = [(f"{path}:{i}", ln.split("#")[0].strip()) for i, ln in enumerate(text.splitlines(), 1)]
+        parts = [(where, p) for where, p in parts if p]
+    else:
+        parts = [(f"--scenes {spec!r}", p.strip()) for p in spec.split(",")]
+    scenes: set[int] = set()
+    for where, part in parts:
+        lo, sep, hi = part.partition("-")
+        try:
+            a = int(lo)
+            b = int(hi) if sep else a
+        except ValueError:
+            raise ValueError(f"{where}: {part!r} is not a scene number or a range A-B") from None
+        if a < 0 or b < a:
+            raise ValueError(f"{where}: {part!r} is not a scene number or a range A-B with 0 <= A <= B")
+        scenes.update(range(a, b + 1))
+    if not scenes:
+        raise ValueError(f"--scenes {spec!r}: no scenes given")
+    return sorted(scenes)
 
 
 def _grasp_lines(path: Path) -> list[str]:
@@ -146,8 +185,13 @@ def _work(record: dict) -> dict:
 
 
 def run(data_dir: str | os.PathLike, config: DensifyConfig, workers: int = 1, progress: bool = True,
-        limit: int | None = None) -> dict:
-    """Densify every written scene of ``data_dir`` not yet done by this pass (at most ``limit``).
+        limit: int | None = None, scenes: list[int] | None = None) -> dict:
+    """Densify every written scene of ``data_dir`` not yet done by this pass (at most ``limit``;
+    only those in ``scenes`` if given).
+
+    Raises:
+        FileNotFoundError: no written scenes.
+        KeyError: a scene of ``scenes`` that the manifest does not have with written files.
 
     Returns:
         A summary: scenes this run, grasps added, attempts, scenes per minute, grasps per scene.
@@ -157,6 +201,15 @@ def run(data_dir: str | os.PathLike, config: DensifyConfig, workers: int = 1, pr
     records = [r for _, r in sorted(read_manifest(data_dir).items()) if r.get("grasps", 0) > 0 and "path" in r]
     if not records:
         raise FileNotFoundError(f"{data_dir / 'manifest.jsonl'}: no scenes with written files")
+    if scenes is not None:
+        written = {int(r["scene"]) for r in records}
+        missing = [i for i in scenes if i not in written]
+        if missing:
+            shown = ", ".join(map(str, missing[:10])) + (", ..." if len(missing) > 10 else "")
+            raise KeyError(f"{data_dir / 'manifest.jsonl'}: {len(missing)} of the --scenes have no written "
+                           f"files (not generated, or no grasp found): {shown}")
+        wanted = set(scenes)
+        records = [r for r in records if int(r["scene"]) in wanted]
     _register_pass(data_dir, config)
     done = read_done(data_dir, config)
     remaining = [r for r in records if int(r["scene"]) not in done]
@@ -201,6 +254,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="the pass's seed (another seed = another pass)")
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--limit", type=int, default=None, help="at most this many scenes this run")
+    p.add_argument("--scenes", default=None, metavar="SPEC",
+                   help="only these scenes: numbers and ranges (0-99,250) or @FILE, one number per line")
     p.add_argument("--no-progress", action="store_true")
     return p
 
@@ -212,8 +267,13 @@ def main(argv=None) -> int:
         return 2
     cfg = DensifyConfig(seed=args.seed, antipodal=args.antipodal, random=args.random)
     try:
-        s = run(args.data, cfg, workers=args.workers, progress=not args.no_progress, limit=args.limit)
-    except (FileNotFoundError, ConfigError, KeyError, json.JSONDecodeError) as exc:
+        scenes = None if args.scenes is None else parse_scenes(args.scenes)
+        s = run(args.data, cfg, workers=args.workers, progress=not args.no_progress, limit=args.limit,
+                scenes=scenes)
+    except KeyError as exc:     # str(KeyError) quotes its message
+        print(f"error: {exc.args[0]}", file=sys.stderr)
+        return 2
+    except (FileNotFoundError, ConfigError, ValueError, json.JSONDecodeError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(f"{s['scenes_this_run']} scenes in {s['minutes']:.2f} min: {s['scenes_per_minute']:.1f} scenes/minute; "
