@@ -29,7 +29,9 @@ from twin.datasets import (
     parse_jacquard_grasps,
     preprocess,
     sample_T_crop_image,
+    Split,
     save_split,
+    split_fingerprint,
     write_jacquard_view,
 )
 from twin.datasets.io import read_depth, read_mask, read_rgb
@@ -468,6 +470,19 @@ def test_split_determinism_disjointness_and_fractions():
         assert len(s1.train) == round(frac * 20)
     assert make_split(names, None, 0.5, seed=4).train != make_split(names, None, 0.5, seed=5).train
     assert make_split(names, None, 0.1, seed=0).test  # small fractions still leave both sides
+
+
+def test_split_fingerprint_tells_splits_apart():
+    names = [f"img{k:03d}" for k in range(20)]
+    s = make_split(names, None, 0.9, seed=0)
+    fp = split_fingerprint(s)
+    assert fp == split_fingerprint(make_split(list(reversed(names)), None, 0.9, seed=0))
+    assert (fp["train"], fp["test"]) == (18, 2)
+    # one more sample reshuffles everything: the fingerprint changes with the sides
+    grown = make_split(names + ["img020"], None, 0.9, seed=0)
+    assert split_fingerprint(grown) != fp
+    swapped = Split(s.test + s.train[:16], s.train[16:], 0.9, False, 0)   # same sizes, other names
+    assert split_fingerprint(swapped)["digest"] != fp["digest"]
 
 
 def test_object_wise_split_keeps_objects_together():

@@ -187,3 +187,42 @@ def test_sparse_grconvnet_overfits_a_handful_of_images(tmp_path):
     assert train.main(args) == 0
     best = max(float(r["val_accuracy"]) for r in _log(out))
     assert best >= 0.9, _log(out)
+
+
+def test_the_split_travels_with_the_checkpoint(tmp_path, capsys):
+    from twin.datasets import load_split, split_fingerprint
+
+    out = tmp_path / "run"
+    assert _run(out, "--epochs", "1", "--no-bf16") == 0
+    split = load_split(out / "split.json")                 # the run keeps the split it used
+    assert len(split.train) == len(split.test) == 3
+    shipped = tmp_path / "shipped.pt"                       # a checkpoint away from its run folder
+    shutil.copy(out / "best.pt", shipped)
+    data = checkpoint.read(shipped).metadata["data"]
+    assert data["split_fingerprint"] == split_fingerprint(split)
+    assert data["split_file"] == str((out / "split.json").resolve())
+    base = ["--checkpoint", str(shipped), "--dataset", "synthetic", "--json"]
+    os.replace(out / "split.json", tmp_path / "kept.json")
+    capsys.readouterr()
+    assert evaluate.main(base) == 0                         # the same data rebuilds the same split
+    assert json.loads(capsys.readouterr().out)["n_images"] == 3
+    # more samples: the shuffle puts images on other sides, so the held-out figure is refused
+    assert evaluate.main(base + ["--synthetic-images", "8"]) == 2
+    err = capsys.readouterr().err
+    assert "does not give the split" in err and "3 train / 3 held-out images then, 4 / 4 now" in err
+    assert "--split-file" in err and "--all" in err
+    assert evaluate.main(base + ["--synthetic-images", "8", "--all"]) == 0
+    assert json.loads(capsys.readouterr().out)["n_images"] == 8
+    # with the run's split file the grown dataset is scored on the original held-out images
+    with pytest.warns(UserWarning, match="2 sample.s. of the dataset are on neither side"):
+        assert evaluate.main(base + ["--synthetic-images", "8", "--split-file",
+                                     str(tmp_path / "kept.json")]) == 0
+    assert json.loads(capsys.readouterr().out)["n_images"] == 3
+    assert not (out / "split.json").exists(), "evaluate must not write the checkpoint's split file"
+    # fine-tuning it on the grown dataset with a fresh split says that the split moved
+    assert _run(tmp_path / "tuned", "--epochs", "1", "--no-bf16", "--synthetic-images", "8",
+                "--init", str(shipped)) == 0
+    err = capsys.readouterr().err
+    assert "warning: --init" in err and "another split" in err
+    assert _run(tmp_path / "tuned2", "--epochs", "1", "--no-bf16", "--init", str(shipped)) == 0
+    assert "another split" not in capsys.readouterr().err

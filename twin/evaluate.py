@@ -271,8 +271,14 @@ def main(argv=None) -> int:
                    bool(data_meta.get("object_wise", False)) if same_data else False)
     seed = args.seed if args.seed is not None else int(data_meta.get("seed", 0)) if same_data \
         else 0
-    split_file = args.split_file if args.split_file is not None else (
-        data_meta.get("split_file") if same_data else None)
+    # The checkpoint's own split: its split file where that still exists (never written from
+    # here), else rebuilt from its settings and compared with the fingerprint it recorded.
+    own_split = (same_data and not args.all and split is not None and args.split is None
+                 and args.object_wise is None and args.seed is None and args.split_file is None)
+    split_file = args.split_file
+    if split_file is None and same_data and data_meta.get("split_file") and \
+            Path(data_meta["split_file"]).is_file():
+        split_file = data_meta["split_file"]
     source_options = {}
     if args.dataset == "synthetic":
         source_options = dict(data_meta.get("source_options", {})) if same_data else {}
@@ -291,6 +297,19 @@ def main(argv=None) -> int:
         return _fail(str(e))
     if len(ds) == 0:
         return _fail("the evaluation split has no images")
+    recorded = data_meta.get("split_fingerprint")
+    if own_split and recorded and getattr(ds, "split", None) is not None:
+        from twin.datasets import split_fingerprint
+        now = split_fingerprint(ds.split)
+        if now != recorded:
+            return _fail(
+                f"{args.path} does not give the split {args.checkpoint} was trained with "
+                f"({recorded['train']} train / {recorded['test']} held-out images then, "
+                f"{now['train']} / {now['test']} now; the dataset gained or lost samples, and a "
+                f"split is a shuffle of all of them), so some of these test images may be training "
+                f"images of this network. Pass --split-file with its run's split.json "
+                f"({data_meta.get('split_file') or 'not recorded'}), or score data it never saw "
+                f"with --all.")
     bf16 = False if args.no_bf16 else bf16_available("cpu").bf16
     model = inference_model(model)
     result = rectangle_accuracy(model, ds, top_n=args.top_n, batch_size=args.batch_size,

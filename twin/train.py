@@ -222,7 +222,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "training images (an overfitting check)")
     ap.add_argument("--object-wise", action="store_true", help="split by objects, not images")
     ap.add_argument("--split-file", default=None,
-                    help="JSON split file: used if it exists, else written (by rank 0)")
+                    help="JSON split file: used if it exists, else written (by rank 0); "
+                         "default RUN_DIR/split.json, so a resumed run keeps its split")
     ap.add_argument("--epochs", type=int, default=50)
     ap.add_argument("--batch-size", type=int, default=8, help="per process")
     ap.add_argument("--lr", type=float, default=None,
@@ -353,14 +354,49 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
 
 # ------------------------------------------------------------------------------------- data
 
-def data_metadata(cfg: TrainConfig) -> Dict[str, Any]:
-    """What twin.evaluate needs to rebuild the same split (stored in the checkpoints)."""
+def run_split_file(cfg: TrainConfig) -> Optional[Path]:
+    """The split file of a run: ``--split-file``, else RUN_DIR/split.json (None: no split)."""
+    if cfg.split >= 1.0:
+        return None
+    return Path(cfg.split_file) if cfg.split_file is not None else Path(cfg.out) / "split.json"
+
+
+def data_metadata(cfg: TrainConfig, split=None) -> Dict[str, Any]:
+    """What twin.evaluate needs to rebuild the same split (stored in the checkpoints): the split's
+    settings, its file, and the fingerprint of the split this run used (``split``)."""
+    from twin.datasets import split_fingerprint
+
+    split_file = run_split_file(cfg)
     meta = {"dataset": cfg.dataset, "path": cfg.path, "split": cfg.split,
-            "object_wise": cfg.object_wise, "seed": cfg.seed, "split_file": cfg.split_file,
+            "object_wise": cfg.object_wise, "seed": cfg.seed,
+            "split_file": None if split_file is None else str(split_file.resolve()),
+            "split_fingerprint": None if split is None else split_fingerprint(split),
             "input_size": cfg.input_size, "crop_centre": cfg.crop_centre, "crop_side": cfg.crop_side}
     if cfg.dataset == "synthetic":
         meta["source_options"] = {"n_images": cfg.synthetic_images}
     return meta
+
+
+def check_init_split(init_metadata: Optional[dict], cfg: TrainConfig, split) -> Optional[str]:
+    """A warning when ``--init``'s checkpoint was trained on the same data with another split: its
+    held-out images may then be on this run's training side (None when there is nothing to say)."""
+    from twin.datasets import split_fingerprint
+
+    data = (init_metadata or {}).get("data") or {}
+    before = data.get("split_fingerprint")
+    if split is None or not before or data.get("dataset") != cfg.dataset:
+        return None
+    if cfg.path is not None and data.get("path") is not None and \
+            Path(data["path"]).resolve() != Path(cfg.path).resolve():
+        return None
+    now = split_fingerprint(split)
+    if now == before:
+        return None
+    return (f"--init {cfg.init} was trained on this dataset with another split "
+            f"({before['train']} train / {before['test']} held-out images then, {now['train']} / "
+            f"{now['test']} now): some of its held-out images may be on this run's training side, "
+            f"so a held-out figure of this run would not be clean. Pass --split-file with the first "
+            f"run's split.json ({data.get('split_file') or 'its run folder'}) to keep its split.")
 
 
 def make_datasets(cfg: TrainConfig, dist: Dist):
@@ -371,7 +407,7 @@ def make_datasets(cfg: TrainConfig, dist: Dist):
     augment = cfg.augment if cfg.augment is not None else cfg.dataset == "cornell"
     everything = cfg.split >= 1.0
     common = dict(split=None if everything else cfg.split, object_wise=cfg.object_wise,
-                  seed=cfg.seed, split_file=None if everything else cfg.split_file,
+                  seed=cfg.seed, split_file=run_split_file(cfg),
                   out_size=cfg.input_size, crop_centre=cfg.crop_centre, crop_side=cfg.crop_side,
                   **source_options)
     # Only rank 0 may create the split file; the others read it after the barrier.
@@ -417,9 +453,10 @@ def _write_logs(out: Path, records: List[dict], run_info: dict) -> None:
 
 
 def _init_model(cfg: TrainConfig):
-    """The model of ``--init``: the checkpoint's architecture and weights (a sparse model's scores
-    too; a compact checkpoint's are regenerated so that top-K gives its mask), in training form,
-    with ``--loss-weights`` in place of the checkpoint's loss weights when given."""
+    """(model, the checkpoint's metadata) of ``--init``: the checkpoint's architecture and weights
+    (a sparse model's scores too; a compact checkpoint's are regenerated so that top-K gives its
+    mask), in training form, with ``--loss-weights`` in place of the checkpoint's loss weights when
+    given."""
     from twin.nets import checkpoint as ckpt_io
 
     try:
@@ -432,7 +469,7 @@ def _init_model(cfg: TrainConfig):
         # The loss is a training choice: the new run (and the checkpoints it writes) use these.
         model.loss_weights = tuple(float(v) for v in cfg.loss_weights)
         model.config.options["loss_weights"] = model.loss_weights
-    return model
+    return model, ck.metadata
 
 
 def train(cfg: TrainConfig, argv: List[str]) -> Dict[str, Any]:
@@ -464,7 +501,10 @@ def train(cfg: TrainConfig, argv: List[str]) -> Dict[str, Any]:
         options["loss_weights"] = cfg.loss_weights
     options.setdefault("seed", cfg.seed)
     if cfg.init is not None:
-        model = _init_model(cfg)
+        model, init_metadata = _init_model(cfg)
+        warning = check_init_split(init_metadata, cfg, train_ds.split)
+        if warning and dist.is_main:
+            print(f"warning: {warning}", file=sys.stderr)
     else:
         try:
             model = nets.build(cfg.model, k=cfg.k, in_channels=4, **options)
@@ -529,7 +569,7 @@ def train(cfg: TrainConfig, argv: List[str]) -> Dict[str, Any]:
                 "parameters": nets.count_parameters(model)._asdict(),
                 "train_images": len(train_ds), "val_images": len(val_ds),
                 "batches_per_epoch": n_batches}
-    metadata_base = {"command": run_info["command"], "data": data_metadata(cfg)}
+    metadata_base = {"command": run_info["command"], "data": data_metadata(cfg, train_ds.split)}
 
     if dist.is_main:
         print(f"{cfg.model}{'' if cfg.k is None else f' k={cfg.k}'}: "

@@ -17,7 +17,7 @@ from twin.datasets.cornell import CornellSource, parse_cornell_rectangles, read_
 from twin.datasets.errors import DatasetError, DatasetFormatError, DatasetNotFoundError
 from twin.datasets.jacquard import JacquardSource, parse_jacquard_grasps, write_jacquard_view
 from twin.datasets.preprocess import CropBox, Preprocessed, fill_invalid_depth, preprocess
-from twin.datasets.splits import PAPER_FRACTIONS, Split, load_split, make_split, save_split
+from twin.datasets.splits import PAPER_FRACTIONS, Split, load_split, make_split, save_split, split_fingerprint
 from twin.datasets.synthetic import SyntheticConfig, SyntheticSource
 
 _TORCH_NAMES = ("GraspDataset", "make_dataset", "make_source", "worker_init_fn", "KINDS")
@@ -29,7 +29,7 @@ __all__ = [
     "DatasetError", "DatasetFormatError", "DatasetNotFoundError",
     "JacquardSource", "parse_jacquard_grasps", "write_jacquard_view",
     "CropBox", "Preprocessed", "fill_invalid_depth", "preprocess",
-    "PAPER_FRACTIONS", "Split", "load_split", "make_split", "save_split",
+    "PAPER_FRACTIONS", "Split", "load_split", "make_split", "save_split", "split_fingerprint",
     "SyntheticConfig", "SyntheticSource",
     *_TORCH_NAMES,
 ]

@@ -8,6 +8,7 @@ crop, for the rectangle metric.
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -250,8 +251,10 @@ def make_dataset(
         augment = AugmentConfig()
     elif augment is False:
         augment = None
-    return GraspDataset(source, indices, augment=augment, rng=rng, seed=seed, out_size=out_size,
-                        crop_side=crop_side, crop_centre=crop_centre, fill=fill)
+    ds = GraspDataset(source, indices, augment=augment, rng=rng, seed=seed, out_size=out_size,
+                      crop_side=crop_side, crop_centre=crop_centre, fill=fill)
+    ds.split = None if split is None else sp   # the split this side came from (None: every sample)
+    return ds
 
 
 def _get_split(split_file, names, object_ids, fraction, object_wise, seed, **meta) -> Split:
@@ -266,6 +269,12 @@ def _get_split(split_file, names, object_ids, fraction, object_wise, seed, **met
         if unknown:
             raise DatasetFormatError(
                 split_file, f"{len(unknown)} sample name(s) not in this dataset, e.g. {unknown[0]!r}")
+        listed = set(sp.train) | set(sp.test)
+        extra = [n for n in names if n not in listed]
+        if extra:
+            warnings.warn(f"{split_file}: {len(extra)} sample(s) of the dataset are on neither side of "
+                          f"this split (added after it was written, e.g. {extra[0]!r}); they are not used",
+                          stacklevel=3)
         return sp
     sp = make_split(names, object_ids, fraction, object_wise, seed)
     if split_file is not None:

@@ -5,10 +5,15 @@ Image-wise: the images are shuffled and the first round(fraction x N) go to trai
 the *objects* are shuffled and split by the same rule, and every image follows its object, so no
 object appears on both sides (the image fraction then only approximates the object fraction).
 Shuffling uses ``numpy.random.default_rng(seed)`` over the sorted unit names, so a split depends only
-on (names, object ids, fraction, mode, seed).
+on (names, object ids, fraction, mode, seed). It depends on *all* the names: add or lose one sample
+(a dataset extended by ``twin.datagen``, or regenerated on another machine where a scene found no
+grasp) and every image may change sides. A trained model's split therefore travels with it: the
+training run saves its split file and the checkpoint records :func:`split_fingerprint`, which
+``twin.evaluate`` compares before it reports a held-out figure.
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from dataclasses import dataclass
@@ -19,7 +24,7 @@ import numpy as np
 
 from twin.datasets.errors import DatasetFormatError, DatasetNotFoundError
 
-__all__ = ["PAPER_FRACTIONS", "Split", "make_split", "save_split", "load_split"]
+__all__ = ["PAPER_FRACTIONS", "Split", "make_split", "save_split", "load_split", "split_fingerprint"]
 
 PAPER_FRACTIONS = (0.1, 0.3, 0.5, 0.7, 0.9)
 SPLIT_FORMAT = "twin-split-v1"
@@ -83,6 +88,15 @@ def make_split(
     train = tuple(sorted(n for n in names if unit_of[n] in train_units))
     test = tuple(sorted(n for n in names if unit_of[n] not in train_units))
     return Split(train, test, float(train_fraction), bool(object_wise), int(seed))
+
+
+def split_fingerprint(split: Split) -> dict:
+    """A short record that identifies ``split``: its side sizes and a digest of both sides' names
+    (JSON-friendly; two splits with the same fingerprint put every name on the same side)."""
+    h = hashlib.sha256()
+    for side in (split.train, split.test):
+        h.update(json.dumps(sorted(side)).encode("utf-8"))
+    return {"train": len(split.train), "test": len(split.test), "digest": h.hexdigest()[:16]}
 
 
 def save_split(split: Split, path: str | os.PathLike, **meta) -> None:
