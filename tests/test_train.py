@@ -226,3 +226,19 @@ def test_the_split_travels_with_the_checkpoint(tmp_path, capsys):
     assert "warning: --init" in err and "another split" in err
     assert _run(tmp_path / "tuned2", "--epochs", "1", "--no-bf16", "--init", str(shipped)) == 0
     assert "another split" not in capsys.readouterr().err
+
+
+def test_evaluate_warns_when_a_checkpoint_has_no_split_record(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert _run(out, "--epochs", "1", "--no-bf16", model="grconvnet", k=None) == 0
+    ck = checkpoint.read(out / "best.pt")
+    meta = json.loads(json.dumps(ck.metadata))
+    del meta["data"]["split_fingerprint"]
+    meta["data"]["split_file"] = None                        # as checkpoints made before the record
+    old = tmp_path / "old.pt"
+    checkpoint.save(checkpoint.model_from(ck), old, metadata=meta)
+    capsys.readouterr()
+    assert evaluate.main(["--checkpoint", str(old), "--dataset", "synthetic", "--json"]) == 0
+    assert "does not record the split" in capsys.readouterr().err
+    assert evaluate.main(["--checkpoint", str(old), "--dataset", "synthetic", "--json", "--all"]) == 0
+    assert "does not record" not in capsys.readouterr().err

@@ -298,6 +298,10 @@ def main(argv=None) -> int:
     if len(ds) == 0:
         return _fail("the evaluation split has no images")
     recorded = data_meta.get("split_fingerprint")
+    if own_split and not recorded and split_file is None:
+        print(f"twin.evaluate: warning: {args.checkpoint} does not record the split it was trained "
+              f"with; the split rebuilt here is its split only if {args.path} still holds exactly "
+              f"the images it was trained on (a split is a shuffle of all of them)", file=sys.stderr)
     if own_split and recorded and getattr(ds, "split", None) is not None:
         from twin.datasets import split_fingerprint
         now = split_fingerprint(ds.split)
