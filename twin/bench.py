@@ -192,6 +192,10 @@ def run_bench(k: float = 0.1, runs: int = 30, train_steps: int = 6,
     }
     for c in checks.values():
         c["ok"] = c["value"] <= c["target"]
+    if not prec.bf16:
+        # The latency target is a bf16 one: an fp32 figure is reported, not judged against it.
+        c = checks["sparse_grconvnet_bf16_inference_ms"]
+        c.update(ok=None, precision="fp32", note=prec.reason)
     return {
         "machine": {"cpu_count": os.cpu_count(), "torch_threads": torch.get_num_threads(),
                     "torch": torch.__version__, "platform": platform.platform(),
@@ -236,6 +240,10 @@ def main(argv=None) -> int:
             if name.startswith(("grconvnet", "ginnet", "sparse-")):
                 print(f"train step {name:18s} {ms:8.1f} ms")
         for n, c in result["checks"].items():
+            if c["ok"] is None:
+                print(f"{n}: not measured ({c['note']}); fp32 {c['value']:.3f} "
+                      f"(the target, <= {c['target']}, is for bf16)")
+                continue
             print(f"{n}: {c['value']:.3f} (target <= {c['target']}) {'ok' if c['ok'] else 'MISS'}")
     return 0
 

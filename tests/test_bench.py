@@ -1,0 +1,42 @@
+"""twin.bench's target checks: judged in the precision they are defined for."""
+from twin import bench
+
+MS = {"grconvnet": 10.0, "ginnet": 8.0, "sparse-grconvnet": 10.1, "sparse-ginnet": 8.1}
+
+
+def _fake_runs(monkeypatch, bf16):
+    calls = []
+
+    def inference(k, runs=30, bf16=True, **_):
+        calls.append(("inference", k, runs, bf16))
+        return {"fp32": dict(MS), **({"bf16": {n: v / 4 for n, v in MS.items()}} if bf16 else {})}
+
+    def train_step(k, steps=6, bf16=True, **_):
+        calls.append(("train", k, steps, bf16))
+        return {n: 100 * v for n, v in MS.items()}
+
+    monkeypatch.setattr(bench, "bench_inference", inference)
+    monkeypatch.setattr(bench, "bench_train_step", train_step)
+    monkeypatch.setattr(bench, "bf16_available",
+                        lambda device="cpu": bench.Precision(bf16, "test" if bf16 else "no AMX here"))
+    return calls
+
+
+def test_latency_target_is_judged_in_bf16(monkeypatch, capsys):
+    calls = _fake_runs(monkeypatch, bf16=True)
+    res = bench.run_bench(k=0.1, runs=30, train_steps=2)
+    assert calls == [("inference", 0.1, 30, True), ("train", 0.1, 2, True)]
+    c = res["checks"]["sparse_grconvnet_bf16_inference_ms"]
+    assert c["value"] == MS["sparse-grconvnet"] / 4 and c["ok"] is True
+    assert res["checks"]["sparse_dense_inference_ratio"]["ok"] is True
+
+
+def test_without_bf16_the_latency_target_is_not_judged(monkeypatch, capsys):
+    _fake_runs(monkeypatch, bf16=False)
+    res = bench.run_bench(k=0.1, runs=30, train_steps=2)
+    c = res["checks"]["sparse_grconvnet_bf16_inference_ms"]
+    assert c["ok"] is None and c["precision"] == "fp32" and c["value"] == MS["sparse-grconvnet"]
+    assert res["checks"]["sparse_dense_train_step_ratio"]["ok"] is True   # ratios still judged
+    assert bench.main(["--runs", "30", "--train-steps", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "not measured (no AMX here); fp32 10.100" in out and "MISS" not in out
