@@ -75,7 +75,8 @@ def test_round_trip_rectangle_targets_decode(x, y, a, opening, jaw):
     assert math.degrees(angle_difference(g.angle, r.angle)) <= 3.0
     assert g.opening == pytest.approx(opening, rel=0.03)
     assert g.jaw == pytest.approx(0.5 * g.opening)
-    assert 0.2 < g.quality <= 1.0
+    # the smoothed target peaks at 1 up to rounding (1 + 2e-16 with AVX2's arithmetic)
+    assert 0.2 < g.quality <= 1.0 + 1e-12
 
 
 def test_round_trip_random_rectangles():
