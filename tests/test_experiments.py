@@ -235,3 +235,23 @@ def test_filters_narrow_a_run_and_tables_share_finished_cells(tmp_path, capsys):
     # A model filter that selects nothing runs nothing and still tabulates.
     assert run.main(["mini", *common, "--models", "ginnet"]) == 0
     assert "ran 0, skipped 0 finished cell(s), 2 not selected" in capsys.readouterr().err
+
+
+def test_bn_reestimate_recomputes_the_statistics_without_moving_the_mask():
+    import torch
+
+    from experiments.bn_reestimate import reestimate_bn
+    from twin import nets
+    from twin.datasets import make_dataset
+
+    model = nets.build("sparse-grconvnet", k=0.5, in_channels=4)
+    ds = make_dataset("synthetic", None, split=None, n_images=4, out_size=64)
+    bns = [m for m in model.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
+    before = [m.running_var.clone() for m in bns]
+    scores = [p.detach().clone() for n, p in model.named_parameters() if n.endswith("_scores")]
+    out = reestimate_bn(model, ds, batches=3, batch_size=2)
+    assert out is model and not model.training
+    assert all(int(m.num_batches_tracked) == 3 and m.momentum == 0.1 for m in bns)
+    assert all(not torch.equal(a, m.running_var) for a, m in zip(before, bns))
+    after = [p for n, p in model.named_parameters() if n.endswith("_scores")]
+    assert all(torch.equal(a, b) for a, b in zip(scores, after))

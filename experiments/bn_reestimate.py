@@ -1,0 +1,112 @@
+"""Does re-estimating a checkpoint's batch-norm statistics for its final mask change its accuracy?
+
+    python -m experiments.bn_reestimate --checkpoint checkpoints/sparse-grconvnet-k10.pt \
+        --train /work/data/twin_train --eval /work/data/twin_val --batches 16,64 \
+        --json experiments/results/accuracy/bn_reestimate_sgr.json
+
+Edge-PopUp changes the mask at every step, so the running batch-norm statistics a checkpoint
+carries mix the last few dozen masks. This probe resets them, recomputes them as a plain average
+over N batches of training images (no augmentation, the network in training mode, no gradient
+step: the mask does not move) and scores the rectangle metric on every image of ``--eval``,
+beside the checkpoint as shipped. Use images of objects the network was trained on for
+``--train`` and data it never saw for ``--eval`` (the validation objects).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import torch
+
+from twin import nets
+from twin.bench import autocast, bf16_available
+from twin.datasets import make_dataset
+from twin.evaluate import rectangle_accuracy
+from twin.nets import checkpoint as ckpt_io
+
+
+def reestimate_bn(model: torch.nn.Module, dataset, batches: int, batch_size: int = 8,
+                  seed: int = 0, bf16: bool = False) -> torch.nn.Module:
+    """Reset every batch norm's running statistics and recompute them as the plain average over
+    ``batches`` shuffled batches of ``dataset``; returns the model in eval mode."""
+    bns = [m for m in model.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
+    if not bns:
+        raise ValueError("the model has no batch norm")
+    momenta = [m.momentum for m in bns]
+    for m in bns:
+        m.reset_running_stats()
+        m.momentum = None                       # cumulative average over the batches below
+    loader = torch.utils.data.DataLoader(dataset, batch_size=batch_size, shuffle=True,
+                                         generator=torch.Generator().manual_seed(seed))
+    model.train()
+    done = 0
+    with torch.no_grad():
+        while done < batches:
+            for batch in loader:
+                with autocast("cpu", bf16):
+                    model(batch["x"].contiguous(memory_format=torch.channels_last))
+                done += 1
+                if done >= batches:
+                    break
+    for m, mom in zip(bns, momenta):
+        m.momentum = mom
+    return model.eval()
+
+
+def _score(model, dataset, bf16: bool) -> dict:
+    m = nets.fold(model.eval()) if nets.is_sparse(model) else model.eval()
+    r = rectangle_accuracy(m, dataset, bf16=bf16)
+    return {"accuracy": r.accuracy, "correct": r.correct, "n_images": r.n_images,
+            "misses": r.misses}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m experiments.bn_reestimate",
+                                 description=__doc__.split("\n")[0])
+    ap.add_argument("--checkpoint", required=True)
+    ap.add_argument("--train", required=True, help="twin data of training objects")
+    ap.add_argument("--eval", required=True, help="twin data scored on every image")
+    ap.add_argument("--batches", default="16,64", help="comma-separated batch counts")
+    ap.add_argument("--batch-size", type=int, default=8)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--json", default=None, help="write the results here as well")
+    args = ap.parse_args(argv)
+    try:
+        counts = [int(v) for v in args.batches.split(",")]
+        if any(c < 1 for c in counts):
+            raise ValueError
+    except ValueError:
+        ap.error(f"--batches must be positive integers separated by commas, got {args.batches!r}")
+    try:
+        ck = ckpt_io.read(args.checkpoint)
+    except ckpt_io.CheckpointError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    meta = (ck.metadata or {}).get("data", {})
+    crop = dict(out_size=int(meta.get("input_size", 224)),
+                crop_centre=meta.get("crop_centre") or "image", crop_side=meta.get("crop_side"))
+    ev = make_dataset("twin", args.eval, split=None, train=False, augment=None, **crop)
+    tr = make_dataset("twin", args.train, split=None, train=True, augment=None, **crop)
+    bf16 = bf16_available("cpu").bf16
+    rows = [{"batches": 0, **_score(ckpt_io.model_from(ck, fold=False), ev, bf16)}]
+    print(f"as shipped: {100 * rows[0]['accuracy']:.1f} % ({rows[0]['correct']}/{rows[0]['n_images']})",
+          flush=True)
+    for n in counts:
+        t0 = time.perf_counter()
+        model = reestimate_bn(ckpt_io.model_from(ck, fold=False), tr, n, args.batch_size,
+                              args.seed, bf16)
+        row = {"batches": n, "seconds": time.perf_counter() - t0, **_score(model, ev, bf16)}
+        rows.append(row)
+        print(f"re-estimated on {n} batches: {100 * row['accuracy']:.1f} % "
+              f"({row['correct']}/{row['n_images']})", flush=True)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"checkpoint": args.checkpoint, "train": args.train, "eval": args.eval,
+                       "precision": "bf16" if bf16 else "fp32", "rows": rows}, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
