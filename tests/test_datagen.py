@@ -36,6 +36,10 @@ def tiny_run(tmp_path_factory):
 def test_tiny_run_is_read_by_the_jacquard_loader(tiny_run):
     out, summary = tiny_run
     assert summary["scenes_this_run"] == 2 and summary["scenes_per_minute"] > 0
+    # the run line records the machine: a seed reproduces a run exactly only on one machine
+    line = json.loads((out / "runs.jsonl").read_text().splitlines()[-1])
+    assert line["machine"]["numpy"] == np.__version__ and line["machine"]["pybullet"]
+    assert line["machine"]["cpu_count"] >= 1 and line["machine"]["cpu"]
     records = read_manifest(out)
     assert sorted(records) == [0, 1]
     written = [r for r in records.values() if r["grasps"] > 0]

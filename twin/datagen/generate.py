@@ -4,7 +4,8 @@ Output folder layout (read by ``twin.datasets.JacquardSource`` / ``make_dataset(
 
     DIR/run.json                                   the run's settings (checked on resume)
     DIR/manifest.jsonl                             one line per finished scene, appended
-    DIR/runs.jsonl                                 one line per invocation: scenes, scenes/minute
+    DIR/runs.jsonl                                 one line per invocation: scenes, scenes/minute,
+                                                   the machine and package versions
     DIR/<object>/<scene>_<object>_RGB.png          the workspace crop, S x S (about 278 px)
     DIR/<object>/<scene>_<object>_perfect_depth.tiff   float32 m, 0 = nothing
     DIR/<object>/<scene>_<object>_stereo_depth.tiff    float32 m with D435 noise, 0 = invalid
@@ -254,6 +255,34 @@ def imap_tasks(fn, tasks, workers: int, initializer, initargs=()):
         pool.join()
 
 
+def machine_record() -> dict:
+    """The machine and package versions a run ran with (``runs.jsonl``): a seed reproduces a run
+    exactly on one machine, while another CPU's vectorised floating point can end a few physics
+    attempts differently (``experiments/datagen/README.md``)."""
+    import platform
+    from importlib import metadata
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next((ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")), cpu)
+    except OSError:
+        pass
+    versions = {}
+    for name in ("numpy", "scipy", "pybullet", "opencv-python-headless"):
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = None
+    try:    # numpy's run-time SIMD dispatch: which kernels its float loops use
+        from numpy._core._multiarray_umath import __cpu_features__ as features
+        simd = sorted(k for k, on in features.items() if on and k.startswith(("AVX", "SSE", "FMA")))
+    except ImportError:
+        simd = None
+    return {"cpu": cpu, "cpu_count": os.cpu_count(), "python": platform.python_version(),
+            "platform": platform.platform(), "numpy_simd": simd, **versions}
+
+
 def read_manifest(out_dir: Path) -> dict[int, dict]:
     """Finished scenes of a run folder: scene index -> manifest record (last one wins)."""
     path = Path(out_dir) / "manifest.jsonl"
@@ -336,6 +365,7 @@ def run(out_dir: str | Path, n_scenes: int, config: GenerationConfig, workers: i
         "total_grasps": sum(r["grasps"] for r in all_done.values()),
         "total_objects_with_grasps": len({r["object"] for r in all_done.values() if r["grasps"] > 0}),
         "errors_this_run": sum(1 for r in new if r.get("status") == "error"),
+        "machine": machine_record(),
     }
     with open(out_dir / "runs.jsonl", "a") as f:
         f.write(json.dumps(summary) + "\n")
