@@ -20,8 +20,7 @@ import time
 
 import torch
 
-from twin import nets
-from twin.bench import autocast, bf16_available
+from twin.bench import autocast, bf16_available, inference_model
 from twin.datasets import make_dataset
 from twin.evaluate import rectangle_accuracy
 from twin.nets import checkpoint as ckpt_io
@@ -56,8 +55,7 @@ def reestimate_bn(model: torch.nn.Module, dataset, batches: int, batch_size: int
 
 
 def _score(model, dataset, bf16: bool) -> dict:
-    m = nets.fold(model.eval()) if nets.is_sparse(model) else model.eval()
-    r = rectangle_accuracy(m, dataset, bf16=bf16)
+    r = rectangle_accuracy(inference_model(model), dataset, bf16=bf16)
     return {"accuracy": r.accuracy, "correct": r.correct, "n_images": r.n_images,
             "misses": r.misses}
 
