@@ -473,7 +473,7 @@ def test_trial_runs_on_the_real_config_with_no_code_change(hw, monkeypatch, tmp_
         rect = table_to_image_grasp(np.array([BOX[0], BOX[1], TABLE_Z + BOX[4]]), np.pi / 2, 0.04, intr,
                                     setup.extrinsics().matrix)
         det = StubDetector(rect)
-        det.name, det.k, det.bf16 = "stub", 0.1, False
+        det.name, det.k, det.bf16, det.tta = "stub", 0.1, False, "none"
         return det
 
     world = shared.preview_world()

@@ -19,6 +19,7 @@ from twin.datasets.preprocess import CropBox, object_crop, preprocess
 from twin.decode import decode, to_image_pixels
 from twin.grasp import GraspRectangle
 from twin.nets import checkpoint
+from twin.nets.tta import with_tta
 
 
 @dataclass
@@ -45,14 +46,17 @@ class GraspDetector:
             was trained; None crops ``box`` itself.
         bf16: bf16 autocast (default: when the CPU/GPU runs it fast).
         top_n, threshold, min_distance: decoding (``twin.decode.decode``).
+        tta: test-time averaging mode (``twin.nets.tta``): "none" (one pass) or the symmetries
+            whose maps are averaged; ``from_checkpoint`` defaults to the checkpoint's own.
     """
 
     def __init__(self, model: torch.nn.Module, box: CropBox, bf16: bool | None = None, top_n: int = 5,
                  threshold: float = 0.1, min_distance: int = 10, device: str = "cpu",
-                 object_side: int | None = None):
+                 object_side: int | None = None, tta: str = "none"):
         self.device = device
         self.object_side = None if object_side is None else int(object_side)
-        self.model = inference_model(model).to(device)
+        self.tta = tta
+        self.model = with_tta(inference_model(model).to(device), tta)
         self.box = box
         self.bf16 = bf16_available(device).bf16 if bf16 is None else bf16
         self.top_n, self.threshold, self.min_distance = top_n, threshold, min_distance
@@ -65,11 +69,15 @@ class GraspDetector:
         """Load a checkpoint (``twin.nets.checkpoint``); raises ``CheckpointError`` naming the file.
 
         A checkpoint trained on object-centred crops (its data metadata says ``crop_centre``
-        "object") gets the same crop here, unless ``object_side`` is given."""
+        "object") gets the same crop here, unless ``object_side`` is given; likewise the
+        test-time averaging mode it records (``checkpoint.inference_tta``), unless ``tta`` is
+        given (None: the checkpoint's)."""
         ck = checkpoint.read(path)
         data = (ck.metadata or {}).get("data", {})
         if "object_side" not in kwargs and data.get("crop_centre") == "object":
             kwargs["object_side"] = int(data["crop_side"])
+        if kwargs.get("tta") is None:
+            kwargs["tta"] = checkpoint.inference_tta(ck)
         det = cls(checkpoint.model_from(ck, fold=True), box, **kwargs)
         det.source = str(path)
         return det

@@ -9,7 +9,8 @@ the network's top-N grasps (decoded by ``twin.decode.decode``) has IoU > 0.25 wi
 ground-truth rectangle and an angle within 30° of it (``twin.grasp.is_correct``). Unless given on
 the command line, the split (fraction, object-wise, seed, split file) is the one stored in the
 checkpoint's training metadata, so a model is scored on the images it did not train on; so is
-the crop (an object-centred one is found from the depth image, as on the robot).
+the crop (an object-centred one is found from the depth image, as on the robot), and so is the
+test-time averaging mode (``--tta``, ``twin.nets.tta``; the output's ``"tta"``).
 
 On twin data, ``--sgt`` also tries each image's best grasp in a fresh simulation of its scene
 (Jacquard's simulated grasp trial) and adds ``"sgt": {"success_fraction", "success",
@@ -31,6 +32,7 @@ import torch
 
 from twin import nets
 from twin.bench import autocast, bf16_available, inference_model
+from twin.nets.tta import TTA_MODES, with_tta
 
 __all__ = ["EvalResult", "predict_maps", "rectangle_accuracy", "simulated_grasp_trial", "build_parser", "main"]
 
@@ -232,6 +234,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--batch-size", type=int, default=8)
     ap.add_argument("--workers", type=int, default=0)
     ap.add_argument("--no-bf16", action="store_true", help="fp32 even where bf16 is fast")
+    ap.add_argument("--tta", choices=list(TTA_MODES), default=None,
+                    help="test-time averaging over rotated / mirrored copies of each image "
+                         "(twin.nets.tta; default: what the checkpoint records, else none)")
     ap.add_argument("--json", action="store_true", help="print the result as JSON")
     ap.add_argument("--sgt", action="store_true",
                     help="twin data: also try each image's best grasp in a fresh simulation of its "
@@ -315,11 +320,16 @@ def main(argv=None) -> int:
                 f"({data_meta.get('split_file') or 'not recorded'}), or score data it never saw "
                 f"with --all.")
     bf16 = False if args.no_bf16 else bf16_available("cpu").bf16
-    model = inference_model(model)
+    try:
+        tta = args.tta or ckpt_io.inference_tta(ck)
+    except ckpt_io.CheckpointError as e:
+        return _fail(str(e))
+    model = with_tta(inference_model(model), tta)
     result = rectangle_accuracy(model, ds, top_n=args.top_n, batch_size=args.batch_size,
                                 bf16=bf16, workers=args.workers, overlays=args.overlays,
                                 progress=not args.json)
     out = result.to_json()
+    out["tta"] = tta
     if args.sgt:
         out["sgt"] = simulated_grasp_trial(ds, result, args.path, progress=not args.json)
     if args.json:
@@ -327,7 +337,7 @@ def main(argv=None) -> int:
     else:
         print(f"{ck.config.name} on {args.dataset} ({len(ds)} test images): "
               f"{100 * result.accuracy:.2f} % ({result.correct}/{result.n_images}), "
-              f"top-{args.top_n}")
+              f"top-{args.top_n}" + (f", test-time averaging {tta}" if tta != "none" else ""))
         missed = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in result.misses.items() if v)
         if missed:
             print(f"misses: {missed}")

@@ -36,6 +36,7 @@ from twin.detection import GraspDetector
 from twin.drivers import create_driver
 from twin.executive import OUTCOMES, ExecutiveConfig, GraspExecutive, GripperJudge
 from twin.nets.checkpoint import CheckpointError
+from twin.nets.tta import TTA_MODES
 from twin.objects import load_object_set
 from twin.perception import workspace_crop
 from twin.world import SceneConfig, World
@@ -61,6 +62,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("trial_out"), help="output folder (default trial_out)")
     p.add_argument("--resume", action="store_true", help="finish an interrupted run in --out")
     p.add_argument("--no-bf16", action="store_true", help="run the network in fp32")
+    p.add_argument("--tta", choices=list(TTA_MODES), default=None,
+                   help="average the network's maps over rotated / mirrored copies of each frame "
+                        "(twin.nets.tta; default: what the checkpoint records, the shipped "
+                        "Sparse-GINNet rot4, Sparse-GRConvNet none)")
     p.add_argument("--no-overlays", action="store_true", help="do not write an overlay PNG per attempt")
     return p
 
@@ -231,12 +236,14 @@ def main(argv=None) -> int:
     table_z = scene_cfg.table_height - setup.robot.base_xyz[2]
     box = CropBox(*workspace_crop(intr, T_base_camera, scene_cfg.object_x_range, scene_cfg.object_y_range, table_z))
     try:
-        detector = GraspDetector.from_checkpoint(model_path, box, bf16=False if args.no_bf16 else None)
+        detector = GraspDetector.from_checkpoint(model_path, box, bf16=False if args.no_bf16 else None,
+                                                 tta=args.tta)
     except CheckpointError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     meta = {"objects": objects.name, "objects_file": objects.source, "trials_per_object": args.trials_per_object,
             "model": str(model_path), "model_name": detector.name, "k": detector.k, "bf16": detector.bf16,
+            "tta": detector.tta,
             "setup": setup.source, "driver": setup.driver.type, "seed": args.seed,
             "started": dt.datetime.now().isoformat(timespec="seconds"), "crop_box": [box.x0, box.y0, box.side],
             "object_crop_side": getattr(detector, "object_side", None),

@@ -17,3 +17,9 @@ python -m twin.datagen --objects train --scenes "${TRAIN_SCENES:-2400}" --out /w
 [ -e /work/data/twin_val_dense ] || cp -al /work/data/twin_val /work/data/twin_val_dense
 python -m twin.datagen.densify --data /work/data/twin_val_dense --workers "$W" --seed 0 --no-progress
 python -m twin.datagen.densify --data /work/data/twin_train_dense --workers "$W" --seed 0 --no-progress
+# 5. A second image-wise test set that no checkpoint has trained on: new scenes (seed 2) of the
+#    training objects, densified like the others.  It does not depend on the training split, so
+#    it stays valid when the data is regenerated on another machine.
+python -m twin.datagen --objects train --scenes 250 --out /work/data/twin_heldout --workers "$W" --seed 2 --no-progress
+[ -e /work/data/twin_heldout_dense ] || cp -al /work/data/twin_heldout /work/data/twin_heldout_dense
+python -m twin.datagen.densify --data /work/data/twin_heldout_dense --workers "$W" --seed 0 --no-progress

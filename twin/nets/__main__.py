@@ -1,11 +1,18 @@
 """``python -m twin.nets --table``: active parameters of the sparse models per K, beside the
-paper's figures (K x base count)."""
+paper's figures (K x base count).
+
+``python -m twin.nets --set-tta MODE --checkpoint FILE`` records in a checkpoint the test-time
+averaging mode (``twin.nets.tta``) that ``twin.evaluate``, ``twin.trial`` and the grasp detector
+use with it by default; ``--set-tta none`` goes back to one pass."""
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 
 from twin import nets
+from twin.nets import checkpoint
+from twin.nets.tta import TTA_MODES
 
 PAPER_BASE = {"grconvnet": 1_900_900, "ginnet": 592_300}
 KS = (0.1, 0.3, 0.5, 0.7, 0.9)
@@ -33,11 +40,29 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--table", action="store_true", help="print the parameter table")
     ap.add_argument("--json", action="store_true", help="print the table as JSON")
     ap.add_argument("--in-channels", type=int, default=4)
+    ap.add_argument("--set-tta", choices=list(TTA_MODES), default=None, metavar="MODE",
+                    help=f"record a test-time averaging mode in --checkpoint ({', '.join(TTA_MODES)})")
+    ap.add_argument("--checkpoint", default=None, help="checkpoint file for --set-tta")
     return ap
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    if args.set_tta is not None:
+        if not args.checkpoint:
+            print("python -m twin.nets: error: --set-tta needs --checkpoint FILE", file=sys.stderr)
+            return 2
+        try:
+            ck = checkpoint.read(args.checkpoint)
+            inference = dict(ck.metadata.get("inference") or {})
+            inference["tta"] = args.set_tta
+            checkpoint.update_metadata(args.checkpoint, {"inference": inference})
+        except checkpoint.CheckpointError as e:
+            print(f"python -m twin.nets: error: {e}", file=sys.stderr)
+            return 2
+        print(f"{args.checkpoint}: test-time averaging {args.set_tta} "
+              f"({len(TTA_MODES[args.set_tta])} network pass(es) per image)")
+        return 0
     if not (args.table or args.json):
         build_parser().print_help()
         return 0

@@ -23,6 +23,12 @@ Sparse-GRConvNet at K = 10 % is about 4 % of the dense fp32 file.
     save(model, path, metadata=None, extra=None, compact=None)
     load(path, expect_name=None, expect_k=None, expect_in_channels=None, fold=False) -> model
     read(path) -> Checkpoint (config, metadata, extra, ...) without building a model
+    update_metadata(path, updates)  merge top-level metadata keys into an existing file
+    inference_tta(ckpt) -> str      the test-time averaging mode a checkpoint asks for
+
+A checkpoint's ``metadata["inference"]`` says how it is meant to be run: ``{"tta": MODE}``, a
+mode of ``twin.nets.tta`` that ``twin.evaluate``, ``twin.trial`` and ``GraspDetector`` use unless
+told otherwise.
 """
 from __future__ import annotations
 
@@ -157,6 +163,46 @@ def save(model, path: PathLike, metadata: Optional[dict] = None, extra: Optional
     torch.save(ckpt, tmp)
     os.replace(tmp, path)
     return path
+
+
+def update_metadata(path: PathLike, updates: Dict[str, Any]) -> Path:
+    """Merge ``updates`` into the top level of a checkpoint file's metadata (a key given as
+    None is removed); the weights are copied unchanged. Written to a temporary name and
+    renamed, like :func:`save`.
+
+    Raises:
+        CheckpointError: the file is not a readable checkpoint.
+    """
+    read(path)  # the same checks and messages as for loading
+    p = Path(path)
+    raw = torch.load(p, map_location="cpu", weights_only=True)
+    meta = dict(raw.get("metadata") or {})
+    for key, value in _plain(updates).items():
+        if value is None:
+            meta.pop(key, None)
+        else:
+            meta[key] = value
+    raw["metadata"] = meta
+    tmp = p.with_name(p.name + ".tmp")
+    torch.save(raw, tmp)
+    os.replace(tmp, p)
+    return p
+
+
+def inference_tta(ckpt: "Checkpoint") -> str:
+    """The test-time averaging mode recorded in ``ckpt`` (``metadata["inference"]["tta"]``),
+    "none" when it records none.
+
+    Raises:
+        CheckpointError: the recorded mode is not one of ``twin.nets.tta.TTA_MODES``.
+    """
+    from .tta import TTA_MODES
+
+    mode = ((ckpt.metadata or {}).get("inference") or {}).get("tta", "none")
+    if mode not in TTA_MODES:
+        raise CheckpointError(f"{ckpt.path}: metadata inference.tta is {mode!r}, not one of "
+                              f"{', '.join(TTA_MODES)}")
+    return mode
 
 
 # ------------------------------------------------------------------------------------ loading
