@@ -1,4 +1,4 @@
-"""twin.bench's target checks: judged in the precision they are defined for."""
+"""twin.bench: target checks judged in the precision they are defined for; what it times."""
 from twin import bench
 
 MS = {"grconvnet": 10.0, "ginnet": 8.0, "sparse-grconvnet": 10.1, "sparse-ginnet": 8.1}
@@ -40,3 +40,10 @@ def test_without_bf16_the_latency_target_is_not_judged(monkeypatch, capsys):
     assert bench.main(["--runs", "30", "--train-steps", "2"]) == 0
     out = capsys.readouterr().out
     assert "not measured (no AMX here); fp32 10.100" in out and "MISS" not in out
+
+
+def test_test_time_averaging_is_timed_beside_the_plain_models():
+    out = bench.bench_inference(0.1, runs=1, warmup=0, bf16=False, tta="rot2")
+    assert set(out) == {"fp32"}
+    assert set(out["fp32"]) == set(MS) | {"sparse-grconvnet+rot2", "sparse-ginnet+rot2"}
+    assert all(v > 0 for v in out["fp32"].values())

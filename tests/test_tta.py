@@ -9,7 +9,7 @@ import torch
 from twin.decode import decode, make_targets, rectangle_mask
 from twin.grasp import GraspRectangle, angle_difference
 from twin.nets import build
-from twin.nets.tta import TTA_MODES, SymmetryAverage, with_tta
+from twin.nets.tta import TTA_MODES, SymmetryAverage, maps_per_transform, with_tta
 
 SIZE = 64
 
@@ -17,6 +17,10 @@ SIZE = 64
 class BarNet(torch.nn.Module):
     """A perfectly equivariant 'network': finds the bar drawn in channel 0 by its image moments
     and returns the training targets of one grasp whose opening lies along its long axis."""
+
+    def __init__(self):
+        super().__init__()
+        self.unused = torch.nn.Parameter(torch.zeros(1))   # callers ask a model for its device
 
     def forward(self, x):
         maps = []
@@ -55,10 +59,9 @@ def test_each_transform_alone_is_undone_exactly():
     for pixel and with the angle maps' signs fixed (a wrong sign fails here)."""
     x, _ = _bar_image(math.radians(25.0))
     ref = BarNet()(x)
-    for t in TTA_MODES["d4"]:
-        single = SymmetryAverage(BarNet(), "none")
-        single.transforms = (t,)
-        out = single(x)
+    parts = maps_per_transform(BarNet(), x, TTA_MODES["d4"])
+    assert len(parts) == 8
+    for t, out in zip(TTA_MODES["d4"], parts):
         for a, b in zip(out, ref):
             assert torch.allclose(a, b, atol=1e-6), t
 
@@ -139,3 +142,55 @@ def test_a_checkpoint_records_its_mode_and_the_tools_use_it(tmp_path, capsys):
     assert "junk.pt" in capsys.readouterr().err
     assert nets_main(["--set-tta", "rot4"]) == 2
     assert "--checkpoint" in capsys.readouterr().err
+
+
+class BarData(torch.utils.data.Dataset):
+    """Bars at a few angles, each labelled with the grasp BarNet proposes for it."""
+
+    ANGLES = (45.0, -60.0, 89.0, 0.0)
+
+    def __len__(self):
+        return len(self.ANGLES)
+
+    def __getitem__(self, i):
+        x, _ = _bar_image(math.radians(self.ANGLES[i]), cx=24.0 + 4 * i)
+        return {"x": x[0], "index": i}
+
+    def rectangles(self, i):
+        _, bar = _bar_image(math.radians(self.ANGLES[i]), cx=24.0 + 4 * i)
+        return [GraspRectangle.from_params(bar.x, bar.y, bar.angle, 30.0, 15.0)]
+
+
+class FixedAngleNet(BarNet):
+    """BarNet with every grasp's angle forced to 0 (cos 2 theta = 1, sin 2 theta = 0)."""
+
+    def forward(self, x):
+        pos, cos, sin, width = super().forward(x)
+        return pos, (pos > 0).float(), torch.zeros_like(sin), width
+
+
+def test_experiment_scores_every_mode_like_evaluate():
+    from experiments.tta_modes import score_modes
+    from twin.evaluate import rectangle_accuracy
+
+    data = BarData()
+    res = score_modes(BarNet(), data, batch_size=3, progress=False)
+    assert set(res) == set(TTA_MODES)
+    assert all(r["correct"] == r["n_images"] == 4 and r["misses"] == {} for r in res.values())
+    # A network blind to orientation: the 0-degree bar is right, the others miss on angle, and
+    # averaging over rotations cannot invent an orientation it never predicted.
+    res = score_modes(FixedAngleNet(), data, batch_size=3, progress=False)
+    for mode in ("none", "flip"):
+        assert res[mode]["correct"] == 1 and res[mode]["misses"] == {"angle": 3}, mode
+        plain = rectangle_accuracy(with_tta(FixedAngleNet(), mode), data, bf16=False)
+        assert (plain.correct, dict((k, v) for k, v in plain.misses.items() if v)) == \
+            (res[mode]["correct"], res[mode]["misses"])
+
+
+def test_shipped_checkpoints_record_valid_modes():
+    from twin import paths
+    from twin.nets import checkpoint
+
+    modes = {p.name: checkpoint.inference_tta(checkpoint.read(p))
+             for p in sorted(paths.CHECKPOINTS_DIR.glob("*.pt"))}
+    assert modes == {"sparse-ginnet-k50.pt": "rot4", "sparse-grconvnet-k10.pt": "none"}

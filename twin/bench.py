@@ -24,6 +24,7 @@ from typing import Callable, Dict, List, Optional
 import torch
 
 from twin import nets
+from twin.nets.tta import TTA_MODES
 
 # Targets this project holds itself to on the 2-core AMX-BF16 development machine.
 TARGETS = {
@@ -112,17 +113,25 @@ def _interleaved(fns: Dict[str, Callable[[], None]], warmup: int, runs: int) -> 
 
 
 def bench_inference(k: float, runs: int = 30, warmup: int = 10, bf16: bool = True,
-                    seed: int = 0) -> Dict[str, Dict[str, float]]:
+                    seed: int = 0, tta: Optional[str] = None) -> Dict[str, Dict[str, float]]:
     """Median batch-1 latency (ms) of the four models; sparse ones folded.
+
+    With ``tta`` (a mode of ``twin.nets.tta`` other than "none") the two sparse models are also
+    timed with that test-time averaging, as "<name>+<mode>".
 
     Returns: {precision: {model name: ms}} for 'fp32' and, when ``bf16``, 'bf16'.
     """
+    from twin.nets.tta import with_tta
+
     g = torch.Generator().manual_seed(seed)
     x = torch.randn(1, 4, 224, 224, generator=g).contiguous(memory_format=torch.channels_last)
     models = {}
     for name in nets.MODEL_NAMES:
         m = nets.build(name, k=k if name.startswith("sparse-") else None, seed=seed)
         models[name] = inference_model(m)
+    if tta and tta != "none":
+        for name in [n for n in models if n.startswith("sparse-")]:
+            models[f"{name}+{tta}"] = with_tta(models[name], tta)
     out: Dict[str, Dict[str, float]] = {}
     for prec in (["fp32", "bf16"] if bf16 else ["fp32"]):
         fns = {}
@@ -165,12 +174,12 @@ def bench_train_step(k: float, steps: int = 6, warmup: int = 2, bf16: bool = Tru
 
 
 def run_bench(k: float = 0.1, runs: int = 30, train_steps: int = 6,
-              threads: Optional[int] = None) -> dict:
+              threads: Optional[int] = None, tta: Optional[str] = None) -> dict:
     """Run both benchmarks and compute the sparse/dense ratios and target checks."""
     if threads:
         torch.set_num_threads(threads)
     prec = bf16_available("cpu")
-    inf = bench_inference(k, runs=runs, bf16=prec.bf16)
+    inf = bench_inference(k, runs=runs, bf16=prec.bf16, tta=tta)
     train = bench_train_step(k, steps=train_steps, bf16=prec.bf16)
     p = "bf16" if prec.bf16 else "fp32"
     ratios = {
@@ -216,6 +225,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--runs", type=int, default=30, help="timed inference runs (>= 30)")
     ap.add_argument("--train-steps", type=int, default=6, help="timed training steps")
     ap.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    ap.add_argument("--tta", choices=list(TTA_MODES), default=None,
+                    help="also time the sparse models with this test-time averaging mode")
     ap.add_argument("--json", action="store_true", help="print the result as JSON")
     return ap
 
@@ -229,13 +240,13 @@ def main(argv=None) -> int:
     except ValueError as e:
         build_parser().error(str(e))
     result = run_bench(k=args.k, runs=args.runs, train_steps=args.train_steps,
-                       threads=args.threads)
+                       threads=args.threads, tta=args.tta)
     if args.json:
         print(json.dumps(result, indent=2))
     else:
         for prec, d in result["inference_ms"].items():
             for name, ms in d.items():
-                print(f"inference {prec:4s} {name:18s} {ms:8.1f} ms")
+                print(f"inference {prec:4s} {name:23s} {ms:8.1f} ms")
         for name, ms in result["train_step_ms"].items():
             if name.startswith(("grconvnet", "ginnet", "sparse-")):
                 print(f"train step {name:18s} {ms:8.1f} ms")

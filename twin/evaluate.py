@@ -34,7 +34,7 @@ from twin import nets
 from twin.bench import autocast, bf16_available, inference_model
 from twin.nets.tta import TTA_MODES, with_tta
 
-__all__ = ["EvalResult", "predict_maps", "rectangle_accuracy", "simulated_grasp_trial", "build_parser", "main"]
+__all__ = ["EvalResult", "predict_maps", "score_maps", "rectangle_accuracy", "simulated_grasp_trial", "build_parser", "main"]
 
 
 @dataclass
@@ -99,6 +99,19 @@ def _overlay(x: np.ndarray, maps: np.ndarray, preds, gts, correct: bool, path: P
     cv2.imwrite(str(path), np.concatenate([img, qimg], axis=1))
 
 
+def score_maps(maps: np.ndarray, gts, top_n: int = 1, iou_threshold: float = 0.25,
+               angle_threshold_deg: float = 30.0):
+    """One image under the rectangle metric: its (4, H, W) maps decoded to the top-N grasps and
+    compared with the ground truth ``gts``. Returns (grasps, reason), reason None when correct,
+    else one of ``twin.grasp.MISS_REASONS``."""
+    from twin.decode import decode
+    from twin.grasp import miss_reason
+
+    preds = decode(maps[0], maps[1], maps[2], maps[3], n=top_n)
+    return preds, miss_reason(preds, gts, iou_threshold=iou_threshold,
+                              angle_threshold_deg=angle_threshold_deg, top_n=top_n)
+
+
 def rectangle_accuracy(model: torch.nn.Module, dataset, top_n: int = 1, batch_size: int = 8,
                        bf16: Optional[bool] = None, workers: int = 0,
                        indices: Optional[Sequence[int]] = None,
@@ -122,8 +135,7 @@ def rectangle_accuracy(model: torch.nn.Module, dataset, top_n: int = 1, batch_si
     Returns:
         an :class:`EvalResult`.
     """
-    from twin.decode import decode
-    from twin.grasp import MISS_REASONS, miss_reason
+    from twin.grasp import MISS_REASONS
 
     if top_n < 1:
         raise ValueError(f"top_n must be >= 1, got {top_n}")
@@ -150,10 +162,9 @@ def rectangle_accuracy(model: torch.nn.Module, dataset, top_n: int = 1, batch_si
             loss_sum += float(loss) * len(maps_t)
         maps = maps_t.numpy()
         for j, idx in enumerate(batch["index"].tolist()):
-            preds = decode(maps[j, 0], maps[j, 1], maps[j, 2], maps[j, 3], n=top_n)
             gts = dataset.rectangles(idx)
-            reason = miss_reason(preds, gts, iou_threshold=iou_threshold,
-                                 angle_threshold_deg=angle_threshold_deg, top_n=top_n)
+            preds, reason = score_maps(maps[j], gts, top_n=top_n, iou_threshold=iou_threshold,
+                                       angle_threshold_deg=angle_threshold_deg)
             ok = reason is None
             if not ok:
                 misses[reason] += 1

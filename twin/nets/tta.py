@@ -25,7 +25,7 @@ from typing import Sequence
 
 import torch
 
-__all__ = ["TTA_MODES", "SymmetryAverage", "with_tta"]
+__all__ = ["TTA_MODES", "SymmetryAverage", "maps_per_transform", "with_tta"]
 
 # (k, mirror): rotate by k x 90 degrees (torch.rot90 over (H, W)) after an optional left-right
 # mirror image.
@@ -75,24 +75,38 @@ class SymmetryAverage(torch.nn.Module):
             self.config = model.config
 
     def forward(self, x: torch.Tensor):
-        h, w = x.shape[-2:]
-        if h != w and any(k % 2 for k, _ in self.transforms):
-            raise ValueError(f"test-time averaging mode {self.mode!r} rotates by 90 degrees and "
-                             f"needs a square input, got {h} x {w}")
-        n = x.shape[0]
-        xs = torch.cat([_forward_transform(x, k, m) for k, m in self.transforms])
-        pos, cos, sin, width = self.model(xs.contiguous(memory_format=torch.channels_last))
-        acc = [torch.zeros_like(pos[:n]) for _ in range(4)]
-        for i, (k, m) in enumerate(self.transforms):
-            part = slice(i * n, (i + 1) * n)
-            sign_cos = -1.0 if k % 2 else 1.0
-            sign_sin = sign_cos * (-1.0 if m else 1.0)
-            acc[0] += _inverse_transform(pos[part], k, m)
-            acc[1] += sign_cos * _inverse_transform(cos[part], k, m)
-            acc[2] += sign_sin * _inverse_transform(sin[part], k, m)
-            acc[3] += _inverse_transform(width[part], k, m)
-        t = float(len(self.transforms))
-        return tuple(a / t for a in acc)
+        parts = maps_per_transform(self.model, x, self.transforms, mode=self.mode)
+        t = float(len(parts))
+        return tuple(sum(p[i] for p in parts) / t for i in range(4))
+
+
+def maps_per_transform(model: torch.nn.Module, x: torch.Tensor,
+                       transforms: Sequence[tuple[int, bool]], mode: str = "custom"):
+    """The network's maps for each transformed copy of ``x``, mapped back to ``x``'s frame.
+
+    All copies run as one batch. Returns one (pos, cos, sin, width) tuple per transform, in the
+    order given; their average is :class:`SymmetryAverage`'s output.
+
+    Raises:
+        ValueError: a 90-degree rotation of a non-square input (``mode`` names it).
+    """
+    h, w = x.shape[-2:]
+    if h != w and any(k % 2 for k, _ in transforms):
+        raise ValueError(f"test-time averaging mode {mode!r} rotates by 90 degrees and "
+                         f"needs a square input, got {h} x {w}")
+    n = x.shape[0]
+    xs = torch.cat([_forward_transform(x, k, m) for k, m in transforms])
+    pos, cos, sin, width = model(xs.contiguous(memory_format=torch.channels_last))
+    parts = []
+    for i, (k, m) in enumerate(transforms):
+        part = slice(i * n, (i + 1) * n)
+        sign_cos = -1.0 if k % 2 else 1.0
+        sign_sin = sign_cos * (-1.0 if m else 1.0)
+        parts.append((_inverse_transform(pos[part], k, m),
+                      sign_cos * _inverse_transform(cos[part], k, m),
+                      sign_sin * _inverse_transform(sin[part], k, m),
+                      _inverse_transform(width[part], k, m)))
+    return parts
 
 
 def with_tta(model: torch.nn.Module, mode: str | None) -> torch.nn.Module:
