@@ -173,9 +173,8 @@ def update_metadata(path: PathLike, updates: Dict[str, Any]) -> Path:
     Raises:
         CheckpointError: the file is not a readable checkpoint.
     """
-    read(path)  # the same checks and messages as for loading
     p = Path(path)
-    raw = torch.load(p, map_location="cpu", weights_only=True)
+    raw = _load_raw(p)
     meta = dict(raw.get("metadata") or {})
     for key, value in _plain(updates).items():
         if value is None:
@@ -207,12 +206,8 @@ def inference_tta(ckpt: "Checkpoint") -> str:
 
 # ------------------------------------------------------------------------------------ loading
 
-def read(path: PathLike) -> Checkpoint:
-    """Read and check a checkpoint file without building the model.
-
-    Raises:
-        CheckpointError: missing file, not a torch file, not a checkpoint of this format.
-    """
+def _load_raw(path: PathLike) -> dict:
+    """The file's dict, checked for this format and version (``CheckpointError`` otherwise)."""
     p = os.fspath(path)
     if not os.path.isfile(p):
         raise CheckpointError(f"{p}: no such checkpoint file")
@@ -233,6 +228,17 @@ def read(path: PathLike) -> Checkpoint:
     if raw.get("version") != VERSION:
         raise CheckpointError(f"{p}: checkpoint version {raw.get('version')!r}, this code reads "
                               f"version {VERSION}")
+    return raw
+
+
+def read(path: PathLike) -> Checkpoint:
+    """Read and check a checkpoint file without building the model.
+
+    Raises:
+        CheckpointError: missing file, not a torch file, not a checkpoint of this format.
+    """
+    p = os.fspath(path)
+    raw = _load_raw(p)
     try:
         c = raw["config"]
         cfg = ModelConfig(name=c["name"], k=c["k"], in_channels=int(c["in_channels"]),
