@@ -22,7 +22,7 @@ import torch
 
 from twin.bench import autocast, bf16_available, inference_model
 from twin.datasets import make_dataset
-from twin.evaluate import rectangle_accuracy
+from twin.evaluate import rectangle_accuracy, trained_input
 from twin.nets import checkpoint as ckpt_io
 
 
@@ -82,9 +82,7 @@ def main(argv=None) -> int:
     except ckpt_io.CheckpointError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    meta = (ck.metadata or {}).get("data", {})
-    crop = dict(out_size=int(meta.get("input_size", 224)),
-                crop_centre=meta.get("crop_centre") or "image", crop_side=meta.get("crop_side"))
+    crop = trained_input(ck)
     ev = make_dataset("twin", args.eval, split=None, train=False, augment=None, **crop)
     tr = make_dataset("twin", args.train, split=None, train=True, augment=None, **crop)
     bf16 = bf16_available("cpu").bf16

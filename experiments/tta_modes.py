@@ -21,7 +21,7 @@ import torch
 from twin.bench import autocast, bf16_available, inference_model
 from twin.datasets import make_dataset
 from twin.datasets.errors import DatasetError
-from twin.evaluate import score_maps
+from twin.evaluate import score_maps, trained_input
 from twin.nets import checkpoint as ckpt_io
 from twin.nets.tta import TTA_MODES, maps_per_transform
 
@@ -69,11 +69,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     try:
         ck = ckpt_io.read(args.checkpoint)
-        meta = (ck.metadata or {}).get("data", {})
         ds = make_dataset("twin", args.data, split=None, train=False, augment=None,
-                          out_size=int(meta.get("input_size", 224)),
-                          crop_centre=meta.get("crop_centre") or "image",
-                          crop_side=meta.get("crop_side"))
+                          **trained_input(ck))
     except (ckpt_io.CheckpointError, DatasetError, OSError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -24,7 +24,7 @@ from typing import Callable, Dict, List, Optional
 import torch
 
 from twin import nets
-from twin.nets.tta import TTA_MODES
+from twin.nets.tta import TTA_MODES, with_tta
 
 # Targets this project holds itself to on the 2-core AMX-BF16 development machine.
 TARGETS = {
@@ -121,8 +121,6 @@ def bench_inference(k: float, runs: int = 30, warmup: int = 10, bf16: bool = Tru
 
     Returns: {precision: {model name: ms}} for 'fp32' and, when ``bf16``, 'bf16'.
     """
-    from twin.nets.tta import with_tta
-
     g = torch.Generator().manual_seed(seed)
     x = torch.randn(1, 4, 224, 224, generator=g).contiguous(memory_format=torch.channels_last)
     models = {}

@@ -34,7 +34,7 @@ from twin import nets
 from twin.bench import autocast, bf16_available, inference_model
 from twin.nets.tta import TTA_MODES, with_tta
 
-__all__ = ["EvalResult", "predict_maps", "score_maps", "rectangle_accuracy", "simulated_grasp_trial", "build_parser", "main"]
+__all__ = ["EvalResult", "predict_maps", "trained_input", "score_maps", "rectangle_accuracy", "simulated_grasp_trial", "build_parser", "main"]
 
 
 @dataclass
@@ -97,6 +97,14 @@ def _overlay(x: np.ndarray, maps: np.ndarray, preds, gts, correct: bool, path: P
     qimg = cv2.applyColorMap((q * 255).astype(np.uint8), cv2.COLORMAP_JET)
     path.parent.mkdir(parents=True, exist_ok=True)
     cv2.imwrite(str(path), np.concatenate([img, qimg], axis=1))
+
+
+def trained_input(ck) -> dict:
+    """The network input a checkpoint was trained on, as ``make_dataset`` options: out_size,
+    crop_centre and crop_side from its data metadata (defaults: 224, the whole image)."""
+    data = (ck.metadata or {}).get("data", {})
+    return {"out_size": int(data.get("input_size", 224)),
+            "crop_centre": data.get("crop_centre") or "image", "crop_side": data.get("crop_side")}
 
 
 def score_maps(maps: np.ndarray, gts, top_n: int = 1, iou_threshold: float = 0.25,
@@ -300,9 +308,10 @@ def main(argv=None) -> int:
         source_options = dict(data_meta.get("source_options", {})) if same_data else {}
         if args.synthetic_images is not None:
             source_options["n_images"] = args.synthetic_images
-    out_size = args.input_size or (int(data_meta.get("input_size", 224)) if same_data else 224)
+    trained = trained_input(ck)
+    out_size = args.input_size or (trained["out_size"] if same_data else 224)
     # The crop the network was trained with (an object-centred one is found from depth alone).
-    crop = dict(crop_centre=data_meta.get("crop_centre") or "image", crop_side=data_meta.get("crop_side"))
+    crop = dict(crop_centre=trained["crop_centre"], crop_side=trained["crop_side"])
     if crop["crop_centre"] == "grasps" and not same_data:
         crop = dict(crop_centre="image", crop_side=None)
     try:
