@@ -242,3 +242,23 @@ def test_evaluate_warns_when_a_checkpoint_has_no_split_record(tmp_path, capsys):
     assert "does not record the split" in capsys.readouterr().err
     assert evaluate.main(["--checkpoint", str(old), "--dataset", "synthetic", "--json", "--all"]) == 0
     assert "does not record" not in capsys.readouterr().err
+
+
+def test_zoom_range_sets_the_augmentation_and_is_logged(tmp_path, capsys):
+    from twin.datasets import AugmentConfig
+
+    out = tmp_path / "run"
+    assert _run(out, "--epochs", "1", "--augment", "--zoom-range", "0.8,1") == 0
+    cfg = json.loads((out / "log.json").read_text())["config"]
+    assert cfg["augment"] is True and cfg["zoom_range"] == [0.8, 1.0]
+    args = train.build_parser().parse_args(["--model", "grconvnet", *TINY,
+                                            "--out", str(tmp_path / "other"),
+                                            "--augment", "--zoom-range", "0.8,1"])
+    train_ds, val_ds = train.make_datasets(train.config_from_args(args), train.Dist())
+    assert train_ds.augment == AugmentConfig(zoom_range=(0.8, 1.0)) and val_ds.augment is None
+    for bad, msg in ((["--augment", "--zoom-range", "1,0.8"], "'1,0.8'"),
+                     (["--augment", "--zoom-range", "0,1"], "'0,1'"),
+                     (["--augment", "--zoom-range", "big"], "'big'"),
+                     (["--zoom-range", "0.8,1"], "off for --dataset synthetic")):
+        assert _run(tmp_path / "bad", *bad) == 2
+        assert msg in capsys.readouterr().err

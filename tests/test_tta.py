@@ -194,3 +194,38 @@ def test_shipped_checkpoints_record_valid_modes():
     modes = {p.name: checkpoint.inference_tta(checkpoint.read(p))
              for p in sorted(paths.CHECKPOINTS_DIR.glob("*.pt"))}
     assert modes == {"sparse-ginnet-k50.pt": "rot4", "sparse-grconvnet-k10.pt": "none"}
+
+
+def test_input_scale_experiment_scores_sizes_and_width_factors(tmp_path, capsys):
+    from experiments.input_scale import main, scaled, score_size, width_ratio
+
+    g = GraspRectangle.from_params(20.0, 30.0, 0.4, 30.0, 12.0, quality=0.8)
+    assert scaled(g, 1.0) is g
+    h = scaled(g, 0.5)
+    assert (h.x, h.y, h.angle, h.quality) == pytest.approx((g.x, g.y, g.angle, g.quality))
+    assert (h.opening, h.jaw) == pytest.approx((15.0, 6.0))
+    near = GraspRectangle.from_params(22.0, 30.0, 0.5, 20.0, 9.0)
+    turned = GraspRectangle.from_params(20.0, 30.0, 0.4 + math.radians(60), 10.0, 9.0)
+    far = GraspRectangle.from_params(40.0, 30.0, 0.4, 10.0, 9.0)
+    assert width_ratio(g, [near, turned, far], radius_px=6.0) == pytest.approx(1.5)
+    assert width_ratio(g, [turned, far], radius_px=6.0) is None
+
+    # The equivariant fake proposes exactly the labelled grasp: every image is right at factor 1
+    # and in every mode; shrunk to 0.3 its rectangles overlap the labels too little (IoU 0.09).
+    res = score_size(BarNet(), BarData(), ["none", "rot4"], [1.0, 0.3], size=SIZE)
+    for mode in ("none", "rot4"):
+        r1, r3 = res[mode][1.0], res[mode][0.3]
+        assert (r1["correct"], r1["n_images"], r1["misses"]) == (4, 4, {})
+        assert r1["width_ratio_median"] == pytest.approx(1.0, abs=0.05)
+        assert (r3["correct"], r3["misses"]) == (0, {"iou": 4})
+        assert r3["width_ratio_median"] == pytest.approx(0.3, abs=0.02)
+
+    missing = tmp_path / "none.pt"
+    assert main(["--checkpoint", str(missing), "--data", str(tmp_path)]) == 2
+    assert "none.pt" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["--checkpoint", str(missing), "--data", str(tmp_path), "--modes", "spin"])
+    assert "spin" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["--checkpoint", str(missing), "--data", str(tmp_path), "--sizes", "250"])
+    assert "multiples of 4" in capsys.readouterr().err

@@ -73,6 +73,19 @@ def parse_loss_weights(text) -> tuple:
     return tuple(parts)
 
 
+def parse_zoom_range(text) -> tuple:
+    """'0.8,1' -> (0.8, 1.0): the augmentation's zoom range; raises ValueError."""
+    try:
+        parts = [float(v) for v in str(text).split(",")]
+    except ValueError:
+        parts = []
+    if len(parts) != 2 or not all(math.isfinite(v) for v in parts) \
+            or not 0 < parts[0] <= parts[1]:
+        raise ValueError(f"--zoom-range must be MIN,MAX with 0 < MIN <= MAX (the fraction of "
+                         f"the crop side kept); got {text!r}")
+    return tuple(parts)
+
+
 def default_settings(model) -> Dict[str, Any]:
     """The optimiser defaults for a model: SPARSE_DEFAULTS for a sparse one, else DENSE."""
     return dict(SPARSE_DEFAULTS if nets.is_sparse(model) else DENSE_DEFAULTS)
@@ -197,6 +210,7 @@ class TrainConfig:
     resume: bool = False
     init: Optional[str] = None
     augment: Optional[bool] = None
+    zoom_range: Optional[tuple] = None
     loss_weights: Optional[tuple] = None
     model_options: Dict[str, Any] = field(default_factory=dict)
     synthetic_images: int = 64
@@ -256,6 +270,9 @@ def build_parser() -> argparse.ArgumentParser:
     aug.add_argument("--augment", dest="augment", action="store_true", default=None,
                      help="random rotation/zoom/shift (default: on for cornell only)")
     aug.add_argument("--no-augment", dest="augment", action="store_false")
+    ap.add_argument("--zoom-range", default=None, metavar="MIN,MAX",
+                    help="augmentation zoom: the fraction of the crop side kept, uniform in "
+                         "[MIN, MAX] (< 1 zooms in; default 0.5,1 as GR-ConvNet)")
     ap.add_argument("--loss-weights", default=None,
                     help="per-map loss weights pos,cos,sin,width (default 1,1,1,1; with --init: the "
                          "checkpoint's)")
@@ -315,6 +332,16 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
             loss_weights = parse_loss_weights(args.loss_weights)
         except ValueError as e:
             raise UsageError(str(e)) from e
+    zoom_range = None
+    if args.zoom_range is not None:
+        try:
+            zoom_range = parse_zoom_range(args.zoom_range)
+        except ValueError as e:
+            raise UsageError(str(e)) from e
+        augmenting = args.augment if args.augment is not None else args.dataset == "cornell"
+        if not augmenting:
+            raise UsageError(f"--zoom-range sets the augmentation, which is off for --dataset "
+                             f"{args.dataset} without --augment")
     options = {}
     for kv in args.model_option:
         key, sep, val = kv.partition("=")
@@ -347,7 +374,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         warmup_steps=args.warmup_steps, batches_per_epoch=args.batches_per_epoch,
         val_batches=args.val_batches, top_n=args.top_n, bf16=not args.no_bf16, seed=args.seed,
         workers=args.workers, resume=args.resume, init=args.init, augment=args.augment,
-        loss_weights=loss_weights, model_options=options,
+        zoom_range=zoom_range, loss_weights=loss_weights, model_options=options,
         synthetic_images=args.synthetic_images, input_size=args.input_size,
         crop_centre=args.crop_centre, crop_side=args.crop_side, cpu=args.cpu)
 
@@ -401,10 +428,12 @@ def check_init_split(init_metadata: Optional[dict], cfg: TrainConfig, split) -> 
 
 def make_datasets(cfg: TrainConfig, dist: Dist):
     """(train dataset, validation dataset) for the run; rank 0 writes a new split file first."""
-    from twin.datasets import make_dataset
+    from twin.datasets import AugmentConfig, make_dataset
 
     source_options = {"n_images": cfg.synthetic_images} if cfg.dataset == "synthetic" else {}
     augment = cfg.augment if cfg.augment is not None else cfg.dataset == "cornell"
+    if augment and cfg.zoom_range is not None:
+        augment = AugmentConfig(zoom_range=tuple(cfg.zoom_range))
     everything = cfg.split >= 1.0
     common = dict(split=None if everything else cfg.split, object_wise=cfg.object_wise,
                   seed=cfg.seed, split_file=run_split_file(cfg),

@@ -23,3 +23,8 @@ python -m twin.datagen.densify --data /work/data/twin_train_dense --workers "$W"
 python -m twin.datagen --objects train --scenes 250 --out /work/data/twin_heldout --workers "$W" --seed 2 --no-progress
 [ -e /work/data/twin_heldout_dense ] || cp -al /work/data/twin_heldout /work/data/twin_heldout_dense
 python -m twin.datagen.densify --data /work/data/twin_heldout_dense --workers "$W" --seed 0 --no-progress
+# 6. A selection set for choosing inference settings (decoding, input size, test-time
+#    averaging) without looking at either test set: new scenes (seed 3) of the training objects.
+python -m twin.datagen --objects train --scenes 150 --out /work/data/twin_select --workers "$W" --seed 3 --no-progress
+[ -e /work/data/twin_select_dense ] || cp -al /work/data/twin_select /work/data/twin_select_dense
+python -m twin.datagen.densify --data /work/data/twin_select_dense --workers "$W" --seed 0 --no-progress
