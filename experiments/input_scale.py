@@ -14,7 +14,8 @@ opening (and jaw) before scoring. Every image of ``--data`` is scored at every s
 scored in the frame of that size (IoU and angle do not depend on the scale). The JSON also
 holds, per setting, the median ratio of the top grasp's opening to the openings of the labels
 next to it (centre within 6 px of the network input at 224, angle within 30 degrees): the
-width head's scale bias.
+width head's scale bias. The JSON is written after every size, so a stopped run keeps the
+sizes it finished.
 """
 from __future__ import annotations
 
@@ -27,9 +28,8 @@ import time
 import numpy as np
 import torch
 
+from experiments.scoring import INPUT_ERRORS, scoring_parser, tally, twin_data
 from twin.bench import autocast, bf16_available, inference_model
-from twin.datasets import make_dataset
-from twin.datasets.errors import DatasetError
 from twin.decode import decode
 from twin.grasp import GraspRectangle, angle_difference, miss_reason
 from twin.evaluate import trained_input
@@ -86,12 +86,7 @@ def score_size(model, dataset, modes, factors, size: int, batch_size: int = 4,
                 for f in factors:
                     r = res[mode][f]
                     p = [scaled(g, f) for g in preds]
-                    reason = miss_reason(p, gts, top_n=1)
-                    r["n_images"] += 1
-                    if reason is None:
-                        r["correct"] += 1
-                    else:
-                        r["misses"][reason] = r["misses"].get(reason, 0) + 1
+                    tally(r, miss_reason(p, gts, top_n=1))
                     if p:
                         ratio = width_ratio(p[0], gts, radius)
                         if ratio is not None:
@@ -105,19 +100,12 @@ def score_size(model, dataset, modes, factors, size: int, batch_size: int = 4,
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m experiments.input_scale",
-                                 description=__doc__.split("\n")[0])
-    ap.add_argument("--checkpoint", required=True)
-    ap.add_argument("--data", required=True, help="twin data, every image scored")
+    ap = scoring_parser("python -m experiments.input_scale", __doc__, batch_size=4)
     ap.add_argument("--sizes", type=lambda s: _csv(int, s), default=[224, 252, 280, 320],
                     help="network input sides, pixels (comma-separated)")
     ap.add_argument("--modes", type=lambda s: _csv(str, s), default=["none"],
                     help=f"test-time averaging modes, from {', '.join(TTA_MODES)}")
     ap.add_argument("--width-factors", type=lambda s: _csv(float, s), default=[1.0])
-    ap.add_argument("--batch-size", type=int, default=4)
-    ap.add_argument("--no-bf16", action="store_true", help="fp32 even where bf16 is fast")
-    ap.add_argument("--json", default=None, help="write the results here as well (after "
-                    "every size, so a stopped run keeps the sizes it finished)")
     args = ap.parse_args(argv)
     bad = [m for m in args.modes if m not in TTA_MODES]
     if bad:
@@ -128,16 +116,15 @@ def main(argv=None) -> int:
         ap.error(f"--width-factors must be positive, got {args.width_factors}")
     try:
         ck = ckpt_io.read(args.checkpoint)
-        opts = trained_input(ck)
-        datasets = {s: make_dataset("twin", args.data, split=None, train=False, augment=None,
-                                    **{**opts, "out_size": s}) for s in args.sizes}
-    except (ckpt_io.CheckpointError, DatasetError, OSError, ValueError) as e:
+        trained_size = trained_input(ck)["out_size"]
+        datasets = {s: twin_data(args.data, ck, out_size=s) for s in args.sizes}
+    except INPUT_ERRORS as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     bf16 = False if args.no_bf16 else bf16_available("cpu").bf16
     model = inference_model(ckpt_io.model_from(ck, fold=True))
     out = {"checkpoint": args.checkpoint, "data": args.data,
-           "precision": "bf16" if bf16 else "fp32", "trained_size": opts["out_size"],
+           "precision": "bf16" if bf16 else "fp32", "trained_size": trained_size,
            "sizes": {}}
     for size in args.sizes:
         t0 = time.perf_counter()
@@ -147,7 +134,7 @@ def main(argv=None) -> int:
         for mode, per in res.items():
             for f, r in per.items():
                 ratio = r["width_ratio_median"]
-                print(f"size {size} ({size / opts['out_size']:.3f}x) {mode:5s} width x{f:g}: "
+                print(f"size {size} ({size / trained_size:.3f}x) {mode:5s} width x{f:g}: "
                       f"{100 * r['accuracy']:5.1f} % ({r['correct']}/{r['n_images']})  "
                       f"width ratio {ratio if ratio is None else round(ratio, 2)}  "
                       f"misses {r['misses']}", flush=True)

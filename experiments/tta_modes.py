@@ -11,7 +11,6 @@ one scores as ``python -m twin.evaluate --tta MODE --all`` does.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
@@ -19,9 +18,8 @@ import time
 import torch
 
 from twin.bench import autocast, bf16_available, inference_model
-from twin.datasets import make_dataset
-from twin.datasets.errors import DatasetError
-from twin.evaluate import score_maps, trained_input
+from experiments.scoring import INPUT_ERRORS, scoring_parser, tally, twin_data
+from twin.evaluate import score_maps
 from twin.nets import checkpoint as ckpt_io
 from twin.nets.tta import TTA_MODES, maps_per_transform
 
@@ -43,12 +41,7 @@ def score_modes(model: torch.nn.Module, dataset, batch_size: int = 8, bf16: bool
             maps = (sum(parts[t] for t in transforms) / len(transforms)).numpy()
             r = res[mode]
             for j, idx in enumerate(batch["index"].tolist()):
-                _, reason = score_maps(maps[j], dataset.rectangles(idx))
-                r["n_images"] += 1
-                if reason is None:
-                    r["correct"] += 1
-                else:
-                    r["misses"][reason] = r["misses"].get(reason, 0) + 1
+                tally(r, score_maps(maps[j], dataset.rectangles(idx))[1])
         if progress:
             done = res["none"]["n_images"]
             print(f"{done}/{len(dataset)} images, {time.perf_counter() - t0:.0f} s: "
@@ -59,19 +52,11 @@ def score_modes(model: torch.nn.Module, dataset, batch_size: int = 8, bf16: bool
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m experiments.tta_modes",
-                                 description=__doc__.split("\n")[0])
-    ap.add_argument("--checkpoint", required=True)
-    ap.add_argument("--data", required=True, help="twin data, every image scored")
-    ap.add_argument("--batch-size", type=int, default=8)
-    ap.add_argument("--no-bf16", action="store_true", help="fp32 even where bf16 is fast")
-    ap.add_argument("--json", default=None, help="write the results here as well")
-    args = ap.parse_args(argv)
+    args = scoring_parser("python -m experiments.tta_modes", __doc__).parse_args(argv)
     try:
         ck = ckpt_io.read(args.checkpoint)
-        ds = make_dataset("twin", args.data, split=None, train=False, augment=None,
-                          **trained_input(ck))
-    except (ckpt_io.CheckpointError, DatasetError, OSError, ValueError) as e:
+        ds = twin_data(args.data, ck)
+    except INPUT_ERRORS as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     bf16 = False if args.no_bf16 else bf16_available("cpu").bf16

@@ -292,6 +292,16 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _parsed(parse, text):
+    """``parse(text)``, None for None; its ValueError becomes a UsageError."""
+    if text is None:
+        return None
+    try:
+        return parse(text)
+    except ValueError as e:
+        raise UsageError(str(e)) from e
+
+
 def config_from_args(args: argparse.Namespace) -> TrainConfig:
     """Validate parsed arguments; raises UsageError with a message naming the problem."""
     sparse = args.model.startswith("sparse-")
@@ -326,18 +336,9 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         raise UsageError(f"--lr must be > 0, got {args.lr}")
     if args.workers < 0 or args.warmup_steps < 0:
         raise UsageError("--workers and --warmup-steps must be >= 0")
-    loss_weights = None
-    if args.loss_weights is not None:
-        try:
-            loss_weights = parse_loss_weights(args.loss_weights)
-        except ValueError as e:
-            raise UsageError(str(e)) from e
-    zoom_range = None
-    if args.zoom_range is not None:
-        try:
-            zoom_range = parse_zoom_range(args.zoom_range)
-        except ValueError as e:
-            raise UsageError(str(e)) from e
+    loss_weights = _parsed(parse_loss_weights, args.loss_weights)
+    zoom_range = _parsed(parse_zoom_range, args.zoom_range)
+    if zoom_range is not None:
         augmenting = args.augment if args.augment is not None else args.dataset == "cornell"
         if not augmenting:
             raise UsageError(f"--zoom-range sets the augmentation, which is off for --dataset "
