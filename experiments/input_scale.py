@@ -13,7 +13,7 @@ opening (and jaw) before scoring. Every image of ``--data`` is scored at every s
 (``twin.nets.tta``) and factor, from one set of network passes per size; the rectangles are
 scored in the frame of that size (IoU and angle do not depend on the scale). The JSON also
 holds, per setting, the median ratio of the top grasp's opening to the openings of the labels
-next to it (centre within 6 px of the network input at 224, angle within 30 degrees): the
+next to it (centre within 6 px at the trained input size, angle within 30 degrees): the
 width head's scale bias. The JSON is written after every size, so a stopped run keeps the
 sizes it finished.
 """
@@ -65,14 +65,15 @@ def width_ratio(pred: GraspRectangle, gts, radius_px: float) -> float | None:
     return pred.opening / float(np.median(near)) if near else None
 
 
-def score_size(model, dataset, modes, factors, size: int, batch_size: int = 4,
-               bf16: bool = False) -> dict:
-    """{mode: {factor: {"correct", "n_images", "accuracy", "misses", "width_ratio_median"}}}."""
+def score_size(model, dataset, modes, factors, size: int, trained_size: int = 224,
+               batch_size: int = 4, bf16: bool = False) -> dict:
+    """{mode: {factor: {"correct", "n_images", "accuracy", "misses", "width_ratio_median"}}}
+    for ``dataset`` fed at ``size`` pixels to a network trained at ``trained_size``."""
     transforms = tuple(dict.fromkeys(t for m in modes for t in TTA_MODES[m]))
     res = {m: {f: {"correct": 0, "n_images": 0, "misses": {}, "_ratios": []} for f in factors}
            for m in modes}
     loader = torch.utils.data.DataLoader(dataset, batch_size=batch_size, shuffle=False)
-    radius = 6.0 * size / 224.0
+    radius = 6.0 * size / trained_size
     for batch in loader:
         with torch.inference_mode(), autocast("cpu", bf16):
             parts = maps_per_transform(model, batch["x"], transforms)
@@ -129,7 +130,7 @@ def main(argv=None) -> int:
     for size in args.sizes:
         t0 = time.perf_counter()
         res = score_size(model, datasets[size], args.modes, args.width_factors, size,
-                         batch_size=args.batch_size, bf16=bf16)
+                         trained_size=trained_size, batch_size=args.batch_size, bf16=bf16)
         out["sizes"][str(size)] = res
         for mode, per in res.items():
             for f, r in per.items():

@@ -292,6 +292,11 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def augmenting(augment: Optional[bool], dataset: str) -> bool:
+    """Whether a run augments: ``--augment`` / ``--no-augment``, else only for Cornell."""
+    return augment if augment is not None else dataset == "cornell"
+
+
 def _parsed(parse, text):
     """``parse(text)``, None for None; its ValueError becomes a UsageError."""
     if text is None:
@@ -339,8 +344,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
     loss_weights = _parsed(parse_loss_weights, args.loss_weights)
     zoom_range = _parsed(parse_zoom_range, args.zoom_range)
     if zoom_range is not None:
-        augmenting = args.augment if args.augment is not None else args.dataset == "cornell"
-        if not augmenting:
+        if not augmenting(args.augment, args.dataset):
             raise UsageError(f"--zoom-range sets the augmentation, which is off for --dataset "
                              f"{args.dataset} without --augment")
     options = {}
@@ -432,7 +436,7 @@ def make_datasets(cfg: TrainConfig, dist: Dist):
     from twin.datasets import AugmentConfig, make_dataset
 
     source_options = {"n_images": cfg.synthetic_images} if cfg.dataset == "synthetic" else {}
-    augment = cfg.augment if cfg.augment is not None else cfg.dataset == "cornell"
+    augment = augmenting(cfg.augment, cfg.dataset)
     if augment and cfg.zoom_range is not None:
         augment = AugmentConfig(zoom_range=tuple(cfg.zoom_range))
     everything = cfg.split >= 1.0
