@@ -639,7 +639,7 @@ def open_rig(setup: SetupConfig, rng: np.random.Generator, target: CharucoTarget
         driver.connect()
         return Rig(driver)
     from calibration.target import attach_to_gripper
-    from twin.world import SceneConfig, World
+    from twin.sim.world import SceneConfig, World
 
     world = World(setup.robot, SceneConfig.from_dict(setup.scene, f"{setup.source}: scene"))
     driver = create_driver(setup, world=world, rng=rng)

@@ -195,11 +195,11 @@ def ensure_texture(target: CharucoTarget = DEFAULT_TARGET, folder: Path = TEXTUR
 # --------------------------------------------------------------------------------------
 @dataclass
 class TwinTarget:
-    """The board in a ``twin.world.World``: a thin textured plate held to the TCP link by a fixed
+    """The board in a ``twin.sim.world.World``: a thin textured plate held to the TCP link by a fixed
     constraint.  It has no collision shape, so it neither touches the scene nor shows up in the
     driver's collision report."""
 
-    world: object                   # twin.world.World
+    world: object                   # twin.sim.world.World
     target: CharucoTarget
     T_tcp_target: np.ndarray        # (4, 4) m, the true mount in the twin
     tcp_link: str

@@ -16,7 +16,7 @@ driver:
   gripper_timeout: 5.0         # s, wait for gripper calibrate / open / close
   holding_force_threshold: 5.0 # percent of the gripper's force: above it, the fingers hold something
   preview: true                # run every trajectory in the twin first; refuse collisions
-  preview_options:             # twin.preview.TwinPreview
+  preview_options:             # twin.sim.preview.TwinPreview
     finger_table_tolerance: 0.001   # m the finger pads may press into the table
 camera:
   type: realsense              # twin.drivers.realsense.RealSenseCamera (pip install pyrealsense2)

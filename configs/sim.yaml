@@ -2,7 +2,7 @@
 # To run the same executive on the real robot, use configs/real.yaml instead.
 robot: ../robots/baxter.yaml
 driver:
-  type: sim                  # twin.drivers.sim.SimBaxter
+  type: sim                  # twin.sim.driver.SimBaxter
   arm: right                 # the grasping arm
   speed_scale: 1.0           # fraction of Baxter's joint velocity limits
   rate_hz: 100               # setpoint rate, as on the real robot
@@ -16,4 +16,4 @@ camera:
 workspace:
   min: [0.25, -0.95, -0.172]
   max: [1.10, 0.95, 0.60]
-scene: {}                    # overrides of twin.world.SceneConfig (table, object region, time step)
+scene: {}                    # overrides of twin.sim.world.SceneConfig (table, object region, time step)

@@ -4,7 +4,7 @@
 # trial with this file measures what the calibration error costs.  Otherwise as configs/sim.yaml.
 robot: ../robots/baxter.yaml
 driver:
-  type: sim                  # twin.drivers.sim.SimBaxter
+  type: sim                  # twin.sim.driver.SimBaxter
   arm: right                 # the grasping arm
   speed_scale: 1.0           # fraction of Baxter's joint velocity limits
   rate_hz: 100               # setpoint rate, as on the real robot
@@ -18,4 +18,4 @@ camera:
 workspace:
   min: [0.25, -0.95, -0.172]
   max: [1.10, 0.95, 0.60]
-scene: {}                    # overrides of twin.world.SceneConfig (table, object region, time step)
+scene: {}                    # overrides of twin.sim.world.SceneConfig (table, object region, time step)

@@ -20,7 +20,7 @@ import time
 
 import torch
 
-from twin.bench import autocast, bf16_available, inference_model
+from twin.perception.precision import autocast, bf16_available, inference_model
 from twin.datasets import make_dataset
 from twin.evaluate import rectangle_accuracy, trained_input
 from twin.nets import checkpoint as ckpt_io

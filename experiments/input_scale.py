@@ -29,8 +29,8 @@ import numpy as np
 import torch
 
 from experiments.scoring import INPUT_ERRORS, scoring_parser, tally, twin_data
-from twin.bench import autocast, bf16_available, inference_model
-from twin.decode import decode
+from twin.perception.precision import autocast, bf16_available, inference_model
+from twin.perception.decode import decode
 from twin.grasp import GraspRectangle, angle_difference, miss_reason
 from twin.evaluate import trained_input
 from twin.nets import checkpoint as ckpt_io

@@ -4,7 +4,7 @@
         --optimizer sgd --lr 0.1 --out experiments/results/learning_curves/x.csv
 
 Task: ``twin.datasets`` synthetic scenes (one elongated box per image on a flat table, RGB-D,
-ground-truth rectangles across the box's short axis), targets from ``twin.decode.make_targets``
+ground-truth rectangles across the box's short axis), targets from ``twin.perception.decode.make_targets``
 (Q = 1 in the centre third of each rectangle, full jaw width) or, with ``--target band``, the thin
 band along the box's long axis that REFERENCE.md section 9's probe used. Training: batches drawn
 with a seeded generator from ``--n-train`` images held in memory, bf16 autocast, channels-last.
@@ -25,14 +25,14 @@ import numpy as np
 import torch
 
 from twin import nets
-from twin.bench import autocast, bf16_available
+from twin.perception.precision import autocast, bf16_available
 from twin.train import make_optimizer, make_scheduler, parse_loss_weights
 
 
 def make_band_targets(rects, shape, band_px: float = 3.0) -> np.ndarray:
     """Thin-band targets: Q = 1 on a ``band_px`` wide line through the rectangle centres of one
     box (its long axis), from the first to the last centre; angle and width of the rectangles."""
-    from twin.decode import WIDTH_NORM, rectangle_mask
+    from twin.perception.decode import WIDTH_NORM, rectangle_mask
     from twin.grasp import GraspRectangle
 
     out = np.zeros((4,) + tuple(shape), dtype=np.float32)
@@ -79,7 +79,7 @@ def load_task(n_train: int, n_test: int, size: int, target: str, seed: int = 0):
 @torch.no_grad()
 def evaluate(model, x, y, ds, bf16: bool, batch: int = 16):
     """Test loss, its per-map parts, accuracy (top-1) and the largest predicted Q."""
-    from twin.decode import decode
+    from twin.perception.decode import decode
     from twin.grasp import is_correct
 
     model.eval()

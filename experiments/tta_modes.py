@@ -17,7 +17,7 @@ import time
 
 import torch
 
-from twin.bench import autocast, bf16_available, inference_model
+from twin.perception.precision import autocast, bf16_available, inference_model
 from experiments.scoring import INPUT_ERRORS, scoring_parser, tally, twin_data
 from twin.evaluate import score_maps
 from twin.nets import checkpoint as ckpt_io

@@ -1,5 +1,6 @@
 """twin.bench: target checks judged in the precision they are defined for; what it times."""
 from twin import bench
+from twin.perception.precision import Precision
 
 MS = {"grconvnet": 10.0, "ginnet": 8.0, "sparse-grconvnet": 10.1, "sparse-ginnet": 8.1}
 
@@ -18,7 +19,7 @@ def _fake_runs(monkeypatch, bf16):
     monkeypatch.setattr(bench, "bench_inference", inference)
     monkeypatch.setattr(bench, "bench_train_step", train_step)
     monkeypatch.setattr(bench, "bf16_available",
-                        lambda device="cpu": bench.Precision(bf16, "test" if bf16 else "no AMX here"))
+                        lambda device="cpu": Precision(bf16, "test" if bf16 else "no AMX here"))
     return calls
 
 

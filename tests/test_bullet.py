@@ -1,4 +1,4 @@
-"""twin.bullet.connect: DIRECT clients without pybullet's ``argv[0]=`` line on stdout."""
+"""twin.sim.bullet.connect: DIRECT clients without pybullet's ``argv[0]=`` line on stdout."""
 import subprocess
 import sys
 
@@ -6,7 +6,7 @@ import pytest
 
 RAW = ("from pybullet_utils.bullet_client import BulletClient; import pybullet as pb; "
        "BulletClient(pb.DIRECT).disconnect(); print('done')")
-QUIET = ("from twin.bullet import connect; c = connect(); c.stepSimulation(); "
+QUIET = ("from twin.sim.bullet import connect; c = connect(); c.stepSimulation(); "
          "print('bodies', c.getNumBodies()); c.disconnect(); print('done')")
 
 

@@ -6,9 +6,10 @@ import pybullet as pb
 import pytest
 
 from twin import transforms as tf
-from twin.camera import DepthNoiseModel, SimCamera, deproject, project, robust_depth
+from twin.camera import DepthNoiseModel, deproject, project, robust_depth
+from twin.sim.camera import SimCamera
 from twin.config import DepthNoise
-from twin.world import World
+from twin.sim.world import World
 
 
 @pytest.fixture(scope="module")

@@ -82,8 +82,8 @@ def test_setup_file(setup_config, tmp_path):
 
 
 def test_setup_typos_and_wrong_types_are_named(setup_config, tmp_path):
-    from twin.drivers.sim import SimBaxter
-    from twin.world import SceneConfig
+    from twin.sim.driver import SimBaxter
+    from twin.sim.world import SceneConfig
 
     text = open(setup_config.source).read().replace("../", str(CONFIGS_DIR.parent) + "/")
     bad = tmp_path / "s.yaml"

@@ -37,7 +37,7 @@ from twin.datasets import (
 from twin.datasets.io import read_depth, read_mask, read_rgb
 from twin.datasets.pcd2tiff import main as pcd2tiff_main
 from twin.datasets.pcd2tiff import read_pcd
-from twin.decode import NET_SIZE, decode_maps, rectangle_mask
+from twin.perception.decode import NET_SIZE, decode_maps, rectangle_mask
 from twin.grasp import angle_difference, iou, is_correct
 
 REPO = Path(__file__).resolve().parents[1]

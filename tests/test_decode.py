@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 import torch
 
-from twin.datasets.preprocess import CropBox, T_net_image_for
-from twin.decode import (
+from twin.perception.preprocess import CropBox, T_net_image_for
+from twin.perception.decode import (
     NET_SIZE,
     WIDTH_NORM,
     decode,

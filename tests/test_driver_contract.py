@@ -11,11 +11,11 @@ from twin.camera import RGBDFrame
 from twin.drivers import DriverError
 from twin.drivers.baxter import BaxterDriver
 from twin.drivers.realsense import RealSenseCamera
-from twin.drivers.sim import SimBaxter
+from twin.sim.driver import SimBaxter
 from twin.ik import top_down_pose
 from twin.safety import SafetyError
 from twin.trajectory import JointTrajectory, plan_joint_motion
-from twin.world import World
+from twin.sim.world import World
 
 ARM = "right"
 KINDS = ["sim", "baxter", "baxter+preview"]
@@ -55,7 +55,7 @@ def driver(request, monkeypatch):
         return
     d, hw = fake_baxter(monkeypatch)
     if request.param == "baxter+preview":
-        from twin.preview import PreviewDriver, TwinPreview
+        from twin.sim.preview import PreviewDriver, TwinPreview
 
         world = shared.preview_world()
         d = PreviewDriver(d, TwinPreview(world, workspace=shared.real_setup().workspace))

@@ -8,7 +8,7 @@ from twin.objects import ObjectSpec
 from twin.paths import OBJECTS_DIR
 from twin.safety import SafetyError
 from twin.trajectory import JointTrajectory, plan_joint_motion, plan_path
-from twin.world import World
+from twin.sim.world import World
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from twin import nets
-from twin.bench import Precision, bf16_available
+from twin.perception.precision import Precision, bf16_available
 from twin.nets.layers import (MaskedConv2d, MaskedConvTranspose2d, NonAffineBatchNorm2d,
                               keep_count)
 

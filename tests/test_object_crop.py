@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twin.datasets.preprocess import CropBox, object_crop
+from twin.perception.preprocess import CropBox, object_crop
 
 
 def tilted_table(h=480, w=640, f=614.0, tilt_deg=37.0, distance=0.75):
@@ -142,7 +142,7 @@ def test_training_refuses_an_object_crop_without_a_side(tmp_path, capsys):
 def test_detector_takes_the_crop_from_the_checkpoint(tmp_path):
     from twin.camera import RGBDFrame
     from twin.config import Intrinsics
-    from twin.detection import GraspDetector
+    from twin.perception.detector import GraspDetector
     from twin.nets import build, checkpoint
 
     model = build("grconvnet")

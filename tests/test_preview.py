@@ -9,13 +9,13 @@ from twin.safety import Workspace
 from fakes import shared
 
 from twin.drivers.baxter import BaxterDriver
-from twin.drivers.sim import SimBaxter
+from twin.sim.driver import SimBaxter
 from twin.grasp_geometry import grasp_height
 from twin.ik import top_down_pose
 from twin.objects import load_object_set
-from twin.preview import PreviewDriver, PreviewError, TwinPreview
+from twin.sim.preview import PreviewDriver, PreviewError, TwinPreview
 from twin.trajectory import plan_joint_motion, plan_path
-from twin.world import World
+from twin.sim.world import World
 
 ARM = "right"
 OBJECT_XY = (0.68, -0.22)

@@ -60,7 +60,7 @@ def approach(d, z=-0.05):
 def test_modules_import_without_ros_or_realsense():
     code = ("import sys\n"
             "for m in ('rospy', 'baxter_interface', 'pyrealsense2'): sys.modules[m] = None\n"
-            "import twin.drivers.baxter, twin.drivers.realsense, twin.preview, twin.mirror, twin.watchdog\n")
+            "import twin.drivers.baxter, twin.drivers.realsense, twin.sim.preview, twin.mirror, twin.watchdog\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert r.returncode == 0, r.stderr
 
@@ -89,7 +89,7 @@ def test_real_config_selects_the_baxter_driver_behind_the_preview(hw):
     assert real.driver.speed_scale == 0.3 and real.camera.type == "realsense"
     assert real.robot == sim.robot and real.driver.arm == sim.driver.arm
     d = make_driver(hw, preview=True)
-    from twin.preview import PreviewDriver
+    from twin.sim.preview import PreviewDriver
 
     assert isinstance(d, PreviewDriver) and isinstance(d.inner, BaxterDriver)
     assert d.inner.options.command_timeout == 0.2 and d.inner.options.node_name == "baxter_grasp_twin"
@@ -421,7 +421,7 @@ def test_mirror_follows_the_real_joints_read_only(hw, monkeypatch, capsys):
     from twin import mirror
 
     world = shared.preview_world()
-    monkeypatch.setattr("twin.world.World", lambda *a, **k: _Borrowed(world))
+    monkeypatch.setattr("twin.sim.world.World", lambda *a, **k: _Borrowed(world))
     arm = shared.robot_config().arm(ARM)
     q_real = np.array(arm.neutral) + [0.3, -0.1, 0.2, 0.3, -0.2, 0.1, 0.4]
     hw.angles.update(zip(arm.joints, q_real))
@@ -440,7 +440,7 @@ def test_mirror_follows_the_real_joints_read_only(hw, monkeypatch, capsys):
 
 
 def test_mirror_rate_on_a_fake_clock(hw):
-    from twin.mirror import Mirror
+    from twin.sim.mirror import Mirror
 
     world = shared.preview_world()
     d = create_driver(shared.real_setup(), read_only=True)
@@ -478,7 +478,7 @@ class StubDetector:
         self.rect = rect
 
     def detect(self, frame):
-        from twin.detection import Detection
+        from twin.perception.detector import Detection
 
         return Detection(grasps=[self.rect], grasps_net=[], maps=np.zeros((4, 224, 224), np.float32), box=None,
                          T_net_image=np.eye(3), timings_ms={"total": 1.0})

@@ -11,7 +11,7 @@ from twin.grasp_geometry import image_to_table_grasp, table_to_image_grasp
 from twin.nets import build, checkpoint
 from twin.objects import load_object_set
 from twin.trial import DEFAULT_MODEL, main
-from twin.world import World
+from twin.sim.world import World
 
 
 def test_object_position_through_project_deproject_transform(setup_config):
@@ -136,8 +136,8 @@ class ScriptedDetector:
         self.calls = 0
 
     def detect(self, frame):
-        from twin.datasets.preprocess import CropBox
-        from twin.detection import Detection
+        from twin.perception.preprocess import CropBox
+        from twin.perception.detector import Detection
 
         self.calls += 1
         rect = table_to_image_grasp(self.centre, self.yaw, self.opening, frame.intrinsics,

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from twin.decode import decode, make_targets, rectangle_mask
+from twin.perception.decode import decode, make_targets, rectangle_mask
 from twin.grasp import GraspRectangle, angle_difference
 from twin.nets import build
 from twin.nets.tta import TTA_MODES, SymmetryAverage, maps_per_transform, with_tta
@@ -99,8 +99,8 @@ def test_real_network_batch_is_averaged_per_image():
 
 def test_a_checkpoint_records_its_mode_and_the_tools_use_it(tmp_path, capsys):
     from twin import evaluate
-    from twin.datasets.preprocess import CropBox
-    from twin.detection import GraspDetector
+    from twin.perception.preprocess import CropBox
+    from twin.perception.detector import GraspDetector
     from twin.nets import checkpoint
     from twin.nets.__main__ import main as nets_main
 

@@ -4,7 +4,7 @@ import pytest
 
 from twin.config import ConfigError
 from twin.objects import load_object_set
-from twin.world import World
+from twin.sim.world import World
 
 
 @pytest.fixture(scope="module")

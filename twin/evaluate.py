@@ -5,7 +5,7 @@
 
 prints ``{"accuracy": ..., "correct": ..., "n_images": ..., "misses": {...}}`` (misses: how
 many images missed for each reason of ``twin.grasp.miss_reason``). An image is correct when one of
-the network's top-N grasps (decoded by ``twin.decode.decode``) has IoU > 0.25 with some
+the network's top-N grasps (decoded by ``twin.perception.decode.decode``) has IoU > 0.25 with some
 ground-truth rectangle and an angle within 30° of it (``twin.grasp.is_correct``). Unless given on
 the command line, the split (fraction, object-wise, seed, split file) is the one stored in the
 checkpoint's training metadata, so a model is scored on the images it did not train on; so is
@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from twin import nets
-from twin.bench import autocast, bf16_available, inference_model
+from twin.perception.precision import autocast, bf16_available, inference_model
 from twin.nets.tta import TTA_MODES, with_tta
 
 __all__ = ["EvalResult", "predict_maps", "trained_input", "score_maps", "rectangle_accuracy", "simulated_grasp_trial", "build_parser", "main"]
@@ -112,7 +112,7 @@ def score_maps(maps: np.ndarray, gts, top_n: int = 1, iou_threshold: float = 0.2
     """One image under the rectangle metric: its (4, H, W) maps decoded to the top-N grasps and
     compared with the ground truth ``gts``. Returns (grasps, reason), reason None when correct,
     else one of ``twin.grasp.MISS_REASONS``."""
-    from twin.decode import decode
+    from twin.perception.decode import decode
     from twin.grasp import miss_reason
 
     preds = decode(maps[0], maps[1], maps[2], maps[3], n=top_n)
@@ -205,7 +205,7 @@ def simulated_grasp_trial(dataset, result: EvalResult, data_dir, seed: int = 0,
     import collections
 
     from twin.datagen.check import execute_rectangle
-    from twin.datasets.preprocess import T_net_image_for
+    from twin.perception.preprocess import T_net_image_for
 
     outcomes = collections.Counter()
     items = list(zip(result.indices, result.best))

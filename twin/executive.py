@@ -28,7 +28,7 @@ import pybullet as pb
 
 from twin import transforms as tf
 from twin.camera import RGBDFrame
-from twin.detection import Detection, GraspDetector
+from twin.perception.detector import Detection, GraspDetector
 from twin.drivers.base import START_TOLERANCE, Driver, DriverError
 from twin.grasp import GraspRectangle
 from twin.grasp_geometry import TableGrasp, image_to_table_grasp

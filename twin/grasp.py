@@ -322,7 +322,7 @@ def is_correct(
     """Whether one image counts as correct under the rectangle metric.
 
     Args:
-        preds: predicted grasps, best first (as returned by :func:`twin.decode.decode`).
+        preds: predicted grasps, best first (as returned by :func:`twin.perception.decode.decode`).
         gts: ground-truth rectangles of the same image, same pixel frame.
         iou_threshold: IoU must be strictly greater than this.
         angle_threshold_deg: angle difference (modulo 180 degrees) must be strictly below this.

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet as pb
 
-from twin import bullet
+from twin.sim import bullet
 from twin import transforms as tf
 from twin.config import ArmConfig, RobotConfig
 

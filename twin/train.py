@@ -38,7 +38,7 @@ import numpy as np
 import torch
 
 from twin import nets
-from twin.datasets.preprocess import CROP_CENTRES
+from twin.perception.preprocess import CROP_CENTRES
 from twin.grasp import MISS_REASONS
 
 # Optimiser defaults per kind of model: name, learning rate, weight decay, schedule.
@@ -549,7 +549,7 @@ def train(cfg: TrainConfig, argv: List[str]) -> Dict[str, Any]:
     """Run the training described by ``cfg``; returns the final log record (rank 0)."""
     from torch.utils.data import DataLoader, DistributedSampler, RandomSampler
 
-    from twin.bench import autocast, bf16_available
+    from twin.perception.precision import autocast, bf16_available
     from twin.datasets import worker_init_fn
     from twin.evaluate import rectangle_accuracy
     from twin.nets import checkpoint as ckpt_io

@@ -31,15 +31,15 @@ import numpy as np
 
 from twin import paths
 from twin.config import ConfigError, SetupConfig
-from twin.datasets.preprocess import CropBox
-from twin.detection import GraspDetector
+from twin.perception.preprocess import CropBox
+from twin.perception.detector import GraspDetector
 from twin.drivers import DriverError, create_driver, driver_class
 from twin.executive import OUTCOMES, ExecutiveConfig, GraspExecutive, GripperJudge
 from twin.nets.checkpoint import CheckpointError
 from twin.nets.tta import TTA_MODES
 from twin.objects import load_object_set
-from twin.perception import workspace_crop
-from twin.world import SceneConfig, World
+from twin.perception.crop import workspace_crop
+from twin.sim.world import SceneConfig, World
 
 DEFAULT_MODEL = paths.CHECKPOINTS_DIR / "sparse-grconvnet-k10.pt"
 MODELS = {"default": DEFAULT_MODEL, "sparse-grconvnet": DEFAULT_MODEL,

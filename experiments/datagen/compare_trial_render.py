@@ -1,7 +1,7 @@
 """Check that generated images look like the trial's frames.
 
-Renders set1's toy cube on the table twice: as a trial frame (``twin.world.World`` with Baxter,
-``twin.drivers.sim.SimBaxter.capture``, cropped with ``twin.perception.workspace_crop``) and as the
+Renders set1's toy cube on the table twice: as a trial frame (``twin.sim.world.World`` with Baxter,
+``twin.sim.driver.SimBaxter.capture``, cropped with ``twin.perception.crop.workspace_crop``) and as the
 data generator renders it (no robot, randomisation off).  Prints the pixel difference and writes
 the two crops and 4x their difference side by side.
 
@@ -18,10 +18,10 @@ import numpy as np
 from twin.config import SetupConfig
 from twin.datagen.objects import SceneObject
 from twin.datagen.scene import GenerationScene, Randomisation
-from twin.drivers.sim import SimBaxter
+from twin.sim.driver import SimBaxter
 from twin.objects import load_object_set
-from twin.perception import workspace_crop
-from twin.world import World
+from twin.perception.crop import workspace_crop
+from twin.sim.world import World
 
 NO_RANDOMISATION = Randomisation(camera_translation=0.0, camera_rotation_deg=0.0, light_jitter=0.0,
                                  brightness=(1.0, 1.0), channel_gain=(1.0, 1.0), pixel_noise=0.0,

@@ -1,7 +1,7 @@
 """One generation scene: the twin's table with one object on it, seen by the trial's camera model
 with a jittered viewpoint and randomised light, plus the free gripper that tries the grasps.
 
-The world is ``twin.world.World`` (same table, object region, time step, solver) without the
+The world is ``twin.sim.world.World`` (same table, object region, time step, solver) without the
 Baxter: during a trial the arm waits at neutral outside the camera's view of the workspace, and
 leaving it out makes each attempt several times cheaper.
 """
@@ -13,16 +13,17 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from twin import transforms as tf
-from twin.camera import DepthNoiseModel, SimCamera
+from twin.camera import DepthNoiseModel
+from twin.sim.camera import SimCamera
 from twin.config import DepthNoise, Intrinsics, RobotConfig, load_extrinsics, load_intrinsics
 from twin import paths
 from twin.datagen.gripper import AttemptConfig, FreeGripper
 from twin.datagen.objects import SceneObject
 from twin.grasp_geometry import crop_intrinsics
-from twin.perception import workspace_crop
-from twin.world import SceneConfig, World
+from twin.perception.crop import workspace_crop
+from twin.sim.world import SceneConfig, World
 
-TABLE_RGBA = (0.72, 0.6, 0.45, 1.0)   # twin.world.World's table colour
+TABLE_RGBA = (0.72, 0.6, 0.45, 1.0)   # twin.sim.world.World's table colour
 DEFAULT_LIGHT = (0.5, -0.3, 1.0)       # twin.camera.SimCamera's light direction
 
 
@@ -177,7 +178,7 @@ class GenerationScene:
 
         The full 640x480 frame is rendered and cropped, as the trial does: TinyRenderer's shading
         and shadows depend on the projection, so rendering only the crop would look different.
-        Without randomisation the crop equals a ``twin.drivers.sim`` capture of the same scene
+        Without randomisation the crop equals a ``twin.sim.driver`` capture of the same scene
         with the robot present (the robot is out of view and casts no shadow on the workspace).
         """
         rand = rand or Randomisation()
@@ -222,7 +223,7 @@ class GenerationScene:
 
 @dataclass
 class _Placed:
-    """The part of ``twin.world.PlacedObject`` that ``World.settle`` uses."""
+    """The part of ``twin.sim.world.PlacedObject`` that ``World.settle`` uses."""
 
     name: str
     body: int

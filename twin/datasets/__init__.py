@@ -16,7 +16,7 @@ from twin.datasets.base import ParsedRectangles, RawSample, SampleSource
 from twin.datasets.cornell import CornellSource, object_map_problem, parse_cornell_rectangles, read_object_map
 from twin.datasets.errors import DatasetError, DatasetFormatError, DatasetNotFoundError
 from twin.datasets.jacquard import JacquardSource, parse_jacquard_grasps, write_jacquard_view
-from twin.datasets.preprocess import CropBox, Preprocessed, fill_invalid_depth, preprocess
+from twin.perception.preprocess import CropBox, Preprocessed, fill_invalid_depth, preprocess
 from twin.datasets.splits import PAPER_FRACTIONS, Split, load_split, make_split, save_split, split_fingerprint
 from twin.datasets.synthetic import SyntheticConfig, SyntheticSource
 

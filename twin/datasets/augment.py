@@ -1,7 +1,7 @@
 """Training augmentation as in the paper for Cornell: random rotation, zoom and crop shift.
 
 One random similarity transform per sample maps the image into the crop frame; the same matrix
-warps RGB and depth (in :func:`twin.datasets.preprocess.preprocess`) and maps the rectangles, so
+warps RGB and depth (in :func:`twin.perception.preprocess.preprocess`) and maps the rectangles, so
 they stay consistent by construction. Randomness comes only from the ``numpy.random.Generator``
 passed in.
 """
@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twin.datasets.preprocess import CropBox
+from twin.perception.preprocess import CropBox
 from twin.grasp import rotation_about
 
 __all__ = ["AugmentConfig", "sample_T_crop_image"]

@@ -1,7 +1,7 @@
 """The torch Dataset consumed by training and evaluation, and its factory :func:`make_dataset`.
 
 Item ``i`` is ``{"x": (4, S, S) float32 tensor [depth, R, G, B], "y": (4, S, S) float32 tensor
-[pos, cos, sin, width] from :func:`twin.decode.make_targets`, "index": i}``; S = 224 by default.
+[pos, cos, sin, width] from :func:`twin.perception.decode.make_targets`, "index": i}``; S = 224 by default.
 ``dataset.rectangles(i)`` gives the ground truth in network-input pixels of the *un-augmented*
 crop, for the rectangle metric.
 """
@@ -21,10 +21,10 @@ from twin.datasets.base import RawSample, SampleSource
 from twin.datasets.cornell import CornellSource
 from twin.datasets.errors import DatasetFormatError
 from twin.datasets.jacquard import JacquardSource
-from twin.datasets.preprocess import CROP_CENTRES, CropBox, Preprocessed, T_net_image_for, object_crop, preprocess
+from twin.perception.preprocess import CROP_CENTRES, CropBox, Preprocessed, T_net_image_for, object_crop, preprocess
 from twin.datasets.splits import Split, load_split, make_split, save_split
 from twin.datasets.synthetic import SyntheticConfig, SyntheticSource
-from twin.decode import NET_SIZE, make_targets
+from twin.perception.decode import NET_SIZE, make_targets
 from twin.grasp import GraspRectangle
 
 __all__ = ["GraspDataset", "make_dataset", "make_source", "KINDS", "worker_init_fn"]
@@ -48,7 +48,7 @@ class GraspDataset(Dataset):
         crop_centre: "image" (centre of the image), "grasps" (mean centre of the ground-truth
             rectangles, as the public GR-ConvNet Cornell loader does -- note that it uses labels to
             place the crop, also at test time) or "object" (centred on the object found in the
-            depth image by :func:`twin.datasets.preprocess.object_crop`, as the grasp detector
+            depth image by :func:`twin.perception.preprocess.object_crop`, as the grasp detector
             does on the robot; needs ``crop_side``).
         fill: depth fill method for preprocess ("nearest" or "inpaint").
     """

@@ -22,7 +22,7 @@ import numpy as np
 
 from twin.datasets.errors import DatasetFormatError, DatasetNotFoundError
 from twin.datasets.io import write_depth_tiff
-from twin.datasets.preprocess import fill_invalid_depth
+from twin.perception.preprocess import fill_invalid_depth
 
 __all__ = ["read_pcd", "pcd_to_depth", "convert_file", "find_pcd_files", "build_parser", "main"]
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from twin.datasets.base import RawSample, SampleSource
-from twin.decode import rectangle_mask
+from twin.perception.decode import rectangle_mask
 from twin.grasp import GraspRectangle, clip_convex_polygon, polygon_area
 
 __all__ = ["SyntheticConfig", "SyntheticSource"]

@@ -9,7 +9,7 @@ from twin.drivers.base import Driver, DriverError, ExecutionResult
 
 #: driver type -> "module:Class".  Real-robot drivers import their SDKs only when selected.
 DRIVERS = {
-    "sim": "twin.drivers.sim:SimBaxter",
+    "sim": "twin.sim.driver:SimBaxter",
     "baxter": "twin.drivers.baxter:BaxterDriver",
 }
 

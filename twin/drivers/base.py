@@ -1,7 +1,7 @@
 """The driver interface: the verbs a grasp executive needs from a robot, simulated or real.
 
 Scene-only verbs (placing objects, resetting the world) are not part of it; they belong to
-``twin.world.World``.  Every motion a driver sends passes ``twin.safety.check_command``, here in
+``twin.sim.world.World``.  Every motion a driver sends passes ``twin.safety.check_command``, here in
 the base class, so no implementation can skip it.
 """
 from __future__ import annotations

@@ -87,8 +87,8 @@ class BaxterOptions:
     gripper_timeout: float = 5.0          # s, wait for calibrate / open / close
     holding_force_threshold: float = 5.0  # percent, force above which the gripper holds something
     holding_force: float | None = None    # percent, force kept on a held object (default: close force)
-    preview: bool = True                  # run every trajectory in the twin first (twin.preview)
-    preview_options: Mapping[str, Any] | None = None   # keyword arguments of twin.preview.TwinPreview
+    preview: bool = True                  # run every trajectory in the twin first (twin.sim.preview)
+    preview_options: Mapping[str, Any] | None = None   # keyword arguments of twin.sim.preview.TwinPreview
 
     @classmethod
     def from_mapping(cls, d: Mapping[str, Any], where: str = "driver") -> "BaxterOptions":
@@ -199,7 +199,7 @@ class BaxterDriver(Driver):
         Reads ``setup.driver`` (arm, speed scale, options: ``BaxterOptions``) and
         ``setup.camera`` (``type: realsense``, serial and stream settings in its options, the
         hand-eye calibration in ``extrinsics``).  Unless ``read_only`` or ``preview: false``,
-        the driver is wrapped in a ``twin.preview.PreviewDriver`` that runs every trajectory in
+        the driver is wrapped in a ``twin.sim.preview.PreviewDriver`` that runs every trajectory in
         the twin first; ``world`` is the twin to use (one is built from ``setup.scene`` if
         None).
 
@@ -234,10 +234,10 @@ class BaxterDriver(Driver):
                 log.warning("%s: the twin preview is off: trajectories go to the real robot unchecked "
                             "for collisions", setup.source)
             return driver
-        from twin.preview import PreviewDriver, TwinPreview
+        from twin.sim.preview import PreviewDriver, TwinPreview
         own_world = world is None
         if own_world:
-            from twin.world import SceneConfig, World
+            from twin.sim.world import SceneConfig, World
             world = World(setup.robot, SceneConfig.from_dict(dict(setup.scene), f"{setup.source}: scene"))
         try:
             check = TwinPreview(world, workspace=setup.workspace, **dict(opts.preview_options or {}))

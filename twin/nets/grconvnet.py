@@ -35,7 +35,7 @@ class GraspNet(nn.Module):
         Args:
             pred: (pos, cos, sin, width), each (B, 1, H, W), as returned by ``forward``.
             target: a (B, 4, H, W) tensor (channels pos, cos 2θ, sin 2θ, width / WIDTH_NORM, as
-                ``twin.decode.make_targets`` writes them) or a sequence of four (B, 1, H, W).
+                ``twin.perception.decode.make_targets`` writes them) or a sequence of four (B, 1, H, W).
             weights: per-map weights (pos, cos, sin, width); default ``self.loss_weights``.
 
         Returns:

@@ -1,14 +1,15 @@
-"""The simulated Baxter: the driver interface implemented on a ``twin.world.World``."""
+"""The simulated Baxter: the driver interface implemented on a ``twin.sim.world.World``."""
 from __future__ import annotations
 
 import numpy as np
 
 from twin import safety
-from twin.camera import RGBDFrame, SimCamera
+from twin.camera import RGBDFrame
+from twin.sim.camera import SimCamera
 from twin.config import ConfigError, SetupConfig
 from twin.drivers.base import Driver, DriverError, ExecutionResult
 from twin.ik import Kinematics
-from twin.world import World
+from twin.sim.world import World
 
 
 class SimBaxter(Driver):

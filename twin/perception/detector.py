@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from twin.bench import autocast, bf16_available, inference_model
+from twin.perception.precision import autocast, bf16_available, inference_model
 from twin.camera import RGBDFrame
-from twin.datasets.preprocess import CropBox, object_crop, preprocess
-from twin.decode import decode, to_image_pixels
+from twin.perception.preprocess import CropBox, object_crop, preprocess
+from twin.perception.decode import decode, to_image_pixels
 from twin.grasp import GraspRectangle
 from twin.nets import checkpoint
 from twin.nets.tta import with_tta
@@ -40,12 +40,12 @@ class GraspDetector:
 
     Args:
         model: a model from ``twin.nets`` (a sparse one is folded for inference).
-        box: the square workspace crop in image pixels (``twin.perception.workspace_crop``).
+        box: the square workspace crop in image pixels (``twin.perception.crop.workspace_crop``).
         object_side: when set, every frame is cropped to a square of this many pixels centred on
             the object found in the depth image inside ``box`` (``object_crop``), as the network
             was trained; None crops ``box`` itself.
         bf16: bf16 autocast (default: when the CPU/GPU runs it fast).
-        top_n, threshold, min_distance: decoding (``twin.decode.decode``).
+        top_n, threshold, min_distance: decoding (``twin.perception.decode.decode``).
         tta: test-time averaging mode (``twin.nets.tta``): "none" (one pass) or the symmetries
             whose maps are averaged; ``from_checkpoint`` defaults to the checkpoint's own.
     """

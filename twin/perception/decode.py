@@ -250,7 +250,7 @@ def to_image_pixels(rects: Sequence[GraspRectangle], T_net_image: np.ndarray) ->
     Args:
         rects: rectangles in network-input pixels (from :func:`decode`).
         T_net_image: (3, 3) or (2, 3) affine from original-image pixels to network-input pixels, as
-            returned by :func:`twin.datasets.preprocess.preprocess` (``Preprocessed.T_net_image``).
+            returned by :func:`twin.perception.preprocess.preprocess` (``Preprocessed.T_net_image``).
 
     Returns:
         The same rectangles (qualities kept) in original-image pixels: centre, angle and sizes map

@@ -13,7 +13,7 @@ import numpy as np
 import pybullet as pb
 from scipy.spatial.transform import Rotation
 
-from twin import bullet
+from twin.sim import bullet
 from twin import paths
 from twin import transforms as tf
 from twin.config import ConfigError, RobotConfig, _get, _vector, load_yaml

@@ -15,7 +15,7 @@ Pixel frames: "image" = pixels of the original image, "crop" = pixels of the squ
 image's resolution (side x side), "net" = pixels of the network input (S x S). Matrices are 3x3
 affines named ``T_dst_src`` on (x=column, y=row, 1); pixel centres are at integer coordinates
 (see :mod:`twin.grasp`). ``T_net_image`` maps a grasp found in the network input back with
-:func:`twin.decode.to_image_pixels`.
+:func:`twin.perception.decode.to_image_pixels`.
 """
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 from scipy import ndimage
 
-from twin.decode import NET_SIZE
+from twin.perception.decode import NET_SIZE
 
 __all__ = [
     "CROP_CENTRES",

@@ -78,7 +78,7 @@ class _ArmLinks:
 
 
 class TwinPreview:
-    """Kinematic collision and workspace check of trajectories in a ``twin.world.World``.
+    """Kinematic collision and workspace check of trajectories in a ``twin.sim.world.World``.
 
     Args:
         world: the twin (its robot, table and floor are used).
@@ -389,7 +389,7 @@ class PreviewDriver(Driver):
 
     def sync_twin(self) -> None:
         """Set the twin's arms and fingers to the robot's measured state."""
-        from twin.mirror import sync_twin
+        from twin.sim.mirror import sync_twin
 
         sync_twin(self.world, self.inner)
 

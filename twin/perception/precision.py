@@ -1,0 +1,70 @@
+"""The numeric precision inference runs at: bf16 autocast where the CPU (AMX-BF16, AVX512-BF16)
+or GPU runs it fast, fp32 elsewhere; and the model form inference runs (sparse models folded)."""
+from __future__ import annotations
+
+import contextlib
+from dataclasses import dataclass
+
+import torch
+
+from twin import nets
+
+
+@dataclass
+class Precision:
+    """Whether bf16 autocast is worth using on a device, and why."""
+
+    bf16: bool
+    reason: str
+
+
+def _cpu_flags() -> set:
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("flags"):
+                    return set(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    return set()
+
+
+def bf16_available(device: str = "cpu") -> Precision:
+    """Is bf16 autocast usefully fast here? (Falls back to fp32 where it is not.)
+
+    CPU: yes with AMX-BF16 (oneDNN's bf16 convolutions run several times faster than fp32) or
+    AVX512-BF16, judged from the CPU flags (``/proc/cpuinfo``, what ``lscpu`` shows) and
+    ``torch.backends.cpu.get_cpu_capability()``; without them bf16 is emulated and slower than
+    fp32. CUDA: ``torch.cuda.is_bf16_supported()``.
+    """
+    if str(device).startswith("cuda"):
+        if torch.cuda.is_available() and torch.cuda.is_bf16_supported():
+            return Precision(True, "CUDA device supports bf16")
+        return Precision(False, "CUDA bf16 not supported; using fp32")
+    try:
+        capability = torch.backends.cpu.get_cpu_capability()
+    except Exception:  # older torch
+        capability = "unknown"
+    flags = _cpu_flags()
+    if "amx_bf16" in flags or "AMX" in capability.upper():
+        return Precision(True, f"CPU has AMX-BF16 (torch CPU capability {capability})")
+    if "avx512_bf16" in flags:
+        return Precision(True, f"CPU has AVX512-BF16 (torch CPU capability {capability})")
+    return Precision(False, f"no AMX/AVX512-BF16 on this CPU (capability {capability}); "
+                            "bf16 would be emulated, using fp32")
+
+
+def autocast(device: str, enabled: bool):
+    """bf16 autocast on ``device`` when enabled, else a no-op context."""
+    if not enabled:
+        return contextlib.nullcontext()
+    return torch.autocast("cuda" if str(device).startswith("cuda") else "cpu",
+                          dtype=torch.bfloat16)
+
+
+def inference_model(model: torch.nn.Module) -> torch.nn.Module:
+    """What inference runs: a sparse model folded to the dense architecture, eval mode,
+    channels-last (oneDNN's fast layout: ~4x less layout conversion than NCHW here)."""
+    if nets.is_sparse(model):
+        model = nets.fold(model)
+    return model.eval().to(memory_format=torch.channels_last)
