@@ -639,9 +639,9 @@ def open_rig(setup: SetupConfig, rng: np.random.Generator, target: CharucoTarget
         driver.connect()
         return Rig(driver)
     from calibration.target import attach_to_gripper
-    from twin.sim.world import SceneConfig, World
+    from twin.sim.world import World
 
-    world = World(setup.robot, SceneConfig.from_dict(setup.scene, f"{setup.source}: scene"))
+    world = World(setup.robot, setup.scene)
     driver = create_driver(setup, world=world, rng=rng)
     driver.connect()
     mount = perturbed_mount(T_TCP_TARGET_NOMINAL, rng, *mount_error)

@@ -83,7 +83,7 @@ def test_setup_file(setup_config, tmp_path):
 
 def test_setup_typos_and_wrong_types_are_named(setup_config, tmp_path):
     from twin.sim.driver import SimBaxter
-    from twin.sim.world import SceneConfig
+    from twin.config import SceneConfig
 
     text = open(setup_config.source).read().replace("../", str(CONFIGS_DIR.parent) + "/")
     bad = tmp_path / "s.yaml"

@@ -14,10 +14,7 @@ import numpy as np
 import yaml
 
 from twin import paths
-
-
-class ConfigError(ValueError):
-    """A configuration file is missing, unreadable or holds an invalid value."""
+from twin.validation import ConfigError, value, vector
 
 
 def load_yaml(path: str | Path) -> dict:
@@ -36,40 +33,6 @@ def load_yaml(path: str | Path) -> dict:
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a mapping at the top level, got {type(data).__name__}")
     return data
-
-
-def _get(d: Mapping, key: str, where: str, kind=None, default=dataclasses.MISSING):
-    if key not in d:
-        if default is dataclasses.MISSING:
-            raise ConfigError(f"{where}: missing key {key!r}")
-        return default
-    value = d[key]
-    if kind is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
-            raise ConfigError(f"{where}: {key!r} must be a finite number, got {value!r}")
-        return float(value)
-    if kind is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{where}: {key!r} must be an integer, got {value!r}")
-        return value
-    if kind is str and not isinstance(value, str):
-        raise ConfigError(f"{where}: {key!r} must be a string, got {value!r}")
-    if kind is list and not isinstance(value, list):
-        raise ConfigError(f"{where}: {key!r} must be a list, got {value!r}")
-    if kind is dict and not isinstance(value, dict):
-        raise ConfigError(f"{where}: {key!r} must be a mapping, got {value!r}")
-    return value
-
-
-def _vector(d: Mapping, key: str, where: str, n: int, default=dataclasses.MISSING) -> tuple:
-    value = _get(d, key, where, default=default)
-    try:
-        arr = np.asarray(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"{where}: {key!r} must be {n} numbers, got {value!r}") from exc
-    if arr.shape != (n,) or not np.all(np.isfinite(arr)):
-        raise ConfigError(f"{where}: {key!r} must be {n} finite numbers, got {value!r}")
-    return tuple(float(v) for v in arr)
 
 
 # --------------------------------------------------------------------------------------
@@ -205,20 +168,20 @@ class RobotConfig:
         path = Path(path) if path else paths.ROBOTS_DIR / "baxter.yaml"
         d = load_yaml(path)
         w = str(path)
-        urdf = _get(d, "urdf", w, dict)
-        package = _get(urdf, "package", f"{w}: urdf", str)
-        upath = _get(urdf, "path", f"{w}: urdf", str)
+        urdf = value(d, "urdf", w, dict)
+        package = value(urdf, "package", f"{w}: urdf", str)
+        upath = value(urdf, "path", f"{w}: urdf", str)
         if Path(upath).is_absolute():
             raise ConfigError(f"{w}: urdf.path must be relative to the package, got {upath!r}")
-        base = _get(d, "base_pose", w, dict)
-        limits_d = _get(d, "joint_limits", w, dict)
-        neutral_d = _get(d, "neutral", w, dict)
-        parked_d = _get(d, "parked", w, dict, default={})
-        g = _get(d, "gripper", w, dict)
+        base = value(d, "base_pose", w, dict)
+        limits_d = value(d, "joint_limits", w, dict)
+        neutral_d = value(d, "neutral", w, dict)
+        parked_d = value(d, "parked", w, dict, default={})
+        g = value(d, "gripper", w, dict)
         arms = {}
-        for side, a in _get(d, "arms", w, dict).items():
+        for side, a in value(d, "arms", w, dict).items():
             wa = f"{w}: arms.{side}"
-            joints = tuple(_get(a, "joints", wa, list))
+            joints = tuple(value(a, "joints", wa, list))
             if len(joints) != 7:
                 raise ConfigError(f"{wa}: expected 7 joints, got {len(joints)}")
             suffixes = [j.split("_", 1)[-1] for j in joints]
@@ -229,39 +192,39 @@ class RobotConfig:
                 ld = limits_d[s]
                 wl = f"{w}: joint_limits.{s}"
                 try:
-                    lims.append(JointLimit(**{k: _get(ld, k, wl, float) for k in
+                    lims.append(JointLimit(**{k: value(ld, k, wl, float) for k in
                                               ("lower", "upper", "velocity", "acceleration",
                                                "jerk", "effort")}))
                 except ConfigError as exc:
                     raise ConfigError(f"{wl}: {exc}") from None
-                neutral.append(_get(neutral_d, s, f"{w}: neutral", float))
-                parked.append(_get(parked_d.get(side, neutral_d), s, f"{w}: parked.{side}", float))
+                neutral.append(value(neutral_d, s, f"{w}: neutral", float))
+                parked.append(value(parked_d.get(side, neutral_d), s, f"{w}: parked.{side}", float))
             for name, pose in (("neutral", neutral), ("parked", parked)):
                 for j, q, l in zip(joints, pose, lims):
                     if not l.lower <= q <= l.upper:
                         raise ConfigError(f"{w}: {name} {j} = {q} is outside [{l.lower}, {l.upper}]")
-            ga = _get(a, "gripper", wa, dict)
-            gj = tuple(_get(ga, "joints", f"{wa}.gripper", list))
-            m = _get(ga, "mimic", f"{wa}.gripper", dict)
-            mimic = Mimic(_get(m, "joint", wa, str), _get(m, "of", wa, str),
-                          _get(m, "multiplier", wa, float))
+            ga = value(a, "gripper", wa, dict)
+            gj = tuple(value(ga, "joints", f"{wa}.gripper", list))
+            m = value(ga, "mimic", f"{wa}.gripper", dict)
+            mimic = Mimic(value(m, "joint", wa, str), value(m, "of", wa, str),
+                          value(m, "multiplier", wa, float))
             if len(gj) != 2 or mimic.joint != gj[1] or mimic.of != gj[0]:
                 raise ConfigError(f"{wa}.gripper: joints must be [driven, mimic] matching 'mimic'")
             gripper = GripperConfig(
                 joints=gj, mimic=mimic,
-                **{k: _get(g, k, f"{w}: gripper", float) for k in
+                **{k: value(g, k, f"{w}: gripper", float) for k in
                    ("finger_travel", "stroke", "gap_closed", "gap_open", "force_limit",
                     "finger_friction", "tcp_offset")})
             if not 0 < gripper.gap_closed < gripper.gap_open:
                 raise ConfigError(f"{w}: gripper gap_closed must be positive and below gap_open")
             arms[side] = ArmConfig(side, joints, tuple(lims), tuple(neutral), tuple(parked),
-                                   _get(a, "tcp_link", wa, str), gripper)
-        default_arm = _get(d, "default_arm", w, str)
+                                   value(a, "tcp_link", wa, str), gripper)
+        default_arm = value(d, "default_arm", w, str)
         if default_arm not in arms:
             raise ConfigError(f"{w}: default_arm {default_arm!r} is not one of {sorted(arms)}")
-        return cls(name=_get(d, "name", w, str), urdf_package=package, urdf_path=upath,
-                   base_xyz=_vector(base, "xyz", f"{w}: base_pose", 3),
-                   base_rpy=_vector(base, "rpy", f"{w}: base_pose", 3),
+        return cls(name=value(d, "name", w, str), urdf_package=package, urdf_path=upath,
+                   base_xyz=vector(base, "xyz", f"{w}: base_pose", 3),
+                   base_rpy=vector(base, "rpy", f"{w}: base_pose", 3),
                    default_arm=default_arm, arms=arms, source=w)
 
 
@@ -320,19 +283,19 @@ def load_intrinsics(path: str | Path) -> tuple[Intrinsics, DepthNoise]:
     path = Path(path)
     d = load_yaml(path)
     w = str(path)
-    i = _get(d, "intrinsics", w, dict)
+    i = value(d, "intrinsics", w, dict)
     wi = f"{w}: intrinsics"
     try:
-        intr = Intrinsics(width=_get(i, "width", wi, int), height=_get(i, "height", wi, int),
-                          fx=_get(i, "fx", wi, float), fy=_get(i, "fy", wi, float),
-                          cx=_get(i, "cx", wi, float), cy=_get(i, "cy", wi, float),
-                          depth_min=_get(i, "depth_min", wi, float, 0.11),
-                          depth_max=_get(i, "depth_max", wi, float, 3.0))
+        intr = Intrinsics(width=value(i, "width", wi, int), height=value(i, "height", wi, int),
+                          fx=value(i, "fx", wi, float), fy=value(i, "fy", wi, float),
+                          cx=value(i, "cx", wi, float), cy=value(i, "cy", wi, float),
+                          depth_min=value(i, "depth_min", wi, float, 0.11),
+                          depth_max=value(i, "depth_max", wi, float, 3.0))
     except ConfigError as exc:
         if str(exc).startswith(w):
             raise
         raise ConfigError(f"{w}: {exc}") from None
-    n = _get(d, "depth_noise", w, dict, default={})
+    n = value(d, "depth_noise", w, dict, default={})
     wn = f"{w}: depth_noise"
     fields = {f.name: f for f in dataclasses.fields(DepthNoise)}
     unknown = set(n) - set(fields)
@@ -345,7 +308,7 @@ def load_intrinsics(path: str | Path) -> tuple[Intrinsics, DepthNoise]:
                 raise ConfigError(f"{wn}: 'enabled' must be true or false, got {v!r}")
             kwargs[k] = v
         else:
-            kwargs[k] = _get(n, k, wn, float)
+            kwargs[k] = value(n, k, wn, float)
             if kwargs[k] < 0:
                 raise ConfigError(f"{wn}: {k!r} must be non-negative, got {v!r}")
     return intr, DepthNoise(**kwargs)
@@ -386,13 +349,13 @@ def load_extrinsics(path: str | Path, parent: str = "base", child: str | None = 
     path = Path(path)
     d = load_yaml(path)
     w = str(path)
-    t = _get(d, "transform", w, dict)
+    t = value(d, "transform", w, dict)
     wt = f"{w}: transform"
-    p, c = _get(t, "parent", wt, str), _get(t, "child", wt, str)
+    p, c = value(t, "parent", wt, str), value(t, "child", wt, str)
     if p != parent or (child is not None and c != child):
         raise ConfigError(f"{w}: holds T_{p}_{c}, expected T_{parent}_{child or '<camera>'}")
-    xyz = _vector(t, "translation", wt, 3)
-    q = np.array(_vector(t, "quaternion_xyzw", wt, 4))
+    xyz = vector(t, "translation", wt, 3)
+    q = np.array(vector(t, "quaternion_xyzw", wt, 4))
     if abs(np.linalg.norm(q) - 1.0) > 1e-3:
         raise ConfigError(f"{wt}: quaternion_xyzw must have unit norm, got norm {np.linalg.norm(q):.4f}")
     m = np.eye(4)
@@ -413,6 +376,80 @@ def save_extrinsics(path: str | Path, ext: Extrinsics, **metadata) -> None:
                          "quaternion_xyzw": [float(v) for v in q]}}
     doc.update(metadata)
     Path(path).write_text(yaml.safe_dump(doc, sort_keys=False))
+
+
+# --------------------------------------------------------------------------------------
+# Workspace and scene
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Workspace:
+    """Axis-aligned box (m, base frame) the TCP must stay in."""
+
+    min: tuple[float, float, float]
+    max: tuple[float, float, float]
+
+    def __post_init__(self):
+        if not all(a < b for a, b in zip(self.min, self.max)):
+            raise ConfigError(f"workspace: min {self.min} must be below max {self.max} on every axis")
+
+    def contains(self, p: np.ndarray) -> bool:
+        p = np.asarray(p, dtype=float)
+        return bool(np.all(p >= np.asarray(self.min)) and np.all(p <= np.asarray(self.max)))
+
+    @classmethod
+    def from_dict(cls, d: dict, where: str = "workspace") -> "Workspace":
+        if not isinstance(d, dict):
+            raise ConfigError(f"{where}: needs 'min' and 'max', three numbers each, got {d!r}")
+        return cls(vector(d, "min", where, 3), vector(d, "max", where, 3))
+
+
+DEFAULT_WORKSPACE = Workspace(min=(0.25, -0.95, -0.172), max=(1.10, 0.95, 0.60))
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """The lab around the robot.  Metres, in the robot base frame unless stated.
+
+    The table top (0.75 m above the floor, a common lab table) spans x in
+    ``[table_x_min, table_x_max]``; objects are placed in the region
+    ``x_range`` x ``y_range``, which the right arm reaches top-down and the torso camera sees.
+    """
+
+    table_height: float = 0.75                 # m above the floor
+    table_x_min: float = 0.45
+    table_x_max: float = 1.10
+    table_y_half: float = 0.70
+    object_x_range: tuple[float, float] = (0.58, 0.78)
+    object_y_range: tuple[float, float] = (-0.34, -0.10)
+    time_step: float = 1.0 / 200.0             # s; two physics steps per 100 Hz setpoint
+    solver_iterations: int = 50
+    table_friction: float = 0.6
+    settle_time: float = 1.5                   # s, longest wait for objects to come to rest
+    settle_speed: float = 5e-3                 # m/s and rad/s, "at rest" below this
+
+    @classmethod
+    def from_dict(cls, d: dict, where: str = "scene") -> "SceneConfig":
+        """Build from a mapping (e.g. the ``scene`` section of a setup YAML)."""
+        known = set(cls.__dataclass_fields__)
+        unknown = set(d) - known
+        if unknown:
+            raise ConfigError(f"{where}: unknown keys {sorted(unknown)}; known are {sorted(known)}")
+        kwargs = {}
+        for k, v in d.items():
+            if k in ("object_x_range", "object_y_range"):
+                lo, hi = vector(d, k, where, 2)
+                if not lo < hi:
+                    raise ConfigError(f"{where}: {k} must be [low, high] with low < high, got {v!r}")
+                kwargs[k] = (lo, hi)
+            elif k == "solver_iterations":
+                kwargs[k] = value(d, k, where, int)
+                if kwargs[k] < 1:
+                    raise ConfigError(f"{where}: solver_iterations must be >= 1, got {v!r}")
+            else:
+                kwargs[k] = value(d, k, where, float)
+                if kwargs[k] <= 0 and k != "table_x_min":
+                    raise ConfigError(f"{where}: {k} must be a positive number, got {v!r}")
+        return cls(**kwargs)
 
 
 # --------------------------------------------------------------------------------------
@@ -460,8 +497,8 @@ class SetupConfig:
     robot: RobotConfig
     driver: DriverSettings
     camera: CameraSettings
-    workspace: Any                    # twin.safety.Workspace
-    scene: Mapping[str, Any]
+    workspace: Workspace
+    scene: SceneConfig                # the twin's lab (the preview and mirror use it too)
     source: str = ""
     raw: Mapping[str, Any] = field(default_factory=dict)
 
@@ -486,12 +523,10 @@ class SetupConfig:
         Raises:
             ConfigError: naming the file and the offending key.
         """
-        from twin.safety import DEFAULT_WORKSPACE, Workspace
-
         path = Path(path) if path else paths.CONFIGS_DIR / "sim.yaml"
         d = load_yaml(path)
         w = str(path)
-        known = {"robot", "driver", "camera", "workspace", "scene", "trial"}
+        known = {"robot", "driver", "camera", "workspace", "scene"}
         unknown = set(d) - known
         if unknown:
             raise ConfigError(f"{w}: unknown sections {sorted(unknown)}; known are {sorted(known)}")
@@ -500,31 +535,31 @@ class SetupConfig:
             p = Path(p)
             return p if p.is_absolute() else (path.parent / p).resolve()
 
-        robot = RobotConfig.from_yaml(rel(_get(d, "robot", w, str)) if "robot" in d else None)
-        dd = _get(d, "driver", w, dict)
+        robot = RobotConfig.from_yaml(rel(value(d, "robot", w, str)) if "robot" in d else None)
+        dd = value(d, "driver", w, dict)
         wd = f"{w}: driver"
-        dtype = _get(dd, "type", wd, str)
-        arm = _get(dd, "arm", wd, str, default=robot.default_arm)
+        dtype = value(dd, "type", wd, str)
+        arm = value(dd, "arm", wd, str, default=robot.default_arm)
         if arm not in robot.arms:
             raise ConfigError(f"{wd}: arm {arm!r} is not one of {sorted(robot.arms)}")
-        speed = _get(dd, "speed_scale", wd, float,
+        speed = value(dd, "speed_scale", wd, float,
                      default=SIM_SPEED_SCALE if dtype == "sim" else REAL_ROBOT_SPEED_SCALE)
         if not 0 < speed <= 1:
             raise ConfigError(f"{wd}: speed_scale must be in (0, 1], got {speed}")
-        rate = _get(dd, "rate_hz", wd, float, default=100.0)
+        rate = value(dd, "rate_hz", wd, float, default=100.0)
         if not 5 < rate <= 1000:
             raise ConfigError(f"{wd}: rate_hz must be in (5, 1000] (Baxter times out below 5 Hz), got {rate}")
         opts = {k: v for k, v in dd.items() if k not in ("type", "arm", "speed_scale", "rate_hz")}
         driver = DriverSettings(dtype, arm, speed, rate, opts)
-        cd = _get(d, "camera", w, dict)
+        cd = value(d, "camera", w, dict)
         wc = f"{w}: camera"
-        noise = _get(cd, "noise", wc, default=True)
+        noise = value(cd, "noise", wc, default=True)
         if not isinstance(noise, bool):
             raise ConfigError(f"{wc}: 'noise' must be true or false, got {noise!r}")
-        true_ext = _get(cd, "true_extrinsics", wc, str, default=None)
-        camera = CameraSettings(type=_get(cd, "type", wc, str, default="sim"),
-                                intrinsics=rel(_get(cd, "intrinsics", wc, str)),
-                                extrinsics=rel(_get(cd, "extrinsics", wc, str)), noise=noise,
+        true_ext = value(cd, "true_extrinsics", wc, str, default=None)
+        camera = CameraSettings(type=value(cd, "type", wc, str, default="sim"),
+                                intrinsics=rel(value(cd, "intrinsics", wc, str)),
+                                extrinsics=rel(value(cd, "extrinsics", wc, str)), noise=noise,
                                 options={k: v for k, v in cd.items()
                                          if k not in ("type", "intrinsics", "extrinsics", "noise",
                                                       "true_extrinsics")},
@@ -533,5 +568,5 @@ class SetupConfig:
             if not f.is_file():
                 raise ConfigError(f"{wc}: calibration file {f} not found")
         ws = Workspace.from_dict(d["workspace"], f"{w}: workspace") if "workspace" in d else DEFAULT_WORKSPACE
-        scene = _get(d, "scene", w, dict, default={})
+        scene = SceneConfig.from_dict(value(d, "scene", w, dict, default={}), f"{w}: scene")
         return cls(robot=robot, driver=driver, camera=camera, workspace=ws, scene=scene, source=w, raw=d)

@@ -29,14 +29,14 @@ def main(argv=None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     from twin.config import SetupConfig
     from twin.drivers import driver_class
-    from twin.sim.world import SceneConfig, World
+    from twin.sim.world import World
 
     setup = SetupConfig.from_yaml(args.config)
     if setup.driver.type == "sim":
         print(f"{args.config}: the sim driver is the twin itself; mirror a real-robot config "
               "(e.g. configs/real.yaml)", file=sys.stderr)
         return 2
-    world = World(setup.robot, SceneConfig.from_dict(dict(setup.scene), f"{setup.source}: scene"), gui=args.gui)
+    world = World(setup.robot, setup.scene, gui=args.gui)
     driver = driver_class(setup.driver.type).from_setup(setup, world=world, read_only=True,
                                                         use_camera=False, preview=False)
     try:

@@ -14,33 +14,11 @@ from typing import Callable
 
 import numpy as np
 
-from twin.config import ArmConfig, ConfigError, _vector
+from twin.config import DEFAULT_WORKSPACE, ArmConfig, Workspace  # noqa: F401 (re-exported)
 
 
 class SafetyError(RuntimeError):
     """A command was refused by the safety layer; the message says which joint and why."""
-
-
-@dataclass(frozen=True)
-class Workspace:
-    """Axis-aligned box (m, base frame) the TCP must stay in."""
-
-    min: tuple[float, float, float]
-    max: tuple[float, float, float]
-
-    def __post_init__(self):
-        if not all(a < b for a, b in zip(self.min, self.max)):
-            raise ConfigError(f"workspace: min {self.min} must be below max {self.max} on every axis")
-
-    def contains(self, p: np.ndarray) -> bool:
-        p = np.asarray(p, dtype=float)
-        return bool(np.all(p >= np.asarray(self.min)) and np.all(p <= np.asarray(self.max)))
-
-    @classmethod
-    def from_dict(cls, d: dict, where: str = "workspace") -> "Workspace":
-        if not isinstance(d, dict):
-            raise ConfigError(f"{where}: needs 'min' and 'max', three numbers each, got {d!r}")
-        return cls(_vector(d, "min", where, 3), _vector(d, "max", where, 3))
 
 
 class WorkspacePath:
@@ -99,7 +77,6 @@ class WorkspacePath:
 
 #: Default TCP box: in front of Baxter, from 8 mm above the table top (the finger pads reach
 #: ~5 mm below the TCP) to shoulder height.
-DEFAULT_WORKSPACE = Workspace(min=(0.25, -0.95, -0.172), max=(1.10, 0.95, 0.60))
 
 
 @dataclass(frozen=True)

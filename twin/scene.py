@@ -18,7 +18,7 @@ import numpy as np
 from twin.config import ConfigError, SetupConfig
 from twin.objects import load_object_set
 from twin.sim.viewer import bench, colour_depth, colour_segmentation, contact_sheet, make_camera
-from twin.sim.world import SceneConfig, World
+from twin.sim.world import World
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -42,7 +42,7 @@ def main(argv=None) -> int:
             raise ConfigError(f"--count must be >= 1, got {args.count}")
         setup = SetupConfig.from_yaml(args.config)
         objects = load_object_set(args.objects)
-        scene = SceneConfig.from_dict(dict(setup.scene), f"{setup.source}: scene")
+        scene = setup.scene
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

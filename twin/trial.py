@@ -39,7 +39,7 @@ from twin.nets.checkpoint import CheckpointError
 from twin.nets.tta import TTA_MODES
 from twin.objects import load_object_set
 from twin.perception.crop import workspace_crop
-from twin.sim.world import SceneConfig, World
+from twin.sim.world import World
 
 DEFAULT_MODEL = paths.CHECKPOINTS_DIR / "sparse-grconvnet-k10.pt"
 MODELS = {"default": DEFAULT_MODEL, "sparse-grconvnet": DEFAULT_MODEL,
@@ -226,7 +226,7 @@ def main(argv=None) -> int:
             raise ConfigError(f"--trials-per-object must be at least 1, got {args.trials_per_object}")
         setup = SetupConfig.from_yaml(args.config)
         objects = load_object_set(args.objects)
-        scene_cfg = SceneConfig.from_dict(dict(setup.scene), f"{setup.source}: scene")
+        scene_cfg = setup.scene
         model_path = resolve_model(args.model)
         driver_class(setup.driver.type)           # an unknown driver type, before anything runs
         intr, _ = setup.intrinsics()

@@ -42,7 +42,7 @@ def fake_fk(side: str, angles: dict):
 @functools.lru_cache(maxsize=None)
 def preview_world():
     """A twin world (no objects) for previews and mirroring; restore what you change."""
-    from twin.sim.world import SceneConfig, World
+    from twin.sim.world import World
 
     setup = real_setup()
-    return World(setup.robot, SceneConfig.from_dict(dict(setup.scene)))
+    return World(setup.robot, setup.scene)

@@ -21,7 +21,8 @@ from twin.datagen.gripper import AttemptConfig, FreeGripper
 from twin.datagen.objects import SceneObject
 from twin.grasp_geometry import crop_intrinsics
 from twin.perception.crop import workspace_crop
-from twin.sim.world import SceneConfig, World
+from twin.config import SceneConfig
+from twin.sim.world import World
 
 TABLE_RGBA = (0.72, 0.6, 0.45, 1.0)   # twin.sim.world.World's table colour
 DEFAULT_LIGHT = (0.5, -0.3, 1.0)       # twin.camera.SimCamera's light direction

@@ -237,8 +237,8 @@ class BaxterDriver(Driver):
         from twin.sim.preview import PreviewDriver, TwinPreview
         own_world = world is None
         if own_world:
-            from twin.sim.world import SceneConfig, World
-            world = World(setup.robot, SceneConfig.from_dict(dict(setup.scene), f"{setup.source}: scene"))
+            from twin.sim.world import World
+            world = World(setup.robot, setup.scene)
         try:
             check = TwinPreview(world, workspace=setup.workspace, **dict(opts.preview_options or {}))
         except (TypeError, ValueError) as exc:

@@ -16,54 +16,8 @@ from scipy.spatial.transform import Rotation
 from twin.sim import bullet
 from twin import paths
 from twin import transforms as tf
-from twin.config import ConfigError, RobotConfig, _get, _vector, load_yaml
+from twin.config import ConfigError, RobotConfig, SceneConfig
 from twin.objects import ObjectSpec
-
-
-@dataclass(frozen=True)
-class SceneConfig:
-    """The lab around the robot.  Metres, in the robot base frame unless stated.
-
-    The table top (0.75 m above the floor, a common lab table) spans x in
-    ``[table_x_min, table_x_max]``; objects are placed in the region
-    ``x_range`` x ``y_range``, which the right arm reaches top-down and the torso camera sees.
-    """
-
-    table_height: float = 0.75                 # m above the floor
-    table_x_min: float = 0.45
-    table_x_max: float = 1.10
-    table_y_half: float = 0.70
-    object_x_range: tuple[float, float] = (0.58, 0.78)
-    object_y_range: tuple[float, float] = (-0.34, -0.10)
-    time_step: float = 1.0 / 200.0             # s; two physics steps per 100 Hz setpoint
-    solver_iterations: int = 50
-    table_friction: float = 0.6
-    settle_time: float = 1.5                   # s, longest wait for objects to come to rest
-    settle_speed: float = 5e-3                 # m/s and rad/s, "at rest" below this
-
-    @classmethod
-    def from_dict(cls, d: dict, where: str = "scene") -> "SceneConfig":
-        """Build from a mapping (e.g. the ``scene`` section of a setup YAML)."""
-        known = set(cls.__dataclass_fields__)
-        unknown = set(d) - known
-        if unknown:
-            raise ConfigError(f"{where}: unknown keys {sorted(unknown)}; known are {sorted(known)}")
-        kwargs = {}
-        for k, v in d.items():
-            if k in ("object_x_range", "object_y_range"):
-                lo, hi = _vector(d, k, where, 2)
-                if not lo < hi:
-                    raise ConfigError(f"{where}: {k} must be [low, high] with low < high, got {v!r}")
-                kwargs[k] = (lo, hi)
-            elif k == "solver_iterations":
-                kwargs[k] = _get(d, k, where, int)
-                if kwargs[k] < 1:
-                    raise ConfigError(f"{where}: solver_iterations must be >= 1, got {v!r}")
-            else:
-                kwargs[k] = _get(d, k, where, float)
-                if kwargs[k] <= 0 and k != "table_x_min":
-                    raise ConfigError(f"{where}: {k} must be a positive number, got {v!r}")
-        return cls(**kwargs)
 
 
 @dataclass
