@@ -1,5 +1,4 @@
 """Robot description, calibration and setup files parse into validated objects."""
-import numpy as np
 import pytest
 
 from twin.config import ConfigError, RobotConfig, SetupConfig, load_extrinsics, load_intrinsics

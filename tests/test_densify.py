@@ -14,7 +14,6 @@ from twin.datagen.candidates import CandidateConfig
 from twin.datagen.check import check
 from twin.datagen.generate import GenerationConfig, read_manifest, run
 from twin.datasets import make_source
-from twin.datasets.jacquard import parse_jacquard_grasps
 from twin.grasp_geometry import rectangle_pixels
 
 TINY = GenerationConfig(objects="train", seed=3,

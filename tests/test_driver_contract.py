@@ -24,7 +24,7 @@ KINDS = ["sim", "baxter", "baxter+preview"]
 @pytest.fixture(scope="module")
 def sim_rig(setup_config):
     world = World(setup_config.robot)
-    driver = SimBaxter.from_setup(setup_config, world=world, rng=np.random.default_rng(0))
+    driver = SimBaxter.from_setup(setup_config, world=world)
     driver.kinematics = shared.kinematics()
     state = world.save()
     yield world, driver, state

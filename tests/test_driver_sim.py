@@ -14,7 +14,7 @@ from twin.sim.world import World
 @pytest.fixture(scope="module")
 def rig(setup_config):
     with World(setup_config.robot) as w:
-        d = create_driver(setup_config, world=w, rng=np.random.default_rng(0))
+        d = create_driver(setup_config, world=w)
         with d:
             yield w, d
 

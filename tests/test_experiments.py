@@ -1,6 +1,6 @@
-"""experiments.run: table configs built on the locked base, the paper protocol, and a small
-table run end to end at smoke scale on the generated synthetic fixture (then skipped on re-run,
-and resumed after an interruption)."""
+"""experiments.run and experiments.tables: table configs built on the locked base, the paper
+protocol, and a small table run end to end at smoke scale on the generated synthetic fixture
+(then skipped on re-run, and resumed after an interruption)."""
 import csv
 import json
 import shutil
@@ -9,6 +9,7 @@ import time
 import pytest
 
 from experiments import run
+from experiments import tables as ptables
 from twin.config import ConfigError
 
 SHIPPED = {"sparse-grconvnet", "sparse-ginnet", "params-vs-accuracy", "base-vs-sparse",
@@ -20,7 +21,7 @@ def _configs(tmp_path, **tables):
     """A config folder with the shipped base.yaml and the given table YAML texts."""
     d = tmp_path / "configs"
     d.mkdir(exist_ok=True)
-    shutil.copy(run.CONFIG_DIR / "base.yaml", d / "base.yaml")
+    shutil.copy(ptables.CONFIG_DIR / "base.yaml", d / "base.yaml")
     for name, text in tables.items():
         (d / f"{name}.yaml").write_text(text)
     return d
@@ -36,40 +37,41 @@ splits: [0.9]
 
 
 def test_split_names_follow_the_paper():
-    assert [run.split_label(s) for s in PAPER_K] == ["10-90", "30-70", "50-50", "70-30", "90-10"]
-    assert run.Cell("sparse-ginnet", 0.5, 0.9).name == "sparse-ginnet_k50_90-10"
-    assert run.Cell("grconvnet", None, 0.1).name == "grconvnet_10-90"
+    assert [ptables.split_label(s) for s in PAPER_K] == [
+        "10-90", "30-70", "50-50", "70-30", "90-10"]
+    assert ptables.Cell("sparse-ginnet", 0.5, 0.9).name == "sparse-ginnet_k50_90-10"
+    assert ptables.Cell("grconvnet", None, 0.1).name == "grconvnet_10-90"
 
 
 def test_every_shipped_table_builds_on_the_base():
-    base = run.load_base()
-    assert set(run.table_names()) == SHIPPED
-    tables = {n: run.load_table(run.CONFIG_DIR / f"{n}.yaml", base) for n in SHIPPED}
+    base = ptables.load_base()
+    assert set(ptables.table_names()) == SHIPPED
+    tables = {n: ptables.load_table(ptables.CONFIG_DIR / f"{n}.yaml", base) for n in SHIPPED}
     for model in ("sparse-grconvnet", "sparse-ginnet"):
         t = tables[model]
         assert [(m.model, list(m.ks)) for m in t.models] == [(model, PAPER_K)]
-        assert list(t.splits) == PAPER_K and len(run.cells(t)) == 25
-    assert len(run.cells(tables["params-vs-accuracy"])) == 10
-    assert len(run.cells(tables["base-vs-sparse"])) == 20
-    assert len(run.cells(tables["base-vs-best-sparse"])) == 12
+        assert list(t.splits) == PAPER_K and len(ptables.cells(t)) == 25
+    assert len(ptables.cells(tables["params-vs-accuracy"])) == 10
+    assert len(ptables.cells(tables["base-vs-sparse"])) == 20
+    assert len(ptables.cells(tables["base-vs-best-sparse"])) == 12
     assert tables["jacquard"].dataset == "jacquard"
     assert all(t.dataset == "cornell" for n, t in tables.items() if n != "jacquard")
 
 
 def test_paper_scale_is_the_paper_protocol(tmp_path):
-    base = run.load_base()
+    base = ptables.load_base()
     p = base.protocol
     assert (p.batch_size, p.optimizer, p.lr, p.input_size) == (8, "adam", 1e-3, 224)
     assert (p.top_n, p.iou_threshold, p.angle_threshold_deg) == (1, 0.25, 30.0)
     paper = base.scales["paper"]
     assert paper.epochs == {"grconvnet": 50, "ginnet": 30}
     assert paper.batches_per_epoch is None and paper.val_batches is None
-    table = run.load_table(run.CONFIG_DIR / "sparse-ginnet.yaml", base)
-    plan = run.Plan(table=table, dataset="cornell", path="/data/cornell", scale=paper,
+    table = ptables.load_table(ptables.CONFIG_DIR / "sparse-ginnet.yaml", base)
+    plan = ptables.Plan(table=table, dataset="cornell", path="/data/cornell", scale=paper,
                     out=tmp_path)
-    for cell, epochs in ((run.Cell("sparse-ginnet", 0.5, 0.9), "30"),
-                         (run.Cell("sparse-grconvnet", 0.1, 0.3), "50")):
-        argv = run.train_argv(plan, cell)
+    for cell, epochs in ((ptables.Cell("sparse-ginnet", 0.5, 0.9), "30"),
+                         (ptables.Cell("sparse-grconvnet", 0.1, 0.3), "50")):
+        argv = ptables.train_argv(plan, cell)
         opt = {a: b for a, b in zip(argv, argv[1:]) if a.startswith("--")}
         assert opt["--epochs"] == epochs and opt["--batch-size"] == "8"
         assert opt["--optimizer"] == "adam" and float(opt["--lr"]) == 1e-3
@@ -86,7 +88,7 @@ def test_paper_scale_is_the_paper_protocol(tmp_path):
 def test_a_table_config_may_not_change_a_locked_key(tmp_path, text, key):
     d = _configs(tmp_path, bad=MINI + text)
     with pytest.raises(ConfigError) as e:
-        run.load_table(d / "bad.yaml")
+        ptables.load_table(d / "bad.yaml")
     msg = str(e.value)
     assert str(d / "bad.yaml") in msg and repr(key) in msg and "locked" in msg
 
@@ -100,7 +102,7 @@ def test_table_config_errors_name_the_file_and_key(tmp_path):
     for name, needle in (("in_model", "'lr'"), ("unknown", "colour"), ("bad_k", "'k'"),
                          ("dense_k", "dense")):
         with pytest.raises(ConfigError) as e:
-            run.load_table(d / f"{name}.yaml")
+            ptables.load_table(d / f"{name}.yaml")
         assert f"{name}.yaml" in str(e.value) and needle in str(e.value)
     assert run.main(["unknown", "--config-dir", str(d), "--dataset", "synthetic"]) == 2
 
@@ -113,13 +115,13 @@ def test_bad_table_name_exits_2_listing_the_tables(capsys):
 
 def test_every_layout_renders(tmp_path):
     """Markdown and plots of each shipped table from made-up results, some cells missing."""
-    base = run.load_base()
+    base = ptables.load_base()
     for name in sorted(SHIPPED):
-        table = run.load_table(run.CONFIG_DIR / f"{name}.yaml", base)
-        plan = run.Plan(table=table, dataset="synthetic", path=None,
+        table = ptables.load_table(ptables.CONFIG_DIR / f"{name}.yaml", base)
+        plan = ptables.Plan(table=table, dataset="synthetic", path=None,
                         scale=base.scales["smoke"], out=tmp_path / name)
         results = []
-        for i, c in enumerate(run.cells(table)):
+        for i, c in enumerate(ptables.cells(table)):
             total = 1_900_900 if "grconvnet" in c.model else 592_300
             k = 1.0 if c.k is None else c.k
             rec = {"accuracy": (i % 7) / 7, "correct": i % 7, "n_images": 7,
@@ -127,11 +129,11 @@ def test_every_layout_renders(tmp_path):
                    "total_parameters": total, "epochs": 1, "batches_per_epoch": 2,
                    "train_seconds": 1.0}
             results.append((c, None if i % 5 == 4 else rec))
-        md = run.render_markdown(plan, results)
+        md = ptables.render_markdown(plan, results)
         assert md.startswith(f"## {table.title}") and "—" in md
-        pngs = run.render_plots(plan, results, tmp_path / name / "plots")
+        pngs = ptables.render_plots(plan, results, tmp_path / name / "plots")
         assert len(pngs) == len(table.splits) and all(p.stat().st_size > 1000 for p in pngs)
-        run.write_csv(plan, results, tmp_path / name / "results.csv")
+        ptables.write_csv(plan, results, tmp_path / name / "results.csv")
 
 
 def test_smoke_table_runs_end_to_end_and_resumes(tmp_path, capsys):

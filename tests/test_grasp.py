@@ -154,6 +154,116 @@ def test_iou_agrees_with_fine_rasterisation():
         assert iou(a, b) == pytest.approx(raster, abs=0.02)
 
 
+# ------------------------------------------------------------------ hand-drawn ground truth
+# An independent check: rasterise both polygons with an even-odd point-in-polygon test on a
+# grid of spacing RASTER_H px and compare IoUs. For a quadrilateral the even-odd region is the
+# region it encloses (nonzero rule), lobes of a bow-tie included. The raster's error shrinks in
+# proportion to the spacing (it halves when the spacing halves) and is below 8e-4 for these
+# shapes at 1/16 px, so RASTER_TOL = 2e-3 leaves margin, while the former clipping (ground truth
+# as the clipper, signed shoelace area) was off by 0.018 or more in every case here.
+RASTER_H = 1 / 16
+RASTER_TOL = 2e-3
+
+DART = np.array([[100.0, 80.0], [160.0, 100.0], [100.0, 120.0], [120.0, 100.0]])  # reflex at p3
+# A 60x20 rectangle whose last two corners were clicked in swapped order: two 300 px^2 lobes.
+BOWTIE = np.array([[70.0, 90.0], [130.0, 90.0], [70.0, 110.0], [130.0, 110.0]])
+# Lopsided: its other pair of edges (p1p2, p3p0) cross, off centre.
+BOWTIE_SKEW = np.array([[80.0, 85.0], [150.0, 97.0], [95.0, 118.0], [140.0, 80.0]])
+PREDS = [
+    rect(105, 100, 0, 30, 20),          # over the dart's notch
+    rect(125, 100, 17, 40, 15),
+    rect(100, 100, 69, 50, 20),
+    rect(140, 100, -29, 50, 30),
+    rect(100, 95, 0, 60, 8),
+]
+
+
+def even_odd_inside(poly, xs, ys):
+    """Crossing-number test: a point is inside when a ray to +x crosses the outline an odd number
+    of times."""
+    inside = np.zeros(xs.shape, bool)
+    for (x0, y0), (x1, y1) in zip(poly, np.roll(poly, -1, axis=0)):
+        spans = (y0 > ys) != (y1 > ys)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x_cross = x0 + (ys - y0) * (x1 - x0) / (y1 - y0)
+        inside ^= spans & (xs < x_cross)
+    return inside
+
+
+def raster_iou_and_areas(a, b, h=RASTER_H):
+    pts = np.vstack([a, b])
+    lo, hi = pts.min(axis=0) - 1.0, pts.max(axis=0) + 1.0
+    xs, ys = np.meshgrid(np.arange(lo[0] + h / 2, hi[0], h), np.arange(lo[1] + h / 2, hi[1], h))
+    ma, mb = even_odd_inside(a, xs, ys), even_odd_inside(b, xs, ys)
+    return (ma & mb).sum() / (ma | mb).sum(), ma.sum() * h * h, mb.sum() * h * h
+
+
+@pytest.mark.parametrize("gt_corners", [DART, BOWTIE, BOWTIE_SKEW], ids=["dart", "bowtie", "bowtie_skew"])
+def test_iou_with_non_convex_ground_truth_agrees_with_raster(gt_corners):
+    gt = GraspRectangle.from_cornell(gt_corners)
+    for pred in PREDS:
+        expected, _, gt_area = raster_iou_and_areas(pred.corners, gt_corners)
+        assert expected > 0.01  # every case overlaps, so a wrong clip would show
+        assert iou(pred, gt) == pytest.approx(expected, abs=RASTER_TOL), pred
+        assert iou(gt, pred) == pytest.approx(iou(pred, gt), abs=1e-12)  # either argument order
+        assert gt.area == pytest.approx(gt_area, rel=RASTER_TOL)
+
+
+def test_non_convex_ground_truth_as_the_clipper_was_wrong():
+    # What the test above guards against: Sutherland-Hodgman with the dart as the clipper loses
+    # the part of the prediction beside the notch, and the signed area of a bow-tie cancels.
+    pred = PREDS[0]
+    expected, _, _ = raster_iou_and_areas(pred.corners, DART)
+    inter = abs(polygon_area(clip_convex_polygon(pred.corners, DART)))
+    wrong = inter / (pred.area + abs(polygon_area(DART)) - inter)
+    assert abs(wrong - expected) > 20 * RASTER_TOL
+    assert polygon_area(BOWTIE) == 0.0
+    assert GraspRectangle.from_cornell(BOWTIE).area == pytest.approx(600.0)
+
+
+def test_iou_of_two_non_convex_quadrilaterals_agrees_with_raster():
+    for a, b in ((DART, BOWTIE), (DART, BOWTIE_SKEW), (BOWTIE_SKEW, BOWTIE)):
+        expected, _, _ = raster_iou_and_areas(a, b)
+        ga, gb = GraspRectangle(a), GraspRectangle(b)
+        assert iou(ga, gb) == pytest.approx(expected, abs=RASTER_TOL)
+        assert iou(gb, ga) == pytest.approx(iou(ga, gb), abs=1e-12)
+
+
+def test_concave_subject_clips_to_its_exact_area():
+    big = rect(120, 100, 0, 100, 60).corners
+    assert abs(polygon_area(clip_convex_polygon(DART, big))) == pytest.approx(800.0)
+    # Left of x = 120 the dart is two slivers between its outer edges (slope 1/3) and the
+    # notch's (slope 1): 2 * integral_0^20 (2/3) t dt = 800/3, though the clip's output has a
+    # zero-width bridge along x = 120 joining them.
+    left = rect(105, 100, 0, 30, 60).corners  # x in [90, 120]
+    assert abs(polygon_area(clip_convex_polygon(DART, left))) == pytest.approx(800 / 3, rel=1e-12)
+
+
+def test_convex_pairs_agree_with_the_even_odd_raster():
+    rng = np.random.default_rng(11)
+    for _ in range(4):
+        a = rect(*rng.uniform(90, 110, 2), rng.uniform(-90, 90), rng.uniform(30, 60), rng.uniform(10, 30))
+        b = rect(*rng.uniform(90, 110, 2), rng.uniform(-90, 90), rng.uniform(30, 60), rng.uniform(10, 30))
+        expected, _, _ = raster_iou_and_areas(a.corners, b.corners)
+        assert iou(a, b) == pytest.approx(expected, abs=RASTER_TOL)
+
+
+def test_convex_iou_is_still_the_plain_clip():
+    # Bit for bit the computation iou has always made for convex pairs, so that scores on
+    # ordinary rectangles (predictions and convex Cornell quadrilaterals) never move.
+    rng = np.random.default_rng(5)
+    for _ in range(300):
+        a = rect(*rng.uniform(90, 110, 2), rng.uniform(-180, 180), rng.uniform(5, 80), rng.uniform(2, 40))
+        b = GraspRectangle.from_cornell(np.round(
+            rect(*rng.uniform(90, 110, 2), rng.uniform(-180, 180), rng.uniform(5, 80), rng.uniform(2, 40)).corners, 3))
+        for p, q in ((a, b), (b, a)):
+            pa, pb = p.corners, q.corners
+            area_a, area_b = abs(polygon_area(pa)), abs(polygon_area(pb))
+            inter = abs(polygon_area(clip_convex_polygon(pa, pb)))
+            plain = float(min(max(inter / (area_a + area_b - inter), 0.0), 1.0)) if inter > 0 else 0.0
+            assert iou(p, q) == plain
+
+
 def test_clip_of_disjoint_polygons_is_empty():
     a = rect(0, 0, 0, 2, 2).corners
     b = rect(10, 0, 0, 2, 2).corners

@@ -9,7 +9,11 @@ import pytest
 import yaml
 from scipy.spatial.transform import Rotation
 
-from calibration import handeye as he
+from calibration.collect import PoseSample, arm_kinematics
+from calibration.errors import InsufficientPosesError
+from calibration.poses import PoseSampler, plan_poses
+from calibration.rig import ObservationNoise, open_rig
+from calibration.solve import CAMERA_FRAME, METHODS, calibrate, solve, transform_error, write_result
 from calibration.target import DEFAULT_TARGET, T_TCP_TARGET_NOMINAL, TargetObservation
 from twin import transforms as tf
 from twin.camera import project
@@ -22,7 +26,7 @@ MAX_ERROR_DEG = 0.2
 
 @pytest.fixture(scope="module")
 def rig(setup_config):
-    rig = he.open_rig(setup_config, np.random.default_rng(7))
+    rig = open_rig(setup_config, np.random.default_rng(7))
     yield rig
     rig.close()
 
@@ -32,26 +36,26 @@ def _synthetic_samples(n, T_base_camera, T_tcp_target, intr, rng, pixel_noise=0.
     samples = []
     pts = DEFAULT_TARGET.corners()
     for i in range(n):
-        T_base_target = he.PoseSampler().board_pose(rng, T_base_camera, intr, DEFAULT_TARGET)
+        T_base_target = PoseSampler().board_pose(rng, T_base_camera, intr, DEFAULT_TARGET)
         T_base_tcp = T_base_target @ tf.inv(T_tcp_target)
         T_ct = tf.inv(T_base_camera) @ T_base_target
         uv = project(tf.apply(T_ct, pts), intr) + rng.normal(0, pixel_noise, (len(pts), 2))
         obs = TargetObservation(np.arange(len(pts)), uv, pts, T_ct, 0.0)
-        samples.append(he.PoseSample(i, np.zeros(7), T_base_tcp, obs))
+        samples.append(PoseSample(i, np.zeros(7), T_base_tcp, obs))
     return samples
 
 
 # ------------------------------------------------------------------ solvers, no simulation
-@pytest.mark.parametrize("method", sorted(he.METHODS))
+@pytest.mark.parametrize("method", sorted(METHODS))
 def test_every_solver_recovers_exact_synthetic_transforms(setup_config, method):
     rng = np.random.default_rng(3)
     intr, _ = setup_config.intrinsics()
     T_bc = setup_config.extrinsics().matrix
     T_tt = T_TCP_TARGET_NOMINAL @ tf.make(Rotation.from_rotvec([0.02, -0.01, 0.03]).as_matrix(), [0.003, -0.002, 0.001])
     samples = _synthetic_samples(6, T_bc, T_tt, intr, rng)
-    res = he.solve(samples, intr, method=method, refine=False)
+    res = solve(samples, intr, method=method, refine=False)
     for est, true in ((res.T_base_camera, T_bc), (res.T_tcp_target, T_tt)):
-        mm, deg = he.transform_error(est, true)
+        mm, deg = transform_error(est, true)
         assert mm < 1e-3 and deg < 1e-3, (method, mm, deg)
 
 
@@ -66,10 +70,10 @@ def test_refinement_beats_closed_form_on_noisy_corners(setup_config):
         ok, r, t = cv2.solvePnP(s.observation.object_points, s.observation.image_points, intr.K, np.zeros(5),
                                 flags=cv2.SOLVEPNP_IPPE)
         s.observation.T_camera_target = tf.make(cv2.Rodrigues(r)[0], t.reshape(3))
-    closed = he.solve(samples, intr, refine=False)
-    refined = he.solve(samples, intr, refine=True)
-    e_closed = he.transform_error(closed.T_base_camera, T_bc)
-    e_refined = he.transform_error(refined.T_base_camera, T_bc)
+    closed = solve(samples, intr, refine=False)
+    refined = solve(samples, intr, refine=True)
+    e_closed = transform_error(closed.T_base_camera, T_bc)
+    e_refined = transform_error(refined.T_base_camera, T_bc)
     assert e_refined[0] < e_closed[0] and e_refined[0] < 0.5
     assert refined.reprojection_rms == pytest.approx(0.3 * np.sqrt(2), abs=0.08)   # 2-D RMS
 
@@ -78,18 +82,18 @@ def test_too_few_samples_name_the_counts(setup_config):
     intr, _ = setup_config.intrinsics()
     samples = _synthetic_samples(3, setup_config.extrinsics().matrix, T_TCP_TARGET_NOMINAL, intr,
                                  np.random.default_rng(5))
-    with pytest.raises(he.InsufficientPosesError, match=r"only 3 usable pose\(s\) of 3 .* at least 4") as e:
-        he.solve(samples, intr, min_poses=4)
+    with pytest.raises(InsufficientPosesError, match=r"only 3 usable pose\(s\) of 3 .* at least 4") as e:
+        solve(samples, intr, min_poses=4)
     assert (e.value.usable, e.value.required) == (3, 4)
 
 
 def test_result_file_is_read_by_load_extrinsics(setup_config, tmp_path):
     intr, _ = setup_config.intrinsics()
     T_bc = setup_config.extrinsics().matrix
-    res = he.solve(_synthetic_samples(5, T_bc, T_TCP_TARGET_NOMINAL, intr, np.random.default_rng(6)), intr)
+    res = solve(_synthetic_samples(5, T_bc, T_TCP_TARGET_NOMINAL, intr, np.random.default_rng(6)), intr)
     out = tmp_path / "handeye.yaml"
-    he.write_result(out, res.T_base_camera, res.metadata("right_gripper", DEFAULT_TARGET), 5)
-    ext = load_extrinsics(out, parent="base", child=he.CAMERA_FRAME)
+    write_result(out, res.T_base_camera, res.metadata("right_gripper", DEFAULT_TARGET), 5)
+    ext = load_extrinsics(out, parent="base", child=CAMERA_FRAME)
     assert np.allclose(ext.matrix, T_bc, atol=1e-6)
     m = ext.metadata
     assert m["poses_used"] == 5 and m["poses_skipped"] == 0 and len(m["residuals"]) == 5
@@ -102,11 +106,11 @@ def test_board_texture_is_the_right_way_round(rig):
     """The board detected in a rendering sits where the twin put it (texture not mirrored or
     rotated, render matching the pinhole model)."""
     d, tt = rig.driver, rig.twin_target
-    kin = he.arm_kinematics(d, "right")
+    kin = arm_kinematics(d, "right")
     intr = d.camera.intrinsics
     rng = np.random.default_rng(11)
-    central = he.PoseSampler(depth=(0.45, 0.55), image_fraction=0.3, max_tilt_deg=20.0)
-    poses, _ = he.plan_poses(3, kin, rig.T_base_camera_true, intr, rng, sampler=central)
+    central = PoseSampler(depth=(0.45, 0.55), image_fraction=0.3, max_tilt_deg=20.0)
+    poses, _ = plan_poses(3, kin, rig.T_base_camera_true, intr, rng, sampler=central)
     q_home = d.joint_positions("right")
     errors = []
     try:
@@ -131,20 +135,20 @@ def test_board_texture_is_the_right_way_round(rig):
 
 def test_short_calibration_is_within_bounds_and_counts_the_undetected_pose(rig):
     d = rig.driver
-    kin = he.arm_kinematics(d, "right")
+    kin = arm_kinematics(d, "right")
     intr = d.camera.intrinsics
     rng = np.random.default_rng(0)
-    poses, unreachable = he.plan_poses(8, kin, rig.T_base_camera_true, intr, rng)
+    poses, unreachable = plan_poses(8, kin, rig.T_base_camera_true, intr, rng)
     # Where the arm starts (neutral) the board is far outside the camera's view.
     T_out_of_view = d.tcp_pose("right")
-    res = he.calibrate(d, "right", poses + [T_out_of_view], noise=he.ObservationNoise(), rng=rng,
+    res = calibrate(d, "right", poses + [T_out_of_view], noise=ObservationNoise(), rng=rng,
                        unreachable=unreachable)
     assert res.poses_used == 8 and res.poses_skipped == 1
     assert res.skipped[0].index == 8 and "not detected" in res.skipped[0].reason
-    mm, deg = he.transform_error(res.T_base_camera, rig.T_base_camera_true)
+    mm, deg = transform_error(res.T_base_camera, rig.T_base_camera_true)
     print(f"8-pose calibration: {mm:.3f} mm, {deg:.4f} deg from the true T_base_camera")
     assert mm < MAX_ERROR_MM and deg < MAX_ERROR_DEG, (mm, deg)
-    mm, deg = he.transform_error(res.T_tcp_target, rig.T_tcp_target_true)
+    mm, deg = transform_error(res.T_tcp_target, rig.T_tcp_target_true)
     assert mm < 3 * MAX_ERROR_MM and deg < 3 * MAX_ERROR_DEG, (mm, deg)
     assert res.reprojection_rms < 1.0
     assert len(res.residuals) == 8 and all(r.corners >= 6 for r in res.residuals)
@@ -152,13 +156,13 @@ def test_short_calibration_is_within_bounds_and_counts_the_undetected_pose(rig):
 
 def test_too_few_usable_poses_in_the_twin_raise_a_clear_error(rig):
     d = rig.driver
-    kin = he.arm_kinematics(d, "right")
-    poses, _ = he.plan_poses(1, kin, rig.T_base_camera_true, d.camera.intrinsics, np.random.default_rng(1))
+    kin = arm_kinematics(d, "right")
+    poses, _ = plan_poses(1, kin, rig.T_base_camera_true, d.camera.intrinsics, np.random.default_rng(1))
     # Neutral and 12 cm above it: the board is far to the right of the camera's view.
     T_neutral = kin.fk(np.array(d.arm_config("right").neutral))
     far = [T_neutral, tf.make(None, [0.0, 0.0, 0.12]) @ T_neutral]
-    with pytest.raises(he.InsufficientPosesError, match=r"only 1 usable pose\(s\) of 3 visited.*at least 4") as e:
-        he.calibrate(d, "right", far + poses, order=False)
+    with pytest.raises(InsufficientPosesError, match=r"only 1 usable pose\(s\) of 3 visited.*at least 4") as e:
+        calibrate(d, "right", far + poses, order=False)
     assert e.value.usable == 1 and e.value.required == 4
     assert len(e.value.skipped) == 2
 
@@ -189,5 +193,13 @@ def test_handeye_config_points_at_the_twin_calibration():
 
     setup = SetupConfig.from_yaml(CONFIGS_DIR / "sim_handeye.yaml")
     assert setup.camera.extrinsics.name == "handeye_twin.yaml"
-    mm, deg = he.transform_error(setup.extrinsics().matrix, setup.true_extrinsics().matrix)
+    mm, deg = transform_error(setup.extrinsics().matrix, setup.true_extrinsics().matrix)
     assert mm < MAX_ERROR_MM and deg < MAX_ERROR_DEG
+
+
+# ------------------------------------------------------------------ the command line
+def test_command_line_refuses_a_missing_setup_file_with_status_2(tmp_path, capsys):
+    from calibration.handeye import main
+
+    assert main(["--config", str(tmp_path / "missing.yaml"), "--out", str(tmp_path / "out.yaml")]) == 2
+    assert "error:" in capsys.readouterr().err and not (tmp_path / "out.yaml").exists()

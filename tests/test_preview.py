@@ -27,7 +27,7 @@ def sim(setup_config):
     world = World(setup_config.robot)
     world.add_object(load_object_set("set1").get("toy_cube"), OBJECT_XY, 0.3)
     world.settle()
-    inner = SimBaxter.from_setup(setup_config, world=world, rng=np.random.default_rng(0))
+    inner = SimBaxter.from_setup(setup_config, world=world)
     inner.kinematics = shared.kinematics()
     d = PreviewDriver(inner, TwinPreview(world, workspace=setup_config.workspace))
     with d:

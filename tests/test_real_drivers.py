@@ -10,13 +10,13 @@ import pytest
 from fakes import shared
 
 from twin.config import ConfigError, SetupConfig
-from twin.drivers import DriverError, create_driver
+from twin.drivers import DriverError, create_driver, with_preview
 from twin.drivers.baxter import BaxterDriver, BaxterOptions, SDKNotInstalledError
 from twin.drivers.realsense import CameraError, RealSenseCamera, RealSenseNotInstalledError
 from twin.ik import top_down_pose
 from twin.paths import ROOT
 from twin.safety import SafetyError
-from twin.trajectory import plan_joint_motion, plan_path
+from twin.trajectory import plan_joint_motion
 from twin.watchdog import Watchdog
 
 ARM = "right"
@@ -33,11 +33,12 @@ def hw(monkeypatch):
     return h
 
 
-def make_driver(hw, preview=False, **kw):
-    """The driver as ``python -m twin.trial --config configs/real.yaml`` builds it."""
-    return create_driver(shared.real_setup(), world=shared.preview_world() if preview else None,
-                         kinematics=shared.kinematics(), clock=hw.clock, sleep=hw.clock.sleep,
-                         preview=preview, **kw)
+def make_driver(hw, preview=False, setup=None, **kw):
+    """The driver as ``python -m twin.trial --config configs/real.yaml`` builds it (on the fake
+    SDK's simulated clock)."""
+    setup = setup or shared.real_setup()
+    d = BaxterDriver.from_setup(setup, kinematics=shared.kinematics(), clock=hw.clock, sleep=hw.clock.sleep, **kw)
+    return with_preview(setup, d, shared.preview_world()) if preview else d
 
 
 def commanded(hw, side=ARM):
@@ -168,10 +169,10 @@ def test_bad_preview_options_name_the_file(hw, monkeypatch):
     import dataclasses
 
     setup = shared.real_setup()
-    opts = {**setup.driver.options, "preview_options": {"finger_tolerance": 0.01}}
-    bad = dataclasses.replace(setup, driver=dataclasses.replace(setup.driver, options=opts))
+    bad = dataclasses.replace(setup, driver=dataclasses.replace(setup.driver,
+                                                                preview_options={"finger_tolerance": 0.01}))
     with pytest.raises(ConfigError, match="real.yaml: driver: preview_options: .*finger_tolerance"):
-        create_driver(bad, world=shared.preview_world(), kinematics=shared.kinematics())
+        create_driver(bad, world=shared.preview_world())
 
 
 def test_setpoints_stream_at_100hz_within_the_scaled_limits(hw):
@@ -284,8 +285,8 @@ def test_an_arm_outside_the_workspace_may_only_come_back(hw):
 
 
 def test_the_workspace_check_never_switches_off_for_want_of_kinematics(hw):
-    d = create_driver(shared.real_setup(), kinematics={ARM: shared.kinematics()[ARM]}, clock=hw.clock,
-                      sleep=hw.clock.sleep, preview=False)
+    d = BaxterDriver.from_setup(shared.real_setup(), kinematics={ARM: shared.kinematics()[ARM]}, clock=hw.clock,
+                                sleep=hw.clock.sleep)
     with d:
         left = d.arm_config("left")
         q = hw.arm_angles("left")
@@ -354,7 +355,7 @@ def test_tcp_pose_from_the_endpoint_state(hw):
 
 
 def test_read_only_connection_never_enables_or_commands(hw):
-    d = create_driver(shared.real_setup(), read_only=True, kinematics=shared.kinematics())
+    d = BaxterDriver.from_setup(shared.real_setup(), read_only=True, kinematics=shared.kinematics())
     with d:
         np.testing.assert_allclose(d.joint_positions(ARM), shared.robot_config().arm(ARM).neutral)
         for call in (lambda: d.execute_trajectory(ARM, approach(d)), lambda: d.gripper_open(ARM)):
@@ -564,11 +565,9 @@ def test_trial_runs_on_the_real_config_with_no_code_change(hw, monkeypatch, tmp_
         return det
 
     world = shared.preview_world()
-    real_create = trial.create_driver
     monkeypatch.setattr(trial.GraspDetector, "from_checkpoint", staticmethod(stub_detector))
-    monkeypatch.setattr(trial, "create_driver", lambda s, **ctx: real_create(
-        s, **{**ctx, "world": world, "kinematics": shared.kinematics(), "clock": hw.clock,
-              "sleep": hw.clock.sleep}))
+    monkeypatch.setattr(trial, "create_driver", lambda s, world=None, read_only=False: with_preview(
+        s, BaxterDriver.from_setup(s, kinematics=shared.kinematics(), clock=hw.clock, sleep=hw.clock.sleep), world))
     monkeypatch.setattr(trial, "GripperJudge", functools.partial(GripperJudge, ask=lambda prompt: "y"))
     monkeypatch.setattr("builtins.input", lambda prompt="": "")
     try:

@@ -75,6 +75,26 @@ def test_resume_matches_an_uninterrupted_run(tmp_path):
     assert all(torch.allclose(sa[n].float(), sb[n].float(), atol=1e-6) for n in sa)
 
 
+def test_trainer_steps_and_restore(tmp_path):
+    def cfg(*extra):
+        argv = ["--model", "grconvnet", *TINY, "--epochs", "1", "--no-bf16",
+                "--out", str(tmp_path / "run"), *extra]
+        return train.config_from_args(train.build_parser().parse_args(argv)), argv
+
+    trainer = train.Trainer(*cfg())
+    record = trainer.fit()
+    # train_epoch() and validate() assemble the record: its keys are the CSV columns, in order
+    assert list(record) == train.LOG_FIELDS and trainer.step == 2
+    assert list(json.loads((tmp_path / "run" / "log.json").read_text())["epochs"][0]) == train.LOG_FIELDS
+    again = train.Trainer(*cfg("--resume"))
+    again.restore()
+    assert (again.start_epoch, again.step, again.best) == (2, 2, trainer.best)
+    assert again.records == trainer.records
+    assert all(torch.equal(a, b) for a, b in zip(trainer.model.state_dict().values(),
+                                                 again.model.state_dict().values()))
+    assert again.fit() == record                            # nothing left to run: the last record
+
+
 @pytest.mark.parametrize("source", ["best.pt", "last.pt"])
 def test_init_fine_tunes_from_a_checkpoint(tmp_path, source):
     # best.pt of a sparse run is compact (scores regenerated), last.pt full

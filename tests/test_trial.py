@@ -19,7 +19,7 @@ def test_object_position_through_project_deproject_transform(setup_config):
     from twin.drivers import create_driver
 
     with World(setup_config.robot) as w:
-        d = create_driver(setup_config, world=w, rng=np.random.default_rng(0))
+        d = create_driver(setup_config, world=w)
         d.noise = False
         with d:
             for name, xy in (("toy_cube", (0.62, -0.15)), ("soap_bar", (0.74, -0.30))):
@@ -160,7 +160,7 @@ def test_blocked_descent_is_a_collision_not_a_fault(setup_config):
 
     jar = dataclasses.replace(load_object_set("set1").get("spice_jar"), mass=3.0, friction=1.0)
     with World(setup_config.robot) as w:
-        d = create_driver(setup_config, world=w, rng=np.random.default_rng(0))
+        d = create_driver(setup_config, world=w)
         with d:
             top = placed_top(w, jar, (0.65, -0.20), 0.0)
             det = ScriptedDetector(top + [0.012, 0.0, 0.0], 0.0, 0.046)
@@ -191,7 +191,7 @@ def test_lift_after_a_slightly_short_descent_starts_where_the_arm_is(setup_confi
 
     arm = setup_config.driver.arm
     with World(setup_config.robot) as w:
-        d = create_driver(setup_config, world=w, rng=np.random.default_rng(0))
+        d = create_driver(setup_config, world=w)
         with d:
             ex = GraspExecutive(d, ScriptedDetector(np.zeros(3), 0.0, 0.04), arm, w.table_top_z,
                                 setup_config.workspace, config=ExecutiveConfig())
@@ -227,7 +227,7 @@ def test_after_an_error_the_arm_goes_back_and_a_lift_out_of_the_box_is_not_plann
     arm = setup_config.driver.arm
     cube = load_object_set("set1").get("toy_cube")
     with World(setup_config.robot) as w:
-        d = create_driver(setup_config, world=w, rng=np.random.default_rng(0))
+        d = create_driver(setup_config, world=w)
         with d:
             top = placed_top(w, cube, (0.65, -0.20), 0.3)
             ex = GraspExecutive(d, ScriptedDetector(top, 0.3, 0.04), arm, w.table_top_z, setup_config.workspace,
@@ -237,7 +237,7 @@ def test_after_an_error_the_arm_goes_back_and_a_lift_out_of_the_box_is_not_plann
             ex.workspace = low
             r = ex.attempt(TwinJudge(w, "toy_cube"))
             assert r.outcome == "ik_failed" and "lift point" in r.message and "outside the workspace" in r.message
-            assert not r.details.get("motions")
+            assert not r.details.motions
             ex.workspace = setup_config.workspace
             real_execute, calls = d.execute_trajectory, []
 
@@ -250,7 +250,7 @@ def test_after_an_error_the_arm_goes_back_and_a_lift_out_of_the_box_is_not_plann
             d.execute_trajectory = refuse_the_lift
             r = ex.attempt(TwinJudge(w, "toy_cube"))
             assert r.outcome == "error" and "refused for the test" in r.message
-            assert r.details["recovered"] is True
+            assert r.details.recovered is True
             q = d.joint_positions(arm)
             assert np.max(np.abs(q - np.array(d.arm_config(arm).neutral))) < 0.05
             assert d.gripper_opening(arm) > 0.04

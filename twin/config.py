@@ -473,6 +473,10 @@ class DriverSettings:
     rate_hz: float = 100.0            # how often a held position is re-sent (trajectories
                                       # stream at their own 100 Hz)
     options: Mapping[str, Any] = field(default_factory=dict)
+    # Real robots only: run every trajectory in the twin first (``twin.sim.preview``), with
+    # these keyword arguments of ``TwinPreview``.  The twin itself needs no preview.
+    preview: bool = True
+    preview_options: Mapping[str, Any] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -549,8 +553,13 @@ class SetupConfig:
         rate = value(dd, "rate_hz", wd, float, default=100.0)
         if not 5 < rate <= 1000:
             raise ConfigError(f"{wd}: rate_hz must be in (5, 1000] (Baxter times out below 5 Hz), got {rate}")
-        opts = {k: v for k, v in dd.items() if k not in ("type", "arm", "speed_scale", "rate_hz")}
-        driver = DriverSettings(dtype, arm, speed, rate, opts)
+        common = ("type", "arm", "speed_scale", "rate_hz")
+        if dtype != "sim":          # the twin is its own preview: there these keys are unknown options
+            common += ("preview", "preview_options")
+        preview = value(dd, "preview", wd, bool, default=dtype != "sim")
+        preview_options = value(dd, "preview_options", wd, dict, default={}, none_ok=True) or {}
+        opts = {k: v for k, v in dd.items() if k not in common}
+        driver = DriverSettings(dtype, arm, speed, rate, opts, preview and dtype != "sim", preview_options)
         cd = value(d, "camera", w, dict)
         wc = f"{w}: camera"
         noise = value(cd, "noise", wc, default=True)

@@ -13,35 +13,33 @@ Stages, each a method with its own timing:
                  (the fingers on the object) is a collision beyond ``START_TOLERANCE``; a little
                  short, the lift is re-planned from the measured joints.
 
-Every attempt ends with one outcome code (``OUTCOMES``).  Success is decided by a judge: in the
+Every attempt ends with one outcome (``twin.outcomes.Outcome``).  Success is decided by a judge: in the
 twin from the object's true pose, on the real robot from the gripper (and the operator).
 """
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field
+import dataclasses
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
 import pybullet as pb
 
-from twin import transforms as tf
 from twin.camera import RGBDFrame
 from twin.perception.detector import Detection, GraspDetector
 from twin.drivers.base import START_TOLERANCE, Driver, DriverError
 from twin.grasp import GraspRectangle
 from twin.grasp_geometry import TableGrasp, image_to_table_grasp
 from twin.ik import Kinematics, top_down_pose
+from twin.outcomes import OUTCOMES, Contact, Outcome  # noqa: F401 (OUTCOMES: re-exported)
 from twin.safety import SafetyError, Workspace
 from twin.trajectory import JointTrajectory, TrajectoryError, plan_joint_motion, plan_path
 
 #: A descent that stops more than this short of the grasp pose (rad, any joint) gets its lift
 #: re-planned from the measured joints (beyond ``START_TOLERANCE`` it counts as blocked).
 LIFT_REPLAN_TOLERANCE = 0.005
-
-OUTCOMES = ("success", "no_grasp_detected", "ik_failed", "collision", "no_contact", "slipped", "error")
-
 
 @dataclass(frozen=True)
 class ExecutiveConfig:
@@ -70,25 +68,128 @@ class GraspPlan:
     lift: JointTrajectory               # grasp -> lift (straight line)
 
 
+def _csv(column: str) -> dict:
+    """Field metadata: the field is the attempts CSV's column ``column`` (``csv_columns``)."""
+    return {"csv": column}
+
+
+def _set_fields(record) -> dict:
+    """The record as a dict, without the fields it never set (None), so reports hold only
+    what happened."""
+    return {k: v for k, v in dataclasses.asdict(record).items() if v is not None}
+
+
+@dataclass(frozen=True)
+class ImageGrasp:
+    """The chosen grasp as the network proposed it.  Camera-image pixels, degrees."""
+
+    index: int                          # among the detected grasps (0 = best quality)
+    x: float = field(metadata=_csv("grasp_x_px"))
+    y: float = field(metadata=_csv("grasp_y_px"))
+    angle_deg: float = field(metadata=_csv("grasp_angle_deg"))
+    opening_px: float
+    jaw_px: float
+    quality: float | None = field(metadata=_csv("grasp_quality"))
+
+    @classmethod
+    def of(cls, r: GraspRectangle, index: int) -> "ImageGrasp":
+        return cls(index, float(r.x), float(r.y), float(np.degrees(r.angle)), float(r.opening), float(r.jaw),
+                   None if r.quality is None else float(r.quality))
+
+
+@dataclass(frozen=True)
+class BaseGrasp:
+    """The chosen grasp on the table.  Metres and degrees, robot base frame."""
+
+    x: float = field(metadata=_csv("base_x"))
+    y: float = field(metadata=_csv("base_y"))
+    z: float = field(metadata=_csv("base_z"))
+    yaw_deg: float = field(metadata=_csv("base_yaw_deg"))   # the closing direction actually used
+    opening_m: float = field(metadata=_csv("opening_m"))
+    top_z: float                                            # the object's top under the grasp
+
+
+@dataclass(frozen=True)
+class Motion:
+    """One trajectory the attempt ran."""
+
+    motion: str                         # approach, descent, lift
+    duration_s: float                   # robot time
+    setpoints: int
+    max_tracking_error_rad: float
+    collisions: list[str]               # ``Contact``s as "link->other"
+
+
+@dataclass
+class AttemptDetails:
+    """What an attempt saw and did on the way to its outcome; None: did not happen."""
+
+    n_detected: int | None = None               # grasps the network proposed
+    crop_box: list[int] | None = None           # [x0, y0, side] the network saw, image pixels
+    object_found: bool | None = None            # object-centred crop: an object was found
+    rejected: list[str] | None = None           # why each candidate before the chosen one failed
+    motions: list[Motion] = field(default_factory=list)
+    gap_after_close_m: float | None = None
+    descent_short_rad: float | None = None      # the descent stopped this far from the grasp pose
+    lift_replanned_from_rad: float | None = None
+    retreat_error: str | None = None            # the retreat after a judged grasp failed
+    recovered: bool | None = None               # after an error: the arm went back to neutral
+
+    def to_dict(self) -> dict:
+        d = _set_fields(self)
+        if not self.motions:
+            d.pop("motions")
+        return d
+
+
+#: The timings of an attempt (``AttemptResult.timings_ms``) that the CSV has a column for.
+TIMED_STAGES = ("perception", "planning", "execution", "wall")
+
+
+def csv_columns() -> list[str]:
+    """The attempts CSV's columns: the attempt's identity and outcome, then every record field
+    that names a column, then the stage timings."""
+    fields = [f.metadata["csv"] for rec in (ImageGrasp, BaseGrasp) for f in dataclasses.fields(rec)
+              if "csv" in f.metadata]
+    return ["object", "trial", "success", "outcome", "message", *fields, *(f"{k}_ms" for k in TIMED_STAGES)]
+
+
+def csv_row(record: dict) -> dict:
+    """One CSV row from an attempt's report entry (``AttemptResult.to_dict`` plus ``object`` and
+    ``trial``); a column the attempt never reached is empty."""
+    row = {"object": record["object"], "trial": record["trial"], "success": int(record["success"]),
+           "outcome": record["outcome"], "message": record["message"]}
+    for rec, key in ((ImageGrasp, "grasp_image"), (BaseGrasp, "grasp_base")):
+        for f in dataclasses.fields(rec):
+            if "csv" in f.metadata:
+                row[f.metadata["csv"]] = record[key].get(f.name)
+    row.update({f"{k}_ms": record["timings_ms"].get(k) for k in TIMED_STAGES})
+    return row
+
+
 @dataclass
 class AttemptResult:
-    """What one attempt did and how it ended."""
+    """What one attempt did and how it ended; success follows from the outcome."""
 
-    outcome: str
-    success: bool
+    outcome: Outcome
     message: str = ""
-    grasp_image: dict = field(default_factory=dict)
-    grasp_base: dict = field(default_factory=dict)
-    timings_ms: dict = field(default_factory=dict)
-    details: dict = field(default_factory=dict)
+    grasp_image: ImageGrasp | None = None
+    grasp_base: BaseGrasp | None = None
+    timings_ms: dict = field(default_factory=dict)     # stage -> ms
+    details: AttemptDetails = field(default_factory=AttemptDetails)
     frame: RGBDFrame | None = field(default=None, repr=False)
     detection: Detection | None = field(default=None, repr=False)
 
+    @property
+    def success(self) -> bool:
+        return self.outcome.success
+
     def to_dict(self) -> dict:
-        d = asdict(self)
-        d.pop("frame")
-        d.pop("detection")
-        return d
+        """The report entry: plain JSON types, the outcome as its code."""
+        return {"outcome": self.outcome.value, "success": self.success, "message": self.message,
+                "grasp_image": {} if self.grasp_image is None else dataclasses.asdict(self.grasp_image),
+                "grasp_base": {} if self.grasp_base is None else dataclasses.asdict(self.grasp_base),
+                "timings_ms": dict(self.timings_ms), "details": self.details.to_dict()}
 
 
 class SuccessJudge(Protocol):
@@ -115,12 +216,6 @@ class GripperJudge:
             answer = self.ask(f"{reason}. Is the object held? [y/n] ").strip().lower()
             return answer.startswith("y"), reason + f"; operator said {answer!r}"
         return holding, reason
-
-
-def _rect_dict(r: GraspRectangle, index: int) -> dict:
-    return {"index": index, "x": float(r.x), "y": float(r.y), "angle_deg": float(np.degrees(r.angle)),
-            "opening_px": float(r.opening), "jaw_px": float(r.jaw),
-            "quality": None if r.quality is None else float(r.quality)}
 
 
 class GraspExecutive:
@@ -220,11 +315,10 @@ class GraspExecutive:
                 return GraspPlan(i, rect, g, yaw, approach, descent, lift_t), reasons
         return None, reasons
 
-    def _run(self, traj: JointTrajectory, what: str, details: dict) -> list[str]:
+    def _run(self, traj: JointTrajectory, what: str, details: AttemptDetails) -> list[Contact]:
         r = self.driver.execute_trajectory(self.arm, traj)
-        details.setdefault("motions", []).append(
-            {"motion": what, "duration_s": round(r.duration, 3), "setpoints": r.setpoints,
-             "max_tracking_error_rad": round(r.max_tracking_error, 4), "collisions": r.collisions})
+        details.motions.append(Motion(what, round(r.duration, 3), r.setpoints, round(r.max_tracking_error, 4),
+                                      [str(c) for c in r.collisions]))
         return r.collisions
 
     def _up_from_here(self, height: float, yaw: float | None = None) -> JointTrajectory | None:
@@ -267,41 +361,39 @@ class GraspExecutive:
         """Perceive, plan, execute and verify one grasp.  Never raises: faults become the
         ``error`` outcome (after the arm is stopped)."""
         timings = {"perception": 0.0, "planning": 0.0, "execution": 0.0}
-        details: dict = {}
-        res = AttemptResult("error", False, timings_ms=timings, details=details)
+        details = AttemptDetails()
+        res = AttemptResult(Outcome.ERROR, timings_ms=timings, details=details)
         try:
             t0 = time.perf_counter()
             frame, det = self.perceive()
             res.frame, res.detection = frame, det
             timings["perception"] = det.timings_ms["total"]
             timings["capture"] = 1e3 * (time.perf_counter() - t0) - det.timings_ms["total"]
-            details["n_detected"] = len(det.grasps)
+            details.n_detected = len(det.grasps)
             if det.box is not None:
-                details["crop_box"] = [det.box.x0, det.box.y0, det.box.side]
-            if det.object_found is not None:
-                details["object_found"] = det.object_found
+                details.crop_box = [det.box.x0, det.box.y0, det.box.side]
+            details.object_found = det.object_found
             if not det.grasps:
-                res.outcome, res.message = "no_grasp_detected", "no grasp above the quality threshold"
+                res.outcome, res.message = Outcome.NO_GRASP_DETECTED, "no grasp above the quality threshold"
                 return res
             t1 = time.perf_counter()
             plan, reasons = self.plan(frame, det)
             timings["planning"] = 1e3 * (time.perf_counter() - t1)
-            details["rejected"] = reasons
+            details.rejected = reasons
             if plan is None:
-                res.outcome, res.message = "ik_failed", "; ".join(reasons[-3:])
+                res.outcome, res.message = Outcome.IK_FAILED, "; ".join(reasons[-3:])
                 return res
             g = plan.grasp
-            res.grasp_image = _rect_dict(plan.rect, plan.index)
-            res.grasp_base = {"x": float(g.position[0]), "y": float(g.position[1]), "z": float(g.position[2]),
-                              "yaw_deg": float(np.degrees(plan.yaw)), "opening_m": float(g.opening),
-                              "top_z": float(g.top_z)}
+            res.grasp_image = ImageGrasp.of(plan.rect, plan.index)
+            res.grasp_base = BaseGrasp(float(g.position[0]), float(g.position[1]), float(g.position[2]),
+                                       float(np.degrees(plan.yaw)), float(g.opening), float(g.top_z))
             t2 = time.perf_counter()
             try:
-                res.outcome, res.success, res.message = self._execute(plan, judge, details)
+                res.outcome, res.message = self._execute(plan, judge, details)
             finally:
                 timings["execution"] = 1e3 * (time.perf_counter() - t2)
         except (SafetyError, TrajectoryError, DriverError, ValueError, RuntimeError, pb.error) as exc:
-            res.outcome, res.success, res.message = "error", False, f"{type(exc).__name__}: {exc}"
+            res.outcome, res.message = Outcome.ERROR, f"{type(exc).__name__}: {exc}"
             try:
                 self.driver.stop(self.arm)
             except Exception:
@@ -310,56 +402,55 @@ class GraspExecutive:
             # through the safety layer as usual; a faulted robot refuses, and that is said).
             try:
                 self._retreat()
-                details["recovered"] = True
+                details.recovered = True
             except Exception as again:  # noqa: BLE001 - the first error is the one reported
-                details["recovered"] = False
+                details.recovered = False
                 res.message += f"; the arm could not go back to neutral ({type(again).__name__}: {again})"
         return res
 
-    def _execute(self, plan: GraspPlan, judge: SuccessJudge, details: dict) -> tuple[str, bool, str]:
+    def _execute(self, plan: GraspPlan, judge: SuccessJudge, details: AttemptDetails) -> tuple[Outcome, str]:
         d, arm = self.driver, self.arm
         finger_table = False
 
-        def arm_hits(collisions):
+        def arm_hits(collisions: list[Contact]) -> list[str]:
             nonlocal finger_table
-            bad = [c for c in collisions if "finger" not in c]
-            finger_table |= any("finger" in c and c.endswith("->table") for c in collisions)
-            return bad
+            finger_table |= any(c.finger and c.other == "table" for c in collisions)
+            return [str(c) for c in collisions if not c.finger]
 
         d.gripper_open(arm)
         hit = arm_hits(self._run(plan.approach, "approach", details))
         if hit:
             self._retreat()
-            return "collision", False, f"arm contact during the approach: {hit}"
+            return Outcome.COLLISION, f"arm contact during the approach: {hit}"
         hit = arm_hits(self._run(plan.descent, "descent", details))
         if hit:
             self._retreat()
-            return "collision", False, f"arm contact during the descent: {hit}"
+            return Outcome.COLLISION, f"arm contact during the descent: {hit}"
         d.gripper_close(arm, self.config.gripper_force)
-        details["gap_after_close_m"] = round(d.gripper_opening(arm), 4)
+        details.gap_after_close_m = round(d.gripper_opening(arm), 4)
         short = float(np.max(np.abs(d.joint_positions(arm) - plan.descent.positions[-1])))
         if short > START_TOLERANCE:
             # Something (the fingers on the object's top, most often) stopped the descent: the
             # lift, planned from the grasp pose, would not start where the arm is.
-            details["descent_short_rad"] = round(short, 4)
+            details.descent_short_rad = round(short, 4)
             self._retreat()
-            return "collision", False, (f"the descent was blocked {short:.3f} rad short of the grasp "
+            return Outcome.COLLISION, (f"the descent was blocked {short:.3f} rad short of the grasp "
                                         "pose (the fingers landed on the object?)")
         if not d.gripper_is_holding(arm):
             self._retreat()
             if finger_table:
-                return "collision", False, "the fingers hit the table and closed on nothing"
-            return "no_contact", False, f"the fingers closed on nothing (gap {details['gap_after_close_m'] * 1e3:.1f} mm)"
+                return Outcome.COLLISION, "the fingers hit the table and closed on nothing"
+            return Outcome.NO_CONTACT, f"the fingers closed on nothing (gap {details.gap_after_close_m * 1e3:.1f} mm)"
         lift = plan.lift
         if short > LIFT_REPLAN_TOLERANCE:
             # Stopped a little short (within the start tolerance): the planned lift's first
             # setpoint could still be a faster step than the joint limits allow, so lift straight
             # up from where the arm is.
-            details["lift_replanned_from_rad"] = round(short, 4)
+            details.lift_replanned_from_rad = round(short, 4)
             lift = self._lift_from_here(plan.yaw)
             if lift is None:
                 self._retreat()
-                return "ik_failed", False, "no IK for a straight lift from where the descent stopped"
+                return Outcome.IK_FAILED, "no IK for a straight lift from where the descent stopped"
         self._run(lift, "lift", details)
         d.wait(self.config.hold_time)
         ok, why = judge.verify(d, arm)
@@ -367,8 +458,6 @@ class GraspExecutive:
             self._retreat()
         except (SafetyError, TrajectoryError, DriverError) as exc:
             # The grasp has been judged; a retreat that fails does not change that.
-            details["retreat_error"] = f"{type(exc).__name__}: {exc}"
+            details.retreat_error = f"{type(exc).__name__}: {exc}"
             d.stop(arm)
-        if ok:
-            return "success", True, why
-        return "slipped", False, why
+        return (Outcome.SUCCESS if ok else Outcome.SLIPPED), why

@@ -188,8 +188,12 @@ class GraspRectangle:
 
     @property
     def area(self) -> float:
-        """Polygon area, square pixels."""
-        return abs(polygon_area(self.corners))
+        """Area of the region the corners enclose, square pixels.
+
+        The shoelace area for a convex or concave quadrilateral; for a self-crossing (bow-tie)
+        one, the sum of its two lobes (see :func:`iou`).
+        """
+        return _region_area(self.corners)
 
     # ----------------------------------------------------------------- transforms
     def transformed(self, T_dst_src: np.ndarray) -> "GraspRectangle":
@@ -240,8 +244,10 @@ def polygon_area(poly: np.ndarray) -> float:
 def clip_convex_polygon(subject: np.ndarray, clipper: np.ndarray) -> np.ndarray:
     """Sutherland-Hodgman: the part of polygon ``subject`` inside the convex polygon ``clipper``.
 
-    Both are (N, 2) vertex arrays in either winding order. Returns an (M, 2) array, M = 0 when
-    the polygons do not overlap.
+    Both are (N, 2) vertex arrays in either winding order. ``clipper`` must be convex (the
+    result is wrong otherwise); ``subject`` may be any simple polygon, concave included: the
+    result may then have zero-width bridges along the clipper's edges, but its shoelace area is
+    still exactly the overlap's. Returns an (M, 2) array, M = 0 when the polygons do not overlap.
     """
     clip = np.asarray(clipper, dtype=np.float64)
     # The inside test below assumes a positively wound clipper; flip the other winding.
@@ -276,8 +282,103 @@ def clip_convex_polygon(subject: np.ndarray, clipper: np.ndarray) -> np.ndarray:
     return np.array(out, dtype=np.float64).reshape(-1, 2)
 
 
+def _turns(poly: np.ndarray) -> list[float]:
+    """Cross product of the edges meeting at each vertex (its sign says which way the path turns)."""
+    q = poly.tolist()
+    n = len(q)
+    out = []
+    for i in range(n):
+        (x0, y0), (x1, y1), (x2, y2) = q[i - 1], q[i], q[(i + 1) % n]
+        out.append((x1 - x0) * (y2 - y1) - (y1 - y0) * (x2 - x1))
+    return out
+
+
+def _is_convex(poly: np.ndarray) -> bool:
+    """Whether a quadrilateral is convex: it turns the same way at every vertex (straight is fine).
+
+    Enough for four vertices: turning one way at each, the path turns once in all, so it cannot
+    cross itself (a spike doubling back makes its neighbours turn opposite ways).
+    """
+    t = _turns(poly)
+    return all(v >= 0.0 for v in t) or all(v <= 0.0 for v in t)
+
+
+def _bowtie_lobes(poly: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """The two triangles of a self-crossing quadrilateral, or None when its edges do not cross.
+
+    Only opposite edges can cross in a quadrilateral; the triangles meet at the crossing point.
+    """
+    p0, p1, p2, p3 = (np.asarray(v, dtype=np.float64) for v in poly)
+
+    def orient(a, b, c) -> float:
+        return float((b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]))
+
+    for (a, b), (c, d), lobes in (
+        ((p0, p1), (p2, p3), lambda x: (np.stack([x, p1, p2]), np.stack([x, p3, p0]))),
+        ((p1, p2), (p3, p0), lambda x: (np.stack([p0, p1, x]), np.stack([x, p2, p3]))),
+    ):
+        da, db = orient(c, d, a), orient(c, d, b)
+        if da * db < 0.0 and orient(a, b, c) * orient(a, b, d) < 0.0:
+            return lobes(a + da / (da - db) * (b - a))
+    return None
+
+
+def _simple_pieces(poly: np.ndarray) -> list[np.ndarray]:
+    """Simple polygons whose interiors do not overlap and together make the enclosed region."""
+    lobes = _bowtie_lobes(poly)
+    return [poly] if lobes is None else list(lobes)
+
+
+def _convex_pieces(poly: np.ndarray) -> list[np.ndarray]:
+    """Convex polygons whose interiors do not overlap and together make the enclosed region."""
+    if _is_convex(poly):
+        return [poly]
+    lobes = _bowtie_lobes(poly)
+    if lobes is not None:
+        return list(lobes)
+    # A simple concave quadrilateral has one reflex vertex (turning against the winding); the
+    # diagonal from it runs inside and cuts the shape into two triangles.
+    t = _turns(poly)
+    s = 1.0 if polygon_area(poly) >= 0 else -1.0
+    i = next((k for k in range(4) if t[k] * s < 0.0), 0)
+    q = [poly[(i + k) % 4] for k in range(4)]
+    return [np.stack([q[0], q[1], q[2]]), np.stack([q[0], q[2], q[3]])]
+
+
+def _region_area(poly: np.ndarray) -> float:
+    """Area of the region a quadrilateral encloses (both lobes of a bow-tie), square pixels."""
+    # A self-crossing Cornell quadrilateral is a hand-drawn outline gone wrong (jittered clicks on
+    # a thin rectangle, or corners clicked out of order). The outline is all the file says, so
+    # the area is what it encloses, each lobe once: the nonzero rule, which for four vertices is
+    # also the even-odd rule (no point can be wound twice). The signed shoelace area would cancel
+    # one lobe against the other (0 for a symmetric bow-tie), and the convex hull would guess at
+    # pixels the outline never enclosed.
+    lobes = _bowtie_lobes(poly)
+    if lobes is None:
+        return abs(polygon_area(poly))
+    return abs(polygon_area(lobes[0])) + abs(polygon_area(lobes[1]))
+
+
+def _intersection_area(pa: np.ndarray, pb: np.ndarray) -> float:
+    """Area common to the regions two quadrilaterals enclose, when at least one is not convex."""
+    # Sutherland-Hodgman needs a convex clipper; a predicted rectangle always is one, a hand-drawn
+    # ground truth need not be. So the convex one clips and the other is the subject, cut into
+    # simple pieces so that the two lobes of a bow-tie add rather than cancel. Should neither be
+    # convex, ``pa`` is cut into convex pieces that clip in turn.
+    clipper, subject = (pa, pb) if _is_convex(pa) or not _is_convex(pb) else (pb, pa)
+    return sum(
+        abs(polygon_area(clip_convex_polygon(s, c)))
+        for c in _convex_pieces(clipper)
+        for s in _simple_pieces(subject)
+    )
+
+
 def iou(a: GraspRectangle, b: GraspRectangle) -> float:
     """Exact intersection-over-union of two (rotated) rectangles, by polygon clipping.
+
+    Either may be any quadrilateral (Cornell ground truth is hand-drawn, sometimes concave or
+    self-crossing): the IoU is that of the regions the corners enclose, a bow-tie enclosing
+    both of its lobes. Symmetric in ``a`` and ``b``.
 
     Returns a value in [0, 1]; 0 when either rectangle has zero area.
     """
@@ -286,10 +387,17 @@ def iou(a: GraspRectangle, b: GraspRectangle) -> float:
     if (pa[:, 0].max() <= pb[:, 0].min() or pb[:, 0].max() <= pa[:, 0].min()
             or pa[:, 1].max() <= pb[:, 1].min() or pb[:, 1].max() <= pa[:, 1].min()):
         return 0.0
-    area_a, area_b = abs(polygon_area(pa)), abs(polygon_area(pb))
-    if area_a <= 0.0 or area_b <= 0.0:
-        return 0.0
-    inter = abs(polygon_area(clip_convex_polygon(pa, pb)))
+    if _is_convex(pa) and _is_convex(pb):
+        # The common case, kept to the very operations it always used so scores do not move.
+        area_a, area_b = abs(polygon_area(pa)), abs(polygon_area(pb))
+        if area_a <= 0.0 or area_b <= 0.0:
+            return 0.0
+        inter = abs(polygon_area(clip_convex_polygon(pa, pb)))
+    else:
+        area_a, area_b = _region_area(pa), _region_area(pb)
+        if area_a <= 0.0 or area_b <= 0.0:
+            return 0.0
+        inter = _intersection_area(pa, pb)
     union = area_a + area_b - inter
     return float(min(max(inter / union, 0.0), 1.0)) if union > 0 else 0.0
 

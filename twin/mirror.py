@@ -27,18 +27,20 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    from twin.config import SetupConfig
-    from twin.drivers import driver_class
+    from twin.config import ConfigError, SetupConfig
+    from twin.drivers import create_driver, driver_class
     from twin.sim.world import World
 
-    setup = SetupConfig.from_yaml(args.config)
-    if setup.driver.type == "sim":
-        print(f"{args.config}: the sim driver is the twin itself; mirror a real-robot config "
-              "(e.g. configs/real.yaml)", file=sys.stderr)
+    try:
+        setup = SetupConfig.from_yaml(args.config)
+        if driver_class(setup.driver.type).is_twin:
+            raise ConfigError(f"{args.config}: the {setup.driver.type} driver is the twin itself; mirror a "
+                              "real-robot config (e.g. configs/real.yaml)")
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
         return 2
     world = World(setup.robot, setup.scene, gui=args.gui)
-    driver = driver_class(setup.driver.type).from_setup(setup, world=world, read_only=True,
-                                                        use_camera=False, preview=False)
+    driver = create_driver(setup, world=world, read_only=True)
     try:
         with driver:
             stats = Mirror(driver, world).run(args.rate, args.duration)

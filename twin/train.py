@@ -545,125 +545,169 @@ def _init_model(cfg: TrainConfig):
     return model, ck.metadata
 
 
-def train(cfg: TrainConfig, argv: List[str]) -> Dict[str, Any]:
-    """Run the training described by ``cfg``; returns the final log record (rank 0)."""
-    from torch.utils.data import DataLoader, DistributedSampler, RandomSampler
+class Trainer:
+    """One training run of a :class:`TrainConfig`, in named steps.
 
-    from twin.perception.precision import autocast, bf16_available
-    from twin.datasets import worker_init_fn
-    from twin.evaluate import rectangle_accuracy
-    from twin.nets import checkpoint as ckpt_io
+    Construction joins the process group and builds the data, model, optimizer, loader and
+    schedule; then :meth:`restore` (``--resume`` only) and :meth:`fit`, which per epoch runs
+    :meth:`train_epoch`, :meth:`validate`, :meth:`save` and :meth:`log`. The global RNG is seeded
+    first and drawn from in this fixed order, so one seed gives one run, bit for bit.
 
-    dist = setup_distributed(cfg.cpu)
-    device = torch.device(dist.device)
-    torch.manual_seed(cfg.seed * 1000 + dist.rank)
-    precision = bf16_available(device.type)
-    use_bf16 = cfg.bf16 and precision.bf16
-    out = Path(cfg.out)
-    if dist.is_main:
-        out.mkdir(parents=True, exist_ok=True)
+    Attributes (besides the built parts): ``start_epoch``, ``step`` (optimiser steps so far),
+    ``best`` (best ``[accuracy, -loss]`` so far) and ``records`` (one log record per epoch): the
+    run state that ``last.pt`` keeps.
+    """
 
-    train_ds, val_ds = make_datasets(cfg, dist)
-    if len(train_ds) == 0:
-        raise UsageError("the training side of the split is empty")
+    def __init__(self, cfg: TrainConfig, argv: List[str]):
+        """``argv``: the command line (without ``python -m twin.train``), stored in the logs and
+        checkpoints. Raises UsageError for an empty training side or bad model options."""
+        from twin.perception.precision import bf16_available
 
-    sparse = cfg.model.startswith("sparse-")
-    options = dict(SPARSE_MODEL_DEFAULTS) if sparse else {}
-    options.update(cfg.model_options)
-    if cfg.loss_weights is not None:
-        options["loss_weights"] = cfg.loss_weights
-    options.setdefault("seed", cfg.seed)
-    if cfg.init is not None:
-        model, init_metadata = _init_model(cfg)
-        warning = check_init_split(init_metadata, cfg, train_ds.split)
-        if warning and dist.is_main:
-            print(f"warning: {warning}", file=sys.stderr)
-    else:
-        try:
-            model = nets.build(cfg.model, k=cfg.k, in_channels=4, **options)
-        except ValueError as e:
-            raise UsageError(str(e)) from e
-    model = model.to(device).to(memory_format=torch.channels_last)
-    defaults = default_settings(model)
-    schedule = cfg.schedule or defaults["schedule"]
-    opt = make_optimizer(model, cfg.optimizer, cfg.lr, momentum=cfg.momentum,
-                         weight_decay=cfg.weight_decay)
-    if dist.enabled:
-        sampler = DistributedSampler(train_ds, num_replicas=dist.world_size, rank=dist.rank,
-                                     shuffle=True, seed=cfg.seed, drop_last=True)
-        sampler_gen = None
-    else:
-        sampler_gen = torch.Generator().manual_seed(cfg.seed)
-        sampler = RandomSampler(train_ds, generator=sampler_gen)
-    loader = DataLoader(train_ds, batch_size=cfg.batch_size, sampler=sampler,
-                        num_workers=cfg.workers, worker_init_fn=worker_init_fn,
-                        drop_last=len(train_ds) >= cfg.batch_size * dist.world_size,
-                        persistent_workers=False)
-    n_batches = cfg.batches_per_epoch or len(loader)
-    sched = make_scheduler(opt, schedule, total_steps=cfg.epochs * n_batches,
-                           warmup_steps=cfg.warmup_steps)
+        self.cfg, self.argv = cfg, list(argv)
+        self.dist = setup_distributed(cfg.cpu)
+        self.device = torch.device(self.dist.device)
+        torch.manual_seed(cfg.seed * 1000 + self.dist.rank)
+        self.precision = bf16_available(self.device.type)
+        self.use_bf16 = cfg.bf16 and self.precision.bf16
+        self.out = Path(cfg.out)
+        if self.dist.is_main:
+            self.out.mkdir(parents=True, exist_ok=True)
 
-    start_epoch, step, best, records = 1, 0, None, []
-    if cfg.resume:
-        changed = resume_conflicts(out / "log.json", cfg)
+        self.train_ds, self.val_ds = make_datasets(cfg, self.dist)
+        if len(self.train_ds) == 0:
+            raise UsageError("the training side of the split is empty")
+        self.sparse = cfg.model.startswith("sparse-")
+        self.model = self._build_model()
+        # DDP wraps it in fit(): after restore(), so that rank 0 broadcasts the restored weights.
+        self.net: torch.nn.Module = self.model
+        self.defaults = default_settings(self.model)
+        self.schedule = cfg.schedule or self.defaults["schedule"]
+        self.opt = make_optimizer(self.model, cfg.optimizer, cfg.lr, momentum=cfg.momentum,
+                                  weight_decay=cfg.weight_decay)
+        self.sampler, self.sampler_gen, self.loader = self._build_loader()
+        self.n_batches = cfg.batches_per_epoch or len(self.loader)
+        self.sched = make_scheduler(self.opt, self.schedule,
+                                    total_steps=cfg.epochs * self.n_batches,
+                                    warmup_steps=cfg.warmup_steps)
+        self.start_epoch, self.step, self.best = 1, 0, None
+        self.records: List[dict] = []
+        self.run_info: Dict[str, Any] = {}
+        self.metadata_base: Dict[str, Any] = {}
+
+    # ------------------------------------------------------------------------------- building
+
+    def _build_model(self) -> torch.nn.Module:
+        """``--init``'s checkpoint or a fresh ``nets.build``, on the device, channels-last."""
+        cfg = self.cfg
+        options = dict(SPARSE_MODEL_DEFAULTS) if self.sparse else {}
+        options.update(cfg.model_options)
+        if cfg.loss_weights is not None:
+            options["loss_weights"] = cfg.loss_weights
+        options.setdefault("seed", cfg.seed)
+        if cfg.init is not None:
+            model, init_metadata = _init_model(cfg)
+            warning = check_init_split(init_metadata, cfg, self.train_ds.split)
+            if warning and self.dist.is_main:
+                print(f"warning: {warning}", file=sys.stderr)
+        else:
+            try:
+                model = nets.build(cfg.model, k=cfg.k, in_channels=4, **options)
+            except ValueError as e:
+                raise UsageError(str(e)) from e
+        return model.to(self.device).to(memory_format=torch.channels_last)
+
+    def _build_loader(self):
+        """(sampler, its generator or None under DDP, training DataLoader)."""
+        from torch.utils.data import DataLoader, DistributedSampler, RandomSampler
+
+        from twin.datasets import worker_init_fn
+
+        cfg, dist = self.cfg, self.dist
+        if dist.enabled:
+            sampler = DistributedSampler(self.train_ds, num_replicas=dist.world_size,
+                                         rank=dist.rank, shuffle=True, seed=cfg.seed,
+                                         drop_last=True)
+            sampler_gen = None
+        else:
+            # Its own generator: the order then resumes from last.pt ("sampler_rng").
+            sampler_gen = torch.Generator().manual_seed(cfg.seed)
+            sampler = RandomSampler(self.train_ds, generator=sampler_gen)
+        loader = DataLoader(self.train_ds, batch_size=cfg.batch_size, sampler=sampler,
+                            num_workers=cfg.workers, worker_init_fn=worker_init_fn,
+                            drop_last=len(self.train_ds) >= cfg.batch_size * dist.world_size,
+                            persistent_workers=False)
+        return sampler, sampler_gen, loader
+
+    def _run_info(self) -> Dict[str, Any]:
+        """The run's header in log.json: command, settings, model, optimizer, precision, sizes."""
+        cfg, model, opt = self.cfg, self.model, self.opt
+        return {"command": " ".join(shlex.quote(a) for a in ["python", "-m", "twin.train",
+                                                             *self.argv]),
+                "config": {**asdict(cfg), "loss_weights": list(model.loss_weights)},
+                "model": model.config.to_dict(),
+                "optimizer": {"name": cfg.optimizer or self.defaults["optimizer"],
+                              "lr": opt.param_groups[0]["initial_lr"],
+                              "weight_decay": opt.param_groups[0]["weight_decay"],
+                              "schedule": self.schedule},
+                "precision": "bf16" if self.use_bf16 else "fp32",
+                "precision_reason": self.precision.reason,
+                "world_size": self.dist.world_size,
+                "parameters": nets.count_parameters(model)._asdict(),
+                "train_images": len(self.train_ds), "val_images": len(self.val_ds),
+                "batches_per_epoch": self.n_batches}
+
+    # ---------------------------------------------------------------------------------- steps
+
+    def restore(self) -> None:
+        """Continue the run in ``--out`` from its ``last.pt``: weights, optimizer, schedule,
+        epoch and step, best score, log records and the RNG states (torch, sampler, data).
+
+        Raises UsageError when the command line asks for settings the run was not started with
+        (:func:`resume_conflicts`) or the checkpoint is of another model; CheckpointError for an
+        unreadable one.
+        """
+        from twin.nets import checkpoint as ckpt_io
+
+        out = self.out
+        changed = resume_conflicts(out / "log.json", self.cfg)
         if changed:
             raise UsageError(f"{out}: the run was started with other settings ({'; '.join(changed)}); "
                              "--resume continues it as it was: repeat its settings (more --epochs are "
                              "fine), or start a new run with --init")
         ck = ckpt_io.read(out / "last.pt")
         try:
-            ckpt_io.check_expected(ck, expect_name=cfg.model, expect_k=cfg.k,
+            ckpt_io.check_expected(ck, expect_name=self.cfg.model, expect_k=self.cfg.k,
                                    expect_in_channels=4)
         except ckpt_io.CheckpointError as e:
             raise UsageError(str(e)) from e
-        model.load_state_dict(ck.payload)
+        self.model.load_state_dict(ck.payload)
         ex = ck.extra
-        opt.load_state_dict(ex["optimizer"])
-        sched.load_state_dict(ex["scheduler"])
-        start_epoch, step = int(ex["epoch"]) + 1, int(ex["step"])
-        best = ex.get("best")
-        records = list(ex.get("records", []))
-        torch.set_rng_state(ex["torch_rng"][dist.rank % len(ex["torch_rng"])])
-        if sampler_gen is not None and "sampler_rng" in ex:
-            sampler_gen.set_state(ex["sampler_rng"])
+        self.opt.load_state_dict(ex["optimizer"])
+        self.sched.load_state_dict(ex["scheduler"])
+        self.start_epoch, self.step = int(ex["epoch"]) + 1, int(ex["step"])
+        self.best = ex.get("best")
+        self.records = list(ex.get("records", []))
+        torch.set_rng_state(ex["torch_rng"][self.dist.rank % len(ex["torch_rng"])])
+        if self.sampler_gen is not None and "sampler_rng" in ex:
+            self.sampler_gen.set_state(ex["sampler_rng"])
         if "data_rng" in ex:
-            train_ds.rng.bit_generator.state = ex["data_rng"]
-    net = model
-    if dist.enabled:
-        net = torch.nn.parallel.DistributedDataParallel(
-            model, device_ids=[dist.local_rank] if device.type == "cuda" else None)
+            self.train_ds.rng.bit_generator.state = ex["data_rng"]
 
-    run_info = {"command": " ".join(shlex.quote(a) for a in ["python", "-m", "twin.train",
-                                                             *argv]),
-                "config": {**asdict(cfg), "loss_weights": list(model.loss_weights)},
-                "model": model.config.to_dict(),
-                "optimizer": {"name": cfg.optimizer or defaults["optimizer"],
-                              "lr": opt.param_groups[0]["initial_lr"],
-                              "weight_decay": opt.param_groups[0]["weight_decay"],
-                              "schedule": schedule},
-                "precision": "bf16" if use_bf16 else "fp32",
-                "precision_reason": precision.reason,
-                "world_size": dist.world_size,
-                "parameters": nets.count_parameters(model)._asdict(),
-                "train_images": len(train_ds), "val_images": len(val_ds),
-                "batches_per_epoch": n_batches}
-    metadata_base = {"command": run_info["command"], "data": data_metadata(cfg, train_ds.split)}
+    def train_epoch(self, epoch: int) -> Dict[str, float]:
+        """``n_batches`` optimiser steps (bf16 autocast when on); returns the losses averaged over
+        every rank's batches: ``train_loss`` and ``train_<map>`` for each of ``nets.MAP_NAMES``.
 
-    if dist.is_main:
-        print(f"{cfg.model}{'' if cfg.k is None else f' k={cfg.k}'}: "
-              f"{run_info['parameters']['active']:,} active parameters; "
-              f"{len(train_ds)} train / {len(val_ds)} val images; {run_info['precision']}; "
-              f"{run_info['optimizer']}", file=sys.stderr)
+        Raises FloatingPointError as soon as the loss is not finite.
+        """
+        from twin.perception.precision import autocast
 
-    t_run = time.perf_counter()
-    elapsed_before = records[-1]["elapsed_seconds"] if records else 0.0
-    record: Dict[str, Any] = records[-1] if records else {}
-    for epoch in range(start_epoch, cfg.epochs + 1):
+        cfg, dist, device, model = self.cfg, self.dist, self.device, self.model
+        n_batches = self.n_batches
         t_epoch = time.perf_counter()
-        net.train()
+        self.net.train()
         sums = {"loss": 0.0, **{n: 0.0 for n in nets.MAP_NAMES}}
         seen = 0
-        it = _batches(loader, sampler, n_batches, epoch)
+        it = _batches(self.loader, self.sampler, n_batches, epoch)
         if dist.is_main:
             from tqdm import tqdm
             it = tqdm(it, total=n_batches, desc=f"epoch {epoch}/{cfg.epochs}", unit="batch",
@@ -672,17 +716,18 @@ def train(cfg: TrainConfig, argv: List[str]) -> Dict[str, Any]:
             x = batch["x"].to(device, non_blocking=True).contiguous(
                 memory_format=torch.channels_last)
             y = batch["y"].to(device, non_blocking=True)
-            with autocast(device.type, use_bf16):
-                pred = net(x)
+            with autocast(device.type, self.use_bf16):
+                pred = self.net(x)
+            # Outside autocast: compute_loss works in fp32; self.model, as the DDP wrapper has none.
             loss, parts = model.compute_loss(pred, y)
             if not torch.isfinite(loss):
                 raise FloatingPointError(f"loss became {float(loss)} at epoch {epoch}, "
-                                         f"step {step}")
-            opt.zero_grad(set_to_none=True)
+                                         f"step {self.step}")
+            self.opt.zero_grad(set_to_none=True)
             loss.backward()
-            opt.step()
-            sched.step()
-            step += 1
+            self.opt.step()
+            self.sched.step()
+            self.step += 1
             seen += 1
             sums["loss"] += float(loss.detach())
             for n in nets.MAP_NAMES:
@@ -694,66 +739,136 @@ def train(cfg: TrainConfig, argv: List[str]) -> Dict[str, Any]:
                                run_eta=f"{epochs_left * per_epoch / 60:.1f}min")
         totals = dist.sum([sums["loss"], *[sums[n] for n in nets.MAP_NAMES], float(seen)])
         n_seen = max(totals[-1], 1.0)
+        return {"train_loss": totals[0] / n_seen,
+                **{f"train_{n}": totals[1 + i] / n_seen for i, n in enumerate(nets.MAP_NAMES)}}
 
-        # Validation: each rank scores its share of the images; counts are summed.
-        n_val = len(val_ds) if cfg.val_batches is None else min(len(val_ds),
-                                                                 cfg.val_batches * cfg.batch_size)
+    def validate(self) -> Dict[str, Any]:
+        """The rectangle metric on the held-out side (at most ``--val-batches`` batches); each
+        rank scores its share of the images and the counts are summed.
+
+        Returns ``val_loss`` (mean per image), ``val_accuracy`` (fraction correct; both None
+        without images), ``val_correct``, ``val_images`` and ``val_miss_<reason>`` per
+        ``MISS_REASONS``, in log.json's order.
+        """
+        from twin.evaluate import rectangle_accuracy
+
+        cfg, dist = self.cfg, self.dist
+        n_val = len(self.val_ds) if cfg.val_batches is None else min(
+            len(self.val_ds), cfg.val_batches * cfg.batch_size)
         shard = list(range(dist.rank, n_val, dist.world_size))
-        eval_model = nets.fold(model.eval()) if sparse else model.eval()
-        eval_model = eval_model.to(device).to(memory_format=torch.channels_last)
-        res = rectangle_accuracy(eval_model, val_ds, top_n=cfg.top_n,
-                                 batch_size=cfg.batch_size, bf16=use_bf16, indices=shard)
+        eval_model = nets.fold(self.model.eval()) if self.sparse else self.model.eval()
+        eval_model = eval_model.to(self.device).to(memory_format=torch.channels_last)
+        res = rectangle_accuracy(eval_model, self.val_ds, top_n=cfg.top_n,
+                                 batch_size=cfg.batch_size, bf16=self.use_bf16, indices=shard)
         v = dist.sum([float(res.correct), float(res.n_images),
                       (res.loss or 0.0) * res.n_images,
                       *[float(res.misses.get(reason, 0)) for reason in MISS_REASONS]])
         val_correct, val_images = int(v[0]), int(v[1])
-        val_misses = {reason: int(n) for reason, n in zip(MISS_REASONS, v[3:])}
-        val_acc = val_correct / val_images if val_images else None
-        val_loss = v[2] / val_images if val_images else None
-        record = {"epoch": epoch, "step": step,
-                  "train_loss": totals[0] / n_seen,
-                  **{f"train_{n}": totals[1 + i] / n_seen for i, n in enumerate(nets.MAP_NAMES)},
-                  "val_loss": val_loss, "val_accuracy": val_acc, "val_correct": val_correct,
-                  "val_images": val_images,
-                  **{f"val_miss_{reason}": n for reason, n in val_misses.items()},
-                  "lr": opt.param_groups[0]["lr"],
-                  "epoch_seconds": time.perf_counter() - t_epoch,
-                  "elapsed_seconds": elapsed_before + time.perf_counter() - t_run}
-        records.append(record)
+        return {"val_loss": v[2] / val_images if val_images else None,
+                "val_accuracy": val_correct / val_images if val_images else None,
+                "val_correct": val_correct, "val_images": val_images,
+                **{f"val_miss_{reason}": int(n) for reason, n in zip(MISS_REASONS, v[3:])}}
+
+    def _improved(self, record: Dict[str, Any]) -> bool:
+        """Whether the epoch of ``record`` is the best so far (updates ``best``): by validation
+        accuracy, then loss; by training loss where there was nothing to validate."""
+        val_acc, val_loss = record["val_accuracy"], record["val_loss"]
         score = (val_acc if val_acc is not None else -record["train_loss"],
                  -(val_loss if val_loss is not None else record["train_loss"]))
-        improved = best is None or tuple(score) > tuple(best)
+        improved = self.best is None or tuple(score) > tuple(self.best)
         if improved:
-            best = list(score)
+            self.best = list(score)
+        return improved
+
+    def save(self, record: Dict[str, Any], improved: bool) -> None:
+        """``best.pt`` (when ``improved``; compact for sparse models) and ``last.pt`` (full, with
+        everything :meth:`restore` needs). Collective under DDP (every rank's RNG state is
+        gathered); only rank 0 writes."""
+        from twin.nets import checkpoint as ckpt_io
+
+        dist = self.dist
         rngs = [torch.get_rng_state()]
         if dist.enabled:
             gathered = [None] * dist.world_size
             torch.distributed.all_gather_object(gathered, rngs[0])
             rngs = gathered
+        if not dist.is_main:
+            return
+        epoch = record["epoch"]
+        metrics = {k: record[k] for k in ("train_loss", "val_loss", "val_accuracy")}
+        meta = {**self.metadata_base, "epoch": epoch, "step": self.step, "metrics": metrics}
+        if improved:
+            ckpt_io.save(self.model, self.out / "best.pt", metadata=meta)
+        extra = {"optimizer": self.opt.state_dict(), "scheduler": self.sched.state_dict(),
+                 "epoch": epoch, "step": self.step, "best": self.best, "records": self.records,
+                 "torch_rng": rngs, "data_rng": self.train_ds.rng.bit_generator.state}
+        if self.sampler_gen is not None:
+            extra["sampler_rng"] = self.sampler_gen.get_state()
+        ckpt_io.save(self.model, self.out / "last.pt", metadata=meta, extra=extra, compact=False)
+
+    def log(self, record: Dict[str, Any], improved: bool) -> None:
+        """Rank 0: rewrite log.csv and log.json with all records, and print the epoch's line."""
+        if not self.dist.is_main:
+            return
+        _write_logs(self.out, self.records, self.run_info)
+        val_acc, val_loss = record["val_accuracy"], record["val_loss"]
+        acc_txt = "n/a" if val_acc is None else f"{100 * val_acc:.1f}%"
+        missed = ", ".join(f"{reason.replace('_', ' ')} {record[f'val_miss_{reason}']}"
+                           for reason in MISS_REASONS if record[f"val_miss_{reason}"])
+        print(f"epoch {record['epoch']}: train loss {record['train_loss']:.4g}, val loss "
+              f"{'n/a' if val_loss is None else f'{val_loss:.4g}'}, val accuracy {acc_txt} "
+              f"({record['val_correct']}/{record['val_images']}"
+              f"{'; missed: ' + missed if missed else ''})"
+              f"{' *best*' if improved else ''}",
+              file=sys.stderr)
+
+    def fit(self) -> Dict[str, Any]:
+        """Epochs ``start_epoch`` .. ``--epochs``: train, validate, save, log; then leaves the
+        process group. Returns the last epoch's record (the restored last one, or {}, when no
+        epoch was left to run)."""
+        cfg, dist = self.cfg, self.dist
+        if dist.enabled:
+            self.net = torch.nn.parallel.DistributedDataParallel(
+                self.model, device_ids=[dist.local_rank] if self.device.type == "cuda" else None)
+        self.run_info = self._run_info()
+        self.metadata_base = {"command": self.run_info["command"],
+                              "data": data_metadata(cfg, self.train_ds.split)}
         if dist.is_main:
-            metrics = {k: record[k] for k in ("train_loss", "val_loss", "val_accuracy")}
-            meta = {**metadata_base, "epoch": epoch, "step": step, "metrics": metrics}
-            if improved:
-                ckpt_io.save(model, out / "best.pt", metadata=meta)
-            extra = {"optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
-                     "epoch": epoch, "step": step, "best": best, "records": records,
-                     "torch_rng": rngs, "data_rng": train_ds.rng.bit_generator.state}
-            if sampler_gen is not None:
-                extra["sampler_rng"] = sampler_gen.get_state()
-            ckpt_io.save(model, out / "last.pt", metadata=meta, extra=extra, compact=False)
-            _write_logs(out, records, run_info)
-            acc_txt = "n/a" if val_acc is None else f"{100 * val_acc:.1f}%"
-            missed = ", ".join(f"{reason.replace('_', ' ')} {n}"
-                               for reason, n in val_misses.items() if n)
-            print(f"epoch {epoch}: train loss {record['train_loss']:.4g}, val loss "
-                  f"{'n/a' if val_loss is None else f'{val_loss:.4g}'}, val accuracy {acc_txt} "
-                  f"({val_correct}/{val_images}{'; missed: ' + missed if missed else ''})"
-                  f"{' *best*' if improved else ''}",
-                  file=sys.stderr)
-        dist.barrier()
-    if dist.enabled:
-        torch.distributed.destroy_process_group()
-    return record
+            info = self.run_info
+            print(f"{cfg.model}{'' if cfg.k is None else f' k={cfg.k}'}: "
+                  f"{info['parameters']['active']:,} active parameters; "
+                  f"{len(self.train_ds)} train / {len(self.val_ds)} val images; "
+                  f"{info['precision']}; {info['optimizer']}", file=sys.stderr)
+
+        t_run = time.perf_counter()
+        # A resumed run's clock goes on from where it stopped.
+        elapsed_before = self.records[-1]["elapsed_seconds"] if self.records else 0.0
+        record: Dict[str, Any] = self.records[-1] if self.records else {}
+        for epoch in range(self.start_epoch, cfg.epochs + 1):
+            t_epoch = time.perf_counter()
+            trained = self.train_epoch(epoch)
+            validated = self.validate()
+            record = {"epoch": epoch, "step": self.step, **trained, **validated,
+                      "lr": self.opt.param_groups[0]["lr"],
+                      "epoch_seconds": time.perf_counter() - t_epoch,
+                      "elapsed_seconds": elapsed_before + time.perf_counter() - t_run}
+            self.records.append(record)
+            improved = self._improved(record)
+            self.save(record, improved)
+            self.log(record, improved)
+            dist.barrier()
+        if dist.enabled:
+            torch.distributed.destroy_process_group()
+        return record
+
+
+def train(cfg: TrainConfig, argv: List[str]) -> Dict[str, Any]:
+    """Run the training described by ``cfg`` (``argv``: its command line, for the logs); returns
+    the final log record (rank 0)."""
+    trainer = Trainer(cfg, argv)
+    if cfg.resume:
+        trainer.restore()
+    return trainer.fit()
 
 
 def main(argv: Optional[List[str]] = None) -> int:

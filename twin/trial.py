@@ -34,19 +34,19 @@ from twin.config import ConfigError, SetupConfig
 from twin.perception.preprocess import CropBox
 from twin.perception.detector import GraspDetector
 from twin.drivers import DriverError, create_driver, driver_class
-from twin.executive import OUTCOMES, ExecutiveConfig, GraspExecutive, GripperJudge
+from twin.executive import ExecutiveConfig, GraspExecutive, GripperJudge, SuccessJudge, csv_columns, csv_row
+from twin.outcomes import OUTCOMES
 from twin.nets.checkpoint import CheckpointError
 from twin.nets.tta import TTA_MODES
 from twin.objects import load_object_set
 from twin.perception.crop import workspace_crop
+from twin.sim.stage import TwinJudge, TwinStage, attempt_rng  # noqa: F401 (TwinJudge, attempt_rng: re-exported)
 from twin.sim.world import World
 
 DEFAULT_MODEL = paths.CHECKPOINTS_DIR / "sparse-grconvnet-k10.pt"
 MODELS = {"default": DEFAULT_MODEL, "sparse-grconvnet": DEFAULT_MODEL,
           "sparse-ginnet": paths.CHECKPOINTS_DIR / "sparse-ginnet-k50.pt"}
-CSV_FIELDS = ["object", "trial", "success", "outcome", "message", "grasp_x_px", "grasp_y_px", "grasp_angle_deg",
-              "grasp_quality", "base_x", "base_y", "base_z", "base_yaw_deg", "opening_m", "perception_ms",
-              "planning_ms", "execution_ms", "wall_ms"]
+CSV_FIELDS = csv_columns()
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -70,21 +70,6 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-class TwinJudge:
-    """Success in the twin: the object rose at least ``min_lift`` (m) above its rest height and
-    both fingers touch it, after the hold."""
-
-    def __init__(self, world: World, name: str, min_lift: float = 0.10):
-        self.world, self.name, self.min_lift = world, name, min_lift
-
-    def verify(self, driver, arm):
-        o = self.world.objects[self.name]
-        rise = float(self.world.object_pose(self.name)[2, 3] - o.rest_z)
-        held = driver.held_object(arm) == self.name
-        ok = rise >= self.min_lift and held
-        return ok, f"object {rise * 100:.1f} cm above rest, {'between' if held else 'not between'} the fingers"
-
-
 def resolve_model(model: str) -> Path:
     """Map ``--model`` to a checkpoint file; raises ``ConfigError`` if it does not exist."""
     path = MODELS.get(model, Path(model))
@@ -103,7 +88,7 @@ def draw_overlay(result, path: Path):
     if det is not None:
         b = det.box
         cv2.rectangle(img, (b.x0, b.y0), (b.x0 + b.side, b.y0 + b.side), (200, 200, 200), 1)
-        chosen = result.grasp_image.get("index")
+        chosen = None if result.grasp_image is None else result.grasp_image.index
         for i, r in enumerate(det.grasps):
             pts = np.round(r.corners).astype(np.int32)
             colour, thick = ((0, 220, 0), 2) if i == chosen else ((0, 140, 255), 1)
@@ -113,7 +98,7 @@ def draw_overlay(result, path: Path):
         qimg = cv2.applyColorMap((255 * q).astype(np.uint8), cv2.COLORMAP_JET)
         qimg = cv2.resize(qimg, (img.shape[0], img.shape[0]), interpolation=cv2.INTER_NEAREST)
         img = np.hstack([img, qimg])
-    label = f"{result.outcome}"
+    label = result.outcome.value
     cv2.putText(img, label, (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (0, 0, 0), 3, cv2.LINE_AA)
     cv2.putText(img, label, (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (255, 255, 255), 1, cv2.LINE_AA)
     cv2.imwrite(str(path), img)
@@ -148,14 +133,7 @@ def write_report(out: Path, meta: dict, attempts: list[dict]):
         w = csv.DictWriter(f, CSV_FIELDS)
         w.writeheader()
         for a in attempts:
-            gi, gb, t = a["grasp_image"], a["grasp_base"], a["timings_ms"]
-            w.writerow({"object": a["object"], "trial": a["trial"], "success": int(a["success"]),
-                        "outcome": a["outcome"], "message": a["message"], "grasp_x_px": gi.get("x"),
-                        "grasp_y_px": gi.get("y"), "grasp_angle_deg": gi.get("angle_deg"),
-                        "grasp_quality": gi.get("quality"), "base_x": gb.get("x"), "base_y": gb.get("y"),
-                        "base_z": gb.get("z"), "base_yaw_deg": gb.get("yaw_deg"), "opening_m": gb.get("opening_m"),
-                        "perception_ms": t.get("perception"), "planning_ms": t.get("planning"),
-                        "execution_ms": t.get("execution"), "wall_ms": t.get("wall")})
+            w.writerow(csv_row(a))
     os.replace(out / "attempts.csv.tmp", out / "attempts.csv")
     return report
 
@@ -214,9 +192,76 @@ def resume_conflicts(previous: dict, now: dict) -> list[str]:
     return out
 
 
-def attempt_rng(seed: int, object_index: int, trial: int) -> np.random.Generator:
-    """The generator of one attempt: independent of the order attempts run in."""
-    return np.random.default_rng(np.random.SeedSequence([seed, object_index, trial]))
+class OperatorStage:
+    """A real robot: the operator places each object and confirms the grasp (``GripperJudge``).
+
+    Args:
+        setup: robot and scene of the twin the preview checks on.
+        gui: show that twin (the preview) in the PyBullet GUI; without it the driver's preview
+            builds a hidden one of its own.
+    """
+
+    def __init__(self, setup: SetupConfig, gui: bool = False):
+        self.world = World(setup.robot, setup.scene, gui=True) if gui else None
+
+    def prepare(self, spec, object_index: int, trial: int) -> SuccessJudge:
+        input(f"Place the {spec.name} in the workspace and press Enter ")
+        return GripperJudge(ask_operator=True)
+
+    def close(self) -> None:
+        if self.world is not None:
+            self.world.close()
+
+
+def make_stage(setup: SetupConfig, seed: int, gui: bool):
+    """How this setup's attempts are staged and judged: by the twin, when the driver is the
+    twin itself, else by the operator."""
+    if driver_class(setup.driver.type).is_twin:
+        return TwinStage(setup, seed, gui=gui)
+    return OperatorStage(setup, gui=gui)
+
+
+def previous_report(out: Path, resume: bool) -> tuple[list[dict], dict]:
+    """The attempts and settings of the report in ``out`` that ``--resume`` continues
+    (none without ``--resume``: the report is overwritten, which is said).
+
+    Raises:
+        ConfigError: the report is not a trial report.
+    """
+    path = out / "report.json"
+    if not path.is_file():
+        return [], {}
+    if not resume:
+        print(f"note: {path} exists and will be overwritten (use --resume to continue it)")
+        return [], {}
+    try:
+        saved = json.loads(path.read_text())
+        return saved["attempts"], saved.get("config", {})
+    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise ConfigError(f"{path} is not a trial report ({exc}); remove it or drop --resume") from None
+
+
+def run_attempts(executive: GraspExecutive, stage, todo, out: Path, meta: dict, done: list[dict],
+                 overlays: bool) -> dict:
+    """Run the attempts ``todo`` (object index, spec, trial), writing the report after each;
+    the final report."""
+    from tqdm import tqdm
+
+    report = write_report(out, meta, done)
+    bar = tqdm(todo, desc="grasp attempts", unit="attempt", dynamic_ncols=True)
+    for i, spec, t in bar:
+        t0 = time.perf_counter()
+        judge = stage.prepare(spec, i, t)
+        result = executive.attempt(judge)
+        result.timings_ms["wall"] = 1e3 * (time.perf_counter() - t0)
+        rec = {"object": spec.name, "trial": t, **result.to_dict()}
+        rec["timings_ms"] = {k: round(v, 1) for k, v in rec["timings_ms"].items()}
+        done.append(rec)
+        if overlays:
+            draw_overlay(result, out / "overlays" / f"{spec.name}_{t:02d}_{result.outcome}.png")
+        report = write_report(out, meta, done)
+        bar.set_postfix(success=f"{100 * report['success_rate']:.0f}%", last=result.outcome.value)
+    return report
 
 
 def main(argv=None) -> int:
@@ -226,40 +271,21 @@ def main(argv=None) -> int:
             raise ConfigError(f"--trials-per-object must be at least 1, got {args.trials_per_object}")
         setup = SetupConfig.from_yaml(args.config)
         objects = load_object_set(args.objects)
-        scene_cfg = setup.scene
         model_path = resolve_model(args.model)
         driver_class(setup.driver.type)           # an unknown driver type, before anything runs
         intr, _ = setup.intrinsics()
         T_base_camera = setup.extrinsics().matrix
         if args.out.exists() and not args.out.is_dir():
             raise ConfigError(f"--out {args.out} is a file, not a folder")
-    except ConfigError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    out = args.out
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "overlays").mkdir(exist_ok=True)
-    done: list[dict] = []
-    previous: dict = {}
-    if args.resume and (out / "report.json").is_file():
-        try:
-            saved = json.loads((out / "report.json").read_text())
-            done, previous = saved["attempts"], saved.get("config", {})
-        except (json.JSONDecodeError, KeyError, TypeError) as exc:
-            print(f"error: {out / 'report.json'} is not a trial report ({exc}); remove it or drop --resume",
-                  file=sys.stderr)
-            return 2
-    elif (out / "report.json").is_file() and not args.resume:
-        print(f"note: {out / 'report.json'} exists and will be overwritten (use --resume to continue it)")
-    finished = {(a["object"], a["trial"]) for a in done}
-
-    sim = setup.driver.type == "sim"
-    table_z = scene_cfg.table_height - setup.robot.base_xyz[2]
-    box = CropBox(*workspace_crop(intr, T_base_camera, scene_cfg.object_x_range, scene_cfg.object_y_range, table_z))
-    try:
-        detector = GraspDetector.from_checkpoint(model_path, box, bf16=False if args.no_bf16 else None,
-                                                 tta=args.tta)
-    except CheckpointError as exc:
+        out = args.out
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "overlays").mkdir(exist_ok=True)
+        done, previous = previous_report(out, args.resume)
+        table_z = setup.scene.table_height - setup.robot.base_xyz[2]
+        box = CropBox(*workspace_crop(intr, T_base_camera, setup.scene.object_x_range, setup.scene.object_y_range,
+                                      table_z))
+        detector = GraspDetector.from_checkpoint(model_path, box, bf16=False if args.no_bf16 else None, tta=args.tta)
+    except (ConfigError, CheckpointError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     meta = {"objects": objects.name, "objects_file": objects.source, "trials_per_object": args.trials_per_object,
@@ -275,50 +301,23 @@ def main(argv=None) -> int:
               "resume with the same settings, or use another --out", file=sys.stderr)
         return 2
 
-    # In the twin the world is the scene; with a real robot it is the preview / mirror, which
-    # --gui shows (without --gui the driver builds a hidden one itself).
-    world = World(setup.robot, scene_cfg, gui=args.gui) if sim or args.gui else None
-    rng = np.random.default_rng(args.seed)
+    stage = make_stage(setup, args.seed, args.gui)
     try:
-        driver = create_driver(setup, world=world, rng=rng)
-    except (ConfigError, DriverError) as exc:   # bad driver options, the SDK not installed, ...
-        if world is not None:
-            world.close()
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    todo = [(i, spec, t) for i, spec in enumerate(objects) for t in range(args.trials_per_object)
-            if (spec.name, t) not in finished]
-    from tqdm import tqdm
-
-    with driver:
-        kin = driver.kinematics.get(setup.driver.arm) if isinstance(getattr(driver, "kinematics", None), dict) else None
-        executive = GraspExecutive(driver, detector, setup.driver.arm, table_z, setup.workspace, kinematics=kin,
-                                   config=ExecutiveConfig())
-        driver.gripper_calibrate(setup.driver.arm)
-        bar = tqdm(todo, desc="grasp attempts", unit="attempt", dynamic_ncols=True)
-        for i, spec, t in bar:
-            t0 = time.perf_counter()
-            if sim:
-                world.remove_objects()
-                a_rng = attempt_rng(args.seed, i, t)
-                driver.camera.rng = a_rng
-                world.place_objects([spec], a_rng)
-                judge = TwinJudge(world, spec.name)
-            else:
-                input(f"Place the {spec.name} in the workspace and press Enter ")
-                judge = GripperJudge(ask_operator=True)
-            result = executive.attempt(judge)
-            result.timings_ms["wall"] = 1e3 * (time.perf_counter() - t0)
-            rec = {"object": spec.name, "trial": t, **result.to_dict()}
-            rec["timings_ms"] = {k: round(v, 1) for k, v in rec["timings_ms"].items()}
-            done.append(rec)
-            if not args.no_overlays:
-                draw_overlay(result, out / "overlays" / f"{spec.name}_{t:02d}_{result.outcome}.png")
-            report = write_report(out, meta, done)
-            bar.set_postfix(success=f"{100 * report['success_rate']:.0f}%", last=result.outcome)
-    if world is not None:
-        world.close()
-    report = write_report(out, meta, done)
+        try:
+            driver = create_driver(setup, world=stage.world)
+        except (ConfigError, DriverError) as exc:   # bad driver options, the SDK not installed, ...
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        finished = {(a["object"], a["trial"]) for a in done}
+        todo = [(i, spec, t) for i, spec in enumerate(objects) for t in range(args.trials_per_object)
+                if (spec.name, t) not in finished]
+        with driver:
+            executive = GraspExecutive(driver, detector, setup.driver.arm, table_z, setup.workspace,
+                                       kinematics=driver.kinematics.get(setup.driver.arm), config=ExecutiveConfig())
+            driver.gripper_calibrate(setup.driver.arm)
+            report = run_attempts(executive, stage, todo, out, meta, done, overlays=not args.no_overlays)
+    finally:
+        stage.close()
     if done:
         summary_plot(report, out / "summary.png")
     print_table(report)

@@ -2,7 +2,7 @@
 numbers, an exact key set, or a whole options dataclass.  Every error is a ``ConfigError``
 that names where the value came from (``where``: the file and section) and what is wrong.
 
-Used by the setup files (``twin.config``), the paper-table configs (``experiments.run``) and
+Used by the setup files (``twin.config``), the paper-table configs (``experiments.tables``) and
 the drivers' options (``twin.drivers``).
 """
 from __future__ import annotations
@@ -121,10 +121,12 @@ def _field_kind(annotation) -> tuple[type | None, bool]:
     return None, none_ok
 
 
-def from_mapping(cls, d: Mapping[str, Any], where: str, *, what: str = "options", positive: Sequence[str] = ()):
+def from_mapping(cls, d: Mapping[str, Any], where: str, *, what: str = "options", owner: str = "",
+                 positive: Sequence[str] = ()):
     """Build the dataclass ``cls`` from ``d``: unknown keys are refused (the known ones listed),
     each given value is checked against its field's annotation (float, int, str, bool, a
     mapping; ``X | None`` accepts null), and the fields named in ``positive`` must be > 0.
+    ``what`` and ``owner`` word the messages ("unknown options [...] for the baxter driver").
     Fields left out keep their defaults; ``cls.__post_init__`` may check more.
 
     Raises:
@@ -135,7 +137,8 @@ def from_mapping(cls, d: Mapping[str, Any], where: str, *, what: str = "options"
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = set(d) - set(fields)
     if unknown:
-        raise ConfigError(f"{where}: unknown {what} {sorted(unknown)}; known are {sorted(fields)}")
+        raise ConfigError(f"{where}: unknown {what} {sorted(unknown)}{' for ' + owner if owner else ''}; "
+                          f"known are {sorted(fields)}")
     hints = typing.get_type_hints(cls)
     kw = {}
     for k in d:

@@ -10,7 +10,6 @@ the two crops and 4x their difference side by side.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 
 import cv2
 import numpy as np
@@ -37,7 +36,7 @@ def main(argv=None) -> int:
     spec = load_object_set("set1").get("toy_cube")
     world.add_object(spec, (0.68, -0.22), 0.3)
     world.settle()
-    driver = SimBaxter.from_setup(setup, world=world, rng=np.random.default_rng(0))
+    driver = SimBaxter.from_setup(setup, world=world)
     driver.connect()
     frame = driver.capture()
     u0, v0, s = workspace_crop(frame.intrinsics, frame.T_base_camera, world.scene.object_x_range,

@@ -9,13 +9,19 @@ from __future__ import annotations
 import abc
 import time
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, ClassVar, Mapping
 
 import numpy as np
 
 from twin import safety
 from twin.camera import RGBDFrame
 from twin.config import ArmConfig, RobotConfig
+from twin.outcomes import Contact
 from twin.trajectory import JointTrajectory
+
+if TYPE_CHECKING:
+    from twin.config import SetupConfig
+    from twin.ik import Kinematics
 
 #: A trajectory must start this close to the arm's measured joint positions (rad, every joint).
 START_TOLERANCE = 0.05
@@ -33,7 +39,7 @@ class ExecutionResult:
     duration: float                       # s, robot time spent
     setpoints: int                        # number of setpoints sent
     max_tracking_error: float             # rad, largest |commanded - measured| at the end of a step
-    collisions: list[str] = field(default_factory=list)   # what the arm hit (if the robot can tell)
+    collisions: list[Contact] = field(default_factory=list)   # what the arm hit (if the robot can tell)
     message: str = ""
 
 
@@ -46,18 +52,32 @@ class Driver(abc.ABC):
         robot: the robot description (limits, joint names).
         speed_scale: fraction (0, 1] of the velocity limits that commands may use.
         workspace: TCP box every setpoint must keep to.
-        kinematics: forward kinematics for the workspace check (``twin.ik.Kinematics``).
+        kinematics: arm side -> forward kinematics (``twin.ik.Kinematics``) for the workspace
+            check; a driver builds its own on connect when none are given.
+
+    Construction from a setup file is ``from_setup``; ``twin.drivers.create_driver`` is the one
+    place that calls it and wraps the result.
     """
 
+    #: The driver is the twin itself: it runs on a ``twin.sim.world.World`` handed to
+    #: ``from_setup`` and needs no preview.
+    is_twin: ClassVar[bool] = False
+
     def __init__(self, robot: RobotConfig, speed_scale: float = 1.0,
-                 workspace: safety.Workspace | None = safety.DEFAULT_WORKSPACE, kinematics=None):
+                 workspace: safety.Workspace | None = safety.DEFAULT_WORKSPACE,
+                 kinematics: Mapping[str, "Kinematics"] | None = None):
         if not 0 < speed_scale <= 1:
             raise ValueError(f"speed_scale must be in (0, 1], got {speed_scale}")
         self.robot = robot
         self.speed_scale = speed_scale
         self.workspace = workspace
-        self.kinematics = kinematics or {}
+        self.kinematics: dict[str, Kinematics] = dict(kinematics or {})
         self._connected = False
+
+    @classmethod
+    @abc.abstractmethod
+    def from_setup(cls, setup: "SetupConfig", **kwargs) -> "Driver":
+        """Build from a setup file's ``driver`` and ``camera`` sections (``create_driver``)."""
 
     # ------------------------------------------------------------------ lifecycle
     @property
@@ -100,7 +120,7 @@ class Driver(abc.ABC):
         if self.workspace is None:
             return None
         side = self.robot.arm(arm).side
-        kin = self.kinematics.get(side) if isinstance(self.kinematics, dict) else self.kinematics
+        kin = self.kinematics.get(side)
         if kin is None:
             raise safety.SafetyError(f"no forward kinematics for the {side} arm: its workspace check "
                                      "cannot run, so the command is refused")
@@ -216,3 +236,47 @@ class Driver(abc.ABC):
     @abc.abstractmethod
     def capture(self) -> RGBDFrame:
         """One aligned RGB-D frame from the workspace camera."""
+
+
+class DriverDecorator(Driver):
+    """A driver with behaviour added around another one (``inner``): every verb of the
+    interface is forwarded to ``inner``; a subclass overrides the verbs it adds to.
+
+    It holds no robot state: description, limits, kinematics and the connection are the
+    inner driver's.  Verbs outside the interface (a driver's own extras) are reached through
+    ``inner``.
+    """
+
+    def __init__(self, inner: Driver):  # noqa: D107 - no Driver.__init__: the state is inner's
+        self.inner = inner
+
+    @classmethod
+    def from_setup(cls, setup, **kwargs):
+        raise TypeError(f"{cls.__name__} wraps a driver: build it with twin.drivers.create_driver")
+
+    robot = property(lambda self: self.inner.robot)
+    speed_scale = property(lambda self: self.inner.speed_scale)
+    workspace = property(lambda self: self.inner.workspace)
+    kinematics = property(lambda self: self.inner.kinematics)
+    is_connected = property(lambda self: self.inner.is_connected)
+
+    def _stream(self, arm, setpoints, dt):  # pragma: no cover - execute_trajectory is forwarded whole
+        raise NotImplementedError(f"{type(self).__name__} forwards execute_trajectory to its inner driver")
+
+
+def _forward(name: str):
+    def verb(self, *args, **kwargs):
+        return getattr(self.inner, name)(*args, **kwargs)
+
+    verb.__name__ = verb.__qualname__ = name
+    verb.__doc__ = getattr(Driver, name).__doc__
+    return verb
+
+
+#: The verbs a ``DriverDecorator`` forwards: the whole public interface of ``Driver``.
+FORWARDED_VERBS = ("connect", "disconnect", "check", "joint_names", "arm_config", "joint_positions",
+                   "joint_velocities", "execute_trajectory", "stop", "wait", "tcp_pose", "gripper_calibrate",
+                   "gripper_open", "gripper_close", "gripper_opening", "gripper_is_holding", "capture")
+for _name in FORWARDED_VERBS:
+    setattr(DriverDecorator, _name, _forward(_name))
+DriverDecorator.__abstractmethods__ = frozenset()

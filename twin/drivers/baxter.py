@@ -21,12 +21,13 @@ import contextlib
 import importlib
 import logging
 import time
+import dataclasses
 from dataclasses import dataclass
 from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from twin import safety
+from twin import safety, validation
 from twin import transforms as tf
 from twin.camera import RGBDFrame
 from twin.config import REAL_ROBOT_SPEED_SCALE, ConfigError, RobotConfig, SetupConfig
@@ -87,8 +88,18 @@ class BaxterOptions:
     gripper_timeout: float = 5.0          # s, wait for calibrate / open / close
     holding_force_threshold: float = 5.0  # percent, force above which the gripper holds something
     holding_force: float | None = None    # percent, force kept on a held object (default: close force)
-    preview: bool = True                  # run every trajectory in the twin first (twin.sim.preview)
-    preview_options: Mapping[str, Any] | None = None   # keyword arguments of twin.sim.preview.TwinPreview
+    def __post_init__(self):
+        if not self.node_name:
+            raise ConfigError("node_name must be a non-empty string")
+        if self.watchdog_timeout > self.command_timeout:
+            raise ConfigError(f"watchdog_timeout {self.watchdog_timeout} s must not exceed "
+                              f"Baxter's command_timeout {self.command_timeout} s")
+        if self.position_speed is not None and self.position_speed > 1:
+            raise ConfigError(f"position_speed is a ratio in (0, 1], got {self.position_speed}")
+        for k in ("holding_force_threshold", "holding_force"):
+            v = getattr(self, k)
+            if v is not None and v > 100:
+                raise ConfigError(f"{k} is a percentage in (0, 100], got {v}")
 
     @classmethod
     def from_mapping(cls, d: Mapping[str, Any], where: str = "driver") -> "BaxterOptions":
@@ -97,41 +108,8 @@ class BaxterOptions:
         Raises:
             ConfigError: an unknown key or a value of the wrong kind or range.
         """
-        fields = cls.__dataclass_fields__
-        unknown = set(d) - set(fields)
-        if unknown:
-            raise ConfigError(f"{where}: unknown options {sorted(unknown)} for the baxter driver; "
-                              f"known are {sorted(fields)}")
-        kw = {}
-        for k, v in d.items():
-            default = fields[k].default
-            if k == "node_name":
-                if not isinstance(v, str) or not v:
-                    raise ConfigError(f"{where}: node_name must be a non-empty string, got {v!r}")
-            elif k in ("raw", "preview"):
-                if not isinstance(v, bool):
-                    raise ConfigError(f"{where}: {k} must be true or false, got {v!r}")
-            elif k == "preview_options":
-                if v is not None and not isinstance(v, dict):
-                    raise ConfigError(f"{where}: preview_options must be a mapping, got {v!r}")
-            elif v is None and default is None:
-                pass
-            else:
-                if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v <= 0:
-                    raise ConfigError(f"{where}: {k} must be a positive number, got {v!r}")
-                v = float(v)
-            kw[k] = v
-        opts = cls(**kw)
-        if opts.watchdog_timeout > opts.command_timeout:
-            raise ConfigError(f"{where}: watchdog_timeout {opts.watchdog_timeout} s must not exceed "
-                              f"Baxter's command_timeout {opts.command_timeout} s")
-        if opts.position_speed is not None and opts.position_speed > 1:
-            raise ConfigError(f"{where}: position_speed is a ratio in (0, 1], got {opts.position_speed}")
-        for k in ("holding_force_threshold", "holding_force"):
-            v = getattr(opts, k)
-            if v is not None and v > 100:
-                raise ConfigError(f"{where}: {k} is a percentage in (0, 100], got {v}")
-        return opts
+        numbers = [f.name for f in dataclasses.fields(cls) if f.name not in ("node_name", "raw")]
+        return validation.from_mapping(cls, d, where, owner="the baxter driver", positive=numbers)
 
 
 def _xyz(p) -> np.ndarray:
@@ -190,18 +168,16 @@ class BaxterDriver(Driver):
         self._camera_started = False
 
     @classmethod
-    def from_setup(cls, setup: SetupConfig, world=None, kinematics: dict | None = None,
-                   read_only: bool = False, use_camera: bool = True, preview: bool | None = None,
-                   clock: Callable[[], float] | None = None, sleep: Callable[[float], None] | None = None,
-                   **_) -> Driver:
-        """Build from a setup file (``configs/real.yaml``).
+    def from_setup(cls, setup: SetupConfig, *, read_only: bool = False, kinematics: dict | None = None,
+                   clock: Callable[[], float] | None = None,
+                   sleep: Callable[[float], None] | None = None) -> "BaxterDriver":
+        """Build from a setup file (``configs/real.yaml``); ``twin.drivers.create_driver`` wraps
+        it in the twin preview.
 
         Reads ``setup.driver`` (arm, speed scale, options: ``BaxterOptions``) and
         ``setup.camera`` (``type: realsense``, serial and stream settings in its options, the
-        hand-eye calibration in ``extrinsics``).  Unless ``read_only`` or ``preview: false``,
-        the driver is wrapped in a ``twin.sim.preview.PreviewDriver`` that runs every trajectory in
-        the twin first; ``world`` is the twin to use (one is built from ``setup.scene`` if
-        None).
+        hand-eye calibration in ``extrinsics``; no camera when ``read_only``).  ``kinematics``,
+        ``clock`` and ``sleep`` replace the driver's own (tests stream on simulated time).
 
         Raises:
             SDKNotInstalledError: rospy or baxter_interface is missing (says what to install).
@@ -210,40 +186,20 @@ class BaxterDriver(Driver):
         rospy, bi = import_sdk()
         opts = BaxterOptions.from_mapping(setup.driver.options, f"{setup.source}: driver")
         camera = None
-        if use_camera and not read_only:
+        if not read_only:
             if setup.camera.type == "realsense":
                 from twin.drivers.realsense import RealSenseCamera
                 camera = RealSenseCamera.from_setup(setup)
             elif setup.camera.type != "none":
                 raise ConfigError(f"{setup.source}: camera: the baxter driver needs camera type "
                                   f"'realsense' (or 'none'), got {setup.camera.type!r}")
-        kw = {}
-        if clock is not None:
-            kw["clock"] = clock
-        if sleep is not None:
-            kw["sleep"] = sleep
+        hooks = {k: v for k, v in (("clock", clock), ("sleep", sleep)) if v is not None}
         try:
-            driver = cls(setup.robot, rospy, bi, camera=camera, speed_scale=setup.driver.speed_scale,
-                         workspace=setup.workspace, kinematics=kinematics, options=opts, read_only=read_only,
-                         rate_hz=setup.driver.rate_hz, **kw)
+            return cls(setup.robot, rospy, bi, camera=camera, speed_scale=setup.driver.speed_scale,
+                       workspace=setup.workspace, kinematics=kinematics, options=opts, read_only=read_only,
+                       rate_hz=setup.driver.rate_hz, **hooks)
         except ValueError as exc:
             raise ConfigError(f"{setup.source}: driver: {exc}") from None
-        use_preview = opts.preview if preview is None else preview
-        if read_only or not use_preview:
-            if not read_only:
-                log.warning("%s: the twin preview is off: trajectories go to the real robot unchecked "
-                            "for collisions", setup.source)
-            return driver
-        from twin.sim.preview import PreviewDriver, TwinPreview
-        own_world = world is None
-        if own_world:
-            from twin.sim.world import World
-            world = World(setup.robot, setup.scene)
-        try:
-            check = TwinPreview(world, workspace=setup.workspace, **dict(opts.preview_options or {}))
-        except (TypeError, ValueError) as exc:
-            raise ConfigError(f"{setup.source}: driver: preview_options: {exc}") from None
-        return PreviewDriver(driver, check, owns_world=own_world)
 
     # ------------------------------------------------------------------ lifecycle
     def _connect(self):

@@ -87,8 +87,10 @@ class SimCamera:
     def T_world_camera(self) -> np.ndarray:
         return self.T_world_base @ self.T_base_camera
 
-    def render(self, noise: bool = True, timestamp: float = 0.0) -> RGBDFrame:
-        """Render one frame: RGB, depth in metres (noisy if ``noise`` and enabled), segmentation."""
+    def render(self, noise: bool = True, timestamp: float = 0.0,
+               rng: np.random.Generator | None = None) -> RGBDFrame:
+        """Render one frame: RGB, depth in metres (noisy if ``noise`` and enabled, drawn from
+        ``rng``, default the camera's own), segmentation."""
         intr = self.intrinsics
         _, _, rgba, zbuf, seg = self.client.getCameraImage(
             intr.width, intr.height, viewMatrix=view_matrix(self.T_world_camera),
@@ -100,6 +102,6 @@ class SimCamera:
         depth[zbuf >= 1.0 - 1e-7] = 0.0  # nothing rendered: out of range
         seg = np.asarray(seg, dtype=np.int32).reshape(intr.height, intr.width)
         if noise:
-            depth = self.noise.apply(depth, self.rng)
+            depth = self.noise.apply(depth, self.rng if rng is None else rng)
         return RGBDFrame(rgb=rgb, depth=depth, intrinsics=intr, T_base_camera=self.T_base_camera.copy(),
                          timestamp=timestamp, segmentation=seg)

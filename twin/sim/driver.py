@@ -1,14 +1,17 @@
 """The simulated Baxter: the driver interface implemented on a ``twin.sim.world.World``."""
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from twin import safety
 from twin.camera import RGBDFrame
 from twin.sim.camera import SimCamera
 from twin.config import ConfigError, SetupConfig
-from twin.drivers.base import Driver, DriverError, ExecutionResult
+from twin.drivers.base import Driver, ExecutionResult
 from twin.ik import Kinematics
+from twin.outcomes import Contact
 from twin.sim.world import World
 
 
@@ -34,12 +37,12 @@ class SimBaxter(Driver):
         self.noise = noise
         self.T_base_camera = None if T_base_camera is None else np.asarray(T_base_camera, dtype=float)
 
+    is_twin = True
+
     @classmethod
-    def from_setup(cls, setup: SetupConfig, world: World | None = None, rng: np.random.Generator | None = None,
-                   **_) -> "SimBaxter":
-        """Build from a setup file's settings; ``world`` is required (the twin owns it)."""
-        if world is None:
-            raise DriverError("the sim driver needs the twin's World")
+    def from_setup(cls, setup: SetupConfig, *, world: World) -> "SimBaxter":
+        """Build from a setup file's settings on ``world`` (the twin; its owner closes it).
+        Captured frames draw their depth noise from ``world.rng``."""
         # A key the twin does not read would otherwise be ignored without a word (a typo).
         if setup.driver.options:
             raise ConfigError(f"{setup.source}: driver: unknown keys {sorted(setup.driver.options)} for the sim "
@@ -52,7 +55,7 @@ class SimBaxter(Driver):
                               "camera; it reads type, intrinsics, extrinsics, true_extrinsics and noise")
         intr, noise = setup.intrinsics()
         # The camera renders from the true mount; frames report the calibration in use.
-        cam = SimCamera(world.client, intr, world.T_world_base, setup.true_extrinsics().matrix, noise, rng=rng)
+        cam = SimCamera(world.client, intr, world.T_world_base, setup.true_extrinsics().matrix, noise)
         return cls(world, cam, speed_scale=setup.driver.speed_scale, workspace=setup.workspace,
                    noise=setup.camera.noise, T_base_camera=setup.extrinsics().matrix)
 
@@ -80,7 +83,7 @@ class SimBaxter(Driver):
         fingers = {self.world.joint_index[j] for j in cfg.gripper.joints}
         fingers |= {self.world.link_index[n] for n in self.world.link_index
                     if n.startswith(cfg.gripper.joints[0][:2]) and n.endswith("_tip")}
-        collisions: set[str] = set()
+        collisions: set[Contact] = set()
         err = 0.0
         for sp in setpoints:
             self.world.hold_joints(cfg.joints, sp.positions, cfg.max_effort,
@@ -88,9 +91,9 @@ class SimBaxter(Driver):
             self.world.step(n_sub)
             err = max(err, float(np.max(np.abs(self.joint_positions(arm) - sp.positions))))
             collisions |= self._unexpected_contacts(fingers)
-        return ExecutionResult(True, len(setpoints) * dt, len(setpoints), err, sorted(collisions))
+        return ExecutionResult(True, len(setpoints) * dt, len(setpoints), err, sorted(collisions, key=str))
 
-    def _unexpected_contacts(self, finger_links: set[int]) -> set[str]:
+    def _unexpected_contacts(self, finger_links: set[int]) -> set[Contact]:
         """Contacts of the arm with the table or objects, other than fingers touching objects."""
         w = self.world
         out = set()
@@ -102,8 +105,16 @@ class SimBaxter(Driver):
                 continue
             lname = next((n for n, i in w.link_index.items() if i == link), str(link))
             oname = "table" if other == w.table else (w.object_name(other) or f"body{other}")
-            out.add(f"{lname}->{oname}")
+            out.add(Contact(lname, oname, link in self._all_finger_links))
         return out
+
+    @functools.cached_property
+    def _all_finger_links(self) -> frozenset[int]:
+        """Both arms' finger links: the links the gripper's finger joints move, and their tips."""
+        w = self.world
+        fingers = {w.joint_index[j] for side in self.robot.arms for j in self.robot.arm(side).gripper.joints}
+        tips = {i for i in range(w.client.getNumJoints(w.robot)) if w.client.getJointInfo(w.robot, i)[16] in fingers}
+        return frozenset(fingers | tips)
 
     def stop(self, arm: str | None = None) -> None:
         for side in ([arm] if arm else list(self.robot.arms)):
@@ -174,7 +185,7 @@ class SimBaxter(Driver):
     # ------------------------------------------------------------------ camera
     def capture(self) -> RGBDFrame:
         self._require()
-        frame = self.camera.render(noise=self.noise, timestamp=self.world.time)
+        frame = self.camera.render(noise=self.noise, timestamp=self.world.time, rng=self.world.rng)
         if self.T_base_camera is not None:
             frame.T_base_camera = self.T_base_camera.copy()
         return frame

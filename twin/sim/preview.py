@@ -41,7 +41,7 @@ from typing import Iterable, Mapping
 import numpy as np
 
 from twin import safety
-from twin.drivers.base import Driver, DriverError, ExecutionResult
+from twin.drivers.base import Driver, DriverDecorator, DriverError, ExecutionResult
 from twin.trajectory import JointTrajectory
 
 
@@ -340,101 +340,36 @@ def _when(i: int, n: int, dt: float) -> str:
     return f"at t={i * dt:.2f} s (setpoint {i + 1} of {n})"
 
 
-class PreviewDriver(Driver):
+class PreviewDriver(DriverDecorator):
     """Any driver, with every trajectory previewed in the twin before it is forwarded.
-
-    The wrapper holds no robot state of its own: lifecycle, reads, gripper and camera go to
-    ``inner``; attributes it does not define (``inner``'s own extras) are looked up there too.
 
     Args:
         inner: the driver that moves the robot (e.g. ``BaxterDriver``).
         preview: the twin check.
         mirror: after connecting and after every trajectory, set the twin to the robot's
             measured joints (default: unless ``inner`` drives the preview's own world).
-        owns_world: the preview's world was built for this driver (informational).
+        owns_world: the preview's world was built for this driver (it closes with the wrapper).
     """
 
     def __init__(self, inner: Driver, preview: TwinPreview, mirror: bool | None = None,
                  owns_world: bool = False):
-        # No Driver.__init__: robot, limits and connection live in ``inner``.
-        self.inner = inner
+        super().__init__(inner)
         self.preview = preview
         self.world = preview.world
         self.mirror = (getattr(inner, "world", None) is not preview.world) if mirror is None else mirror
         self.owns_world = owns_world
         self.last_report: PreviewReport | None = None
 
-    def __getattr__(self, name):
-        if name == "inner":
-            raise AttributeError(name)
-        return getattr(self.inner, name)
-
-    # The Driver base reads these; they belong to the inner driver.
-    robot = property(lambda self: self.inner.robot)
-    speed_scale = property(lambda self: self.inner.speed_scale)
-    workspace = property(lambda self: self.inner.workspace)
-    kinematics = property(lambda self: self.inner.kinematics)
-
-    @property
-    def is_connected(self) -> bool:
-        return self.inner.is_connected
-
     def connect(self) -> None:
         self.inner.connect()
         if self.mirror:
             self.sync_twin()
-
-    def disconnect(self) -> None:
-        self.inner.disconnect()
 
     def sync_twin(self) -> None:
         """Set the twin's arms and fingers to the robot's measured state."""
         from twin.sim.mirror import sync_twin
 
         sync_twin(self.world, self.inner)
-
-    # ------------------------------------------------------------------ forwarded
-    def check(self, arm, positions, velocities=None, previous=None, dt=None) -> safety.SafeCommand:
-        return self.inner.check(arm, positions, velocities, previous=previous, dt=dt)
-
-    def joint_names(self, arm):
-        return self.inner.joint_names(arm)
-
-    def joint_positions(self, arm):
-        return self.inner.joint_positions(arm)
-
-    def joint_velocities(self, arm):
-        return self.inner.joint_velocities(arm)
-
-    def stop(self, arm=None):
-        self.inner.stop(arm)
-
-    def tcp_pose(self, arm):
-        return self.inner.tcp_pose(arm)
-
-    def gripper_calibrate(self, arm):
-        self.inner.gripper_calibrate(arm)
-
-    def gripper_open(self, arm):
-        self.inner.gripper_open(arm)
-
-    def gripper_close(self, arm, force=None):
-        self.inner.gripper_close(arm, force)
-
-    def gripper_opening(self, arm):
-        return self.inner.gripper_opening(arm)
-
-    def gripper_is_holding(self, arm):
-        return self.inner.gripper_is_holding(arm)
-
-    def capture(self):
-        return self.inner.capture()
-
-    def wait(self, seconds):
-        self.inner.wait(seconds)
-
-    def _stream(self, arm, setpoints, dt):  # pragma: no cover - execute_trajectory is forwarded whole
-        raise NotImplementedError("PreviewDriver forwards execute_trajectory to its inner driver")
 
     # ------------------------------------------------------------------ the point of it
     def execute_trajectory(self, arm: str, trajectory: JointTrajectory) -> ExecutionResult:

@@ -7,7 +7,6 @@ handed to and returned by this module are in the robot ``base`` frame unless nam
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 import pybullet as pb
@@ -45,13 +44,16 @@ class World:
         robot: the robot description.
         scene: table and workspace geometry, time step.
         gui: open the PyBullet GUI instead of the headless DIRECT mode.
+        rng: the scene's generator, which the simulated sensors draw their noise from (default
+            seeded 0); whoever stages the scene may replace it (``rng`` attribute) per attempt.
     """
 
     def __init__(self, robot: RobotConfig | None = None, scene: SceneConfig | None = None,
-                 gui: bool = False):
+                 gui: bool = False, rng: np.random.Generator | None = None):
         self.robot_config = robot or RobotConfig.from_yaml()
         self.scene = scene or SceneConfig()
         self.gui = gui
+        self.rng = rng if rng is not None else np.random.default_rng(0)
         self.client = bullet.connect(gui)
         c = self.client
         if gui:
