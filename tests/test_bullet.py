@@ -48,7 +48,7 @@ def bare_urdf(tmp_path):
     return path
 
 
-def test_loading_a_link_without_inertia_is_quiet_and_a_missing_file_still_raises(bare_urdf, tmp_path):
+def test_loading_a_link_without_inertia_is_quiet_and_a_missing_file_raises(bare_urdf, tmp_path):
     raw = _run(f"""
         import pybullet as pb
         pb.connect(pb.DIRECT)
@@ -78,8 +78,8 @@ def test_loading_a_link_without_inertia_is_quiet_and_a_missing_file_still_raises
     assert lines[:3] == ["before", "body 0", "raw 0"] and lines[-1] == "after"
     # Both failures raise pybullet.error and say why (pybullet printed it, it says only
     # "Cannot load URDF file." itself).
-    assert lines[3:5] == [f"raised: Cannot load URDF file {str(missing)!r}: "
-                          f"URDF file '{missing}' not found"] * 2
+    reason = f"raised: Cannot load URDF file {str(missing)!r}: URDF file '{missing}' not found"
+    assert lines[3:5] == [reason, reason]
 
 
 def test_malformed_urdf_raises_with_the_parser_message(tmp_path):

@@ -198,7 +198,8 @@ def raster_iou_and_areas(a, b, h=RASTER_H):
     return (ma & mb).sum() / (ma | mb).sum(), ma.sum() * h * h, mb.sum() * h * h
 
 
-@pytest.mark.parametrize("gt_corners", [DART, BOWTIE, BOWTIE_SKEW], ids=["dart", "bowtie", "bowtie_skew"])
+@pytest.mark.parametrize("gt_corners", [DART, BOWTIE, BOWTIE_SKEW],
+                         ids=["dart", "bowtie", "bowtie_skew"])
 def test_iou_with_non_convex_ground_truth_agrees_with_raster(gt_corners):
     gt = GraspRectangle.from_cornell(gt_corners)
     for pred in PREDS:
@@ -241,9 +242,13 @@ def test_concave_subject_clips_to_its_exact_area():
 
 def test_convex_pairs_agree_with_the_even_odd_raster():
     rng = np.random.default_rng(11)
+
+    def random_rect():
+        return rect(*rng.uniform(90, 110, 2), rng.uniform(-90, 90), rng.uniform(30, 60),
+                    rng.uniform(10, 30))
+
     for _ in range(4):
-        a = rect(*rng.uniform(90, 110, 2), rng.uniform(-90, 90), rng.uniform(30, 60), rng.uniform(10, 30))
-        b = rect(*rng.uniform(90, 110, 2), rng.uniform(-90, 90), rng.uniform(30, 60), rng.uniform(10, 30))
+        a, b = random_rect(), random_rect()
         expected, _, _ = raster_iou_and_areas(a.corners, b.corners)
         assert iou(a, b) == pytest.approx(expected, abs=RASTER_TOL)
 
@@ -252,16 +257,20 @@ def test_convex_iou_is_still_the_plain_clip():
     # Bit for bit the computation iou has always made for convex pairs, so that scores on
     # ordinary rectangles (predictions and convex Cornell quadrilaterals) never move.
     rng = np.random.default_rng(5)
+
+    def random_rect():
+        return rect(*rng.uniform(90, 110, 2), rng.uniform(-180, 180), rng.uniform(5, 80),
+                    rng.uniform(2, 40))
+
     for _ in range(300):
-        a = rect(*rng.uniform(90, 110, 2), rng.uniform(-180, 180), rng.uniform(5, 80), rng.uniform(2, 40))
-        b = GraspRectangle.from_cornell(np.round(
-            rect(*rng.uniform(90, 110, 2), rng.uniform(-180, 180), rng.uniform(5, 80), rng.uniform(2, 40)).corners, 3))
+        a = random_rect()
+        b = GraspRectangle.from_cornell(np.round(random_rect().corners, 3))  # as read from a file
         for p, q in ((a, b), (b, a)):
             pa, pb = p.corners, q.corners
             area_a, area_b = abs(polygon_area(pa)), abs(polygon_area(pb))
             inter = abs(polygon_area(clip_convex_polygon(pa, pb)))
-            plain = float(min(max(inter / (area_a + area_b - inter), 0.0), 1.0)) if inter > 0 else 0.0
-            assert iou(p, q) == plain
+            union = area_a + area_b - inter
+            assert iou(p, q) == (float(min(max(inter / union, 0.0), 1.0)) if inter > 0 else 0.0)
 
 
 def test_clip_of_disjoint_polygons_is_empty():

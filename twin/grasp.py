@@ -283,7 +283,7 @@ def clip_convex_polygon(subject: np.ndarray, clipper: np.ndarray) -> np.ndarray:
 
 
 def _turns(poly: np.ndarray) -> list[float]:
-    """Cross product of the edges meeting at each vertex (its sign says which way the path turns)."""
+    """Cross product of the two edges at each vertex: its sign says which way the path turns."""
     q = poly.tolist()
     n = len(q)
     out = []
@@ -294,7 +294,7 @@ def _turns(poly: np.ndarray) -> list[float]:
 
 
 def _is_convex(poly: np.ndarray) -> bool:
-    """Whether a quadrilateral is convex: it turns the same way at every vertex (straight is fine).
+    """Whether a quadrilateral is convex: it turns one way at every vertex (or goes straight).
 
     Enough for four vertices: turning one way at each, the path turns once in all, so it cannot
     cross itself (a spike doubling back makes its neighbours turn opposite ways).

@@ -122,12 +122,13 @@ def _load_quietly(load, file_name, *args, **kwargs) -> int:
     if failure is not None:
         # pybullet's own message is only "Cannot load URDF file."; the reason (file not found,
         # XML error, missing mesh) is in what it printed.
-        said = "; ".join(m for _, m in messages) or "pybullet printed no reason"
+        said = "; ".join(m for _, m in messages) or "no reason captured"
         raise pb.error(f"{str(failure).rstrip('.')} {str(file_name)!r}: {said}") from failure
     # A load that succeeds may still report a real problem; only warnings and notes are noise.
     errors = [m for k, m in messages if k == "Error"]
     if errors:
-        print(f"pybullet, loading {str(file_name)!r}: " + "; ".join(errors), file=sys.stderr, flush=True)
+        print(f"pybullet, loading {str(file_name)!r}: " + "; ".join(errors), file=sys.stderr,
+              flush=True)
     return body
 
 
@@ -163,7 +164,7 @@ class QuietClient(BulletClient):
     It behaves as :func:`load_urdf` does; every other call goes to pybullet unchanged.
     """
 
-    def loadURDF(self, fileName, *args, **kwargs) -> int:  # noqa: N802 (pybullet's name)
+    def loadURDF(self, fileName, *args, **kwargs) -> int:
         """pybullet's ``loadURDF`` on this client, quietly; see :func:`load_urdf`."""
         raw = functools.partial(pb.loadURDF, physicsClientId=self._client)
         return _load_quietly(raw, fileName, *args, **kwargs)
