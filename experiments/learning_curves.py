@@ -6,7 +6,7 @@
 Task: ``twin.datasets`` synthetic scenes (one elongated box per image on a flat table, RGB-D,
 ground-truth rectangles across the box's short axis), targets from ``twin.perception.decode.make_targets``
 (Q = 1 in the centre third of each rectangle, full jaw width) or, with ``--target band``, the thin
-band along the box's long axis that REFERENCE.md section 9's probe used. Training: batches drawn
+band along the box's long axis that an early learnability probe used. Training: batches drawn
 with a seeded generator from ``--n-train`` images held in memory, bf16 autocast, channels-last.
 Every ``--eval-every`` steps: loss on ``--n-test`` held-out images, the loss of predicting zero
 everywhere (the collapse level), the top-1 rectangle-metric accuracy and the largest Q predicted.

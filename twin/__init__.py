@@ -1,20 +1,42 @@
 """Baxter grasping twin: a PyBullet digital twin of a Rethink Baxter with a RealSense D435,
 and the Sparse-GRConvNet / Sparse-GINNet grasp networks (Edge-PopUp) that drive it.
 
-Pipeline stages, one module each:
-    config       typed robot / camera / driver configuration from YAML
-    objects      object sets (``objects/*.yaml``)
-    world        the PyBullet scene (owns its physics client)
-    camera       D435 camera model: render, noise, project / deproject
-    transforms   rigid transforms named by their frames
-    safety       the one validation function every robot command passes
-    drivers      the driver interface and its simulated / real implementations
-    nets         GR-ConvNet, GI-NNet and their Edge-PopUp sparse versions
-    grasp        grasp rectangles and the rectangle metric
-    decode       network maps <-> grasps
-    datasets     Cornell, Jacquard and twin-generated data
-    train / evaluate / bench   training, evaluation and benchmarks
-    ik / trajectory / executive / trial   the grasp executive and the trial runner
+Layers, lowest first; a module imports only from its own layer or below (tests/test_layers.py).
+
+Core (pure: no scene, no robot, no network):
+    config          typed robot / camera / setup configuration from YAML
+    validation      the one checker of values read from users' files
+    paths           where the repository's data and installed packages are
+    transforms      rigid transforms named by their frames
+    camera          D435 camera model: frames, project / deproject, depth noise
+    grasp           grasp rectangles and the rectangle metric
+    grasp_geometry  image grasp <-> table grasp (depth, intrinsics, extrinsics)
+    safety          the one validation every robot command passes
+    ik, trajectory  PyBullet IK at Cartesian waypoints; ruckig jerk-limited trajectories
+    outcomes        how an attempt ends (Outcome) and what the arm touched (Contact)
+    objects         object sets (``objects/*.yaml``)
+    watchdog        stops the arm when setpoints stop arriving
+
+Perception and learning:
+    perception      crop, preprocessing, decoding, precision, the grasp detector
+    nets            GR-ConvNet, GI-NNet and their Edge-PopUp sparse versions, checkpoints
+    datasets        Cornell, Jacquard and twin-generated data
+    datagen         the twin's own grasp dataset generator
+
+Robot and simulation:
+    drivers         the driver interface, its composition, the real Baxter and cameras
+    ros             Baxter's ROS 1 interface from Python 3 (message types, rospy)
+    sim             the PyBullet scene, simulated camera and driver, preview, mirror
+    executive       one grasp attempt: perceive, plan, execute, judge
+
+Command lines (thin: parse, build, run):
+    trial           python -m twin.trial       grasp trials with a report
+    train           python -m twin.train       training (the Trainer)
+    evaluate        python -m twin.evaluate    rectangle-metric accuracy
+    bench           python -m twin.bench       network speed on this machine
+    scene           python -m twin.scene       look at the twin
+    mirror          python -m twin.mirror      the twin follows the real robot
+    emulate         python -m twin.emulate     the twin as a Baxter on a ROS master
 """
 
 __version__ = "0.1.0"

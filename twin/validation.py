@@ -7,6 +7,7 @@ the drivers' options (``twin.drivers``).
 """
 from __future__ import annotations
 
+import collections.abc
 import dataclasses
 import math
 import types
@@ -24,6 +25,10 @@ class ConfigError(ValueError):
 
 def _is_number(v) -> bool:
     return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
+
+
+#: Kinds ``value`` checks with isinstance, and how a message names them.
+_PLAIN_KINDS = {bool: "true or false", str: "a string", list: "a list", dict: "a mapping"}
 
 
 def value(d: Mapping, key: str, where: str, kind: type | None = None, default: Any = MISSING, *,
@@ -52,18 +57,8 @@ def value(d: Mapping, key: str, where: str, kind: type | None = None, default: A
         if not isinstance(v, (int, np.integer)) or isinstance(v, (bool, np.bool_)):
             raise ConfigError(f"{where}: {key!r} must be an integer, got {v!r}")
         v = int(v)
-    elif kind is bool:
-        if not isinstance(v, bool):
-            raise ConfigError(f"{where}: {key!r} must be true or false, got {v!r}")
-    elif kind is str:
-        if not isinstance(v, str):
-            raise ConfigError(f"{where}: {key!r} must be a string, got {v!r}")
-    elif kind is list:
-        if not isinstance(v, list):
-            raise ConfigError(f"{where}: {key!r} must be a list, got {v!r}")
-    elif kind is dict:
-        if not isinstance(v, dict):
-            raise ConfigError(f"{where}: {key!r} must be a mapping, got {v!r}")
+    elif kind in _PLAIN_KINDS and not isinstance(v, kind):
+        raise ConfigError(f"{where}: {key!r} must be {_PLAIN_KINDS[kind]}, got {v!r}")
     if (lo is not None or hi is not None) and _is_number(v):
         if (lo is not None and v < lo) or (hi is not None and v > hi):
             raise ConfigError(f"{where}: {key!r} = {v!r} is out of range [{lo}, {hi}]")
@@ -116,7 +111,7 @@ def _field_kind(annotation) -> tuple[type | None, bool]:
         origin = typing.get_origin(annotation)
     if annotation in (float, int, str, bool):
         return annotation, none_ok
-    if annotation is dict or origin in (dict, Mapping, typing.Mapping) or annotation is Mapping:
+    if annotation is dict or origin in (dict, collections.abc.Mapping) or annotation is Mapping:
         return dict, none_ok
     return None, none_ok
 

@@ -3,7 +3,7 @@
 # table keys (title, layout, dataset, models, splits, notes); setting any key below is refused
 # with an error naming the table file and the key, so every table shares one protocol.
 
-# The paper's training and evaluation protocol (REFERENCE.md section 1).
+# The paper's training and evaluation protocol (its section on experiments).
 protocol:
   batch_size: 8            # images per step
   optimizer: adam

@@ -3,7 +3,7 @@
 GR-ConvNet's stem (conv1..3, BN, ReLU) -> dropout 0.3 -> 3 x [inception block -> BN] ->
 dropout 0.3 -> 2 x [inception block -> BN] -> dropout 0.5 -> GR-ConvNet's decoder (conv4..6) ->
 2x2 heads with sigmoid on pos, tanh on cos and sin, linear width. With 4 input channels the dense
-network has 592,300 parameters (REFERENCE.md section 2).
+network has 592,300 parameters.
 """
 from __future__ import annotations
 

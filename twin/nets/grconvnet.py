@@ -1,6 +1,6 @@
 """GR-ConvNet (Kumra et al. 2020), dense or Edge-PopUp sparse, from one definition.
 
-Layers are exactly those of the public reference implementation (REFERENCE.md section 2), C = 32:
+Layers are exactly those of the authors' public implementation (Kumra et al., github.com/skumra/robotic-grasping), C = 32:
 conv1 9x9 -> conv2 4x4/2 -> conv3 4x4/2 (each BN, ReLU) -> 5 residual blocks -> conv4, conv5
 transposed 4x4/2 (BN, ReLU) -> conv6 transposed 9x9 -> four 2x2 heads (pos, cos, sin, width).
 For a (B, n, 224, 224) input the maps are (B, 1, 224, 224); with n = 4 the dense network has

@@ -1,0 +1,11 @@
+"""The simulation layer: the PyBullet twin of the lab and everything that runs on it.
+
+    bullet    physics clients (owned, quiet when loading URDFs)
+    world     the scene: floor, table, Baxter, objects
+    camera    the D435 rendered by PyBullet
+    driver    the simulated Baxter behind the driver interface
+    stage     trial attempts staged and judged in the twin
+    preview   real-robot trajectories checked in the twin first
+    mirror    the twin following the real robot's joints
+    viewer    what ``python -m twin.scene`` shows
+"""
