@@ -3,8 +3,10 @@
     python -m twin.bench --json
 
 Inference: batch 1, 4 x 224 x 224, ``torch.inference_mode``, median of ``--runs`` (>= 30) after
-warm-up, for grconvnet, ginnet and the sparse ones in folded form (what deployment runs), in fp32
-and bf16 autocast. Training: batch 8, forward + backward + Adam step, bf16 autocast (fp32 where
+warm-up, in fp32 and bf16 autocast, of what deployment runs (``inference_model``): grconvnet and
+ginnet dense (batch norms folded), and the sparse ones folded, on the sparse kernel where it is
+faster per layer; beside them, for the figures of each step, the dense models with their batch
+norms unfolded (":bn-unfolded") and the sparse ones on the dense kernels (":dense-kernels"). Training: batch 8, forward + backward + Adam step, bf16 autocast (fp32 where
 bf16 is not useful), dense vs Edge-PopUp. Dense and sparse runs are interleaved so that load from
 other processes on a shared machine falls on both alike, and the sparse/dense ratios come from
 the same run.
@@ -23,6 +25,7 @@ from typing import Callable, Dict, List, Optional
 import torch
 
 from twin import nets
+from twin.nets import sparse_kernel
 from twin.nets.tta import TTA_MODES, with_tta
 from twin.perception.precision import autocast, bf16_available, inference_model
 
@@ -31,7 +34,14 @@ TARGETS = {
     "sparse_grconvnet_bf16_inference_ms": 25.0,
     "sparse_dense_inference_ratio": 1.05,
     "sparse_dense_train_step_ratio": 1.2,
+    # Sparse-GRConvNet K = 10 % against dense GR-ConvNet, fp32, batch 1, on an AVX2 CPU.
+    "sparse_grconvnet_fp32_ratio": 0.5,
+    # Sparse-GINNet K = 50 % against dense GI-NNet: never slower.
+    "sparse_ginnet_ratio": 1.0,
 }
+
+#: K of the sparse GI-NNet timed by default: the shipped model's.
+GINNET_K = 0.5
 
 
 def _median_ms(times: List[float]) -> float:
@@ -53,30 +63,47 @@ def _interleaved(fns: Dict[str, Callable[[], None]], warmup: int, runs: int) -> 
 
 
 def bench_inference(k: float, runs: int = 30, warmup: int = 10, bf16: bool = True,
-                    seed: int = 0, tta: Optional[str] = None) -> Dict[str, Dict[str, float]]:
-    """Median batch-1 latency (ms) of the four models; sparse ones folded.
+                    seed: int = 0, tta: Optional[str] = None, ginnet_k: float = GINNET_K,
+                    layers: Optional[Dict[str, list]] = None) -> Dict[str, Dict[str, float]]:
+    """Median batch-1 latency (ms) of the models as inference runs them (``inference_model``).
 
-    With ``tta`` (a mode of ``twin.nets.tta`` other than "none") the two sparse models are also
-    timed with that test-time averaging, as "<name>+<mode>".
+    Sparse-GRConvNet has ``k``, Sparse-GINNet ``ginnet_k``.  Besides the four models, the
+    variants ":bn-unfolded" (dense, batch norms as trained) and ":dense-kernels" (sparse, folded,
+    on the dense kernels).  With ``tta`` (a mode of ``twin.nets.tta`` other than "none") the two
+    sparse models are also timed with that test-time averaging, as "<name>+<mode>".  ``layers``,
+    when given, receives each sparse model's per-layer kernel choice.
 
     Returns: {precision: {model name: ms}} for 'fp32' and, when ``bf16``, 'bf16'.
     """
     g = torch.Generator().manual_seed(seed)
-    x = torch.randn(1, 4, 224, 224, generator=g).contiguous(memory_format=torch.channels_last)
+    x = torch.randn(1, 4, 224, 224, generator=g)
     models = {}
     for name in nets.MODEL_NAMES:
-        m = nets.build(name, k=k if name.startswith("sparse-") else None, seed=seed)
-        models[name] = inference_model(m)
+        kk = (k if "grconvnet" in name else ginnet_k) if name.startswith("sparse-") else None
+        m = nets.build(name, k=kk, seed=seed)
+        if name.startswith("sparse-"):
+            models[name] = inference_model(m)
+            models[f"{name}:dense-kernels"] = inference_model(m, sparse_kernel=False)
+            if layers is not None:
+                layers[name] = [asdict(c) for c in models[name].sparse_choices]
+        else:
+            models[name] = inference_model(m)
+            models[f"{name}:bn-unfolded"] = m.eval().to(memory_format=torch.channels_last)
     if tta and tta != "none":
-        for name in [n for n in models if n.startswith("sparse-")]:
+        for name in [n for n in models if n.startswith("sparse-") and ":" not in n]:
             models[f"{name}+{tta}"] = with_tta(models[name], tta)
+    x_cl = x.contiguous(memory_format=torch.channels_last)
     out: Dict[str, Dict[str, float]] = {}
     for prec in (["fp32", "bf16"] if bf16 else ["fp32"]):
         fns = {}
         for name, m in models.items():
-            def fn(m=m, prec=prec):
+            # Each model gets its input in the layout it runs in, as the detector's would be.
+            inner = getattr(m, "model", m)          # a test-time averaging wrapper's model
+            xi = x if any(c.chosen == "sparse" for c in getattr(inner, "sparse_choices", [])) else x_cl
+
+            def fn(m=m, prec=prec, xi=xi):
                 with torch.inference_mode(), autocast("cpu", prec == "bf16"):
-                    m(x)
+                    m(xi)
             fns[name] = fn
         out[prec] = _interleaved(fns, warmup, runs)
     return out
@@ -112,12 +139,13 @@ def bench_train_step(k: float, steps: int = 6, warmup: int = 2, bf16: bool = Tru
 
 
 def run_bench(k: float = 0.1, runs: int = 30, train_steps: int = 6,
-              threads: Optional[int] = None, tta: Optional[str] = None) -> dict:
+              threads: Optional[int] = None, tta: Optional[str] = None, ginnet_k: float = GINNET_K) -> dict:
     """Run both benchmarks and compute the sparse/dense ratios and target checks."""
     if threads:
         torch.set_num_threads(threads)
     prec = bf16_available("cpu")
-    inf = bench_inference(k, runs=runs, bf16=prec.bf16, tta=tta)
+    layers: Dict[str, list] = {}
+    inf = bench_inference(k, runs=runs, bf16=prec.bf16, tta=tta, ginnet_k=ginnet_k, layers=layers)
     train = bench_train_step(k, steps=train_steps, bf16=prec.bf16)
     p = "bf16" if prec.bf16 else "fp32"
     ratios = {
@@ -126,6 +154,14 @@ def run_bench(k: float = 0.1, runs: int = 30, train_steps: int = 6,
     }
     ratios.update({f"train_step_{arch}": train[f"sparse-{arch}"] / train[arch]
                    for arch in ("grconvnet", "ginnet")})
+    # What each inference step gains, where the variants were timed.
+    for pr, d in inf.items():
+        for arch in ("grconvnet", "ginnet"):
+            if f"sparse-{arch}:dense-kernels" in d:
+                ratios[f"sparse_kernel_vs_dense_kernels_{pr}_{arch}"] = (
+                    d[f"sparse-{arch}"] / d[f"sparse-{arch}:dense-kernels"])
+            if f"{arch}:bn-unfolded" in d:
+                ratios[f"bn_folded_vs_unfolded_{pr}_{arch}"] = d[arch] / d[f"{arch}:bn-unfolded"]
     checks = {
         "sparse_grconvnet_bf16_inference_ms": {
             "value": inf[p]["sparse-grconvnet"],
@@ -137,6 +173,12 @@ def run_bench(k: float = 0.1, runs: int = 30, train_steps: int = 6,
             "value": max(ratios["train_step_grconvnet"], ratios["train_step_ginnet"]),
             "target": TARGETS["sparse_dense_train_step_ratio"]},
     }
+    fastest = "bf16" if prec.bf16 else "fp32"
+    checks["sparse_grconvnet_fp32_ratio"] = {"value": ratios["inference_fp32_grconvnet"],
+                                            "target": TARGETS["sparse_grconvnet_fp32_ratio"], "k": k}
+    checks["sparse_ginnet_ratio"] = {"value": ratios[f"inference_{fastest}_ginnet"],
+                                     "target": TARGETS["sparse_ginnet_ratio"], "k": ginnet_k,
+                                     "precision": fastest}
     for c in checks.values():
         c["ok"] = c["value"] <= c["target"]
     if not prec.bf16:
@@ -146,8 +188,11 @@ def run_bench(k: float = 0.1, runs: int = 30, train_steps: int = 6,
     return {
         "machine": {"cpu_count": os.cpu_count(), "torch_threads": torch.get_num_threads(),
                     "torch": torch.__version__, "platform": platform.platform(),
-                    "precision": asdict(prec)},
+                    "cpu_model": cpu_model(), "simd": sparse_kernel.cpu_simd(),
+                    "sparse_kernel": sparse_kernel.kernel().reason, "precision": asdict(prec)},
         "k": k,
+        "ginnet_k": ginnet_k,
+        "layers": layers,
         "inference_ms": inf,
         "inference_runs": runs,
         "train_step_ms": {"precision": p, "batch_size": 8, "steps": train_steps, **train},
@@ -156,10 +201,23 @@ def run_bench(k: float = 0.1, runs: int = 30, train_steps: int = 6,
     }
 
 
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``), or the platform's processor string."""
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Command-line options of ``python -m twin.bench``."""
     ap = argparse.ArgumentParser(prog="python -m twin.bench", description=__doc__.split("\n")[0])
-    ap.add_argument("--k", type=float, default=0.1, help="K of the sparse models (default 0.1)")
+    ap.add_argument("--k", type=float, default=0.1, help="K of Sparse-GRConvNet (default 0.1)")
+    ap.add_argument("--ginnet-k", type=float, default=GINNET_K,
+                    help=f"K of Sparse-GINNet (default {GINNET_K}, the shipped model's)")
     ap.add_argument("--runs", type=int, default=30, help="timed inference runs (>= 30)")
     ap.add_argument("--train-steps", type=int, default=6, help="timed training steps")
     ap.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
@@ -177,13 +235,22 @@ def main(argv=None) -> int:
         build_parser().error(f"--threads must be >= 1, got {args.threads}")
     try:
         nets.check_k(args.k)
+        nets.check_k(args.ginnet_k)
     except ValueError as e:
         build_parser().error(str(e))
     result = run_bench(k=args.k, runs=args.runs, train_steps=args.train_steps,
-                       threads=args.threads, tta=args.tta)
+                       threads=args.threads, tta=args.tta, ginnet_k=args.ginnet_k)
     if args.json:
         print(json.dumps(result, indent=2))
     else:
+        m = result["machine"]
+        print(f"CPU {m['cpu_model']}, SIMD {m['simd']}, {m['torch_threads']} threads; {m['sparse_kernel']}")
+        for name, rows in result["layers"].items():
+            print(f"{name}: per-layer kernel (ms dense / sparse)")
+            for c in rows:
+                sp = "-" if c["sparse_ms"] is None else f"{c['sparse_ms']:.2f}"
+                print(f"  {c['name']:14s} {c['shape']:26s} density {c['density']:.2f}  "
+                      f"{c['dense_ms']:7.2f} / {sp:>7s}  {c['chosen']}")
         for prec, d in result["inference_ms"].items():
             for name, ms in d.items():
                 print(f"inference {prec:4s} {name:23s} {ms:8.1f} ms")

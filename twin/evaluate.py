@@ -256,6 +256,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--batch-size", type=int, default=8)
     ap.add_argument("--workers", type=int, default=0)
     ap.add_argument("--no-bf16", action="store_true", help="fp32 even where bf16 is fast")
+    ap.add_argument("--dense", action="store_true",
+                    help="run a sparse model on the dense kernels (default: the sparse kernel where faster)")
     ap.add_argument("--tta", choices=list(TTA_MODES), default=None,
                     help="test-time averaging over rotated / mirrored copies of each image "
                          "(twin.nets.tta; default: what the checkpoint records, else none)")
@@ -363,13 +365,15 @@ def main(argv=None) -> int:
         tta = args.tta or ckpt_io.inference_tta(ck)
     except ckpt_io.CheckpointError as e:
         return _fail(str(e))
-    model = with_tta(inference_model(model), tta)
+    net = inference_model(model, sparse_kernel=not args.dense)
+    model = with_tta(net, tta)
     try:    # images and grasp files are read (and their errors found) while scoring
         result = rectangle_accuracy(model, ds, top_n=args.top_n, batch_size=args.batch_size,
                                     bf16=bf16, workers=args.workers, overlays=args.overlays,
                                     progress=not args.json)
         out = result.to_json()
         out["tta"] = tta
+        out["sparse_layers"] = sum(c.chosen == "sparse" for c in net.sparse_choices)
         if args.sgt:
             out["sgt"] = simulated_grasp_trial(ds, result, args.path, progress=not args.json)
     except DatasetError as e:

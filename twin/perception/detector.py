@@ -48,15 +48,20 @@ class GraspDetector:
         top_n, threshold, min_distance: decoding (``twin.perception.decode.decode``).
         tta: test-time averaging mode (``twin.nets.tta``): "none" (one pass) or the symmetries
             whose maps are averaged; ``from_checkpoint`` defaults to the checkpoint's own.
+        sparse_kernel: run a folded sparse model's layers on the sparse kernel where that is
+            faster (``twin.perception.precision.inference_model``); False forces the dense kernels.
     """
 
     def __init__(self, model: torch.nn.Module, box: CropBox, bf16: bool | None = None, top_n: int = 5,
                  threshold: float = 0.1, min_distance: int = 10, device: str = "cpu",
-                 object_side: int | None = None, tta: str = "none"):
+                 object_side: int | None = None, tta: str = "none", sparse_kernel: bool = True):
         self.device = device
         self.object_side = None if object_side is None else int(object_side)
         self.tta = tta
-        self.model = with_tta(inference_model(model).to(device), tta)
+        net = inference_model(model, sparse_kernel=sparse_kernel and device == "cpu")
+        #: per-layer choice of kernel (``twin.nets.sparse_kernel.LayerChoice``); empty: all dense
+        self.sparse_choices = list(getattr(net, "sparse_choices", []))
+        self.model = with_tta(net.to(device), tta)
         self.box = box
         self.bf16 = bf16_available(device).bf16 if bf16 is None else bf16
         self.top_n, self.threshold, self.min_distance = top_n, threshold, min_distance

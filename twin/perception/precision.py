@@ -62,9 +62,32 @@ def autocast(device: str, enabled: bool):
                           dtype=torch.bfloat16)
 
 
-def inference_model(model: torch.nn.Module) -> torch.nn.Module:
-    """What inference runs: a sparse model folded to the dense architecture, eval mode,
-    channels-last (oneDNN's fast layout: ~4x less layout conversion than NCHW here)."""
-    if nets.is_sparse(model):
+def inference_model(model: torch.nn.Module, sparse_kernel: bool = True, input_size: int = 224,
+                    in_channels: int | None = None) -> torch.nn.Module:
+    """What inference runs, eval mode, computing the model's function:
+
+    * a sparse model folded to its dense architecture (``twin.nets.fold``);
+    * every batch norm that follows a convolution folded into it;
+    * for a folded sparse model, with ``sparse_kernel`` and where this install has the kernel,
+      each convolution on the sparse kernel where that measured faster at ``input_size``
+      (``twin.nets.sparse_kernel.sparsify``; the choices are kept in ``sparse_choices``);
+    * otherwise channels-last (oneDNN's fast layout: ~4x less layout conversion than NCHW here).
+
+    The result keeps the model's ``config`` and ``folded_from``; ``sparse_choices`` is a list of
+    ``LayerChoice`` (empty when every layer runs dense).
+    """
+    from twin.nets import sparse_kernel as sk
+
+    was_sparse = nets.is_sparse(model)
+    if was_sparse:
         model = nets.fold(model)
-    return model.eval().to(memory_format=torch.channels_last)
+    model, _ = sk.fold_batch_norms(model.eval())
+    choices: list = []
+    if (was_sparse or getattr(model, "folded_from", None)) and sparse_kernel and sk.kernel().available:
+        c = in_channels or getattr(getattr(model, "config", None), "in_channels", 4)
+        example = torch.zeros(1, c, input_size, input_size)
+        choices = sk.sparsify(model, example)
+    model.sparse_choices = choices
+    if not any(ch.chosen == "sparse" for ch in choices):
+        model = model.to(memory_format=torch.channels_last)
+    return model.eval()

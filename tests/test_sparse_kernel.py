@@ -1,0 +1,127 @@
+"""The sparse inference kernel: the same convolutions as the dense layers, on kept weights only."""
+import pytest
+import torch
+from torch import nn
+
+from twin import nets
+from twin.nets import sparse_kernel as sk
+from twin.perception.decode import decode
+from twin.perception.precision import inference_model
+
+needs_kernel = pytest.mark.skipif(not sk.kernel().available, reason=f"no sparse kernel: {sk.kernel().reason}")
+
+
+def _masked(layer: nn.Module, density: float, gen: torch.Generator) -> nn.Module:
+    with torch.no_grad():
+        layer.weight.mul_((torch.rand(layer.weight.shape, generator=gen) < density).float())
+        if layer.bias is not None:
+            layer.bias.normal_(generator=gen)
+    return layer.eval()
+
+
+LAYERS = [
+    lambda: nn.Conv2d(4, 32, 9, 1, 4),                                   # conv1
+    lambda: nn.Conv2d(32, 64, 4, 2, 1),                                  # stride 2
+    lambda: nn.Conv2d(128, 128, 3, 1, 1),                                # residual
+    lambda: nn.Conv2d(5, 7, (3, 5), (2, 1), (1, 2)),                     # rectangular, mixed strides
+    lambda: nn.Conv2d(3, 6, 1, bias=False),                              # 1x1, no bias
+    lambda: nn.Conv2d(6, 4, 3, 3, 0),                                    # stride 3
+    lambda: nn.Conv2d(32, 1, 2),                                         # a head
+    lambda: nn.ConvTranspose2d(128, 64, 4, 2, 1, output_padding=1),      # conv4
+    lambda: nn.ConvTranspose2d(64, 32, 4, 2, 2, output_padding=1),       # conv5
+    lambda: nn.ConvTranspose2d(32, 32, 9, 1, 4),                         # conv6
+    lambda: nn.ConvTranspose2d(6, 5, 3, 2, 0, bias=False),               # no padding, odd kernel
+    lambda: nn.ConvTranspose2d(4, 3, (2, 3), (3, 2), (0, 1)),            # kernel smaller than stride
+]
+
+
+@needs_kernel
+@pytest.mark.parametrize("i", range(len(LAYERS)))
+@pytest.mark.parametrize("density", [0.0, 0.1, 0.5, 1.0])
+def test_kernel_matches_the_dense_layer(i, density):
+    gen = torch.Generator().manual_seed(100 * i + int(10 * density))
+    layer = _masked(LAYERS[i](), density, gen)
+    for h, w in ((23, 17), (40, 41), (9, 70)):
+        x = torch.randn(2, layer.in_channels, h, w, generator=gen)
+        with torch.inference_mode():
+            ref, got = layer(x), sk.SparseConv2d(layer)(x)
+        assert got.shape == ref.shape
+        assert float((got - ref).abs().max()) <= 1e-4 * max(1.0, float(ref.abs().max()))
+
+
+@needs_kernel
+def test_kernel_takes_channels_last_and_bf16_input():
+    gen = torch.Generator().manual_seed(1)
+    layer = _masked(nn.Conv2d(8, 8, 3, 1, 1), 0.2, gen)
+    x = torch.randn(1, 8, 30, 30, generator=gen)
+    with torch.inference_mode():
+        ref = layer(x)
+        got = sk.SparseConv2d(layer)(x.contiguous(memory_format=torch.channels_last))
+        assert torch.allclose(got, ref, atol=1e-5)
+        low = sk.SparseConv2d(layer)(x.bfloat16())
+        assert low.dtype == torch.float32 and torch.allclose(low, layer(x.bfloat16().float()), atol=1e-4)
+
+
+def test_batch_norms_fold_into_the_convolutions_exactly():
+    torch.manual_seed(0)
+    m = nets.build("grconvnet").eval()
+    for mod in m.modules():
+        if isinstance(mod, nn.BatchNorm2d):
+            mod.running_mean.normal_()
+            mod.running_var.uniform_(0.5, 2.0)
+            mod.weight.data.normal_()
+            mod.bias.data.normal_()
+    folded, n = sk.fold_batch_norms(m)
+    assert n == 15 and not any(isinstance(x, nn.BatchNorm2d) for x in folded.modules())
+    x = torch.randn(1, 4, 64, 64)
+    with torch.inference_mode():
+        for a, b in zip(m(x), folded(x)):
+            assert float((a - b).abs().max()) < 1e-4
+
+
+@needs_kernel
+@pytest.mark.parametrize("name,k", [("sparse-grconvnet", 0.1), ("sparse-ginnet", 0.5)])
+def test_the_sparse_path_gives_the_folded_models_maps_and_grasp(name, k):
+    torch.manual_seed(0)
+    model = nets.build(name, k=k, seed=3)
+    dense = inference_model(model, sparse_kernel=False)
+    fast = inference_model(model)
+    assert len(fast.sparse_choices) == sum(isinstance(m, (nn.Conv2d, nn.ConvTranspose2d))
+                                           for m in dense.modules())
+    assert all(c.chosen in ("sparse", "dense") and c.dense_ms > 0 for c in fast.sparse_choices)
+    x = torch.rand(1, 4, 224, 224)
+    with torch.inference_mode():
+        a = torch.cat(dense(x.contiguous(memory_format=torch.channels_last)), 1)[0]
+        b = torch.cat(fast(x), 1)[0]
+    assert float((a - b).abs().max()) <= 1e-4
+    # An untrained network's Q map is low everywhere: take its best peak whatever its height.
+    (ga,), (gb,) = decode(*a.numpy(), n=1, threshold=-1e9), decode(*b.numpy(), n=1, threshold=-1e9)
+    assert (ga.x, ga.y) == (gb.x, gb.y)
+    assert ga.angle == pytest.approx(gb.angle, abs=1e-5) and ga.opening == pytest.approx(gb.opening, abs=1e-3)
+
+
+def test_without_the_kernel_everything_stays_dense(monkeypatch, caplog):
+    monkeypatch.setattr(sk, "_KERNEL", sk.Kernel(None, "no kernel for the test"))
+    model = nets.build("sparse-grconvnet", k=0.1, seed=0)
+    m = inference_model(model)
+    assert m.sparse_choices == [] and not any(isinstance(x, sk.SparseConv2d) for x in m.modules())
+    x = torch.rand(1, 4, 64, 64)
+    with torch.inference_mode():
+        ref = nets.fold(model)(x)
+        assert all(torch.allclose(a, b, atol=1e-5) for a, b in zip(ref, m(x.contiguous(memory_format=torch.channels_last))))
+
+
+def test_a_layer_where_dense_is_faster_stays_dense(monkeypatch):
+    if not sk.kernel().available:
+        pytest.skip(sk.kernel().reason)
+    calls = []
+
+    def fake_ms(fn, runs, warmup=2):
+        calls.append(fn)
+        return 1.0 if len(calls) % 2 else 2.0       # dense 1 ms, sparse 2 ms
+    monkeypatch.setattr(sk, "_median_ms", fake_ms)
+    monkeypatch.setattr(sk, "_MEASURED", {})
+    m = nets.fold(nets.build("sparse-grconvnet", k=0.1, seed=0))
+    choices = sk.sparsify(m, torch.zeros(1, 4, 64, 64))
+    assert choices and all(c.chosen == "dense" and c.sparse_ms == 2.0 for c in choices)
+    assert not any(isinstance(x, sk.SparseConv2d) for x in m.modules())

@@ -1,0 +1,408 @@
+"""Sparse inference: convolutions that touch only the kept weights of a folded sparse model.
+
+A folded Sparse-GRConvNet at K = 10 % holds 90 % zeros, which the dense kernels multiply
+anyway.  Here each convolution and transposed convolution can run a direct sparse convolution
+(``_kernels/spconv.c``, AVX2 + FMA, OpenMP over channels and rows) over a compressed weight
+layout: per output channel, the offsets into the input of its kept weights and their values.
+Work is ``nnz * H_out * W_out`` multiply-adds instead of ``C_in * k * k * H_out * W_out``.
+
+``sparsify(model, example)`` measures, for every convolution at the input size it sees in
+``example``, the dense layer against the sparse one and swaps in the sparse one only where it is
+faster (dense wins at 50 % density); ``choices`` report what was chosen and the times.
+
+The kernel is built by ``pip install -e .`` (setup.py); where it was not built or the CPU lacks
+AVX2/FMA, ``kernel()`` says why (one warning) and everything stays dense.
+"""
+from __future__ import annotations
+
+import ctypes
+import importlib.machinery
+import logging
+import math
+import statistics
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+log = logging.getLogger(__name__)
+
+KERNEL_NAME = "_spconv"
+_KERNEL_DIR = Path(__file__).resolve().parent / "_kernels"
+
+
+def cpu_simd() -> str:
+    """The SIMD capability of this CPU as torch sees it (e.g. "AVX2", "AVX512", "NO AVX")."""
+    try:
+        return torch.backends.cpu.get_cpu_capability()
+    except Exception:  # noqa: BLE001 - older torch
+        return "unknown"
+
+
+def _cpu_flags() -> set[str]:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("flags"):
+                return set(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    return set()
+
+
+@dataclass
+class Kernel:
+    """The loaded sparse kernel, or why there is none."""
+
+    lib: ctypes.CDLL | None
+    reason: str
+
+    @property
+    def available(self) -> bool:
+        return self.lib is not None
+
+
+_KERNEL: Kernel | None = None
+
+
+def _library_path() -> Path | None:
+    for suffix in importlib.machinery.EXTENSION_SUFFIXES:
+        p = _KERNEL_DIR / f"{KERNEL_NAME}{suffix}"
+        if p.is_file():
+            return p
+    return None
+
+
+def kernel() -> Kernel:
+    """The sparse kernel of this install, loaded once; a missing build or a CPU without
+    AVX2/FMA is said once (a warning) and leaves ``lib`` None."""
+    global _KERNEL
+    if _KERNEL is not None:
+        return _KERNEL
+    flags = _cpu_flags()
+    path = _library_path()
+    if flags and not {"avx2", "fma"} <= flags:
+        k = Kernel(None, "this CPU has no AVX2/FMA: sparse models run on the dense kernels")
+    elif path is None:
+        k = Kernel(None, f"the sparse kernel was not built (no {KERNEL_NAME} in {_KERNEL_DIR}; "
+                         "reinstall with `pip install -e .` and gcc present): sparse models run on the dense kernels")
+    else:
+        try:
+            lib = ctypes.CDLL(str(path))
+            fn = lib.spconv_rows
+            fn.restype = ctypes.c_int
+            i64, i32, ptr = ctypes.c_int64, ctypes.c_int, ctypes.c_void_p
+            fn.argtypes = [ptr, i64, i32, i32, i32, ptr, ptr, ptr, ptr, ptr, i64, i64, i32, i32, i32, i32, i32]
+            k = Kernel(lib, f"AVX2/FMA direct sparse convolution ({path.name})")
+        except (OSError, AttributeError) as exc:
+            k = Kernel(None, f"the sparse kernel {path} does not load ({exc}): sparse models run on the dense kernels")
+    if not k.available:
+        log.warning("%s", k.reason)
+    _KERNEL = k
+    return k
+
+
+def _ptr(t: torch.Tensor) -> int:
+    return t.data_ptr()
+
+
+class _Phase:
+    """One call of the kernel: the kept weights of a set of output positions, as CSR."""
+
+    def __init__(self, row_ptr, off, val, py, px, rows, cols):
+        self.row_ptr = torch.as_tensor(np.asarray(row_ptr, np.int32))
+        self.off = torch.as_tensor(np.asarray(off, np.int32))
+        self.val = torch.as_tensor(np.asarray(val, np.float32))
+        self.py, self.px, self.rows, self.cols = py, px, rows, cols
+
+
+class SparseConv2d(nn.Module):
+    """A ``Conv2d`` or ``ConvTranspose2d`` (groups 1, dilation 1) computed by the sparse kernel.
+
+    The input is float32 NCHW (other dtypes and layouts are converted); the output is float32
+    NCHW, equal to the dense layer's within float rounding (the sums run in another order).
+    """
+
+    def __init__(self, layer: nn.Conv2d | nn.ConvTranspose2d, threads: int | None = None):
+        super().__init__()
+        if layer.groups != 1 or tuple(layer.dilation) != (1, 1):
+            raise ValueError("the sparse kernel runs convolutions with groups 1 and dilation 1 only")
+        self.transposed = isinstance(layer, nn.ConvTranspose2d)
+        w = layer.weight.detach().float().cpu()
+        # Conv: W[oc, ic, kh, kw]; transposed: W[ic, oc, kh, kw].
+        self.weight = w.transpose(0, 1).contiguous() if self.transposed else w.contiguous()
+        self.out_channels, self.in_channels = self.weight.shape[:2]
+        self.kernel_size = tuple(layer.kernel_size)
+        self.stride = tuple(layer.stride)
+        self.padding = tuple(layer.padding)
+        self.output_padding = tuple(getattr(layer, "output_padding", (0, 0)))
+        self.bias = None if layer.bias is None else layer.bias.detach().float().cpu().contiguous()
+        self.nnz = int(torch.count_nonzero(self.weight))
+        self.density = self.nnz / self.weight.numel()
+        self.threads = threads
+        self._plans: dict[tuple[int, int], tuple] = {}
+
+    def extra_repr(self) -> str:
+        kind = "transposed " if self.transposed else ""
+        return (f"{kind}{self.in_channels}->{self.out_channels}, k={self.kernel_size}, s={self.stride}, "
+                f"p={self.padding}, density={self.density:.3f}")
+
+    # ------------------------------------------------------------------ layouts
+    def _out_size(self, h: int, w: int) -> tuple[int, int]:
+        (kh, kw), (sh, sw), (ph, pw) = self.kernel_size, self.stride, self.padding
+        if self.transposed:
+            oph, opw = self.output_padding
+            return (h - 1) * sh - 2 * ph + kh + oph, (w - 1) * sw - 2 * pw + kw + opw
+        return (h + 2 * ph - kh) // sh + 1, (w + 2 * pw - kw) // sw + 1
+
+    def _plan(self, h: int, w: int):
+        """Padding, input layout and the CSR phases for an input of ``h`` x ``w``."""
+        key = (h, w)
+        if key in self._plans:
+            return self._plans[key]
+        W = self.weight.numpy()
+        OC, IC, KH, KW = W.shape
+        (sh, sw), (ph, pw) = self.stride, self.padding
+        OH, OW = self._out_size(h, w)
+        phases = []
+        if not self.transposed:
+            # Columns split into sw phase planes so every kept weight reads contiguous columns.
+            Hp = h + 2 * ph
+            Wq = math.ceil((w + 2 * pw) / sw)
+            pad = (pw, Wq * sw - w - pw, ph, ph)
+            plane = Hp * Wq
+            row_ptr, off, val = [0], [], []
+            for oc in range(OC):
+                ic, ky, kx = np.nonzero(W[oc])
+                off.extend((kx % sw) * IC * plane + ic * plane + ky * Wq + kx // sw)
+                val.extend(W[oc, ic, ky, kx])
+                row_ptr.append(len(off))
+            phases.append(_Phase(row_ptr, off, val, 0, 0, OH, OW))
+            layout = ("conv", pad, sw, Hp, Wq)
+            row_step = sh * Wq
+        else:
+            # Sub-pixel phases: output (q*s + py) gathers input row q + (py + p - kh) / s over
+            # the kernel rows kh with kh = py + p (mod s); likewise columns.
+            P = max(KH, KW) // min(sh, sw) + 2
+            Hp, Wp = h + 2 * P, w + 2 * P
+            pad = (P, P, P, P)
+            plane = Hp * Wp
+            for py in range(sh):
+                for px in range(sw):
+                    rows, cols = len(range(py, OH, sh)), len(range(px, OW, sw))
+                    if rows == 0 or cols == 0:
+                        continue
+                    row_ptr, off, val = [0], [], []
+                    for oc in range(OC):
+                        ic, ky, kx = np.nonzero(W[oc])
+                        keep = ((py + ph - ky) % sh == 0) & ((px + pw - kx) % sw == 0)
+                        ic, ky, kx = ic[keep], ky[keep], kx[keep]
+                        dy = (py + ph - ky) // sh + P
+                        dx = (px + pw - kx) // sw + P
+                        off.extend(ic * plane + dy * Wp + dx)
+                        val.extend(W[oc, ic, ky, kx])
+                        row_ptr.append(len(off))
+                    phases.append(_Phase(row_ptr, off, val, py, px, rows, cols))
+            layout = ("transposed", pad, 1, Hp, Wp)
+            row_step = Wp
+        size = (sw if layout[0] == "conv" else 1) * IC * layout[3] * layout[4]
+        for ph_ in phases:
+            if len(ph_.off):
+                last = int(ph_.off.max()) + (ph_.rows - 1) * row_step + ph_.cols - 1
+                assert 0 <= int(ph_.off.min()) and last < size, "sparse layout reads outside its input"
+        plan = (layout, row_step, phases, OH, OW)
+        self._plans[key] = plan
+        return plan
+
+    # ------------------------------------------------------------------ forward
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        k = kernel()
+        if not k.available:
+            raise RuntimeError(k.reason)
+        x = x.float().contiguous()
+        n, c, h, w = x.shape
+        if c != self.in_channels:
+            raise ValueError(f"expected {self.in_channels} input channels, got {c}")
+        (kind, pad, sw, Hp, Wq), row_step, phases, OH, OW = self._plan(h, w)
+        threads = self.threads or torch.get_num_threads()
+        out = torch.empty((n, self.out_channels, OH, OW), dtype=torch.float32)
+        bias = self.bias
+        for b in range(n):
+            xp = F.pad(x[b:b + 1], pad)[0]
+            if kind == "conv" and sw > 1:
+                xp = torch.stack([xp[:, :, q::sw] for q in range(sw)])
+            xp = xp.contiguous()
+            ob = out[b]
+            for ph_ in phases:
+                osy, osx = (self.stride if kind == "transposed" else (1, 1))
+                rc = k.lib.spconv_rows(_ptr(xp), row_step, self.out_channels, ph_.rows, ph_.cols,
+                                       _ptr(ph_.row_ptr), _ptr(ph_.off), _ptr(ph_.val),
+                                       None if bias is None else _ptr(bias), _ptr(ob), OH * OW, OW,
+                                       osy, osx, ph_.py, ph_.px, threads)
+                if rc != 0:
+                    raise RuntimeError(f"the sparse kernel refused an output {OW} pixels wide")
+        return out
+
+
+# --------------------------------------------------------------------------------------
+# Choosing per layer
+# --------------------------------------------------------------------------------------
+@dataclass
+class LayerChoice:
+    """What ``sparsify`` chose for one convolution, and the times it measured (ms)."""
+
+    name: str
+    kind: str                # "conv" or "transposed"
+    shape: str               # e.g. "128->128 k3 s1 56x56"
+    density: float
+    dense_ms: float
+    sparse_ms: float | None  # None: not measured (no kernel, or a layer the kernel cannot run)
+    chosen: str              # "sparse" or "dense"
+
+
+def _median_ms(fn, runs: int, warmup: int = 2) -> float:
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return 1e3 * statistics.median(times)
+
+
+def _input_shapes(model: nn.Module, example: torch.Tensor) -> dict[str, tuple]:
+    shapes: dict[str, tuple] = {}
+
+    def record(name):
+        def hook(module, inputs):      # a pre-hook that returns something replaces the inputs
+            shapes.setdefault(name, tuple(inputs[0].shape))
+        return hook
+
+    hooks = [m.register_forward_pre_hook(record(name)) for name, m in model.named_modules()
+             if isinstance(m, (nn.Conv2d, nn.ConvTranspose2d))]
+    try:
+        with torch.inference_mode():
+            model(example)
+    finally:
+        for h in hooks:
+            h.remove()
+    return shapes
+
+
+def _set_submodule(model: nn.Module, name: str, new: nn.Module) -> None:
+    parent, _, leaf = name.rpartition(".")
+    setattr(model.get_submodule(parent) if parent else model, leaf, new)
+
+
+#: Choices already measured in this process: (layer name, shape, kept weights, threads) -> choice.
+_MEASURED: dict[tuple, LayerChoice] = {}
+
+
+def sparsify(model: nn.Module, example: torch.Tensor, runs: int = 5, max_density: float = 0.5,
+             margin: float = 0.95) -> list[LayerChoice]:
+    """Swap each convolution of ``model`` (in place) for a ``SparseConv2d`` where that is faster.
+
+    Each layer is timed at the input shape it sees when ``model`` runs ``example`` (float32,
+    NCHW), dense and sparse, median of ``runs``; the sparse one is kept when it takes at most
+    ``margin`` of the dense time.  Layers denser than ``max_density`` are not tried (the kernel
+    loses there).  Without a kernel nothing changes.  A layer measured before in this process
+    (same name, shape, kept weights and threads) keeps its choice without being timed again.
+
+    Returns:
+        one ``LayerChoice`` per convolution, in model order.
+    """
+    k = kernel()
+    shapes = _input_shapes(model, example)
+    choices = []
+    for name, m in list(model.named_modules()):
+        if not isinstance(m, (nn.Conv2d, nn.ConvTranspose2d)) or name not in shapes:
+            continue
+        shape = shapes[name]
+        kind = "transposed" if isinstance(m, nn.ConvTranspose2d) else "conv"
+        density = float(torch.count_nonzero(m.weight)) / m.weight.numel()
+        desc = (f"{m.in_channels}->{m.out_channels} k{m.kernel_size[0]} s{m.stride[0]} "
+                f"{shape[2]}x{shape[3]}")
+        nnz = int(torch.count_nonzero(m.weight))
+        key = (name, desc, nnz, torch.get_num_threads())
+        runnable = m.groups == 1 and tuple(m.dilation) == (1, 1)
+        choice = _MEASURED.get(key)
+        if choice is None:
+            x = torch.randn(shape)
+            with torch.inference_mode():
+                dense_ms = _median_ms(lambda: m(x), runs, warmup=1)
+                sparse_ms = None
+                if k.available and runnable and density <= max_density:
+                    s = SparseConv2d(m)
+                    sparse_ms = _median_ms(lambda: s(x), runs, warmup=1)
+            chosen = "sparse" if sparse_ms is not None and sparse_ms <= margin * dense_ms else "dense"
+            choice = LayerChoice(name, kind, desc, round(density, 4), round(dense_ms, 3),
+                                 None if sparse_ms is None else round(sparse_ms, 3), chosen)
+            if k.available:
+                _MEASURED[key] = choice
+        if choice.chosen == "sparse":
+            _set_submodule(model, name, SparseConv2d(m))
+        choices.append(choice)
+    return choices
+
+
+# --------------------------------------------------------------------------------------
+# Batch norm folded into the convolution before it
+# --------------------------------------------------------------------------------------
+def fold_batch_norms(model: nn.Module) -> tuple[nn.Module, int]:
+    """A copy of ``model`` (eval) with every batch norm that directly follows a convolution or
+    transposed convolution (its only user) folded into that layer's weight and bias.
+
+    Returns:
+        (the traced, folded module; how many batch norms were folded).  A model that cannot be
+        traced comes back as it was, with 0.
+    """
+    import copy
+
+    import torch.fx as fx
+
+    model = copy.deepcopy(model).eval()
+    try:
+        gm = fx.symbolic_trace(model)
+    except Exception as exc:  # noqa: BLE001 - fold what can be traced, leave the rest
+        log.info("batch norms not folded: %s cannot be traced (%s)", type(model).__name__, exc)
+        return model, 0
+    mods = dict(gm.named_modules())
+    folded = 0
+    for node in list(gm.graph.nodes):
+        if node.op != "call_module" or not isinstance(mods[node.target], nn.BatchNorm2d):
+            continue
+        prev = node.args[0]
+        if not (isinstance(prev, fx.Node) and prev.op == "call_module" and len(prev.users) == 1):
+            continue
+        conv = mods[prev.target]
+        if not isinstance(conv, (nn.Conv2d, nn.ConvTranspose2d)) or conv.groups != 1:
+            continue
+        bn = mods[node.target]
+        scale = (bn.weight if bn.affine else torch.ones_like(bn.running_var)) / torch.sqrt(bn.running_var + bn.eps)
+        shift = (bn.bias if bn.affine else torch.zeros_like(bn.running_mean)) - bn.running_mean * scale
+        with torch.no_grad():
+            axis = 1 if isinstance(conv, nn.ConvTranspose2d) else 0
+            shape = [1, 1, 1, 1]
+            shape[axis] = -1
+            conv.weight.mul_(scale.reshape(shape))
+            b = conv.bias if conv.bias is not None else torch.zeros_like(scale)
+            new_bias = b * scale + shift
+            if conv.bias is None:
+                conv.bias = nn.Parameter(new_bias)
+            else:
+                conv.bias.copy_(new_bias)
+        node.replace_all_uses_with(prev)
+        gm.graph.erase_node(node)
+        folded += 1
+    gm.graph.lint()
+    gm.delete_all_unused_submodules()
+    gm.recompile()
+    # Keep what callers read off the model.
+    for attr in ("config", "folded_from"):
+        if hasattr(model, attr):
+            setattr(gm, attr, getattr(model, attr))
+    return gm, folded
