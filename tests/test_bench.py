@@ -2,7 +2,7 @@
 from twin import bench
 from twin.perception.precision import Precision
 
-MS = {"grconvnet": 10.0, "ginnet": 8.0, "sparse-grconvnet": 10.1, "sparse-ginnet": 8.1}
+MS = {"grconvnet": 10.0, "ginnet": 8.0, "sparse-grconvnet": 4.0, "sparse-ginnet": 7.9}
 
 
 def _fake_runs(monkeypatch, bf16):
@@ -40,11 +40,13 @@ def test_without_bf16_the_latency_target_is_not_judged(monkeypatch, capsys):
     assert res["checks"]["sparse_dense_train_step_ratio"]["ok"] is True   # ratios still judged
     assert bench.main(["--runs", "30", "--train-steps", "2"]) == 0
     out = capsys.readouterr().out
-    assert "not measured (no AMX here); fp32 10.100" in out and "MISS" not in out
+    assert "not measured (no AMX here); fp32 4.000" in out and "MISS" not in out
 
 
 def test_test_time_averaging_is_timed_beside_the_plain_models():
     out = bench.bench_inference(0.1, runs=1, warmup=0, bf16=False, tta="rot2")
     assert set(out) == {"fp32"}
-    assert set(out["fp32"]) == set(MS) | {"sparse-grconvnet+rot2", "sparse-ginnet+rot2"}
+    variants = {"grconvnet:bn-unfolded", "ginnet:bn-unfolded", "sparse-grconvnet:dense-kernels",
+                "sparse-ginnet:dense-kernels"}
+    assert set(out["fp32"]) == set(MS) | variants | {"sparse-grconvnet+rot2", "sparse-ginnet+rot2"}
     assert all(v > 0 for v in out["fp32"].values())

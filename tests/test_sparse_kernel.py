@@ -125,3 +125,12 @@ def test_a_layer_where_dense_is_faster_stays_dense(monkeypatch):
     choices = sk.sparsify(m, torch.zeros(1, 4, 64, 64))
     assert choices and all(c.chosen == "dense" and c.sparse_ms == 2.0 for c in choices)
     assert not any(isinstance(x, sk.SparseConv2d) for x in m.modules())
+
+
+@pytest.mark.parametrize("k,p", [((9, 9), (4, 4)), ((3, 5), (0, 2)), ((2, 2), (1, 1))])
+def test_a_stride_1_transposed_convolution_is_its_equivalent_convolution(k, p):
+    gen = torch.Generator().manual_seed(sum(k) + sum(p))
+    t = nn.ConvTranspose2d(6, 5, k, padding=p).eval()
+    x = torch.randn(1, 6, 20, 21, generator=gen)
+    with torch.inference_mode():
+        assert torch.allclose(t(x), sk.as_convolution(t)(x), atol=1e-5)

@@ -350,6 +350,52 @@ def sparsify(model: nn.Module, example: torch.Tensor, runs: int = 5, max_density
 
 
 # --------------------------------------------------------------------------------------
+# Stride-1 transposed convolutions as the equivalent convolution
+# --------------------------------------------------------------------------------------
+def as_convolution(layer: nn.ConvTranspose2d) -> nn.Conv2d:
+    """The ``Conv2d`` computing what a stride-1 transposed convolution computes: the kernel
+    flipped, its channel axes swapped, padding ``k - 1 - p``."""
+    (kh, kw), (ph, pw) = layer.kernel_size, layer.padding
+    conv = nn.Conv2d(layer.in_channels, layer.out_channels, (kh, kw), padding=(kh - 1 - ph, kw - 1 - pw),
+                     bias=layer.bias is not None)
+    with torch.no_grad():
+        conv.weight.copy_(layer.weight.transpose(0, 1).flip(2, 3))
+        if layer.bias is not None:
+            conv.bias.copy_(layer.bias)
+    return conv.eval()
+
+
+def transposed_as_convolutions(model: nn.Module, example: torch.Tensor, runs: int = 5,
+                               margin: float = 0.95) -> list[LayerChoice]:
+    """Swap each stride-1 transposed convolution of ``model`` (in place) for its equivalent
+    convolution where that measured faster (channels-last, at the shape ``example`` gives it).
+
+    Returns:
+        one ``LayerChoice`` per such layer: ``sparse_ms`` holds the convolution's time and
+        ``chosen`` is "conv" or "transposed".
+    """
+    shapes = _input_shapes(model, example)
+    choices = []
+    for name, m in list(model.named_modules()):
+        if not (isinstance(m, nn.ConvTranspose2d) and tuple(m.stride) == (1, 1) and m.groups == 1
+                and tuple(m.dilation) == (1, 1) and tuple(m.output_padding) == (0, 0)
+                and all(k - 1 - p >= 0 for k, p in zip(m.kernel_size, m.padding)) and name in shapes):
+            continue
+        conv = as_convolution(m).to(memory_format=torch.channels_last)
+        x = torch.randn(shapes[name]).contiguous(memory_format=torch.channels_last)
+        mt = m.to(memory_format=torch.channels_last)
+        with torch.inference_mode():
+            t_ms = _median_ms(lambda: mt(x), runs, warmup=1)
+            c_ms = _median_ms(lambda: conv(x), runs, warmup=1)
+        chosen = "conv" if c_ms <= margin * t_ms else "transposed"
+        if chosen == "conv":
+            _set_submodule(model, name, conv)
+        desc = f"{m.in_channels}->{m.out_channels} k{m.kernel_size[0]} s1 {shapes[name][2]}x{shapes[name][3]}"
+        choices.append(LayerChoice(name, "transposed", desc, 1.0, round(t_ms, 3), round(c_ms, 3), chosen))
+    return choices
+
+
+# --------------------------------------------------------------------------------------
 # Batch norm folded into the convolution before it
 # --------------------------------------------------------------------------------------
 def fold_batch_norms(model: nn.Module) -> tuple[nn.Module, int]:

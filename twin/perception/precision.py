@@ -71,7 +71,9 @@ def inference_model(model: torch.nn.Module, sparse_kernel: bool = True, input_si
     * for a folded sparse model, with ``sparse_kernel`` and where this install has the kernel,
       each convolution on the sparse kernel where that measured faster at ``input_size``
       (``twin.nets.sparse_kernel.sparsify``; the choices are kept in ``sparse_choices``);
-    * otherwise channels-last (oneDNN's fast layout: ~4x less layout conversion than NCHW here).
+    * otherwise channels-last (oneDNN's fast layout: ~4x less layout conversion than NCHW here),
+      with each stride-1 transposed convolution run as its equivalent convolution where that
+      measured faster (``transposed_choices``).
 
     The result keeps the model's ``config`` and ``folded_from``; ``sparse_choices`` is a list of
     ``LayerChoice`` (empty when every layer runs dense).
@@ -88,6 +90,9 @@ def inference_model(model: torch.nn.Module, sparse_kernel: bool = True, input_si
         example = torch.zeros(1, c, input_size, input_size)
         choices = sk.sparsify(model, example)
     model.sparse_choices = choices
+    model.transposed_choices = []
     if not any(ch.chosen == "sparse" for ch in choices):
         model = model.to(memory_format=torch.channels_last)
+        c = in_channels or getattr(getattr(model, "config", None), "in_channels", 4)
+        model.transposed_choices = sk.transposed_as_convolutions(model, torch.zeros(1, c, input_size, input_size))
     return model.eval()
