@@ -63,5 +63,8 @@ setup(
     extras_require={
         "test": ["pytest>=7"],
         "realsense": ["pyrealsense2>=2.54"],
+        # No "ros" extra: ROS 1 (rospy, genpy, std/sensor/geometry_msgs) is not on PyPI. Install it
+        # from Debian/Ubuntu packages, ROS Noetic or RoboStack (docs/real_robot.md); the Baxter
+        # driver generates Baxter's own message types at run time.
     },
 )

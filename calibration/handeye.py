@@ -39,6 +39,8 @@ from calibration.rig import ObservationNoise, open_rig
 from calibration.solve import METHODS, solve, transform_error, write_result
 from calibration.target import DEFAULT_TARGET
 from twin.config import ConfigError, SetupConfig
+from twin.drivers.base import DriverError
+from twin.ros import RosError
 
 
 def _repo_relative(path) -> str:
@@ -95,7 +97,11 @@ def main(argv=None) -> int:
     out = args.out or Path(__file__).resolve().parent / f"handeye_{setup.driver.type}.yaml"
     arm = setup.driver.arm
     intr, _ = setup.intrinsics()
-    rig = open_rig(setup, rng, target, (args.mount_error[0] / 1000, args.mount_error[1]))
+    try:
+        rig = open_rig(setup, rng, target, (args.mount_error[0] / 1000, args.mount_error[1]))
+    except (ConfigError, DriverError, RosError) as exc:   # ROS missing, the robot unreachable, ...
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     twin = rig.world is not None
     noise = ObservationNoise(args.image_noise, args.blur, args.tcp_noise[0] / 1000, args.tcp_noise[1]) \
         if twin else None

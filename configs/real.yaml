@@ -4,22 +4,33 @@
 # Paths are relative to this file.  See docs/real_robot.md before the first run.
 robot: ../robots/baxter.yaml
 driver:
-  type: baxter                 # twin.drivers.baxter.BaxterDriver (needs ROS + baxter_interface)
+  type: baxter                 # twin.drivers.baxter.BaxterDriver: Baxter's ROS topics from Python 3 (docs/real_robot.md)
   arm: right                   # the grasping arm
   speed_scale: 0.3             # fraction of Baxter's joint velocity limits every command may use
   rate_hz: 100                 # held positions are re-sent this often (>= 2 / watchdog_timeout); trajectories stream at 100 Hz
-  node_name: baxter_grasp_twin # ROS node name (made unique with a suffix)
-  command_timeout: 0.2         # s, Baxter holds position when joint commands stop this long
-  watchdog_timeout: 0.1        # s, the twin stops the arm when setpoints stop this long
+  node_name: baxter_grasp_twin # ROS node name (made unique with a suffix); also the gripper commands' sender
+  master_timeout: 3.0          # s, give up on a ROS master (ROS_MASTER_URI) that does not answer
+  topic_timeout: 5.0           # s, wait for each robot topic's first message and for the robot to subscribe
+  state_timeout: 0.5           # s, /robot/joint_states older than this stops a motion
+  enable_timeout: 5.0          # s, wait for /robot/state to follow enable, disable and reset
+  command_timeout: 0.2         # s, Baxter holds position when joint commands stop this long (joint_command_timeout)
+  watchdog_timeout: 0.1        # s, the twin holds the arm when setpoints stop this long
+  # position_speed: 0.45       # Baxter's position-mode speed ratio, set_speed_ratio (default 1.5 x speed_scale)
+  raw: false                   # true: RAW_POSITION_MODE, bypasses Baxter's smoothing, safety and collision avoidance
   settle_timeout: 1.0          # s, hold the last setpoint at most this long for the arm to arrive
   settle_tolerance: 0.01       # rad, tracking error that counts as arrived
-  gripper_timeout: 5.0         # s, wait for gripper calibrate / open / close
-  holding_force_threshold: 5.0 # percent of the gripper's force: above it, the fingers hold something
+  gripper_timeout: 5.0         # s, wait for gripper calibrate / open / close (and each command's acknowledgement)
+  gripper_velocity: 50.0       # percent of the gripper's speed (configure)
+  gripper_dead_zone: 5.0       # percent of the stroke: a go is done this close to its target (configure)
+  # holding_force: 30.0        # percent, force kept on a held object (default: the close force)
   preview: true                # run every trajectory in the twin first; refuse collisions
   preview_options:             # twin.sim.preview.TwinPreview
     finger_table_tolerance: 0.001   # m the finger pads may press into the table
 camera:
-  type: realsense              # twin.drivers.realsense.RealSenseCamera (pip install pyrealsense2)
+  # realsense: twin.drivers.realsense.RealSenseCamera, the D435 on this machine's USB (pip install pyrealsense2);
+  # ros: twin.drivers.ros_camera.RosCamera, the topics of Intel's realsense2_camera node (or the twin emulator),
+  #   with options color_topic, depth_topic, info_topic (realsense2_camera's by default), timeout, max_skew.
+  type: realsense
   serial: ""                   # the D435's serial number (rs-enumerate-devices); "" = first found
   width: 640
   height: 480

@@ -1,6 +1,5 @@
 """One contract for every driver: the simulated Baxter, the real-Baxter driver on the fake SDK,
 and the same behind the twin preview.  What the executive relies on must hold for all of them."""
-import sys
 
 import fakes
 import numpy as np
@@ -32,13 +31,14 @@ def sim_rig(setup_config):
 
 
 def fake_baxter(monkeypatch):
-    """A BaxterDriver on the fake SDK with a fake D435 looking at a table with a 4 cm box."""
+    """A BaxterDriver on a fake link to the robot's topics with a fake D435 looking at a table
+    with a 4 cm box."""
     setup = shared.real_setup()
     hw = fakes.install(monkeypatch, setup.robot, fk=shared.fake_fk)
     T_base_camera = setup.extrinsics().matrix
     fakes.synthetic_scene(hw.camera, T_base_camera, table_z=-0.18, box=(0.68, -0.22, 0.02, 0.02, 0.04))
     cam = RealSenseCamera.from_setup(setup)
-    driver = BaxterDriver(setup.robot, sys.modules["rospy"], sys.modules["baxter_interface"], camera=cam,
+    driver = BaxterDriver(setup.robot, hw.link, camera=cam,
                           speed_scale=setup.driver.speed_scale, workspace=setup.workspace,
                           kinematics=shared.kinematics(), clock=hw.clock, sleep=hw.clock.sleep)
     return driver, hw

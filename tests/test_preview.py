@@ -128,8 +128,7 @@ def test_preview_refusal_never_reaches_the_real_robot(monkeypatch):
     setup = shared.real_setup()
     hw = fakes.install(monkeypatch, setup.robot, fk=shared.fake_fk)
     world = shared.preview_world()
-    inner = BaxterDriver(setup.robot, __import__("rospy"), __import__("baxter_interface"),
-                         speed_scale=0.3, workspace=None, kinematics=shared.kinematics(),
+    inner = BaxterDriver(setup.robot, hw.link, speed_scale=0.3, workspace=None, kinematics=shared.kinematics(),
                          clock=hw.clock, sleep=hw.clock.sleep)
     d = PreviewDriver(inner, TwinPreview(world, workspace=None))
     arm, kin = setup.robot.arm(ARM), shared.kinematics()[ARM]
@@ -142,8 +141,13 @@ def test_preview_refusal_never_reaches_the_real_robot(monkeypatch):
             down = line(kin, q, p, p - [0, 0, 0.12], 0.0, 12)
             with pytest.raises(PreviewError, match="would hit the table"):
                 d.execute_trajectory(ARM, plan_path(arm, down, 0.3))
-        assert not hw.log.find("set_joint_positions")
-        assert hw.log.keys()[-1] == "RobotEnable.disable"
+        # Nothing but holds at the measured angles reached the robot (disconnecting sends one per arm).
+        measured = dict(zip(arm.joints, q))
+        for call in hw.log.find("link.command_joints"):
+            side, cmd = call.args[0], call.args[1]
+            if side == ARM:
+                assert all(abs(cmd[j] - measured[j]) < 1e-9 for j in arm.joints), cmd
+        assert hw.log.find("link.set_super_enable")[-1].args == (False,)
     finally:
         world.reset_joints(arm.joints, arm.neutral)
         g = arm.gripper

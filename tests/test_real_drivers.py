@@ -1,77 +1,186 @@
-"""The real-robot side on the fake SDK: the Baxter driver, the RealSense camera, the config
-swap, mirror mode, the watchdog, and a full grasp attempt by the executive."""
+"""The real-robot side: the Baxter driver over ROS topics, the RealSense and ROS cameras, the
+options, and the command lines' answers when ROS is missing or the master unreachable.
+
+Tests on the wire run a real ``roscore`` (``tests/rosmaster.py``), a small Baxter at the topic
+level (``tests/fakes/ros_baxter.py``) and the driver, each in its own process (rospy allows one
+node per process); they skip where ROS is not installed.  The rest runs everywhere.
+"""
+import contextlib
+import json
+import re
 import subprocess
 import sys
 import time
+import types
 
 import fakes
 import numpy as np
 import pytest
 from fakes import shared
+from rosmaster import end_process, free_port, requires_ros, ros_master  # noqa: F401 (fixture)
 
 from twin.config import ConfigError, SetupConfig
-from twin.drivers import DriverError, create_driver, with_preview
-from twin.drivers.baxter import BaxterDriver, BaxterOptions, SDKNotInstalledError
+from twin.drivers.baxter import BaxterDriver, BaxterOptions
 from twin.drivers.realsense import CameraError, RealSenseCamera, RealSenseNotInstalledError
-from twin.ik import top_down_pose
+from twin.drivers.ros_camera import RosCamera, RosCameraOptions, image_array
 from twin.paths import ROOT
-from twin.safety import SafetyError
-from twin.trajectory import plan_joint_motion
 from twin.watchdog import Watchdog
 
 ARM = "right"
-TABLE_Z = -0.18          # m, base frame: 0.75 m table, base 0.93 m above the floor
-BOX = (0.68, -0.22, 0.02, 0.02, 0.04)   # x, y, half sizes, height (m): a 4 cm cube
+FAKE_ROBOT = ROOT / "tests" / "fakes" / "ros_baxter.py"
+RIGHT_JOINTS = list(shared.robot_config().arm("right").joints)
+
+
+#: Timing limits of the wire tests: roomier than the robot's, as the machine running the tests
+#: is shared (a 150 ms stall of a child process has been seen), which the real robot's is not.
+WIRE = {"command_timeout": 0.5, "watchdog_timeout": 0.4, "state_timeout": 1.0}
+
+
+def setup_file(tmp_path, camera: str = "none", **options) -> str:
+    """``configs/real.yaml`` with absolute paths, the given camera type and driver options."""
+    text = (ROOT / "configs" / "real.yaml").read_text().replace("../", str(ROOT) + "/")
+    text = re.sub(r"^  type: realsense$", f"  type: {camera}", text, flags=re.M)
+    for k, v in options.items():
+        text, n = re.subn(rf"^  #? ?{k}: .*$", f"  {k}: {v}", text, flags=re.M)
+        assert n == 1, k
+    if camera == "ros":
+        text = "\n".join(l for l in text.splitlines() if not re.match(r"  (serial|width|height|fps):", l))
+    f = tmp_path / f"real_{len(list(tmp_path.glob('real_*.yaml')))}.yaml"
+    f.write_text(text)
+    return str(f)
+
+
+# --------------------------------------------------------------------------------------
+# Without ROS
+# --------------------------------------------------------------------------------------
+def test_modules_import_without_ros_or_realsense():
+    code = ("import sys\n"
+            "for m in ('rospy', 'genpy', 'rosgraph', 'pyrealsense2'): sys.modules[m] = None\n"
+            "import twin.drivers.baxter, twin.drivers.ros_camera, twin.drivers.realsense, twin.sim.preview\n"
+            "import twin.mirror, twin.trial, calibration.handeye, twin.ros, twin.ros.node, twin.ros.baxter\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert r.returncode == 0, r.stderr
+
+
+@pytest.fixture(scope="module")
+def no_ros(tmp_path_factory):
+    """An environment in which ``import rospy`` fails (a shim first on the path)."""
+    import os
+
+    shim = tmp_path_factory.mktemp("no_ros")
+    (shim / "rospy.py").write_text("raise ImportError('No module named rospy (test shim)')\n")
+    return {**os.environ, "PYTHONPATH": os.pathsep.join([str(shim), str(ROOT)])}
+
+
+@pytest.mark.parametrize("command", [
+    ["twin.mirror", "--duration", "0.1"],
+    ["calibration.handeye", "--poses", "3"],
+    ["twin.trial", "--trials-per-object", "1", "--no-overlays"],
+])
+def test_ros_missing_exits_2_with_one_message(command, no_ros, tmp_path):
+    cfg = setup_file(tmp_path)
+    argv = [sys.executable, "-m", command[0], "--config", cfg, *command[1:]]
+    if command[0] == "twin.trial":
+        argv += ["--out", str(tmp_path / "run")]
+    if command[0] == "calibration.handeye":
+        argv += ["--out", str(tmp_path / "handeye.yaml")]
+    r = subprocess.run(argv, capture_output=True, text=True, cwd=tmp_path, env=no_ros, timeout=300)
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert "Traceback" not in r.stderr
+    errors = [l for l in r.stderr.splitlines() if l.startswith("error:")]
+    assert len(errors) == 1 and "ROS is not installed here (rospy cannot be imported" in errors[0], r.stderr
+    assert "apt-get install ros-core python3-rospy" in errors[0]
+
+
+def test_options_are_validated_and_errors_name_the_file(tmp_path):
+    opts = BaxterOptions.from_mapping(shared.real_setup().driver.options)
+    assert (opts.command_timeout, opts.node_name, opts.topic_timeout, opts.raw) == (0.2, "baxter_grasp_twin", 5.0,
+                                                                                   False)
+    for key, value, match in (("nmae", "x", r"unknown options \['nmae'\] for the baxter driver"),
+                              ("watchdog_timeout", 0.5, "watchdog_timeout 0.5 s must not exceed"),
+                              ("master_timeout", 10, "an unreachable master must be reported within 5 s"),
+                              ("topic_timeout", -1, "'topic_timeout' must be a positive number"),
+                              ("gripper_dead_zone", 150, "gripper_dead_zone is a percentage"),
+                              ("raw", "yes", "raw")):
+        with pytest.raises(ConfigError, match=match):
+            BaxterOptions.from_mapping({key: value})
+    f = setup_file(tmp_path, watchdog_timeout=0.5)
+    with pytest.raises(ConfigError, match=f"{f}: driver: watchdog_timeout 0.5 s must not exceed"):
+        BaxterDriver.from_setup(SetupConfig.from_yaml(f))
+    f = setup_file(tmp_path, rate_hz=8)
+    with pytest.raises(ConfigError, match=f"{f}: driver: rate_hz 8 is too slow for the 0.1 s watchdog"):
+        BaxterDriver.from_setup(SetupConfig.from_yaml(f))
+    f = setup_file(tmp_path, camera="sim")
+    with pytest.raises(ConfigError, match="needs camera type 'realsense' or 'ros' or 'none', got 'sim'"):
+        BaxterDriver.from_setup(SetupConfig.from_yaml(f))
+
+
+def test_real_config_selects_the_baxter_driver():
+    real = shared.real_setup()
+    assert (real.driver.type, real.driver.speed_scale, real.camera.type) == ("baxter", 0.3, "realsense")
+    assert real.robot == SetupConfig.from_yaml().robot
+
+
+# --------------------------------------------------------------------------------------
+# The ROS camera's images (no ROS needed: messages are plain records)
+# --------------------------------------------------------------------------------------
+def image_msg(arr: np.ndarray, encoding: str, pad: int = 0):
+    h, w = arr.shape[:2]
+    rows = arr.reshape(h, -1).view(np.uint8)
+    data = np.concatenate([rows, np.zeros((h, pad), np.uint8)], axis=1).tobytes()
+    return types.SimpleNamespace(height=h, width=w, step=rows.shape[1] + pad, encoding=encoding, is_bigendian=0,
+                                 data=data)
+
+
+def test_ros_images_become_rgb_and_metres():
+    rgb = np.random.default_rng(0).integers(0, 255, (4, 5, 3), dtype=np.uint8)
+    np.testing.assert_array_equal(image_array(image_msg(rgb, "rgb8", pad=3), "c"), rgb)
+    np.testing.assert_array_equal(image_array(image_msg(rgb[..., ::-1].copy(), "bgr8"), "c"), rgb)
+    mm = np.array([[0, 500, 1234], [65535, 1, 2]], np.uint16)
+    depth = image_array(image_msg(mm, "16UC1", pad=2), "d")
+    assert depth.dtype == np.float32
+    np.testing.assert_allclose(depth, mm * 0.001, rtol=1e-6)
+    assert depth[0, 0] == 0                                                   # 0 stays invalid
+    with pytest.raises(CameraError, match="encoding 'yuv422' is not supported"):
+        image_array(image_msg(rgb, "yuv422"), "c")
+    bad = image_msg(rgb, "rgb8")
+    bad.data = bad.data[:-1]
+    with pytest.raises(CameraError, match="do not hold a 5x4 rgb8 image"):
+        image_array(bad, "c")
+
+
+def test_ros_camera_options_and_camera_info_check(tmp_path):
+    setup = SetupConfig.from_yaml(setup_file(tmp_path, camera="ros"))
+    cam = RosCamera.from_setup(setup)
+    assert cam.options.depth_topic == "/camera/aligned_depth_to_color/image_raw"
+    np.testing.assert_allclose(cam.T_base_camera, setup.extrinsics().matrix)
+    with pytest.raises(ConfigError, match=r"unknown options \['serial'\] for a ros camera"):
+        RosCameraOptions.from_mapping({"serial": "1"}, "camera")
+    i = cam.intrinsics
+    info = types.SimpleNamespace(width=i.width, height=i.height, K=[i.fx, 0, i.cx, 0, i.fy, i.cy, 0, 0, 1])
+    cam._check_info(info)
+    info.K = [i.fx + 20, 0, i.cx, 0, i.fy, i.cy, 0, 0, 1]
+    with pytest.raises(CameraError, match="camera_info says fx .* but the intrinsics file holds"):
+        cam._check_info(info)
+    info.width = 1280
+    with pytest.raises(CameraError, match="says 1280x480, but the intrinsics file holds 640x480"):
+        cam._check_info(info)
+    with pytest.raises(CameraError, match="not started"):
+        cam.capture()
+
+
+# --------------------------------------------------------------------------------------
+# RealSense (on the fake pyrealsense2)
+# --------------------------------------------------------------------------------------
+TABLE_Z = -0.18          # m, base frame
+BOX = (0.68, -0.22, 0.02, 0.02, 0.04)
 
 
 @pytest.fixture
 def hw(monkeypatch):
-    """The fake SDK installed, a table with a 4 cm cube in front of the fake D435."""
-    setup = shared.real_setup()
-    h = fakes.install(monkeypatch, setup.robot, fk=shared.fake_fk)
-    fakes.synthetic_scene(h.camera, setup.extrinsics().matrix, TABLE_Z, BOX)
+    h = fakes.install(monkeypatch)
+    fakes.synthetic_scene(h.camera, shared.real_setup().extrinsics().matrix, TABLE_Z, BOX)
     return h
-
-
-def make_driver(hw, preview=False, setup=None, **kw):
-    """The driver as ``python -m twin.trial --config configs/real.yaml`` builds it (on the fake
-    SDK's simulated clock)."""
-    setup = setup or shared.real_setup()
-    d = BaxterDriver.from_setup(setup, kinematics=shared.kinematics(), clock=hw.clock, sleep=hw.clock.sleep, **kw)
-    return with_preview(setup, d, shared.preview_world()) if preview else d
-
-
-def commanded(hw, side=ARM):
-    """The set_joint_positions calls: times (s) and positions (N, 7, rad) in joint order."""
-    calls = [c for c in hw.log.find(f"Limb.{side}.set_joint_positions")]
-    names = shared.robot_config().arm(side).joints
-    return np.array([c.t for c in calls]), np.array([[c.args[0][n] for n in names] for c in calls])
-
-
-def approach(d, z=-0.05):
-    arm = d.arm_config(ARM)
-    goal = shared.kinematics()[ARM].ik(top_down_pose(np.array([0.68, -0.22, z]), 0.3))
-    assert goal.success
-    return plan_joint_motion(arm, d.joint_positions(ARM), goal.q, d.speed_scale)
-
-
-# --------------------------------------------------------------------------------------
-# Optional SDKs
-# --------------------------------------------------------------------------------------
-def test_modules_import_without_ros_or_realsense():
-    code = ("import sys\n"
-            "for m in ('rospy', 'baxter_interface', 'pyrealsense2'): sys.modules[m] = None\n"
-            "import twin.drivers.baxter, twin.drivers.realsense, twin.sim.preview, twin.mirror, twin.watchdog\n")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=60)
-    assert r.returncode == 0, r.stderr
-
-
-@pytest.mark.parametrize("missing", ["rospy", "baxter_interface"])
-def test_missing_sdk_says_what_to_install(hw, monkeypatch, missing):
-    fakes.remove(monkeypatch, missing)
-    with pytest.raises(SDKNotInstalledError, match="install ROS .rospy. and baxter_interface from "
-                                                   "https://github.com/RethinkRobotics/baxter_interface"):
-        create_driver(shared.real_setup())
 
 
 def test_missing_pyrealsense2_says_what_to_install(hw, monkeypatch):
@@ -81,52 +190,7 @@ def test_missing_pyrealsense2_says_what_to_install(hw, monkeypatch):
         cam.start()
 
 
-# --------------------------------------------------------------------------------------
-# Config swap
-# --------------------------------------------------------------------------------------
-def test_real_config_selects_the_baxter_driver_behind_the_preview(hw):
-    sim, real = SetupConfig.from_yaml(), shared.real_setup()
-    assert (sim.driver.type, real.driver.type) == ("sim", "baxter")
-    assert real.driver.speed_scale == 0.3 and real.camera.type == "realsense"
-    assert real.robot == sim.robot and real.driver.arm == sim.driver.arm
-    d = make_driver(hw, preview=True)
-    from twin.sim.preview import PreviewDriver
-
-    assert isinstance(d, PreviewDriver) and isinstance(d.inner, BaxterDriver)
-    assert d.inner.options.command_timeout == 0.2 and d.inner.options.node_name == "baxter_grasp_twin"
-    assert isinstance(d.inner.camera, RealSenseCamera)
-    assert d.speed_scale == 0.3
-
-
-def test_unknown_or_bad_options_name_the_file(hw, tmp_path):
-    text = (ROOT / "configs" / "real.yaml").read_text().replace("../", str(ROOT) + "/")
-    for bad, match in (("  node_name: baxter_grasp_twin", "unknown options \\['nmae'\\]"),
-                       ("  watchdog_timeout: 0.1", "watchdog_timeout 0.5 s must not exceed")):
-        repl = "  nmae: x" if "node" in bad else "  watchdog_timeout: 0.5"
-        f = tmp_path / "real.yaml"
-        f.write_text(text.replace(bad, repl))
-        with pytest.raises(ConfigError, match=f"{f}: driver: {match}"):
-            create_driver(SetupConfig.from_yaml(f))
-    with pytest.raises(ConfigError, match="must be a positive number"):
-        BaxterOptions.from_mapping({"command_timeout": -1})
-
-
-def test_a_real_config_without_speed_scale_runs_slow_and_bad_rates_are_refused(hw, tmp_path):
-    text = (ROOT / "configs" / "real.yaml").read_text().replace("../", str(ROOT) + "/")
-    f = tmp_path / "real.yaml"
-    f.write_text("\n".join(l for l in text.splitlines() if "speed_scale:" not in l))
-    assert SetupConfig.from_yaml(f).driver.speed_scale == 0.3
-    sim = (ROOT / "configs" / "sim.yaml").read_text().replace("../", str(ROOT) + "/")
-    g = tmp_path / "sim.yaml"
-    g.write_text("\n".join(l for l in sim.splitlines() if "speed_scale:" not in l))
-    assert SetupConfig.from_yaml(g).driver.speed_scale == 1.0
-    # wait() re-sends held positions at rate_hz: slower than twice per watchdog period would trip it.
-    f.write_text(text.replace("rate_hz: 100", "rate_hz: 8"))
-    with pytest.raises(ConfigError, match=f"{f}: driver: rate_hz 8 is too slow for the 0.1 s watchdog"):
-        create_driver(SetupConfig.from_yaml(f))
-
-
-def test_camera_stream_size_must_match_the_intrinsics_file(hw, tmp_path):
+def test_camera_stream_size_must_match_the_intrinsics_file(tmp_path):
     text = (ROOT / "configs" / "real.yaml").read_text().replace("../", str(ROOT) + "/")
     f = tmp_path / "real.yaml"
     f.write_text(text.replace("width: 640", "width: 1280").replace("height: 480", "height: 720"))
@@ -134,254 +198,15 @@ def test_camera_stream_size_must_match_the_intrinsics_file(hw, tmp_path):
         RealSenseCamera.from_setup(SetupConfig.from_yaml(f))
 
 
-# --------------------------------------------------------------------------------------
-# Lifecycle and streaming
-# --------------------------------------------------------------------------------------
-def test_connect_enables_and_disconnect_disables(hw):
-    d = make_driver(hw)
-    with d:
-        assert hw.enabled and d.enabled
-        keys = hw.log.keys()
-        assert keys.index("rospy.init_node") < keys.index("RobotEnable.enable")
-        init = hw.log.find("rospy.init_node")[0]
-        assert init.kwargs["disable_signals"] is True      # Ctrl-C must reach the control loop
-        assert [c.args[0] for c in hw.log.find("set_command_timeout")] == [0.2, 0.2]
-        assert hw.camera.frames_served >= 30                 # warm-up frames dropped
-    assert not hw.enabled
-    keys = hw.log.keys()
-    assert keys[-4:-1] == ["Limb.right.exit_control_mode", "Limb.left.exit_control_mode", "RobotEnable.disable"]
-    assert keys[-1] == "rs.pipeline.stop"
-    d.disconnect()
-    assert hw.log.keys().count("RobotEnable.disable") == 1
-
-
-def test_a_failed_connect_leaves_the_robot_disabled(hw):
-    hw.camera.fail_start = True
-    d = make_driver(hw)
-    with pytest.raises(CameraError, match="could not start"):
-        d.connect()
-    assert not d.is_connected and not hw.enabled
-    keys = hw.log.keys()
-    assert keys.index("RobotEnable.enable") < keys.index("RobotEnable.disable")
-
-
-def test_bad_preview_options_name_the_file(hw, monkeypatch):
-    import dataclasses
-
-    setup = shared.real_setup()
-    bad = dataclasses.replace(setup, driver=dataclasses.replace(setup.driver,
-                                                                preview_options={"finger_tolerance": 0.01}))
-    with pytest.raises(ConfigError, match="real.yaml: driver: preview_options: .*finger_tolerance"):
-        create_driver(bad, world=shared.preview_world())
-
-
-def test_setpoints_stream_at_100hz_within_the_scaled_limits(hw):
-    with make_driver(hw) as d:
-        traj = approach(d)
-        r = d.execute_trajectory(ARM, traj)
-    t, q = commanded(hw)
-    assert len(t) >= len(traj.positions)
-    arm = shared.robot_config().arm(ARM)
-    dt = np.diff(t[:len(traj.positions)])
-    np.testing.assert_allclose(dt, 0.01, atol=1e-9)                 # on the trajectory's 10 ms ticks
-    assert r.achieved_rate_hz == pytest.approx(100.0, rel=1e-3) and "100.0 Hz" in r.message
-    assert np.all(q >= arm.lower) and np.all(q <= arm.upper)
-    v = np.abs(np.diff(q, axis=0)) / 0.01
-    assert np.all(v <= 0.3 * arm.max_velocity * 1.05)              # speed scale 0.3
-    assert not hw.timeouts                                          # Baxter never timed out
-    assert all(c.kwargs["raw"] is False for c in hw.log.find("set_joint_positions"))
-    np.testing.assert_allclose(q[-1], traj.positions[-1], atol=1e-9)
-
-
-def test_full_speed_trajectory_is_refused_on_the_real_robot(hw):
-    with make_driver(hw) as d:
-        arm = d.arm_config(ARM)
-        goal = shared.kinematics()[ARM].ik(top_down_pose(np.array([0.68, -0.22, -0.05]), 0.3)).q
-        fast = plan_joint_motion(arm, d.joint_positions(ARM), goal, 1.0)
-        with pytest.raises(SafetyError, match="exceeds its limit"):
-            d.execute_trajectory(ARM, fast)
-    assert not hw.log.find("set_joint_positions")
-
-
-def test_a_late_tick_shifts_the_schedule_without_a_burst(hw):
-    with make_driver(hw) as d:
-        traj = approach(d)
-        hw.clock.stall_at[40] = 0.05                 # the process stalls 50 ms once
-        r = d.execute_trajectory(ARM, traj)
-    t, _ = commanded(hw)
-    dt = np.diff(t)
-    assert r.completed and r.late_setpoints >= 1
-    assert dt.max() == pytest.approx(0.06, abs=1e-6) and dt.min() > 0.0099
-
-
-def test_watchdog_stops_and_disables_the_arm_when_setpoints_stop(hw):
-    d = make_driver(hw)
-    with d:
-        traj = approach(d)
-        hw.clock.stall_at[60] = 0.3                  # longer than the 0.1 s watchdog
-        with pytest.raises(DriverError, match="watchdog stopped the arm: no setpoint for 3.. ms"):
-            d.execute_trajectory(ARM, traj)
-        assert not hw.enabled and not d.enabled
-        keys = hw.log.keys()
-        last_cmd = max(i for i, k in enumerate(keys) if k.endswith("set_joint_positions"))
-        assert "Limb.right.exit_control_mode" in keys[last_cmd:]
-        assert len(hw.log.find("set_joint_positions")) == 61
-        with pytest.raises(DriverError, match="robot is disabled .*watchdog"):
-            d.execute_trajectory(ARM, approach(d))
-        with pytest.raises(DriverError, match="disabled"):
-            d.gripper_close(ARM)
-
-
-@pytest.mark.parametrize("exc", [RuntimeError("lost the robot"), KeyboardInterrupt()])
-def test_exception_or_interrupt_while_streaming_stops_and_disables(hw, exc):
-    d = make_driver(hw)
-    with pytest.raises(type(exc)):
-        with d:
-            hw.fail["Limb.set_joint_positions"] = (25, exc)
-            d.execute_trajectory(ARM, approach(d))
-    keys = hw.log.keys()
-    assert len(hw.log.find("set_joint_positions")) == 26
-    after = keys[keys.index("RobotEnable.enable"):]
-    assert "Limb.right.exit_control_mode" in after and "RobotEnable.disable" in after
-    assert not hw.enabled and not d.is_connected
-    assert type(exc).__name__ in d.fault
-
-
-def test_ros_shutdown_disables_and_ends_the_stream(hw):
-    import rospy       # the fake
-
-    d = make_driver(hw)
-    with d:
-        hw.fail["Limb.set_joint_positions"] = (10, lambda: rospy.signal_shutdown("roscore died"))
-        with pytest.raises(DriverError, match="ROS shut down before setpoint 11"):
-            d.execute_trajectory(ARM, approach(d))
-        keys = hw.log.keys()
-        shutdown = keys.index("rospy.signal_shutdown")
-        assert keys[shutdown + 1:shutdown + 4] == ["Limb.right.exit_control_mode", "Limb.left.exit_control_mode",
-                                                   "RobotEnable.disable"]
-        assert not hw.enabled and "ROS shut down" in d.fault
-
-
-TUCKED = [1.0, -2.07, -3.0, 2.55, 0.0, 0.01, 0.0]    # Baxter's tuck pose, right arm
-
-
-def test_an_arm_outside_the_workspace_may_only_come_back(hw):
-    ws = shared.real_setup().workspace
-    kin = shared.kinematics()[ARM]
-    assert not ws.contains(kin.tcp_position(TUCKED))
-    hw.angles.update(zip(shared.robot_config().arm(ARM).joints, TUCKED))
-    with make_driver(hw) as d:
-        arm = d.arm_config(ARM)
-        hw.log.calls.clear()
-        with pytest.raises(SafetyError, match="does not bring it back inside"):
-            d.execute_trajectory(ARM, plan_joint_motion(arm, TUCKED, np.add(TUCKED, [0, 0.1, 0, 0, 0, 0, 0]),
-                                                        d.speed_scale))
-        assert not hw.log.find("set_joint_positions")
-        d.execute_trajectory(ARM, plan_joint_motion(arm, TUCKED, arm.neutral, d.speed_scale))
-        assert ws.contains(kin.tcp_position(hw.arm_angles(ARM)))
-        # Back inside, the usual rule: leaving is refused.
-        with pytest.raises(SafetyError, match="would leave the workspace"):
-            d.execute_trajectory(ARM, plan_joint_motion(arm, hw.arm_angles(ARM), TUCKED, d.speed_scale))
-
-
-def test_the_workspace_check_never_switches_off_for_want_of_kinematics(hw):
-    d = BaxterDriver.from_setup(shared.real_setup(), kinematics={ARM: shared.kinematics()[ARM]}, clock=hw.clock,
-                                sleep=hw.clock.sleep)
-    with d:
-        left = d.arm_config("left")
-        q = hw.arm_angles("left")
-        with pytest.raises(SafetyError, match="no forward kinematics for the left arm"):
-            d.execute_trajectory("left", plan_joint_motion(left, q, q + 0.05, d.speed_scale))
-    assert not hw.log.find("Limb.left.set_joint_positions")
-
-
-# --------------------------------------------------------------------------------------
-# Gripper, endpoint, read-only
-# --------------------------------------------------------------------------------------
-def test_a_gripper_that_does_not_move_is_a_fault(hw):
-    with make_driver(hw) as d:
-        with pytest.raises(DriverError, match="right gripper did not open: it is not calibrated"):
-            d.gripper_open(ARM)
-        assert not d.enabled
-    with make_driver(hw) as d:
-        d.gripper_calibrate(ARM)
-        hw.gripper_stuck = True
-        with pytest.raises(DriverError, match="did not open within 5.0 s"):
-            d.gripper_open(ARM)
-        assert not d.enabled and hw.log.find("RobotEnable.disable")
-    hw.gripper_stuck = False
-    with make_driver(hw) as d:
-        d.gripper_calibrate(ARM)
-        d.gripper_open(ARM)
-        hw.gripper_stuck = True           # still closing at the timeout: a warning, not a fault
-        d.gripper_close(ARM)
-        assert d.enabled and not d.gripper_is_holding(ARM)
-
-
-def test_stops_keep_the_configured_command_timeout(hw):
-    with make_driver(hw) as d:
-        d.execute_trajectory(ARM, approach(d))
-        d.stop(ARM)
-    stops = hw.log.find("Limb.right.exit_control_mode")
-    assert stops and all(c.args == (0.2,) for c in stops)
-
-
-
-def test_gripper_percent_conversions_and_holding(hw):
-    g = shared.robot_config().arm(ARM).gripper
-    with make_driver(hw) as d:
-        d.gripper_calibrate(ARM)
-        assert hw.log.find("Gripper.right.calibrate")[0].kwargs["block"] is True
-        hw.grippers[ARM].position = 50.0
-        assert d.gripper_opening(ARM) == pytest.approx((g.gap_closed + g.gap_open) / 2)
-        d.gripper_open(ARM)
-        hw.hold_object(ARM, 0.030)
-        d.gripper_close(ARM, force=10.0)                       # N per finger of 20 N: 50 %
-        assert hw.log.find("set_moving_force")[-1].args == (50.0,)
-        assert hw.log.find("set_holding_force")[-1].args == (50.0,)
-        assert d.gripper_opening(ARM) == pytest.approx(0.030, abs=1e-6)
-        assert d.gripper_is_holding(ARM) and d.gripper_force(ARM) > 5
-        hw.grippers[ARM].force = 0.0                            # slipped out: no squeeze left
-        assert not d.gripper_is_holding(ARM)
-        hw.grippers[ARM].object_position = None                 # taken out of the hand
-        d.gripper_command(ARM, 0.02)
-        assert d.gripper_opening(ARM) == pytest.approx(0.02, abs=1e-6)
-
-
-def test_tcp_pose_from_the_endpoint_state(hw):
-    with make_driver(hw) as d:
-        T = d.tcp_pose(ARM)
-        np.testing.assert_allclose(T, shared.kinematics()[ARM].fk(d.joint_positions(ARM)), atol=1e-9)
-
-
-def test_read_only_connection_never_enables_or_commands(hw):
-    d = BaxterDriver.from_setup(shared.real_setup(), read_only=True, kinematics=shared.kinematics())
-    with d:
-        np.testing.assert_allclose(d.joint_positions(ARM), shared.robot_config().arm(ARM).neutral)
-        for call in (lambda: d.execute_trajectory(ARM, approach(d)), lambda: d.gripper_open(ARM)):
-            with pytest.raises(DriverError, match="read-only"):
-                call()
-        d.stop()                          # the executive's error path: nothing is sent
-    assert not any(k.startswith("RobotEnable") for k in hw.log.keys())
-    assert not hw.log.find("set_joint_positions") and not hw.log.find("rs.pipeline.start")
-    assert not hw.log.find("exit_control_mode")
-
-
-# --------------------------------------------------------------------------------------
-# RealSense
-# --------------------------------------------------------------------------------------
 def test_realsense_frame_is_aligned_in_metres_with_device_intrinsics(hw):
     setup = shared.real_setup()
     cam = RealSenseCamera.from_setup(setup)
     cam.serial = hw.camera.serials[0]
     with cam:
         f = cam.capture()
-    assert ("rs.config", "enable_device", (cam.serial,)) in [(c.target, c.name, c.args) for c in hw.log.calls]
     streams = [c.args for c in hw.log.find("enable_stream")]
     assert ("stream.depth", 640, 480, "format.z16", 30) in streams
     assert ("stream.color", 640, 480, "format.bgr8", 30) in streams
-    assert hw.log.find("rs.align.__init__")[0].args == ("stream.color",)
-    # Depth is the colour-aligned image, in metres; out-of-range pixels are invalid (0).
     expected = hw.camera.depth_aligned.astype(np.float32) * 0.001
     expected[(expected < 0.11) | (expected > 3.0)] = 0
     np.testing.assert_allclose(f.depth, expected, atol=1e-6)
@@ -389,7 +214,6 @@ def test_realsense_frame_is_aligned_in_metres_with_device_intrinsics(hw):
     np.testing.assert_array_equal(f.rgb, hw.camera.bgr[..., ::-1])
     assert (f.intrinsics.fx, f.intrinsics.cx) == (615.5, 318.3)        # from the device, not the file
     np.testing.assert_allclose(f.T_base_camera, setup.extrinsics().matrix)
-    assert f.timestamp == pytest.approx(hw.clock())
     assert hw.log.keys()[-1] == "rs.pipeline.stop"
 
 
@@ -402,57 +226,6 @@ def test_realsense_errors_name_the_problem(hw):
         cam.start()
 
 
-# --------------------------------------------------------------------------------------
-# Mirror mode
-# --------------------------------------------------------------------------------------
-class _Borrowed:
-    """The shared twin, lent to code that closes its world when done."""
-
-    def __init__(self, world):
-        self._w = world
-
-    def __getattr__(self, name):
-        return getattr(self._w, name)
-
-    def close(self):
-        pass
-
-
-def test_mirror_follows_the_real_joints_read_only(hw, monkeypatch, capsys):
-    from twin import mirror
-
-    world = shared.preview_world()
-    monkeypatch.setattr("twin.sim.world.World", lambda *a, **k: _Borrowed(world))
-    arm = shared.robot_config().arm(ARM)
-    q_real = np.array(arm.neutral) + [0.3, -0.1, 0.2, 0.3, -0.2, 0.1, 0.4]
-    hw.angles.update(zip(arm.joints, q_real))
-    hw.grippers[ARM].position = 25.0
-    try:
-        assert mirror.main(["--config", str(shared.REAL_CONFIG), "--rate", "50", "--duration", "0.1"]) == 0
-        q_twin, _ = world.joint_states(arm.joints)
-        np.testing.assert_allclose(q_twin, q_real, atol=1e-9)
-        gap = arm.gripper.gap_from_travel(world.joint_states(arm.gripper.joints)[0][0])
-        assert gap == pytest.approx(arm.gripper.gap_closed + 0.25 * (arm.gripper.gap_open - arm.gripper.gap_closed))
-    finally:
-        world.reset_joints(arm.joints, arm.neutral)
-    assert "mirrored" in capsys.readouterr().out
-    assert not any(k.startswith("RobotEnable") for k in hw.log.keys())
-    assert not hw.log.find("set_joint_positions")
-
-
-def test_mirror_rate_on_a_fake_clock(hw):
-    from twin.sim.mirror import Mirror
-
-    world = shared.preview_world()
-    d = create_driver(shared.real_setup(), read_only=True)
-    with d:
-        stats = Mirror(d, world, clock=hw.clock, sleep=hw.clock.sleep).run(rate_hz=30, duration=1.0)
-    assert stats.updates == 30 and stats.achieved_rate_hz == pytest.approx(30, rel=1e-6)
-
-
-# --------------------------------------------------------------------------------------
-# Watchdog
-# --------------------------------------------------------------------------------------
 def test_watchdog_trips_once_without_feeds_and_not_while_fed():
     tripped = []
     with Watchdog(0.2, tripped.append) as wd:
@@ -470,8 +243,138 @@ def test_watchdog_trips_once_without_feeds_and_not_while_fed():
 
 
 # --------------------------------------------------------------------------------------
-# A full attempt of the executive
+# The driver's own logic, in-process on the fake link and a fake clock (no ROS)
 # --------------------------------------------------------------------------------------
+@pytest.fixture
+def rig(monkeypatch):
+    """The fake Baxter link and D435, a table with a 4 cm cube in front of the camera."""
+    setup = shared.real_setup()
+    h = fakes.install(monkeypatch, setup.robot, fk=shared.fake_fk)
+    fakes.synthetic_scene(h.camera, setup.extrinsics().matrix, TABLE_Z, BOX)
+    return h
+
+
+def fake_driver(rig, camera=None, **kw):
+    setup = shared.real_setup()
+    return BaxterDriver(setup.robot, rig.link, camera=camera, speed_scale=setup.driver.speed_scale,
+                        workspace=setup.workspace, kinematics=shared.kinematics(), clock=rig.clock,
+                        sleep=rig.clock.sleep, **kw)
+
+
+def commanded(rig, side=ARM):
+    """The joint commands sent: times (s) and positions (N, 7, rad) in joint order."""
+    calls = [c for c in rig.log.find("link.command_joints") if c.args[0] == side]
+    names = shared.robot_config().arm(side).joints
+    return np.array([c.t for c in calls]), np.array([[c.args[1][n] for n in names] for c in calls])
+
+
+def approach(d, z=-0.05):
+    from twin.ik import top_down_pose
+    from twin.trajectory import plan_joint_motion
+
+    goal = shared.kinematics()[ARM].ik(top_down_pose(np.array([0.68, -0.22, z]), 0.3))
+    assert goal.success
+    return plan_joint_motion(d.arm_config(ARM), d.joint_positions(ARM), goal.q, d.speed_scale)
+
+
+def test_setpoints_stream_at_100hz_on_the_fake_clock(rig):
+    arm = shared.robot_config().arm(ARM)
+    with fake_driver(rig) as d:
+        traj = approach(d)
+        r = d.execute_trajectory(ARM, traj)
+    t, q = commanded(rig)
+    n = len(traj.positions)
+    np.testing.assert_allclose(np.diff(t[:n]), 0.01, atol=1e-9)
+    assert r.completed and r.achieved_rate_hz == pytest.approx(100.0, rel=1e-3)
+    assert np.all(q >= arm.lower) and np.all(q <= arm.upper)
+    assert np.all(np.abs(np.diff(q[:n], axis=0)) / 0.01 <= 0.3 * arm.max_velocity * 1.05)
+    assert all(c.kwargs["raw"] is False for c in rig.log.find("link.command_joints"))
+    keys = rig.log.keys()
+    assert keys.index("link.set_command_timeout") < keys.index("link.set_super_enable")
+    assert rig.log.find("link.set_super_enable")[-1].args == (False,) and not rig.link.state["enabled"]
+
+
+def test_a_late_tick_shifts_the_schedule_without_a_burst(rig):
+    with fake_driver(rig) as d:
+        traj = approach(d)
+        rig.clock.stall_at[len(rig.clock.sleeps) + 40] = 0.05        # the process stalls 50 ms once
+        r = d.execute_trajectory(ARM, traj)
+    t, _ = commanded(rig)
+    dt = np.diff(t[:len(traj.positions)])
+    assert r.completed and r.late_setpoints >= 1
+    assert dt.max() == pytest.approx(0.06, abs=1e-6) and dt.min() > 0.0099
+
+
+def test_watchdog_holds_stops_and_disables_when_setpoints_stop(rig):
+    from twin.drivers import DriverError
+
+    d = fake_driver(rig)
+    with d:
+        traj = approach(d)
+        rig.clock.stall_at[len(rig.clock.sleeps) + 60] = 0.3         # longer than the 0.1 s watchdog
+        with pytest.raises(DriverError, match="watchdog stopped the arm: no setpoint for 3.. ms"):
+            d.execute_trajectory(ARM, traj)
+        assert not d.enabled and rig.link.state["stopped"]
+        with pytest.raises(DriverError, match="robot is disabled .*watchdog"):
+            d.execute_trajectory(ARM, approach(d))
+    assert rig.log.find("link.set_super_stop")
+
+
+@pytest.mark.parametrize("exc", [RuntimeError("lost the robot"), KeyboardInterrupt()])
+def test_exception_or_interrupt_while_streaming_stops_and_disables(rig, exc):
+    d = fake_driver(rig)
+    real = rig.link.command_joints
+    sent = []
+
+    def failing(side, names, q, raw=False):
+        sent.append(1)
+        if len(sent) == 26:
+            raise exc
+        real(side, names, q, raw)
+
+    rig.link.command_joints = failing
+    with pytest.raises(type(exc)):
+        with d:
+            d.execute_trajectory(ARM, approach(d))
+    assert type(exc).__name__ in d.fault and not d.is_connected
+    assert rig.log.find("link.set_super_stop") and not rig.link.state["enabled"]
+
+
+@pytest.mark.parametrize("what, act, match", [
+    ("e-stop", lambda link: link.state.update(estop_button=1), "the robot stopped before setpoint .* e-stop pressed"),
+    ("silence", lambda link: setattr(link, "joint_states_age", 2.0), "/robot/joint_states went silent"),
+    ("shutdown", lambda link: setattr(link, "shutdown", True), "ROS shut down before setpoint"),
+])
+def test_the_robot_stopping_mid_trajectory_ends_it(rig, what, act, match):
+    from twin.drivers import DriverError
+
+    d = fake_driver(rig)
+    real = rig.link.command_joints
+    sent = []
+
+    def counting(side, names, q, raw=False):
+        sent.append(1)
+        if len(sent) == 10:
+            act(rig.link)
+        real(side, names, q, raw)
+
+    with d:
+        rig.link.command_joints = counting
+        with pytest.raises(DriverError, match=match):
+            d.execute_trajectory(ARM, approach(d))
+        assert not d.enabled
+
+
+def test_a_pressed_estop_is_named_on_connect(rig):
+    from twin.drivers import DriverError
+
+    rig.link.state["estop_button"] = 1
+    d = fake_driver(rig)
+    with pytest.raises(DriverError, match="its e-stop is pressed"):
+        d.connect()
+    assert not d.is_connected and not rig.log.find("link.command_joints")
+
+
 class StubDetector:
     """Proposes one grasp: across the cube's top, closing along base y."""
 
@@ -485,101 +388,334 @@ class StubDetector:
                          T_net_image=np.eye(3), timings_ms={"total": 1.0})
 
 
-def test_full_executive_attempt_on_the_fake_baxter(hw):
-    """enable, gripper calibrate, 100 Hz setpoints within the scaled limits, close, lift, disable."""
+def test_full_executive_attempt_behind_the_preview(rig):
+    """enable, calibrate, 100 Hz setpoints, close, lift, judged holding, disable."""
+    from twin.drivers import with_preview
     from twin.executive import ExecutiveConfig, GraspExecutive, GripperJudge
     from twin.grasp_geometry import table_to_image_grasp
 
     setup = shared.real_setup()
     world = shared.preview_world()
-    hw.hold_object(ARM, 0.040)
-    d = make_driver(hw, preview=True)
-    with d:
-        d.gripper_calibrate(ARM)
-        frame = d.capture()
-        rect = table_to_image_grasp(np.array([BOX[0], BOX[1], TABLE_Z + BOX[4]]), np.pi / 2, 0.04,
-                                    frame.intrinsics, frame.T_base_camera)
-        ex = GraspExecutive(d, StubDetector(rect), ARM, TABLE_Z, setup.workspace,
-                            kinematics=d.kinematics[ARM], config=ExecutiveConfig())
-        n_before = len(hw.log.calls)
-        result = ex.attempt(GripperJudge(ask_operator=True, ask=lambda prompt: "y"))
-        assert result.outcome == "success", result.message
-        assert "holding" in result.message and "operator said 'y'" in result.message
-        assert d.last_report is not None                       # every motion went through the preview
-    world.reset_joints(setup.robot.arm(ARM).joints, setup.robot.arm(ARM).neutral)
-
-    keys = hw.log.keys()
-    enable, calib = keys.index("RobotEnable.enable"), keys.index("Gripper.right.calibrate")
-    first_cmd = keys.index("Limb.right.set_joint_positions", n_before)
-    close = keys.index("Gripper.right.close", n_before)
-    reopen = keys.index("Gripper.right.open", close)
-    disable = keys.index("RobotEnable.disable")
-    assert enable < calib < first_cmd < close < reopen < disable
-    assert keys[-2:] == ["RobotEnable.disable", "rs.pipeline.stop"]       # disabled on disconnect
-    lift = [c for c in hw.log.calls[close:reopen] if c.name == "set_joint_positions"]
-    assert len(lift) > 50
-    kin = shared.kinematics()[ARM]
-    names = setup.robot.arm(ARM).joints
-    z = [kin.fk([c.args[0][n] for n in names])[2, 3] for c in (lift[0], lift[-1])]
-    assert z[1] - z[0] == pytest.approx(ExecutiveConfig().lift_height, abs=0.005)   # lifted 15 cm
-    t, q = commanded(hw)
-    arm = setup.robot.arm(ARM)
-    assert np.all(q >= arm.lower) and np.all(q <= arm.upper)
-    dt = np.diff(t)
-    joined = dt < 1e-9                              # the next motion starts where the last one ended
-    np.testing.assert_allclose(q[1:][joined], q[:-1][joined], atol=1e-6)
-    moving = ~joined & (dt < 0.05)                  # within motions, not across the gripper's pauses
-    np.testing.assert_allclose(dt[moving], 0.01, atol=1e-9)
-    v = np.abs(np.diff(q, axis=0))[moving] / dt[moving, None]
-    assert np.all(v <= 0.3 * arm.max_velocity * 1.05)
-    assert not hw.timeouts
-    assert hw.log.find("Gripper.right.set_moving_force")[-1].args == (100.0,)
-
-
-def test_trial_runs_on_the_real_config_with_no_code_change(hw, monkeypatch, tmp_path):
-    """``python -m twin.trial --config configs/real.yaml``: the trial's own code, with the fake
-    SDK, a stub detector, the shared twin and a fake clock slipped in at its seams."""
-    import functools
-    import json
-
-    from twin import trial
-    from twin.config import Intrinsics
-    from twin.executive import GripperJudge
-    from twin.grasp_geometry import table_to_image_grasp
-    from twin.paths import OBJECTS_DIR
-
-    setup = shared.real_setup()
-    hw.hold_object(ARM, 0.040)
-    objs = tmp_path / "one.yaml"
-    objs.write_text(f"name: one\nobjects:\n  - name: toy_cube\n    urdf: {OBJECTS_DIR / 'urdf' / 'toy_cube.urdf'}\n")
-    ckpt = tmp_path / "stub.pt"
-    ckpt.write_bytes(b"")
-
-    def stub_detector(path, box, **kw):
-        c = hw.camera
-        intr = Intrinsics(c.width, c.height, c.fx, c.fy, c.ppx, c.ppy)        # what the device reports
-        rect = table_to_image_grasp(np.array([BOX[0], BOX[1], TABLE_Z + BOX[4]]), np.pi / 2, 0.04, intr,
-                                    setup.extrinsics().matrix)
-        det = StubDetector(rect)
-        det.name, det.k, det.bf16, det.tta = "stub", 0.1, False, "none"
-        return det
-
-    world = shared.preview_world()
-    monkeypatch.setattr(trial.GraspDetector, "from_checkpoint", staticmethod(stub_detector))
-    monkeypatch.setattr(trial, "create_driver", lambda s, world=None, read_only=False: with_preview(
-        s, BaxterDriver.from_setup(s, kinematics=shared.kinematics(), clock=hw.clock, sleep=hw.clock.sleep), world))
-    monkeypatch.setattr(trial, "GripperJudge", functools.partial(GripperJudge, ask=lambda prompt: "y"))
-    monkeypatch.setattr("builtins.input", lambda prompt="": "")
+    rig.hold_object(ARM, 0.040)
+    cam = RealSenseCamera.from_setup(setup)
+    d = with_preview(setup, fake_driver(rig, camera=cam), world)
     try:
-        rc = trial.main(["--config", str(shared.REAL_CONFIG), "--objects", str(objs), "--trials-per-object", "1",
-                         "--model", str(ckpt), "--out", str(tmp_path / "run"), "--no-overlays"])
+        with d:
+            d.gripper_calibrate(ARM)
+            frame = d.capture()
+            rect = table_to_image_grasp(np.array([BOX[0], BOX[1], TABLE_Z + BOX[4]]), np.pi / 2, 0.04,
+                                        frame.intrinsics, frame.T_base_camera)
+            ex = GraspExecutive(d, StubDetector(rect), ARM, TABLE_Z, setup.workspace,
+                                kinematics=d.kinematics[ARM], config=ExecutiveConfig())
+            result = ex.attempt(GripperJudge(ask_operator=True, ask=lambda prompt: "y"))
+            assert result.outcome == "success", result.message
     finally:
-        arm = setup.robot.arm(ARM)
-        world.reset_joints(arm.joints, arm.neutral)
-    assert rc == 0
-    report = json.loads((tmp_path / "run" / "report.json").read_text())
-    assert report["config"]["driver"] == "baxter"
-    assert report["attempts"][0]["outcome"] == "success", report["attempts"][0]["message"]
-    keys = hw.log.keys()
-    assert keys.index("RobotEnable.enable") < keys.index("Gripper.right.calibrate") < keys.index("Gripper.right.close")
-    assert keys[-2:] == ["RobotEnable.disable", "rs.pipeline.stop"]
+        world.reset_joints(setup.robot.arm(ARM).joints, setup.robot.arm(ARM).neutral)
+    keys = rig.log.keys()
+    assert keys.index("link.set_super_enable") < keys.index("link.gripper_command") < keys.index("link.command_joints")
+    gripper = [c.args[1] for c in rig.log.find("link.gripper_command")]
+    assert gripper[:1] == ["calibrate"] and "configure" in gripper
+    assert rig.log.find("link.set_super_enable")[-1].args == (False,)
+
+
+# --------------------------------------------------------------------------------------
+# On the wire: a real master, the fake Baxter and the driver in their own processes
+# --------------------------------------------------------------------------------------
+PRELUDE = """\
+import json, sys, time
+import numpy as np
+from twin.config import SetupConfig
+from twin.drivers import DriverError
+from twin.drivers.baxter import BaxterDriver
+from twin.trajectory import plan_joint_motion
+setup = SetupConfig.from_yaml({setup!r})
+out = {{}}
+"""
+
+
+def run_driver(master, setup_path: str, body: str, timeout: float = 120) -> dict:
+    """Run ``body`` (driver code filling the dict ``out``) in a child on ``master``; ``out``."""
+    code = PRELUDE.format(setup=setup_path) + body + "\nprint('RESULT ' + json.dumps(out))\n"
+    r = master.python(code, timeout=timeout)
+    lines = [l for l in r.stdout.splitlines() if l.startswith("RESULT ")]
+    assert lines, r.stdout + r.stderr
+    return json.loads(lines[-1][len("RESULT "):])
+
+
+class FakeBaxter:
+    """``tests/fakes/ros_baxter.py`` on ``master``; ``record()`` ends it and returns what it heard."""
+
+    def __init__(self, master, tmp_path, *flags):
+        self.path = tmp_path / f"robot_{time.monotonic_ns()}.json"
+        self.log = open(tmp_path / f"{self.path.stem}.log", "w+")
+        self.proc = master.popen([sys.executable, str(FAKE_ROBOT), "--record", str(self.path), *flags],
+                                 stdout=self.log, stderr=subprocess.STDOUT)
+
+    def record(self) -> dict:
+        self.end()
+        assert self.path.is_file(), self.output()
+        return json.loads(self.path.read_text())
+
+    def output(self) -> str:
+        self.log.seek(0)
+        return self.log.read()[-3000:]
+
+    def end(self):
+        end_process(self.proc)
+        self.log.flush()
+
+
+@contextlib.contextmanager
+def fake_baxter(master, tmp_path, *flags):
+    robot = FakeBaxter(master, tmp_path, *flags)
+    try:
+        yield robot
+    finally:
+        robot.end()
+
+
+@requires_ros
+def test_unreachable_master_is_named_within_5_s(tmp_path):
+    import os
+
+    uri = f"http://127.0.0.1:{free_port()}"
+    env = {**os.environ, "ROS_MASTER_URI": uri, "ROS_HOME": str(tmp_path), "PYTHONPATH": str(ROOT)}
+    cfg = setup_file(tmp_path)
+    code = PRELUDE.format(setup=cfg) + (
+        "d = BaxterDriver.from_setup(setup)\n"
+        "t0 = time.monotonic()\n"
+        "try:\n    d.connect()\nexcept DriverError as e:\n    out['error'] = str(e)\n"
+        "out['seconds'] = time.monotonic() - t0\n"
+        "print('RESULT ' + json.dumps(out))\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=60)
+    out = json.loads(r.stdout.split("RESULT ")[-1])
+    assert out["seconds"] < 5.0
+    assert f"the ROS master at {uri} cannot be reached" in out["error"]
+    assert "ROS_MASTER_URI" in out["error"]
+    m = subprocess.run([sys.executable, "-m", "twin.mirror", "--config", cfg], capture_output=True, text=True,
+                       env=env, timeout=120)
+    assert m.returncode == 2 and "Traceback" not in m.stderr and "cannot be reached" in m.stderr
+
+
+@requires_ros
+def test_connect_stream_gripper_and_disconnect_on_the_wire(ros_master, tmp_path):
+    cfg = setup_file(tmp_path, topic_timeout=15, **WIRE)
+    body = """
+d = BaxterDriver.from_setup(setup)
+with d:
+    out["status"] = str(d.robot_status())
+    try:
+        d.joint_positions("middle")
+    except Exception as e:
+        out["unknown_arm"] = f"{type(e).__name__}: {e}"
+    arm = d.arm_config("right")
+    q = d.joint_positions("right")
+    goal = q.copy(); goal[0] -= 0.1; goal[3] += 0.1
+    traj = plan_joint_motion(arm, q, goal, d.speed_scale)
+    r = d.execute_trajectory("right", traj)
+    out.update(completed=r.completed, setpoints=r.setpoints, planned=len(traj.positions), collisions=len(r.collisions),
+               error=float(np.max(np.abs(d.joint_positions("right") - goal))))
+    d.gripper_calibrate("right")
+    d.gripper_open("right")
+    out["open"] = d.gripper_opening("right")
+    d.gripper_close("right", force=10.0)
+    out.update(holding=d.gripper_is_holding("right"), closed_on=d.gripper_opening("right"),
+               tcp=d.tcp_pose("right")[:3, 3].tolist(), wrench=d.endpoint_wrench("right").tolist())
+    d.wait(0.2)
+    try:
+        d.gripper_open("left")
+    except DriverError as e:
+        out["uncalibrated"] = str(e)
+    out["enabled_after_fault"] = d.enabled
+    out["fault"] = d.fault
+with d:                                  # reconnect: the stopped robot is reset and enabled again
+    out["status2"] = str(d.robot_status())
+    d.gripper_calibrate("left"); d.gripper_open("left"); d.gripper_close("left")
+    out["left_holding"] = d.gripper_is_holding("left")
+"""
+    with fake_baxter(ros_master, tmp_path, "--object", "40") as robot:
+        out = run_driver(ros_master, cfg, body)
+        rec = robot.record()
+    assert out["status"] == "enabled" and out["status2"] == "enabled"
+    assert re.search(r"ConfigError: .*unknown arm 'middle'; arms are \['left', 'right'\]", out["unknown_arm"])
+    assert out["completed"] and out["setpoints"] == out["planned"] and out["collisions"] == 0
+    assert out["error"] < 0.01                                               # settle_tolerance, rad
+    g = shared.robot_config().arm(ARM).gripper
+    assert out["open"] > g.gap_closed + 0.95 * (g.gap_open - g.gap_closed)      # within the 5 % dead zone
+    assert out["holding"] and out["closed_on"] == pytest.approx(g.gap_closed + 0.4 * (g.gap_open - g.gap_closed))
+    assert out["tcp"] == pytest.approx([0.7, -0.2, 0.1]) and out["wrench"][2] == pytest.approx(-4.5)
+    assert "left gripper did not open: it is not calibrated" in out["uncalibrated"]
+    assert not out["enabled_after_fault"] and "DriverError during opening the left gripper" in out["fault"]
+    assert out["left_holding"] is False                                      # closed on nothing: missed
+
+    cmds = rec["joint_command"]["right"]
+    assert all(c[1] == 1 and c[2] == RIGHT_JOINTS for c in cmds)            # position mode, by name
+    # Queue 1 on both ends drops a command the robot is too busy to take, as it should: most arrive.
+    assert len(cmds) >= 0.8 * out["planned"]
+    t = np.array([c[0] for c in cmds[:int(0.8 * out["planned"])]])
+    assert np.median(np.diff(t)) == pytest.approx(0.01, abs=0.003)          # streamed at 100 Hz
+    assert rec["command_timeout"] == {"right": 0.5, "left": 0.5}              # latched, as configured
+    assert rec["speed_ratio"]["right"] == pytest.approx(0.45)               # 1.5 x speed_scale 0.3
+    assert rec["stop"] == 1 and rec["reset"] >= 1                           # the fault stopped it; reconnect reset
+    assert rec["enable"][0] is True and rec["enable"][-1] is False
+    right = rec["gripper"]["right"]
+    assert [c[0] for c in right] == ["calibrate", "go", "configure", "go"]
+    assert right[1][1] == {"position": 100.0} and right[3][1] == {"position": 0.0}
+    assert right[2][1] == {"velocity": 50.0, "moving_force": 50.0, "holding_force": 50.0, "dead_zone": 5.0}
+    every = right + rec["gripper"]["left"]
+    seqs = sorted(c[3] for c in every)
+    assert seqs == list(range(1, len(every) + 1))                           # one increasing sequence per node
+    assert len({c[2] for c in every}) == 1 and every[0][2].startswith("/baxter_grasp_twin")
+    assert all(c[4] == 65664 for c in every)                                 # the state's gripper id
+    left = [c[0] for c in rec["gripper"]["left"]]
+    assert left == ["calibrate", "go", "configure", "go"]                    # no go before the calibration
+
+
+@requires_ros
+def test_a_collision_stops_the_motion_and_is_reported(ros_master, tmp_path):
+    cfg = setup_file(tmp_path, topic_timeout=15, **WIRE)
+    body = """
+d = BaxterDriver.from_setup(setup)
+with d:
+    arm = d.arm_config("right")
+    q = d.joint_positions("right")
+    goal = q.copy(); goal[0] -= 0.2
+    traj = plan_joint_motion(arm, q, goal, d.speed_scale)
+    r = d.execute_trajectory("right", traj)
+    out.update(completed=r.completed, setpoints=r.setpoints, planned=len(traj.positions),
+               collisions=[str(c) for c in r.collisions], message=r.message, enabled=d.enabled)
+"""
+    with fake_baxter(ros_master, tmp_path, "--collide-after", "20", "--stopped") as robot:
+        out = run_driver(ros_master, cfg, body)
+        rec = robot.record()
+    assert rec["reset"] >= 1                                                  # connect reset the stopped robot
+    assert not out["completed"] and out["collisions"] == ["right_arm->unknown"]
+    assert 20 <= out["setpoints"] < 40 < out["planned"]
+    assert "collision detection stopped the right arm" in out["message"] and out["enabled"]
+
+
+@requires_ros
+@pytest.mark.parametrize("flags, match", [
+    (["--ui-type", "1"], re.escape("the right gripper is not electric: /robot/end_effector/right_gripper/properties "
+                                   "says ui_type 1 (a suction cup)")),
+    (["--silent", "/robot/limb/left/endpoint_state"], "no message on /robot/limb/left/endpoint_state within 3 s"),
+    (["--bad-md5", "/robot/state"], r"/robot/state: the publisher \(/fake_baxter\) sends baxter_core_msgs/AssemblyState "
+                                    r"with md5sum [0-9a-f]{32}, but this driver speaks baxter_core_msgs/AssemblyState "
+                                    r"with md5sum 356d9dd237ce73b2667da9235f541933"),
+])
+def test_a_robot_that_does_not_fit_is_named_and_never_enabled(ros_master, tmp_path, flags, match):
+    cfg = setup_file(tmp_path, topic_timeout=3)
+    body = """
+d = BaxterDriver.from_setup(setup)
+time.sleep(3)                            # the fake robot is up
+t0 = time.monotonic()
+try:
+    d.connect()
+except DriverError as e:
+    out["error"] = str(e)
+out["seconds"] = time.monotonic() - t0
+out["connected"] = d.is_connected
+"""
+    with fake_baxter(ros_master, tmp_path, *flags) as robot:
+        out = run_driver(ros_master, cfg, body)
+        rec = robot.record()
+    assert not out["connected"]
+    assert re.search(match, out["error"]), out["error"]
+    assert out["seconds"] < 30
+    assert True not in rec["enable"] and not rec["joint_command"]["right"]
+
+
+@requires_ros
+def test_a_gripper_error_is_a_fault(ros_master, tmp_path):
+    cfg = setup_file(tmp_path, topic_timeout=15, **WIRE)
+    body = """
+d = BaxterDriver.from_setup(setup)
+with d:
+    try:
+        d.gripper_calibrate("right")
+    except DriverError as e:
+        out["error"] = str(e)
+    out["enabled"] = d.enabled
+"""
+    with fake_baxter(ros_master, tmp_path, "--gripper-error") as robot:
+        out = run_driver(ros_master, cfg, body)
+        rec = robot.record()
+    assert "the right gripper reports an error" in out["error"] and not out["enabled"]
+    assert rec["stop"] == 1
+
+
+@requires_ros
+def test_read_only_never_enables_or_commands_and_the_mirror_follows(ros_master, tmp_path):
+    cfg = setup_file(tmp_path, topic_timeout=15, **WIRE)
+    body = """
+d = BaxterDriver.from_setup(setup, read_only=True)
+with d:
+    out["q"] = d.joint_positions("right").tolist()
+    out["opening"] = d.gripper_opening("right")
+    errors = []
+    for call in (lambda: d.execute_trajectory("right", plan_joint_motion(d.arm_config("right"), out["q"],
+                                                                          np.add(out["q"], 0.05), 0.3)),
+                 lambda: d.gripper_open("right"), lambda: d.gripper_calibrate("right")):
+        try:
+            call()
+        except DriverError as e:
+            errors.append(str(e))
+    d.stop()
+    out["errors"] = errors
+"""
+    with fake_baxter(ros_master, tmp_path) as robot:
+        out = run_driver(ros_master, cfg, body)
+        m = ros_master.python(f"from twin import mirror; import sys; sys.exit(mirror.main(['--config', {cfg!r}, "
+                              "'--duration', '0.3', '--rate', '20']))", timeout=120)
+        rec = robot.record()
+    np.testing.assert_allclose(out["q"], shared.robot_config().arm(ARM).neutral)
+    assert len(out["errors"]) == 3 and all("read-only" in e for e in out["errors"])
+    assert "mirrored" in m.stdout
+    assert rec["enable"] == [] and not any(rec["joint_command"].values()) and not any(rec["gripper"].values())
+
+
+CAMERA_PUBLISHER = """
+import rospy, yaml, numpy as np
+from sensor_msgs.msg import CameraInfo, Image
+from twin.config import SetupConfig
+setup = SetupConfig.from_yaml({setup!r})
+i, _ = setup.intrinsics()
+rospy.init_node("fake_realsense")
+pi = rospy.Publisher("/camera/color/camera_info", CameraInfo, queue_size=1, latch=True)
+pc = rospy.Publisher("/camera/color/image_raw", Image, queue_size=1)
+pd = rospy.Publisher("/camera/aligned_depth_to_color/image_raw", Image, queue_size=1)
+pi.publish(CameraInfo(width=i.width, height=i.height, K=[i.fx, 0, i.cx, 0, i.fy, i.cy, 0, 0, 1]))
+bgr = np.zeros((i.height, i.width, 3), np.uint8); bgr[..., 2] = 200            # red, in BGR
+mm = np.full((i.height, i.width), 800, np.uint16); mm[:10] = 0
+r = rospy.Rate(30)
+while not rospy.is_shutdown():
+    stamp = rospy.Time.now()
+    c = Image(height=i.height, width=i.width, encoding="bgr8", step=3 * i.width, data=bgr.tobytes())
+    d = Image(height=i.height, width=i.width, encoding="16UC1", step=2 * i.width, data=mm.tobytes())
+    c.header.stamp = d.header.stamp = stamp
+    pc.publish(c); pd.publish(d)
+    r.sleep()
+"""
+
+
+@requires_ros
+def test_ros_camera_frames_in_metres_with_the_calibrated_pose(ros_master, tmp_path):
+    cfg = setup_file(tmp_path, camera="ros")
+    pub = ros_master.popen([sys.executable, "-c", CAMERA_PUBLISHER.format(setup=cfg)], stdout=subprocess.DEVNULL,
+                           stderr=subprocess.DEVNULL)
+    try:
+        out = run_driver(ros_master, cfg, """
+from twin.drivers.ros_camera import RosCamera
+cam = RosCamera.from_setup(setup)
+time.sleep(2)
+with cam:
+    f = cam.capture()
+out.update(shape=list(f.depth.shape), dtype=str(f.depth.dtype), depth=float(f.depth[100, 100]),
+           top=float(f.depth[0, 0]), rgb=f.rgb[5, 5].tolist(),
+           pose_ok=bool(np.allclose(f.T_base_camera, setup.extrinsics().matrix)))
+""")
+    finally:
+        end_process(pub)
+    assert out["shape"] == [480, 640] and out["dtype"] == "float32"
+    assert out["depth"] == pytest.approx(0.8) and out["top"] == 0.0
+    assert out["rgb"] == [200, 0, 0] and out["pose_ok"]

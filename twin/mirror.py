@@ -28,7 +28,8 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     from twin.config import ConfigError, SetupConfig
-    from twin.drivers import create_driver, driver_class
+    from twin.drivers import DriverError, create_driver, driver_class
+    from twin.ros import RosError
     from twin.sim.world import World
 
     try:
@@ -36,11 +37,12 @@ def main(argv=None) -> int:
         if driver_class(setup.driver.type).is_twin:
             raise ConfigError(f"{args.config}: the {setup.driver.type} driver is the twin itself; mirror a "
                               "real-robot config (e.g. configs/real.yaml)")
-    except ConfigError as exc:
+        driver = create_driver(setup, read_only=True)
+        driver.connect()
+    except (ConfigError, DriverError, RosError) as exc:   # ROS missing, the robot unreachable, ...
         print(f"error: {exc}", file=sys.stderr)
         return 2
     world = World(setup.robot, setup.scene, gui=args.gui)
-    driver = create_driver(setup, world=world, read_only=True)
     try:
         with driver:
             stats = Mirror(driver, world).run(args.rate, args.duration)

@@ -34,6 +34,7 @@ from twin.config import ConfigError, SetupConfig
 from twin.perception.preprocess import CropBox
 from twin.perception.detector import GraspDetector
 from twin.drivers import DriverError, create_driver, driver_class
+from twin.ros import RosError
 from twin.executive import ExecutiveConfig, GraspExecutive, GripperJudge, SuccessJudge, csv_columns, csv_row
 from twin.outcomes import OUTCOMES
 from twin.nets.checkpoint import CheckpointError
@@ -62,6 +63,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("trial_out"), help="output folder (default trial_out)")
     p.add_argument("--resume", action="store_true", help="finish an interrupted run in --out")
     p.add_argument("--no-bf16", action="store_true", help="run the network in fp32")
+    p.add_argument("--dense", action="store_true",
+                   help="run a sparse model on the dense kernels (default: the sparse kernel where faster)")
     p.add_argument("--tta", choices=list(TTA_MODES), default=None,
                    help="average the network's maps over rotated / mirrored copies of each frame "
                         "(twin.nets.tta; default: what the checkpoint records, the shipped "
@@ -284,13 +287,14 @@ def main(argv=None) -> int:
         table_z = setup.scene.table_height - setup.robot.base_xyz[2]
         box = CropBox(*workspace_crop(intr, T_base_camera, setup.scene.object_x_range, setup.scene.object_y_range,
                                       table_z))
-        detector = GraspDetector.from_checkpoint(model_path, box, bf16=False if args.no_bf16 else None, tta=args.tta)
+        detector = GraspDetector.from_checkpoint(model_path, box, bf16=False if args.no_bf16 else None, tta=args.tta,
+                                                 sparse_kernel=not args.dense)
     except (ConfigError, CheckpointError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     meta = {"objects": objects.name, "objects_file": objects.source, "trials_per_object": args.trials_per_object,
             "model": str(model_path), "model_name": detector.name, "k": detector.k, "bf16": detector.bf16,
-            "tta": detector.tta,
+            "tta": detector.tta, "sparse_layers": sum(c.chosen == "sparse" for c in detector.sparse_choices),
             "setup": setup.source, "driver": setup.driver.type, "seed": args.seed,
             "started": dt.datetime.now().isoformat(timespec="seconds"), "crop_box": [box.x0, box.y0, box.side],
             "object_crop_side": getattr(detector, "object_side", None),
@@ -305,7 +309,8 @@ def main(argv=None) -> int:
     try:
         try:
             driver = create_driver(setup, world=stage.world)
-        except (ConfigError, DriverError) as exc:   # bad driver options, the SDK not installed, ...
+            driver.connect()
+        except (ConfigError, DriverError, RosError) as exc:   # bad options, ROS missing, robot unreachable, ...
             print(f"error: {exc}", file=sys.stderr)
             return 2
         finished = {(a["object"], a["trial"]) for a in done}

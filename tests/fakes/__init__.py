@@ -1,26 +1,24 @@
-"""Fake ``rospy``, ``baxter_interface`` and ``pyrealsense2`` modules that record every call.
+"""Test doubles of the real hardware.
 
-``install(monkeypatch)`` puts the three fake modules into ``sys.modules`` under their real names
-and returns a ``FakeHardware``: the simulated robot and camera behind them, a ``FakeClock``
-(the time every call is stamped with; the drivers sleep on it, so tests take no real time) and
-the ``Recorder`` holding the calls.
-
-The fake robot follows the documented SDK behaviour the drivers rely on: commands are ignored
-while the robot is disabled; joint position commands are tracked at once; a gripper that is not
-calibrated does not move; closing on an object stops at its width and squeezes it.
+* ``install(monkeypatch)`` puts a fake ``pyrealsense2`` into ``sys.modules`` and returns a
+  ``FakeHardware``: the D435 behind it, a ``FakeClock`` (the time every call is stamped with) and
+  the ``Recorder`` holding the calls.
+* ``baxter_link.FakeBaxterLink`` (``hw.link``) stands in for Baxter's topics in-process, for a
+  connected ``BaxterDriver`` without ROS.
+* ``ros_baxter.py`` is a small Baxter at the topic level: a real rospy node, run as a child
+  process, that the Baxter driver's wire tests connect to.
 """
 from __future__ import annotations
 
 import sys
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
 
 @dataclass
 class Call:
-    """One recorded call: fake time (s), the object (``Limb.right``, ``rospy``, ...), the method."""
+    """One recorded call: fake time (s), the object (``rs.pipeline``, ...), the method."""
 
     t: float
     target: str
@@ -87,16 +85,6 @@ class Recorder:
 
 
 @dataclass
-class FakeGripperState:
-    calibrated: bool = False
-    position: float = 0.0           # percent, 0 closed .. 100 open
-    force: float = 0.0              # percent of the maximum
-    moving_force: float = 40.0
-    holding_force: float = 30.0
-    object_position: float | None = None   # percent at which closing fingers meet an object
-
-
-@dataclass
 class FakeCameraState:
     """The D435 behind the fake pyrealsense2: one scene, served on every frame."""
 
@@ -116,72 +104,43 @@ class FakeCameraState:
 
 
 class FakeHardware:
-    """The robot and camera behind the fake modules.
+    """The camera behind the fake ``pyrealsense2``, the Baxter behind ``link`` (a
+    ``FakeBaxterLink``, when a robot is given), their clock and the call log."""
 
-    Args:
-        robot: ``twin.config.RobotConfig`` (joint names and the neutral pose to start in).
-        fk: ``side, {joint: angle} -> (xyz, quat_xyzw)`` for ``endpoint_pose``; None gives a fixed pose.
-    """
+    def __init__(self, robot=None, clock: FakeClock | None = None, fk=None):
+        from .baxter_link import FakeBaxterLink
 
-    def __init__(self, robot, clock: FakeClock | None = None, fk: Callable | None = None):
         self.clock = clock or FakeClock()
         self.log = Recorder(self.clock)
-        self.robot = robot
-        self.fk = fk
-        self.enabled = False
-        self.shutdown = False
-        self.node: str | None = None
-        self.shutdown_hooks: list[Callable] = []
-        self.angles: dict[str, float] = {}
-        self.velocities: dict[str, float] = {}
-        for side, arm in robot.arms.items():
-            pose = arm.neutral if side == robot.default_arm else arm.parked
-            self.angles.update(zip(arm.joints, map(float, pose)))
-            self.velocities.update({j: 0.0 for j in arm.joints})
-        self.grippers = {side: FakeGripperState() for side in robot.arms}
-        self.gripper_stuck = False      # gripper motions never finish (blocking commands time out)
-        self.last_command: dict[str, float] = {}
-        self.command_timeout: dict[str, float] = {}
-        self.timeouts: list[tuple[str, float]] = []    # (side, gap s) where commands stopped too long
-        # "Limb.set_joint_positions" -> (after n calls, an exception to raise or a function to call)
-        self.fail: dict[str, tuple[int, object]] = {}
-        self.counts: dict[str, int] = {}
         self.camera = FakeCameraState()
+        self.robot = robot
+        self.link = FakeBaxterLink(robot, self.clock, self.log, fk) if robot is not None else None
 
-    def maybe_fail(self, key: str):
-        """Raise ``fail[key][1]`` (an exception) or call it (anything else) once the call
-        ``key`` has run ``fail[key][0]`` times."""
-        n = self.counts[key] = self.counts.get(key, 0) + 1
-        if key in self.fail and n > self.fail[key][0]:
-            what = self.fail[key][1]
-            if isinstance(what, BaseException):
-                raise what
-            del self.fail[key]
-            what()
+    @property
+    def angles(self) -> dict[str, float]:
+        """The fake Baxter's joint angles (rad, by name); change them to move the "real" arm."""
+        return self.link.joints
 
     def hold_object(self, side: str, width: float):
         """Put an object of ``width`` (m) between the ``side`` fingers (closing stops on it)."""
         g = self.robot.arm(side).gripper
-        self.grippers[side].object_position = float(100 * (width - g.gap_closed) / (g.gap_open - g.gap_closed))
-
-    def arm_angles(self, side: str) -> np.ndarray:
-        return np.array([self.angles[j] for j in self.robot.arm(side).joints])
+        self.link.grippers[side]["object"] = float(100 * (width - g.gap_closed) / (g.gap_open - g.gap_closed))
 
 
-def install(monkeypatch, robot, clock: FakeClock | None = None, fk: Callable | None = None) -> FakeHardware:
-    """Put the fake ``rospy``, ``baxter_interface`` and ``pyrealsense2`` in ``sys.modules`` (undone by
-    ``monkeypatch`` after the test) and return the hardware behind them."""
-    from . import baxter_interface, pyrealsense2, rospy
+def install(monkeypatch, robot=None, clock: FakeClock | None = None, fk=None) -> FakeHardware:
+    """Put the fake ``pyrealsense2`` in ``sys.modules`` (undone by ``monkeypatch`` after the test)
+    and return the hardware behind it; with ``robot``, ``hw.link`` is a ``FakeBaxterLink`` for
+    ``BaxterDriver(robot, hw.link, ..., clock=hw.clock, sleep=hw.clock.sleep)``."""
+    from . import pyrealsense2
 
     hw = FakeHardware(robot, clock, fk)
-    for mod in (rospy, baxter_interface, pyrealsense2):
-        mod.HW = hw
-        monkeypatch.setitem(sys.modules, mod.__name__.rsplit(".", 1)[-1], mod)
+    pyrealsense2.HW = hw
+    monkeypatch.setitem(sys.modules, "pyrealsense2", pyrealsense2)
     return hw
 
 
 def remove(monkeypatch, *names: str) -> None:
-    """Make ``import <name>`` fail for each name (a machine without the SDK)."""
+    """Make ``import <name>`` fail for each name (a machine without the package)."""
     for n in names:
         monkeypatch.setitem(sys.modules, n, None)
 

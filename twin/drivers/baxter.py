@@ -1,27 +1,31 @@
-"""The real Rethink Baxter: the driver interface implemented with the Baxter SDK
-(``baxter_interface`` over ROS ``rospy``).
+"""The real Rethink Baxter: the driver interface over Baxter's own ROS topics, spoken from
+Python 3 with rospy (``twin.ros.baxter.BaxterLink``): no ``baxter_interface``, no catkin workspace.
 
-The SDK is imported only when this driver is selected (``from_setup`` / ``connect``), so the
-rest of the project, and this module, import without ROS.  Joint trajectories are checked by
-``Driver.execute_trajectory`` (the safety layer) and streamed here as joint position setpoints
-at the trajectory's rate (100 Hz), on a monotonic clock, with a watchdog behind the loop.
+ROS is imported only when this driver is selected (``from_setup`` / ``connect``), so the rest of
+the project, and this module, import without it.  Joint trajectories are checked by
+``Driver.execute_trajectory`` (the safety layer) and streamed here as position-mode
+JointCommands at the trajectory's rate (100 Hz), on a monotonic clock, with a watchdog behind
+the loop.  What the SDK does on top of the topics (wait for ``enabled``, gripper
+acknowledgements, ``go`` done within the dead zone) is done here, the same way.
 
 Safety behaviour:
 
-* ``connect`` enables the robot; ``disconnect`` stops the arms and disables it.
-* Any exception or interrupt (``KeyboardInterrupt``) while a command runs stops the arms and
-  disables the robot before it propagates; the driver then refuses commands until reconnected.
-* ROS shutting down (``rospy.on_shutdown``) disables the robot.
-* A watchdog stops the arm if setpoints stop arriving for ``watchdog_timeout`` seconds, and
-  Baxter's own command timeout (``command_timeout``) makes the arm hold position on its side.
+* ``connect`` resets a stopped robot and enables it; ``disconnect`` holds the arms and disables it.
+* Any exception or interrupt (``KeyboardInterrupt``) while a command runs holds the arms, stops
+  (``set_super_stop``) and disables the robot before it propagates; the driver then refuses
+  commands until reconnected.
+* Every setpoint first checks that ROS is up, the joint states are fresh and ``/robot/state``
+  says enabled, not stopped, no error, e-stop released.
+* Baxter's own collision detection stops a trajectory; the result reports the contact.
+* A watchdog holds the arm if setpoints stop for ``watchdog_timeout`` seconds, and Baxter's
+  ``joint_command_timeout`` makes the arm hold position on its side.
 """
 from __future__ import annotations
 
 import contextlib
-import importlib
+import dataclasses
 import logging
 import time
-import dataclasses
 from dataclasses import dataclass
 from typing import Any, Callable, Mapping
 
@@ -32,33 +36,19 @@ from twin import transforms as tf
 from twin.camera import RGBDFrame
 from twin.config import REAL_ROBOT_SPEED_SCALE, ConfigError, RobotConfig, SetupConfig
 from twin.drivers.base import Driver, DriverError, ExecutionResult
+from twin.outcomes import Contact
 from twin.watchdog import Watchdog
 
 log = logging.getLogger(__name__)
 
-SDK_INSTALL_HINT = ("install ROS (rospy) and baxter_interface from "
-                    "https://github.com/RethinkRobotics/baxter_interface (source your ROS workspace, "
-                    "e.g. `source ~/ros_ws/devel/setup.bash`, so Python finds both)")
-
-
-class SDKNotInstalledError(DriverError, ImportError):
-    """``rospy`` or ``baxter_interface`` cannot be imported; the message says what to install."""
-
-
-def import_sdk() -> tuple[Any, Any]:
-    """Import and return ``(rospy, baxter_interface)``.
-
-    Raises:
-        SDKNotInstalledError: either module is missing, naming it and what to install.
-    """
-    modules = []
-    for name in ("rospy", "baxter_interface"):
-        try:
-            modules.append(importlib.import_module(name))
-        except ImportError as exc:
-            raise SDKNotInstalledError(f"the Baxter SDK is not installed ({name} cannot be imported: "
-                                       f"{exc}): {SDK_INSTALL_HINT}") from exc
-    return modules[0], modules[1]
+#: EndEffectorState flag values.
+STATE_TRUE = 1
+#: AssemblyState.estop_button: pressed.
+ESTOP_PRESSED = 1
+ESTOP_SOURCES = {0: "none", 1: "user", 2: "unknown", 3: "fault", 4: "brain"}
+UI_TYPES = {0: "no gripper", 1: "a suction cup", 2: "an electric gripper", 3: "a passive gripper"}
+#: Camera types this driver can run (``camera.type`` of the setup file).
+CAMERA_TYPES = ("realsense", "ros", "none")
 
 
 @dataclass
@@ -72,31 +62,68 @@ class BaxterExecutionResult(ExecutionResult):
 
 
 @dataclass(frozen=True)
+class RobotStatus:
+    """``/robot/state`` (AssemblyState), as last received."""
+
+    enabled: bool
+    stopped: bool
+    error: bool
+    estop_button: int                     # 0 unpressed, 1 pressed, 2 unknown, 3 released
+    estop_source: int                     # 0 none, 1 user, 2 unknown, 3 fault, 4 brain
+
+    @property
+    def ok(self) -> bool:
+        """Enabled and running: not stopped, no error, e-stop not pressed."""
+        return self.enabled and not self.stopped and not self.error and self.estop_button != ESTOP_PRESSED
+
+    def __str__(self) -> str:
+        words = ["enabled" if self.enabled else "disabled"]
+        if self.stopped:
+            words.append("stopped")
+        if self.error:
+            words.append("in error")
+        if self.estop_button == ESTOP_PRESSED:
+            words.append("e-stop pressed")
+        if self.estop_source:
+            words.append(f"stop source {ESTOP_SOURCES.get(self.estop_source, self.estop_source)}")
+        return ", ".join(words)
+
+
+@dataclass(frozen=True)
 class BaxterOptions:
     """The ``driver`` section's options for ``type: baxter`` (``configs/real.yaml``).
 
-    Seconds, percent of the gripper's maximum force, radians.
+    Seconds, percent of the gripper's range or force, radians.
     """
 
     node_name: str = "baxter_grasp_twin"
+    master_timeout: float = 3.0           # s, give up on an unreachable ROS master after this long
+    topic_timeout: float = 5.0            # s, wait for each robot topic's first message / subscriber
+    state_timeout: float = 0.5            # s, joint states older than this stop a motion
+    enable_timeout: float = 5.0           # s, wait for /robot/state to follow enable / disable / reset
     command_timeout: float = 0.2          # s, Baxter holds position when commands stop this long
-    watchdog_timeout: float = 0.1         # s, the twin stops the arm when setpoints stop this long
-    position_speed: float | None = None   # Baxter's joint position speed ratio (default 1.5 x speed_scale)
-    raw: bool = False                     # Baxter's raw position mode (bypasses its smoothing filter)
+    watchdog_timeout: float = 0.1         # s, the twin holds the arm when setpoints stop this long
+    position_speed: float | None = None   # Baxter's position-mode speed ratio (default 1.5 x speed_scale)
+    raw: bool = False                     # RAW_POSITION_MODE: bypasses Baxter's smoothing, safety, collision avoidance
     settle_timeout: float = 1.0           # s, hold the last setpoint at most this long
     settle_tolerance: float = 0.01        # rad, final tracking error that ends the hold
-    gripper_timeout: float = 5.0          # s, wait for calibrate / open / close
-    holding_force_threshold: float = 5.0  # percent, force above which the gripper holds something
-    holding_force: float | None = None    # percent, force kept on a held object (default: close force)
+    gripper_timeout: float = 5.0          # s, wait for gripper calibrate / open / close
+    gripper_velocity: float = 50.0        # percent of the gripper's speed
+    gripper_dead_zone: float = 5.0        # percent of the stroke: a go is done this close to its target
+    holding_force: float | None = None    # percent, force kept on a held object (default: the close force)
+
     def __post_init__(self):
         if not self.node_name:
             raise ConfigError("node_name must be a non-empty string")
+        if self.master_timeout > 4.5:
+            raise ConfigError(f"master_timeout {self.master_timeout} s is too long: an unreachable master "
+                              "must be reported within 5 s")
         if self.watchdog_timeout > self.command_timeout:
             raise ConfigError(f"watchdog_timeout {self.watchdog_timeout} s must not exceed "
                               f"Baxter's command_timeout {self.command_timeout} s")
         if self.position_speed is not None and self.position_speed > 1:
             raise ConfigError(f"position_speed is a ratio in (0, 1], got {self.position_speed}")
-        for k in ("holding_force_threshold", "holding_force"):
+        for k in ("gripper_velocity", "gripper_dead_zone", "holding_force"):
             v = getattr(self, k)
             if v is not None and v > 100:
                 raise ConfigError(f"{k} is a percentage in (0, 100], got {v}")
@@ -112,18 +139,14 @@ class BaxterOptions:
         return validation.from_mapping(cls, d, where, owner="the baxter driver", positive=numbers)
 
 
-def _xyz(p) -> np.ndarray:
-    return np.array([float(p.x), float(p.y), float(p.z)])
-
-
 class BaxterDriver(Driver):
-    """Baxter through ``baxter_interface``: ``Limb`` and ``Gripper`` per arm, ``RobotEnable``.
+    """Baxter through its ROS topics (``link``: ``twin.ros.baxter.BaxterLink``).
 
     Args:
         robot: the robot description (joint names, limits, gripper gaps).
-        rospy, baxter_interface: the SDK modules (``import_sdk()``; fakes in the tests).
+        link: Baxter's topics (``BaxterLink``; a fake with the same methods in the tests).
         camera: a started-on-connect camera with ``start()``, ``stop()``, ``capture()``
-            (``twin.drivers.realsense.RealSenseCamera``), or None.
+            (``RealSenseCamera`` or ``RosCamera``), or None.
         speed_scale: fraction (0, 1] of the velocity limits (0.3 on the real robot).
         workspace: TCP box every setpoint must keep to.
         kinematics: ``{side: twin.ik.Kinematics}`` for the workspace check; built on connect
@@ -132,12 +155,11 @@ class BaxterDriver(Driver):
         read_only: connect without enabling the robot (mirror mode); every command is refused.
         rate_hz: rate (Hz) at which ``wait`` repeats the held position commands; trajectories
             stream at their own rate.
-        clock: monotonic time source (s); ``sleep``: waits that many seconds.  Injectable so
-            tests stream on simulated time.
+        clock: monotonic time source (s), the link's receive stamps' too; ``sleep``: waits that
+            many seconds.  Injectable so tests stream on simulated time.
     """
 
-    def __init__(self, robot: RobotConfig, rospy, baxter_interface, camera=None,
-                 speed_scale: float = REAL_ROBOT_SPEED_SCALE,
+    def __init__(self, robot: RobotConfig, link, camera=None, speed_scale: float = REAL_ROBOT_SPEED_SCALE,
                  workspace: safety.Workspace | None = safety.DEFAULT_WORKSPACE, kinematics: dict | None = None,
                  options: BaxterOptions | None = None, read_only: bool = False, rate_hz: float = 100.0,
                  clock: Callable[[], float] = time.monotonic, sleep: Callable[[float], None] = time.sleep):
@@ -145,8 +167,7 @@ class BaxterDriver(Driver):
         if not 5 < rate_hz <= 1000:
             raise ValueError(f"rate_hz must be in (5, 1000] (Baxter times out below 5 Hz), got {rate_hz}")
         self.rate_hz = float(rate_hz)
-        self.rospy = rospy
-        self.sdk = baxter_interface
+        self.link = link
         self.camera = camera
         self.options = options or BaxterOptions()
         if 2.0 / self.rate_hz > self.options.watchdog_timeout:
@@ -159,13 +180,11 @@ class BaxterDriver(Driver):
         self.sleep = sleep
         self.enabled = False
         self.fault: str | None = None     # why the robot was last disabled by the driver
-        self._robot_enable = None
-        self._limbs: dict[str, Any] = {}
-        self._side_of: dict[int, str] = {}                 # id(Limb) -> side
-        self._grippers: dict[str, Any] = {}
         self._last_command: dict[str, np.ndarray] = {}     # side -> last joint positions sent (rad)
         self._own_kinematics = False
         self._camera_started = False
+        self._link_open = False
+        self._enable_requested = False    # set_super_enable(True) was sent since connect
 
     @classmethod
     def from_setup(cls, setup: SetupConfig, *, read_only: bool = False, kinematics: dict | None = None,
@@ -175,65 +194,63 @@ class BaxterDriver(Driver):
         it in the twin preview.
 
         Reads ``setup.driver`` (arm, speed scale, options: ``BaxterOptions``) and
-        ``setup.camera`` (``type: realsense``, serial and stream settings in its options, the
+        ``setup.camera`` (``type: realsense`` or ``ros``, their settings in its options, the
         hand-eye calibration in ``extrinsics``; no camera when ``read_only``).  ``kinematics``,
-        ``clock`` and ``sleep`` replace the driver's own (tests stream on simulated time).
+        ``clock`` and ``sleep`` replace the driver's own.
 
         Raises:
-            SDKNotInstalledError: rospy or baxter_interface is missing (says what to install).
+            RosNotInstalledError: rospy is missing (says what to install).
             ConfigError: invalid options or a camera type this driver cannot use.
         """
-        rospy, bi = import_sdk()
+        from twin.ros import import_ros
+        from twin.ros.baxter import BaxterLink
+
         opts = BaxterOptions.from_mapping(setup.driver.options, f"{setup.source}: driver")
         camera = None
-        if not read_only:
-            if setup.camera.type == "realsense":
-                from twin.drivers.realsense import RealSenseCamera
-                camera = RealSenseCamera.from_setup(setup)
-            elif setup.camera.type != "none":
-                raise ConfigError(f"{setup.source}: camera: the baxter driver needs camera type "
-                                  f"'realsense' (or 'none'), got {setup.camera.type!r}")
+        if setup.camera.type not in CAMERA_TYPES:
+            raise ConfigError(f"{setup.source}: camera: the baxter driver needs camera type "
+                              f"{' or '.join(repr(t) for t in CAMERA_TYPES)}, got {setup.camera.type!r}")
+        if not read_only and setup.camera.type == "realsense":
+            from twin.drivers.realsense import RealSenseCamera
+            camera = RealSenseCamera.from_setup(setup)
+        elif not read_only and setup.camera.type == "ros":
+            from twin.drivers.ros_camera import RosCamera
+            camera = RosCamera.from_setup(setup, node_name=opts.node_name, master_timeout=opts.master_timeout)
         hooks = {k: v for k, v in (("clock", clock), ("sleep", sleep)) if v is not None}
+        link = BaxterLink(setup.robot.arms, node_name=opts.node_name, topic_timeout=opts.topic_timeout,
+                          master_timeout=opts.master_timeout, **({"clock": clock} if clock else {}))
         try:
-            return cls(setup.robot, rospy, bi, camera=camera, speed_scale=setup.driver.speed_scale,
-                       workspace=setup.workspace, kinematics=kinematics, options=opts, read_only=read_only,
-                       rate_hz=setup.driver.rate_hz, **hooks)
+            driver = cls(setup.robot, link, camera=camera, speed_scale=setup.driver.speed_scale,
+                         workspace=setup.workspace, kinematics=kinematics, options=opts, read_only=read_only,
+                         rate_hz=setup.driver.rate_hz, **hooks)
         except ValueError as exc:
             raise ConfigError(f"{setup.source}: driver: {exc}") from None
+        import_ros()              # after the config checks, which hold without ROS too
+        return driver
 
     # ------------------------------------------------------------------ lifecycle
     def _connect(self):
-        rospy, bi = self.rospy, self.sdk
+        from twin.ros import RosError, RosNotInstalledError
+
         try:
-            core = getattr(rospy, "core", None)
-            if core is None or not core.is_initialized():
-                # disable_signals: rospy would otherwise swallow Ctrl-C in its own handler; we want
-                # the KeyboardInterrupt raised in the control loop, which stops and disables the arm.
-                rospy.init_node(self.options.node_name, anonymous=True, disable_signals=True)
+            try:
+                self.link.open(read_only=self.read_only)
+            except RosNotInstalledError:
+                raise
+            except RosError as exc:
+                raise DriverError(f"cannot connect to Baxter: {exc}") from None
+            self._link_open = True
+            self._check_robot_description()
             if not self.read_only:
-                rospy.on_shutdown(self._on_ros_shutdown)
-            for side in self.robot.arms:
-                limb = bi.Limb(side)
-                missing = set(self.robot.arm(side).joints) - set(limb.joint_names())
-                if missing:
-                    raise DriverError(f"the robot's {side} limb has no joints {sorted(missing)}; "
-                                      f"it reports {list(limb.joint_names())}")
-                self._limbs[side] = limb
-                self._side_of[id(limb)] = side
-                self._grippers[side] = bi.Gripper(side)
-            if not self.kinematics and not self.read_only:
-                from twin.ik import Kinematics
-                self.kinematics = {side: Kinematics(self.robot, side) for side in self.robot.arms}
-                self._own_kinematics = True
-            if not self.read_only:
-                self._robot_enable = bi.RobotEnable()
-                self._robot_enable.enable()
-                self.enabled = True
-                self.fault = None
+                if not self.kinematics:
+                    from twin.ik import Kinematics
+                    self.kinematics = {side: Kinematics(self.robot, side) for side in self.robot.arms}
+                    self._own_kinematics = True
                 ratio = self.options.position_speed or min(1.0, 1.5 * self.speed_scale)
-                for limb in self._limbs.values():
-                    limb.set_command_timeout(self.options.command_timeout)
-                    limb.set_joint_position_speed(ratio)
+                for side in self.robot.arms:
+                    self.link.set_command_timeout(side, self.options.command_timeout)
+                    self.link.set_speed_ratio(side, ratio)
+                self._enable()
                 if self.camera is not None:
                     self.camera.start()
                     self._camera_started = True
@@ -241,16 +258,33 @@ class BaxterDriver(Driver):
             self._release("connect failed")
             raise
 
+    def _check_robot_description(self):
+        """The robot reports every joint of the arms, and each gripper is electric."""
+        names = set(self.link.joint_states().msg.name)
+        for side in self.robot.arms:
+            missing = set(self.robot.arm(side).joints) - names
+            if missing:
+                raise DriverError(f"/robot/joint_states has no joints {sorted(missing)} of the {side} arm; "
+                                  f"it reports {sorted(names)}")
+            ui = int(self.link.gripper_properties(side).msg.ui_type)
+            if ui != 2:
+                raise DriverError(f"the {side} gripper is not electric: /robot/end_effector/{side}_gripper/"
+                                  f"properties says ui_type {ui} ({UI_TYPES.get(ui, 'unknown')}); this driver "
+                                  "needs Baxter's electric parallel gripper (ui_type 2)")
+
     def _disconnect(self):
         self._release(None)
 
     def _release(self, fault: str | None):
-        """Stop the arms, disable the robot, stop the camera; each step even if another fails."""
-        if not self.read_only:
-            for side in list(self._limbs):
-                with _logged(f"stopping the {side} arm"):
-                    self._limbs[side].exit_control_mode(self.options.command_timeout)
+        """Hold the arms, disable the robot, stop the camera, close the topics; each step even
+        if another fails."""
+        if self.enabled:
+            self._hold_all()
+        if self._enable_requested:
             self._disable(fault)
+        elif fault is not None:
+            self.fault = fault
+        self.enabled = False
         if self._camera_started:
             with _logged("stopping the camera"):
                 self.camera.stop()
@@ -259,32 +293,85 @@ class BaxterDriver(Driver):
             for k in self.kinematics.values():
                 k.close()
             self.kinematics, self._own_kinematics = {}, False
-        self._limbs, self._grippers, self._side_of = {}, {}, {}
+        if self._link_open:
+            with _logged("closing Baxter's topics"):
+                self.link.close()
+            self._link_open = False
         self._last_command.clear()
 
+    def robot_status(self) -> RobotStatus:
+        """``/robot/state`` as last received."""
+        self._require()
+        return self._status()
+
+    def _status(self) -> RobotStatus:
+        st = self.link.robot_state().msg
+        return RobotStatus(bool(st.enabled), bool(st.stopped), bool(st.error), int(st.estop_button),
+                           int(st.estop_source))
+
+    def _wait_state(self, test: Callable[[RobotStatus], bool], act: Callable[[], None], timeout: float) -> bool:
+        """Send ``act`` every 0.1 s until ``test(robot_status)`` holds (as the SDK does); False
+        after ``timeout`` s."""
+        t0 = self.clock()
+        next_act = t0
+        while not test(self._status()):
+            now = self.clock()
+            if now - t0 > timeout:
+                return False
+            if now >= next_act:
+                act()
+                next_act = now + 0.1
+            self.sleep(0.01)
+        return True
+
+    def _enable(self):
+        """Reset a stopped robot, then enable it and wait for ``/robot/state`` to say so.
+
+        Raises:
+            DriverError: the e-stop is pressed, or the robot does not follow within enable_timeout.
+        """
+        st = self._status()
+        if st.estop_button == ESTOP_PRESSED:
+            raise DriverError(f"cannot enable Baxter: its e-stop is pressed ({st}); release it and connect again")
+        t = self.options.enable_timeout
+        if st.stopped or st.error:
+            log.info("resetting Baxter (%s)", st)
+            if not self._wait_state(lambda s: not s.stopped and not s.error, self.link.set_super_reset, t):
+                raise DriverError(f"Baxter did not reset within {t:g} s (/robot/state: {self._status()})")
+        self._enable_requested = True
+        if not self._wait_state(lambda s: s.enabled, lambda: self.link.set_super_enable(True), t):
+            raise DriverError(f"Baxter did not enable within {t:g} s (/robot/state: {self._status()})")
+        self.enabled = True
+        self.fault = None
+
     def _disable(self, fault: str | None):
-        if self._robot_enable is not None:
-            with _logged("disabling the robot"):
-                self._robot_enable.disable()
+        with _logged("disabling the robot"):
+            if not self._wait_state(lambda s: not s.enabled, lambda: self.link.set_super_enable(False),
+                                    self.options.enable_timeout):
+                log.error("Baxter did not report disabled within %g s", self.options.enable_timeout)
         if fault is not None:
             self.fault = fault
         self.enabled = False
+        self._enable_requested = False
 
-    def _on_ros_shutdown(self):
-        if self.enabled:
-            self._stop_all()
-            self._disable("ROS shut down")
+    def _hold(self, side: str):
+        """Command the measured joint angles once (what the SDK's exit_control_mode does)."""
+        names = self.robot.arm(side).joints
+        with _logged(f"holding the {side} arm"):
+            self.link.command_joints(side, names, self._measured(side, "position"), raw=False)
+        self._last_command.pop(side, None)
 
-    def _stop_all(self):
-        for side, limb in self._limbs.items():
-            with _logged(f"stopping the {side} arm"):
-                limb.exit_control_mode(self.options.command_timeout)
-        self._last_command.clear()
+    def _hold_all(self):
+        for side in self.robot.arms:
+            self._hold(side)
 
     def emergency_stop(self, reason: str) -> None:
-        """Stop both arms and disable the robot; commands are refused until reconnected."""
+        """Hold both arms, stop (``set_super_stop``) and disable the robot; commands are refused
+        until reconnected (which resets it)."""
         log.error("stopping and disabling Baxter: %s", reason)
-        self._stop_all()
+        self._hold_all()
+        with _logged("stopping the robot"):
+            self.link.set_super_stop()
         self._disable(reason)
 
     @contextlib.contextmanager
@@ -305,55 +392,84 @@ class BaxterDriver(Driver):
             raise DriverError(f"cannot {what}: the robot is disabled ({self.fault or 'not enabled'}); "
                               "disconnect and connect again")
 
-    def _limb(self, arm: str):
-        self._require()
-        side = self.robot.arm(arm).side
-        return self._limbs[side]
+    def _check_running(self, what: str):
+        """ROS up, joint states fresh, the robot enabled and running.
+
+        Raises:
+            DriverError: naming what is wrong.
+        """
+        if self.link.is_shutdown():
+            raise DriverError(f"ROS shut down before {what}")
+        age = self.clock() - self.link.joint_states().stamp
+        if age > self.options.state_timeout:
+            raise DriverError(f"/robot/joint_states went silent: the last came {age:.2f} s ago "
+                              f"(limit {self.options.state_timeout:g} s) before {what}")
+        st = self._status()
+        if not st.ok:
+            raise DriverError(f"the robot stopped before {what}: /robot/state says {st}")
 
     # ------------------------------------------------------------------ arm
-    def _read(self, values: Mapping[str, float], arm: str, what: str) -> np.ndarray:
-        names = self.robot.arm(arm).joints
+    def _measured(self, side: str, field: str) -> np.ndarray:
+        js = self.link.joint_states().msg
+        values = dict(zip(js.name, getattr(js, field)))
+        names = self.robot.arm(side).joints
         try:
             return np.array([float(values[n]) for n in names])
         except KeyError as exc:
-            raise DriverError(f"the robot reports no {what} for {exc.args[0]}") from None
+            raise DriverError(f"/robot/joint_states reports no {field} for {exc.args[0]}") from None
 
     def joint_positions(self, arm: str) -> np.ndarray:
-        return self._read(self._limb(arm).joint_angles(), arm, "joint angle")
+        self._require()
+        return self._measured(self.robot.arm(arm).side, "position")
 
     def joint_velocities(self, arm: str) -> np.ndarray:
-        return self._read(self._limb(arm).joint_velocities(), arm, "joint velocity")
+        self._require()
+        return self._measured(self.robot.arm(arm).side, "velocity")
+
+    def _collision(self, side: str, since: float) -> Contact | None:
+        """Baxter's collision detection tripped on ``side`` after ``since`` (s, driver clock)."""
+        c = self.link.collision_state(side)
+        if c.msg.collision_state and c.stamp >= since:
+            return Contact(link=f"{side}_arm", other="unknown", finger=False)
+        return None
+
+    def execute_trajectory(self, arm, trajectory):
+        """``Driver.execute_trajectory``, refused at once when read-only or disabled."""
+        self._require_enabled(f"run a trajectory on the {arm} arm")
+        return super().execute_trajectory(arm, trajectory)
 
     def _stream(self, arm, setpoints, dt) -> BaxterExecutionResult:
         if not dt < self.options.command_timeout:
             raise DriverError(f"setpoint period {dt} s is too long: Baxter times out after "
                               f"{self.options.command_timeout} s without a command")
         with self._guard(f"a trajectory on the {arm} arm"):
-            return self._stream_guarded(arm, setpoints, dt)
+            return self._stream_guarded(self.robot.arm(arm).side, setpoints, dt)
 
-    def _stream_guarded(self, arm, setpoints, dt) -> BaxterExecutionResult:
-        limb = self._limb(arm)
-        names = self.robot.arm(arm).joints
+    def _stream_guarded(self, side, setpoints, dt) -> BaxterExecutionResult:
+        names = self.robot.arm(side).joints
         o = self.options
 
         def watchdog_stop(elapsed):
-            with _logged("watchdog stop"):
-                limb.exit_control_mode(o.command_timeout)
+            self._hold(side)
 
         wd = Watchdog(o.watchdog_timeout, watchdog_stop, clock=self.clock)
-        sent_at, late, err = [], 0, 0.0
+        sent_at, late, err, contact = [], 0, 0.0, None
+        t_start = self.clock()
         with wd:
-            due = self.clock()
+            due = t_start
             for i, sp in enumerate(setpoints):
                 wait = due - self.clock()
                 if wait > 0:
                     self.sleep(wait)
                 if self.clock() - due > dt / 2:
                     late += 1
-                measured = self.joint_positions(arm)
+                contact = self._collision(side, t_start)
+                if contact is not None:
+                    break
+                measured = self._measured(side, "position")
                 if i:
                     err = max(err, float(np.max(np.abs(measured - setpoints[i - 1].positions))))
-                self._send(limb, wd, names, sp.positions, f"setpoint {i} of {len(setpoints)}")
+                self._send(side, wd, names, sp.positions, f"setpoint {i} of {len(setpoints)}")
                 now = self.clock()
                 sent_at.append(now)
                 due += dt
@@ -361,54 +477,58 @@ class BaxterDriver(Driver):
                     # More than a period behind: shift the rest of the schedule rather than burst
                     # setpoints to catch up, so consecutive setpoints are never closer than planned.
                     due = now + dt
-            # Keep commanding the last setpoint until the arm tracks it, so the motion really ends
-            # there (and Baxter's command timeout never fires mid-motion).
             t_end = self.clock()
             final = setpoints[-1].positions
+            e = float(np.max(np.abs(self._measured(side, "position") - final)))
             k = 0
-            while True:
-                e = float(np.max(np.abs(self.joint_positions(arm) - final)))
-                if e <= o.settle_tolerance or self.clock() - t_end >= o.settle_timeout:
-                    break
+            # Keep commanding the last setpoint until the arm tracks it, so the motion really ends
+            # there (and Baxter's command timeout never fires mid-motion).
+            while contact is None and e > o.settle_tolerance and self.clock() - t_end < o.settle_timeout:
                 k += 1
                 wait = t_end + k * dt - self.clock()
                 if wait > 0:
                     self.sleep(wait)
-                self._send(limb, wd, names, final, "the final setpoint")
+                contact = self._collision(side, t_start)
+                if contact is None:
+                    self._send(side, wd, names, final, "the final setpoint")
+                    e = float(np.max(np.abs(self._measured(side, "position") - final)))
             settle = self.clock() - t_end
+        if contact is not None:
+            self._hold(side)
         intervals = np.diff(sent_at)
         rate = float(1.0 / np.mean(intervals)) if len(intervals) else 0.0
         max_iv = float(np.max(intervals)) if len(intervals) else 0.0
-        msg = (f"streamed {len(setpoints)} setpoints at {rate:.1f} Hz (planned {1 / dt:.0f} Hz, longest gap "
-               f"{max_iv * 1e3:.1f} ms, {late} late); final error {e:.4f} rad after {settle:.2f} s hold")
-        log.info(msg)
-        return BaxterExecutionResult(True, sent_at[-1] - sent_at[0] if sent_at else 0.0, len(setpoints),
-                                     max(err, e), [], msg, achieved_rate_hz=rate, max_interval=max_iv,
-                                     late_setpoints=late, settle_time=settle)
+        if contact is not None:
+            msg = (f"Baxter's collision detection stopped the {side} arm after {len(sent_at)} of "
+                   f"{len(setpoints)} setpoints")
+            log.warning(msg)
+        else:
+            msg = (f"streamed {len(setpoints)} setpoints at {rate:.1f} Hz (planned {1 / dt:.0f} Hz, longest gap "
+                   f"{max_iv * 1e3:.1f} ms, {late} late); final error {e:.4f} rad after {settle:.2f} s hold")
+            log.info(msg)
+        return BaxterExecutionResult(contact is None, sent_at[-1] - sent_at[0] if sent_at else 0.0, len(sent_at),
+                                     max(err, e), [contact] if contact else [], msg, achieved_rate_hz=rate,
+                                     max_interval=max_iv, late_setpoints=late, settle_time=settle)
 
-    def _send(self, limb, wd: Watchdog, names, q, what: str):
-        if self.rospy.is_shutdown():
-            raise DriverError(f"ROS shut down before {what}")
+    def _send(self, side: str, wd: Watchdog, names, q, what: str):
+        self._check_running(what)
         with wd.lock:
             if wd.check():
                 raise DriverError(f"the watchdog stopped the arm: no setpoint for {wd.elapsed * 1e3:.0f} ms "
                                   f"(limit {wd.timeout * 1e3:.0f} ms) before {what}")
-            limb.set_joint_positions({n: float(v) for n, v in zip(names, q)}, raw=self.options.raw)
+            self.link.command_joints(side, names, q, raw=self.options.raw)
             wd.feed()
-        self._last_command[self._side_of[id(limb)]] = np.array(q, dtype=float)
+        self._last_command[side] = np.array(q, dtype=float)
 
     def stop(self, arm: str | None = None) -> None:
-        """Hold the arm(s) where they are (Baxter's position mode at the current angles).
+        """Hold the arm(s) where they are: one position command at the measured angles.
 
-        Read-only (mirror mode) it sends nothing: that driver never moves the arm, and
-        ``exit_control_mode`` itself commands the joints.  Baxter's command timeout is set
-        again to ``options.command_timeout`` (the SDK call would reset it to 0.2 s)."""
+        Read-only (mirror mode) it sends nothing: that driver never moves the arm."""
         self._require()
         if self.read_only:
             return
-        for side in ([self.robot.arm(arm).side] if arm else list(self._limbs)):
-            self._limbs[side].exit_control_mode(self.options.command_timeout)
-            self._last_command.pop(side, None)
+        for side in ([self.robot.arm(arm).side] if arm else list(self.robot.arms)):
+            self._hold(side)
 
     def wait(self, seconds: float) -> None:
         """Hold still for ``seconds``: the last position command of each arm is repeated at
@@ -416,19 +536,19 @@ class BaxterDriver(Driver):
         of dropping to Baxter's command-timeout hold."""
         self._require()
         seconds = max(float(seconds), 0.0)
-        held = {side: q for side, q in self._last_command.items() if side in self._limbs}
+        held = dict(self._last_command)
         if not held or not self.enabled:
             self.sleep(seconds)
             return
         dt = 1.0 / self.rate_hz
         with self._guard("holding the arms"):
-            wd = Watchdog(self.options.watchdog_timeout, lambda e: self._stop_all(), clock=self.clock)
+            wd = Watchdog(self.options.watchdog_timeout, lambda e: self._hold_all(), clock=self.clock)
             with wd:
                 t0 = self.clock()
                 k = 0
                 while self.clock() - t0 < seconds:
                     for side, q in held.items():
-                        self._send(self._limbs[side], wd, self.robot.arm(side).joints, q, "holding")
+                        self._send(side, wd, self.robot.arm(side).joints, q, "holding")
                     k += 1
                     wait = min(t0 + k * dt, t0 + seconds) - self.clock()
                     if wait > 0:
@@ -436,88 +556,133 @@ class BaxterDriver(Driver):
 
     def tcp_pose(self, arm: str) -> np.ndarray:
         """``T_base_tcp`` from Baxter's endpoint state (its endpoint is the gripper's TCP frame)."""
-        pose = self._limb(arm).endpoint_pose()
-        try:
-            p, q = pose["position"], pose["orientation"]
-            quat = np.array([q.x, q.y, q.z, q.w], dtype=float)
-            return tf.from_pos_quat(_xyz(p), quat / np.linalg.norm(quat))
-        except (KeyError, AttributeError, ValueError, ZeroDivisionError) as exc:
-            raise DriverError(f"the robot reported an invalid endpoint pose {pose!r}: {exc}") from None
+        self._require()
+        pose = self.link.endpoint_state(self.robot.arm(arm).side).msg.pose
+        p, q = pose.position, pose.orientation
+        quat = np.array([q.x, q.y, q.z, q.w], dtype=float)
+        n = float(np.linalg.norm(quat))
+        if not np.isfinite(n) or n < 1e-6:
+            raise DriverError(f"the robot reported an invalid endpoint orientation {quat.tolist()}")
+        return tf.from_pos_quat(np.array([p.x, p.y, p.z], dtype=float), quat / n)
+
+    def endpoint_wrench(self, arm: str) -> np.ndarray:
+        """Force (N) and torque (Nm) at the endpoint, base frame, from Baxter's endpoint state: (6,)."""
+        self._require()
+        w = self.link.endpoint_state(self.robot.arm(arm).side).msg.wrench
+        return np.array([w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z], dtype=float)
 
     # ------------------------------------------------------------------ gripper
-    def _gripper(self, arm: str):
+    def _gstate(self, arm: str):
         self._require()
-        return self._grippers[self.robot.arm(arm).side]
+        return self.link.gripper_state(self.robot.arm(arm).side).msg
+
+    def _gripper_fault(self, arm: str, st) -> None:
+        if st.error == STATE_TRUE:
+            raise DriverError(f"the {arm} gripper reports an error (state {st.state!r}, last command "
+                              f"{st.command!r}); reset or reboot it")
+
+    def _gripper_do(self, arm: str, command: str, args: dict | None = None, done=None) -> Any:
+        """Send a gripper command and wait until the state acknowledges it (echoes this node as
+        ``command_sender`` and its ``command_sequence``) and ``done(state)`` holds.
+
+        Returns:
+            the state that satisfied it, or None after ``gripper_timeout`` s.
+
+        Raises:
+            DriverError: the gripper reports an error.
+        """
+        side = self.robot.arm(arm).side
+        st = self._gstate(arm)
+        self._gripper_fault(arm, st)
+        seq = self.link.gripper_command(side, st.id, command, args)
+        t0 = self.clock()
+        while True:
+            st = self._gstate(arm)
+            if st.command_sender == self.link.sender and st.command_sequence == seq:
+                self._gripper_fault(arm, st)
+                if done is None or done(st):
+                    return st
+            if self.clock() - t0 > self.options.gripper_timeout:
+                return None
+            self.sleep(0.01)
+
+    def _go(self, arm: str, position: float, what: str, fault_on_timeout: bool = True) -> None:
+        """``go`` to ``position`` (percent open); done within the dead zone or when gripping."""
+        if self._gstate(arm).calibrated != STATE_TRUE:
+            raise DriverError(f"the {arm} gripper did not {what}: it is not calibrated (gripper_calibrate)")
+        dz = self.options.gripper_dead_zone
+        st = self._gripper_do(arm, "go", {"position": float(position)},
+                              lambda s: abs(s.position - position) < dz or s.gripping == STATE_TRUE)
+        if st is None:
+            if fault_on_timeout:
+                raise DriverError(f"the {arm} gripper did not {what} within {self.options.gripper_timeout} s")
+            log.warning("the %s gripper had not finished (%s) after %s s", arm, what, self.options.gripper_timeout)
+
+    def _configure(self, arm: str, moving_force: float, holding_force: float) -> None:
+        args = {"velocity": self.options.gripper_velocity, "moving_force": float(moving_force),
+                "holding_force": float(holding_force), "dead_zone": self.options.gripper_dead_zone}
+        if self._gripper_do(arm, "configure", args) is None:
+            raise DriverError(f"the {arm} gripper did not acknowledge its configuration within "
+                              f"{self.options.gripper_timeout} s")
 
     def gripper_calibrate(self, arm: str) -> None:
-        g = self._gripper(arm)
         with self._guard(f"calibrating the {arm} gripper"):
-            g.calibrate(block=True, timeout=self.options.gripper_timeout)
-            if _uncalibrated(g):
-                raise DriverError(f"the {arm} gripper did not calibrate within "
-                                  f"{self.options.gripper_timeout} s")
-
-    def _gripper_done(self, g, arm: str, done, what: str) -> None:
-        """Act on what a blocking SDK gripper command returned: False when the gripper is not
-        calibrated (it did not move) or the motion did not finish within the timeout."""
-        if done is not False:
-            return
-        if _uncalibrated(g):
-            raise DriverError(f"the {arm} gripper did not {what}: it is not calibrated (gripper_calibrate)")
-        raise DriverError(f"the {arm} gripper did not {what} within {self.options.gripper_timeout} s")
+            if self._gripper_do(arm, "calibrate", None, lambda s: s.calibrated == STATE_TRUE) is None:
+                raise DriverError(f"the {arm} gripper did not calibrate within {self.options.gripper_timeout} s")
 
     def gripper_open(self, arm: str) -> None:
         """Open fully; a gripper that does not open (uncalibrated, timed out) is a fault: the
         executive must not descend with closed fingers."""
-        g = self._gripper(arm)
         with self._guard(f"opening the {arm} gripper"):
-            self._gripper_done(g, arm, g.open(block=True, timeout=self.options.gripper_timeout), "open")
+            self._go(arm, 100.0, "open")
 
     def gripper_close(self, arm: str, force: float | None = None) -> None:
         """Close with at most ``force`` N per finger, sent to Baxter as a percentage of the
-        gripper's force limit (moving force and holding force)."""
-        g = self._gripper(arm)
+        gripper's force limit (moving force and holding force).  Still moving at the timeout
+        (e.g. squeezing something soft) is not a fault: ``gripper_is_holding`` says what it holds."""
         f = self._grip_force(arm, force)
         pct = 100.0 * f / self.robot.arm(arm).gripper.force_limit
         with self._guard(f"closing the {arm} gripper"):
-            g.set_moving_force(pct)
-            g.set_holding_force(self.options.holding_force or pct)
-            done = g.close(block=True, timeout=self.options.gripper_timeout)
-            if done is False and not _uncalibrated(g):
-                # Still moving at the timeout (e.g. squeezing something soft): whether it holds
-                # is for gripper_is_holding to say, not a fault.
-                log.warning("the %s gripper had not finished closing after %s s", arm,
-                            self.options.gripper_timeout)
-            else:
-                self._gripper_done(g, arm, done, "close")
+            self._configure(arm, pct, self.options.holding_force or pct)
+            self._go(arm, 0.0, "close", fault_on_timeout=False)
 
     def gripper_command(self, arm: str, opening: float) -> None:
         """Move the fingers to a pad gap of ``opening`` (m), clipped to the gripper's range."""
-        g = self._gripper(arm)
         cfg = self.robot.arm(arm).gripper
         if not np.isfinite(opening):
             raise safety.SafetyError(f"gripper opening {opening!r} m must be finite")
         pct = float(np.clip(100.0 * (opening - cfg.gap_closed) / (cfg.gap_open - cfg.gap_closed), 0, 100))
         with self._guard(f"moving the {arm} gripper"):
-            self._gripper_done(g, arm, g.command_position(pct, block=True, timeout=self.options.gripper_timeout),
-                               f"move to {opening * 1e3:.1f} mm")
+            self._go(arm, pct, f"move to {opening * 1e3:.1f} mm")
+
+    def gripper_stop(self, arm: str) -> None:
+        """Stop the fingers where they are."""
+        with self._guard(f"stopping the {arm} gripper"):
+            if self._gripper_do(arm, "stop") is None:
+                raise DriverError(f"the {arm} gripper did not acknowledge stop within {self.options.gripper_timeout} s")
 
     def gripper_opening(self, arm: str) -> float:
         """Pad gap (m) from Baxter's gripper position (0 closed .. 100 open)."""
         cfg = self.robot.arm(arm).gripper
-        pos = float(np.clip(self._gripper(arm).position(), 0.0, 100.0))
+        pos = float(np.clip(self._gstate(arm).position, 0.0, 100.0))
         return cfg.gap_closed + (cfg.gap_open - cfg.gap_closed) * pos / 100.0
 
     def gripper_force(self, arm: str) -> float:
-        """Force the fingers apply, percent of the gripper's maximum (Baxter's ``force()``)."""
-        return float(self._gripper(arm).force())
+        """Force the fingers apply, percent of the gripper's maximum."""
+        return float(self._gstate(arm).force)
 
     def gripper_is_holding(self, arm: str) -> bool:
-        """Not fully closed (1.5 mm above the closed gap, as in the twin) and squeezing with more
-        than ``holding_force_threshold`` percent force."""
-        cfg = self.robot.arm(arm).gripper
-        return (self.gripper_opening(arm) > cfg.gap_closed + 0.0015
-                and self.gripper_force(arm) > self.options.holding_force_threshold)
+        """The gripper says ``gripping`` and not ``missed``.
+
+        Raises:
+            DriverError: the gripper reports an error (a fault: the robot is stopped unless read-only).
+        """
+        st = self._gstate(arm)
+        if st.error == STATE_TRUE and self.enabled and not self.read_only:
+            with self._guard(f"reading the {arm} gripper"):
+                self._gripper_fault(arm, st)
+        self._gripper_fault(arm, st)
+        return st.gripping == STATE_TRUE and st.missed != STATE_TRUE
 
     # ------------------------------------------------------------------ camera
     def capture(self) -> RGBDFrame:
@@ -525,11 +690,6 @@ class BaxterDriver(Driver):
         if self.camera is None:
             raise DriverError("no camera is configured for the baxter driver (camera type 'none')")
         return self.camera.capture()
-
-
-def _uncalibrated(gripper) -> bool:
-    """The SDK gripper says it is not calibrated (older SDKs without ``calibrated()`` say nothing)."""
-    return hasattr(gripper, "calibrated") and not gripper.calibrated()
 
 
 @contextlib.contextmanager
