@@ -7,6 +7,8 @@ import pytest
 
 from twin.config import RobotConfig, SetupConfig
 
+from rosmaster import ros_master  # noqa: F401 - the real ROS master fixture, for every test module
+
 SHARED_DATASETS = Path(__file__).resolve().parents[1].parent / "shared" / "datasets"
 
 

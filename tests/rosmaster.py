@@ -5,7 +5,7 @@ temporary folder, and ended, with every process it started, when the fixture end
 one ``init_node`` per process, so ROS-side test code runs in child processes
 (``RosMaster.python``); the test process itself never initialises a node.
 
-    from rosmaster import requires_ros, ros_master   # noqa: F401 (fixture)
+    from rosmaster import requires_ros   # the ros_master fixture comes from conftest.py
 
     @requires_ros
     def test_x(ros_master):

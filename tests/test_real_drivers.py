@@ -17,7 +17,7 @@ import fakes
 import numpy as np
 import pytest
 from fakes import shared
-from rosmaster import end_process, free_port, requires_ros, ros_master  # noqa: F401 (fixture)
+from rosmaster import end_process, free_port, requires_ros
 
 from twin.config import ConfigError, SetupConfig
 from twin.drivers.baxter import BaxterDriver, BaxterOptions

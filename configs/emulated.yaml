@@ -1,0 +1,44 @@
+# The real-robot driver against the twin emulating Baxter on a ROS master (hardware in the loop):
+#   roscore &                                                 # or any master: export ROS_MASTER_URI
+#   python -m twin.emulate --objects set1 &                   # the twin as Baxter and its D435
+#   python -m twin.trial --config configs/emulated.yaml --objects set1
+#   python -m twin.mirror --config configs/emulated.yaml --gui
+# The trial asks the operator to place each object: type `p NAME` into the emulator (or publish
+# NAME on /twin/emulator/place), then press Enter in the trial.  Everything below is what
+# configs/real.yaml says for the real robot, with the twin's calibration (configs/sim.yaml's).
+# Paths are relative to this file.
+robot: ../robots/baxter.yaml
+driver:
+  type: baxter                 # twin.drivers.baxter.BaxterDriver: Baxter's ROS topics
+  arm: right
+  speed_scale: 0.3             # as on the real robot
+  rate_hz: 100
+  node_name: baxter_grasp_twin
+  master_timeout: 3.0
+  topic_timeout: 5.0
+  state_timeout: 0.5
+  enable_timeout: 5.0
+  command_timeout: 0.2
+  # The emulator shares this machine's CPU with the driver (configs/real.yaml: 0.1 s); Baxter's
+  # command_timeout still bounds how long the arm runs on without setpoints.
+  watchdog_timeout: 0.2
+  raw: false                   # the emulator runs position mode only
+  settle_timeout: 1.0
+  settle_tolerance: 0.01
+  gripper_timeout: 5.0
+  gripper_velocity: 50.0
+  gripper_dead_zone: 5.0
+  preview: true
+  preview_options:
+    finger_table_tolerance: 0.001
+camera:
+  type: ros                    # twin.drivers.ros_camera.RosCamera on realsense2_camera's topics
+  intrinsics: ../calibration/d435.yaml
+  extrinsics: ../calibration/T_base_camera.yaml
+  noise: false                 # the emulated camera adds the D435's own
+  timeout: 10.0                # s, the emulator renders a frame in ~0.1-1 s
+# As configs/sim.yaml: the twin's table and workspace.
+workspace:
+  min: [0.25, -0.95, -0.172]
+  max: [1.10, 0.95, 0.60]
+scene: {}
