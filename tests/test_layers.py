@@ -122,11 +122,15 @@ def test_perception_and_learning_know_no_simulator_and_no_robot():
             assert not bad, f"{m} imports {bad}"
 
 
+#: Command lines that name ROS's errors (to say "install ROS" and exit 2) besides the robot side.
+ROS_ERROR_USERS = ("twin.trial", "twin.mirror", "twin.emulate", "twin.faults", "twin.touchoff", "calibration")
+
+
 def test_ros_is_reached_only_by_the_robot_side():
     graph = import_graph()
     users = sorted(m for m, deps in graph.items() if any(d.startswith("twin.ros") for d in deps)
                    and not m.startswith("twin.ros"))
-    assert all(m.startswith(("twin.drivers", "twin.sim", "twin.emulate")) for m in users), users
+    assert all(m.startswith(("twin.drivers", "twin.sim") + ROS_ERROR_USERS) for m in users), users
 
 
 def test_every_module_is_in_the_package_index():

@@ -151,7 +151,7 @@ def test_evaluate_prints_json(tmp_path, capsys):
                         "--json", "--overlays", str(tmp_path / "ov")])
     assert rc == 0
     res = json.loads(capsys.readouterr().out)
-    assert set(res) == {"accuracy", "correct", "n_images", "misses", "tta"} and res["tta"] == "none"
+    assert set(res) == {"accuracy", "correct", "n_images", "misses", "tta", "sparse_layers"} and res["tta"] == "none"
     assert res["n_images"] == 3 and 0 <= res["accuracy"] <= 1  # the held-out half of 6
     assert sum(res["misses"].values()) == res["n_images"] - res["correct"]
     assert len(list((tmp_path / "ov").glob("*.png"))) == 3

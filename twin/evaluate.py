@@ -71,7 +71,8 @@ def predict_maps(model: torch.nn.Module, x: torch.Tensor, bf16: bool = False,
     restored)."""
     was_training = model.training
     model.eval()
-    device = next(model.parameters()).device
+    # A model on the sparse kernel may hold no parameters at all (its layers keep plain tensors).
+    device = next(iter(model.parameters()), torch.empty(0)).device
     try:
         with torch.inference_mode(), autocast(device.type, bf16):
             out = model(x.to(device).contiguous(memory_format=torch.channels_last))
@@ -147,7 +148,8 @@ def rectangle_accuracy(model: torch.nn.Module, dataset, top_n: int = 1, batch_si
 
     if top_n < 1:
         raise ValueError(f"top_n must be >= 1, got {top_n}")
-    device = next(model.parameters()).device
+    # A model on the sparse kernel may hold no parameters at all (its layers keep plain tensors).
+    device = next(iter(model.parameters()), torch.empty(0)).device
     if bf16 is None:
         bf16 = bf16_available(device.type).bf16
     subset = dataset if indices is None else torch.utils.data.Subset(dataset, list(indices))
