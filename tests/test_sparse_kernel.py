@@ -134,3 +134,29 @@ def test_a_stride_1_transposed_convolution_is_its_equivalent_convolution(k, p):
     x = torch.randn(1, 6, 20, 21, generator=gen)
     with torch.inference_mode():
         assert torch.allclose(t(x), sk.as_convolution(t)(x), atol=1e-5)
+
+
+def test_batch_norms_of_a_module_called_twice_are_left_alone():
+    class Twice(nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.conv, self.bn = nn.Conv2d(3, 3, 3, padding=1), nn.BatchNorm2d(3)
+
+        def forward(self, x):
+            return self.bn(self.conv(x)) + self.conv(x)
+
+    torch.manual_seed(0)
+    m = Twice().eval()
+    m.bn.running_mean.normal_()
+    folded, n = sk.fold_batch_norms(m)
+    x = torch.randn(1, 3, 8, 8)
+    with torch.inference_mode():
+        assert n == 0 and torch.allclose(m(x), folded(x), atol=1e-6)
+
+
+@pytest.mark.parametrize("layer", [nn.Conv2d(3, 3, 3, padding=1, padding_mode="reflect"),
+                                   nn.Conv2d(3, 3, 3, padding="same"), nn.Conv2d(4, 4, 3, groups=2)])
+def test_layers_the_kernel_cannot_compute_are_refused(layer):
+    assert not sk.runs_on_kernel(layer)
+    with pytest.raises(ValueError, match="zero-padded"):
+        sk.SparseConv2d(layer)

@@ -30,7 +30,6 @@ from typing import Dict, List, Optional, Sequence
 import numpy as np
 import torch
 
-from twin import nets
 from twin.perception.precision import autocast, bf16_available, inference_model
 from twin.nets.tta import TTA_MODES, with_tta
 

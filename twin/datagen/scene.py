@@ -25,7 +25,7 @@ from twin.config import SceneConfig
 from twin.sim.world import World
 
 TABLE_RGBA = (0.72, 0.6, 0.45, 1.0)   # twin.sim.world.World's table colour
-DEFAULT_LIGHT = (0.5, -0.3, 1.0)       # twin.camera.SimCamera's light direction
+DEFAULT_LIGHT = (0.5, -0.3, 1.0)       # twin.sim.camera.SimCamera's light direction
 
 
 @dataclass(frozen=True)

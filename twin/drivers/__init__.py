@@ -43,6 +43,9 @@ def create_driver(setup: SetupConfig, *, world=None, read_only: bool = False) ->
     """
     cls = driver_class(setup.driver.type)
     if cls.is_twin:
+        if read_only:
+            raise ConfigError(f"{setup.source}: the {setup.driver.type} driver is the twin itself: it has no "
+                              "read-only mode (mirror a real-robot config)")
         if world is None:
             raise ConfigError(f"{setup.source}: the {setup.driver.type} driver runs on the twin's World: "
                               "pass world=")

@@ -109,6 +109,13 @@ def _ptr(t: torch.Tensor) -> int:
     return t.data_ptr()
 
 
+def runs_on_kernel(layer: nn.Module) -> bool:
+    """The layer is a convolution the sparse kernel computes exactly."""
+    return (isinstance(layer, (nn.Conv2d, nn.ConvTranspose2d)) and layer.groups == 1
+            and tuple(layer.dilation) == (1, 1) and layer.padding_mode == "zeros"
+            and isinstance(layer.padding, tuple) and all(isinstance(p, int) for p in layer.padding))
+
+
 class _Phase:
     """One call of the kernel: the kept weights of a set of output positions, as CSR."""
 
@@ -128,8 +135,9 @@ class SparseConv2d(nn.Module):
 
     def __init__(self, layer: nn.Conv2d | nn.ConvTranspose2d, threads: int | None = None):
         super().__init__()
-        if layer.groups != 1 or tuple(layer.dilation) != (1, 1):
-            raise ValueError("the sparse kernel runs convolutions with groups 1 and dilation 1 only")
+        if not runs_on_kernel(layer):
+            raise ValueError("the sparse kernel runs zero-padded convolutions with groups 1, dilation 1 "
+                             f"and integer padding only, not {layer}")
         self.transposed = isinstance(layer, nn.ConvTranspose2d)
         w = layer.weight.detach().float().cpu()
         # Conv: W[oc, ic, kh, kw]; transposed: W[ic, oc, kh, kw].
@@ -212,7 +220,8 @@ class SparseConv2d(nn.Module):
         for ph_ in phases:
             if len(ph_.off):
                 last = int(ph_.off.max()) + (ph_.rows - 1) * row_step + ph_.cols - 1
-                assert 0 <= int(ph_.off.min()) and last < size, "sparse layout reads outside its input"
+                if int(ph_.off.min()) < 0 or last >= size:     # never hand the C loop a read outside
+                    raise RuntimeError(f"sparse layout of {self.extra_repr()} reads outside its input")
         plan = (layout, row_step, phases, OH, OW)
         self._plans[key] = plan
         return plan
@@ -327,8 +336,8 @@ def sparsify(model: nn.Module, example: torch.Tensor, runs: int = 5, max_density
         desc = (f"{m.in_channels}->{m.out_channels} k{m.kernel_size[0]} s{m.stride[0]} "
                 f"{shape[2]}x{shape[3]}")
         nnz = int(torch.count_nonzero(m.weight))
-        key = (name, desc, nnz, torch.get_num_threads())
-        runnable = m.groups == 1 and tuple(m.dilation) == (1, 1)
+        key = (name, kind, desc, tuple(shape), tuple(m.padding), nnz, torch.get_num_threads())
+        runnable = runs_on_kernel(m)
         choice = _MEASURED.get(key)
         if choice is None:
             x = torch.randn(shape)
@@ -417,6 +426,10 @@ def fold_batch_norms(model: nn.Module) -> tuple[nn.Module, int]:
         log.info("batch norms not folded: %s cannot be traced (%s)", type(model).__name__, exc)
         return model, 0
     mods = dict(gm.named_modules())
+    calls: dict[str, int] = {}
+    for n in gm.graph.nodes:
+        if n.op == "call_module":
+            calls[n.target] = calls.get(n.target, 0) + 1
     folded = 0
     for node in list(gm.graph.nodes):
         if node.op != "call_module" or not isinstance(mods[node.target], nn.BatchNorm2d):
@@ -428,6 +441,10 @@ def fold_batch_norms(model: nn.Module) -> tuple[nn.Module, int]:
         if not isinstance(conv, (nn.Conv2d, nn.ConvTranspose2d)) or conv.groups != 1:
             continue
         bn = mods[node.target]
+        # A module called from two places would be changed for both; batch statistics only
+        # exist where the norm tracks them.
+        if calls[prev.target] != 1 or calls[node.target] != 1 or bn.running_var is None:
+            continue
         scale = (bn.weight if bn.affine else torch.ones_like(bn.running_var)) / torch.sqrt(bn.running_var + bn.eps)
         shift = (bn.bias if bn.affine else torch.zeros_like(bn.running_mean)) - bn.running_mean * scale
         with torch.no_grad():
