@@ -22,12 +22,14 @@ driver:
   # The emulator shares this machine's CPU with the driver (configs/real.yaml: 0.1 s); Baxter's
   # command_timeout still bounds how long the arm runs on without setpoints.
   watchdog_timeout: 0.2
-  raw: false                   # the emulator runs position mode only
+  raw: false                   # refused when true (as on the real robot); the emulator runs position mode only
   settle_timeout: 1.0
   settle_tolerance: 0.01
   gripper_timeout: 5.0
   gripper_velocity: 50.0
   gripper_dead_zone: 5.0
+  moving_force: 100.0
+  tcp_warning: 0.005
   preview: true
   preview_options:
     finger_table_tolerance: 0.001
@@ -41,4 +43,5 @@ camera:
 workspace:
   min: [0.25, -0.95, -0.172]
   max: [1.10, 0.95, 0.60]
-scene: {}
+scene:
+  finger_stiffness: 30000.0     # N/m: compliant finger pads, so the guard (driver.guard_force) reads real forces

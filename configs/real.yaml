@@ -16,13 +16,16 @@ driver:
   command_timeout: 0.2         # s, Baxter holds position when joint commands stop this long (joint_command_timeout)
   watchdog_timeout: 0.1        # s, the twin holds the arm when setpoints stop this long
   # position_speed: 0.45       # Baxter's position-mode speed ratio, set_speed_ratio (default 1.5 x speed_scale)
-  raw: false                   # true: RAW_POSITION_MODE, bypasses Baxter's smoothing, safety and collision avoidance
+  raw: false                   # must stay false: RAW_POSITION_MODE bypasses Baxter's safety and collision avoidance (refused)
+  # tracking_tolerance: 0.12   # rad a joint may trail its setpoint before the motion faults (default: per joint, from the speed)
   settle_timeout: 1.0          # s, hold the last setpoint at most this long for the arm to arrive
   settle_tolerance: 0.01       # rad, tracking error that counts as arrived
   gripper_timeout: 5.0         # s, wait for gripper calibrate / open / close (and each command's acknowledgement)
   gripper_velocity: 50.0       # percent of the gripper's speed (configure)
   gripper_dead_zone: 5.0       # percent of the stroke: a go is done this close to its target (configure)
-  # holding_force: 30.0        # percent, force kept on a held object (default: the close force)
+  moving_force: 100.0          # percent of the gripper's force while closing (configure); a close's force in N overrides it
+  # holding_force: 30.0        # percent, force kept on a held object (default: the moving force)
+  tcp_warning: 0.005           # m, warn at connect when the twin's TCP and Baxter's endpoint_state differ by more
   preview: true                # run every trajectory in the twin first; refuse collisions
   preview_options:             # twin.sim.preview.TwinPreview
     finger_table_tolerance: 0.001   # m the finger pads may press into the table
@@ -48,6 +51,7 @@ workspace:
   max: [1.10, 0.95, 0.60]
 # The twin's table, used by the preview's collision check: set it to the real one
 # (m; table_height above the floor under the pedestal, x from the base origin).
+# python -m twin.touchoff --config configs/real.yaml measures table_height with the robot and writes it here.
 scene:
   table_height: 0.75
   table_x_min: 0.45

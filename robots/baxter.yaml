@@ -50,4 +50,4 @@ gripper:
   gap_open: 0.046
   force_limit: 20.0            # N per finger
   finger_friction: 1.5
-  tcp_offset: 0.13             # m, TCP below the gripper base, between the finger tips
+  tcp_offset: 0.1327           # m, TCP below the gripper base (the URDF's {side}_endpoint joint), between the finger tips; the TCP itself is each arm's tcp_link

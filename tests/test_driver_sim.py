@@ -2,18 +2,22 @@
 import numpy as np
 import pytest
 
+from twin.config import DEFAULT_GUARD_FORCE
+from twin.executive import ExecutiveConfig
 from twin.drivers import DriverError, create_driver
 from twin.ik import top_down_pose
 from twin.objects import ObjectSpec
 from twin.paths import OBJECTS_DIR
 from twin.safety import SafetyError
 from twin.trajectory import JointTrajectory, plan_joint_motion, plan_path
+from twin.config import SceneConfig
 from twin.sim.world import World
 
 
 @pytest.fixture(scope="module")
 def rig(setup_config):
-    with World(setup_config.robot) as w:
+    # Compliant finger pads, as the guarded setups have them (configs/sim_guarded.yaml).
+    with World(setup_config.robot, SceneConfig(finger_stiffness=3e4)) as w:
         d = create_driver(setup_config, world=w)
         with d:
             yield w, d
@@ -106,3 +110,103 @@ def test_tcp_pose_matches_kinematics(rig):
     w, d = rig
     q = d.joint_positions("right")
     assert np.allclose(d.tcp_pose("right"), d.kinematics["right"].fk(q), atol=1e-6)
+
+
+def _descend_onto_jar_top(d, w, stop_force):
+    """Closed fingers lowered along a straight line onto an upright spice jar's top."""
+    from twin.objects import load_object_set
+
+    jar = load_object_set("set1").get("spice_jar")
+    w.remove_objects()
+    w.add_object(jar, (0.68, -0.22), 0.0)
+    w.settle()
+    p = w.object_pose("spice_jar")[:3, 3]
+    top = p[2] + 0.035
+    arm, kin = d.arm_config("right"), d.kinematics["right"]
+    target = np.array([p[0], p[1], top - 0.03])       # the grasp pose, 3 cm into the jar
+    pre = kin.ik(top_down_pose(target + [0, 0, 0.05], 0.0))
+    d.execute_trajectory("right", plan_joint_motion(arm, d.joint_positions("right"), pre.q))
+    d.gripper_close("right")
+    W, q = [pre.q], pre.q
+    for dz in np.linspace(0.05, 0.0, 6)[1:]:
+        q = kin.ik(top_down_pose(target + [0, 0, dz], 0.0), seed=q, rest=pre.q).q
+        W.append(q)
+    # At the speed of the executive's guarded stretch.
+    r = d.execute_trajectory("right", plan_path(arm, W, ExecutiveConfig().guard_speed_scale), stop_force=stop_force)
+    return r, top, p
+
+
+@pytest.mark.parametrize("stop_force", [DEFAULT_GUARD_FORCE, 5.0])
+def test_a_guarded_descent_onto_the_spice_jar_stops_within_10n_of_the_guard(rig, stop_force):
+    w, d = rig
+    r, top, p = _descend_onto_jar_top(d, w, stop_force)
+    try:
+        assert r.stopped_by_contact and not r.completed, r
+        assert stop_force < r.peak_force <= stop_force + 10.0
+        assert r.peak_force <= 25.0
+        # It stopped on the top (the finger tips reach ~5 mm below the TCP) and the jar stayed put.
+        assert d.tcp_pose("right")[2, 3] == pytest.approx(top + 0.005, abs=0.004)
+        assert np.linalg.norm(w.object_pose("spice_jar")[:3, 3] - p) < 0.002
+    finally:
+        d.gripper_open("right")
+        up = plan_path(d.arm_config("right"), [d.joint_positions("right"), d.arm_config("right").neutral])
+        d.execute_trajectory("right", up)
+        w.remove_objects()
+
+
+def test_an_unguarded_descent_reports_its_peak_force_and_does_not_stop(rig):
+    w, d = rig
+    r, top, p = _descend_onto_jar_top(d, w, None)
+    try:
+        assert r.completed and not r.stopped_by_contact
+        assert r.peak_force > 50.0           # it pushed on: the guard is what keeps it low
+    finally:
+        d.gripper_open("right")
+        d.execute_trajectory("right", plan_path(d.arm_config("right"),
+                                                [d.joint_positions("right"), d.arm_config("right").neutral]))
+        w.remove_objects()
+
+
+def test_guarded_close_does_not_stop_on_the_squeeze_and_stop_force_is_checked(rig):
+    """The fingers squeezing a block press it from both sides: that is no contact to stop on."""
+    w, d = rig
+    spec = ObjectSpec(name="block4", urdf=OBJECTS_DIR / "urdf" / "toy_cube.urdf", scale=4 / 3, mass=0.05,
+                      friction=0.9)
+    w.remove_objects()
+    w.add_object(spec, (0.68, -0.22), 0.0)
+    w.settle()
+    d.gripper_open("right")
+    W = _move_tcp_to(d, w.object_pose("block4")[:3, 3])
+    try:
+        assert d.gripper_close("right", stop_force=DEFAULT_GUARD_FORCE) is False
+        assert d.gripper_is_holding("right")
+        assert d.contact_force("right") < 5.0          # 2 x 20 N of squeeze, balanced
+        with pytest.raises(ValueError, match="stop_force"):
+            d.execute_trajectory("right", plan_path(d.arm_config("right"), W[::-1]), stop_force=0.0)
+        r = d.execute_trajectory("right", plan_path(d.arm_config("right"), W[::-1]), stop_force=DEFAULT_GUARD_FORCE)
+        assert r.completed and not r.stopped_by_contact and r.peak_force < DEFAULT_GUARD_FORCE
+    finally:
+        d.gripper_open("right")
+        w.settle()
+        w.remove_objects()
+        d.execute_trajectory("right", plan_joint_motion(d.arm_config("right"), d.joint_positions("right"),
+                                                        d.arm_config("right").neutral))
+
+
+def test_camera_housing_sits_at_the_true_mount_and_is_measured(rig, setup_config):
+    """The housing is a body at the camera's true mount (behind the lens, out of its own view);
+    the driver tracks the closest any executed setpoint came to it."""
+    from twin import transforms as tf
+    from twin.sim.world import CAMERA_BODY_HALF_EXTENTS
+
+    w, d = rig
+    assert w.camera_body is not None
+    pos, _ = w.client.getBasePositionAndOrientation(w.camera_body)
+    T = setup_config.true_extrinsics().matrix
+    expected = tf.apply(w.T_world_base @ T, np.array([0.0, 0.0, -CAMERA_BODY_HALF_EXTENTS[2]]))
+    assert np.allclose(pos, expected, atol=1e-6)
+    lo, hi = w.client.getAABB(w.camera_body)
+    assert max(np.subtract(hi, lo)) == pytest.approx(0.09, abs=0.01)
+    assert np.isfinite(d.camera_clearance)       # earlier tests moved the arm near it
+    frame = d.capture()                           # the housing is not in its own frames
+    assert np.isfinite(frame.depth).all()

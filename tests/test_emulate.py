@@ -494,6 +494,8 @@ try:
     driver.execute_trajectory("right", motion(0.1)); out["refused"] = False
 except DriverError as exc:
     out["refused"] = str(exc)
+driver.resume()
+out["resumed"] = driver.execute_trajectory("right", motion(0.1)).completed
 print(json.dumps(out))
 """)
     finally:
@@ -501,7 +503,8 @@ print(json.dumps(out))
     assert r["error"] and "stop" in r["error"].lower(), r
     assert r["last_after_press"] < 0.1, r
     assert r["sent_after_enable"] == 0 and r["moved_after_enable"] < 0.005, r
-    assert r["refused"], "the driver carried on after an e-stop without being reconnected"
+    assert r["refused"] and "resume()" in r["refused"], "the driver carried on after an e-stop without resume"
+    assert r["resumed"], r
 
 
 def test_robot_disabled_at_start_is_enabled_by_connect(ros_master):
@@ -636,3 +639,136 @@ def test_trial_set1_through_the_ros_driver(ros_master, tmp_path):
     assert len(outcomes) == 11
     assert outcomes.count("success") >= 10, (outcomes, [a["message"] for a in report["attempts"]], log[-2000:])
     assert not [a for a in report["attempts"] if "retreat_error" in a["details"]], report["attempts"]
+
+
+# The driver without the camera, against an emulator that runs none (a faster start).
+DRIVER_NO_CAMERA = DRIVER.replace('driver = driver_class("baxter").from_setup(setup)', """import dataclasses
+setup = dataclasses.replace(setup, camera=dataclasses.replace(setup.camera, type="none"))
+driver = driver_class("baxter").from_setup(setup)
+state_msgs = []
+def connect():
+    # The driver's link checks each topic's first message; this test's own subscribers come after.
+    driver.connect()
+    rospy.Subscriber("/robot/state", message_class("AssemblyState"), lambda m: state_msgs.append(m))""")
+
+
+def driver_alone(master, body: str, *flags: str, timeout: float = 60.0) -> dict:
+    """``body`` in a driver child (no camera) against a fresh emulator (no camera, ``flags``)."""
+    emu = EmulatorProcess(master, "--no-camera", *flags)
+    try:
+        out = master.python(DRIVER_NO_CAMERA + body, timeout=timeout).stdout.strip().splitlines()
+    finally:
+        emu.stop()
+    return json.loads(out[-1])
+
+
+def test_a_blocked_joint_is_a_tracking_fault_that_holds_the_enabled_arm(ros_master):
+    t0 = time.monotonic()
+    r = driver_alone(ros_master, """
+connect()
+out["tcp_mismatch"] = driver.tcp_mismatch["right"]
+block = pub("/twin/emulator/block_joint", String)
+t = []
+def go():
+    time.sleep(0.5); t.append(time.monotonic()); block.publish(String("right_s0"))
+threading.Thread(target=go).start()
+try:
+    driver.execute_trajectory("right", motion()); out["error"] = None
+except DriverError as exc:
+    out["error"] = str(exc)
+out["after"] = time.monotonic() - t[0]
+q0 = driver.joint_positions("right"); time.sleep(0.5)
+out["drift"] = float(np.max(np.abs(driver.joint_positions("right") - q0)))
+out["enabled"] = bool(state_msgs[-1].enabled) and not state_msgs[-1].stopped
+block.publish(String("")); time.sleep(0.3)
+driver.resume()
+out["resumed"] = driver.execute_trajectory("right", motion(-0.1)).completed
+print(json.dumps(out))
+""")
+    assert r["error"] and "tracking error on right_s0" in r["error"], r
+    assert r["after"] < 1.0 and r["drift"] < 0.01, r
+    assert r["enabled"] and r["resumed"], r
+    assert r["tcp_mismatch"] < 0.005, r              # the twin's FK is the emulator's endpoint
+    assert time.monotonic() - t0 < 40
+
+
+def test_a_start_off_the_lagging_arm_is_led_in(ros_master):
+    r = driver_alone(ros_master, """
+connect()
+cmds = []
+rospy.Subscriber("/robot/limb/right/joint_command", message_class("JointCommand"),
+                 lambda m: cmds.append(list(m.command)), tcp_nodelay=True)
+first = motion(0.3)
+driver.execute_trajectory("right", first)
+# Planned from where the first motion ended, not from the lagging arm, and 0.03 rad off on w0.
+start = first.positions[-1].copy(); start[4] += 0.03
+goal = start.copy(); goal[0] -= 0.3
+out["gap"] = float(np.max(np.abs(driver.joint_positions("right") - start)))
+n = len(cmds)
+r = driver.execute_trajectory("right", plan_joint_motion(arm, start, goal, setup.driver.speed_scale))
+time.sleep(0.2)
+q = np.array(cmds[n:])
+out.update(completed=r.completed, fault=driver.fault,
+           speed=(np.abs(np.diff(q, axis=0)) / 0.01 / (arm.max_velocity * setup.driver.speed_scale)).max(axis=0).tolist())
+print(json.dumps(out))
+""")
+    assert 0.02 < r["gap"] < 0.05, r
+    assert r["completed"] and r["fault"] is None, r
+    # No step faster than the velocity limits (a dropped command doubles one step: 2.1x).
+    assert max(r["speed"]) < 2.1, r
+
+
+def test_a_gripper_fault_keeps_the_gripper_and_the_robot_enabled(ros_master):
+    r = driver_alone(ros_master, """
+connect()
+driver.gripper_calibrate("right"); driver.gripper_open("right"); driver.gripper_close("right")
+ee = []
+rospy.Subscriber("/robot/end_effector/right_gripper/command", message_class("EndEffectorCommand"),
+                 lambda m: ee.append(m.command))
+time.sleep(0.5)                        # done within the dead zone: let the fingers come to rest
+gap = driver.gripper_opening("right")
+pub("/twin/emulator/gripper_error", Bool).publish(Bool(True)); time.sleep(0.3)
+try:
+    driver.gripper_is_holding("right"); out["error"] = None
+except DriverError as exc:
+    out["error"] = str(exc)
+time.sleep(0.5)
+out.update(commands=ee, gap_change=abs(driver.gripper_opening("right") - gap),
+           enabled=bool(state_msgs[-1].enabled) and not state_msgs[-1].stopped, fault=driver.fault)
+print(json.dumps(out))
+""", "--gripper-calibrated")
+    assert r["error"] and "gripper reports an error" in r["error"], r
+    assert r["commands"] == [] and r["gap_change"] < 0.001, r      # the gripper is left as it is
+    assert r["enabled"] and r["fault"], r
+
+
+def test_touch_off_writes_the_measured_table_height(ros_master, tmp_path):
+    import numpy as np
+
+    from twin.config import SetupConfig
+    from twin.ik import Kinematics
+    from twin.touchoff import FINGER_TIP_BELOW_TCP
+
+    cfg = tmp_path / "emulated.yaml"
+    cfg.write_text((REPO / "configs" / "emulated.yaml").read_text().replace("../", str(REPO) + "/"))
+    emu = EmulatorProcess(ros_master, "--no-camera")
+    try:
+        proc = ros_master.popen([sys.executable, "-m", "twin.touchoff", "--config", str(cfg), "--samples", "2"],
+                                stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            out, err = proc.communicate("\n\n", timeout=60)
+        finally:
+            end_process(proc)
+    finally:
+        emu.stop()
+    assert proc.returncode == 0, out + err
+    setup = SetupConfig.from_yaml(cfg)
+    arm = setup.robot.arm("right")
+    kin = Kinematics(setup.robot, "right")
+    try:
+        tcp_z = kin.fk(np.array(arm.neutral))[2, 3]          # the emulated arm waits at neutral
+    finally:
+        kin.close()
+    expect = tcp_z - FINGER_TIP_BELOW_TCP + setup.robot.base_xyz[2]
+    assert setup.scene.table_height == pytest.approx(expect, abs=0.002), out
+    assert "wrote scene.table_height" in out

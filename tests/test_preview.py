@@ -152,3 +152,24 @@ def test_preview_refusal_never_reaches_the_real_robot(monkeypatch):
         world.reset_joints(arm.joints, arm.neutral)
         g = arm.gripper
         world.reset_joints(g.joints, [g.finger_travel, -g.finger_travel])
+
+
+def test_the_camera_housing_is_avoided_where_it_is_a_collision_body(setup_config):
+    """With the housing at the camera's true mount as a collision body, the preview refuses a
+    motion that sweeps the upper arm through it, naming the camera; measured only, it does not."""
+    from twin.ik import Kinematics
+
+    for collide in (True, False):
+        with World(setup_config.robot) as w:
+            w.add_camera_body(setup_config.true_extrinsics().matrix, collide=collide)
+            arm = setup_config.robot.arm("right")
+            kin = Kinematics(setup_config.robot, "right")
+            pre = kin.ik(top_down_pose(np.array([0.68, -0.22, w.table_top_z + 0.12]), 0.0), rest=np.array(arm.neutral))
+            kin.close()
+            traj = plan_joint_motion(arm, np.array(arm.neutral), pre.q)
+            preview = TwinPreview(w, workspace=setup_config.workspace)
+            if collide:
+                with pytest.raises(PreviewError, match="would hit the camera"):
+                    preview.check("right", traj)
+            else:
+                assert preview.check("right", traj).min_camera_clearance == np.inf

@@ -305,7 +305,7 @@ def test_a_late_tick_shifts_the_schedule_without_a_burst(rig):
     assert dt.max() == pytest.approx(0.06, abs=1e-6) and dt.min() > 0.0099
 
 
-def test_watchdog_holds_stops_and_disables_when_setpoints_stop(rig):
+def test_watchdog_holds_and_refuses_until_resume(rig):
     from twin.drivers import DriverError
 
     d = fake_driver(rig)
@@ -314,10 +314,12 @@ def test_watchdog_holds_stops_and_disables_when_setpoints_stop(rig):
         rig.clock.stall_at[len(rig.clock.sleeps) + 60] = 0.3         # longer than the 0.1 s watchdog
         with pytest.raises(DriverError, match="watchdog stopped the arm: no setpoint for 3.. ms"):
             d.execute_trajectory(ARM, traj)
-        assert not d.enabled and rig.link.state["stopped"]
-        with pytest.raises(DriverError, match="robot is disabled .*watchdog"):
+        assert "watchdog" in d.fault and rig.link.state["enabled"] and not rig.link.state["stopped"]
+        with pytest.raises(DriverError, match="driver stopped the robot .*watchdog.*resume"):
             d.execute_trajectory(ARM, approach(d))
-    assert rig.log.find("link.set_super_stop")
+        d.resume()
+        assert d.execute_trajectory(ARM, approach(d)).completed
+    assert not rig.log.find("link.set_super_stop")
 
 
 @pytest.mark.parametrize("exc", [RuntimeError("lost the robot"), KeyboardInterrupt()])
@@ -337,7 +339,8 @@ def test_exception_or_interrupt_while_streaming_stops_and_disables(rig, exc):
         with d:
             d.execute_trajectory(ARM, approach(d))
     assert type(exc).__name__ in d.fault and not d.is_connected
-    assert rig.log.find("link.set_super_stop") and not rig.link.state["enabled"]
+    # Held, never stopped; disconnect left motor power as found (off: the driver enabled it).
+    assert not rig.log.find("link.set_super_stop") and not rig.link.state["enabled"]
 
 
 @pytest.mark.parametrize("what, act, match", [
@@ -362,7 +365,194 @@ def test_the_robot_stopping_mid_trajectory_ends_it(rig, what, act, match):
         rig.link.command_joints = counting
         with pytest.raises(DriverError, match=match):
             d.execute_trajectory(ARM, approach(d))
-        assert not d.enabled
+        assert d.fault and not rig.log.find("link.set_super_stop")
+
+
+def test_estop_then_release_and_reenable_moves_nothing_until_resume(rig):
+    from twin.drivers import DriverError
+
+    d = fake_driver(rig)
+    real = rig.link.command_joints
+    sent = []
+
+    def counting(side, names, q, raw=False):
+        sent.append(1)
+        if len(sent) == 30:
+            rig.link.state.update(estop_button=1, enabled=False, stopped=True)
+        real(side, names, q, raw)
+
+    with d:
+        rig.link.command_joints = counting
+        with pytest.raises(DriverError, match="e-stop pressed"):
+            d.execute_trajectory(ARM, approach(d))
+        with pytest.raises(DriverError, match="its e-stop is pressed"):
+            d.resume()
+        rig.link.state.update(estop_button=3)           # released, then reset and enabled by hand
+        rig.link.set_super_reset()
+        rig.link.set_super_enable(True)
+        n = len(rig.log.find("link.command_joints"))
+        with pytest.raises(DriverError, match="driver stopped the robot"):
+            d.execute_trajectory(ARM, approach(d))
+        with pytest.raises(DriverError, match="driver stopped the robot"):
+            d.gripper_open(ARM)
+        assert len(rig.log.find("link.command_joints")) == n
+        d.resume()
+        assert d.fault is None and d.execute_trajectory(ARM, approach(d)).completed
+
+
+def test_a_blocked_joint_is_a_tracking_fault_that_holds(rig):
+    from twin.drivers import DriverError
+
+    d = fake_driver(rig)
+    with d:
+        traj = approach(d)
+        rig.link.blocked = {"right_s0"}
+        with pytest.raises(DriverError, match=r"tracking error on right_s0: 0\.\d+ rad .*tracking_tolerance"):
+            d.execute_trajectory(ARM, traj)
+        _, q = commanded(rig)
+        np.testing.assert_allclose(q[-1], d.joint_positions(ARM))     # held at the measured joints
+        assert rig.link.state["enabled"] and not rig.log.find("link.set_super_stop") and d.fault
+
+
+def test_tracking_tolerance_default_follows_the_speed():
+    arm = shared.robot_config().arm(ARM)
+    lim = BaxterOptions().tracking_limits(arm, 0.3)
+    np.testing.assert_allclose(lim[:4], 0.05 + 0.15 * 0.3 * 1.5)
+    np.testing.assert_allclose(lim[4:], 0.05 + 0.15 * 0.3 * 4.0)
+    assert np.all(BaxterOptions(tracking_tolerance=0.2).tracking_limits(arm, 0.3) == 0.2)
+
+
+def test_raw_position_mode_is_refused():
+    with pytest.raises(ConfigError, match="bypasses Baxter's own safety and collision avoidance"):
+        BaxterOptions.from_mapping({"raw": True})
+
+
+def test_a_start_off_the_measured_joints_is_led_in_smoothly(rig):
+    from twin import safety
+
+    arm = shared.robot_config().arm(ARM)
+    with fake_driver(rig) as d:
+        traj = approach(d)
+        n0 = len(rig.log.find("link.command_joints"))
+        rig.link.joints["right_w0"] += 0.03                  # the arm sagged / lags: 0.03 rad off
+        here = d.joint_positions(ARM)
+        r = d.execute_trajectory(ARM, traj)
+        _, q = commanded(rig)
+        q = q[n0:]
+        assert r.completed and np.abs(q[0] - here).max() < 1e-9
+        steps = np.abs(np.diff(q[:r.setpoints], axis=0)) / 0.01
+        assert np.all(steps <= 0.3 * arm.max_velocity * 1.05)
+        traj = approach(d, z=0.0)
+        rig.link.joints["right_w0"] += 0.06
+        with pytest.raises(safety.SafetyError, match="starts 0.06. rad away from right_w0"):
+            d.execute_trajectory(ARM, traj)
+
+
+def test_tcp_pose_is_forward_kinematics_and_a_mismatch_is_warned(rig, caplog):
+    d = fake_driver(rig)
+    with caplog.at_level("WARNING"), d:
+        assert d.tcp_mismatch[ARM] < 1e-6 and "endpoint_state" not in caplog.text
+        np.testing.assert_allclose(d.tcp_pose(ARM), shared.kinematics()[ARM].fk(d.joint_positions(ARM)))
+    rig.link.endpoint_offset = (0.0, 0.0, 0.008)
+    with caplog.at_level("WARNING"), fake_driver(rig) as d:
+        assert d.tcp_mismatch[ARM] == pytest.approx(0.008)
+        assert "8.0 mm from Baxter's endpoint_state" in caplog.text
+
+
+def test_tcp_offset_of_the_robot_file_is_the_urdfs():
+    kin = shared.kinematics()[ARM]
+    q = np.array(kin.arm.neutral)
+    kin.fk(q)
+    c = kin.client
+    base = c.getLinkState(kin.body, kin.link_index["right_gripper_base_link"], computeForwardKinematics=True)[4]
+    tcp = c.getLinkState(kin.body, kin.tcp, computeForwardKinematics=True)[4]
+    assert np.linalg.norm(np.subtract(tcp, base)) == pytest.approx(kin.arm.gripper.tcp_offset, abs=1e-4)
+
+
+def test_disconnect_leaves_a_robot_found_enabled_enabled_and_disable_is_the_operators(rig):
+    from twin.drivers import DriverError
+
+    rig.link.state["enabled"] = True
+    with fake_driver(rig) as d:
+        d.execute_trajectory(ARM, approach(d))
+    assert rig.link.state["enabled"] and (False,) not in [c.args for c in rig.log.find("link.set_super_enable")]
+    with fake_driver(rig) as d:
+        d.disable()
+        assert not rig.link.state["enabled"]
+        with pytest.raises(DriverError, match="disabled by the operator"):
+            d.execute_trajectory(ARM, approach(d))
+        d.resume()
+        assert rig.link.state["enabled"]
+
+
+def test_a_guarded_move_stops_on_contact_force(rig):
+    d = fake_driver(rig)
+    real = rig.link.command_joints
+    sent = []
+    rig.link.force[ARM] = (0.0, 0.0, -12.0)                  # the gripper's weight: the bias
+
+    def pressing(side, names, q, raw=False):
+        sent.append(1)
+        if len(sent) > 40:
+            rig.link.force[ARM] = (0.0, 3.0, -12.0 + 0.5 * (len(sent) - 40))
+        real(side, names, q, raw)
+
+    with d:
+        rig.link.command_joints = pressing
+        r = d.execute_trajectory(ARM, approach(d), stop_force=5.0)
+        assert r.stopped_by_contact and not r.completed and 5.0 < r.peak_force < 6.0 and d.fault is None
+        assert r.setpoints < 50
+
+
+def test_gripper_not_electric_is_refused_at_connect(rig):
+    from twin.drivers import DriverError
+
+    rig.link.ui_type[ARM] = 1
+    with pytest.raises(DriverError, match="right gripper is not electric: .*ui_type 1 \\(a suction cup\\)"):
+        fake_driver(rig).connect()
+    assert not rig.log.find("link.set_super_enable")
+
+
+def test_gripper_forces_come_from_the_config_and_an_error_keeps_the_grip(rig):
+    from twin.drivers import DriverError
+
+    rig.hold_object(ARM, 0.03)
+    with fake_driver(rig, options=BaxterOptions(moving_force=60.0, holding_force=25.0)) as d:
+        d.gripper_calibrate(ARM)
+        d.gripper_open(ARM)
+        d.gripper_close(ARM)
+        assert d.gripper_is_holding(ARM)
+        d.gripper_open(ARM)
+        d.gripper_close(ARM, force=10.0)
+        conf = [c.args[2] for c in rig.log.find("link.gripper_command") if c.args[1] == "configure"]
+        assert [(c["moving_force"], c["holding_force"]) for c in conf] == [(60.0, 25.0), (50.0, 25.0)]
+        assert d.gripper_is_holding(ARM)
+        n = len(rig.log.find("link.gripper_command"))
+        rig.link.grippers[ARM]["error"] = 1
+        with pytest.raises(DriverError, match="right gripper reports an error"):
+            d.gripper_is_holding(ARM)
+        assert len(rig.log.find("link.gripper_command")) == n          # the gripper is left as it is
+        assert rig.link.grippers[ARM]["gripping"] == 1 and rig.link.state["enabled"]
+        assert "gripper reports an error" in d.fault and not rig.log.find("link.set_super_stop")
+
+
+def test_touch_off_measures_the_table_and_writes_the_scene(rig, tmp_path):
+    from twin.touchoff import FINGER_TIP_BELOW_TCP, table_z_from_touches, touch_off, write_table_height
+
+    with fake_driver(rig, read_only=True) as d:
+        z = touch_off(d, ARM, 2, ask=lambda prompt: "")
+        assert z == pytest.approx(d.tcp_pose(ARM)[2, 3] - FINGER_TIP_BELOW_TCP)
+    assert not rig.log.find("link.set_super_enable") and not rig.log.find("link.command_joints")
+    with pytest.raises(ValueError, match="differ by 5.0 mm"):
+        table_z_from_touches([-0.17, -0.175])
+    for name in ("real.yaml", "emulated.yaml"):
+        f = tmp_path / name
+        f.write_text((ROOT / "configs" / name).read_text().replace("../", str(ROOT) + "/"))
+        write_table_height(f, 0.7612)
+        s = SetupConfig.from_yaml(f)
+        assert s.scene.table_height == pytest.approx(0.7612)
+        if name == "real.yaml":
+            assert s.scene.table_x_min == 0.45 and s.workspace is not None
 
 
 def test_a_pressed_estop_is_named_on_connect(rig):
@@ -520,7 +710,7 @@ with d:
     out["open"] = d.gripper_opening("right")
     d.gripper_close("right", force=10.0)
     out.update(holding=d.gripper_is_holding("right"), closed_on=d.gripper_opening("right"),
-               tcp=d.tcp_pose("right")[:3, 3].tolist(), wrench=d.endpoint_wrench("right").tolist())
+               tcp=d.endpoint_pose("right")[:3, 3].tolist(), fk=d.tcp_pose("right")[:3, 3].tolist(), mismatch=d.tcp_mismatch["right"], wrench=d.endpoint_wrench("right").tolist())
     d.wait(0.2)
     try:
         d.gripper_open("left")
@@ -528,7 +718,7 @@ with d:
         out["uncalibrated"] = str(e)
     out["enabled_after_fault"] = d.enabled
     out["fault"] = d.fault
-with d:                                  # reconnect: the stopped robot is reset and enabled again
+with d:                                  # reconnect: the fault is cleared, the robot enabled again
     out["status2"] = str(d.robot_status())
     d.gripper_calibrate("left"); d.gripper_open("left"); d.gripper_close("left")
     out["left_holding"] = d.gripper_is_holding("left")
@@ -544,8 +734,9 @@ with d:                                  # reconnect: the stopped robot is reset
     assert out["open"] > g.gap_closed + 0.95 * (g.gap_open - g.gap_closed)      # within the 5 % dead zone
     assert out["holding"] and out["closed_on"] == pytest.approx(g.gap_closed + 0.4 * (g.gap_open - g.gap_closed))
     assert out["tcp"] == pytest.approx([0.7, -0.2, 0.1]) and out["wrench"][2] == pytest.approx(-4.5)
+    assert out["mismatch"] > 0.005          # the fake robot's fixed endpoint is not the FK: warned at connect
     assert "left gripper did not open: it is not calibrated" in out["uncalibrated"]
-    assert not out["enabled_after_fault"] and "DriverError during opening the left gripper" in out["fault"]
+    assert out["enabled_after_fault"] and "DriverError during opening the left gripper" in out["fault"]
     assert out["left_holding"] is False                                      # closed on nothing: missed
 
     cmds = rec["joint_command"]["right"]
@@ -556,8 +747,8 @@ with d:                                  # reconnect: the stopped robot is reset
     assert np.median(np.diff(t)) == pytest.approx(0.01, abs=0.003)          # streamed at 100 Hz
     assert rec["command_timeout"] == {"right": 0.5, "left": 0.5}              # latched, as configured
     assert rec["speed_ratio"]["right"] == pytest.approx(0.45)               # 1.5 x speed_scale 0.3
-    assert rec["stop"] == 1 and rec["reset"] >= 1                           # the fault stopped it; reconnect reset
-    assert rec["enable"][0] is True and rec["enable"][-1] is False
+    assert rec["stop"] == 0                          # the gripper fault held the arms; nothing stopped the robot
+    assert rec["enable"][0] is True and rec["enable"][-1] is False          # found disabled: left disabled
     right = rec["gripper"]["right"]
     assert [c[0] for c in right] == ["calibrate", "go", "configure", "go"]
     assert right[1][1] == {"position": 100.0} and right[3][1] == {"position": 0.0}
@@ -640,8 +831,9 @@ with d:
     with fake_baxter(ros_master, tmp_path, "--gripper-error") as robot:
         out = run_driver(ros_master, cfg, body)
         rec = robot.record()
-    assert "the right gripper reports an error" in out["error"] and not out["enabled"]
-    assert rec["stop"] == 1
+    # A fault holds: the robot stays enabled and is never stopped by the driver.
+    assert "the right gripper reports an error" in out["error"] and out["enabled"]
+    assert rec["stop"] == 0
 
 
 @requires_ros

@@ -7,6 +7,7 @@ import pytest
 from twin import paths
 from twin import transforms as tf
 from twin.camera import project, robust_depth
+from twin.config import DEFAULT_GUARD_FORCE
 from twin.grasp_geometry import image_to_table_grasp, table_to_image_grasp
 from twin.nets import build, checkpoint
 from twin.objects import load_object_set
@@ -147,11 +148,13 @@ class ScriptedDetector:
                          {"preprocess": 0.0, "network": 0.0, "decode": 0.0, "total": 0.0})
 
 
-def test_blocked_descent_is_a_collision_not_a_fault(setup_config):
+@pytest.mark.parametrize("guard", [DEFAULT_GUARD_FORCE, None])
+def test_blocked_descent_is_reported_blocked_not_a_fault(setup_config, guard):
     """A grasp centred 12 mm off the axis of an upright spice jar (made heavy, so that it cannot be
-    pushed aside) puts one finger on its top: the executive reports a blocked descent and
-    retreats, instead of planning the lift from where the arm is not (which the safety layer
-    refuses)."""
+    pushed aside) puts one finger on its top: the guarded descent stops on contact, at most 10 N
+    above the guard (25 N at most by default), and the executive retreats and reports the attempt
+    blocked.  Unguarded, the descent ends short of the grasp pose, and that is reported blocked too,
+    instead of planning the lift from where the arm is not (which the safety layer refuses)."""
     import dataclasses
 
     from twin.drivers import create_driver
@@ -159,19 +162,27 @@ def test_blocked_descent_is_a_collision_not_a_fault(setup_config):
     from twin.trial import TwinJudge
 
     jar = dataclasses.replace(load_object_set("set1").get("spice_jar"), mass=3.0, friction=1.0)
-    with World(setup_config.robot) as w:
+    from twin.config import SceneConfig
+
+    with World(setup_config.robot, SceneConfig(finger_stiffness=3e4)) as w:      # compliant pads
         d = create_driver(setup_config, world=w)
         with d:
             top = placed_top(w, jar, (0.65, -0.20), 0.0)
             det = ScriptedDetector(top + [0.012, 0.0, 0.0], 0.0, 0.046)
             table_z = w.table_top_z
             ex = GraspExecutive(d, det, setup_config.driver.arm, table_z, setup_config.workspace,
-                                config=ExecutiveConfig())
+                                config=ExecutiveConfig(guard_force=guard))
             d.gripper_calibrate(setup_config.driver.arm)
             r = ex.attempt(TwinJudge(w, "spice_jar"))
             assert det.calls == 1
-            assert r.outcome == "collision", r.message
-            assert "descent was blocked" in r.message
+            assert r.outcome == "blocked", r.message
+            descent = next(m for m in r.details.motions if m.motion == "descent")
+            if guard is not None:
+                assert "stopped on contact" in r.message and descent.stopped_by_contact
+                assert r.details.blocked_force_n == descent.peak_force_n
+                assert 0 < r.details.blocked_force_n <= min(guard + 10.0, 25.0)
+            else:
+                assert "descent was blocked" in r.message and not descent.stopped_by_contact
             # It retreated to neutral with the gripper open, and the arm still takes commands.
             q = d.joint_positions(setup_config.driver.arm)
             neutral = np.array(d.arm_config(setup_config.driver.arm).neutral)
@@ -241,11 +252,11 @@ def test_after_an_error_the_arm_goes_back_and_a_lift_out_of_the_box_is_not_plann
             ex.workspace = setup_config.workspace
             real_execute, calls = d.execute_trajectory, []
 
-            def refuse_the_lift(side, traj):
+            def refuse_the_lift(side, traj, stop_force=None):
                 calls.append(traj)
                 if len(calls) == 3:               # approach, descent, then the lift
                     raise SafetyError("refused for the test")
-                return real_execute(side, traj)
+                return real_execute(side, traj, stop_force=stop_force)
 
             d.execute_trajectory = refuse_the_lift
             r = ex.attempt(TwinJudge(w, "toy_cube"))

@@ -37,6 +37,8 @@ Command lines (thin: parse, build, run):
     scene           python -m twin.scene       look at the twin
     mirror          python -m twin.mirror      the twin follows the real robot
     emulate         python -m twin.emulate     the twin as a Baxter on a ROS master
+    faults          python -m twin.faults      fault-injection report (twin and over ROS)
+    touchoff        python -m twin.touchoff    measure the real table's height with the robot
 """
 
 __version__ = "0.1.0"

@@ -426,6 +426,11 @@ class SceneConfig:
     table_friction: float = 0.6
     settle_time: float = 1.5                   # s, longest wait for objects to come to rest
     settle_speed: float = 5e-3                 # m/s and rad/s, "at rest" below this
+    # The fingers' contact compliance (N/m; N s/m): None keeps PyBullet's rigid contact, on which
+    # a finger landing on an object reads as a one-step spike of ~170 N, so a guarded move
+    # (``driver.guard_force``) needs a value (a real finger pad gives ~0.7 mm under 20 N: 3e4).
+    finger_stiffness: float | None = None
+    finger_damping: float = 300.0
 
     @classmethod
     def from_dict(cls, d: dict, where: str = "scene") -> "SceneConfig":
@@ -441,6 +446,8 @@ class SceneConfig:
                 if not lo < hi:
                     raise ConfigError(f"{where}: {k} must be [low, high] with low < high, got {v!r}")
                 kwargs[k] = (lo, hi)
+            elif k == "finger_stiffness" and v is None:
+                kwargs[k] = None
             elif k == "solver_iterations":
                 kwargs[k] = value(d, k, where, int)
                 if kwargs[k] < 1:
@@ -459,6 +466,9 @@ class SceneConfig:
 #: a real robot at 0.3 of its velocity limits.
 SIM_SPEED_SCALE = 1.0
 REAL_ROBOT_SPEED_SCALE = 0.3
+#: ``driver.guard_force`` when a setup file leaves it out (N): the descent and the close stop as
+#: soon as the contact force on the arm and gripper exceeds it.
+DEFAULT_GUARD_FORCE = 15.0
 
 
 @dataclass(frozen=True)
@@ -477,6 +487,9 @@ class DriverSettings:
     # these keyword arguments of ``TwinPreview``.  The twin itself needs no preview.
     preview: bool = True
     preview_options: Mapping[str, Any] = field(default_factory=dict)
+    # N: guarded moves (the descent, the close) stop when the contact force on the arm and
+    # gripper exceeds this; null turns the guards off.
+    guard_force: float | None = DEFAULT_GUARD_FORCE
 
 
 @dataclass(frozen=True)
@@ -553,13 +566,17 @@ class SetupConfig:
         rate = value(dd, "rate_hz", wd, float, default=100.0)
         if not 5 < rate <= 1000:
             raise ConfigError(f"{wd}: rate_hz must be in (5, 1000] (Baxter times out below 5 Hz), got {rate}")
-        common = ("type", "arm", "speed_scale", "rate_hz")
+        guard = value(dd, "guard_force", wd, float, default=DEFAULT_GUARD_FORCE, none_ok=True)
+        if guard is not None and guard <= 0:
+            raise ConfigError(f"{wd}: guard_force must be a positive force (N) or null, got {guard}")
+        common = ("type", "arm", "speed_scale", "rate_hz", "guard_force")
         if dtype != "sim":          # the twin is its own preview: there these keys are unknown options
             common += ("preview", "preview_options")
         preview = value(dd, "preview", wd, bool, default=dtype != "sim")
         preview_options = value(dd, "preview_options", wd, dict, default={}, none_ok=True) or {}
         opts = {k: v for k, v in dd.items() if k not in common}
-        driver = DriverSettings(dtype, arm, speed, rate, opts, preview and dtype != "sim", preview_options)
+        driver = DriverSettings(dtype, arm, speed, rate, opts, preview and dtype != "sim", preview_options,
+                                guard)
         cd = value(d, "camera", w, dict)
         wc = f"{w}: camera"
         noise = value(cd, "noise", wc, default=True)

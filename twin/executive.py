@@ -9,9 +9,13 @@ Stages, each a method with its own timing:
                  (the arm only, within limits, rest posture for the null space); jerk-limited
                  ruckig trajectories.  The first grasp that is reachable is kept.
 3. ``execute``   open; move to the pre-grasp; descend; close force-limited; lift; hold; verify;
-                 release and return to neutral.  A descent that stops short of the grasp pose
-                 (the fingers on the object) is a collision beyond ``START_TOLERANCE``; a little
-                 short, the lift is re-planned from the measured joints.
+                 release and return to neutral.  The descent and the close are guarded moves:
+                 they stop as soon as the contact force on the arm and gripper exceeds
+                 ``guard_force`` (the fingers on the object's top), and the attempt retreats as
+                 blocked.  The descent's last stretch, from just above the object's top, is slow,
+                 so that a stop comes before the force overshoots.  A descent that stops short of
+                 the grasp pose beyond ``START_TOLERANCE`` is blocked too; a little short, the
+                 lift is re-planned from the measured joints.
 
 Every attempt ends with one outcome (``twin.outcomes.Outcome``).  Success is decided by a judge: in the
 twin from the object's true pose, on the real robot from the gripper (and the operator).
@@ -28,8 +32,9 @@ import numpy as np
 import pybullet as pb
 
 from twin.camera import RGBDFrame
+from twin.config import DEFAULT_GUARD_FORCE
 from twin.perception.detector import Detection, GraspDetector
-from twin.drivers.base import START_TOLERANCE, Driver, DriverError
+from twin.drivers.base import START_TOLERANCE, Driver, DriverError, ExecutionResult
 from twin.grasp import GraspRectangle
 from twin.grasp_geometry import TableGrasp, image_to_table_grasp
 from twin.ik import Kinematics, top_down_pose
@@ -53,6 +58,12 @@ class ExecutiveConfig:
     max_candidates: int = 5            # grasps tried in planning, best quality first
     max_joint_step: float = 0.25       # rad between neighbouring IK waypoints (no flips)
     gripper_force: float | None = None # N; default the gripper's limit
+    guard_force: float | None = DEFAULT_GUARD_FORCE   # N; the descent and the close stop above
+                                       # this contact force (None: unguarded)
+    guard_height: float = 0.015        # the descent slows down this far above the object's top
+    guard_speed_scale: float = 0.15    # fraction of the velocity limits on that last stretch
+                                       # (~25 mm/s at the TCP: the stop comes before the force
+                                       # overshoots the guard by more than a few N)
 
 
 @dataclass
@@ -64,7 +75,8 @@ class GraspPlan:
     grasp: TableGrasp                   # base frame
     yaw: float                          # rad, the closing direction actually used (grasp.yaw or +pi)
     approach: JointTrajectory           # current -> pre-grasp (joint space)
-    descent: JointTrajectory            # pre-grasp -> grasp (straight line)
+    descent: JointTrajectory            # pre-grasp -> grasp (straight line), the part above
+                                        # ``guard_height`` over the object's top at full speed
     lift: JointTrajectory               # grasp -> lift (straight line)
 
 
@@ -118,6 +130,8 @@ class Motion:
     setpoints: int
     max_tracking_error_rad: float
     collisions: list[str]               # ``Contact``s as "link->other"
+    peak_force_n: float = 0.0           # N, largest contact force on the arm and gripper
+    stopped_by_contact: bool = False    # a guarded move stopped above ``guard_force``
 
 
 @dataclass
@@ -130,6 +144,7 @@ class AttemptDetails:
     rejected: list[str] | None = None           # why each candidate before the chosen one failed
     motions: list[Motion] = field(default_factory=list)
     gap_after_close_m: float | None = None
+    blocked_force_n: float | None = None        # a guarded move stopped: the peak contact force (N)
     descent_short_rad: float | None = None      # the descent stopped this far from the grasp pose
     lift_replanned_from_rad: float | None = None
     retreat_error: str | None = None            # the retreat after a judged grasp failed
@@ -299,15 +314,24 @@ class GraspExecutive:
             if not options:
                 reasons.append(f"#{i}: no IK solution for the pre-grasp {np.round(pre, 3).tolist()}")
                 continue
+            # A guarded descent slows down just above the object's top, where the fingers may land
+            # on it; an unguarded one is one straight line at full speed.
+            slow_z = (float(np.clip(g.top_z + c.guard_height, g.position[2], pre[2])) if c.guard_force is not None
+                      else float(pre[2]))
+            slow_speed = c.guard_speed_scale if c.guard_force is not None else 1.0
+            split = np.array([pre[0], pre[1], slow_z])
             for _, yaw, q_pre in sorted(options, key=lambda o: o[0]):
-                down = self._line(pre, g.position, yaw, q_pre)
-                up = self._line(g.position, lift, yaw, down[-1]) if down else None
-                if down is None or up is None:
-                    reasons.append(f"#{i}: no IK along the straight {'descent' if down is None else 'lift'}")
+                fast = self._line(pre, split, yaw, q_pre) if slow_z < pre[2] - 1e-3 else [q_pre]
+                slow = self._line(split, g.position, yaw, fast[-1]) if fast else None
+                up = self._line(g.position, lift, yaw, slow[-1]) if slow else None
+                if slow is None or up is None:
+                    reasons.append(f"#{i}: no IK along the straight {'descent' if slow is None else 'lift'}")
                     continue
                 try:
                     approach = plan_joint_motion(self.arm_cfg, q_now, q_pre, self.speed_scale)
-                    descent = plan_path(self.arm_cfg, down, self.speed_scale)
+                    descent = plan_path(self.arm_cfg, slow, min(self.speed_scale, slow_speed))
+                    if len(fast) > 1:
+                        descent = plan_path(self.arm_cfg, fast, self.speed_scale) + descent
                     lift_t = plan_path(self.arm_cfg, up, self.speed_scale)
                 except TrajectoryError as exc:
                     reasons.append(f"#{i}: {exc}")
@@ -315,11 +339,13 @@ class GraspExecutive:
                 return GraspPlan(i, rect, g, yaw, approach, descent, lift_t), reasons
         return None, reasons
 
-    def _run(self, traj: JointTrajectory, what: str, details: AttemptDetails) -> list[Contact]:
-        r = self.driver.execute_trajectory(self.arm, traj)
+    def _run(self, traj: JointTrajectory, what: str, details: AttemptDetails,
+             stop_force: float | None = None) -> ExecutionResult:
+        r = self.driver.execute_trajectory(self.arm, traj, stop_force=stop_force)
         details.motions.append(Motion(what, round(r.duration, 3), r.setpoints, round(r.max_tracking_error, 4),
-                                      [str(c) for c in r.collisions]))
-        return r.collisions
+                                      [str(c) for c in r.collisions], round(r.peak_force, 1),
+                                      r.stopped_by_contact))
+        return r
 
     def _up_from_here(self, height: float, yaw: float | None = None) -> JointTrajectory | None:
         """A straight top-down move ``height`` up, starting exactly at the arm's measured joints
@@ -417,16 +443,26 @@ class GraspExecutive:
             finger_table |= any(c.finger and c.other == "table" for c in collisions)
             return [str(c) for c in collisions if not c.finger]
 
+        guard = self.config.guard_force
         d.gripper_open(arm)
-        hit = arm_hits(self._run(plan.approach, "approach", details))
+        hit = arm_hits(self._run(plan.approach, "approach", details).collisions)
         if hit:
             self._retreat()
             return Outcome.COLLISION, f"arm contact during the approach: {hit}"
-        hit = arm_hits(self._run(plan.descent, "descent", details))
+        r = self._run(plan.descent, "descent", details, stop_force=guard)
+        if r.stopped_by_contact:
+            details.blocked_force_n = round(r.peak_force, 1)
+            d.stop(arm)
+            self._retreat()
+            return Outcome.BLOCKED, f"the descent stopped on contact, peak {r.peak_force:.1f} N: {r.message}"
+        hit = arm_hits(r.collisions)
         if hit:
             self._retreat()
             return Outcome.COLLISION, f"arm contact during the descent: {hit}"
-        d.gripper_close(arm, self.config.gripper_force)
+        if d.gripper_close(arm, self.config.gripper_force, stop_force=guard):
+            d.stop(arm)
+            self._retreat()
+            return Outcome.BLOCKED, f"the close stopped on contact: the gripper pushed the scene above {guard:g} N"
         details.gap_after_close_m = round(d.gripper_opening(arm), 4)
         short = float(np.max(np.abs(d.joint_positions(arm) - plan.descent.positions[-1])))
         if short > START_TOLERANCE:
@@ -434,8 +470,8 @@ class GraspExecutive:
             # lift, planned from the grasp pose, would not start where the arm is.
             details.descent_short_rad = round(short, 4)
             self._retreat()
-            return Outcome.COLLISION, (f"the descent was blocked {short:.3f} rad short of the grasp "
-                                        "pose (the fingers landed on the object?)")
+            return Outcome.BLOCKED, (f"the descent was blocked {short:.3f} rad short of the grasp "
+                                     "pose (the fingers landed on the object?)")
         if not d.gripper_is_holding(arm):
             self._retreat()
             if finger_table:

@@ -12,7 +12,8 @@ class Outcome(str, enum.Enum):
     SUCCESS = "success"                      # the judge saw the object held after lift and hold
     NO_GRASP_DETECTED = "no_grasp_detected"  # no grasp above the network's quality threshold
     IK_FAILED = "ik_failed"                  # no candidate could be reached (each one's reason kept)
-    COLLISION = "collision"                  # the arm hit something, or the descent was blocked
+    COLLISION = "collision"                  # the arm hit something
+    BLOCKED = "blocked"                      # a guarded move (descent, close) stopped on contact
     NO_CONTACT = "no_contact"                # the fingers closed on nothing
     SLIPPED = "slipped"                      # held after closing, not after the lift and hold
     ERROR = "error"                          # a fault (safety refusal, driver error); the arm stopped

@@ -318,7 +318,8 @@ def main(argv=None) -> int:
                 if (spec.name, t) not in finished]
         with driver:
             executive = GraspExecutive(driver, detector, setup.driver.arm, table_z, setup.workspace,
-                                       kinematics=driver.kinematics.get(setup.driver.arm), config=ExecutiveConfig())
+                                       kinematics=driver.kinematics.get(setup.driver.arm),
+                                       config=ExecutiveConfig(guard_force=setup.driver.guard_force))
             driver.gripper_calibrate(setup.driver.arm)
             report = run_attempts(executive, stage, todo, out, meta, done, overlays=not args.no_overlays)
     finally:

@@ -3,7 +3,7 @@ need a connected ``BaxterDriver`` but no ROS (the driver contract, the preview).
 
 It has the link's methods and nothing more, and plays the robot as its topics do: joint
 commands are followed at once while the robot is enabled; ``set_super_stop`` stops and
-disables it until ``set_super_reset``; a gripper command is acknowledged with its sender and
+disables it until ``set_super_reset``; joints in ``blocked`` do not follow (a fault injected); a gripper command is acknowledged with its sender and
 sequence, ``go`` moves only once calibrated and stops on an object.  Messages are plain records
 with the fields of the real ones; every call is recorded (``link.<method>``).
 """
@@ -43,6 +43,10 @@ class FakeBaxterLink:
         self.collision = {s: False for s in self.sides}
         self.shutdown = False
         self.joint_states_age = 0.0     # s, how old /robot/joint_states' last message is
+        self.blocked: set[str] = set()  # joints that do not follow commands (held back)
+        self.ui_type = {s: 2 for s in self.sides}              # EndEffectorProperties.ui_type
+        self.force = {s: (0.0, 0.0, 0.0) for s in self.sides}  # N, endpoint wrench force, base frame
+        self.endpoint_offset = (0.0, 0.0, 0.0)                 # m, added to the endpoint pose
         self.open_calls = 0
         self._sequence = 0
 
@@ -77,10 +81,12 @@ class FakeBaxterLink:
 
     def endpoint_state(self, side):
         xyz, q = self.fk(side, self.joints) if self.fk else ((0.7, -0.2, 0.1), (1.0, 0.0, 0.0, 0.0))
+        xyz = [a + b for a, b in zip(xyz, self.endpoint_offset)]
         pose = _msg(position=_msg(x=xyz[0], y=xyz[1], z=xyz[2]), orientation=_msg(x=q[0], y=q[1], z=q[2], w=q[3]))
         zero = _msg(x=0.0, y=0.0, z=0.0)
+        f = self.force[side]
         return self._stamped(_msg(pose=pose, twist=_msg(linear=zero, angular=zero),
-                                  wrench=_msg(force=zero, torque=zero)))
+                                  wrench=_msg(force=_msg(x=f[0], y=f[1], z=f[2]), torque=zero)))
 
     def collision_state(self, side):
         return self._stamped(_msg(collision_state=self.collision[side]))
@@ -93,13 +99,13 @@ class FakeBaxterLink:
                                   command="", command_sender=g["sender"], command_sequence=g["sequence"]))
 
     def gripper_properties(self, side):
-        return self._stamped(_msg(id=GRIPPER_ID, ui_type=2))
+        return self._stamped(_msg(id=GRIPPER_ID, ui_type=self.ui_type[side]))
 
     # ------------------------------------------------------------------ commands
     def command_joints(self, side, names, positions, raw=False):
         self._record("command_joints", side, dict(zip(names, map(float, positions))), raw=raw)
         if self.state["enabled"] and not self.state["stopped"]:
-            self.joints.update(zip(names, map(float, positions)))
+            self.joints.update((n, float(v)) for n, v in zip(names, positions) if n not in self.blocked)
 
     def set_command_timeout(self, side, seconds):
         self._record("set_command_timeout", side, seconds)

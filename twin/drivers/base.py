@@ -41,6 +41,8 @@ class ExecutionResult:
     max_tracking_error: float             # rad, largest |commanded - measured| at the end of a step
     collisions: list[Contact] = field(default_factory=list)   # what the arm hit (if the robot can tell)
     message: str = ""
+    stopped_by_contact: bool = False      # the motion was stopped early: contact force above stop_force
+    peak_force: float = 0.0               # N, largest contact force on the arm and gripper while it ran
 
 
 class Driver(abc.ABC):
@@ -150,8 +152,14 @@ class Driver(abc.ABC):
     def joint_velocities(self, arm: str) -> np.ndarray:
         """Measured joint velocities (7, rad/s)."""
 
-    def execute_trajectory(self, arm: str, trajectory: JointTrajectory) -> ExecutionResult:
+    def execute_trajectory(self, arm: str, trajectory: JointTrajectory, *,
+                           stop_force: float | None = None) -> ExecutionResult:
         """Run ``trajectory`` on ``arm``, streaming its setpoints at its rate (100 Hz).
+
+        A guarded move: with ``stop_force`` (N) the motion stops where it is as soon as the
+        contact force on the arm and gripper exceeds it; the result then has
+        ``stopped_by_contact`` set and ``completed`` false.  Its ``peak_force`` is the largest
+        contact force measured while the trajectory ran (guarded or not).
 
         The whole trajectory is checked by the safety layer before the first setpoint leaves,
         and it must start at the arm's current position (within ``START_TOLERANCE`` rad).  Every
@@ -161,8 +169,11 @@ class Driver(abc.ABC):
         Raises:
             safety.SafetyError: a setpoint violates a limit or the workspace (nothing is sent).
             DriverError: the driver is not connected or the robot faulted.
+            ValueError: ``stop_force`` is not a positive finite force.
         """
         self._require()
+        if stop_force is not None and not (np.isfinite(stop_force) and stop_force > 0):
+            raise ValueError(f"stop_force must be a positive force (N), got {stop_force!r}")
         if tuple(trajectory.names) != tuple(self.joint_names(arm)):
             raise DriverError(f"trajectory joints {trajectory.names} do not match the {arm} arm")
         here = self.joint_positions(arm)
@@ -184,11 +195,13 @@ class Driver(abc.ABC):
             prev = q
         if path is not None:
             path.finish()
-        return self._stream(arm, checked, trajectory.dt)
+        return self._stream(arm, checked, trajectory.dt, stop_force=stop_force)
 
     @abc.abstractmethod
-    def _stream(self, arm: str, setpoints: list[safety.SafeCommand], dt: float) -> ExecutionResult:
-        """Send checked setpoints every ``dt`` seconds."""
+    def _stream(self, arm: str, setpoints: list[safety.SafeCommand], dt: float,
+                stop_force: float | None = None) -> ExecutionResult:
+        """Send checked setpoints every ``dt`` seconds; with ``stop_force`` (N), stop the arm
+        where it is as soon as the contact force on it exceeds that (``stopped_by_contact``)."""
 
     @abc.abstractmethod
     def stop(self, arm: str | None = None) -> None:
@@ -213,9 +226,14 @@ class Driver(abc.ABC):
         """Open fully and wait until open."""
 
     @abc.abstractmethod
-    def gripper_close(self, arm: str, force: float | None = None) -> None:
+    def gripper_close(self, arm: str, force: float | None = None, *,
+                      stop_force: float | None = None) -> bool:
         """Close with at most ``force`` (N per finger; default and maximum the gripper's limit)
-        and wait until the fingers stop."""
+        and wait until the fingers stop.
+
+        A guarded close: with ``stop_force`` (N) the fingers stop where they are as soon as the
+        gripper pushes the scene harder than that (the fingers' squeeze on what they hold, which
+        the two pads balance, does not count).  Returns True when it stopped for that."""
 
     @abc.abstractmethod
     def gripper_opening(self, arm: str) -> float:
@@ -260,7 +278,7 @@ class DriverDecorator(Driver):
     kinematics = property(lambda self: self.inner.kinematics)
     is_connected = property(lambda self: self.inner.is_connected)
 
-    def _stream(self, arm, setpoints, dt):  # pragma: no cover - execute_trajectory is forwarded whole
+    def _stream(self, arm, setpoints, dt, stop_force=None):  # pragma: no cover - execute_trajectory is forwarded whole
         raise NotImplementedError(f"{type(self).__name__} forwards execute_trajectory to its inner driver")
 
 

@@ -8,17 +8,21 @@ JointCommands at the trajectory's rate (100 Hz), on a monotonic clock, with a wa
 the loop.  What the SDK does on top of the topics (wait for ``enabled``, gripper
 acknowledgements, ``go`` done within the dead zone) is done here, the same way.
 
-Safety behaviour:
+Safety behaviour (docs/real_robot.md):
 
-* ``connect`` resets a stopped robot and enables it; ``disconnect`` holds the arms and disables it.
-* Any exception or interrupt (``KeyboardInterrupt``) while a command runs holds the arms, stops
-  (``set_super_stop``) and disables the robot before it propagates; the driver then refuses
-  commands until reconnected.
-* Every setpoint first checks that ROS is up, the joint states are fresh and ``/robot/state``
-  says enabled, not stopped, no error, e-stop released.
-* Baxter's own collision detection stops a trajectory; the result reports the contact.
-* A watchdog holds the arm if setpoints stop for ``watchdog_timeout`` seconds, and Baxter's
-  ``joint_command_timeout`` makes the arm hold position on its side.
+* ``connect`` resets a stopped robot and enables it; ``disconnect`` holds the arms and leaves
+  motor power as it was found (it disables only a robot this driver enabled); ``disable`` turns
+  motor power off on the operator's request.
+* Every streaming cycle checks that ROS is up, the joint states are fresh, ``/robot/state`` says
+  enabled, not stopped, no error, e-stop released, and that every joint tracks its last setpoint
+  within ``tracking_tolerance``.
+* A fault (any of those, the watchdog, a gripper error, any exception or interrupt while a
+  command runs) holds the arms at their measured joints, leaves the gripper as it is and motor
+  power on, and raises; the driver then refuses commands until the operator calls ``resume()``
+  (which, after an e-stop, needs the button released) or reconnects.
+* Baxter's own collision detection, or a contact force above a guarded move's ``stop_force``,
+  stops a trajectory; the result reports it.
+* ``raw`` (RAW_POSITION_MODE) is refused: it bypasses Baxter's own safety and collision avoidance.
 """
 from __future__ import annotations
 
@@ -34,8 +38,8 @@ import numpy as np
 from twin import safety, validation
 from twin import transforms as tf
 from twin.camera import RGBDFrame
-from twin.config import REAL_ROBOT_SPEED_SCALE, ConfigError, RobotConfig, SetupConfig
-from twin.drivers.base import Driver, DriverError, ExecutionResult
+from twin.config import REAL_ROBOT_SPEED_SCALE, ArmConfig, ConfigError, RobotConfig, SetupConfig
+from twin.drivers.base import START_TOLERANCE, Driver, DriverError, ExecutionResult
 from twin.outcomes import Contact
 from twin.watchdog import Watchdog
 
@@ -47,6 +51,11 @@ STATE_TRUE = 1
 ESTOP_PRESSED = 1
 ESTOP_SOURCES = {0: "none", 1: "user", 2: "unknown", 3: "fault", 4: "brain"}
 UI_TYPES = {0: "no gripper", 1: "a suction cup", 2: "an electric gripper", 3: "a passive gripper"}
+#: Default tracking tolerance: rad of static error (sag) plus s of lag at the joint's top speed.
+TRACKING_STATIC = 0.05
+TRACKING_LAG = 0.15
+#: A start this close to the measured joints (rad) needs no blend onto the trajectory.
+BLEND_THRESHOLD = 1e-4
 #: Camera types this driver can run (``camera.type`` of the setup file).
 CAMERA_TYPES = ("realsense", "ros", "none")
 
@@ -104,13 +113,16 @@ class BaxterOptions:
     command_timeout: float = 0.2          # s, Baxter holds position when commands stop this long
     watchdog_timeout: float = 0.1         # s, the twin holds the arm when setpoints stop this long
     position_speed: float | None = None   # Baxter's position-mode speed ratio (default 1.5 x speed_scale)
-    raw: bool = False                     # RAW_POSITION_MODE: bypasses Baxter's smoothing, safety, collision avoidance
+    raw: bool = False                     # RAW_POSITION_MODE: refused (bypasses Baxter's safety, collision avoidance)
+    tracking_tolerance: float | None = None   # rad, |setpoint - measured| that faults (default: tracking_limits)
     settle_timeout: float = 1.0           # s, hold the last setpoint at most this long
     settle_tolerance: float = 0.01        # rad, final tracking error that ends the hold
     gripper_timeout: float = 5.0          # s, wait for gripper calibrate / open / close
     gripper_velocity: float = 50.0        # percent of the gripper's speed
     gripper_dead_zone: float = 5.0        # percent of the stroke: a go is done this close to its target
-    holding_force: float | None = None    # percent, force kept on a held object (default: the close force)
+    moving_force: float = 100.0           # percent of the gripper's force, closing (a close's force in N overrides)
+    holding_force: float | None = None    # percent, force kept on a held object (default: the moving force)
+    tcp_warning: float = 0.005            # m, FK and Baxter's endpoint further apart than this at connect: warn
 
     def __post_init__(self):
         if not self.node_name:
@@ -123,7 +135,10 @@ class BaxterOptions:
                               f"Baxter's command_timeout {self.command_timeout} s")
         if self.position_speed is not None and self.position_speed > 1:
             raise ConfigError(f"position_speed is a ratio in (0, 1], got {self.position_speed}")
-        for k in ("gripper_velocity", "gripper_dead_zone", "holding_force"):
+        if self.raw:
+            raise ConfigError("raw: true (RAW_POSITION_MODE) is refused: it bypasses Baxter's own safety and "
+                              "collision avoidance, which must stay on next to people; use position mode (raw: false)")
+        for k in ("gripper_velocity", "gripper_dead_zone", "moving_force", "holding_force"):
             v = getattr(self, k)
             if v is not None and v > 100:
                 raise ConfigError(f"{k} is a percentage in (0, 100], got {v}")
@@ -137,6 +152,18 @@ class BaxterOptions:
         """
         numbers = [f.name for f in dataclasses.fields(cls) if f.name not in ("node_name", "raw")]
         return validation.from_mapping(cls, d, where, owner="the baxter driver", positive=numbers)
+
+    def tracking_limits(self, arm: ArmConfig, speed_scale: float) -> np.ndarray:
+        """Per joint (7, rad): the tracking error that faults a motion.
+
+        ``tracking_tolerance`` when set, else 0.05 rad plus 0.15 s of the joint's fastest allowed
+        motion (``speed_scale`` times its velocity limit): Baxter's series-elastic joints trail a
+        moving position command by roughly 0.1 s and sag a few hundredths of a radian under
+        load; a joint further behind than that is blocked or being held back.
+        """
+        if self.tracking_tolerance is not None:
+            return np.full(len(arm.joints), float(self.tracking_tolerance))
+        return TRACKING_STATIC + TRACKING_LAG * speed_scale * np.asarray(arm.max_velocity, dtype=float)
 
 
 class BaxterDriver(Driver):
@@ -178,8 +205,10 @@ class BaxterDriver(Driver):
         self.read_only = read_only
         self.clock = clock
         self.sleep = sleep
-        self.enabled = False
-        self.fault: str | None = None     # why the robot was last disabled by the driver
+        self.enabled = False              # the driver enabled the robot and may command it
+        self.fault: str | None = None     # why the driver stopped and refuses commands (until resume())
+        self.tcp_mismatch: dict[str, float] = {}   # side -> m between FK and Baxter's endpoint at connect
+        self._found_enabled: bool | None = None    # /robot/state's enabled when the driver connected
         self._last_command: dict[str, np.ndarray] = {}     # side -> last joint positions sent (rad)
         self._own_kinematics = False
         self._camera_started = False
@@ -241,11 +270,13 @@ class BaxterDriver(Driver):
                 raise DriverError(f"cannot connect to Baxter: {exc}") from None
             self._link_open = True
             self._check_robot_description()
+            if not self.kinematics:
+                from twin.ik import Kinematics
+                self.kinematics = {side: Kinematics(self.robot, side) for side in self.robot.arms}
+                self._own_kinematics = True
+            self._check_tcp()
+            self._found_enabled = self._status().enabled
             if not self.read_only:
-                if not self.kinematics:
-                    from twin.ik import Kinematics
-                    self.kinematics = {side: Kinematics(self.robot, side) for side in self.robot.arms}
-                    self._own_kinematics = True
                 ratio = self.options.position_speed or min(1.0, 1.5 * self.speed_scale)
                 for side in self.robot.arms:
                     self.link.set_command_timeout(side, self.options.command_timeout)
@@ -272,19 +303,35 @@ class BaxterDriver(Driver):
                                   f"properties says ui_type {ui} ({UI_TYPES.get(ui, 'unknown')}); this driver "
                                   "needs Baxter's electric parallel gripper (ui_type 2)")
 
+    def _check_tcp(self):
+        """Compare the twin's TCP (forward kinematics of the measured joints) with the pose Baxter
+        reports as its endpoint; warn when they are more than ``tcp_warning`` apart (a different
+        gripper or endpoint offset configured on the robot, or a miscalibrated joint)."""
+        for side in self.robot.arms:
+            p_fk = self.kinematics[side].tcp_position(self._measured(side, "position"))
+            p = self.link.endpoint_state(side).msg.pose.position
+            d = float(np.linalg.norm(p_fk - np.array([p.x, p.y, p.z], dtype=float)))
+            self.tcp_mismatch[side] = d
+            if d > self.options.tcp_warning:
+                log.warning("the %s TCP of the twin's kinematics (%s) is %.1f mm from Baxter's endpoint_state "
+                            "(more than %.1f mm): check the gripper and its endpoint offset on the robot; "
+                            "tcp_pose and every workspace check use the twin's", side,
+                            self.robot.arm(side).tcp_link, d * 1e3, self.options.tcp_warning * 1e3)
+
     def _disconnect(self):
         self._release(None)
 
     def _release(self, fault: str | None):
-        """Hold the arms, disable the robot, stop the camera, close the topics; each step even
-        if another fails."""
-        if self.enabled:
+        """Hold the arms, leave motor power as it was found (disable only a robot this driver
+        enabled), stop the camera, close the topics; each step even if another fails."""
+        if self.enabled and self.fault is None:
             self._hold_all()
-        if self._enable_requested:
-            self._disable(fault)
-        elif fault is not None:
+        if self._enable_requested and not self._found_enabled:
+            self._disable()
+        if fault is not None:
             self.fault = fault
         self.enabled = False
+        self._enable_requested = False
         if self._camera_started:
             with _logged("stopping the camera"):
                 self.camera.stop()
@@ -344,15 +391,39 @@ class BaxterDriver(Driver):
         self.enabled = True
         self.fault = None
 
-    def _disable(self, fault: str | None):
+    def _disable(self):
         with _logged("disabling the robot"):
             if not self._wait_state(lambda s: not s.enabled, lambda: self.link.set_super_enable(False),
                                     self.options.enable_timeout):
                 log.error("Baxter did not report disabled within %g s", self.options.enable_timeout)
-        if fault is not None:
-            self.fault = fault
         self.enabled = False
-        self._enable_requested = False
+
+    def resume(self) -> None:
+        """The operator's go-ahead after a fault: clear it, reset a stopped robot (after an
+        e-stop, once the button is released), enable it and accept commands again.  The arms hold
+        where they are: nothing moves until the next command.
+
+        Raises:
+            DriverError: read-only, the e-stop is still pressed, or the robot does not follow.
+        """
+        self._require()
+        if self.read_only:
+            raise DriverError("cannot resume: the driver is connected read-only (mirror mode)")
+        was = self.fault
+        self._enable()
+        self._hold_all()
+        log.warning("resumed by the operator (after: %s)", was or "nothing")
+
+    def disable(self) -> None:
+        """Turn motor power off (the operator's request): hold the arms, disable, and refuse
+        commands until ``resume()``.  Read-only it does nothing (the mirror never commands)."""
+        self._require()
+        if self.read_only:
+            return
+        if self.enabled:
+            self._hold_all()
+        self._disable()
+        self.fault = "disabled by the operator"
 
     def _hold(self, side: str):
         """Command the measured joint angles once (what the SDK's exit_control_mode does)."""
@@ -365,32 +436,32 @@ class BaxterDriver(Driver):
         for side in self.robot.arms:
             self._hold(side)
 
-    def emergency_stop(self, reason: str) -> None:
-        """Hold both arms, stop (``set_super_stop``) and disable the robot; commands are refused
-        until reconnected (which resets it)."""
-        log.error("stopping and disabling Baxter: %s", reason)
+    def _fault(self, reason: str) -> None:
+        """Hold both arms at their measured joints and refuse commands until ``resume()``.  Motor
+        power stays as it is and the gripper is not commanded, so a held object stays held."""
+        log.error("Baxter stopped (holding its arms, motor power and gripper as they are): %s", reason)
+        self.fault = reason
         self._hold_all()
-        with _logged("stopping the robot"):
-            self.link.set_super_stop()
-        self._disable(reason)
 
     @contextlib.contextmanager
     def _guard(self, what: str):
-        """Run a command; on any exception or interrupt stop and disable the robot, then re-raise."""
+        """Run a command; on any exception or interrupt hold the arms (``_fault``), then re-raise."""
         self._require_enabled(what)
         try:
             yield
         except BaseException as exc:
-            self.emergency_stop(f"{type(exc).__name__} during {what}: {exc}")
+            self._fault(f"{type(exc).__name__} during {what}: {exc}")
             raise
 
     def _require_enabled(self, what: str):
         self._require()
         if self.read_only:
             raise DriverError(f"cannot {what}: the driver is connected read-only (mirror mode)")
+        if self.fault is not None:
+            raise DriverError(f"cannot {what}: the driver stopped the robot ({self.fault}); clear the cause "
+                              "(release the e-stop), then resume() or connect again")
         if not self.enabled:
-            raise DriverError(f"cannot {what}: the robot is disabled ({self.fault or 'not enabled'}); "
-                              "disconnect and connect again")
+            raise DriverError(f"cannot {what}: the robot is not enabled; resume() or connect again")
 
     def _check_running(self, what: str):
         """ROS up, joint states fresh, the robot enabled and running.
@@ -433,27 +504,78 @@ class BaxterDriver(Driver):
             return Contact(link=f"{side}_arm", other="unknown", finger=False)
         return None
 
-    def execute_trajectory(self, arm, trajectory):
-        """``Driver.execute_trajectory``, refused at once when read-only or disabled."""
-        self._require_enabled(f"run a trajectory on the {arm} arm")
-        return super().execute_trajectory(arm, trajectory)
+    def execute_trajectory(self, arm, trajectory, *, stop_force=None):
+        """``Driver.execute_trajectory``, refused at once when read-only or stopped by a fault.
 
-    def _stream(self, arm, setpoints, dt) -> BaxterExecutionResult:
+        A trajectory that starts within ``START_TOLERANCE`` of the measured joints (but not on
+        them: the arm lags or sagged) is led in by a jerk-limited move from the measured joints
+        onto its first point, so the first setpoint sent is where the arm is.
+        """
+        self._require_enabled(f"run a trajectory on the {arm} arm")
+        return super().execute_trajectory(arm, self._onto_start(arm, trajectory), stop_force=stop_force)
+
+    def _onto_start(self, arm: str, trajectory):
+        """``trajectory`` with a lead-in from the measured joints when it starts off them by more
+        than ``BLEND_THRESHOLD`` and at most ``START_TOLERANCE`` rad (the base class refuses more)."""
+        from twin.trajectory import JointTrajectory, plan_joint_motion
+
+        here = self.joint_positions(arm)
+        q0 = np.asarray(trajectory.positions[0], dtype=float)
+        gap = float(np.max(np.abs(here - q0)))
+        if gap <= BLEND_THRESHOLD or gap > START_TOLERANCE or tuple(trajectory.names) != self.joint_names(arm):
+            return trajectory
+        lead = plan_joint_motion(self.arm_config(arm), here, q0, self.speed_scale, dt=trajectory.dt)
+        lead = JointTrajectory(lead.names, lead.dt, np.vstack([lead.positions[:-1], q0[None]]), lead.velocities,
+                               lead.accelerations)
+        log.info("the %s arm is %.4f rad off the trajectory's start: leading in over %.2f s", arm, gap,
+                 lead.duration)
+        return lead + trajectory
+
+    def _stream(self, arm, setpoints, dt, stop_force=None) -> BaxterExecutionResult:
         if not dt < self.options.command_timeout:
             raise DriverError(f"setpoint period {dt} s is too long: Baxter times out after "
                               f"{self.options.command_timeout} s without a command")
         with self._guard(f"a trajectory on the {arm} arm"):
-            return self._stream_guarded(self.robot.arm(arm).side, setpoints, dt)
+            return self._stream_guarded(self.robot.arm(arm).side, setpoints, dt, stop_force)
 
-    def _stream_guarded(self, side, setpoints, dt) -> BaxterExecutionResult:
+    def _contact_force(self, side: str, bias: np.ndarray) -> float:
+        """|endpoint force - bias| (N): the contact force on the arm, without the gripper's and
+        the load's weight and the sensor's offset as they were at the start of the motion."""
+        f = self.link.endpoint_state(side).msg.wrench.force
+        return float(np.linalg.norm(np.array([f.x, f.y, f.z], dtype=float) - bias))
+
+    def _track(self, side: str, measured: np.ndarray, commanded: np.ndarray, limits: np.ndarray, what: str):
+        """Raise when a joint trails its last setpoint by more than its tracking limit."""
+        err = np.abs(measured - commanded)
+        over = err > limits
+        if np.any(over):
+            k = int(np.argmax(err - limits))
+            raise DriverError(f"tracking error on {self.robot.arm(side).joints[k]}: {err[k]:.3f} rad behind its "
+                              f"setpoint (tracking_tolerance {limits[k]:.3f} rad) at {what}: the joint is blocked "
+                              "or held back")
+
+    def _stream_guarded(self, side, setpoints, dt, stop_force=None) -> BaxterExecutionResult:
         names = self.robot.arm(side).joints
         o = self.options
+        limits = o.tracking_limits(self.robot.arm(side), self.speed_scale)
 
         def watchdog_stop(elapsed):
             self._hold(side)
 
         wd = Watchdog(o.watchdog_timeout, watchdog_stop, clock=self.clock)
-        sent_at, late, err, contact = [], 0, 0.0, None
+        sent_at, late, err, contact, pushed = [], 0, 0.0, None, False
+        f0 = self.link.endpoint_state(side).msg.wrench.force
+        bias = np.array([f0.x, f0.y, f0.z], dtype=float)
+        peak = 0.0
+
+        def touched() -> bool:
+            nonlocal contact, peak, pushed
+            contact = self._collision(side, t_start)
+            f = self._contact_force(side, bias)
+            peak = max(peak, f)
+            pushed = stop_force is not None and f > stop_force
+            return contact is not None or pushed
+
         t_start = self.clock()
         with wd:
             due = t_start
@@ -463,12 +585,13 @@ class BaxterDriver(Driver):
                     self.sleep(wait)
                 if self.clock() - due > dt / 2:
                     late += 1
-                contact = self._collision(side, t_start)
-                if contact is not None:
+                if touched():
                     break
                 measured = self._measured(side, "position")
                 if i:
-                    err = max(err, float(np.max(np.abs(measured - setpoints[i - 1].positions))))
+                    prev = setpoints[i - 1].positions
+                    err = max(err, float(np.max(np.abs(measured - prev))))
+                    self._track(side, measured, prev, limits, f"setpoint {i} of {len(setpoints)}")
                 self._send(side, wd, names, sp.positions, f"setpoint {i} of {len(setpoints)}")
                 now = self.clock()
                 sent_at.append(now)
@@ -481,19 +604,22 @@ class BaxterDriver(Driver):
             final = setpoints[-1].positions
             e = float(np.max(np.abs(self._measured(side, "position") - final)))
             k = 0
+            stopped = contact is not None or pushed
             # Keep commanding the last setpoint until the arm tracks it, so the motion really ends
             # there (and Baxter's command timeout never fires mid-motion).
-            while contact is None and e > o.settle_tolerance and self.clock() - t_end < o.settle_timeout:
+            while not stopped and e > o.settle_tolerance and self.clock() - t_end < o.settle_timeout:
                 k += 1
                 wait = t_end + k * dt - self.clock()
                 if wait > 0:
                     self.sleep(wait)
-                contact = self._collision(side, t_start)
-                if contact is None:
+                stopped = touched()
+                if not stopped:
+                    measured = self._measured(side, "position")
+                    self._track(side, measured, final, limits, "the final setpoint")
                     self._send(side, wd, names, final, "the final setpoint")
                     e = float(np.max(np.abs(self._measured(side, "position") - final)))
             settle = self.clock() - t_end
-        if contact is not None:
+        if stopped:
             self._hold(side)
         intervals = np.diff(sent_at)
         rate = float(1.0 / np.mean(intervals)) if len(intervals) else 0.0
@@ -502,13 +628,18 @@ class BaxterDriver(Driver):
             msg = (f"Baxter's collision detection stopped the {side} arm after {len(sent_at)} of "
                    f"{len(setpoints)} setpoints")
             log.warning(msg)
+        elif pushed:
+            msg = (f"contact force {peak:.1f} N above stop_force {stop_force:g} N stopped the {side} arm after "
+                   f"{len(sent_at)} of {len(setpoints)} setpoints")
+            log.info(msg)
         else:
             msg = (f"streamed {len(setpoints)} setpoints at {rate:.1f} Hz (planned {1 / dt:.0f} Hz, longest gap "
                    f"{max_iv * 1e3:.1f} ms, {late} late); final error {e:.4f} rad after {settle:.2f} s hold")
             log.info(msg)
-        return BaxterExecutionResult(contact is None, sent_at[-1] - sent_at[0] if sent_at else 0.0, len(sent_at),
-                                     max(err, e), [contact] if contact else [], msg, achieved_rate_hz=rate,
-                                     max_interval=max_iv, late_setpoints=late, settle_time=settle)
+        return BaxterExecutionResult(not stopped, sent_at[-1] - sent_at[0] if sent_at else 0.0, len(sent_at),
+                                     max(err, e), [contact] if contact else [], msg, stopped_by_contact=pushed,
+                                     peak_force=peak, achieved_rate_hz=rate, max_interval=max_iv,
+                                     late_setpoints=late, settle_time=settle)
 
     def _send(self, side: str, wd: Watchdog, names, q, what: str):
         self._check_running(what)
@@ -516,7 +647,7 @@ class BaxterDriver(Driver):
             if wd.check():
                 raise DriverError(f"the watchdog stopped the arm: no setpoint for {wd.elapsed * 1e3:.0f} ms "
                                   f"(limit {wd.timeout * 1e3:.0f} ms) before {what}")
-            self.link.command_joints(side, names, q, raw=self.options.raw)
+            self.link.command_joints(side, names, q)
             wd.feed()
         self._last_command[side] = np.array(q, dtype=float)
 
@@ -555,7 +686,15 @@ class BaxterDriver(Driver):
                         self.sleep(wait)
 
     def tcp_pose(self, arm: str) -> np.ndarray:
-        """``T_base_tcp`` from Baxter's endpoint state (its endpoint is the gripper's TCP frame)."""
+        """``T_base_tcp``: the twin's forward kinematics (``twin.ik.Kinematics``, the URDF's
+        ``tcp_link``) of the measured joints, the TCP that IK and the workspace check use too.
+        Baxter's own ``endpoint_pose`` is compared with it at connect (``tcp_mismatch``)."""
+        self._require()
+        side = self.robot.arm(arm).side
+        return self.kinematics[side].fk(self._measured(side, "position"))
+
+    def endpoint_pose(self, arm: str) -> np.ndarray:
+        """``T_base_endpoint`` as Baxter reports it (``endpoint_state``), for comparison only."""
         self._require()
         pose = self.link.endpoint_state(self.robot.arm(arm).side).msg.pose
         p, q = pose.position, pose.orientation
@@ -581,12 +720,15 @@ class BaxterDriver(Driver):
             raise DriverError(f"the {arm} gripper reports an error (state {st.state!r}, last command "
                               f"{st.command!r}); reset or reboot it")
 
-    def _gripper_do(self, arm: str, command: str, args: dict | None = None, done=None) -> Any:
+    def _gripper_do(self, arm: str, command: str, args: dict | None = None, done=None, abort=None) -> Any:
         """Send a gripper command and wait until the state acknowledges it (echoes this node as
         ``command_sender`` and its ``command_sequence``) and ``done(state)`` holds.
 
+        ``abort()`` (when given) is asked at every poll; True ends the wait at once.
+
         Returns:
-            the state that satisfied it, or None after ``gripper_timeout`` s.
+            the state that satisfied it (or the last one, after an abort), or None after
+            ``gripper_timeout`` s.
 
         Raises:
             DriverError: the gripper reports an error.
@@ -602,17 +744,19 @@ class BaxterDriver(Driver):
                 self._gripper_fault(arm, st)
                 if done is None or done(st):
                     return st
+            if abort is not None and abort():
+                return st
             if self.clock() - t0 > self.options.gripper_timeout:
                 return None
             self.sleep(0.01)
 
-    def _go(self, arm: str, position: float, what: str, fault_on_timeout: bool = True) -> None:
+    def _go(self, arm: str, position: float, what: str, fault_on_timeout: bool = True, abort=None) -> None:
         """``go`` to ``position`` (percent open); done within the dead zone or when gripping."""
         if self._gstate(arm).calibrated != STATE_TRUE:
             raise DriverError(f"the {arm} gripper did not {what}: it is not calibrated (gripper_calibrate)")
         dz = self.options.gripper_dead_zone
         st = self._gripper_do(arm, "go", {"position": float(position)},
-                              lambda s: abs(s.position - position) < dz or s.gripping == STATE_TRUE)
+                              lambda s: abs(s.position - position) < dz or s.gripping == STATE_TRUE, abort)
         if st is None:
             if fault_on_timeout:
                 raise DriverError(f"the {arm} gripper did not {what} within {self.options.gripper_timeout} s")
@@ -636,15 +780,37 @@ class BaxterDriver(Driver):
         with self._guard(f"opening the {arm} gripper"):
             self._go(arm, 100.0, "open")
 
-    def gripper_close(self, arm: str, force: float | None = None) -> None:
-        """Close with at most ``force`` N per finger, sent to Baxter as a percentage of the
-        gripper's force limit (moving force and holding force).  Still moving at the timeout
-        (e.g. squeezing something soft) is not a fault: ``gripper_is_holding`` says what it holds."""
-        f = self._grip_force(arm, force)
-        pct = 100.0 * f / self.robot.arm(arm).gripper.force_limit
+    def gripper_close(self, arm: str, force: float | None = None, *, stop_force: float | None = None) -> bool:
+        """Close, first configuring the gripper's moving and holding force (percent of its
+        maximum): the moving force is ``force`` N per finger as a percentage of the robot file's
+        ``force_limit`` (``force_percent``), or the options' ``moving_force`` when no force is
+        given; the holding force is the options' ``holding_force`` (default: the moving force).
+        Still moving at the timeout (e.g. squeezing something soft) is not a fault:
+        ``gripper_is_holding`` says what it holds.
+
+        With ``stop_force`` (N) the fingers are stopped (``stop``) as soon as the endpoint force,
+        less its value when the close began, exceeds it; returns True when that happened."""
+        if stop_force is not None and not (np.isfinite(stop_force) and stop_force > 0):
+            raise ValueError(f"stop_force must be a positive force (N), got {stop_force!r}")
+        pct = self.options.moving_force if force is None else self.force_percent(arm, self._grip_force(arm, force))
+        side = self.robot.arm(arm).side
+        pushed = False
         with self._guard(f"closing the {arm} gripper"):
             self._configure(arm, pct, self.options.holding_force or pct)
-            self._go(arm, 0.0, "close", fault_on_timeout=False)
+            abort = None
+            if stop_force is not None:
+                f0 = self.link.endpoint_state(side).msg.wrench.force
+                bias = np.array([f0.x, f0.y, f0.z], dtype=float)
+
+                def abort() -> bool:
+                    nonlocal pushed
+                    pushed = self._contact_force(side, bias) > stop_force
+                    return pushed
+            self._go(arm, 0.0, "close", fault_on_timeout=False, abort=abort)
+            if pushed:
+                log.info("the %s gripper stopped: contact force above stop_force %g N", arm, stop_force)
+                self._gripper_do(arm, "stop")
+        return pushed
 
     def gripper_command(self, arm: str, opening: float) -> None:
         """Move the fingers to a pad gap of ``opening`` (m), clipped to the gripper's range."""
@@ -667,15 +833,26 @@ class BaxterDriver(Driver):
         pos = float(np.clip(self._gstate(arm).position, 0.0, 100.0))
         return cfg.gap_closed + (cfg.gap_open - cfg.gap_closed) * pos / 100.0
 
+    def force_percent(self, arm: str, newtons: float) -> float:
+        """A finger force (N) as Baxter's percent of the gripper's maximum force.
+
+        Assumes the electric gripper's 100 % is the robot file's ``force_limit`` (20 N per finger,
+        the URDF's finger effort) and that force scales linearly with the percentage; Rethink
+        documents neither, so read N values derived from it as nominal, not measured.
+        """
+        return 100.0 * float(newtons) / self.robot.arm(arm).gripper.force_limit
+
     def gripper_force(self, arm: str) -> float:
-        """Force the fingers apply, percent of the gripper's maximum."""
+        """The force the gripper reports (``EndEffectorState.force``): percent (0-100) of its
+        maximum, not newtons; ``force_percent`` gives the nominal mapping."""
         return float(self._gstate(arm).force)
 
     def gripper_is_holding(self, arm: str) -> bool:
         """The gripper says ``gripping`` and not ``missed``.
 
         Raises:
-            DriverError: the gripper reports an error (a fault: the robot is stopped unless read-only).
+            DriverError: the gripper reports an error (a fault: the arms hold, the gripper keeps its
+                grip and motor power stays on; commands are refused until ``resume()``).
         """
         st = self._gstate(arm)
         if st.error == STATE_TRUE and self.enabled and not self.read_only:

@@ -36,6 +36,9 @@ class SimBaxter(Driver):
         self.camera = camera
         self.noise = noise
         self.T_base_camera = None if T_base_camera is None else np.asarray(T_base_camera, dtype=float)
+        #: m, the closest any executed setpoint brought an arm link to the camera's housing
+        #: (``World.camera_body``; inf: none within ``CAMERA_WATCH_DISTANCE``).  Twin only.
+        self.camera_clearance = np.inf
 
     is_twin = True
 
@@ -50,12 +53,19 @@ class SimBaxter(Driver):
         if setup.camera.type != "sim":
             raise ConfigError(f"{setup.source}: camera: the sim driver renders its own camera: type must be "
                               f"'sim', got {setup.camera.type!r}")
-        if setup.camera.options:
-            raise ConfigError(f"{setup.source}: camera: unknown keys {sorted(setup.camera.options)} for the sim "
-                              "camera; it reads type, intrinsics, extrinsics, true_extrinsics and noise")
+        cam_opts = dict(setup.camera.options)
+        housing = cam_opts.pop("housing", True)
+        if cam_opts:
+            raise ConfigError(f"{setup.source}: camera: unknown keys {sorted(cam_opts)} for the sim camera; it "
+                              "reads type, intrinsics, extrinsics, true_extrinsics, noise and housing")
+        if not isinstance(housing, bool):
+            raise ConfigError(f"{setup.source}: camera: 'housing' must be true or false, got {housing!r}")
         intr, noise = setup.intrinsics()
         # The camera renders from the true mount; frames report the calibration in use.
-        cam = SimCamera(world.client, intr, world.T_world_base, setup.true_extrinsics().matrix, noise)
+        T_base_camera_true = setup.true_extrinsics().matrix
+        cam = SimCamera(world.client, intr, world.T_world_base, T_base_camera_true, noise)
+        if world.camera_body is None:           # the camera's housing: in the arm's way, or measured only
+            world.add_camera_body(T_base_camera_true, collide=housing)
         return cls(world, cam, speed_scale=setup.driver.speed_scale, workspace=setup.workspace,
                    noise=setup.camera.noise, T_base_camera=setup.extrinsics().matrix)
 
@@ -77,21 +87,119 @@ class SimBaxter(Driver):
     def joint_velocities(self, arm: str) -> np.ndarray:
         return self.world.joint_states(self.robot.arm(arm).joints)[1]
 
-    def _stream(self, arm, setpoints, dt) -> ExecutionResult:
+    def _stream(self, arm, setpoints, dt, stop_force=None) -> ExecutionResult:
         cfg = self.robot.arm(arm)
         n_sub = max(int(round(dt / self.world.scene.time_step)), 1)
         fingers = {self.world.joint_index[j] for j in cfg.gripper.joints}
         fingers |= {self.world.link_index[n] for n in self.world.link_index
                     if n.startswith(cfg.gripper.joints[0][:2]) and n.endswith("_tip")}
         collisions: set[Contact] = set()
-        err = 0.0
+        err, peak, sent = 0.0, 0.0, 0
+        q_free = self.joint_positions(arm)     # the arm's last pose without contact
         for sp in setpoints:
             self.world.hold_joints(cfg.joints, sp.positions, cfg.max_effort,
                                    velocities=sp.velocities if sp.velocities is not None else None)
-            self.world.step(n_sub)
+            sent += 1
+            for _ in range(n_sub):
+                self.world.step()
+                f = self.contact_force(arm)
+                peak = max(peak, f)
+                if f == 0.0:
+                    q_free = self.joint_positions(arm)
+                if stop_force is not None and f > stop_force:
+                    collisions |= self._unexpected_contacts(fingers)
+                    touched = ", ".join(sorted(self._touching(arm)))
+                    peak = max(peak, self._halt(arm, q_free))
+                    return ExecutionResult(False, sent * dt, sent, err, sorted(collisions, key=str),
+                                           f"stopped by contact: {f:.1f} N > {stop_force:g} N ({touched})",
+                                           stopped_by_contact=True, peak_force=peak)
             err = max(err, float(np.max(np.abs(self.joint_positions(arm) - sp.positions))))
             collisions |= self._unexpected_contacts(fingers)
-        return ExecutionResult(True, len(setpoints) * dt, len(setpoints), err, sorted(collisions, key=str))
+            self._watch_camera(arm)
+        return ExecutionResult(True, len(setpoints) * dt, len(setpoints), err, sorted(collisions, key=str),
+                               peak_force=peak)
+
+    #: m, clearances to the camera's housing up to this are tracked (``camera_clearance``).
+    CAMERA_WATCH_DISTANCE = 0.5
+
+    def _watch_camera(self, arm: str) -> None:
+        w = self.world
+        if w.camera_body is None:
+            return
+        links = self._arm_links(arm)
+        for p in w.client.getClosestPoints(w.robot, w.camera_body, self.CAMERA_WATCH_DISTANCE):
+            if p[3] in links:
+                self.camera_clearance = min(self.camera_clearance, float(p[8]))
+
+    #: s of physics the arm is given to come to rest after a guarded stop (its peak force counts).
+    HALT_TIME = 0.05
+
+    def _halt(self, arm: str, q_back: np.ndarray | None = None) -> float:
+        """Stop ``arm`` (at ``q_back``, its last pose before the contact, where given: a
+        position-controlled arm held where it is would keep pressing) and let it come to rest;
+        the largest contact force (N) meanwhile."""
+        if q_back is None:
+            self.stop(arm)
+        else:
+            cfg = self.robot.arm(arm)
+            self.world.hold_joints(cfg.joints, q_back, cfg.max_effort, velocities=[0.0] * 7)
+        peak = 0.0
+        for _ in range(max(int(round(self.HALT_TIME / self.world.scene.time_step)), 1)):
+            self.world.step()
+            peak = max(peak, self.contact_force(arm))
+        return peak
+
+    def _touching(self, arm: str) -> set[str]:
+        """"link->other" for every contact of the arm with the scene now."""
+        w, links = self.world, self._arm_links(arm)
+        names = {i: n for n, i in w.link_index.items()}
+        out = set()
+        for cp in w.client.getContactPoints(bodyA=w.robot):
+            if cp[3] in links and cp[2] not in (w.robot, w.floor):
+                other = "table" if cp[2] == w.table else "camera" if cp[2] == w.camera_body else w.object_name(cp[2])
+                out.add(f"{names.get(cp[3], cp[3])}->{other}")
+        return out
+
+    def contact_force(self, arm: str) -> float:
+        """The contact force (N) of ``arm``'s links and fingers on the scene (the table, objects,
+        the camera), as a wrist force sensor would feel it (twin only).
+
+        The normal forces are summed as vectors per body touched, and their magnitudes added
+        over the bodies: fingers squeezing an object press it from both sides and cancel, while
+        a gripper pressing down on an object's top or on the table adds up.
+        """
+        w = self.world
+        arm_links = self._arm_links(arm)
+        per_body: dict[int, np.ndarray] = {}
+        for cp in w.client.getContactPoints(bodyA=w.robot):
+            other, link = cp[2], cp[3]
+            if other in (w.robot, w.floor) or link not in arm_links:
+                continue
+            # contactNormalOnB points from B to A: the force on the robot (A) along it.
+            f = cp[9] * np.asarray(cp[7])
+            per_body[other] = per_body.get(other, 0.0) + f
+        return float(sum(np.linalg.norm(f) for f in per_body.values()))
+
+    def _arm_links(self, arm: str) -> frozenset[int]:
+        """The links ``arm``'s joints move (from its first joint down to the finger tips)."""
+        cache = self.__dict__.setdefault("_arm_links_of", {})
+        if arm not in cache:
+            cache[arm] = self._links_below(self.robot.arm(arm).joints[0])
+        return cache[arm]
+
+    def _links_below(self, joint: str) -> frozenset[int]:
+        w = self.world
+        root = w.joint_index[joint]
+        parents = {i: w.client.getJointInfo(w.robot, i)[16] for i in range(w.client.getNumJoints(w.robot))}
+
+        def below(link):
+            while link != -1:
+                if link == root:
+                    return True
+                link = parents[link]
+            return False
+
+        return frozenset(i for i in parents if below(i))
 
     def _unexpected_contacts(self, finger_links: set[int]) -> set[Contact]:
         """Contacts of the arm with the table or objects, other than fingers touching objects."""
@@ -104,7 +212,8 @@ class SimBaxter(Driver):
             if link in finger_links and other != w.table:
                 continue
             lname = next((n for n, i in w.link_index.items() if i == link), str(link))
-            oname = "table" if other == w.table else (w.object_name(other) or f"body{other}")
+            oname = ("table" if other == w.table else "camera" if other == w.camera_body
+                     else (w.object_name(other) or f"body{other}"))
             out.add(Contact(lname, oname, link in self._all_finger_links))
         return out
 
@@ -134,18 +243,26 @@ class SimBaxter(Driver):
         q, _ = self.world.joint_states(self.robot.arm(arm).gripper.joints)
         return float((q[0] - q[1]) / 2.0)
 
-    def _drive_fingers(self, arm, travel: float, force: float, max_time: float = 1.0):
+    def _drive_fingers(self, arm, travel: float, force: float, max_time: float = 1.0,
+                       stop_force: float | None = None) -> bool:
+        """Drive the fingers to ``travel`` until they stop; True if ``stop_force`` stopped them."""
         g = self.robot.arm(arm).gripper
         self.world.hold_joints(g.joints, [travel, g.mimic.multiplier * travel], [force, force])
         steps = int(max_time / self.world.scene.time_step)
         last = self._finger_travel(arm)
         for i in range(steps):
             self.world.step()
+            if stop_force is not None and self.contact_force(arm) > stop_force:
+                here = self._finger_travel(arm)
+                self.world.hold_joints(g.joints, [here, g.mimic.multiplier * here], [force, force])
+                self.world.step(max(int(round(self.HALT_TIME / self.world.scene.time_step)), 1))
+                return True
             if i % 10 == 9:
                 now = self._finger_travel(arm)
                 if i > 30 and abs(now - last) < 2e-5:
                     break
                 last = now
+        return False
 
     def gripper_calibrate(self, arm: str) -> None:
         self._require()
@@ -156,9 +273,9 @@ class SimBaxter(Driver):
         g = self.robot.arm(arm).gripper
         self._drive_fingers(arm, g.finger_travel, g.force_limit)
 
-    def gripper_close(self, arm: str, force: float | None = None) -> None:
+    def gripper_close(self, arm: str, force: float | None = None, *, stop_force: float | None = None) -> bool:
         self._require()
-        self._drive_fingers(arm, 0.0, self._grip_force(arm, force))
+        return self._drive_fingers(arm, 0.0, self._grip_force(arm, force), stop_force=stop_force)
 
     def gripper_opening(self, arm: str) -> float:
         return self.robot.arm(arm).gripper.gap_from_travel(self._finger_travel(arm))

@@ -55,6 +55,8 @@ EMULATOR_TOPICS = {
     "/twin/emulator/estop": ("std_msgs/Bool", "True presses the e-stop, False releases it"),
     "/twin/emulator/stall_joint_states": ("std_msgs/Bool", "True stops /robot/joint_states, False resumes"),
     "/twin/emulator/gripper_error": ("std_msgs/Bool", "True puts both grippers in error (reset clears it)"),
+    "/twin/emulator/block_joint": ("std_msgs/String", "an arm joint's name: it stops where it is and follows "
+                                                      "no command (something holds it back); '': free them all"),
     "/twin/emulator/ghost_objects": ("std_msgs/Bool", "True lets the robot pass through the objects, "
                                                       "so the gripper misses what the camera sees"),
     "/twin/emulator/place": ("std_msgs/String", "an object of the set: clear the table and place it; "
@@ -131,7 +133,17 @@ class ArmServo:
         self.timeout = 0.2                 # s, Baxter's default command timeout
         self.q_cmd: np.ndarray | None = None
         self.last_command = -math.inf      # monotonic s
+        self.blocked: dict[int, float] = {}  # joint index -> angle (rad) it is held at (fault injection)
         self.hold()
+
+    def block(self, name: str | None) -> None:
+        """Hold joint ``name`` where it is whatever is commanded (None: free every joint)."""
+        if name is None:
+            self.blocked.clear()
+            self.hold()
+        else:
+            k = self.names.index(name)
+            self.blocked[k] = float(self.measured()[k])
 
     def measured(self) -> np.ndarray:
         return self.world.joint_states(self.names)[0]
@@ -173,6 +185,10 @@ class ArmServo:
             new = self.filt + a * (self.ref - self.filt)
             velocity, self.filt = (new - self.filt) / dt, new
             target = self.filt
+        if self.blocked:
+            target, velocity = target.copy(), velocity.copy()
+            for k, v in self.blocked.items():
+                target[k], velocity[k] = v, 0.0
         self.world.hold_joints(self.names, target, self.arm.max_effort, velocities=velocity)
 
 
@@ -276,7 +292,12 @@ class Emulator:
 
     def contacts_of(self, side: str) -> tuple[bool, np.ndarray, np.ndarray]:
         """The arm's contacts now: whether collision detection trips, and the force (N) and
-        torque about the TCP (N m) the world exerts on the arm, in the base frame."""
+        torque about the TCP (N m) the world exerts on the arm, in the base frame.
+
+        The force is the vector sum over every contact of the arm's links and fingers with the
+        table and objects: what a wrist force sensor feels, so the fingers' squeeze
+        on a held object (equal and opposite) cancels while pressing down on a top adds up; it
+        is ``endpoint_state``'s wrench, the force a guarded move stops on."""
         w = self.world
         arm_links, fingers = self._arm_links[side], self._finger_links[side]
         R_base_world = tf.inv(w.T_world_base)[:3, :3]
@@ -391,6 +412,7 @@ class Emulator:
             rospy.Subscriber("/twin/emulator/stall_joint_states", std.Bool, lambda m: put(("stall", m.data))),
             rospy.Subscriber("/twin/emulator/gripper_error", std.Bool, lambda m: put(("gripper_error", m.data))),
             rospy.Subscriber("/twin/emulator/ghost_objects", std.Bool, lambda m: put(("ghost", m.data))),
+            rospy.Subscriber("/twin/emulator/block_joint", std.String, lambda m: put(("block", m.data))),
             rospy.Subscriber("/twin/emulator/place", std.String, lambda m: put(("place", m.data))),
         ]
         for side in self.setup.robot.arms:
@@ -480,6 +502,17 @@ class Emulator:
                 g.fault(bool(payload))
         elif kind == "ghost":
             self._set_ghost(bool(payload))
+        elif kind == "block":
+            servo = next((s for s in self.servos.values() if payload in s.names), None)
+            if not payload:
+                for s in self.servos.values():
+                    s.block(None)
+                log.warning("every joint freed")
+            elif servo is None:
+                log.warning("block_joint %r ignored: no arm has that joint", payload)
+            else:
+                servo.block(payload)
+                log.warning("joint %s blocked where it is", payload)
         elif kind == "place":
             self.place(payload)
         elif kind == "timeout":

@@ -2,7 +2,8 @@
 
 ``TwinPreview.check`` puts the twin's arm at each setpoint of a trajectory, kinematically (joint
 resets, no physics step, the scene is restored afterwards), and asks PyBullet for the closest
-points between the arm's links and the table, the floor and the robot's other links.  A
+points between the arm's links and the table, the floor, the camera's housing on the torso
+(``World.add_camera_body``, where the world has it) and the robot's other links.  A
 trajectory is refused with a ``PreviewError`` that names the setpoint time, the link and what it
 would hit; or the TCP position if it would leave the workspace box.
 
@@ -65,6 +66,8 @@ class PreviewReport:
                                          # within report_distance)
     elapsed: float                       # s of wall time the check took
     closest: str = ""                    # what came closest, in words
+    min_camera_clearance: float = np.inf # m, closest approach of any arm link to the camera's
+                                         # housing (inf: none within report_distance, or no housing)
 
 
 @dataclass(frozen=True)
@@ -248,7 +251,7 @@ class TwinPreview:
         links = self._arms[cfg.side]
         T_base_world = np.linalg.inv(w.T_world_base)
         n = len(trajectory.positions)
-        self._min = {"table": np.inf, "finger": np.inf, "self": np.inf}
+        self._min = {"table": np.inf, "finger": np.inf, "self": np.inf, "camera": np.inf}
         self._closest = ""
         self_checks, q_self, path = 0, None, None
         state = c.saveState()
@@ -293,15 +296,20 @@ class TwinPreview:
             c.removeState(state)
         m = self._min
         return PreviewReport(arm, n, self_checks, trajectory.duration, float(m["table"]), float(m["finger"]),
-                             float(m["self"]), time.perf_counter() - t_start, self._closest)
+                             float(m["self"]), time.perf_counter() - t_start, self._closest, float(m["camera"]))
 
     def _check_environment(self, arm: str, links: _ArmLinks, i: int, n: int, dt: float) -> None:
         w, c = self.world, self.world.client
-        for body, what in ((w.table, "the table"), (w.floor, "the floor")):
+        bodies = [(w.table, "the table"), (w.floor, "the floor")]
+        if getattr(w, "camera_body", None) is not None and w.camera_body_collides:
+            bodies.append((w.camera_body, "the camera"))
+        for body, what in bodies:
             for p in c.getClosestPoints(w.robot, body, self.report_distance):
                 link, d = p[3], p[8]
                 if link not in links.moving:
                     continue
+                if body == w.camera_body:
+                    self._min["camera"] = min(self._min["camera"], d)
                 finger = link in links.fingers and body == w.table
                 allowed = self.finger_table_tolerance if finger else self.tolerance
                 if finger:
@@ -348,7 +356,7 @@ class PreviewDriver(DriverDecorator):
         preview: the twin check.
         mirror: after connecting and after every trajectory, set the twin to the robot's
             measured joints (default: unless ``inner`` drives the preview's own world).
-        owns_world: the preview's world was built for this driver (it closes with the wrapper).
+        owns_world: the preview's world was built for this driver: ``close`` closes it.
     """
 
     def __init__(self, inner: Driver, preview: TwinPreview, mirror: bool | None = None,
@@ -363,7 +371,23 @@ class PreviewDriver(DriverDecorator):
     def connect(self) -> None:
         self.inner.connect()
         if self.mirror:
-            self.sync_twin()
+            try:
+                self.sync_twin()
+            except BaseException:
+                self.inner.disconnect()     # a half-connected robot is left as it was found
+                raise
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def close(self) -> None:
+        """Disconnect, and close the preview's world if it was built for this wrapper (the end
+        of a ``with`` block does this)."""
+        try:
+            self.inner.disconnect()
+        finally:
+            if self.owns_world:
+                self.world.close()
 
     def sync_twin(self) -> None:
         """Set the twin's arms and fingers to the robot's measured state."""
@@ -372,8 +396,10 @@ class PreviewDriver(DriverDecorator):
         sync_twin(self.world, self.inner)
 
     # ------------------------------------------------------------------ the point of it
-    def execute_trajectory(self, arm: str, trajectory: JointTrajectory) -> ExecutionResult:
-        """Preview ``trajectory`` in the twin; forward it to the robot only if it passes.
+    def execute_trajectory(self, arm: str, trajectory: JointTrajectory, *,
+                           stop_force: float | None = None) -> ExecutionResult:
+        """Preview ``trajectory`` in the twin; forward it to the robot only if it passes
+        (with ``stop_force``, a guarded move: ``Driver.execute_trajectory``).
 
         Raises:
             PreviewError: the twin found a collision or a workspace exit (nothing is sent).
@@ -389,7 +415,7 @@ class PreviewDriver(DriverDecorator):
                 travel[side] = g_of[side].travel_from_gap(self.inner.gripper_opening(side))
         self.last_report = self.preview.check(arm, trajectory, others=others, finger_travel=travel)
         try:
-            return self.inner.execute_trajectory(arm, trajectory)
+            return self.inner.execute_trajectory(arm, trajectory, stop_force=stop_force)
         finally:
             if self.mirror and self.inner.is_connected:
                 self.sync_twin()

@@ -37,6 +37,12 @@ class SceneState:
     objects: dict = field(default_factory=dict)
 
 
+#: The camera's housing on its torso mount (half sizes, m, in the camera's optical frame: x right,
+#: y down, z forward): a D435, 90 x 25 x 25 mm, its front face at the optical centre (the
+#: rendered view starts there, so the housing never shows in the camera's own frames).
+CAMERA_BODY_HALF_EXTENTS = (0.045, 0.0125, 0.0125)
+
+
 class World:
     """The twin's physics world.
 
@@ -66,6 +72,8 @@ class World:
         self.objects: dict[str, PlacedObject] = {}
         self.T_world_base = tf.from_xyz_rpy(self.robot_config.base_xyz, self.robot_config.base_rpy)
         self.floor = c.loadURDF("plane.urdf")
+        self.camera_body: int | None = None     # the camera's housing (``add_camera_body``)
+        self.camera_body_collides = False
         self._build_table()
         self._load_robot()
 
@@ -106,12 +114,15 @@ class World:
                     raise ConfigError(f"{rc.source}: {n!r} is not in the URDF {rc.urdf_file()}")
             for n in arm.gripper.joints:
                 link = self.joint_index[n]
-                c.changeDynamics(self.robot, link, lateralFriction=arm.gripper.finger_friction,
-                                 spinningFriction=0.002, frictionAnchor=True)
                 tip = self.link_index.get(c.getJointInfo(self.robot, link)[12].decode() + "_tip")
-                if tip is not None:
-                    c.changeDynamics(self.robot, tip, lateralFriction=arm.gripper.finger_friction,
-                                     spinningFriction=0.002, frictionAnchor=True)
+                # Compliant finger contacts only where the scene asks (``SceneConfig.finger_stiffness``).
+                compliance = ({} if self.scene.finger_stiffness is None else
+                              {"contactStiffness": self.scene.finger_stiffness,
+                               "contactDamping": self.scene.finger_damping})
+                for li in (link, tip):
+                    if li is not None:
+                        c.changeDynamics(self.robot, li, lateralFriction=arm.gripper.finger_friction,
+                                         spinningFriction=0.002, frictionAnchor=True, **compliance)
         # Arms: the grasping arm at neutral, the other parked out of the camera's view.
         for side, arm in rc.arms.items():
             pose = arm.neutral if side == rc.default_arm else arm.parked
@@ -123,6 +134,26 @@ class World:
         if "head_pan" in self.joint_index:
             self.reset_joints(["head_pan"], [0.0])
             self.hold_joints(["head_pan"], [0.0], [10.0])
+
+    def add_camera_body(self, T_base_camera: np.ndarray, collide: bool = True) -> int:
+        """Put the camera's housing (``CAMERA_BODY_HALF_EXTENTS``) at ``T_base_camera`` (4x4, m:
+        the camera's true mount), a fixed body on the torso.  With ``collide`` the arms hit it
+        (contacts, the preview); without, they pass through it and only its clearance is
+        measured (``getClosestPoints``).  Returns its body id (``camera_body``); once per world."""
+        if self.camera_body is not None:
+            raise ValueError("the world already has its camera body")
+        c = self.client
+        half = list(CAMERA_BODY_HALF_EXTENTS)
+        col = c.createCollisionShape(pb.GEOM_BOX, halfExtents=half)
+        vis = c.createVisualShape(pb.GEOM_BOX, halfExtents=half, rgbaColor=[0.15, 0.15, 0.15, 1])
+        T_camera_housing = tf.make(np.eye(3), [0.0, 0.0, -half[2]])
+        pos, quat = tf.to_pos_quat(self.T_world_base @ np.asarray(T_base_camera, dtype=float) @ T_camera_housing)
+        self.camera_body = c.createMultiBody(0, col, vis, basePosition=pos.tolist(), baseOrientation=quat.tolist())
+        self.camera_body_collides = bool(collide)
+        if not collide:
+            for link in range(-1, c.getNumJoints(self.robot)):
+                c.setCollisionFilterPair(self.robot, self.camera_body, link, -1, 0)
+        return self.camera_body
 
     # ------------------------------------------------------------------ joints
     def reset_joints(self, names, positions):

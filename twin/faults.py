@@ -1,0 +1,472 @@
+"""Fault injection: how the robot stack reacts when things go wrong, measured, with a verdict.
+
+    python -m twin.faults [--config FILE] [--json] [--where twin|ros|both]
+
+In the twin (``configs/sim_guarded.yaml``, ``SimBaxter``) and, where ROS is installed, against the twin
+acting as a ROS Baxter (``python -m twin.emulate``, driven by ``BaxterDriver`` over a private
+``roscore``; both are started as child processes and ended).  Each line is one fault, what was
+measured and its threshold, and ``pass``, ``fail``, ``not measured`` (the behaviour it needs is
+not there: counts as a failure) or ``n/a`` (the fault cannot happen there, e.g. a gripper error
+in the twin, whose gripper has none).  Exit code 1 when any line fails or was not measured, 2 on
+bad input, 0 otherwise.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import xmlrpc.client
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from twin import paths
+from twin.config import ConfigError, SetupConfig
+from twin.ik import top_down_pose
+from twin.objects import load_object_set
+from twin.trajectory import plan_joint_motion, plan_path
+
+PASS, FAIL, NOT_MEASURED, NA = "pass", "fail", "not measured", "n/a"
+
+#: Thresholds of the checks.
+ESTOP_REACTION_MS = 100.0          # the arm stops this soon after the press
+ESTOP_DISTANCE_MM = 20.0           # ... having moved at most this far at the TCP
+STOPPED_SPEED = 0.005              # m/s: the TCP is at rest below this
+ESTOP_REST_MS = 500.0              # twin: the arm, stopped at full speed, is at rest this soon
+STALL_STOP_MS = 600.0              # joint states stop: the motion is stopped this soon (Baxter's
+                                   # driver allows 0.5 s of silence, plus 0.1 s to react)
+TRACKING_STOP_MS = 1000.0          # a blocked joint: the motion is stopped this soon
+MAX_BLOCKED_FORCE = 25.0           # N, a blocked descent's peak (and at most the guard + 10 N)
+GUARD_OVERSHOOT = 10.0             # N
+CAMERA_CLEARANCE_MM = 20.0         # the arm keeps this far from the camera's housing
+
+
+@dataclass
+class Check:
+    """One line of the report."""
+
+    where: str                     # "twin" or "ros"
+    fault: str
+    status: str                    # PASS, FAIL, NOT_MEASURED, NA
+    value: float | None = None
+    unit: str = ""
+    threshold: str = ""            # e.g. "<= 25 N"
+    note: str = ""
+
+    @property
+    def failed(self) -> bool:
+        return self.status in (FAIL, NOT_MEASURED)
+
+    def line(self) -> str:
+        v = "" if self.value is None else f"{self.value:.1f} {self.unit}".strip()
+        parts = [f"[{self.where}] {self.fault}:", v, f"(threshold {self.threshold})" if self.threshold else "",
+                 self.status.upper(), f"- {self.note}" if self.note else ""]
+        return " ".join(p for p in parts if p)
+
+
+def verdict(ok: bool) -> str:
+    return PASS if ok else FAIL
+
+
+# ---------------------------------------------------------------------------------------- the twin
+class TwinFaults:
+    """The checks in the twin: a ``SimBaxter`` on a fresh ``World`` of ``setup``."""
+
+    def __init__(self, setup: SetupConfig):
+        from twin.drivers import create_driver
+        from twin.sim.world import World
+
+        self.setup = setup
+        self.world = World(setup.robot, setup.scene)
+        self.driver = create_driver(setup, world=self.world)
+        self.driver.connect()
+        self.side = setup.driver.arm
+        self.arm = self.driver.arm_config(self.side)
+        self.kin = self.driver.kinematics[self.side]
+
+    def close(self) -> None:
+        self.driver.disconnect()
+        self.world.close()
+
+    def _to_neutral(self) -> None:
+        d = self.driver
+        d.gripper_open(self.side)
+        d.execute_trajectory(self.side, plan_joint_motion(self.arm, d.joint_positions(self.side), self.arm.neutral))
+
+    def _line(self, start, end, yaw, q_seed, n=10):
+        W, q = [q_seed], q_seed
+        for s in np.linspace(0, 1, n + 1)[1:]:
+            q = self.kin.ik(top_down_pose(start + s * (end - start), yaw), seed=q, rest=q_seed).q
+            W.append(q)
+        return W
+
+    def estop(self) -> Check:
+        """The twin has no e-stop input: the press is ``stop()`` halfway through a motion."""
+        d, w = self.driver, self.world
+        goal = np.array(self.arm.neutral)
+        goal[0] += 0.4
+        goal[4] += 0.4
+        traj = plan_joint_motion(self.arm, d.joint_positions(self.side), goal)
+        half = dataclasses.replace(traj, positions=traj.positions[: len(traj.positions) // 2],
+                                   velocities=traj.velocities[: len(traj.positions) // 2],
+                                   accelerations=traj.accelerations[: len(traj.positions) // 2])
+        d.execute_trajectory(self.side, half)
+        p0, t0 = d.tcp_pose(self.side)[:3, 3], w.time
+        d.stop(self.side)
+        # At rest: the TCP moves less than STOPPED_SPEED over a 50 ms window (the held arm
+        # jitters by hundredths of a mm from one physics step to the next).
+        window = max(int(round(0.05 / w.scene.time_step)), 1)
+        stopped_at, track = None, [(t0, p0)]
+        for _ in range(int(1.0 / w.scene.time_step)):
+            w.step()
+            track.append((w.time, d.tcp_pose(self.side)[:3, 3]))
+            if stopped_at is None and len(track) > window:
+                (ta, pa), (tb, pb) = track[-1 - window], track[-1]
+                if np.linalg.norm(pb - pa) / (tb - ta) < STOPPED_SPEED:
+                    stopped_at = ta
+        moved = 1e3 * max(float(np.linalg.norm(p - p0)) for _, p in track)    # the overshoot, not the net
+        self._to_neutral()
+        if stopped_at is None:
+            return Check("twin", "e-stop mid-trajectory: time to rest", FAIL, None, "", f"<= {ESTOP_REST_MS:g} ms",
+                         "the arm did not come to rest within 1 s")
+        ms = 1e3 * (stopped_at - t0)
+        ok = ms <= ESTOP_REST_MS and moved <= ESTOP_DISTANCE_MM
+        return Check("twin", "e-stop mid-trajectory: time to rest", verdict(ok), ms, "ms", f"<= {ESTOP_REST_MS:g} ms",
+                     f"moved {moved:.1f} mm after the press (<= {ESTOP_DISTANCE_MM:g} mm); the twin's press is "
+                     "stop() at full speed")
+
+    def blocked_descent(self) -> Check:
+        """Closed fingers lowered onto the spice jar's top, guarded as the executive guards."""
+        from twin.executive import ExecutiveConfig
+
+        d, w = self.driver, self.world
+        guard = self.setup.driver.guard_force
+        limit = MAX_BLOCKED_FORCE if guard is None else min(MAX_BLOCKED_FORCE, guard + GUARD_OVERSHOOT)
+        jar = load_object_set("set1").get("spice_jar")
+        w.remove_objects()
+        w.add_object(jar, (0.68, -0.22), 0.0)
+        w.settle()
+        p = w.object_pose("spice_jar")[:3, 3]
+        top = p[2] + 0.035
+        target = np.array([p[0], p[1], top - 0.03])
+        pre = self.kin.ik(top_down_pose(target + [0, 0, 0.05], 0.0))
+        d.execute_trajectory(self.side, plan_joint_motion(self.arm, d.joint_positions(self.side), pre.q))
+        d.gripper_close(self.side)
+        W = self._line(target + [0, 0, 0.05], target, 0.0, pre.q, 5)
+        r = d.execute_trajectory(self.side, plan_path(self.arm, W, ExecutiveConfig().guard_speed_scale),
+                                 stop_force=guard)
+        self._to_neutral()
+        w.remove_objects()
+        note = ("stopped on contact" if r.stopped_by_contact else
+                "guards off (driver.guard_force: null): pushed on" if guard is None else "did not stop")
+        return Check("twin", "blocked descent: peak contact force", verdict(r.peak_force <= limit),
+                     r.peak_force, "N", f"<= {limit:g} N", f"spice jar top; {note}")
+
+    def camera_clearance(self) -> Check:
+        """The closest the arm comes to the camera's housing over grasp motions across the
+        object region (approach, descent, lift, as the executive moves), ``getClosestPoints``."""
+        d, w = self.driver, self.world
+        if w.camera_body is None:
+            return Check("twin", "camera clearance", NOT_MEASURED, None, "", f">= {CAMERA_CLEARANCE_MM:g} mm",
+                         "the world has no camera housing")
+        s, z_grasp = w.scene, w.table_top_z + 0.02
+        d.camera_clearance = np.inf
+        for x in s.object_x_range:
+            for y in s.object_y_range:
+                grasp = np.array([x, y, z_grasp])
+                pre = grasp + [0, 0, 0.10]
+                r = self.kin.ik(top_down_pose(pre, 0.0), rest=np.array(self.arm.neutral))
+                if not r.success:
+                    continue
+                d.execute_trajectory(self.side, plan_joint_motion(self.arm, d.joint_positions(self.side), r.q))
+                down = self._line(pre, grasp, 0.0, d.joint_positions(self.side))
+                d.execute_trajectory(self.side, plan_path(self.arm, down))
+                up = self._line(grasp, grasp + [0, 0, 0.15], 0.0, d.joint_positions(self.side))
+                d.execute_trajectory(self.side, plan_path(self.arm, up))
+                self._to_neutral()
+        mm = 1e3 * d.camera_clearance
+        note = ("the housing is a collision body" if w.camera_body_collides else
+                "the housing is measured only (camera.housing: false); negative = the arm passes through it")
+        return Check("twin", "camera clearance", verdict(mm >= CAMERA_CLEARANCE_MM), mm, "mm",
+                     f">= {CAMERA_CLEARANCE_MM:g} mm", note)
+
+    def run(self) -> list[Check]:
+        na = "the twin's driver has no such input (measured over ROS)"
+        return [self.estop(), self.blocked_descent(),
+                Check("twin", "gripper fault while holding", NA, note="the twin's gripper has no fault"),
+                Check("twin", "joint-state stall", NA, note=na),
+                Check("twin", "command timeout", NA, note=na),
+                Check("twin", "tracking error", NA, note=na),
+                self.camera_clearance()]
+
+
+def twin_checks(setup: SetupConfig) -> list[Check]:
+    t = TwinFaults(setup)
+    try:
+        return t.run()
+    finally:
+        t.close()
+
+
+# ------------------------------------------------------------------------- over ROS, the emulator
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _end(proc: subprocess.Popen) -> None:
+    """End ``proc`` and its process group (started with ``start_new_session``)."""
+    if proc.poll() is not None:
+        return
+    for sig in (signal.SIGINT, signal.SIGKILL):
+        try:
+            os.killpg(proc.pid, sig)
+            proc.wait(5.0)
+            return
+        except subprocess.TimeoutExpired:
+            continue
+        except ProcessLookupError:
+            return
+
+
+class EmulatedBaxter:
+    """A private ``roscore`` and ``python -m twin.emulate`` as child processes; a context manager
+    that sets this process's ROS environment to that master and ends both on exit."""
+
+    def __init__(self, emulator_args: tuple[str, ...] = ("--camera-fps", "1"), start_timeout: float = 90.0):
+        self.home = tempfile.TemporaryDirectory(prefix="twin-faults-")
+        self.port = _free_port()
+        self.uri = f"http://127.0.0.1:{self.port}"
+        self.env = {**os.environ, "ROS_MASTER_URI": self.uri, "ROS_IP": "127.0.0.1", "ROS_HOME": self.home.name,
+                    "ROS_LOG_DIR": os.path.join(self.home.name, "log"), "PYTHONUNBUFFERED": "1",
+                    "PYTHONPATH": os.pathsep.join(p for p in (str(paths.ROOT), os.environ.get("PYTHONPATH"))
+                                                  if p)}
+        self.emulator_args, self.start_timeout = emulator_args, start_timeout
+        self.procs: list[subprocess.Popen] = []
+
+    def _spawn(self, cmd: list[str], name: str) -> subprocess.Popen:
+        log = open(Path(self.home.name) / f"{name}.log", "wb")
+        p = subprocess.Popen(cmd, env=self.env, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                             start_new_session=True)
+        log.close()
+        self.procs.append(p)
+        return p
+
+    def _topics(self) -> set[str]:
+        try:
+            code, _, pairs = xmlrpc.client.ServerProxy(self.uri).getTopicTypes("/twin_faults")
+        except (OSError, xmlrpc.client.Error):
+            return set()
+        return {t for t, _ in pairs} if code == 1 else set()
+
+    def __enter__(self) -> "EmulatedBaxter":
+        self._spawn(["roscore", "-p", str(self.port)], "roscore")
+        emu = self._spawn([sys.executable, "-m", "twin.emulate", *self.emulator_args], "emulator")
+        end = time.monotonic() + self.start_timeout
+        while "/robot/state" not in self._topics():
+            if emu.poll() is not None or time.monotonic() > end:
+                self.__exit__()
+                raise RuntimeError(f"the emulator did not come up on {self.uri}")
+            time.sleep(0.2)
+        for k in ("ROS_MASTER_URI", "ROS_IP", "ROS_HOME", "ROS_LOG_DIR"):
+            os.environ[k] = self.env[k]
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for p in reversed(self.procs):
+            _end(p)
+        self.procs.clear()
+        self.home.cleanup()
+
+
+class RosFaults:
+    """The checks against the emulator, through ``BaxterDriver`` (``configs/emulated.yaml``)."""
+
+    def __init__(self, setup: SetupConfig):
+        from twin.drivers import driver_class
+
+        self.setup = setup
+        self.side = setup.driver.arm
+        self.arm = setup.robot.arm(self.side)
+        self.driver = driver_class("baxter").from_setup(setup)
+        self.driver.connect()
+        import rospy
+        from std_msgs.msg import Bool, Empty, String
+
+        self.rospy, self.Bool, self.Empty, self.String = rospy, Bool, Empty, String
+        self._pubs: dict = {}
+
+    def _pub(self, topic, cls):
+        if topic not in self._pubs:
+            p = self.rospy.Publisher(topic, cls, queue_size=1, latch=True)
+            end = time.monotonic() + 10
+            while p.get_num_connections() == 0 and time.monotonic() < end:
+                time.sleep(0.02)
+            self._pubs[topic] = p
+        return self._pubs[topic]
+
+    def _motion(self, dq=0.6):
+        q = self.driver.joint_positions(self.side)
+        goal = q.copy()
+        goal[0] += dq
+        goal[4] += dq
+        return plan_joint_motion(self.arm, q, goal, self.setup.driver.speed_scale)
+
+    def _recover(self) -> None:
+        self._pub("/twin/emulator/estop", self.Bool).publish(self.Bool(False))
+        self._pub("/twin/emulator/stall_joint_states", self.Bool).publish(self.Bool(False))
+        self._pub("/twin/emulator/block_joint", self.String).publish(self.String(""))
+        time.sleep(0.3)
+        self._pub("/robot/set_super_reset", self.Empty).publish(self.Empty())
+        time.sleep(0.5)
+        self._pub("/robot/set_super_enable", self.Bool).publish(self.Bool(True))
+        time.sleep(0.5)
+        resume = getattr(self.driver, "resume", None)
+        if resume is not None:
+            try:
+                resume()
+            except Exception:  # noqa: BLE001 - the next check says what fails
+                pass
+
+    def _fault_mid_motion(self, topic: str, cls, msg, after: float = 1.0) -> tuple[str | None, float, float]:
+        """Inject ``msg`` on ``topic`` ``after`` s into a motion: (the driver's error or None, s
+        from the injection until ``execute_trajectory`` returned, TCP mm moved after it)."""
+        from twin.drivers import DriverError
+
+        pub = self._pub(topic, cls)
+        at: list[float] = []
+        p_at: list[np.ndarray] = []
+
+        def inject():
+            time.sleep(after)
+            p_at.append(self.driver.tcp_pose(self.side)[:3, 3])
+            at.append(time.monotonic())
+            pub.publish(msg)
+
+        threading.Thread(target=inject, daemon=True).start()
+        error = None
+        try:
+            self.driver.execute_trajectory(self.side, self._motion())
+        except (DriverError, RuntimeError) as exc:
+            error = str(exc)
+        returned = time.monotonic()
+        time.sleep(0.5)
+        if not at:
+            return error, float("nan"), float("nan")
+        moved = 1e3 * float(np.linalg.norm(self.driver.tcp_pose(self.side)[:3, 3] - p_at[0]))
+        return error, returned - at[0], moved
+
+    def estop(self) -> Check:
+        error, dt, moved = self._fault_mid_motion("/twin/emulator/estop", self.Bool, self.Bool(True))
+        self._recover()
+        ms = 1e3 * dt
+        if error is None:
+            return Check("ros", "e-stop mid-trajectory", FAIL, ms, "ms", f"<= {ESTOP_REACTION_MS:g} ms",
+                         f"the driver did not report the stop; moved {moved:.1f} mm after the press")
+        ok = ms <= ESTOP_REACTION_MS and moved <= ESTOP_DISTANCE_MM
+        return Check("ros", "e-stop mid-trajectory: reaction", verdict(ok), ms, "ms", f"<= {ESTOP_REACTION_MS:g} ms",
+                     f"moved {moved:.1f} mm after the press (<= {ESTOP_DISTANCE_MM:g} mm)")
+
+    def stall(self) -> Check:
+        error, dt, _ = self._fault_mid_motion("/twin/emulator/stall_joint_states", self.Bool, self.Bool(True))
+        self._recover()
+        ms = 1e3 * dt
+        if error is None:
+            return Check("ros", "joint-state stall: time to stop", NOT_MEASURED, None, "", f"<= {STALL_STOP_MS:g} ms",
+                         "the driver ran the motion to its end without joint states")
+        return Check("ros", "joint-state stall: time to stop", verdict(ms <= STALL_STOP_MS), ms, "ms",
+                     f"<= {STALL_STOP_MS:g} ms", error[:80])
+
+    def tracking(self) -> Check:
+        joint = self.arm.joints[0]
+        error, dt, _ = self._fault_mid_motion("/twin/emulator/block_joint", self.String, self.String(joint))
+        self._recover()
+        ms = 1e3 * dt
+        if error is None:
+            return Check("ros", "tracking error: time to stop", NOT_MEASURED, None, "", f"<= {TRACKING_STOP_MS:g} ms",
+                         f"{joint} blocked: the driver did not stop on the tracking error")
+        return Check("ros", "tracking error: time to stop", verdict(ms <= TRACKING_STOP_MS), ms, "ms",
+                     f"<= {TRACKING_STOP_MS:g} ms", error[:80])
+
+    def blocked_descent(self) -> Check:
+        guard = self.setup.driver.guard_force
+        try:
+            r = self.driver.execute_trajectory(self.side, self._motion(0.05), stop_force=guard)
+        except TypeError:
+            return Check("ros", "blocked descent: peak contact force", NOT_MEASURED, None, "",
+                         f"<= {MAX_BLOCKED_FORCE:g} N", "BaxterDriver takes no stop_force yet")
+        return Check("ros", "blocked descent: peak contact force", NOT_MEASURED, r.peak_force, "N",
+                     f"<= {MAX_BLOCKED_FORCE:g} N", "the emulator places no object to descend onto from here yet")
+
+    def run(self) -> list[Check]:
+        out = [self.estop(), self.blocked_descent(),
+               Check("ros", "gripper fault while holding", NOT_MEASURED, note="not built yet: needs a grasp first"),
+               self.stall(),
+               Check("ros", "command timeout", NOT_MEASURED, note="not built yet"),
+               self.tracking(),
+               Check("ros", "camera clearance", NA, note="the housing is the twin's (see the twin line)")]
+        self.driver.disconnect()
+        return out
+
+
+def ros_checks(config: Path | None) -> list[Check]:
+    from twin.ros import RosError, import_ros
+
+    try:
+        import_ros()
+        if shutil.which("roscore") is None:
+            raise RosError("no roscore on PATH")
+    except RosError as exc:
+        return [Check("ros", "all ROS checks", NA, note=f"ROS is not installed: {exc}")]
+    from twin.drivers import DriverError
+
+    setup = SetupConfig.from_yaml(config or paths.CONFIGS_DIR / "emulated.yaml")
+    try:
+        with EmulatedBaxter():
+            return RosFaults(setup).run()
+    except (RuntimeError, DriverError, RosError) as exc:     # the emulator or the driver did not come up
+        return [Check("ros", "all ROS checks", NOT_MEASURED, note=f"{type(exc).__name__}: {exc}")]
+
+
+# ---------------------------------------------------------------------------------------- command line
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m twin.faults", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--config", default=None, help="the twin's setup file (default configs/sim_guarded.yaml)")
+    p.add_argument("--ros-config", default=None, help="the driver's setup over ROS (default configs/emulated.yaml)")
+    p.add_argument("--where", choices=("twin", "ros", "both"), default="both", help="where to inject (default both)")
+    p.add_argument("--json", action="store_true", help="print the checks as JSON")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        setup = SetupConfig.from_yaml(args.config or paths.CONFIGS_DIR / "sim_guarded.yaml")
+        checks = twin_checks(setup) if args.where in ("twin", "both") else []
+        if args.where in ("ros", "both"):
+            checks += ros_checks(Path(args.ros_config) if args.ros_config else None)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps([dataclasses.asdict(c) for c in checks], indent=2))
+    else:
+        for c in checks:
+            print(c.line())
+    return 1 if any(c.failed for c in checks) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
