@@ -1,4 +1,6 @@
 """twin.bench: target checks judged in the precision they are defined for; what it times."""
+import pytest
+
 from twin import bench
 from twin.perception.precision import Precision
 
@@ -43,6 +45,7 @@ def test_without_bf16_the_latency_target_is_not_judged(monkeypatch, capsys):
     assert "not measured (no AMX here); fp32 4.000" in out and "MISS" not in out
 
 
+@pytest.mark.slow
 def test_test_time_averaging_is_timed_beside_the_plain_models():
     out = bench.bench_inference(0.1, runs=1, warmup=0, bf16=False, tta="rot2")
     assert set(out) == {"fp32"}

@@ -662,6 +662,7 @@ def driver_alone(master, body: str, *flags: str, timeout: float = 60.0) -> dict:
     return json.loads(out[-1])
 
 
+@pytest.mark.slow
 def test_a_blocked_joint_is_a_tracking_fault_that_holds_the_enabled_arm(ros_master):
     t0 = time.monotonic()
     r = driver_alone(ros_master, """
@@ -692,6 +693,7 @@ print(json.dumps(out))
     assert time.monotonic() - t0 < 40
 
 
+@pytest.mark.slow
 def test_a_start_off_the_lagging_arm_is_led_in(ros_master):
     r = driver_alone(ros_master, """
 connect()

@@ -836,6 +836,7 @@ with d:
     assert rec["stop"] == 0
 
 
+@pytest.mark.slow
 @requires_ros
 def test_read_only_never_enables_or_commands_and_the_mirror_follows(ros_master, tmp_path):
     cfg = setup_file(tmp_path, topic_timeout=15, **WIRE)
