@@ -358,6 +358,26 @@ def sparsify(model: nn.Module, example: torch.Tensor, runs: int = 5, max_density
     return choices
 
 
+def faster_whole(sparse: nn.Module, dense: nn.Module, example: torch.Tensor, runs: int = 5,
+                 margin: float = 0.95) -> bool:
+    """The model on the sparse kernel takes at most ``margin`` of the dense model's time on
+    ``example`` (the dense one fed channels-last, as it runs), medians of ``runs`` interleaved."""
+    x_cl = example.contiguous(memory_format=torch.channels_last)
+    with torch.inference_mode():
+        for _ in range(2):
+            sparse(example)
+            dense(x_cl)
+        ts, td = [], []
+        for _ in range(runs):
+            t0 = time.perf_counter()
+            sparse(example)
+            t1 = time.perf_counter()
+            dense(x_cl)
+            td.append(time.perf_counter() - t1)
+            ts.append(t1 - t0)
+    return statistics.median(ts) <= margin * statistics.median(td)
+
+
 # --------------------------------------------------------------------------------------
 # Stride-1 transposed convolutions as the equivalent convolution
 # --------------------------------------------------------------------------------------

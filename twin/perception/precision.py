@@ -86,9 +86,18 @@ def inference_model(model: torch.nn.Module, sparse_kernel: bool = True, input_si
     model, _ = sk.fold_batch_norms(model.eval())
     choices: list = []
     if (was_sparse or getattr(model, "folded_from", None)) and sparse_kernel and sk.kernel().available:
+        import copy
+
         c = in_channels or getattr(getattr(model, "config", None), "in_channels", 4)
         example = torch.zeros(1, c, input_size, input_size)
+        dense = copy.deepcopy(model).to(memory_format=torch.channels_last)
         choices = sk.sparsify(model, example)
+        # Layer by layer the kernel may win and the whole still lose (the dense layers left run
+        # in NCHW then): keep the sparse path only where the whole model measured faster.
+        if any(ch.chosen == "sparse" for ch in choices) and not sk.faster_whole(model, dense, example):
+            model = dense
+            for ch in choices:
+                ch.chosen = "dense"
     model.sparse_choices = choices
     model.transposed_choices = []
     if not any(ch.chosen == "sparse" for ch in choices):
