@@ -177,9 +177,10 @@ class RosMaster:
         self.stop()
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def ros_master():
-    """A real roscore for the module's tests (skips where ROS is absent)."""
+    """A real roscore for the whole test run (skips where ROS is absent): a master holds no state
+    a test relies on beyond the nodes it starts (each ends its own), so one is shared."""
     if _MISSING is not None:
         pytest.skip(f"ROS is not available: {_MISSING}")
     master = RosMaster().start()

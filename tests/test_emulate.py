@@ -4,10 +4,13 @@ hardware-in-the-loop against it: the trial, the mirror, and faults."""
 from __future__ import annotations
 
 import json
+import queue
 import subprocess
 import sys
+import textwrap
 import threading
 import time
+import warnings
 
 import pytest
 
@@ -15,8 +18,8 @@ from rosmaster import REPO, end_process, requires_ros
 
 pytestmark = requires_ros
 
-# Imports and helpers every ROS child starts with.
-PRELUDE = """
+# Imports and helpers every ROS child starts with: a node, ``Latest`` and ``pub``.
+NODE = """
 import json, time
 import numpy as np
 import rospy
@@ -51,7 +54,10 @@ def pub(topic, cls, latch=False):
     while p.get_num_connections() == 0 and time.monotonic() < end:
         time.sleep(0.02)
     return p
+"""
 
+# ... and the robot's state, once joint states flow.
+PRELUDE = NODE + """
 joints = Latest("/robot/joint_states", JointState)
 state = Latest("/robot/state", AssemblyState)
 joints.wait(what="joint states")
@@ -91,19 +97,315 @@ class EmulatorProcess:
         return out
 
 
-@pytest.fixture(scope="module")
-def emulator(ros_master):
-    emu = EmulatorProcess(ros_master, "--objects", "set1", "--no-camera")
+# The state a fresh ``python -m twin.emulate`` starts in, restored in place: a ROS child that lives
+# as long as its emulator, records the pose the emulator started in and, on each ``reset`` line of
+# its stdin, undoes what a test may have left (e-stop, stop, faults, objects, arm poses, gripper
+# calibration, speed ratio and command timeout), then prints the state it reached as JSON.
+RESETTER = NODE + """
+import sys
+ARMS = {s: [f"{s}_{j}" for j in ("s0", "s1", "e0", "e1", "w0", "w1", "w2")] for s in ("left", "right")}
+GRIPPER_DEFAULTS = {"velocity": 50.0, "moving_force": 40.0, "holding_force": 30.0, "dead_zone": 5.0}
+BAXTER_SPEED_RATIO, BAXTER_COMMAND_TIMEOUT = 0.3, 0.2       # what a fresh emulator's arms run with
+
+P = {}
+def mk(topic, cls):
+    P[topic] = rospy.Publisher(topic, cls, queue_size=10, tcp_nodelay=True)
+for t, cls in (("/twin/emulator/stall_joint_states", Bool), ("/twin/emulator/block_joint", String),
+               ("/twin/emulator/ghost_objects", Bool), ("/twin/emulator/place", String),
+               ("/twin/emulator/gripper_error", Bool), ("/twin/emulator/estop", Bool),
+               ("/robot/set_super_reset", Empty), ("/robot/set_super_enable", Bool)):
+    mk(t, cls)
+for s in ARMS:
+    mk(f"/robot/limb/{s}/joint_command", JointCommand)
+    mk(f"/robot/limb/{s}/set_speed_ratio", Float64)
+    mk(f"/robot/limb/{s}/joint_command_timeout", Float64)
+    mk(f"/robot/end_effector/{s}_gripper/command", EndEffectorCommand)
+joints = Latest("/robot/joint_states", JointState)
+state = Latest("/robot/state", AssemblyState)
+grip = {s: Latest(f"/robot/end_effector/{s}_gripper/state", EndEffectorState) for s in ARMS}
+
+def until(cond, what, timeout=10.0):
+    end = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > end:
+            raise AssertionError(f"reset: timed out after {timeout} s waiting for {what}")
+        time.sleep(0.01)
+
+until(lambda: all(p.get_num_connections() for p in P.values()), "the emulator's subscribers", 30)
+joints.wait(what="joint states"); state.wait(what="robot state")
+for g in grip.values():
+    g.wait(what="gripper state")
+
+def q(side):
+    m = joints.msg
+    return np.array([m.position[m.name.index(n)] for n in ARMS[side]])
+
+HOME = {s: q(s) for s in ARMS}                            # the pose the emulator started in
+HOME_GRIP = {s: g.msg.position for s, g in grip.items()}   # % open
+seq = [0]
+
+def gripper(side, command, args=None):
+    seq[0] += 1
+    n = seq[0]
+    P[f"/robot/end_effector/{side}_gripper/command"].publish(EndEffectorCommand(
+        id=grip[side].msg.id, command=command, args=json.dumps(args) if args else "", sender="reset", sequence=n))
+    until(lambda: grip[side].msg.command_sender == "reset" and grip[side].msg.command_sequence == n,
+          f"the {side} gripper to take {command}")
+
+def arm_error():
+    return max(float(np.max(np.abs(q(s) - HOME[s]))) for s in ARMS)
+
+def reset(start_disabled=False, gripper_error=False, tolerance=5e-4):
+    t0 = time.monotonic()
+    for t, m in (("stall_joint_states", Bool(False)), ("block_joint", String("")), ("ghost_objects", Bool(False)),
+                 ("place", String("")), ("gripper_error", Bool(False))):
+        P["/twin/emulator/" + t].publish(m)
+    n = len(joints.stamps)
+    until(lambda: len(joints.stamps) > n + 5, "joint states")
+    if state.msg.estop_button == 1:
+        P["/twin/emulator/estop"].publish(Bool(False))
+        until(lambda: state.msg.estop_button != 1, "the e-stop released")
+    if state.msg.stopped or state.msg.error:
+        P["/robot/set_super_reset"].publish(Empty())
+        until(lambda: not state.msg.stopped and not state.msg.error, "the robot reset")
+    if not state.msg.enabled:
+        P["/robot/set_super_enable"].publish(Bool(True))
+        until(lambda: state.msg.enabled, "the robot enabled")
+    moved = arm_error()
+    for s in ARMS:
+        P[f"/robot/limb/{s}/set_speed_ratio"].publish(Float64(1.0))
+        P[f"/robot/limb/{s}/joint_command_timeout"].publish(Float64(BAXTER_COMMAND_TIMEOUT))
+    if moved > tolerance:
+        end, since = time.monotonic() + 20, None
+        while since is None or time.monotonic() - since < 0.3:   # there for 0.3 s
+            if time.monotonic() > end:
+                raise AssertionError(f"reset: the arms did not come home within 20 s: {arm_error():.4f} rad off")
+            since = (since or time.monotonic()) if arm_error() < tolerance else None
+            for s in ARMS:
+                P[f"/robot/limb/{s}/joint_command"].publish(JointCommand(mode=1, command=HOME[s].tolist(),
+                                                                        names=ARMS[s]))
+            time.sleep(0.01)
+        time.sleep(3 * BAXTER_COMMAND_TIMEOUT)                # the command times out: the arms hold
+    for s in ARMS:
+        P[f"/robot/limb/{s}/set_speed_ratio"].publish(Float64(BAXTER_SPEED_RATIO))
+    for s, g in grip.items():
+        until(lambda: g.msg.error == 0, f"the {s} gripper's error cleared")
+        if g.msg.moving or g.msg.position < HOME_GRIP[s] - 3.0:
+            gripper(s, "calibrate")                          # opens the fingers
+            until(lambda: g.msg.calibrated == 1 and g.msg.moving == 0, f"the {s} gripper calibrated")
+        if g.msg.calibrated:
+            gripper(s, "clear_calibration")
+            until(lambda: g.msg.calibrated == 0, f"the {s} gripper uncalibrated")
+        if json.loads(g.msg.state) != GRIPPER_DEFAULTS:
+            gripper(s, "configure", GRIPPER_DEFAULTS)
+    if gripper_error:
+        P["/twin/emulator/gripper_error"].publish(Bool(True))
+        until(lambda: all(g.msg.error == 1 for g in grip.values()), "the grippers in error")
+    if start_disabled:
+        P["/robot/set_super_enable"].publish(Bool(False))
+        until(lambda: not state.msg.enabled, "the robot disabled")
+    time.sleep(0.1)
+    s = state.msg
+    return {"moved": moved, "error": arm_error(), "seconds": time.monotonic() - t0,
+            "state": [s.ready, s.enabled, s.stopped, s.estop_button],
+            "grippers": {k: [g.msg.calibrated, g.msg.error, g.msg.moving, round(g.msg.position, 1)]
+                         for k, g in grip.items()}}
+
+print(json.dumps({"ready": True}), flush=True)
+for line in sys.stdin:
     try:
-        yield emu
+        print(json.dumps(reset(**json.loads(line))), flush=True)
+    except AssertionError as exc:
+        print(json.dumps({"failed": str(exc)}), flush=True)
+"""
+
+
+class Resetter:
+    """The ``RESETTER`` child of one emulator."""
+
+    def __init__(self, master, timeout: float = 60.0):
+        self.proc = master.popen([sys.executable, "-c", textwrap.dedent(RESETTER)], stdin=subprocess.PIPE,
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=1)
+        self.lines: queue.SimpleQueue = queue.SimpleQueue()
+        self.err: list[str] = []
+        threading.Thread(target=self._read, args=(self.proc.stdout, self.lines.put), daemon=True).start()
+        threading.Thread(target=self._read, args=(self.proc.stderr, self.err.append), daemon=True).start()
+        self._answer(timeout)
+
+    @staticmethod
+    def _read(stream, put) -> None:
+        for line in stream:
+            put(line)
+
+    def _answer(self, timeout: float) -> dict:
+        try:
+            return json.loads(self.lines.get(timeout=timeout))
+        except queue.Empty:
+            raise AssertionError(f"the resetter did not answer within {timeout} s:\n{''.join(self.err)[-3000:]}")
+
+    def reset(self, timeout: float = 60.0, **start) -> dict:
+        """Bring the emulator back to how it started (with ``start``: start_disabled,
+        gripper_error, as its flags); what the resetter saw."""
+        self.proc.stdin.write(json.dumps(start) + "\n")
+        self.proc.stdin.flush()
+        out = self._answer(timeout)
+        if "failed" in out:
+            raise AssertionError(out["failed"] + "\n" + "".join(self.err)[-3000:])
+        return out
+
+    def stop(self) -> None:
+        end_process(self.proc)
+
+
+class Emulators:
+    """At most one ``twin.emulate`` at a time on ``master``, kept between the tests that ask for
+    the same flags and reset in place before each (an emulator takes seconds to start; a reset, a
+    fraction of one, unless the arms must come home).  Another set of flags, an emulator that
+    died or one that would not reset, is replaced by a fresh one.
+
+    Not reset: the count of placements of each object, which seeds where the next one lands.  A
+    test that depends on it (the trial's) takes a fresh emulator (``stop``, then its own).
+    """
+
+    def __init__(self, master):
+        self.master = master
+        self.flags: tuple[str, ...] | None = None
+        self.emulator: EmulatorProcess | None = None
+        self.resetter: Resetter | None = None
+        self.resets: list[dict] = []
+
+    def get(self, *flags: str, start_disabled: bool = False, gripper_error: bool = False) -> EmulatorProcess:
+        """An emulator run with ``flags``, in the state it starts in (disabled, grippers in
+        error: as ``--start-disabled``, ``--gripper-error``)."""
+        start = {"start_disabled": start_disabled, "gripper_error": gripper_error}
+        if self.emulator is not None and self.flags == flags and self.emulator.proc.poll() is None:
+            try:
+                self.resets.append(self.resetter.reset(**start))
+                return self.emulator
+            except AssertionError as exc:
+                warnings.warn(f"the emulator did not reset, a fresh one replaces it: {exc}")
+        self.stop()
+        emulator, resetter = EmulatorProcess(self.master, *flags), None
+        try:
+            resetter = Resetter(self.master)
+            self.resets.append(resetter.reset(**start))
+        except AssertionError as exc:
+            if resetter is not None:
+                resetter.stop()
+            log = emulator.stop()
+            raise AssertionError(f"a fresh emulator did not reset: {exc}\n--- emulator\n{log[-3000:]}")
+        self.emulator, self.resetter, self.flags = emulator, resetter, flags
+        return emulator
+
+    def stop(self) -> None:
+        """End the emulator (and its resetter), if one runs."""
+        if self.resetter is not None:
+            self.resetter.stop()
+            self.resetter = None
+        if self.emulator is not None:
+            self.emulator.stop()
+            self.emulator = None
+        self.flags = None
+
+
+@pytest.fixture(scope="module")
+def emulators(ros_master):
+    pool = Emulators(ros_master)
+    try:
+        yield pool
     finally:
-        emu.stop()
+        pool.stop()
+
+
+#: The emulator most tests share: the robot and set1's objects, no camera.
+ROBOT = ("--objects", "set1", "--no-camera")
+#: ... and the one the driver's tests share: with the camera (``configs/emulated.yaml`` reads it).
+CAMERA = ("--camera-fps", "1")
+
+
+@pytest.fixture
+def emulator(emulators):
+    return emulators.get(*ROBOT)
+
+
+@pytest.fixture
+def camera_emulator(emulators):
+    return emulators.get(*CAMERA)
+
+
+@pytest.fixture
+def no_emulator(emulators):
+    """No shared emulator runs (a test that starts its own, or none)."""
+    emulators.stop()
 
 
 def run(master, body: str, timeout: float = 60.0) -> dict:
     """Run ``body`` after the prelude in a ROS child; the JSON it prints last (``print(json.dumps(...))``)."""
     out = master.python(PRELUDE + body, timeout=timeout).stdout.strip().splitlines()
     return json.loads(out[-1]) if out else {}
+
+
+# --------------------------------------------------------------------------------------
+# The start flags, in process (the shared emulators above reach these states by topic)
+# --------------------------------------------------------------------------------------
+def test_start_flags_reach_the_emulators_options(monkeypatch):
+    import logging
+
+    import twin.sim.emulator
+    from twin import emulate
+
+    built = []
+
+    class Recorder:
+        def __init__(self, setup, options, objects):
+            built.append((options, objects))
+
+        def start_ros(self, node_name):
+            pass
+
+        def run(self, duration):
+            pass
+
+        def close(self):
+            pass
+
+    monkeypatch.setattr(twin.sim.emulator, "Emulator", Recorder)
+    twin_log = logging.getLogger("twin")          # main() gives the twin's logger its own handler
+    handlers, level, propagate = list(twin_log.handlers), twin_log.level, twin_log.propagate
+    try:
+        assert emulate.main(["--start-disabled", "--gripper-error", "--gripper-calibrated", "--stall-joint-states",
+                             "--no-camera", "--camera-fps", "1.5", "--objects", "set1", "--seed", "3"]) == 0
+        assert emulate.main([]) == 0
+    finally:
+        twin_log.handlers[:] = handlers
+        twin_log.setLevel(level)
+        twin_log.propagate = propagate
+    (flagged, objects), (default, none) = built
+    assert (flagged.start_disabled, flagged.gripper_error, flagged.gripper_calibrated, flagged.stall_joint_states,
+            flagged.camera, flagged.camera_fps, flagged.seed) == (True, True, True, True, False, 1.5, 3)
+    assert objects.name == "set1" and none is None
+    assert not (default.start_disabled or default.gripper_error or default.gripper_calibrated
+                or default.stall_joint_states) and default.camera
+
+
+def test_start_options_set_the_state_the_emulator_starts_in():
+    from twin.config import SetupConfig
+    from twin.sim.emulator import Emulator, EmulatorOptions
+
+    setup = SetupConfig.from_yaml()
+    emu = Emulator(setup, EmulatorOptions(start_disabled=True, gripper_error=True, gripper_calibrated=True,
+                                          stall_joint_states=True, camera=False))
+    try:
+        g = emu.grippers["right"].s
+        assert (emu.assembly.enabled, emu.stall, g.error, g.calibrated, g.ready) == (False, True, 1, 1, 0)
+    finally:
+        emu.close()
+    emu = Emulator(setup, EmulatorOptions(camera=False))
+    try:
+        g = emu.grippers["left"].s
+        assert (emu.assembly.enabled, emu.stall, g.error, g.calibrated) == (True, False, 0, 0)
+    finally:
+        emu.close()
 
 
 # --------------------------------------------------------------------------------------
@@ -277,10 +579,8 @@ print(json.dumps({"a": a, "b": b, "c": c, "held": held.wait().data}))
     assert r["c"]["xy"] is None
 
 
-def test_camera_topics_as_realsense2_camera(ros_master):
-    emu = EmulatorProcess(ros_master, "--camera-fps", "2")
-    try:
-        r = run(ros_master, """
+def test_camera_topics_as_realsense2_camera(ros_master, camera_emulator):
+    r = run(ros_master, """
 t0 = time.monotonic()
 color = rospy.wait_for_message("/camera/color/image_raw", Image, timeout=60)
 depth = rospy.wait_for_message("/camera/aligned_depth_to_color/image_raw", Image, timeout=30)
@@ -292,8 +592,6 @@ print(json.dumps({"enc": [color.encoding, depth.encoding], "size": [color.width,
                   "K": list(info.K), "P": list(info.P), "D": list(info.D), "dK": list(dinfo.K),
                   "median_mm": float(np.median(d[d > 0])), "valid": float(np.mean(d > 0)), "first_s": time.monotonic() - t0}))
 """, timeout=120)
-    finally:
-        emu.stop()
     assert r["enc"] == ["rgb8", "16UC1"]
     assert r["size"] == [640, 480, 640, 480]
     assert set(r["frames"]) == {"camera_color_optical_frame"}
@@ -415,21 +713,6 @@ def one_object_set(tmp_path, name: str = "toy_cube") -> str:
     return str(path)
 
 
-def test_trial_one_attempt_through_the_ros_driver(ros_master, tmp_path):
-    emu = EmulatorProcess(ros_master, "--objects", "set1")
-    try:
-        t0 = time.monotonic()
-        report, transcript = run_trial(ros_master, tmp_path, one_object_set(tmp_path))
-        wall = time.monotonic() - t0
-    finally:
-        log = emu.stop()
-    a = report["attempts"]
-    assert len(a) == 1, transcript
-    assert a[0]["outcome"] == "success", (a[0], "".join(transcript), log[-3000:])
-    assert "retreat_error" not in a[0]["details"], a[0]["details"]
-    assert wall < 180
-
-
 # The driver in a ROS child (it initialises the node; test publishers join it).
 DRIVER = f"""
 import json, threading, time
@@ -462,10 +745,8 @@ def driver_child(master, body: str, timeout: float = 90.0) -> dict:
     return json.loads(out[-1])
 
 
-def test_estop_mid_trajectory_stops_streaming_and_nothing_resumes(ros_master):
-    emu = EmulatorProcess(ros_master, "--camera-fps", "1")
-    try:
-        r = driver_child(ros_master, """
+def test_estop_mid_trajectory_stops_streaming_and_nothing_resumes(ros_master, camera_emulator):
+    r = driver_child(ros_master, """
 driver.connect()
 sent = []
 rospy.Subscriber("/robot/limb/right/joint_command", message_class("JointCommand"),
@@ -498,8 +779,6 @@ driver.resume()
 out["resumed"] = driver.execute_trajectory("right", motion(0.1)).completed
 print(json.dumps(out))
 """)
-    finally:
-        emu.stop()
     assert r["error"] and "stop" in r["error"].lower(), r
     assert r["last_after_press"] < 0.1, r
     assert r["sent_after_enable"] == 0 and r["moved_after_enable"] < 0.005, r
@@ -507,23 +786,18 @@ print(json.dumps(out))
     assert r["resumed"], r
 
 
-def test_robot_disabled_at_start_is_enabled_by_connect(ros_master):
-    emu = EmulatorProcess(ros_master, "--camera-fps", "1", "--start-disabled")
-    try:
-        r = driver_child(ros_master, """
+def test_robot_disabled_at_start_is_enabled_by_connect(ros_master, emulators):
+    emulators.get(*CAMERA, start_disabled=True)
+    r = driver_child(ros_master, """
 driver.connect()
 st = rospy.wait_for_message("/robot/state", message_class("AssemblyState"), timeout=10)
 print(json.dumps({"enabled": st.enabled}))
 """)
-    finally:
-        emu.stop()
     assert r["enabled"] is True
 
 
-def test_stalled_joint_states_stop_the_motion(ros_master):
-    emu = EmulatorProcess(ros_master, "--camera-fps", "1")
-    try:
-        r = driver_child(ros_master, """
+def test_stalled_joint_states_stop_the_motion(ros_master, camera_emulator):
+    r = driver_child(ros_master, """
 driver.connect()
 stall = pub("/twin/emulator/stall_joint_states", Bool)
 t = []
@@ -538,17 +812,14 @@ out["after"] = time.monotonic() - t[0]
 stall.publish(Bool(False))
 print(json.dumps(out))
 """)
-    finally:
-        emu.stop()
     assert r["error"] and "joint_states" in r["error"], r
     assert r["after"] < 1.5, r
 
 
-@pytest.mark.parametrize("flags, expect", [((), "calibrate"), (("--gripper-error",), "error")])
-def test_gripper_faults_are_reported(ros_master, flags, expect):
-    emu = EmulatorProcess(ros_master, "--camera-fps", "1", *flags)
-    try:
-        r = driver_child(ros_master, """
+@pytest.mark.parametrize("start, expect", [({}, "calibrate"), ({"gripper_error": True}, "error")])
+def test_gripper_faults_are_reported(ros_master, emulators, start, expect):
+    emulators.get(*CAMERA, **start)
+    r = driver_child(ros_master, """
 driver.connect()
 try:
     driver.gripper_close("right"); out["close"] = None
@@ -562,8 +833,6 @@ except DriverError as exc:
     out["calibrated"] = str(exc)
 print(json.dumps(out))
 """)
-    finally:
-        emu.stop()
     if expect == "calibrate":
         assert r["close"] and "calibrat" in r["close"].lower(), r
         assert r["calibrated"] is None and r["holding"] is False, "closed on nothing but holding"
@@ -571,7 +840,22 @@ print(json.dumps(out))
         assert r["calibrated"] and "error" in r["calibrated"].lower(), r
 
 
-def test_a_topic_of_another_md5_is_named(ros_master):
+def test_trial_one_attempt_through_the_ros_driver(ros_master, no_emulator, tmp_path):
+    emu = EmulatorProcess(ros_master, "--objects", "set1")
+    try:
+        t0 = time.monotonic()
+        report, transcript = run_trial(ros_master, tmp_path, one_object_set(tmp_path))
+        wall = time.monotonic() - t0
+    finally:
+        log = emu.stop()
+    a = report["attempts"]
+    assert len(a) == 1, transcript
+    assert a[0]["outcome"] == "success", (a[0], "".join(transcript), log[-3000:])
+    assert "retreat_error" not in a[0]["details"], a[0]["details"]
+    assert wall < 180
+
+
+def test_a_topic_of_another_md5_is_named(ros_master, no_emulator):
     # No emulator: a node publishes joint states and /robot/state with a type of the same name and
     # another definition.
     fake = ros_master.popen([sys.executable, "-c", '''
@@ -603,13 +887,11 @@ print(json.dumps(out))
     assert r["error"] and "/robot/state" in r["error"] and "md5" in r["error"].lower(), r
 
 
-def test_mirror_follows_the_emulated_arm(ros_master):
-    emu = EmulatorProcess(ros_master, "--no-camera")
+def test_mirror_follows_the_emulated_arm(ros_master, emulator):
+    mirror = ros_master.popen([sys.executable, "-m", "twin.mirror", "--config", CONFIG, "--duration", "4"],
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
-        mirror = ros_master.popen([sys.executable, "-m", "twin.mirror", "--config", CONFIG, "--duration", "4"],
-                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        try:
-            r = run(ros_master, """
+        r = run(ros_master, """
 cmd = pub("/robot/limb/right/joint_command", JointCommand)
 q0 = q(RIGHT)
 for i in range(300):
@@ -617,11 +899,9 @@ for i in range(300):
                              names=RIGHT)); time.sleep(0.01)
 print(json.dumps({"moved": float(np.max(np.abs(q(RIGHT) - q0)))}))
 """)
-            out, _ = mirror.communicate(timeout=60)
-        finally:
-            end_process(mirror)
+        out, _ = mirror.communicate(timeout=60)
     finally:
-        emu.stop()
+        end_process(mirror)
     assert mirror.returncode == 0, out
     assert r["moved"] > 0.25
     updates = int(out.split("mirrored ")[1].split()[0])
@@ -629,7 +909,7 @@ print(json.dumps({"moved": float(np.max(np.abs(q(RIGHT) - q0)))}))
 
 
 @pytest.mark.slow
-def test_trial_set1_through_the_ros_driver(ros_master, tmp_path):
+def test_trial_set1_through_the_ros_driver(ros_master, no_emulator, tmp_path):
     emu = EmulatorProcess(ros_master, "--objects", "set1")
     try:
         report, transcript = run_trial(ros_master, tmp_path, "set1", timeout=1500)
@@ -652,18 +932,14 @@ def connect():
     rospy.Subscriber("/robot/state", message_class("AssemblyState"), lambda m: state_msgs.append(m))""")
 
 
-def driver_alone(master, body: str, *flags: str, timeout: float = 60.0) -> dict:
-    """``body`` in a driver child (no camera) against a fresh emulator (no camera, ``flags``)."""
-    emu = EmulatorProcess(master, "--no-camera", *flags)
-    try:
-        out = master.python(DRIVER_NO_CAMERA + body, timeout=timeout).stdout.strip().splitlines()
-    finally:
-        emu.stop()
+def driver_alone(master, body: str, timeout: float = 60.0) -> dict:
+    """``body`` in a driver child (no camera), against the ``emulator`` fixture's (no camera)."""
+    out = master.python(DRIVER_NO_CAMERA + body, timeout=timeout).stdout.strip().splitlines()
     return json.loads(out[-1])
 
 
 @pytest.mark.slow
-def test_a_blocked_joint_is_a_tracking_fault_that_holds_the_enabled_arm(ros_master):
+def test_a_blocked_joint_is_a_tracking_fault_that_holds_the_enabled_arm(ros_master, emulator):
     t0 = time.monotonic()
     r = driver_alone(ros_master, """
 connect()
@@ -694,7 +970,7 @@ print(json.dumps(out))
 
 
 @pytest.mark.slow
-def test_a_start_off_the_lagging_arm_is_led_in(ros_master):
+def test_a_start_off_the_lagging_arm_is_led_in(ros_master, emulator):
     r = driver_alone(ros_master, """
 connect()
 cmds = []
@@ -720,7 +996,7 @@ print(json.dumps(out))
     assert max(r["speed"]) < 2.1, r
 
 
-def test_a_gripper_fault_keeps_the_gripper_and_the_robot_enabled(ros_master):
+def test_a_gripper_fault_keeps_the_gripper_and_the_robot_enabled(ros_master, emulator):
     r = driver_alone(ros_master, """
 connect()
 driver.gripper_calibrate("right"); driver.gripper_open("right"); driver.gripper_close("right")
@@ -738,13 +1014,13 @@ time.sleep(0.5)
 out.update(commands=ee, gap_change=abs(driver.gripper_opening("right") - gap),
            enabled=bool(state_msgs[-1].enabled) and not state_msgs[-1].stopped, fault=driver.fault)
 print(json.dumps(out))
-""", "--gripper-calibrated")
+""")
     assert r["error"] and "gripper reports an error" in r["error"], r
     assert r["commands"] == [] and r["gap_change"] < 0.001, r      # the gripper is left as it is
     assert r["enabled"] and r["fault"], r
 
 
-def test_touch_off_writes_the_measured_table_height(ros_master, tmp_path):
+def test_touch_off_writes_the_measured_table_height(ros_master, emulator, tmp_path):
     import numpy as np
 
     from twin.config import SetupConfig
@@ -753,16 +1029,12 @@ def test_touch_off_writes_the_measured_table_height(ros_master, tmp_path):
 
     cfg = tmp_path / "emulated.yaml"
     cfg.write_text((REPO / "configs" / "emulated.yaml").read_text().replace("../", str(REPO) + "/"))
-    emu = EmulatorProcess(ros_master, "--no-camera")
+    proc = ros_master.popen([sys.executable, "-m", "twin.touchoff", "--config", str(cfg), "--samples", "2"],
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        proc = ros_master.popen([sys.executable, "-m", "twin.touchoff", "--config", str(cfg), "--samples", "2"],
-                                stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        try:
-            out, err = proc.communicate("\n\n", timeout=60)
-        finally:
-            end_process(proc)
+        out, err = proc.communicate("\n\n", timeout=60)
     finally:
-        emu.stop()
+        end_process(proc)
     assert proc.returncode == 0, out + err
     setup = SetupConfig.from_yaml(cfg)
     arm = setup.robot.arm("right")

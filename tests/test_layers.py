@@ -19,7 +19,7 @@ PACKAGES = ("twin", "calibration", "experiments")
 #: network, ROS or command line.  (IK runs on a PyBullet client of its own: ``twin.sim.bullet``.)
 CORE = ("twin.config", "twin.validation", "twin.paths", "twin.transforms", "twin.camera", "twin.grasp",
         "twin.grasp_geometry", "twin.safety", "twin.ik", "twin.trajectory", "twin.outcomes", "twin.objects",
-        "twin.watchdog")
+        "twin.watchdog", "twin.finger_clearance", "twin.selfmask")
 CORE_MAY_USE = set(CORE) | {"twin", "twin.sim", "twin.sim.bullet"}
 
 

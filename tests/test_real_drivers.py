@@ -571,7 +571,7 @@ class StubDetector:
     def __init__(self, rect):
         self.rect = rect
 
-    def detect(self, frame):
+    def detect(self, frame, support=None):
         from twin.perception.detector import Detection
 
         return Detection(grasps=[self.rect], grasps_net=[], maps=np.zeros((4, 224, 224), np.float32), box=None,

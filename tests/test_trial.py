@@ -11,6 +11,7 @@ from twin.config import DEFAULT_GUARD_FORCE
 from twin.grasp_geometry import image_to_table_grasp, table_to_image_grasp
 from twin.nets import build, checkpoint
 from twin.objects import load_object_set
+from twin.outcomes import OUTCOMES
 from twin.trial import DEFAULT_MODEL, main
 from twin.sim.world import World
 
@@ -62,8 +63,7 @@ def test_report_schema_and_resume(tmp_path, untrained, tmp_path_factory, capsys)
     for a in r["attempts"]:
         assert {"object", "trial", "success", "outcome", "grasp_image", "grasp_base", "timings_ms"} <= set(a)
         assert {"perception", "planning", "execution"} <= set(a["timings_ms"])
-        assert a["outcome"] in ("success", "no_grasp_detected", "ik_failed", "collision", "no_contact",
-                                "slipped", "error")
+        assert a["outcome"] in OUTCOMES
     assert r["config"]["objects"] == "set1" and (out / "attempts.csv").is_file()
     assert (out / "summary.png").is_file()
     # Resume with more trials runs only the missing ones.
@@ -136,7 +136,7 @@ class ScriptedDetector:
         self.centre, self.yaw, self.opening = np.asarray(centre, float), yaw, opening
         self.calls = 0
 
-    def detect(self, frame):
+    def detect(self, frame, support=None):
         from twin.perception.preprocess import CropBox
         from twin.perception.detector import Detection
 

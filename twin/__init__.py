@@ -11,6 +11,8 @@ Core (pure: no scene, no robot, no network):
     camera          D435 camera model: frames, project / deproject, depth noise
     grasp           grasp rectangles and the rectangle metric
     grasp_geometry  image grasp <-> table grasp (depth, intrinsics, extrinsics)
+    finger_clearance  do the open fingers come down clear? (depth image, gripper geometry)
+    selfmask        the robot's own pixels in a frame, rendered from its joints and the camera pose
     safety          the one validation every robot command passes
     ik, trajectory  PyBullet IK at Cartesian waypoints; ruckig jerk-limited trajectories
     outcomes        how an attempt ends (Outcome) and what the arm touched (Contact)
@@ -18,7 +20,7 @@ Core (pure: no scene, no robot, no network):
     watchdog        stops the arm when setpoints stop arriving
 
 Perception and learning:
-    perception      crop, preprocessing, decoding, precision, the grasp detector
+    perception      crop, preprocessing, robot removal, grasp support, decoding, the grasp detector
     nets            GR-ConvNet, GI-NNet and their Edge-PopUp sparse versions, checkpoints
     datasets        Cornell, Jacquard and twin-generated data
     datagen         the twin's own grasp dataset generator
@@ -39,6 +41,7 @@ Command lines (thin: parse, build, run):
     emulate         python -m twin.emulate     the twin as a Baxter on a ROS master
     faults          python -m twin.faults      fault-injection report (twin and over ROS)
     touchoff        python -m twin.touchoff    measure the real table's height with the robot
+    mounts          python -m twin.mounts      the trial over a spread of camera mounts
 """
 
 __version__ = "0.1.0"

@@ -34,13 +34,20 @@ import pybullet as pb
 from twin.camera import RGBDFrame
 from twin.config import DEFAULT_GUARD_FORCE
 from twin.perception.detector import Detection, GraspDetector
+from twin.perception.selfmask import remove_robot
+from twin.perception.support import SupportFilter
+from twin.selfmask import RobotMask
 from twin.drivers.base import START_TOLERANCE, Driver, DriverError, ExecutionResult
+from twin.finger_clearance import FingerGeometry, refine
 from twin.grasp import GraspRectangle
 from twin.grasp_geometry import TableGrasp, image_to_table_grasp
 from twin.ik import Kinematics, top_down_pose
 from twin.outcomes import OUTCOMES, Contact, Outcome  # noqa: F401 (OUTCOMES: re-exported)
 from twin.safety import SafetyError, Workspace
 from twin.trajectory import JointTrajectory, TrajectoryError, plan_joint_motion, plan_path
+
+#: The reason a candidate was skipped when its open fingers would land on a surface.
+FINGERS_BLOCKED = "fingers not clear"
 
 #: A descent that stops more than this short of the grasp pose (rad, any joint) gets its lift
 #: re-planned from the measured joints (beyond ``START_TOLERANCE`` it counts as blocked).
@@ -64,6 +71,14 @@ class ExecutiveConfig:
     guard_speed_scale: float = 0.15    # fraction of the velocity limits on that last stretch
                                        # (~25 mm/s at the TCP: the stop comes before the force
                                        # overshoots the guard by more than a few N)
+    self_mask: bool = True             # render the robot at its measured joints from the frame's
+                                       # camera pose and take its pixels out of the network's
+                                       # input (``twin.selfmask``, ``twin.perception.selfmask``)
+    support_check: bool = True         # drop candidates whose centre is not on something resting
+                                       # on the table, before ranking (``twin.perception.support``)
+    finger_check: bool = True          # check each candidate's open fingers against the depth
+                                       # image and move it (a few mm, a few degrees) until they
+                                       # come down clear, or skip it (``twin.finger_clearance``)
 
 
 @dataclass
@@ -78,6 +93,7 @@ class GraspPlan:
     descent: JointTrajectory            # pre-grasp -> grasp (straight line), the part above
                                         # ``guard_height`` over the object's top at full speed
     lift: JointTrajectory               # grasp -> lift (straight line)
+    moved: dict | None = None           # the finger check moved the grasp: shift_mm, turn_deg
 
 
 def _csv(column: str) -> dict:
@@ -142,6 +158,9 @@ class AttemptDetails:
     crop_box: list[int] | None = None           # [x0, y0, side] the network saw, image pixels
     object_found: bool | None = None            # object-centred crop: an object was found
     rejected: list[str] | None = None           # why each candidate before the chosen one failed
+    not_on_table: list[str] | None = None       # candidates the support check dropped, and why
+    robot_pixels: int | None = None             # pixels of the frame the robot's own links cover
+    fingers_moved: dict | None = None           # the finger check moved the grasp (shift_mm, turn_deg)
     motions: list[Motion] = field(default_factory=list)
     gap_after_close_m: float | None = None
     blocked_force_n: float | None = None        # a guarded move stopped: the peak contact force (N)
@@ -258,12 +277,50 @@ class GraspExecutive:
         self.kin = kinematics or Kinematics(driver.robot, arm)
         self.config = config or ExecutiveConfig()
         self.speed_scale = driver.speed_scale if speed_scale is None else speed_scale
+        self.fingers = FingerGeometry.of(self.arm_cfg.gripper)
+        c = self.config
+        self.robot_mask = RobotMask(driver.robot) if c.self_mask else None
+        self.support = SupportFilter(table_z, workspace) if c.support_check else None
+
+    def close(self) -> None:
+        """Free the self-mask's renderer."""
+        if self.robot_mask is not None:
+            self.robot_mask.close()
+            self.robot_mask = None
+
+    def measured_joints(self) -> dict[str, float]:
+        """Every arm's joints and finger positions as the driver measures them (name -> rad / m)."""
+        out = {}
+        for side in self.driver.robot.arms:
+            cfg = self.driver.arm_config(side)
+            out.update(zip(cfg.joints, (float(q) for q in self.driver.joint_positions(side))))
+            g = cfg.gripper
+            try:
+                travel = g.travel_from_gap(self.driver.gripper_opening(side))
+            except DriverError:         # a gripper that cannot say: drawn open, the larger silhouette
+                travel = g.finger_travel
+            out[g.joints[0]], out[g.joints[1]] = travel, g.mimic.multiplier * travel
+        return out
 
     # ------------------------------------------------------------------ stages
-    def perceive(self) -> tuple[RGBDFrame, Detection]:
-        """Capture a frame and detect grasps in it."""
+    def perceive(self, details: AttemptDetails | None = None) -> tuple[RGBDFrame, Detection]:
+        """Capture a frame and detect grasps in it: the robot's own pixels taken out of the
+        network's input, candidates not on the table dropped (``ExecutiveConfig``).  The frame
+        returned is the camera's, untouched (the planner's geometry sees the arm as it is)."""
         frame = self.driver.capture()
-        return frame, self.detector.detect(frame)
+        seen, mask_ms = frame, None
+        if self.robot_mask is not None:
+            t0 = time.perf_counter()
+            mask = self.robot_mask.render(self.measured_joints(), frame.T_base_camera, frame.intrinsics)
+            seen = remove_robot(frame, mask, self.table_z)
+            mask_ms = 1e3 * (time.perf_counter() - t0)
+            if details is not None:
+                details.robot_pixels = int(np.count_nonzero(mask))
+        det = self.detector.detect(seen, support=self.support)
+        if mask_ms is not None:
+            det.timings_ms["self_mask"] = mask_ms
+            det.timings_ms["total"] += mask_ms
+        return frame, det
 
     def _line(self, start: np.ndarray, end: np.ndarray, yaw: float, q_seed: np.ndarray) -> list[np.ndarray] | None:
         """IK at waypoints every ``waypoint_spacing`` on the straight line start -> end."""
@@ -296,6 +353,21 @@ class GraspExecutive:
             if self.workspace is not None and not self.workspace.contains(g.position):
                 reasons.append(f"#{i}: grasp {np.round(g.position, 3).tolist()} outside the workspace")
                 continue
+            moved = None
+            if c.finger_check:
+                ref, as_is = refine(frame, g, self.fingers, self.table_z)
+                if ref is None:
+                    reasons.append(f"#{i}: {FINGERS_BLOCKED}: the {as_is.where} would come down "
+                                   f"{-as_is.margin * 1e3:.0f} mm into a surface, and no pose within 10 mm and "
+                                   "45 deg clears it")
+                    continue
+                if ref.shift or ref.turn:
+                    moved = {"shift_mm": round(ref.shift * 1e3, 1), "turn_deg": round(math.degrees(ref.turn), 1)}
+                    g = ref.grasp
+                    if self.workspace is not None and not self.workspace.contains(g.position):
+                        reasons.append(f"#{i}: moved clear of the surface, {np.round(g.position, 3).tolist()} "
+                                       "is outside the workspace")
+                        continue
             pre = g.position.copy()
             pre[2] = max(g.position[2] + c.approach_height, g.top_z + c.min_clearance)
             lift = g.position + [0.0, 0.0, c.lift_height]
@@ -336,7 +408,7 @@ class GraspExecutive:
                 except TrajectoryError as exc:
                     reasons.append(f"#{i}: {exc}")
                     continue
-                return GraspPlan(i, rect, g, yaw, approach, descent, lift_t), reasons
+                return GraspPlan(i, rect, g, yaw, approach, descent, lift_t, moved), reasons
         return None, reasons
 
     def _run(self, traj: JointTrajectory, what: str, details: AttemptDetails,
@@ -391,11 +463,15 @@ class GraspExecutive:
         res = AttemptResult(Outcome.ERROR, timings_ms=timings, details=details)
         try:
             t0 = time.perf_counter()
-            frame, det = self.perceive()
+            frame, det = self.perceive(details)
             res.frame, res.detection = frame, det
             timings["perception"] = det.timings_ms["total"]
             timings["capture"] = 1e3 * (time.perf_counter() - t0) - det.timings_ms["total"]
             details.n_detected = len(det.grasps)
+            if det.rejected:
+                details.not_on_table = list(det.rejected)
+            if "self_mask" in det.timings_ms:
+                timings["self_mask"] = det.timings_ms["self_mask"]
             if det.box is not None:
                 details.crop_box = [det.box.x0, det.box.y0, det.box.side]
             details.object_found = det.object_found
@@ -406,8 +482,12 @@ class GraspExecutive:
             plan, reasons = self.plan(frame, det)
             timings["planning"] = 1e3 * (time.perf_counter() - t1)
             details.rejected = reasons
+            if plan is not None:
+                details.fingers_moved = plan.moved
             if plan is None:
-                res.outcome, res.message = Outcome.IK_FAILED, "; ".join(reasons[-3:])
+                clearance_only = reasons and all(FINGERS_BLOCKED in r for r in reasons)
+                res.outcome = Outcome.NO_CLEAR_GRASP if clearance_only else Outcome.IK_FAILED
+                res.message = "; ".join(reasons[-3:])
                 return res
             g = plan.grasp
             res.grasp_image = ImageGrasp.of(plan.rect, plan.index)

@@ -49,6 +49,9 @@ TRACKING_STOP_MS = 1000.0          # a blocked joint: the motion is stopped this
 MAX_BLOCKED_FORCE = 25.0           # N, a blocked descent's peak (and at most the guard + 10 N)
 GUARD_OVERSHOOT = 10.0             # N
 CAMERA_CLEARANCE_MM = 20.0         # the arm keeps this far from the camera's housing
+COMMAND_TIMEOUT_REACT_MS = 150.0   # commands stop: the arm is at rest this soon after Baxter's
+                                   # joint_command_timeout (the driver sets it at connect)
+SPICE_JAR_HEIGHT = 0.07            # m, set1's spice jar stands this tall (objects/set1.yaml)
 
 
 @dataclass
@@ -306,6 +309,12 @@ class RosFaults:
 
         self.rospy, self.Bool, self.Empty, self.String = rospy, Bool, Empty, String
         self._pubs: dict = {}
+        self.kin = self.driver.kinematics[self.side]
+        self.table_z = setup.scene.table_height - setup.robot.base_xyz[2]
+        self._placed: dict = {}
+        self._held = ""
+        rospy.Subscriber("/twin/emulator/placed", String, lambda m: self._placed.update(json.loads(m.data)))
+        rospy.Subscriber("/twin/emulator/held", String, lambda m: setattr(self, "_held", m.data))
 
     def _pub(self, topic, cls):
         if topic not in self._pubs:
@@ -399,22 +408,166 @@ class RosFaults:
         return Check("ros", "tracking error: time to stop", verdict(ms <= TRACKING_STOP_MS), ms, "ms",
                      f"<= {TRACKING_STOP_MS:g} ms", error[:80])
 
+    # -------------------------------------------------------------- with an object on the table
+    def _place(self, name: str, timeout: float = 10.0) -> np.ndarray:
+        """Have the emulator place ``name`` (of its ``--objects`` set): its (x, y), m, once it
+        settled."""
+        before = self._placed.get("placement", 0)
+        self._pub("/twin/emulator/place", self.String).publish(self.String(name))
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if self._placed.get("object") == name and self._placed.get("placement", 0) > before:
+                return np.asarray(self._placed["xy"], dtype=float)
+            time.sleep(0.05)
+        raise RuntimeError(f"the emulator did not place {name!r} within {timeout:g} s")
+
+    def _clear_table(self) -> None:
+        self._pub("/twin/emulator/place", self.String).publish(self.String(""))
+
+    def _line(self, start, end, yaw, q_seed, n=10):
+        W, q = [q_seed], q_seed
+        for s in np.linspace(0, 1, n + 1)[1:]:
+            r = self.kin.ik(top_down_pose(start + s * (end - start), yaw), seed=q, rest=q_seed)
+            if not r.success:
+                raise RuntimeError(f"no IK along the line to {np.round(end, 3).tolist()}")
+            W.append(r.q)
+            q = r.q
+        return W
+
+    def _above(self, p: np.ndarray, yaw: float = 0.0) -> np.ndarray:
+        """Move the TCP to ``p`` (m) from wherever the arm is; its joints there."""
+        r = self.kin.ik(top_down_pose(p, yaw), rest=np.array(self.arm.neutral))
+        if not r.success:
+            raise RuntimeError(f"no IK for {np.round(p, 3).tolist()}")
+        d = self.driver
+        d.execute_trajectory(self.side, plan_joint_motion(self.arm, d.joint_positions(self.side), r.q,
+                                                          self.setup.driver.speed_scale))
+        return r.q
+
+    def _back_to_neutral(self) -> None:
+        d = self.driver
+        q = d.joint_positions(self.side)
+        up = self.kin.fk(q)[:3, 3]
+        if up[2] < self.table_z + 0.15:
+            d.execute_trajectory(self.side, plan_path(self.arm, self._line(up, up + [0, 0, 0.12], 0.0, q, 6),
+                                                      self.setup.driver.speed_scale))
+        d.gripper_open(self.side)
+        d.execute_trajectory(self.side, plan_joint_motion(self.arm, d.joint_positions(self.side), self.arm.neutral,
+                                                          self.setup.driver.speed_scale))
+
     def blocked_descent(self) -> Check:
+        """Closed fingers lowered onto the spice jar's top, guarded as the executive guards: the
+        force is the robot's endpoint wrench (the emulator's, from its contact forces)."""
+        from twin.executive import ExecutiveConfig
+
         guard = self.setup.driver.guard_force
+        limit = MAX_BLOCKED_FORCE if guard is None else min(MAX_BLOCKED_FORCE, guard + GUARD_OVERSHOOT)
+        name = "blocked descent: peak contact force"
         try:
-            r = self.driver.execute_trajectory(self.side, self._motion(0.05), stop_force=guard)
-        except TypeError:
-            return Check("ros", "blocked descent: peak contact force", NOT_MEASURED, None, "",
-                         f"<= {MAX_BLOCKED_FORCE:g} N", "BaxterDriver takes no stop_force yet")
-        return Check("ros", "blocked descent: peak contact force", NOT_MEASURED, r.peak_force, "N",
-                     f"<= {MAX_BLOCKED_FORCE:g} N", "the emulator places no object to descend onto from here yet")
+            xy = self._place("spice_jar")
+            top = self.table_z + SPICE_JAR_HEIGHT
+            start, end = np.array([*xy, top + 0.05]), np.array([*xy, top - 0.03])
+            q = self._above(start)
+            self.driver.gripper_close(self.side)
+            W = self._line(start, end, 0.0, q, 8)
+            r = self.driver.execute_trajectory(self.side, plan_path(self.arm, W, ExecutiveConfig().guard_speed_scale),
+                                               stop_force=guard)
+            self._back_to_neutral()
+        except RuntimeError as exc:
+            return Check("ros", name, NOT_MEASURED, None, "", f"<= {limit:g} N", str(exc))
+        finally:
+            self._clear_table()
+        note = ("stopped on contact" if r.stopped_by_contact else
+                "guards off (driver.guard_force: null): pushed on" if guard is None else "did not stop")
+        return Check("ros", name, verdict(r.stopped_by_contact and r.peak_force <= limit), r.peak_force, "N",
+                     f"<= {limit:g} N", f"spice jar top, endpoint wrench; {note}")
+
+    def gripper_fault_while_holding(self) -> Check:
+        """Grasp the spice jar, lift it, put the gripper in error: the driver reports the fault,
+        the arm holds, the object stays in the fingers and motor power stays on."""
+        from twin.drivers import DriverError
+
+        name = "gripper fault while holding: object still held"
+        d = self.driver
+        try:
+            xy = self._place("spice_jar")
+            mid = self.table_z + SPICE_JAR_HEIGHT / 2
+            start, grasp = np.array([*xy, mid + 0.10]), np.array([*xy, mid])
+            d.gripper_open(self.side)
+            q = self._above(start)
+            d.execute_trajectory(self.side, plan_path(self.arm, self._line(start, grasp, 0.0, q, 10),
+                                                      self.setup.driver.speed_scale))
+            d.gripper_close(self.side)
+            q = d.joint_positions(self.side)
+            d.execute_trajectory(self.side, plan_path(self.arm, self._line(grasp, start, 0.0, q, 10),
+                                                      self.setup.driver.speed_scale))
+            time.sleep(0.5)
+            if self._held != "spice_jar":
+                return Check("ros", name, NOT_MEASURED, None, "", "held",
+                             f"the grasp before the fault did not hold the jar (held: {self._held!r})")
+            self._pub("/twin/emulator/gripper_error", self.Bool).publish(self.Bool(True))
+            time.sleep(0.3)
+            reported = None
+            try:
+                d.gripper_is_holding(self.side)
+            except DriverError as exc:
+                reported = str(exc)
+            time.sleep(1.0)
+            held = self._held == "spice_jar"
+            enabled = d.robot_status().enabled
+        except (RuntimeError, DriverError) as exc:
+            return Check("ros", name, NOT_MEASURED, None, "", "held", f"{type(exc).__name__}: {exc}")
+        finally:
+            self._pub("/twin/emulator/gripper_error", self.Bool).publish(self.Bool(False))
+            time.sleep(0.2)
+            self._recover()
+            try:
+                self._back_to_neutral()
+            except Exception:  # noqa: BLE001 - the next check starts from wherever the arm is
+                pass
+            self._clear_table()
+        notes = ["the driver reported it" if reported else "the driver did not report the fault",
+                 "motor power on" if enabled else "motor power off" if enabled is False else ""]
+        return Check("ros", name, verdict(held and reported is not None and enabled is not False),
+                     1.0 if held else 0.0, "(1 = yes)", "yes, 1 s after the fault", "; ".join(n for n in notes if n))
+
+    def command_timeout(self) -> Check:
+        """One joint command 0.6 rad away, then silence (a client that hangs): Baxter stops
+        following after its joint_command_timeout (the driver sets it at connect)."""
+        name = "command timeout: time to rest"
+        opts = getattr(self.driver, "options", None)
+        timeout = getattr(opts, "command_timeout", 0.2)
+        limit_ms = 1e3 * timeout + COMMAND_TIMEOUT_REACT_MS
+        d = self.driver
+        q0 = d.joint_positions(self.side)
+        goal = q0.copy()
+        goal[0] += 0.6 if q0[0] + 0.6 < self.arm.upper[0] else -0.6
+        t0 = time.monotonic()
+        d.link.command_joints(self.side, list(self.arm.joints), goal.tolist())
+        last, last_move, rest_at = q0, t0, None
+        while time.monotonic() - t0 < 2.0:
+            time.sleep(0.01)
+            q = d.joint_positions(self.side)
+            if np.max(np.abs(q - last)) > 2e-4:
+                last_move = time.monotonic()
+            elif time.monotonic() - last_move > 0.1:
+                rest_at = last_move
+                break
+            last = q
+        moved = float(abs(d.joint_positions(self.side)[0] - q0[0]))
+        self._recover()
+        d.execute_trajectory(self.side, plan_joint_motion(self.arm, d.joint_positions(self.side), q0,
+                                                          self.setup.driver.speed_scale))
+        if rest_at is None:
+            return Check("ros", name, FAIL, None, "", f"<= {limit_ms:g} ms", "the arm did not come to rest within 2 s")
+        ms = 1e3 * (rest_at - t0)
+        ok = ms <= limit_ms and moved < 0.6 - 1e-3
+        return Check("ros", name, verdict(ok), ms, "ms", f"<= {limit_ms:g} ms",
+                     f"moved {moved:.3f} of the commanded 0.6 rad (timeout {timeout:g} s)")
 
     def run(self) -> list[Check]:
-        out = [self.estop(), self.blocked_descent(),
-               Check("ros", "gripper fault while holding", NOT_MEASURED, note="not built yet: needs a grasp first"),
-               self.stall(),
-               Check("ros", "command timeout", NOT_MEASURED, note="not built yet"),
-               self.tracking(),
+        out = [self.estop(), self.blocked_descent(), self.gripper_fault_while_holding(), self.stall(),
+               self.command_timeout(), self.tracking(),
                Check("ros", "camera clearance", NA, note="the housing is the twin's (see the twin line)")]
         self.driver.disconnect()
         return out
@@ -433,7 +586,9 @@ def ros_checks(config: Path | None) -> list[Check]:
 
     setup = SetupConfig.from_yaml(config or paths.CONFIGS_DIR / "emulated.yaml")
     try:
-        with EmulatedBaxter():
+        # The emulator with set1 to place from and compliant finger pads (a real contact force).
+        with EmulatedBaxter(("--camera-fps", "1", "--objects", "set1",
+                             "--config", str(paths.CONFIGS_DIR / "sim_guarded.yaml"))):
             return RosFaults(setup).run()
     except (RuntimeError, DriverError, RosError) as exc:     # the emulator or the driver did not come up
         return [Check("ros", "all ROS checks", NOT_MEASURED, note=f"{type(exc).__name__}: {exc}")]

@@ -12,6 +12,7 @@ class Outcome(str, enum.Enum):
     SUCCESS = "success"                      # the judge saw the object held after lift and hold
     NO_GRASP_DETECTED = "no_grasp_detected"  # no grasp above the network's quality threshold
     IK_FAILED = "ik_failed"                  # no candidate could be reached (each one's reason kept)
+    NO_CLEAR_GRASP = "no_clear_grasp"        # every candidate's open fingers would land on a surface
     COLLISION = "collision"                  # the arm hit something
     BLOCKED = "blocked"                      # a guarded move (descent, close) stopped on contact
     NO_CONTACT = "no_contact"                # the fingers closed on nothing

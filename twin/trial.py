@@ -320,8 +320,11 @@ def main(argv=None) -> int:
             executive = GraspExecutive(driver, detector, setup.driver.arm, table_z, setup.workspace,
                                        kinematics=driver.kinematics.get(setup.driver.arm),
                                        config=ExecutiveConfig(guard_force=setup.driver.guard_force))
-            driver.gripper_calibrate(setup.driver.arm)
-            report = run_attempts(executive, stage, todo, out, meta, done, overlays=not args.no_overlays)
+            try:
+                driver.gripper_calibrate(setup.driver.arm)
+                report = run_attempts(executive, stage, todo, out, meta, done, overlays=not args.no_overlays)
+            finally:
+                executive.close()
     finally:
         stage.close()
     if done:

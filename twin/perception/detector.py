@@ -17,9 +17,14 @@ from twin.perception.precision import autocast, bf16_available, inference_model
 from twin.camera import RGBDFrame
 from twin.perception.preprocess import CropBox, object_crop, preprocess
 from twin.perception.decode import decode, to_image_pixels
+from twin.perception.support import SupportFilter
 from twin.grasp import GraspRectangle
 from twin.nets import checkpoint
 from twin.nets.tta import with_tta
+
+#: With a support filter, the decoder proposes this many times ``top_n`` candidates, so that
+#: ``top_n`` remain when the filter refuses some.
+CANDIDATE_FACTOR = 4
 
 
 @dataclass
@@ -33,6 +38,7 @@ class Detection:
     T_net_image: np.ndarray            # (3, 3) image pixels -> network-input pixels
     timings_ms: dict = field(default_factory=dict)   # preprocess, network, decode, total
     object_found: bool | None = None   # object-centred crop: whether an object was found
+    rejected: list[str] = field(default_factory=list)  # candidates the support filter refused, and why
 
 
 class GraspDetector:
@@ -91,8 +97,16 @@ class GraspDetector:
         return det
 
     @torch.inference_mode()
-    def detect(self, frame: RGBDFrame) -> Detection:
-        """Propose grasps for ``frame`` (its rgb and metric depth)."""
+    def detect(self, frame: RGBDFrame, support: SupportFilter | None = None) -> Detection:
+        """Propose grasps for ``frame`` (its rgb and metric depth).
+
+        With ``support``, ``CANDIDATE_FACTOR * top_n`` candidates are decoded, those the filter
+        refuses are dropped (``Detection.rejected``: "#i (q Q): reason", i counting candidates
+        from 0, best first) and the best ``top_n`` of the rest are returned (candidates below the
+        last one kept are not judged).  Without it the ``top_n`` best are returned unfiltered.
+        Robot pixels are taken out of the frame by the caller
+        (``twin.perception.selfmask.remove_robot``) before this is called.
+        """
         t0 = time.perf_counter()
         box, found = self.box, None
         if self.object_side is not None:
@@ -105,9 +119,22 @@ class GraspDetector:
             out = self.model(x)
         maps = torch.cat([o.float() for o in out], dim=1)[0].cpu().numpy()
         t2 = time.perf_counter()
-        net = decode(*maps, n=self.top_n, threshold=self.threshold, min_distance=self.min_distance)
+        n = self.top_n if support is None else CANDIDATE_FACTOR * self.top_n
+        net = decode(*maps, n=n, threshold=self.threshold, min_distance=self.min_distance)
         grasps = to_image_pixels(net, pre.T_net_image) if net else []
+        rejected = []
+        if support is not None:
+            kept = []
+            for i, (g, g_net) in enumerate(zip(grasps, net)):
+                if len(kept) == self.top_n:
+                    break
+                why = support.reject(frame, g)
+                if why is None:
+                    kept.append((g, g_net))
+                else:
+                    rejected.append(f"#{i} (q {g.quality:.2f}): {why}")
+            grasps, net = [g for g, _ in kept], [g for _, g in kept]
         t3 = time.perf_counter()
         timings = {"preprocess": 1e3 * (t1 - t0), "network": 1e3 * (t2 - t1), "decode": 1e3 * (t3 - t2),
                    "total": 1e3 * (t3 - t0)}
-        return Detection(grasps, net, maps, pre.box, pre.T_net_image, timings, found)
+        return Detection(grasps, net, maps, pre.box, pre.T_net_image, timings, found, rejected)

@@ -1,0 +1,93 @@
+"""The open fingers' clearance against the depth image (twin.finger_clearance), on frames of
+boxes on a table seen by a camera looking straight down, whose depth is computed exactly."""
+import math
+
+import numpy as np
+import pytest
+
+from twin import transforms as tf
+from twin.camera import RGBDFrame
+from twin.config import Intrinsics
+from twin.finger_clearance import FingerGeometry, check, refine
+from twin.grasp_geometry import TableGrasp
+
+TABLE_Z = 0.0
+CAMERA_Z = 0.8
+INTR = Intrinsics(width=640, height=480, fx=615.0, fy=615.0, cx=320.0, cy=240.0, depth_min=0.1, depth_max=3.0)
+FINGERS = FingerGeometry(gap_open=0.046)
+
+
+def frame_of(boxes: list[tuple[float, float, float, float, float]]) -> RGBDFrame:
+    """Boxes (x, y, size x, size y, height), m, axis-aligned, on the table at z = 0; the camera
+    0.8 m above the origin looking down (optical x = base x, y = -base y, z = -base z)."""
+    T = tf.make(np.diag([1.0, -1.0, -1.0]), [0.0, 0.0, CAMERA_Z])
+    v, u = np.mgrid[0:INTR.height, 0:INTR.width].astype(float)
+    rx, ry = (u - INTR.cx) / INTR.fx, (v - INTR.cy) / INTR.fy       # camera ray per unit depth
+    depth = np.full(u.shape, CAMERA_Z - TABLE_Z)
+    for x, y, sx, sy, h in boxes:
+        d = CAMERA_Z - h
+        bx, by = rx * d, -ry * d                                    # where the ray meets the top
+        on = (np.abs(bx - x) <= sx / 2) & (np.abs(by - y) <= sy / 2)
+        depth = np.where(on, np.minimum(depth, d), depth)
+    return RGBDFrame(np.zeros((*depth.shape, 3), np.uint8), depth.astype(np.float32), INTR, T, 0.0)
+
+
+def grasp(x: float, y: float, yaw: float, z: float = 0.0105) -> TableGrasp:
+    return TableGrasp(position=np.array([x, y, z]), yaw=yaw, opening=0.035, top_z=0.021)
+
+
+#: A jenga block lying flat: 35 mm wide (x), 105 mm long (y), 21 mm tall.
+BLOCK = (0.0, 0.0, 0.035, 0.105, 0.021)
+
+
+def test_a_centred_grasp_across_a_narrow_block_is_clear():
+    c = check(frame_of([BLOCK]), grasp(0.0, 0.0, 0.0), FINGERS, TABLE_Z)
+    assert c.clear and c.margin > 0 and c.between > 20
+
+
+def test_a_grasp_off_centre_lands_a_finger_on_the_top_edge_and_refine_moves_it_back():
+    frame = frame_of([BLOCK])
+    off = grasp(0.007, 0.0, 0.0)
+    c = check(frame, off, FINGERS, TABLE_Z)
+    assert not c.clear and c.where == "near finger"
+    # The near finger's tip comes down on the block's top, 21 mm tall: 15.8 mm into it.
+    assert c.margin == pytest.approx(-(0.021 - 0.0105 + FINGERS.tip_below_tcp), abs=2e-3)
+    ref, as_is = refine(frame, off, FINGERS, TABLE_Z)
+    assert as_is == c
+    assert ref is not None and ref.clearance.clear
+    # Moved back towards the centre (closing direction +x), no more than needed.
+    assert ref.grasp.position[0] == pytest.approx(0.007 + ref.shift)
+    assert -0.008 <= ref.shift <= -0.002 and abs(ref.turn) <= math.radians(5.0)
+    assert check(frame, ref.grasp, FINGERS, TABLE_Z).clear
+
+
+def test_a_grasp_along_the_long_side_cannot_be_cleared():
+    frame = frame_of([BLOCK])
+    along = grasp(0.0, 0.0, math.pi / 2)
+    ref, as_is = refine(frame, along, FINGERS, TABLE_Z)
+    assert not as_is.clear and ref is None
+
+
+def test_a_neighbour_under_the_far_finger_is_seen():
+    frame = frame_of([BLOCK, (0.045, 0.0, 0.03, 0.03, 0.05)])   # a cube 5 mm beyond the far pad
+    c = check(frame, grasp(0.0, 0.0, 0.0), FINGERS, TABLE_Z)
+    assert not c.clear and c.where == "far finger"
+    # Closing along y instead cannot hold the block; a small turn does not reach past the cube.
+    ref, _ = refine(frame, grasp(0.0, 0.0, 0.0), FINGERS, TABLE_Z)
+    if ref is not None:
+        assert ref.clearance.clear and ref.clearance.between >= 5
+
+
+def test_a_grasp_over_bare_table_finds_nothing_between_the_pads():
+    c = check(frame_of([BLOCK]), grasp(0.2, 0.2, 0.0), FINGERS, TABLE_Z)
+    assert c.clear and c.between == 0
+
+
+def test_single_noisy_pixels_do_not_block():
+    frame = frame_of([BLOCK])
+    # One pixel under the near finger reads 3 cm high.
+    T_cam = tf.inv(frame.T_base_camera)
+    p = tf.apply(T_cam, np.array([-0.030, 0.0, 0.0]))
+    u, v = int(round(INTR.fx * p[0] / p[2] + INTR.cx)), int(round(INTR.fy * p[1] / p[2] + INTR.cy))
+    frame.depth[v, u] = CAMERA_Z - 0.03
+    assert check(frame, grasp(0.0, 0.0, 0.0), FINGERS, TABLE_Z).clear

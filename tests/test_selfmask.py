@@ -1,0 +1,136 @@
+"""The robot's mask (twin.selfmask): the twin's own segmentation of the robot, reproduced from the
+joints, the camera pose and the intrinsics alone."""
+import time
+
+import numpy as np
+import pytest
+
+from twin import transforms as tf
+from twin.ik import Kinematics
+from twin.selfmask import RobotMask, _tiny_projection, _view, render_intrinsics
+from twin.sim.camera import SimCamera, projection_matrix, view_matrix
+from twin.sim.world import World
+
+#: TCP targets (m, base frame) that bring the right forearm, wrist and gripper into the view.
+TARGETS = [(0.68, -0.22, -0.05), (0.75, -0.15, -0.10)]
+
+
+def moved(T_base_camera: np.ndarray) -> np.ndarray:
+    """The camera 6 cm back, 5 cm left, 5 cm up and rolled 3 degrees about its optical axis."""
+    roll = tf.make(tf.from_xyz_rpy((0, 0, 0), (0, 0, np.radians(3)))[:3, :3], [0, 0, 0])
+    return tf.make(np.eye(3), [-0.06, 0.05, 0.05]) @ T_base_camera @ roll
+
+
+@pytest.fixture(scope="module")
+def twin(setup_config):
+    intr, _ = setup_config.intrinsics()
+    kin = Kinematics(setup_config.robot)
+    with World(setup_config.robot) as w, RobotMask(setup_config.robot, dilate_px=0, scale=1.0) as exact, \
+            RobotMask(setup_config.robot) as default:
+        yield w, kin, intr, exact, default
+    kin.close()
+
+
+def pose(world: World, kin: Kinematics, target) -> dict:
+    """Right TCP pointing down at ``target``, fingers half open; all measured joints by name."""
+    arm = world.robot_config.arm()
+    r = kin.ik(tf.make(np.diag([1.0, -1.0, -1.0]), target))
+    assert r.success, target
+    world.reset_joints(arm.joints, r.q)
+    world.reset_joints(arm.gripper.joints, [0.01, -0.01])
+    return dict(zip(world.movable_joints, world.joint_states(world.movable_joints)[0]))
+
+
+def robot_pixels(world: World, intr, T_base_camera) -> np.ndarray:
+    frame = SimCamera(world.client, intr, world.T_world_base, T_base_camera).render(noise=False)
+    return frame.segmentation == world.robot
+
+
+def iou(a: np.ndarray, b: np.ndarray) -> float:
+    return float((a & b).sum() / max((a | b).sum(), 1))
+
+
+def test_the_render_matrices_are_the_twin_cameras(setup_config):
+    intr, _ = setup_config.intrinsics()
+    T = setup_config.extrinsics().matrix
+    assert np.allclose(_tiny_projection(intr, 0.05, 2.0), projection_matrix(intr, 0.05, 2.0, raster_offset=(0, 0)))
+    assert np.allclose(_view(T), view_matrix(T))
+
+
+def test_render_intrinsics_keep_pixel_centres(setup_config):
+    intr, _ = setup_config.intrinsics()
+    half = render_intrinsics(intr, 0.5)
+    assert (half.width, half.height) == (320, 240)
+    # Full pixels 2i and 2i + 1 lie under small pixel i: the point at full u = 2i + 0.5 is at small u = i.
+    assert half.fx * 0.3 + half.cx == pytest.approx(0.5 * (intr.fx * 0.3 + intr.cx + 0.5) - 0.5)
+    with pytest.raises(ValueError, match="scale"):
+        render_intrinsics(intr, 1.5)
+
+
+@pytest.mark.parametrize("camera", ["design", "moved"])
+@pytest.mark.parametrize("target", TARGETS)
+def test_mask_matches_the_twins_segmentation(twin, setup_config, camera, target):
+    w, kin, intr, exact, default = twin
+    T = setup_config.extrinsics().matrix
+    T = moved(T) if camera == "moved" else T
+    joints = pose(w, kin, target)
+    seg = robot_pixels(w, intr, T)
+    assert seg.mean() > 0.02, "the arm should be in view"
+    mask = exact.render(joints, T, intr)
+    assert mask.shape == seg.shape and mask.dtype == bool
+    assert iou(mask, seg) >= 0.95
+    # The default mask (half resolution, dilated 2 px) covers the silhouette, edge included.
+    cover = default.render(joints, T, intr)
+    assert (cover & seg).sum() / seg.sum() >= 0.999
+    assert cover.sum() > mask.sum()
+
+
+def test_mask_of_random_postures_of_both_arms(twin, setup_config):
+    """Both arms anywhere in their limits, the camera turned and shifted: the links hidden as out of
+    view never include one that shows."""
+    w, kin, intr, exact, _ = twin
+    rng = np.random.default_rng(3)
+    T0 = setup_config.extrinsics().matrix
+    for _ in range(3):
+        for arm in w.robot_config.arms.values():
+            w.reset_joints(arm.joints, rng.uniform(arm.lower, arm.upper))
+            travel = rng.uniform(0, arm.gripper.finger_travel)
+            w.reset_joints(arm.gripper.joints, [travel, -travel])
+        joints = dict(zip(w.movable_joints, w.joint_states(w.movable_joints)[0]))
+        T = T0 @ tf.make(tf.from_xyz_rpy((0, 0, 0), rng.normal(0, 0.3, 3))[:3, :3], rng.normal(0, 0.08, 3))
+        seg = robot_pixels(w, intr, T)
+        assert iou(exact.render(joints, T, intr), seg) >= 0.95 or seg.sum() == 0
+
+
+def test_mask_cost_per_frame(twin, setup_config, capsys):
+    w, kin, intr, exact, default = twin
+    T = moved(setup_config.extrinsics().matrix)
+    joints = pose(w, kin, TARGETS[0])
+    for name, m in (("scale 1.0", exact), ("scale 0.5, dilate 2", default)):
+        m.render(joints, T, intr)
+        t0 = time.perf_counter()
+        for _ in range(3):
+            m.render(joints, T, intr)
+        ms = 1e3 * (time.perf_counter() - t0) / 3
+        with capsys.disabled():
+            print(f"\nrobot mask {intr.width} x {intr.height}, {name}: {ms:.0f} ms per frame")
+
+
+def test_joints_are_checked(twin, setup_config):
+    _, _, intr, _, default = twin
+    T = setup_config.extrinsics().matrix
+    with pytest.raises(ValueError, match="elbow_9"):
+        default.render({"right_elbow_9": 0.0}, T, intr)
+    with pytest.raises(ValueError, match="finite"):
+        default.render({"right_s0": float("nan")}, T, intr)
+    with pytest.raises(ValueError, match="4, 4"):
+        default.render({}, np.eye(3), intr)
+    # Joints the URDF keeps fixed (the real Baxter reports them) are accepted.
+    assert default.render({"head_nod": 0.1, "torso_t0": 0.0}, T, intr).shape == (intr.height, intr.width)
+
+
+def test_bad_settings_are_refused(setup_config):
+    with pytest.raises(ValueError, match="dilate_px"):
+        RobotMask(setup_config.robot, dilate_px=-1)
+    with pytest.raises(ValueError, match="scale"):
+        RobotMask(setup_config.robot, scale=0)

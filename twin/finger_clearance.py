@@ -1,0 +1,206 @@
+"""Will the open fingers come down clear?  A check of a top-down grasp against the depth image.
+
+Before the descent the fingers are open to the gripper's full gap.  Each finger tip sweeps
+straight down a footprint on the table (a square of the tip's diameter, just outside the pad gap
+on its side of the grasp centre); the palm sweeps a larger footprint much higher up.  A grasp is
+clear when, in every footprint, no surface seen in the frame's depth image stands above the
+bottom of what sweeps it at the grasp pose.  Otherwise the finger lands on the object's top
+edge or on a neighbour: a guarded descent stops there (blocked), an unguarded one pushes.
+
+It uses only the frame (depth, intrinsics, ``T_base_camera``) and the gripper's geometry, so it
+runs on the real robot as in the twin.  :func:`refine` searches small shifts along the closing
+direction and small turns about the vertical for the nearest grasp that is clear and still has
+the object between the fingers; the grasp detector's rectangle is often a few millimetres off
+the centre of a narrow object, which with Baxter's 46 mm pad gap is the whole margin.
+
+Surfaces the camera cannot see (the shadow behind a tall object) count as free.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from twin import transforms as tf
+from twin.camera import RGBDFrame, deproject, project
+from twin.config import GripperConfig
+from twin.grasp_geometry import TABLE_TOLERANCE, TableGrasp
+
+
+@dataclass(frozen=True)
+class FingerGeometry:
+    """What sweeps down around a top-down grasp, in the grasp's frame.  Metres.
+
+    ``a`` is along the closing direction, ``b`` across it; heights are above the TCP.
+    """
+
+    gap_open: float                    # pad gap fully open (the inner faces of the tips)
+    tip_size: float = 0.016            # the half-round tips' diameter, along and across
+    tip_below_tcp: float = 0.0053      # the tips' lowest point below the TCP
+    palm_half: tuple[float, float] = (0.045, 0.030)   # palm half extents (a, b)
+    palm_above_tcp: float = 0.105      # the palm's lowest point above the TCP
+    margin: float = 0.001              # added around every footprint (position error)
+
+    @classmethod
+    def of(cls, gripper: GripperConfig, **kwargs) -> "FingerGeometry":
+        return cls(gap_open=gripper.gap_open, **kwargs)
+
+
+@dataclass(frozen=True)
+class Clearance:
+    """The check of one grasp pose.
+
+    Attributes:
+        clear: nothing seen stands in any footprint above what sweeps it.
+        margin: m, the smallest height of what sweeps a footprint above the highest surface seen
+            in it (negative: that far into the surface); +inf where nothing was seen.
+        where: the footprint with that margin ("near finger", "far finger", "palm").
+        between: surface points seen between the pads above the table (the object is there).
+        room: m, how far inside the nearer pad's inner face the object's nearest high surface
+            lies (what the fingers have to spare sideways; +inf where nothing stands high).
+    """
+
+    clear: bool
+    margin: float
+    where: str
+    between: int
+    room: float = math.inf
+
+
+@dataclass(frozen=True)
+class Refinement:
+    """A grasp moved to clear its fingers: how far and by how much it turned."""
+
+    grasp: TableGrasp
+    shift: float                       # m along the closing direction
+    turn: float                        # rad about base z
+    clearance: Clearance
+
+
+class SurfacePoints:
+    """The frame's surface points around a grasp, base frame, ready for many checks.
+
+    Args:
+        frame: the RGB-D frame the grasp came from.
+        centre: (3,) base frame, m: the grasp position.
+        radius: m, the region around ``centre`` (in x, y) whose points are kept.
+        table_z: the table top, m (base frame).
+    """
+
+    def __init__(self, frame: RGBDFrame, centre: np.ndarray, radius: float, table_z: float):
+        self.table_z = float(table_z)
+        intr, T = frame.intrinsics, frame.T_base_camera
+        c_cam = tf.apply(tf.inv(T), np.asarray(centre, dtype=float))
+        h, w = frame.depth.shape
+        if c_cam[2] <= 0:
+            self.xyz = np.zeros((0, 3))
+            return
+        u, v = project(c_cam, intr)
+        # The window's half size in pixels: the radius seen at the table behind the centre,
+        # generously (the table is further away than the grasp point, points on it nearer).
+        r_px = int(math.ceil(max(intr.fx, intr.fy) * 1.5 * radius / max(c_cam[2] - 0.05, 0.05)))
+        x0, x1 = max(int(u) - r_px, 0), min(int(u) + r_px + 1, w)
+        y0, y1 = max(int(v) - r_px, 0), min(int(v) + r_px + 1, h)
+        if x1 <= x0 or y1 <= y0:
+            self.xyz = np.zeros((0, 3))
+            return
+        d = frame.depth[y0:y1, x0:x1]
+        vv, uu = np.nonzero(np.isfinite(d) & (d > 0))
+        p = tf.apply(T, deproject(np.stack([uu + x0, vv + y0], axis=1).astype(float), d[vv, uu], intr))
+        near = np.hypot(p[:, 0] - centre[0], p[:, 1] - centre[1]) <= radius
+        self.xyz = p[near]
+
+    def check(self, position: np.ndarray, yaw: float, fingers: FingerGeometry, min_points: int = 3) -> Clearance:
+        """The clearance of a grasp at ``position`` (TCP, m) closing along ``yaw`` (rad).
+
+        A footprint counts as hit when at least ``min_points`` surface points in it stand above
+        what sweeps it (single noisy depth pixels do not)."""
+        p = self.xyz
+        ca, sa = math.cos(yaw), math.sin(yaw)
+        dx, dy = p[:, 0] - position[0], p[:, 1] - position[1]
+        a, b = dx * ca + dy * sa, -dx * sa + dy * ca
+        dz = p[:, 2] - position[2]
+        m, half = fingers.margin, fingers.gap_open / 2
+        tip_b = fingers.tip_size / 2 + m
+        band = np.abs(b) <= tip_b
+        footprints = {
+            "near finger": band & (a <= -half + m) & (a >= -half - fingers.tip_size - m),
+            "far finger": band & (a >= half - m) & (a <= half + fingers.tip_size + m),
+        }
+        bottoms = {"near finger": -fingers.tip_below_tcp, "far finger": -fingers.tip_below_tcp}
+        palm = (np.abs(a) <= fingers.palm_half[0] + m) & (np.abs(b) <= fingers.palm_half[1] + m)
+        footprints["palm"], bottoms["palm"] = palm, fingers.palm_above_tcp
+        margin, where, clear = math.inf, "", True
+        for name, inside in footprints.items():
+            if not inside.any():
+                continue
+            z = np.sort(dz[inside])[::-1]
+            # The min_points-th highest surface: what a finger would meet, noise aside.
+            top = z[min(min_points, len(z)) - 1]
+            gap = bottoms[name] - top
+            if len(z) >= min_points and gap < 0:
+                clear = False
+            if gap < margin:
+                margin, where = float(gap), name
+        # Room beside the pads: how far the nearest surface that stands above the tips' bottom
+        # lies inside each pad's inner face (the min_points-th nearest, noise aside).
+        high = band & (dz > -fingers.tip_below_tcp) & (np.abs(a) < half + fingers.tip_size)
+        room = math.inf
+        for sign in (-1.0, 1.0):
+            side = sign * a[high]
+            side = np.sort(half - side[side > -fingers.tip_size])
+            if side.size >= min_points:
+                room = min(room, float(side[min_points - 1]))
+        between = int(np.count_nonzero((np.abs(a) < half - m) & band & (p[:, 2] > self.table_z + TABLE_TOLERANCE)))
+        return Clearance(clear and room > m, margin, where, between, room)
+
+
+def check(frame: RGBDFrame, grasp: TableGrasp, fingers: FingerGeometry, table_z: float) -> Clearance:
+    """Whether the open fingers come down clear at ``grasp`` (module docstring)."""
+    pts = SurfacePoints(frame, grasp.position, _radius(fingers), table_z)
+    return pts.check(grasp.position, grasp.yaw, fingers)
+
+
+def _radius(fingers: FingerGeometry) -> float:
+    return math.hypot(*fingers.palm_half) + fingers.gap_open / 2 + fingers.tip_size + 0.02
+
+
+def refine(frame: RGBDFrame, grasp: TableGrasp, fingers: FingerGeometry, table_z: float, *,
+           max_shift: float = 0.010, shift_step: float = 0.001, max_turn: float = math.radians(45.0),
+           turn_step: float = math.radians(5.0), min_between: int = 5,
+           comfortable: float = 0.0025) -> tuple[Refinement | None, Clearance]:
+    """The best clear version of ``grasp``: shifted along its closing direction by up to
+    ``max_shift`` and turned about the vertical by up to ``max_turn``, with at least
+    ``min_between`` surface points of the object left between the pads and the most room
+    beside them (the object centred between the open fingers).
+
+    A grasp that is clear with at least ``comfortable`` room as it is comes back unchanged
+    (shift 0, turn 0); moves cost room: a pose must gain 1 mm of room per 5 mm or 10 degrees it
+    moves.
+
+    Returns:
+        (the refinement, or None when no such pose exists; the clearance of ``grasp`` itself).
+    """
+    pts = SurfacePoints(frame, grasp.position, _radius(fingers) + max_shift, table_z)
+    as_is = pts.check(grasp.position, grasp.yaw, fingers)
+    if as_is.clear and as_is.room >= comfortable:
+        return Refinement(grasp, 0.0, 0.0, as_is), as_is
+    n_s, n_t = int(round(max_shift / shift_step)), int(round(max_turn / turn_step)) if turn_step > 0 else 0
+    best, best_score = None, -math.inf
+    if as_is.clear:
+        best, best_score = Refinement(grasp, 0.0, 0.0, as_is), min(as_is.room, 0.01)
+    axis = np.array([math.cos(grasp.yaw), math.sin(grasp.yaw), 0.0])
+    for i in range(-n_s, n_s + 1):
+        for j in range(-n_t, n_t + 1):
+            if (i, j) == (0, 0):
+                continue
+            shift, turn = i * shift_step, j * turn_step
+            c = pts.check(grasp.position + shift * axis, grasp.yaw + turn, fingers)
+            if not c.clear or c.between < min_between:
+                continue
+            score = min(c.room, 0.01) - 0.001 * (abs(shift) / 0.005 + abs(turn) / math.radians(10.0))
+            if score > best_score:
+                best, best_score = Refinement(replace(grasp, position=grasp.position + shift * axis,
+                                                      yaw=grasp.yaw + turn), shift, turn, c), score
+    return best, as_is
