@@ -840,6 +840,11 @@ print(json.dumps(out))
         assert r["calibrated"] and "error" in r["calibrated"].lower(), r
 
 
+# Slow (~1.5 min, and the emulator falls behind real time on a loaded machine): the default run
+# covers its parts, the trial's attempt in the twin (test_trial.py), the driver against the
+# emulator (the tests below) and the camera over ROS (test_camera_topics_as_realsense2_camera,
+# test_real_drivers.py's RosCamera test); this is where they run together.
+@pytest.mark.slow
 def test_trial_one_attempt_through_the_ros_driver(ros_master, no_emulator, tmp_path):
     emu = EmulatorProcess(ros_master, "--objects", "set1")
     try:

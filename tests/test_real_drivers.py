@@ -75,7 +75,9 @@ def no_ros(tmp_path_factory):
 @pytest.mark.parametrize("command", [
     ["twin.mirror", "--duration", "0.1"],
     ["calibration.handeye", "--poses", "3"],
-    ["twin.trial", "--trials-per-object", "1", "--no-overlays"],
+    # Slow (15-60 s): the trial loads its model and builds the twin before it reaches ROS; the
+    # mirror's and the hand-eye's answers above run the same check by default.
+    pytest.param(["twin.trial", "--trials-per-object", "1", "--no-overlays"], marks=pytest.mark.slow),
 ])
 def test_ros_missing_exits_2_with_one_message(command, no_ros, tmp_path):
     cfg = setup_file(tmp_path)

@@ -431,6 +431,16 @@ class SceneConfig:
     # (``driver.guard_force``) needs a value (a real finger pad gives ~0.7 mm under 20 N: 3e4).
     finger_stiffness: float | None = None
     finger_damping: float = 300.0
+    # What a real table has besides the objects (``twin.sim.world.World.lay_out_distractors``):
+    # on, every placement on an empty table first lays out up to ``max_distractors`` flat sheets
+    # (paper, a mat, tape; at most 2.8 mm high together, below the executive's 3 mm "on an
+    # object" height), a table-top texture made at run time and a random light, all drawn from
+    # the placement's generator.  Off (the default) the twin is the plain table under a fixed light.
+    distractors: bool = False
+    max_distractors: int = 3                   # sheets per placement: 0 to this many, uniformly
+    # With distractors on: the chance per placement that the table's near or right edge is moved
+    # to 4-10 cm from the object region, so that it shows in the workspace crop (the floor beyond).
+    table_edge_chance: float = 0.25
 
     @classmethod
     def from_dict(cls, d: dict, where: str = "scene") -> "SceneConfig":
@@ -452,6 +462,12 @@ class SceneConfig:
                 kwargs[k] = value(d, k, where, int)
                 if kwargs[k] < 1:
                     raise ConfigError(f"{where}: solver_iterations must be >= 1, got {v!r}")
+            elif k == "distractors":
+                kwargs[k] = value(d, k, where, bool)
+            elif k == "max_distractors":
+                kwargs[k] = value(d, k, where, int, lo=0, hi=10)
+            elif k == "table_edge_chance":
+                kwargs[k] = value(d, k, where, float, lo=0.0, hi=1.0)
             else:
                 kwargs[k] = value(d, k, where, float)
                 if kwargs[k] <= 0 and k != "table_x_min":

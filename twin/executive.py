@@ -68,9 +68,10 @@ class ExecutiveConfig:
     guard_force: float | None = DEFAULT_GUARD_FORCE   # N; the descent and the close stop above
                                        # this contact force (None: unguarded)
     guard_height: float = 0.015        # the descent slows down this far above the object's top
-    guard_speed_scale: float = 0.15    # fraction of the velocity limits on that last stretch
-                                       # (~25 mm/s at the TCP: the stop comes before the force
-                                       # overshoots the guard by more than a few N)
+    guard_speed_scale: float = 0.08    # fraction of the velocity limits on that last stretch
+                                       # (~13 mm/s at the TCP: with the force read at 100 Hz the
+                                       # stop comes before it overshoots the guard by more than a
+                                       # few N, over ROS too)
     self_mask: bool = True             # render the robot at its measured joints from the frame's
                                        # camera pose and take its pixels out of the network's
                                        # input (``twin.selfmask``, ``twin.perception.selfmask``)
@@ -357,9 +358,10 @@ class GraspExecutive:
             if c.finger_check:
                 ref, as_is = refine(frame, g, self.fingers, self.table_z)
                 if ref is None:
-                    reasons.append(f"#{i}: {FINGERS_BLOCKED}: the {as_is.where} would come down "
-                                   f"{-as_is.margin * 1e3:.0f} mm into a surface, and no pose within 10 mm and "
-                                   "45 deg clears it")
+                    what = (f"the {as_is.where} would come down {-as_is.margin * 1e3:.0f} mm into a surface"
+                            if as_is.margin < 0 else
+                            f"the object leaves the fingers {max(as_is.room, 0.0) * 1e3:.1f} mm of room")
+                    reasons.append(f"#{i}: {FINGERS_BLOCKED}: {what}, and no pose within 10 mm and 45 deg clears it")
                     continue
                 if ref.shift or ref.turn:
                     moved = {"shift_mm": round(ref.shift * 1e3, 1), "turn_deg": round(math.degrees(ref.turn), 1)}

@@ -49,8 +49,9 @@ TRACKING_STOP_MS = 1000.0          # a blocked joint: the motion is stopped this
 MAX_BLOCKED_FORCE = 25.0           # N, a blocked descent's peak (and at most the guard + 10 N)
 GUARD_OVERSHOOT = 10.0             # N
 CAMERA_CLEARANCE_MM = 20.0         # the arm keeps this far from the camera's housing
-COMMAND_TIMEOUT_REACT_MS = 150.0   # commands stop: the arm is at rest this soon after Baxter's
-                                   # joint_command_timeout (the driver sets it at connect)
+COMMAND_TIMEOUT_REACT_MS = 250.0   # commands stop: the arm is at rest this soon after Baxter's
+                                   # joint_command_timeout (the driver sets it at connect): the
+                                   # joint controller's lag (50 ms) settles in ~3-4 time constants
 SPICE_JAR_HEIGHT = 0.07            # m, set1's spice jar stands this tall (objects/set1.yaml)
 
 
@@ -304,6 +305,7 @@ class RosFaults:
         self.arm = setup.robot.arm(self.side)
         self.driver = driver_class("baxter").from_setup(setup)
         self.driver.connect()
+        self.driver.gripper_calibrate(self.side)
         import rospy
         from std_msgs.msg import Bool, Empty, String
 
@@ -473,7 +475,8 @@ class RosFaults:
             r = self.driver.execute_trajectory(self.side, plan_path(self.arm, W, ExecutiveConfig().guard_speed_scale),
                                                stop_force=guard)
             self._back_to_neutral()
-        except RuntimeError as exc:
+        except RuntimeError as exc:       # DriverError is one
+            self._recover()
             return Check("ros", name, NOT_MEASURED, None, "", f"<= {limit:g} N", str(exc))
         finally:
             self._clear_table()
@@ -561,14 +564,23 @@ class RosFaults:
         if rest_at is None:
             return Check("ros", name, FAIL, None, "", f"<= {limit_ms:g} ms", "the arm did not come to rest within 2 s")
         ms = 1e3 * (rest_at - t0)
+        if moved < 0.005:
+            return Check("ros", name, NOT_MEASURED, None, "", f"<= {limit_ms:g} ms",
+                         f"the arm did not follow the command (moved {moved:.3f} rad)")
         ok = ms <= limit_ms and moved < 0.6 - 1e-3
         return Check("ros", name, verdict(ok), ms, "ms", f"<= {limit_ms:g} ms",
                      f"moved {moved:.3f} of the commanded 0.6 rad (timeout {timeout:g} s)")
 
     def run(self) -> list[Check]:
-        out = [self.estop(), self.blocked_descent(), self.gripper_fault_while_holding(), self.stall(),
-               self.command_timeout(), self.tracking(),
-               Check("ros", "camera clearance", NA, note="the housing is the twin's (see the twin line)")]
+        out = []
+        for check in (self.estop, self.blocked_descent, self.gripper_fault_while_holding, self.stall,
+                      self.command_timeout, self.tracking):
+            # Each check starts from a running robot and a driver without a fault, whatever the
+            # one before left.
+            if self.driver.fault is not None:
+                self._recover()
+            out.append(check())
+        out.append(Check("ros", "camera clearance", NA, note="the housing is the twin's (see the twin line)"))
         self.driver.disconnect()
         return out
 

@@ -13,7 +13,8 @@ direction and small turns about the vertical for the nearest grasp that is clear
 the object between the fingers; the grasp detector's rectangle is often a few millimetres off
 the centre of a narrow object, which with Baxter's 46 mm pad gap is the whole margin.
 
-Surfaces the camera cannot see (the shadow behind a tall object) count as free.
+Surfaces the camera cannot see (the shadow behind a tall object) count as free.  The depth goes
+through a small median filter first, so that the sensor's noise does not raise the table.
 """
 from __future__ import annotations
 
@@ -105,8 +106,8 @@ class SurfacePoints:
         if x1 <= x0 or y1 <= y0:
             self.xyz = np.zeros((0, 3))
             return
-        d = frame.depth[y0:y1, x0:x1]
-        vv, uu = np.nonzero(np.isfinite(d) & (d > 0))
+        d = _denoised(frame.depth[y0:y1, x0:x1])
+        vv, uu = np.nonzero(d > 0)
         p = tf.apply(T, deproject(np.stack([uu + x0, vv + y0], axis=1).astype(float), d[vv, uu], intr))
         near = np.hypot(p[:, 0] - centre[0], p[:, 1] - centre[1]) <= radius
         self.xyz = p[near]
@@ -120,16 +121,19 @@ class SurfacePoints:
         ca, sa = math.cos(yaw), math.sin(yaw)
         dx, dy = p[:, 0] - position[0], p[:, 1] - position[1]
         a, b = dx * ca + dy * sa, -dx * sa + dy * ca
+        # The table itself is never in the way (the grasp height keeps the tips above it): only
+        # what stands on it counts, so the table's depth noise does not.
+        above = p[:, 2] > self.table_z + TABLE_TOLERANCE
         dz = p[:, 2] - position[2]
         m, half = fingers.margin, fingers.gap_open / 2
         tip_b = fingers.tip_size / 2 + m
-        band = np.abs(b) <= tip_b
+        band = (np.abs(b) <= tip_b) & above
         footprints = {
             "near finger": band & (a <= -half + m) & (a >= -half - fingers.tip_size - m),
             "far finger": band & (a >= half - m) & (a <= half + fingers.tip_size + m),
         }
         bottoms = {"near finger": -fingers.tip_below_tcp, "far finger": -fingers.tip_below_tcp}
-        palm = (np.abs(a) <= fingers.palm_half[0] + m) & (np.abs(b) <= fingers.palm_half[1] + m)
+        palm = (np.abs(a) <= fingers.palm_half[0] + m) & (np.abs(b) <= fingers.palm_half[1] + m) & above
         footprints["palm"], bottoms["palm"] = palm, fingers.palm_above_tcp
         margin, where, clear = math.inf, "", True
         for name, inside in footprints.items():
@@ -152,8 +156,29 @@ class SurfacePoints:
             side = np.sort(half - side[side > -fingers.tip_size])
             if side.size >= min_points:
                 room = min(room, float(side[min_points - 1]))
-        between = int(np.count_nonzero((np.abs(a) < half - m) & band & (p[:, 2] > self.table_z + TABLE_TOLERANCE)))
+        between = int(np.count_nonzero((np.abs(a) < half - m) & band))
         return Clearance(clear and room > m, margin, where, between, room)
+
+
+#: Side (pixels) of the median filter the depth goes through first: the D435's noise (~2.7 mm RMS
+#: at 0.8 m) would otherwise put table pixels above the tips' bottom, 5 mm over the table.
+MEDIAN_PX = 5
+
+
+def _denoised(depth: np.ndarray) -> np.ndarray:
+    """``depth`` (m; 0, negative or NaN invalid) through a ``MEDIAN_PX`` median filter, invalid
+    pixels filled from their nearest valid neighbour for the filter only (they stay invalid)."""
+    import cv2
+    from scipy import ndimage
+
+    d = np.asarray(depth, dtype=np.float32)
+    valid = np.isfinite(d) & (d > 0)
+    if not valid.any():
+        return np.zeros_like(d)
+    if not valid.all():
+        idx = ndimage.distance_transform_edt(~valid, return_distances=False, return_indices=True)
+        d = d[tuple(idx)]
+    return np.where(valid, cv2.medianBlur(np.ascontiguousarray(d), MEDIAN_PX), 0.0).astype(np.float32)
 
 
 def check(frame: RGBDFrame, grasp: TableGrasp, fingers: FingerGeometry, table_z: float) -> Clearance:

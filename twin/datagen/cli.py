@@ -1,6 +1,6 @@
 """Command line of the data generator.
 
-    python -m twin.datagen --objects POOL --scenes N --out DIR [--workers W] [--seed S]
+    python -m twin.datagen --objects POOL --scenes N --out DIR [--workers W] [--seed S] [--distractors]
 
 POOL: ``train`` (random_urdfs 000-799 rescaled, and primitives), ``validation`` (800-899),
 ``primitives``, ``random_urdfs:A-B``, or an object-set name / YAML file for your own objects.
@@ -30,6 +30,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--primitive-fraction", type=float, default=None,
                    help="share of primitive objects (default: 0.25 for train, 0 otherwise)")
     p.add_argument("--no-noise", action="store_true", help="stereo depth = perfect depth")
+    p.add_argument("--distractors", action="store_true",
+                   help="paper, a mat, tape, a table texture, a table edge in view and a random light "
+                        "on the table (twin.config.SceneConfig.distractors); labels stay on the objects")
     p.add_argument("--no-progress", action="store_true")
     return p
 
@@ -57,7 +60,7 @@ def main(argv=None) -> int:
     cfg = GenerationConfig(objects=args.objects, seed=args.seed, primitive_fraction=args.primitive_fraction,
                            candidates=dataclasses.replace(CandidateConfig(), antipodal=args.antipodal,
                                                           random=args.random),
-                           noise=not args.no_noise)
+                           noise=not args.no_noise, distractors=args.distractors)
     try:
         s = run(args.out, args.scenes, cfg, workers=args.workers, progress=not args.no_progress)
     except ConfigError as exc:

@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from twin.config import ConfigError
+from twin.config import ConfigError, SceneConfig
 from twin.datagen.candidates import CandidateConfig, sample_candidates
 from twin.datagen.gripper import AttemptConfig, Outcome
 from twin.datagen.objects import ObjectPool, parse_pool
@@ -60,11 +60,18 @@ class GenerationConfig:
     confirm: int = 1                   # perturbed re-attempts a success must also pass
     confirm_position: float = 0.002    # m, std of the TCP shift (per horizontal axis)
     confirm_yaw_deg: float = 3.0       # deg, std of the yaw change
+    distractors: bool = False          # the table's distractors and light (SceneConfig.distractors)
 
     def to_dict(self) -> dict:
         d = asdict(self)
         d["format_version"] = FORMAT_VERSION
+        if not self.distractors:
+            del d["distractors"]       # a run without them keeps the run.json it had before them
         return d
+
+    def scene_config(self) -> SceneConfig:
+        """The twin's scene the run generates in."""
+        return SceneConfig(distractors=self.distractors)
 
     @classmethod
     def from_dict(cls, d: dict) -> "GenerationConfig":
@@ -78,7 +85,7 @@ class GenerationConfig:
                                                   for k, v in d["randomisation"].items()}),
                    noise=d.get("noise", True), confirm=d.get("confirm", 1),
                    confirm_position=d.get("confirm_position", 0.002),
-                   confirm_yaw_deg=d.get("confirm_yaw_deg", 3.0))
+                   confirm_yaw_deg=d.get("confirm_yaw_deg", 3.0), distractors=d.get("distractors", False))
 
 
 def perturb(grasp: TableGrasp, rng: np.random.Generator, position: float, yaw_deg: float) -> TableGrasp:
@@ -161,7 +168,7 @@ def generate_scene(index: int, config: GenerationConfig, out_dir: Path, pool: Ob
         order = object_order(pool, config.seed)
     rng = scene_rng(config.seed, index)
     obj = pool.sample(index, rng, order)
-    scene = GenerationScene(obj, rng, attempt=config.attempt)
+    scene = GenerationScene(obj, rng, scene=config.scene_config(), attempt=config.attempt)
     record = {"scene": index, "object": obj.name, "grasps": 0, "attempts": 0}
     try:
         if not scene.place():

@@ -1,5 +1,7 @@
 """One generation scene: the twin's table with one object on it, seen by the trial's camera model
 with a jittered viewpoint and randomised light, plus the free gripper that tries the grasps.
+With ``SceneConfig.distractors`` the table carries the twin's distractors (paper, a mat, tape, a
+texture, an edge in view) under a random light (``twin.sim.world.World.lay_out_distractors``).
 
 The world is ``twin.sim.world.World`` (same table, object region, time step, solver) without the
 Baxter: during a trial the arm waits at neutral outside the camera's view of the workspace, and
@@ -7,6 +9,7 @@ leaving it out makes each attempt several times cheaper.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -24,7 +27,6 @@ from twin.perception.crop import workspace_crop
 from twin.config import SceneConfig
 from twin.sim.world import World
 
-TABLE_RGBA = (0.72, 0.6, 0.45, 1.0)   # twin.sim.world.World's table colour
 DEFAULT_LIGHT = (0.5, -0.3, 1.0)       # twin.sim.camera.SimCamera's light direction
 
 
@@ -126,8 +128,11 @@ class GenerationScene:
     # ------------------------------------------------------------------ object
     def place(self, max_tries: int = 5) -> bool:
         """Drop the object at a random pose in the object region and let it settle.  Retries
-        (new pose) when it rolls out of the region; returns False if it never stays."""
+        (new pose) when it rolls out of the region; returns False if it never stays.  With
+        distractors on, they are laid out first (once: the retries keep them)."""
         w, s = self.world, self.world.scene
+        if s.distractors and w.layout is None:
+            w.lay_out_distractors(self.rng)
         for _ in range(max_tries):
             if self.body is not None:
                 self.client.removeBody(self.body)
@@ -137,7 +142,7 @@ class GenerationScene:
             pos, quat = tf.to_pos_quat(T_world)
             self.body = self.obj.create(self.client, [pos[0], pos[1], 2.0], quat)
             lo, _ = self.client.getAABB(self.body)
-            z = s.table_height + 0.002 + (2.0 - lo[2])
+            z = s.table_height + w.drop_clearance + (2.0 - lo[2])
             self.client.resetBasePositionAndOrientation(self.body, [pos[0], pos[1], z], quat.tolist())
             w.objects = {self.obj.name: _Placed(self.obj.name, self.body)}
             w.settle(max_time=2.0)
@@ -189,12 +194,14 @@ class GenerationScene:
         s = self.world.scene
         crop = workspace_crop(intr, T_bc, s.object_x_range, s.object_y_range, self.table_z)
         u0, v0, side = crop
-        table_rgba = list(np.clip(np.array(TABLE_RGBA[:3]) + rng.normal(0, rand.table_color_jitter, 3), 0, 1)) + [1.0]
+        # The table's own colour jittered: the plain table's, or the distractors' table top.
+        table_rgba = list(np.clip(np.array(self.world.table_rgba[:3]) + rng.normal(0, rand.table_color_jitter, 3),
+                                  0, 1)) + [1.0]
         c.changeVisualShape(self.world.table, -1, rgbaColor=table_rgba)
         light = np.array(DEFAULT_LIGHT) + rng.normal(0, rand.light_jitter, 3)
         light[2] = max(light[2], 0.3)      # keep the light above the table
         cam = SimCamera(c, intr, self.world.T_world_base, T_bc)
-        cam.light_direction = tuple(float(v) for v in light)
+        cam.light_direction = tuple(float(v) for v in light)     # unless distractors light the scene
         frame = cam.render(noise=False)
         box = (slice(v0, v0 + side), slice(u0, u0 + side))
         depth = frame.depth[box].copy()
@@ -203,10 +210,16 @@ class GenerationScene:
         rgb *= rng.uniform(*rand.brightness) * rng.uniform(*rand.channel_gain, 3)
         rgb += rng.normal(0, rand.pixel_noise, rgb.shape)
         rgb = np.clip(np.round(rgb), 0, 255).astype(np.uint8)
+        # The object's pixels only: the table's sheets segment as the table.
         mask = frame.segmentation[box] == self.body
+        meta = {"table_rgba": table_rgba}
+        lighting = cam.lighting
+        if lighting is not None:
+            meta["distractors"] = distractor_meta(self.world)
         return View(rgb=rgb, depth=depth, stereo_depth=stereo, mask=mask,
                     intrinsics=crop_intrinsics(intr, *crop), T_base_camera=T_bc, crop=crop,
-                    light_direction=cam.light_direction, meta={"table_rgba": table_rgba})
+                    light_direction=lighting.direction if lighting is not None else cam.light_direction,
+                    meta=meta)
 
     # ------------------------------------------------------------------ gripper
     def add_gripper(self):
@@ -220,6 +233,19 @@ class GenerationScene:
         """Run one attempt from the snapshot taken by ``add_gripper``."""
         self.client.restoreState(stateId=self._state)
         return self.gripper.attempt(grasp, self.body, self.world.table, self.rest_z)
+
+
+def distractor_meta(world: World) -> dict:
+    """What a scene's meta file records of its distractors: the table's extent and edge in view,
+    the sheets (kind, size m, centre m, yaw rad, height m), texture pattern and light."""
+    lay = world.layout
+    if lay is None:
+        return {}
+    return {"table_x_range": list(lay.x_range), "table_y_range": list(lay.y_range), "edge": lay.edge,
+            "texture": lay.texture,
+            "sheets": [{"kind": sh.kind, "size": list(sh.size), "xy": list(sh.xy), "yaw": sh.yaw, "z": sh.z,
+                        "rgba": list(sh.rgba)} for sh in lay.sheets],
+            "lighting": dataclasses.asdict(lay.lighting)}
 
 
 @dataclass

@@ -2,6 +2,9 @@
 ``twin.camera`` exactly, and the simulated camera."""
 from __future__ import annotations
 
+import weakref
+from dataclasses import dataclass
+
 import numpy as np
 
 from twin import transforms as tf
@@ -53,6 +56,61 @@ def linearise_depth(zbuffer: np.ndarray, near: float, far: float) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------------------
+# The scene's light
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Lighting:
+    """TinyRenderer's one light, as ``getCameraImage`` takes it.
+
+    Attributes:
+        direction: (3,) towards the light, world frame (z up), any length.
+        color: (3,) RGB in [0, 1].
+        distance: m, of the light from the scene (its shadow map).
+        ambient, diffuse, specular: the shading coefficients (TinyRenderer's defaults are
+            0.6, 0.35 and 0.05).
+        shadow: cast shadows.
+    """
+
+    direction: tuple[float, float, float]
+    color: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    distance: float = 2.0
+    ambient: float = 0.6
+    diffuse: float = 0.35
+    specular: float = 0.05
+    shadow: bool = True
+
+    def render_kwargs(self) -> dict:
+        """The keyword arguments of ``getCameraImage`` that set this light."""
+        return {"lightDirection": list(self.direction), "lightColor": list(self.color),
+                "lightDistance": self.distance, "lightAmbientCoeff": self.ambient,
+                "lightDiffuseCoeff": self.diffuse, "lightSpecularCoeff": self.specular,
+                "shadow": int(self.shadow)}
+
+
+# The light belongs to the scene, not to one camera: a world that varies it
+# (``SceneConfig.distractors``) sets it on its physics client, and every ``SimCamera`` rendering
+# that client (the driver's, the data generator's) sees it.  Keyed weakly by the client, so it
+# goes with it and two worlds in one process keep their own.
+_SCENE_LIGHTING: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def set_scene_lighting(client, lighting: Lighting | None) -> None:
+    """Light the scene of ``client`` with ``lighting``; None: each camera's own fixed light."""
+    if lighting is None:
+        _SCENE_LIGHTING.pop(client, None)
+    else:
+        _SCENE_LIGHTING[client] = lighting
+
+
+def scene_lighting(client) -> Lighting | None:
+    """The light set on ``client``'s scene by ``set_scene_lighting``, or None."""
+    try:
+        return _SCENE_LIGHTING.get(client)
+    except TypeError:       # a client that cannot be referenced weakly never had one set
+        return None
+
+
+# --------------------------------------------------------------------------------------
 # The simulated camera
 # --------------------------------------------------------------------------------------
 class SimCamera:
@@ -65,6 +123,9 @@ class SimCamera:
         T_base_camera: pose of the optical frame in the robot base frame (4x4, m).
         noise: depth-noise parameters (``noise.enabled`` switches it).
         rng: the generator that draws the noise.
+
+    It renders with the scene's light where the world set one (``set_scene_lighting``), else
+    with its own ``light_direction`` and TinyRenderer's default light.
     """
 
     def __init__(self, client, intrinsics: Intrinsics, T_world_base: np.ndarray,
@@ -87,15 +148,22 @@ class SimCamera:
     def T_world_camera(self) -> np.ndarray:
         return self.T_world_base @ self.T_base_camera
 
+    @property
+    def lighting(self) -> Lighting | None:
+        """The scene's light this camera renders with, or None: its own ``light_direction``."""
+        return scene_lighting(self.client)
+
     def render(self, noise: bool = True, timestamp: float = 0.0,
                rng: np.random.Generator | None = None) -> RGBDFrame:
         """Render one frame: RGB, depth in metres (noisy if ``noise`` and enabled, drawn from
         ``rng``, default the camera's own), segmentation."""
         intr = self.intrinsics
+        lighting = self.lighting
+        light = (lighting.render_kwargs() if lighting is not None
+                 else {"lightDirection": list(self.light_direction), "shadow": 1})
         _, _, rgba, zbuf, seg = self.client.getCameraImage(
             intr.width, intr.height, viewMatrix=view_matrix(self.T_world_camera),
-            projectionMatrix=self._proj, renderer=self.renderer,
-            lightDirection=list(self.light_direction), shadow=1)
+            projectionMatrix=self._proj, renderer=self.renderer, **light)
         rgb = np.asarray(rgba, dtype=np.uint8).reshape(intr.height, intr.width, 4)[..., :3].copy()
         zbuf = np.asarray(zbuf, dtype=np.float64).reshape(intr.height, intr.width)
         depth = linearise_depth(zbuf, intr.depth_min, intr.depth_max).astype(np.float32)

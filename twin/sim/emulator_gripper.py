@@ -195,11 +195,15 @@ class ElectricGripper:
         self._refresh()
 
     def fault(self, error: bool) -> None:
-        """Inject (or clear) a gripper error: the fingers stop where they are."""
+        """Inject (or clear) a gripper error: moving fingers stop where they are; a grip keeps
+        squeezing with the holding force (the servo keeps its last command).  This is the twin's
+        assumption of what the gripper's firmware does: check it on the real gripper
+        (docs/real_robot.md)."""
         self.s.error = int(error)
         if error:
             self._motion = None
-            self._ref = self._travel()
+            if not self.s.gripping:
+                self._ref = self._travel()
         self._refresh()
 
     def halt(self) -> None:

@@ -3,16 +3,22 @@ client, so several worlds can live in one process.
 
 Frames: ``world`` (floor origin, z up) and ``base`` (Baxter's base link at the torso).  Poses
 handed to and returned by this module are in the robot ``base`` frame unless named ``*_world``.
+
+With ``SceneConfig.distractors`` the table also carries what a real one has (paper, a mat, tape,
+a texture, an edge in view) under a varying light: ``World.lay_out_distractors``.
 """
 from __future__ import annotations
 
+import tempfile
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import pybullet as pb
 from scipy.spatial.transform import Rotation
 
 from twin.sim import bullet
+from twin.sim.camera import Lighting, set_scene_lighting
 from twin import paths
 from twin import transforms as tf
 from twin.config import ConfigError, RobotConfig, SceneConfig
@@ -31,16 +37,252 @@ class PlacedObject:
 
 @dataclass
 class SceneState:
-    """A saved physics state (``World.save``) and the objects it holds."""
+    """A saved physics state (``World.save``), the objects it holds and its table body."""
 
     state_id: int
     objects: dict = field(default_factory=dict)
+    table_version: int = 0
 
 
 #: The camera's housing on its torso mount (half sizes, m, in the camera's optical frame: x right,
 #: y down, z forward): a D435, 90 x 25 x 25 mm, its front face at the optical centre (the
 #: rendered view starts there, so the housing never shows in the camera's own frames).
 CAMERA_BODY_HALF_EXTENTS = (0.045, 0.0125, 0.0125)
+
+#: The plain table's colour (RGBA).
+TABLE_RGBA = (0.72, 0.6, 0.45, 1.0)
+
+
+# --------------------------------------------------------------------------------------
+# Distractors: what a real table has besides the objects
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class SheetKind:
+    """A kind of flat sheet that lies on tables.  Metres."""
+
+    length: tuple[float, float]       # m, range drawn from (the longer side)
+    width: tuple[float, float]        # m, range drawn from
+    thickness: float                  # m
+    friction: float
+    weight: float                     # relative chance of being drawn
+    layer: int                        # stacking order: lower layers lie under higher ones
+
+
+#: Paper (A4, 0.3 mm, white to off-white), a desk mat (dark, 2 mm) and tape strips (19-50 mm wide,
+#: 0.2 mm, coloured).  Together they stay under ``MAX_SHEET_STACK``.
+SHEET_KINDS = {
+    "mat": SheetKind(length=(0.30, 0.45), width=(0.22, 0.35), thickness=0.002, friction=0.9,
+                     weight=0.2, layer=0),
+    "paper": SheetKind(length=(0.297, 0.297), width=(0.210, 0.210), thickness=0.0003, friction=0.45,
+                       weight=0.4, layer=1),
+    "tape": SheetKind(length=(0.10, 0.40), width=(0.019, 0.05), thickness=0.0002, friction=0.5,
+                      weight=0.4, layer=2),
+}
+#: m, the most the sheets may rise above the table top, stacked: under the executive's 3 mm
+#: "on an object resting on the table" height, so they never pass for objects.
+MAX_SHEET_STACK = 0.0028
+#: m, sheets are centred in the object region grown by this much on every side.
+SHEET_REGION_MARGIN = 0.10
+#: m, a table edge moved into view lies this far from the object region (range drawn from).
+TABLE_EDGE_GAP = (0.04, 0.10)
+#: Colours of tape (RGB).
+TAPE_COLORS = ((0.20, 0.45, 0.85), (0.95, 0.85, 0.20), (0.80, 0.15, 0.15), (0.08, 0.08, 0.08),
+               (0.95, 0.95, 0.92), (0.20, 0.60, 0.30), (0.60, 0.62, 0.65), (0.85, 0.78, 0.60))
+#: Colours of mats (RGB, before a brightness factor).
+MAT_COLORS = ((0.12, 0.32, 0.18), (0.12, 0.18, 0.38), (0.28, 0.28, 0.28), (0.10, 0.10, 0.10))
+#: Table tops (RGB): wood, light wood, white laminate, grey, dark, a green lab bench.
+TABLE_TOP_COLORS = ((0.72, 0.60, 0.45), (0.85, 0.75, 0.60), (0.90, 0.90, 0.88), (0.60, 0.60, 0.62),
+                    (0.35, 0.33, 0.32), (0.45, 0.55, 0.50))
+#: Table-top textures (``table_texture``): pattern ``k`` is ``TEXTURE_KINDS[k % 3]``.
+TEXTURE_KINDS = ("noise", "wood", "checker")
+#: How many texture patterns a world may load: TinyRenderer can neither free nor change a loaded
+#: texture (3 MB each), so a world keeps each pattern it loads and draws one of these per placement.
+TEXTURE_PATTERNS = 8
+TEXTURE_TILE = 256                    # px, square: the table top's texels (the image is 4 x 4 of it)
+#: The chance per placement that the table top is textured (else a plain colour).
+TEXTURE_CHANCE = 0.75
+_TEXTURE_SEED = 0x7E47                # patterns are made from (this, k): the same k, the same image
+
+
+@dataclass(frozen=True)
+class Sheet:
+    """A flat sheet lying on the table.  It is a link of the table's body: a finger or an
+    object touching it touches the table (``World.table``), and its pixels segment as the table.
+
+    Attributes:
+        kind: a ``SHEET_KINDS`` name.
+        size: (length, width, thickness), m.
+        xy: (2,) its centre, m, base frame.
+        yaw: rad, of its length about z.
+        z: m, height of its underside above the table top (0, or on a sheet below).
+        rgba: its colour.
+    """
+
+    kind: str
+    size: tuple[float, float, float]
+    xy: tuple[float, float]
+    yaw: float
+    z: float
+    rgba: tuple[float, float, float, float]
+
+    @property
+    def top(self) -> float:
+        """m above the table top of its upper face."""
+        return self.z + self.size[2]
+
+    def corners(self) -> np.ndarray:
+        """(4, 2) its corners, m, base frame."""
+        c, s = np.cos(self.yaw), np.sin(self.yaw)
+        half = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]]) * np.array(self.size[:2]) / 2
+        return np.asarray(self.xy) + half @ np.array([[c, s], [-s, c]])
+
+    def overlaps(self, other: "Sheet") -> bool:
+        """Whether the two footprints overlap (separating axes of the two rectangles)."""
+        a, b = self.corners(), other.corners()
+        for yaw in (self.yaw, other.yaw):
+            for axis in (np.array([np.cos(yaw), np.sin(yaw)]), np.array([-np.sin(yaw), np.cos(yaw)])):
+                pa, pb_ = a @ axis, b @ axis
+                if pa.max() < pb_.min() or pb_.max() < pa.min():
+                    return False
+        return True
+
+
+@dataclass(frozen=True)
+class TableLayout:
+    """The table of one placement with distractors on (``World.lay_out_distractors``).
+
+    Attributes:
+        x_range, y_range: m, base frame, the table top's extent (an edge moved into view shrinks it).
+        edge: the edge moved into view: "near", "far", "right", "left", or None.
+        sheets: the flat sheets on it, lower ones first.
+        texture: the table top's texture pattern (``table_texture``), or None: plain.
+        rgba: the table top's colour (it tints the texture).
+        lighting: the scene's light.
+    """
+
+    x_range: tuple[float, float]
+    y_range: tuple[float, float]
+    edge: str | None
+    sheets: tuple[Sheet, ...]
+    texture: int | None
+    rgba: tuple[float, float, float, float]
+    lighting: Lighting
+
+    @property
+    def top(self) -> float:
+        """m, the highest sheet's upper face above the table top (0 without sheets)."""
+        return max((sh.top for sh in self.sheets), default=0.0)
+
+
+def table_texture(k: int, size: tuple[float, float]) -> np.ndarray:
+    """Texture pattern ``k`` (0 <= k < ``TEXTURE_PATTERNS``) for a table top of ``size`` (x, y
+    extent, m): (4 T, 4 T, 3) uint8 grey levels in about [140, 255] that the table's colour tints,
+    ``T = TEXTURE_TILE``.
+
+    PyBullet maps one quarter of a texture, per axis, onto a box's face whatever the box's size,
+    so the image is one T x T tile (rows along +y, columns along +x, scaled to ``size`` so that
+    the pattern is not stretched) repeated 4 x 4.  A pattern depends on ``k`` and ``size`` alone,
+    so an attempt gets the same table whichever attempts its world ran before.  Kinds
+    (``TEXTURE_KINDS``): mottled noise (a worn laminate), wood grain, a checker.
+    """
+    if not 0 <= k < TEXTURE_PATTERNS:
+        raise ValueError(f"texture pattern {k!r} is not in [0, {TEXTURE_PATTERNS})")
+    if not (size[0] > 0 and size[1] > 0):
+        raise ValueError(f"a table top's size must be two positive lengths (m), got {size!r}")
+    rng = np.random.default_rng(np.random.SeedSequence([_TEXTURE_SEED, k]))
+    n, (lx, ly) = TEXTURE_TILE, size
+    y, x = np.meshgrid(np.arange(n) * ly / n, np.arange(n) * lx / n, indexing="ij")   # m
+
+    def noise(scale: float, beta: float) -> np.ndarray:
+        # Gaussian noise whose features are about ``scale`` (m) and larger, zero mean, unit std.
+        fy, fx = np.meshgrid(np.fft.fftfreq(n, ly / n), np.fft.fftfreq(n, lx / n), indexing="ij")  # 1/m
+        img = np.fft.ifft2(np.fft.fft2(rng.normal(size=(n, n))) / (1.0 + np.hypot(fx, fy) * scale) ** beta).real
+        return (img - img.mean()) / img.std()
+
+    kind = TEXTURE_KINDS[k % len(TEXTURE_KINDS)]
+    if kind == "noise":
+        lum = 0.8 + 0.07 * noise(rng.uniform(0.05, 0.3), 2.0) + 0.03 * noise(0.01, 1.0)
+    elif kind == "wood":
+        spacing = rng.uniform(0.006, 0.02)                  # m between growth rings
+        grain = 2 * np.pi * (x / spacing + 2.0 * noise(0.3, 2.5))
+        lum = 0.8 + 0.1 * np.sin(grain) ** 3 + 0.04 * noise(0.1, 2.0) + 0.015 * noise(0.005, 1.0)
+    else:
+        cell = rng.uniform(0.02, 0.06)                      # m
+        parity = (np.floor(x / cell) + np.floor(y / cell)) % 2
+        lum = np.where(parity == 0, 0.95, rng.uniform(0.6, 0.85)) + 0.015 * noise(0.01, 1.0)
+    grey = np.clip(np.round(255 * lum), 0, 255).astype(np.uint8)
+    return np.tile(grey[..., None], (4, 4, 3))
+
+
+def draw_lighting(rng: np.random.Generator) -> Lighting:
+    """A light of a room: from above at 35-85 degrees elevation, any azimuth, white to slightly
+    warm or cool, dimmer or brighter ambient than TinyRenderer's default."""
+    az, el = rng.uniform(-np.pi, np.pi), np.radians(rng.uniform(35.0, 85.0))
+    direction = (np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el))
+    warm = rng.uniform(-1.0, 1.0)
+    color = np.array([1.0 + 0.08 * warm, 1.0, 1.0 - 0.08 * warm])
+    color /= color.max()
+    return Lighting(direction=tuple(float(v) for v in direction), color=tuple(float(v) for v in color),
+                    distance=float(rng.uniform(2.0, 4.0)), ambient=float(rng.uniform(0.4, 0.75)),
+                    diffuse=float(rng.uniform(0.2, 0.55)), specular=float(rng.uniform(0.0, 0.2)))
+
+
+def _sheet_color(kind: str, rng: np.random.Generator) -> tuple[float, float, float, float]:
+    if kind == "paper":
+        g = rng.uniform(0.88, 1.0)
+        rgb = (g, g, g * rng.uniform(0.9, 1.0))
+    elif kind == "mat":
+        rgb = np.array(MAT_COLORS[int(rng.integers(len(MAT_COLORS)))]) * rng.uniform(0.8, 1.2)
+    else:
+        rgb = np.array(TAPE_COLORS[int(rng.integers(len(TAPE_COLORS)))]) * rng.uniform(0.9, 1.05)
+    return tuple(float(v) for v in np.clip(rgb, 0.0, 1.0)) + (1.0,)
+
+
+def draw_table_layout(scene: SceneConfig, rng: np.random.Generator) -> TableLayout:
+    """Draw one placement's table from ``rng`` alone: an edge in view (``scene.table_edge_chance``),
+    0 to ``scene.max_distractors`` sheets in and around the object region (each whole on the
+    table; one that would stack above ``MAX_SHEET_STACK`` is left out), the top's texture and
+    colour, and the light.  The object region itself stays on the table."""
+    s = scene
+    (ox0, ox1), (oy0, oy1) = s.object_x_range, s.object_y_range
+    x_range, y_range, edge = [s.table_x_min, s.table_x_max], [-s.table_y_half, s.table_y_half], None
+    if rng.random() < s.table_edge_chance:
+        edge = ("near", "far", "right", "left")[int(rng.integers(4))]
+        gap = rng.uniform(*TABLE_EDGE_GAP)
+        if edge == "near":
+            x_range[0] = max(x_range[0], ox0 - gap)
+        elif edge == "far":
+            x_range[1] = min(x_range[1], ox1 + gap)
+        elif edge == "right":
+            y_range[0] = max(y_range[0], oy0 - gap)
+        else:
+            y_range[1] = min(y_range[1], oy1 + gap)
+    names = list(SHEET_KINDS)
+    weights = np.array([SHEET_KINDS[n].weight for n in names])
+    drawn = []
+    for _ in range(int(rng.integers(0, s.max_distractors + 1))):
+        kind = names[int(rng.choice(len(names), p=weights / weights.sum()))]
+        k = SHEET_KINDS[kind]
+        size = (float(rng.uniform(*k.length)), float(rng.uniform(*k.width)), k.thickness)
+        rgba = _sheet_color(kind, rng)
+        m = SHEET_REGION_MARGIN
+        for _ in range(10):
+            sheet = Sheet(kind, size, (float(rng.uniform(ox0 - m, ox1 + m)), float(rng.uniform(oy0 - m, oy1 + m))),
+                          float(rng.uniform(-np.pi, np.pi)), 0.0, rgba)
+            c = sheet.corners()
+            if (c[:, 0].min() >= x_range[0] and c[:, 0].max() <= x_range[1]
+                    and c[:, 1].min() >= y_range[0] and c[:, 1].max() <= y_range[1]):
+                drawn.append(sheet)
+                break
+    sheets = []
+    for sheet in sorted(drawn, key=lambda sh: SHEET_KINDS[sh.kind].layer):
+        z = max((below.top for below in sheets if below.overlaps(sheet)), default=0.0)
+        if z + sheet.size[2] <= MAX_SHEET_STACK:
+            sheets.append(Sheet(sheet.kind, sheet.size, sheet.xy, sheet.yaw, z, sheet.rgba))
+    texture = int(rng.integers(TEXTURE_PATTERNS)) if rng.random() < TEXTURE_CHANCE else None
+    top = np.array(TABLE_TOP_COLORS[int(rng.integers(len(TABLE_TOP_COLORS)))]) * rng.uniform(0.9, 1.1)
+    rgba = tuple(float(v) for v in np.clip(top, 0.0, 1.0)) + (1.0,)
+    return TableLayout(tuple(x_range), tuple(y_range), edge, tuple(sheets), texture, rgba, draw_lighting(rng))
 
 
 class World:
@@ -70,6 +312,12 @@ class World:
         c.setAdditionalSearchPath(str(paths.pybullet_data_dir()))
         self.time = 0.0
         self.objects: dict[str, PlacedObject] = {}
+        #: The table's distractors, light and texture of this placement (``lay_out_distractors``);
+        #: None: the plain table under the camera's fixed light.
+        self.layout: TableLayout | None = None
+        self.table_rgba = TABLE_RGBA        # the table top's colour now
+        self._textures: dict[int, int] = {}      # texture pattern -> PyBullet texture id
+        self._table_version = 0                  # counts table rebuilds (``restore`` checks it)
         self.T_world_base = tf.from_xyz_rpy(self.robot_config.base_xyz, self.robot_config.base_rpy)
         self.floor = c.loadURDF("plane.urdf")
         self.camera_body: int | None = None     # the camera's housing (``add_camera_body``)
@@ -88,9 +336,68 @@ class World:
         half = np.array([(s.table_x_max - s.table_x_min) / 2, s.table_y_half, s.table_height / 2])
         centre_base = np.array([(s.table_x_min + s.table_x_max) / 2, 0.0, self.table_top_z - half[2]])
         col = c.createCollisionShape(pb.GEOM_BOX, halfExtents=half.tolist())
-        vis = c.createVisualShape(pb.GEOM_BOX, halfExtents=half.tolist(), rgbaColor=[0.72, 0.6, 0.45, 1])
+        vis = c.createVisualShape(pb.GEOM_BOX, halfExtents=half.tolist(), rgbaColor=list(TABLE_RGBA))
         self.table = c.createMultiBody(0, col, vis, basePosition=tf.apply(self.T_world_base, centre_base).tolist())
         c.changeDynamics(self.table, -1, lateralFriction=s.table_friction)
+        self.table_rgba = TABLE_RGBA
+
+    def _build_table_with(self, layout: TableLayout):
+        """Replace the table body by one of ``layout``'s extent carrying its sheets as fixed
+        links, textured and coloured as it says."""
+        s, c = self.scene, self.client
+        (x0, x1), (y0, y1) = layout.x_range, layout.y_range
+        half = np.array([(x1 - x0) / 2, (y1 - y0) / 2, s.table_height / 2])
+        centre_base = np.array([(x0 + x1) / 2, (y0 + y1) / 2, self.table_top_z - half[2]])
+        links = {"linkMasses": [], "linkCollisionShapeIndices": [], "linkVisualShapeIndices": [],
+                 "linkPositions": [], "linkOrientations": [], "linkInertialFramePositions": [],
+                 "linkInertialFrameOrientations": [], "linkParentIndices": [], "linkJointTypes": [],
+                 "linkJointAxis": []}
+        for sh in layout.sheets:
+            sheet_half = [sh.size[0] / 2, sh.size[1] / 2, sh.size[2] / 2]
+            links["linkMasses"].append(0.0)
+            links["linkCollisionShapeIndices"].append(c.createCollisionShape(pb.GEOM_BOX, halfExtents=sheet_half))
+            links["linkVisualShapeIndices"].append(
+                c.createVisualShape(pb.GEOM_BOX, halfExtents=sheet_half, rgbaColor=list(sh.rgba)))
+            # In the table body's frame (its centre): on the top, or on the sheet below.
+            links["linkPositions"].append([sh.xy[0] - centre_base[0], sh.xy[1] - centre_base[1],
+                                           half[2] + sh.z + sh.size[2] / 2])
+            links["linkOrientations"].append(Rotation.from_euler("z", sh.yaw).as_quat().tolist())
+            links["linkInertialFramePositions"].append([0.0, 0.0, 0.0])
+            links["linkInertialFrameOrientations"].append([0.0, 0.0, 0.0, 1.0])
+            links["linkParentIndices"].append(0)
+            links["linkJointTypes"].append(pb.JOINT_FIXED)
+            links["linkJointAxis"].append([0.0, 0.0, 1.0])
+        col = c.createCollisionShape(pb.GEOM_BOX, halfExtents=half.tolist())
+        vis = c.createVisualShape(pb.GEOM_BOX, halfExtents=half.tolist(), rgbaColor=list(layout.rgba))
+        c.removeBody(self.table)
+        pos, quat = tf.to_pos_quat(self.T_world_base @ tf.make(np.eye(3), centre_base))
+        self.table = c.createMultiBody(0, col, vis, basePosition=pos.tolist(), baseOrientation=quat.tolist(),
+                                       **links)
+        c.changeDynamics(self.table, -1, lateralFriction=s.table_friction)
+        for i, sh in enumerate(layout.sheets):
+            c.changeDynamics(self.table, i, lateralFriction=SHEET_KINDS[sh.kind].friction)
+        if layout.texture is not None:
+            c.changeVisualShape(self.table, -1, textureUniqueId=self._texture(layout.texture))
+        self.table_rgba = layout.rgba
+
+    def _texture(self, k: int) -> int:
+        """The PyBullet texture of pattern ``k``, loaded on first use (through a temporary PNG,
+        removed at once: PyBullet loads textures only from files).  It is scaled to the full
+        table; on a table shrunk by an edge in view it shows up to a third finer."""
+        if k not in self._textures:
+            import cv2
+
+            with tempfile.TemporaryDirectory(prefix="twin_texture_") as tmp:
+                path = Path(tmp) / f"table_{k}.png"
+                s = self.scene
+                image = table_texture(k, (s.table_x_max - s.table_x_min, 2 * s.table_y_half))
+                if not cv2.imwrite(str(path), image[..., ::-1]):
+                    raise RuntimeError(f"could not write the table texture {path}")
+                tex = self.client.loadTexture(str(path))
+            if tex < 0:
+                raise RuntimeError(f"PyBullet could not load the table texture pattern {k}")
+            self._textures[k] = tex
+        return self._textures[k]
 
     def _load_robot(self):
         rc, c = self.robot_config, self.client
@@ -213,7 +520,7 @@ class World:
                    name: str | None = None) -> PlacedObject:
         """Load ``spec`` and put it on the table at ``xy`` (m, base frame) turned by ``yaw`` (rad).
 
-        The object is dropped from 2 mm above the table; call ``settle`` afterwards.
+        The object is dropped from ``drop_clearance`` above the table; call ``settle`` afterwards.
         """
         c = self.client
         name = name or spec.name
@@ -235,21 +542,29 @@ class World:
         lo, hi = c.getAABB(body)
         com_z = c.getBasePositionAndOrientation(body)[0][2]
         table_world = self.scene.table_height
-        z = table_world + 0.002 + (com_z - lo[2])
+        z = table_world + self.drop_clearance + (com_z - lo[2])
         c.resetBasePositionAndOrientation(body, [pos[0], pos[1], z], quat.tolist())
         placed = PlacedObject(name=name, body=body, spec=spec)
         self.objects[name] = placed
         return placed
 
+    @property
+    def drop_clearance(self) -> float:
+        """m, how far above the table top (and above any sheet on it) objects are dropped."""
+        return 0.002 + (self.layout.top if self.layout is not None else 0.0)
+
     def place_objects(self, specs, rng: np.random.Generator, min_separation: float = 0.10,
                       settle: bool = True) -> list[PlacedObject]:
         """Place ``specs`` at random poses in the object region, at least ``min_separation``
-        (m) apart, drawn from ``rng`` alone; let them settle.
+        (m) apart, drawn from ``rng`` alone; let them settle.  With ``scene.distractors`` and
+        an empty table, the distractors are laid out first, from ``rng`` too.
 
         Raises:
             RuntimeError: the objects do not fit in the region at that separation.
         """
         s = self.scene
+        if s.distractors and not self.objects:
+            self.lay_out_distractors(rng)
         placed, centres = [], []
         for spec in specs:
             for _ in range(200):
@@ -268,10 +583,53 @@ class World:
         return placed
 
     def remove_objects(self):
-        """Remove every object from the scene."""
+        """Remove every object from the scene, and the distractors with them."""
         for o in self.objects.values():
             self.client.removeBody(o.body)
         self.objects.clear()
+        if self.layout is not None:
+            self.clear_distractors()
+
+    # ------------------------------------------------------------------ distractors
+    def lay_out_distractors(self, rng: np.random.Generator) -> TableLayout:
+        """Lay out a table drawn from ``rng`` (``draw_table_layout``) with ``lay_out_table``."""
+        return self.lay_out_table(draw_table_layout(self.scene, rng))
+
+    def lay_out_table(self, layout: TableLayout) -> TableLayout:
+        """Make the table ``layout``'s: its extent, sheets, texture and colour, and light the
+        scene with its light (every ``SimCamera`` of this client renders with it).  The table's
+        body is rebuilt (``table`` changes); do it on an empty table.
+
+        Raises:
+            ValueError: objects are on the table (they would be left in or under the new sheets),
+                or a sheet rises above ``MAX_SHEET_STACK``.
+        """
+        if self.objects:
+            raise ValueError(f"lay out distractors on an empty table: {sorted(self.objects)} are on it")
+        for sh in layout.sheets:
+            if sh.top > MAX_SHEET_STACK + 1e-9:
+                raise ValueError(f"a {sh.kind} sheet's top is {sh.top * 1000:.2f} mm above the table, above "
+                                 f"MAX_SHEET_STACK = {MAX_SHEET_STACK * 1000:.1f} mm: it would pass for an object")
+        self._build_table_with(layout)
+        self._table_version += 1
+        self.layout = layout
+        set_scene_lighting(self.client, layout.lighting)
+        return layout
+
+    def clear_distractors(self):
+        """Back to the plain table under the camera's fixed light."""
+        if self.layout is None:
+            return
+        self.client.removeBody(self.table)
+        self._build_table()
+        self._table_version += 1
+        self.layout = None
+        set_scene_lighting(self.client, None)
+
+    @property
+    def distractors(self) -> tuple[Sheet, ...]:
+        """The sheets on the table now (empty on the plain table)."""
+        return self.layout.sheets if self.layout is not None else ()
 
     def object_pose(self, name: str) -> np.ndarray:
         """``T_base_object`` (4x4, m) of the named object's base (centre of mass frame)."""
@@ -279,6 +637,7 @@ class World:
         return tf.inv(self.T_world_base) @ tf.from_pos_quat(pos, quat)
 
     def object_name(self, body: int) -> str | None:
+        """The name of the object ``body``, or None (the table and its sheets, the robot, ...)."""
         for o in self.objects.values():
             if o.body == body:
                 return o.name
@@ -296,17 +655,21 @@ class World:
     # ------------------------------------------------------------------ state
     def save(self) -> SceneState:
         """Snapshot the physics state (positions, velocities, contacts) in memory."""
-        return SceneState(self.client.saveState(), dict(self.objects))
+        return SceneState(self.client.saveState(), dict(self.objects), self._table_version)
 
     def restore(self, state: SceneState):
         """Return to a snapshot taken by ``save`` in this world, with the same objects loaded.
 
         Raises:
-            ValueError: objects were added or removed since the snapshot.
+            ValueError: objects were added or removed, or the table rebuilt (distractors laid out
+                or cleared), since the snapshot.
         """
         if set(state.objects) != set(self.objects):
             raise ValueError("restore: the scene's objects changed since the snapshot "
                              f"({sorted(state.objects)} then, {sorted(self.objects)} now)")
+        if state.table_version != self._table_version:
+            raise ValueError("restore: the table was rebuilt since the snapshot (distractors laid out "
+                             "or cleared)")
         self.client.restoreState(stateId=state.state_id)
 
     def close(self):

@@ -1,0 +1,33 @@
+# The twin with what a real table has besides the objects: every attempt lays out 0-3 flat
+# sheets in and around the object region (A4 paper 0.3 mm, a dark desk mat 2 mm, tape strips
+# 0.2 mm; objects may land on them), a table-top texture made at run time (mottled, wood grain
+# or a checker) in a random colour, sometimes the table's edge within 4-10 cm of the object region,
+# and a random light (direction, colour, ambient/diffuse/specular), all drawn from the attempt's
+# seed.  The sheets stay under 2.8 mm together, below the executive's 3 mm "on an object" height.
+# Otherwise configs/sim.yaml: python -m twin.trial / python -m twin.mounts --config this file.
+robot: ../robots/baxter.yaml
+driver:
+  type: sim                  # twin.sim.driver.SimBaxter
+  arm: right                 # the grasping arm
+  speed_scale: 1.0           # fraction of Baxter's joint velocity limits
+  rate_hz: 100               # setpoint rate, as on the real robot
+  guard_force: null          # N: the descent and the close stop above this contact force (null: off)
+camera:
+  type: sim
+  intrinsics: ../calibration/d435.yaml
+  extrinsics: ../calibration/T_base_camera.yaml
+  noise: true                # D435 depth noise model
+  # The camera's 90 x 25 x 25 mm housing at its mount: true, a collision body the arms hit and
+  # the preview avoids; false, measured only (python -m twin.faults reports its clearance).
+  # The design mount sits where the right arm's upper elbow passes on the way to the object
+  # region (it overlaps the housing by up to ~40 mm), so it is measured only until it moves.
+  housing: false
+# The TCP must stay inside this box (m, base frame): from 8 mm above the table top up
+# (the finger pads reach ~5 mm below the TCP).
+workspace:
+  min: [0.25, -0.95, -0.172]
+  max: [1.10, 0.95, 0.60]
+scene:                       # twin.config.SceneConfig
+  distractors: true          # sheets, texture, table edge and light per attempt (default false)
+  max_distractors: 3         # sheets per attempt: 0 to this many
+  table_edge_chance: 0.25    # chance per attempt of a table edge in the workspace crop
