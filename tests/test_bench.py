@@ -18,8 +18,18 @@ def _fake_runs(monkeypatch, bf16):
         calls.append(("train", k, steps, bf16))
         return {n: 100 * v for n, v in MS.items()}
 
+    def throughput(k, steps=3, crop=112, **_):
+        calls.append(("throughput", k, steps, crop))
+        full = {"side": 224, "step_ms": 4000.0, "cpu_ms_per_step": 7000.0}
+        win = {"side": crop, "step_ms": 1000.0, "cpu_ms_per_step": 2000.0}
+        for d in (full, win):
+            d["images_per_s"] = 8000.0 / d["step_ms"]
+        return {"model": "sparse-grconvnet", "k": k, "precision": "fp32", "batch_size": 8,
+                "steps": steps, "full": full, "crop": win, "speedup": 4.0, "cpu_speedup": 3.5}
+
     monkeypatch.setattr(bench, "bench_inference", inference)
     monkeypatch.setattr(bench, "bench_train_step", train_step)
+    monkeypatch.setattr(bench, "bench_train_throughput", throughput)
     monkeypatch.setattr(bench, "bf16_available",
                         lambda device="cpu": Precision(bf16, "test" if bf16 else "no AMX here"))
     return calls
@@ -28,7 +38,8 @@ def _fake_runs(monkeypatch, bf16):
 def test_latency_target_is_judged_in_bf16(monkeypatch, capsys):
     calls = _fake_runs(monkeypatch, bf16=True)
     res = bench.run_bench(k=0.1, runs=30, train_steps=2)
-    assert calls == [("inference", 0.1, 30, True), ("train", 0.1, 2, True)]
+    assert calls == [("inference", 0.1, 30, True), ("train", 0.1, 2, True),
+                     ("throughput", 0.1, 3, 112)]
     c = res["checks"]["sparse_grconvnet_bf16_inference_ms"]
     assert c["value"] == MS["sparse-grconvnet"] / 4 and c["ok"] is True
     assert res["checks"]["sparse_dense_inference_ratio"]["ok"] is True
@@ -53,3 +64,28 @@ def test_test_time_averaging_is_timed_beside_the_plain_models():
                 "sparse-ginnet:dense-kernels"}
     assert set(out["fp32"]) == set(MS) | variants | {"sparse-grconvnet+rot2", "sparse-ginnet+rot2"}
     assert all(v > 0 for v in out["fp32"].values())
+
+
+def test_sections_select_what_runs_and_throughput_is_reported(monkeypatch, capsys):
+    calls = _fake_runs(monkeypatch, bf16=False)
+    res = bench.run_bench(k=0.1, sections=["train-throughput"], throughput_steps=2)
+    assert calls == [("throughput", 0.1, 2, 112)]
+    assert res["inference_ms"] == {} and res["train_step_ms"] == {}
+    assert set(res["checks"]) == {"train_crop_images_per_s_ratio"}
+    assert res["checks"]["train_crop_images_per_s_ratio"]["ok"] is True
+    assert bench.main(["--sections", "train-throughput", "--json"]) == 0
+    assert '"speedup": 4.0' in capsys.readouterr().out
+    assert bench.main(["--sections", "inference,train-throughput"]) == 0
+    out = capsys.readouterr().out
+    assert "CPU " in out and "SIMD " in out and "2.00 images/s" in out and "4.00x (3.50x in CPU time)" in out
+    assert "train_crop_images_per_s_ratio: 4.000 (target >= 3.0) ok" in out
+    with pytest.raises(SystemExit):
+        bench.main(["--sections", "everything"])
+
+
+def test_training_throughput_times_both_ways():
+    out = bench.bench_train_throughput(0.1, steps=1, warmup=0, crop=16, size=32)
+    assert (out["full"]["side"], out["crop"]["side"]) == (32, 16)
+    assert out["full"]["images_per_s"] > 0 and out["crop"]["images_per_s"] > 0
+    assert out["speedup"] == pytest.approx(out["crop"]["images_per_s"] / out["full"]["images_per_s"])
+    assert out["full"]["cpu_ms_per_step"] > 0 and out["cpu_speedup"] > 0

@@ -29,6 +29,7 @@ from twin.datasets import (
     parse_jacquard_grasps,
     preprocess,
     sample_T_crop_image,
+    sample_train_window,
     Split,
     save_split,
     split_fingerprint,
@@ -472,6 +473,94 @@ def test_augmentation_rotation_changes_angles_consistently():
     r1 = r0.transformed(T)
     assert math.degrees(angle_difference(r1.angle, r0.angle + phi)) == pytest.approx(0, abs=1e-6)
     assert r1.opening == pytest.approx(r0.opening)
+
+
+# ======================================================================= training windows
+def _held(centres, x0, y0, side):
+    px = np.rint(np.asarray(centres)).astype(int)
+    return ((px[:, 0] >= x0) & (px[:, 0] < x0 + side) & (px[:, 1] >= y0) & (px[:, 1] < y0 + side))
+
+
+def test_train_window_holds_every_centre_that_fits_and_moves():
+    rng = np.random.default_rng(0)
+    centres = np.array([[100.2, 120.0], [140.0, 90.7], [118.0, 150.0]])   # span 40 x 60 px
+    corners = set()
+    for _ in range(200):
+        x0, y0 = sample_train_window(rng, centres, 224, 112)
+        assert 0 <= x0 <= 112 and 0 <= y0 <= 112
+        assert _held(centres, x0, y0, 112).all()
+        corners.add((x0, y0))
+    assert len(corners) > 50          # a random place among the windows that hold them all
+
+
+def test_train_window_when_the_grasps_span_more_than_it():
+    # Two objects 150 px apart, 3 and 1 labels: no 64-px window holds both; each window holds
+    # its anchor and the most centres possible with it, and both objects get windows.
+    centres = np.array([[30.0, 30.0], [34.0, 31.0], [28.0, 36.0], [180.0, 190.0]])
+    rng = np.random.default_rng(1)
+    seen = set()
+    for _ in range(100):
+        x0, y0 = sample_train_window(rng, centres, 224, 64)
+        held = _held(centres, x0, y0, 64)
+        assert held.sum() in (3, 1) and (held[:3].all() or held[3])
+        seen.add(int(held.sum()))
+    assert seen == {1, 3}
+    # No centre on the input (none, or all outside it): any window, still inside the input.
+    for c in (np.zeros((0, 2)), np.array([[-5.0, 10.0], [300.0, 3.0]])):
+        x0, y0 = sample_train_window(rng, c, 224, 112)
+        assert 0 <= x0 <= 112 and 0 <= y0 <= 112
+    with pytest.raises(ValueError, match="window side"):
+        sample_train_window(rng, centres, 64, 65)
+
+
+@pytest.mark.parametrize("augment", [None, True])
+def test_train_crop_cuts_input_and_targets_from_the_same_pixels(augment):
+    """A cropped item is the window of the whole item: the same draws, then the window's draw;
+    the Q map is 1 at every held grasp centre, moved by the window's corner."""
+    opts = dict(split=None, augment=augment, n_images=4, n_boxes=(1, 2))
+    cropped = make_dataset("synthetic", None, rng=np.random.default_rng(7), train_crop=112, **opts)
+    whole = make_dataset("synthetic", None, rng=np.random.default_rng(7), **opts)
+    for i in range(len(cropped)):
+        item = cropped[i]
+        x, y, rects = whole.input_and_targets(i)
+        centres = np.array([r.center for r in rects])
+        # whole.rng has drawn what cropped.rng had before its window: draw the window from a copy.
+        probe = np.random.default_rng()
+        probe.bit_generator.state = whole.rng.bit_generator.state
+        x0, y0 = sample_train_window(probe, centres, 224, 112)
+        whole.rng.bit_generator.state = probe.bit_generator.state
+        assert item["x"].shape == item["y"].shape == (4, 112, 112)
+        np.testing.assert_array_equal(item["x"].numpy(), x[:, y0:y0 + 112, x0:x0 + 112])
+        np.testing.assert_array_equal(item["y"].numpy(), y[:, y0:y0 + 112, x0:x0 + 112])
+        held = _held(centres, x0, y0, 112)
+        assert held.any()
+        for (cx, cy) in centres[held]:
+            assert item["y"][0, int(round(cy)) - y0, int(round(cx)) - x0] == 1.0
+        # Width values are input pixels / WIDTH_NORM, unchanged: the window does not resize.
+        assert set(np.unique(item["y"][3].numpy())) <= set(np.unique(y[3]))
+    # The rectangle metric's ground truth stays that of the whole input.
+    assert [r.center for r in cropped.rectangles(0)] == [r.center for r in whole.rectangles(0)]
+    with pytest.raises(ValueError, match="train_crop"):
+        make_dataset("synthetic", None, split=None, n_images=1, out_size=64, train_crop=65)
+
+
+@pytest.mark.parametrize("augment", [None, True])
+def test_cached_items_are_the_uncached_ones_and_load_once(augment, monkeypatch):
+    cached = make_dataset("synthetic", None, split=None, augment=augment, n_images=3,
+                          rng=np.random.default_rng(2), cache=True)
+    plain = make_dataset("synthetic", None, split=None, augment=augment, n_images=3,
+                         rng=np.random.default_rng(2))
+    loads = []
+    load = cached.source.load
+    monkeypatch.setattr(cached.source, "load", lambda i: loads.append(i) or load(i))
+    for _ in range(2):
+        for i in range(3):
+            a, b = cached[i], plain[i]
+            assert torch.equal(a["x"], b["x"]) and torch.equal(a["y"], b["y"])
+    assert sorted(loads) == [0, 1, 2]
+    cached[0]["x"].zero_()                      # an item is a copy: the cache is untouched
+    plain[0]                                    # (the same draws on both sides)
+    assert torch.equal(cached[0]["x"], plain[0]["x"])
 
 
 # ======================================================================= synthetic

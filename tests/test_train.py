@@ -307,3 +307,44 @@ def test_zoom_range_sets_the_augmentation_and_is_logged(tmp_path, capsys):
                      (["--zoom-range", "0.8,1"], "off for --dataset synthetic")):
         assert _run(tmp_path / "bad", *bad) == 2
         assert msg in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", nets.MODEL_NAMES)
+def test_the_nets_keep_the_size_of_a_training_window(name):
+    """Fully convolutional: a 112-pixel window gives 112-pixel maps (any multiple of 4 does; the
+    stem halves the input twice and the decoder doubles it back)."""
+    m = nets.build(name, k=0.5 if name.startswith("sparse-") else None).train()
+    for side in (112, 36):
+        pred = m(torch.randn(2, 4, side, side).contiguous(memory_format=torch.channels_last))
+        assert [tuple(p.shape) for p in pred] == [(2, 1, side, side)] * 4
+    loss, _ = m.compute_loss(pred, torch.rand(2, 4, 36, 36))
+    loss.backward()
+
+
+def test_train_crop_trains_on_windows_and_validates_on_whole_inputs(tmp_path):
+    out = tmp_path / "run"
+    argv = ["--model", "sparse-grconvnet", "--k", "0.5", *TINY, "--epochs", "1", "--no-bf16",
+            "--train-crop", "32", "--cache-samples", "--out", str(out)]
+    trainer = train.Trainer(train.config_from_args(train.build_parser().parse_args(argv)), argv)
+    assert tuple(trainer.train_ds[0]["x"].shape) == tuple(trainer.train_ds[0]["y"].shape) == (4, 32, 32)
+    assert tuple(trainer.val_ds[0]["x"].shape) == (4, 64, 64) and trainer.val_ds.train_crop is None
+    batch = next(iter(trainer.loader))
+    assert tuple(batch["x"].shape) == (2, 4, 32, 32)
+    record = trainer.fit()
+    assert record["val_images"] == 3 and record["train_loss"] > 0
+    log = json.loads((out / "log.json").read_text())
+    assert log["config"]["train_crop"] == 32 and log["config"]["cache_samples"] is True
+    assert "--train-crop 32" in checkpoint.read(out / "best.pt").metadata["command"]
+    # The command line, end to end.
+    assert _run(tmp_path / "cli", "--epochs", "1", "--train-crop", "32") == 0
+    assert _log(tmp_path / "cli")[0]["val_images"] == "3"
+
+
+@pytest.mark.parametrize("extra,msg", [
+    (["--train-crop", "30"], "multiple of 4"),
+    (["--train-crop", "68"], "multiple of 4 in [8, --input-size 64]"),
+    (["--threads", "0"], "--threads must be >= 1"),
+])
+def test_bad_train_crop_exits_2(tmp_path, capsys, extra, msg):
+    assert _run(tmp_path / "r", "--epochs", "1", *extra) == 2
+    assert msg in capsys.readouterr().err

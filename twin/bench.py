@@ -9,7 +9,9 @@ faster per layer; beside them, for the figures of each step, the dense models wi
 norms unfolded (":bn-unfolded") and the sparse ones on the dense kernels (":dense-kernels"). Training: batch 8, forward + backward + Adam step, bf16 autocast (fp32 where
 bf16 is not useful), dense vs Edge-PopUp. Dense and sparse runs are interleaved so that load from
 other processes on a shared machine falls on both alike, and the sparse/dense ratios come from
-the same run.
+the same run. Training throughput: images per second of Sparse-GRConvNet training steps (batch 8,
+fp32) on whole 224 x 224 inputs and on the native-scale windows of ``twin.train --train-crop``
+(112 x 112 by default), interleaved in the same way. ``--sections`` runs a selection.
 """
 from __future__ import annotations
 
@@ -38,28 +40,43 @@ TARGETS = {
     "sparse_grconvnet_fp32_ratio": 0.5,
     # Sparse-GINNet K = 50 % against dense GI-NNet: never slower.
     "sparse_ginnet_ratio": 1.0,
+    # Training images/s on 112 x 112 windows against whole 224 x 224 inputs, fp32: at least 3x.
+    "train_crop_images_per_s_ratio": 3.0,
 }
 
 #: K of the sparse GI-NNet timed by default: the shipped model's.
 GINNET_K = 0.5
+#: Side of the training windows (``twin.train --train-crop``) timed against whole inputs.
+TRAIN_CROP = 112
+#: What ``--sections`` selects from, in the order they run.
+SECTIONS = ("inference", "train-step", "train-throughput")
 
 
 def _median_ms(times: List[float]) -> float:
     return 1000.0 * statistics.median(times)
 
 
-def _interleaved(fns: Dict[str, Callable[[], None]], warmup: int, runs: int) -> Dict[str, float]:
-    """Median wall time (ms) of each function, the functions called in turn run after run."""
+def _interleaved(fns: Dict[str, Callable[[], None]], warmup: int, runs: int,
+                 clock: Callable[[], float] = time.perf_counter) -> Dict[str, float]:
+    """Median time (ms, of ``clock``: wall time by default) of each function, the functions
+    called in turn run after run."""
+    return {n: _median_ms(t) for n, t in _interleaved_times(fns, warmup, runs, (clock,))[0].items()}
+
+
+def _interleaved_times(fns: Dict[str, Callable[[], None]], warmup: int, runs: int,
+                       clocks=(time.perf_counter,)) -> List[Dict[str, List[float]]]:
+    """Per clock, {function name: its times in seconds}, the functions called in turn."""
     for _ in range(warmup):
         for fn in fns.values():
             fn()
-    times: Dict[str, List[float]] = {n: [] for n in fns}
+    times: List[Dict[str, List[float]]] = [{n: [] for n in fns} for _ in clocks]
     for _ in range(runs):
         for n, fn in fns.items():
-            t0 = time.perf_counter()
+            t0 = [c() for c in clocks]
             fn()
-            times[n].append(time.perf_counter() - t0)
-    return {n: _median_ms(t) for n, t in times.items()}
+            for i, c in enumerate(clocks):
+                times[i][n].append(c() - t0[i])
+    return times
 
 
 def bench_inference(k: float, runs: int = 30, warmup: int = 10, bf16: bool = True,
@@ -140,22 +157,77 @@ def bench_train_step(k: float, steps: int = 6, warmup: int = 2, bf16: bool = Tru
     return _interleaved(fns, warmup, steps)
 
 
+def bench_train_throughput(k: float, steps: int = 3, warmup: int = 1, batch_size: int = 8,
+                           crop: int = TRAIN_CROP, size: int = 224, seed: int = 0) -> dict:
+    """Training images per second of Sparse-GRConvNet (K = ``k``), fp32, channels-last, as
+    ``twin.train`` runs its steps (forward, backward, its Adam step; no data loading): on whole
+    ``size`` x ``size`` inputs and on ``crop`` x ``crop`` native-scale windows, interleaved.
+
+    Besides the wall time, the process's CPU time per step: on a machine shared with other jobs
+    it varies less than the wall time, and its ratio says what the windows save in work.
+
+    Returns: {"model", "k", "precision", "batch_size", "steps", "full": {"side", "step_ms",
+    "images_per_s", "cpu_ms_per_step"}, "crop": {the same}, "speedup": crop images/s over full
+    images/s (wall time), "cpu_speedup": the same in CPU time}.
+    """
+    from twin.train import make_optimizer
+
+    g = torch.Generator().manual_seed(seed)
+    fns = {}
+    for way, side in (("full", size), ("crop", crop)):
+        x = torch.randn(batch_size, 4, side, side, generator=g).contiguous(
+            memory_format=torch.channels_last)
+        y = torch.rand(batch_size, 4, side, side, generator=g)
+        m = nets.build("sparse-grconvnet", k=k, seed=seed).train().to(
+            memory_format=torch.channels_last)
+        opt = make_optimizer(m, "adam", lr=1e-3)
+
+        def step(m=m, opt=opt, x=x, y=y):
+            loss, _ = m.compute_loss(m(x), y)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+        fns[way] = step
+    wall, cpu = _interleaved_times(fns, warmup, steps, (time.perf_counter, time.process_time))
+    out = {"model": "sparse-grconvnet", "k": k, "precision": "fp32", "batch_size": batch_size,
+           "steps": steps}
+    for way, side in (("full", size), ("crop", crop)):
+        ms = _median_ms(wall[way])
+        out[way] = {"side": side, "step_ms": ms, "images_per_s": 1000.0 * batch_size / ms,
+                    "cpu_ms_per_step": _median_ms(cpu[way])}
+    out["speedup"] = out["crop"]["images_per_s"] / out["full"]["images_per_s"]
+    out["cpu_speedup"] = out["full"]["cpu_ms_per_step"] / out["crop"]["cpu_ms_per_step"]
+    return out
+
+
 def run_bench(k: float = 0.1, runs: int = 30, train_steps: int = 6,
-              threads: Optional[int] = None, tta: Optional[str] = None, ginnet_k: float = GINNET_K) -> dict:
-    """Run both benchmarks and compute the sparse/dense ratios and target checks."""
+              threads: Optional[int] = None, tta: Optional[str] = None, ginnet_k: float = GINNET_K,
+              sections=SECTIONS, throughput_steps: int = 3, train_crop: int = TRAIN_CROP) -> dict:
+    """Run the benchmarks of ``sections`` (of ``SECTIONS``) and compute the sparse/dense ratios
+    and the target checks of those that ran."""
     if threads:
         torch.set_num_threads(threads)
+    unknown = set(sections) - set(SECTIONS)
+    if unknown:
+        raise ValueError(f"unknown bench section(s) {sorted(unknown)}; choose from {SECTIONS}")
     prec = bf16_available("cpu")
     layers: Dict[str, list] = {}
-    inf = bench_inference(k, runs=runs, bf16=prec.bf16, tta=tta, ginnet_k=ginnet_k, layers=layers)
-    train = bench_train_step(k, steps=train_steps, bf16=prec.bf16)
+    inf: Dict[str, Dict[str, float]] = {}
+    train: Dict[str, float] = {}
+    if "inference" in sections:
+        inf = bench_inference(k, runs=runs, bf16=prec.bf16, tta=tta, ginnet_k=ginnet_k,
+                              layers=layers)
+    if "train-step" in sections:
+        train = bench_train_step(k, steps=train_steps, bf16=prec.bf16)
+    throughput = (bench_train_throughput(k, steps=throughput_steps, crop=train_crop)
+                  if "train-throughput" in sections else None)
     p = "bf16" if prec.bf16 else "fp32"
     ratios = {
         f"inference_{pr}_{arch}": inf[pr][f"sparse-{arch}"] / inf[pr][arch]
         for pr in inf for arch in ("grconvnet", "ginnet")
     }
     ratios.update({f"train_step_{arch}": train[f"sparse-{arch}"] / train[arch]
-                   for arch in ("grconvnet", "ginnet")})
+                   for arch in ("grconvnet", "ginnet") if train})
     # What each inference step gains, where the variants were timed.
     for pr, d in inf.items():
         for arch in ("grconvnet", "ginnet"):
@@ -164,26 +236,34 @@ def run_bench(k: float = 0.1, runs: int = 30, train_steps: int = 6,
                     d[f"sparse-{arch}"] / d[f"sparse-{arch}:dense-kernels"])
             if f"{arch}:bn-unfolded" in d:
                 ratios[f"bn_folded_vs_unfolded_{pr}_{arch}"] = d[arch] / d[f"{arch}:bn-unfolded"]
-    checks = {
-        "sparse_grconvnet_bf16_inference_ms": {
+    checks = {}
+    if inf:
+        checks["sparse_grconvnet_bf16_inference_ms"] = {
             "value": inf[p]["sparse-grconvnet"],
-            "target": TARGETS["sparse_grconvnet_bf16_inference_ms"]},
-        "sparse_dense_inference_ratio": {
+            "target": TARGETS["sparse_grconvnet_bf16_inference_ms"]}
+        checks["sparse_dense_inference_ratio"] = {
             "value": max(ratios[f"inference_{p}_grconvnet"], ratios[f"inference_{p}_ginnet"]),
-            "target": TARGETS["sparse_dense_inference_ratio"]},
-        "sparse_dense_train_step_ratio": {
+            "target": TARGETS["sparse_dense_inference_ratio"]}
+    if train:
+        checks["sparse_dense_train_step_ratio"] = {
             "value": max(ratios["train_step_grconvnet"], ratios["train_step_ginnet"]),
-            "target": TARGETS["sparse_dense_train_step_ratio"]},
-    }
+            "target": TARGETS["sparse_dense_train_step_ratio"]}
     fastest = "bf16" if prec.bf16 else "fp32"
-    checks["sparse_grconvnet_fp32_ratio"] = {"value": ratios["inference_fp32_grconvnet"],
-                                            "target": TARGETS["sparse_grconvnet_fp32_ratio"], "k": k}
-    checks["sparse_ginnet_ratio"] = {"value": ratios[f"inference_{fastest}_ginnet"],
-                                     "target": TARGETS["sparse_ginnet_ratio"], "k": ginnet_k,
-                                     "precision": fastest}
+    if inf:
+        checks["sparse_grconvnet_fp32_ratio"] = {
+            "value": ratios["inference_fp32_grconvnet"],
+            "target": TARGETS["sparse_grconvnet_fp32_ratio"], "k": k}
+        checks["sparse_ginnet_ratio"] = {"value": ratios[f"inference_{fastest}_ginnet"],
+                                         "target": TARGETS["sparse_ginnet_ratio"], "k": ginnet_k,
+                                         "precision": fastest}
     for c in checks.values():
         c["ok"] = c["value"] <= c["target"]
-    if not prec.bf16:
+    if throughput is not None:
+        # A floor, not a ceiling: the windows must give at least this many times the images/s.
+        checks["train_crop_images_per_s_ratio"] = {
+            "value": throughput["speedup"], "target": TARGETS["train_crop_images_per_s_ratio"],
+            "crop": train_crop, "ok": throughput["speedup"] >= TARGETS["train_crop_images_per_s_ratio"]}
+    if inf and not prec.bf16:
         # The latency target is a bf16 one: an fp32 figure is reported, not judged against it.
         c = checks["sparse_grconvnet_bf16_inference_ms"]
         c.update(ok=None, precision="fp32", note=prec.reason)
@@ -197,7 +277,9 @@ def run_bench(k: float = 0.1, runs: int = 30, train_steps: int = 6,
         "layers": layers,
         "inference_ms": inf,
         "inference_runs": runs,
-        "train_step_ms": {"precision": p, "batch_size": 8, "steps": train_steps, **train},
+        "train_step_ms": {"precision": p, "batch_size": 8, "steps": train_steps, **train}
+        if train else {},
+        "train_throughput": throughput,
         "sparse_dense_ratios": ratios,
         "checks": checks,
     }
@@ -225,6 +307,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     ap.add_argument("--tta", choices=list(TTA_MODES), default=None,
                     help="also time the sparse models with this test-time averaging mode")
+    ap.add_argument("--sections", default=",".join(SECTIONS), metavar="LIST",
+                    help=f"comma-separated sections to run, of {', '.join(SECTIONS)} (default: all)")
+    ap.add_argument("--throughput-steps", type=int, default=3,
+                    help="timed training steps per way in train-throughput (after 1 warm-up)")
+    ap.add_argument("--train-crop", type=int, default=TRAIN_CROP,
+                    help=f"window side timed against whole inputs (default {TRAIN_CROP})")
     ap.add_argument("--json", action="store_true", help="print the result as JSON")
     return ap
 
@@ -240,8 +328,18 @@ def main(argv=None) -> int:
         nets.check_k(args.ginnet_k)
     except ValueError as e:
         build_parser().error(str(e))
+    sections = [s.strip() for s in args.sections.split(",") if s.strip()]
+    if not sections or set(sections) - set(SECTIONS):
+        build_parser().error(f"--sections takes a comma-separated list of {', '.join(SECTIONS)}; "
+                             f"got {args.sections!r}")
+    if args.throughput_steps < 1:
+        build_parser().error(f"--throughput-steps must be >= 1, got {args.throughput_steps}")
+    if not 8 <= args.train_crop <= 224 or args.train_crop % 4:
+        build_parser().error(f"--train-crop must be a multiple of 4 in [8, 224], got {args.train_crop}")
     result = run_bench(k=args.k, runs=args.runs, train_steps=args.train_steps,
-                       threads=args.threads, tta=args.tta, ginnet_k=args.ginnet_k)
+                       threads=args.threads, tta=args.tta, ginnet_k=args.ginnet_k,
+                       sections=sections, throughput_steps=args.throughput_steps,
+                       train_crop=args.train_crop)
     if args.json:
         print(json.dumps(result, indent=2))
     else:
@@ -259,12 +357,23 @@ def main(argv=None) -> int:
         for name, ms in result["train_step_ms"].items():
             if name.startswith(("grconvnet", "ginnet", "sparse-")):
                 print(f"train step {name:18s} {ms:8.1f} ms")
+        tp = result["train_throughput"]
+        if tp is not None:
+            for way, what in (("full", "whole inputs"), ("crop", "windows")):
+                d = tp[way]
+                print(f"train throughput {tp['model']} k={tp['k']} {tp['precision']} batch "
+                      f"{tp['batch_size']}, {d['side']} x {d['side']} {what}: "
+                      f"{d['images_per_s']:6.2f} images/s ({d['step_ms']:8.1f} ms/step, "
+                      f"{d['cpu_ms_per_step']:8.1f} ms CPU time)")
+            print(f"train throughput windows / whole inputs: {tp['speedup']:.2f}x "
+                  f"({tp['cpu_speedup']:.2f}x in CPU time)")
         for n, c in result["checks"].items():
             if c["ok"] is None:
                 print(f"{n}: not measured ({c['note']}); fp32 {c['value']:.3f} "
                       f"(the target, <= {c['target']}, is for bf16)")
                 continue
-            print(f"{n}: {c['value']:.3f} (target <= {c['target']}) {'ok' if c['ok'] else 'MISS'}")
+            sense = ">=" if n == "train_crop_images_per_s_ratio" else "<="
+            print(f"{n}: {c['value']:.3f} (target {sense} {c['target']}) {'ok' if c['ok'] else 'MISS'}")
     return 0
 
 

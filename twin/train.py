@@ -16,6 +16,12 @@ shipped model, on data generated for your own objects) with a fresh optimizer an
 same command runs under ``torchrun --nproc-per-node N``: DDP over gloo (CPU) or NCCL
 (CUDA), a DistributedSampler, validation shared across ranks, and only rank 0 writes.
 
+``--train-crop C`` trains on native-scale C x C windows of the input that hold the labelled
+grasps (``twin.datasets.augment.sample_train_window``), about (S / C)^2 times fewer pixels per
+image; the networks are fully convolutional and validation still scores whole inputs.
+``--cache-samples`` keeps decoded (or, without augmentation, finished) samples in memory. On a CPU,
+``--workers 0`` (the default) leaves both cores to the training step.
+
 Defaults for the sparse models (chosen from the learning-curve probes in
 experiments/results/learning_curves/README.md): see ``SPARSE_DEFAULTS``.
 Bad input (missing dataset path, bad K, ...) prints a message and exits with status 2.
@@ -107,7 +113,10 @@ def make_optimizer(model, name: Optional[str] = None, lr: Optional[float] = None
     if not params:
         raise ValueError("the model has nothing to train")
     if name == "adam":
-        return torch.optim.Adam(params, lr=lr, weight_decay=wd)
+        # The fused kernel: one pass over all tensors instead of ~10 per tensor; on a 2-core CPU
+        # it took Sparse-GRConvNet's Adam step (1.9 M scores) from ~750 to ~280 ms (2-core EPYC).
+        fused = all(p.device.type in ("cpu", "cuda") for p in params)
+        return torch.optim.Adam(params, lr=lr, weight_decay=wd, fused=fused or None)
     if name == "sgd":
         return torch.optim.SGD(params, lr=lr, momentum=momentum, weight_decay=wd)
     raise ValueError(f"unknown optimizer {name!r}; choose adam or sgd")
@@ -218,6 +227,9 @@ class TrainConfig:
     input_size: int = 224
     crop_centre: str = "image"
     crop_side: Optional[int] = None
+    train_crop: Optional[int] = None
+    cache_samples: bool = False
+    threads: Optional[int] = None
     cpu: bool = False
 
 
@@ -264,7 +276,13 @@ def build_parser() -> argparse.ArgumentParser:
                                                          "best grasps matches")
     ap.add_argument("--no-bf16", action="store_true", help="fp32 even where bf16 is fast")
     ap.add_argument("--seed", type=int, default=0, help="seeds split, init, order, augmentation")
-    ap.add_argument("--workers", type=int, default=0, help="DataLoader worker processes")
+    ap.add_argument("--workers", type=int, default=0,
+                    help="DataLoader worker processes (default 0: on a CPU, workers take cores "
+                         "from the training step)")
+    ap.add_argument("--threads", type=int, default=None,
+                    help="torch threads per process (default: torch's, one per core; under "
+                         "torchrun its OMP_NUM_THREADS). On a CPU shared with other jobs, 1 can "
+                         "be faster: the threads wait for each other at every small operation")
     ap.add_argument("--out", required=True, help="run folder (logs and checkpoints)")
     ap.add_argument("--resume", action="store_true", help="continue from RUN_DIR/last.pt")
     ap.add_argument("--init", default=None, metavar="CHECKPOINT",
@@ -292,6 +310,13 @@ def build_parser() -> argparse.ArgumentParser:
                          "image (what the grasp detector does on the robot; needs --crop-side)")
     ap.add_argument("--crop-side", type=int, default=None,
                     help="crop side in image pixels (default: the image's shorter side)")
+    ap.add_argument("--train-crop", type=int, default=None, metavar="C",
+                    help="train on C x C windows (pixels, a multiple of 4, <= --input-size) of "
+                         "the preprocessed input and its targets that hold the grasp centres: "
+                         "native scale, no resizing; validation sees whole inputs")
+    ap.add_argument("--cache-samples", action="store_true",
+                    help="keep samples in memory between epochs: finished inputs and targets "
+                         "without augmentation (~1.6 MB each at 224), decoded images with it")
     ap.add_argument("--cpu", action="store_true", help="stay on the CPU even if CUDA is there")
     return ap
 
@@ -344,6 +369,14 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         raise UsageError(f"--crop-side must be >= 8 pixels, got {args.crop_side}")
     if args.crop_centre == "object" and args.crop_side is None:
         raise UsageError("--crop-centre object needs --crop-side (pixels)")
+    if args.train_crop is not None:
+        # The nets halve the input twice and double it back: their maps are 4 * floor(side / 4)
+        # pixels, the window's size only for a multiple of 4.
+        if not 8 <= args.train_crop <= args.input_size or args.train_crop % 4:
+            raise UsageError(f"--train-crop must be a multiple of 4 in [8, --input-size "
+                             f"{args.input_size}], got {args.train_crop}")
+    if args.threads is not None and args.threads < 1:
+        raise UsageError(f"--threads must be >= 1, got {args.threads}")
     for name in ("batches_per_epoch", "val_batches"):
         v = getattr(args, name)
         if v is not None and v < 1:
@@ -397,7 +430,8 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         workers=args.workers, resume=args.resume, init=args.init, augment=args.augment,
         zoom_range=zoom_range, loss_weights=loss_weights, model_options=options,
         synthetic_images=args.synthetic_images, input_size=args.input_size,
-        crop_centre=args.crop_centre, crop_side=args.crop_side, cpu=args.cpu)
+        crop_centre=args.crop_centre, crop_side=args.crop_side, train_crop=args.train_crop,
+        cache_samples=args.cache_samples, threads=args.threads, cpu=args.cpu)
 
 
 # ------------------------------------------------------------------------------------- data
@@ -467,11 +501,13 @@ def make_datasets(cfg: TrainConfig, dist: Dist):
     if not dist.is_main:
         dist.barrier()
     train = make_dataset(cfg.dataset, cfg.path, train=True, augment=augment or None,
-                         rng=np.random.default_rng([cfg.seed, dist.rank]), **common)
+                         rng=np.random.default_rng([cfg.seed, dist.rank]),
+                         train_crop=cfg.train_crop, cache=cfg.cache_samples, **common)
     if dist.is_main:
         dist.barrier()
+    # Validation scores whole inputs, as evaluation and the robot run them.
     val = make_dataset(cfg.dataset, cfg.path, train=False,
-                       augment=None, **common)
+                       augment=None, cache=cfg.cache_samples, **common)
     return train, val
 
 
@@ -495,7 +531,8 @@ def _batches(loader, sampler, n_batches: Optional[int], epoch: int):
 # ------------------------------------------------------------------------------------ train
 
 #: Settings ``--resume`` may change: how the run is computed, and how long it runs.
-RESUMABLE_CHANGES = frozenset({"resume", "workers", "bf16", "cpu", "init", "epochs"})
+RESUMABLE_CHANGES = frozenset({"resume", "workers", "bf16", "cpu", "init", "epochs",
+                               "cache_samples", "threads"})
 
 
 def resume_conflicts(log_json: Path, cfg: "TrainConfig") -> List[str]:
@@ -564,6 +601,8 @@ class Trainer:
         from twin.perception.precision import bf16_available
 
         self.cfg, self.argv = cfg, list(argv)
+        if cfg.threads is not None:
+            torch.set_num_threads(cfg.threads)
         self.dist = setup_distributed(cfg.cpu)
         self.device = torch.device(self.dist.device)
         torch.manual_seed(cfg.seed * 1000 + self.dist.rank)
@@ -651,7 +690,7 @@ class Trainer:
                               "schedule": self.schedule},
                 "precision": "bf16" if self.use_bf16 else "fp32",
                 "precision_reason": self.precision.reason,
-                "world_size": self.dist.world_size,
+                "world_size": self.dist.world_size, "torch_threads": torch.get_num_threads(),
                 "parameters": nets.count_parameters(model)._asdict(),
                 "train_images": len(self.train_ds), "val_images": len(self.val_ds),
                 "batches_per_epoch": self.n_batches}

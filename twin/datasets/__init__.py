@@ -3,7 +3,7 @@
 Modules, in pipeline order:
     cornell, jacquard, synthetic   readers (sources) yielding images + rectangles in image pixels
     preprocess                     RGB-D -> (4, 224, 224) network input, shared with the executive
-    augment                        random rotation / zoom / shift for training
+    augment                        random rotation / zoom / shift and native-scale windows for training
     splits                         image-wise / object-wise train-test splits, JSON split files
     dataset                        the torch Dataset and ``make_dataset``
     pcd2tiff                       ``python -m twin.datasets.pcd2tiff``: Cornell point clouds -> depth tiffs
@@ -11,7 +11,7 @@ Modules, in pipeline order:
 Torch is imported only when the torch-facing names (``make_dataset``, ``GraspDataset``, ...) are
 first used, so the readers and ``preprocess`` stay light for tools that do not need it.
 """
-from twin.datasets.augment import AugmentConfig, sample_T_crop_image
+from twin.datasets.augment import AugmentConfig, sample_T_crop_image, sample_train_window
 from twin.datasets.base import ParsedRectangles, RawSample, SampleSource
 from twin.datasets.cornell import CornellSource, object_map_problem, parse_cornell_rectangles, read_object_map
 from twin.datasets.errors import DatasetError, DatasetFormatError, DatasetNotFoundError
@@ -23,7 +23,7 @@ from twin.datasets.synthetic import SyntheticConfig, SyntheticSource
 _TORCH_NAMES = ("GraspDataset", "make_dataset", "make_source", "worker_init_fn", "KINDS")
 
 __all__ = [
-    "AugmentConfig", "sample_T_crop_image",
+    "AugmentConfig", "sample_T_crop_image", "sample_train_window",
     "ParsedRectangles", "RawSample", "SampleSource",
     "CornellSource", "object_map_problem", "parse_cornell_rectangles", "read_object_map",
     "DatasetError", "DatasetFormatError", "DatasetNotFoundError",

@@ -1,9 +1,11 @@
-"""Training augmentation as in the paper for Cornell: random rotation, zoom and crop shift.
+"""Training augmentation as in the paper for Cornell: random rotation, zoom and crop shift; and
+the native-scale training window.
 
 One random similarity transform per sample maps the image into the crop frame; the same matrix
 warps RGB and depth (in :func:`twin.perception.preprocess.preprocess`) and maps the rectangles, so
-they stay consistent by construction. Randomness comes only from the ``numpy.random.Generator``
-passed in.
+they stay consistent by construction. :func:`sample_train_window` then picks, for training only,
+a smaller square of the network input (pixels keep their size) that holds the grasps. Randomness
+comes only from the ``numpy.random.Generator`` passed in.
 """
 from __future__ import annotations
 
@@ -15,7 +17,7 @@ import numpy as np
 from twin.perception.preprocess import CropBox
 from twin.grasp import rotation_about
 
-__all__ = ["AugmentConfig", "sample_T_crop_image"]
+__all__ = ["AugmentConfig", "sample_T_crop_image", "sample_train_window"]
 
 
 @dataclass(frozen=True)
@@ -65,3 +67,55 @@ def sample_T_crop_image(rng: np.random.Generator, box: CropBox, config: AugmentC
                        [0, 0, 1.0]])
     T_move = np.array([[1, 0, dst_c - src_c[0]], [0, 1, dst_c - src_c[1]], [0, 0, 1.0]])
     return T_move @ T_zoom @ T_rot
+
+
+def sample_train_window(rng: np.random.Generator, centres: np.ndarray, size: int,
+                        side: int) -> tuple[int, int]:
+    """Draw the top-left corner of a ``side`` x ``side`` training window of a ``size`` x ``size``
+    network input, one that holds the grasp centres where it can.
+
+    A centre counts as held when its nearest pixel is inside the window. One centre on the input
+    (the anchor) is drawn uniformly; of the windows that hold it, those holding the most centres
+    are kept and one of them is drawn uniformly. So when every centre fits in one window, the
+    window holds all of them, at a uniformly random place among the ones that do; when the grasps
+    span more than the window (two objects far apart), it holds the anchor's neighbourhood, and
+    each object is seen in proportion to its labels. Without a centre on the input, any window.
+
+    Args:
+        rng: the generator (2 draws per call, in a fixed order).
+        centres: (N, 2) grasp centres (x, y), network-input pixels; N may be 0.
+        size: side of the network input, pixels.
+        side: side of the window, pixels, 1 <= side <= size.
+
+    Returns:
+        (x0, y0): column and row of the window's top-left pixel; the window is
+        ``[y0:y0 + side, x0:x0 + side]``.
+
+    Raises:
+        ValueError: ``side`` outside [1, size].
+    """
+    if not 1 <= side <= size:
+        raise ValueError(f"the training window side must be in [1, {size}], got {side}")
+    n_off = size - side + 1
+    px = np.rint(np.asarray(centres, dtype=np.float64).reshape(-1, 2)).astype(np.int64)
+    px = px[(px >= 0).all(axis=1) & (px < size).all(axis=1)]
+    anchor = rng.integers(len(px)) if len(px) else None
+    pick = rng.random()
+    if anchor is None:
+        best = np.arange(n_off * n_off)
+    else:
+        hist = np.zeros((size, size), dtype=np.int64)
+        np.add.at(hist, (px[:, 1], px[:, 0]), 1)
+        integral = np.zeros((size + 1, size + 1), dtype=np.int64)
+        integral[1:, 1:] = hist.cumsum(0).cumsum(1)
+        # counts[y0, x0]: centres inside the window whose top-left pixel is (x0, y0).
+        counts = (integral[side:, side:] - integral[:-side, side:] - integral[side:, :-side]
+                  + integral[:-side, :-side])
+        ax, ay = px[anchor]
+        offs = np.arange(n_off)
+        holds_x = (offs <= ax) & (ax < offs + side)
+        holds_y = (offs <= ay) & (ay < offs + side)
+        counts = np.where(holds_y[:, None] & holds_x[None, :], counts, -1)
+        best = np.flatnonzero(counts == counts.max())
+    y0, x0 = divmod(int(best[min(int(pick * len(best)), len(best) - 1)]), n_off)
+    return x0, y0

@@ -3,7 +3,8 @@
 Item ``i`` is ``{"x": (4, S, S) float32 tensor [depth, R, G, B], "y": (4, S, S) float32 tensor
 [pos, cos, sin, width] from :func:`twin.perception.decode.make_targets`, "index": i}``; S = 224 by default.
 ``dataset.rectangles(i)`` gives the ground truth in network-input pixels of the *un-augmented*
-crop, for the rectangle metric.
+crop, for the rectangle metric. With ``train_crop`` (training only) the item is a native-scale window
+of that (4, S, S) input and its targets: ``x`` and ``y`` are (4, C, C), cut from the same pixels.
 """
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from twin.datasets.augment import AugmentConfig, sample_T_crop_image
+from twin.datasets.augment import AugmentConfig, sample_T_crop_image, sample_train_window
 from twin.datasets.base import RawSample, SampleSource
 from twin.datasets.cornell import CornellSource
 from twin.datasets.errors import DatasetFormatError
@@ -51,6 +52,18 @@ class GraspDataset(Dataset):
             depth image by :func:`twin.perception.preprocess.object_crop`, as the grasp detector
             does on the robot; needs ``crop_side``).
         fill: depth fill method for preprocess ("nearest" or "inpaint").
+        train_crop: side C of a native-scale training window, pixels (None: the whole input).
+            Each item is preprocessed (and augmented) to the S x S input and its targets as
+            without it; then one C x C window of both is cut out, drawn by
+            :func:`twin.datasets.augment.sample_train_window` so that it holds the grasp centres
+            (or, when they span more than C, a drawn one and as many others as fit). Pixels keep
+            their size, so the width map (opening in input pixels) and the normalisation (over
+            the whole input) stay those the network sees at test time. For the training side
+            only: ``.rectangles()`` and ``.prepare()`` are of the whole input.
+        cache: keep what does not change between epochs in memory: the finished (x, y) of each
+            item without augmentation (about 1.6 MB per item at S = 224, float32), the decoded
+            images with it (RGB and depth at their own size). Each DataLoader worker fills a cache
+            of its own: meant for ``num_workers=0``.
     """
 
     def __init__(
@@ -65,6 +78,8 @@ class GraspDataset(Dataset):
         crop_side: int | None = None,
         crop_centre: str = "image",
         fill: str = "nearest",
+        train_crop: int | None = None,
+        cache: bool = False,
     ):
         if crop_centre not in CROP_CENTRES:
             raise ValueError(f"crop_centre must be one of {CROP_CENTRES}, got {crop_centre!r}")
@@ -78,7 +93,14 @@ class GraspDataset(Dataset):
         self.crop_side = crop_side
         self.crop_centre = crop_centre
         self.fill = fill
+        if train_crop is not None and not 1 <= int(train_crop) <= self.out_size:
+            raise ValueError(f"train_crop must be in [1, {self.out_size}] (the input side), "
+                             f"got {train_crop}")
+        self.train_crop = None if train_crop is None else int(train_crop)
+        self.cache = bool(cache)
         self._object_boxes: dict[int, CropBox] = {}
+        self._raw_cache: dict[int, RawSample] = {}
+        self._item_cache: dict[int, tuple[np.ndarray, np.ndarray, list[GraspRectangle]]] = {}
 
     # ------------------------------------------------------------------ metadata
     def __len__(self) -> int:
@@ -133,8 +155,14 @@ class GraspDataset(Dataset):
         return [r.transformed(T) for r in rects]
 
     def raw(self, index: int) -> RawSample:
-        """Item ``index`` as loaded, in original image pixels."""
-        return self.source.load(self.indices[index])
+        """Item ``index`` as loaded, in original image pixels (from memory after the first load
+        when ``cache`` is on and the dataset augments; do not modify it then)."""
+        src_i = self.indices[index]
+        if not (self.cache and self.augment is not None):   # without augmentation: whole items
+            return self.source.load(src_i)
+        if src_i not in self._raw_cache:
+            self._raw_cache[src_i] = self.source.load(src_i)
+        return self._raw_cache[src_i]
 
     def prepare(self, index: int, augment: bool = True) -> tuple[Preprocessed, list[GraspRectangle]]:
         """Preprocess item ``index``; returns the network input and the rectangles in its pixels.
@@ -150,13 +178,31 @@ class GraspDataset(Dataset):
                          fill=self.fill)
         return pre, [r.transformed(pre.T_net_image) for r in raw.rectangles]
 
+    def input_and_targets(self, index: int) -> tuple[np.ndarray, np.ndarray, list[GraspRectangle]]:
+        """(x (4, S, S), y (4, S, S), rectangles in input pixels) of item ``index``, augmented
+        when the dataset augments; without augmentation from the cache when ``cache`` is on."""
+        if self.cache and self.augment is None and index in self._item_cache:
+            return self._item_cache[index]
+        pre, rects = self.prepare(index)
+        y = make_targets(rects, (self.out_size, self.out_size))
+        if self.cache and self.augment is None:
+            self._item_cache[index] = (pre.x, y, rects)
+        return pre.x, y, rects
+
     def __getitem__(self, index: int) -> dict[str, Any]:
         if not -len(self) <= index < len(self):
             raise IndexError(f"index {index} out of range for {len(self)} items")
         index = index % len(self)
-        pre, rects = self.prepare(index)
-        y = make_targets(rects, (self.out_size, self.out_size))
-        return {"x": torch.from_numpy(pre.x), "y": torch.from_numpy(y), "index": index}
+        x, y, rects = self.input_and_targets(index)
+        if self.train_crop is not None and self.train_crop < self.out_size:
+            c = self.train_crop
+            centres = np.array([r.center for r in rects], dtype=np.float64).reshape(-1, 2)
+            x0, y0 = sample_train_window(self.rng, centres, self.out_size, c)
+            x = np.ascontiguousarray(x[:, y0:y0 + c, x0:x0 + c])
+            y = np.ascontiguousarray(y[:, y0:y0 + c, x0:x0 + c])
+        elif self.cache:
+            x, y = x.copy(), y.copy()     # the cached arrays stay as they are
+        return {"x": torch.from_numpy(x), "y": torch.from_numpy(y), "index": index}
 
 
 def worker_init_fn(worker_id: int) -> None:
@@ -208,6 +254,8 @@ def make_dataset(
     crop_side: int | None = None,
     crop_centre: str = "image",
     fill: str = "nearest",
+    train_crop: int | None = None,
+    cache: bool = False,
     **source_options,
 ) -> GraspDataset:
     """One side of a train / test split of a grasp dataset, ready for a DataLoader.
@@ -226,7 +274,8 @@ def make_dataset(
             whichever side is returned: pass it for the training side only.
         depth: "perfect" or "stereo" depth file (Jacquard / twin).
         rng: augmentation generator (overrides ``seed`` for augmentation).
-        out_size, crop_side, crop_centre, fill: see :class:`GraspDataset`.
+        out_size, crop_side, crop_centre, fill, train_crop, cache: see :class:`GraspDataset`
+            (``train_crop``: for the training side only).
         source_options: passed to :func:`make_source`.
 
     Raises:
@@ -252,7 +301,8 @@ def make_dataset(
     elif augment is False:
         augment = None
     ds = GraspDataset(source, indices, augment=augment, rng=rng, seed=seed, out_size=out_size,
-                      crop_side=crop_side, crop_centre=crop_centre, fill=fill)
+                      crop_side=crop_side, crop_centre=crop_centre, fill=fill,
+                      train_crop=train_crop, cache=cache)
     ds.split = None if split is None else sp   # the split this side came from (None: every sample)
     return ds
 
