@@ -3,7 +3,8 @@
 # 0.2 mm; objects may land on them), a table-top texture made at run time (mottled, wood grain
 # or a checker) in a random colour, sometimes the table's edge within 4-10 cm of the object region,
 # and a random light (direction, colour, ambient/diffuse/specular), all drawn from the attempt's
-# seed.  The sheets stay under 2.8 mm together, below the executive's 3 mm "on an object" height.
+# seed.  The sheets stay under 2.8 mm together, below the 4 mm above the table where the executive
+# starts to see an object (twin.grasp_geometry.TABLE_TOLERANCE).
 # Otherwise configs/sim.yaml: python -m twin.trial / python -m twin.mounts --config this file.
 robot: ../robots/baxter.yaml
 driver:

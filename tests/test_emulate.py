@@ -230,7 +230,11 @@ class Resetter:
         self.err: list[str] = []
         threading.Thread(target=self._read, args=(self.proc.stdout, self.lines.put), daemon=True).start()
         threading.Thread(target=self._read, args=(self.proc.stderr, self.err.append), daemon=True).start()
-        self._answer(timeout)
+        try:
+            self._answer(timeout)
+        except BaseException:
+            self.stop()
+            raise
 
     @staticmethod
     def _read(stream, put) -> None:

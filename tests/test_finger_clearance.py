@@ -72,10 +72,15 @@ def test_a_neighbour_under_the_far_finger_is_seen():
     frame = frame_of([BLOCK, (0.045, 0.0, 0.03, 0.03, 0.05)])   # a cube 5 mm beyond the far pad
     c = check(frame, grasp(0.0, 0.0, 0.0), FINGERS, TABLE_Z)
     assert not c.clear and c.where == "far finger"
-    # Closing along y instead cannot hold the block; a small turn does not reach past the cube.
+    # 5 mm beyond the pad, nothing clears both the cube and the block.
+    assert refine(frame, grasp(0.0, 0.0, 0.0), FINGERS, TABLE_Z)[0] is None
+    # 14 mm beyond it, a few mm away from the cube clears both, and the block stays between.
+    frame = frame_of([BLOCK, (0.052, 0.0, 0.03, 0.03, 0.05)])
+    assert not check(frame, grasp(0.0, 0.0, 0.0), FINGERS, TABLE_Z).clear
     ref, _ = refine(frame, grasp(0.0, 0.0, 0.0), FINGERS, TABLE_Z)
-    if ref is not None:
-        assert ref.clearance.clear and ref.clearance.between >= 5
+    assert ref is not None and ref.clearance.clear and ref.clearance.between >= 5
+    assert -0.006 <= ref.shift < 0
+    assert check(frame, ref.grasp, FINGERS, TABLE_Z).clear
 
 
 def test_a_grasp_over_bare_table_finds_nothing_between_the_pads():

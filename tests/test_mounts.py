@@ -71,6 +71,12 @@ def test_a_two_mount_sweep_runs_end_to_end(tmp_path, capsys):
     assert main(["--mounts", "2", "--trials-per-object", "1", "--objects", str(objs), "--out", str(out),
                  "--resume", "--no-overlays"]) == 0
     assert json.loads((out / "mounts.json").read_text())["mounts"] == r["mounts"]
+    # Another sweep in the same folder is refused, resumed or not.
+    assert main(["--mounts", "2", "--trials-per-object", "1", "--objects", str(objs), "--out", str(out),
+                 "--resume", "--error", "calibration", "--no-overlays"]) == 2
+    assert "was another sweep" in capsys.readouterr().err
+    assert main(["--mounts", "2", "--trials-per-object", "1", "--objects", str(objs), "--out", str(out)]) == 2
+    assert "--resume" in capsys.readouterr().err
 
 
 def test_bad_input_is_refused_before_anything_runs(tmp_path, capsys):

@@ -102,6 +102,7 @@ def test_mask_of_random_postures_of_both_arms(twin, setup_config):
         assert iou(exact.render(joints, T, intr), seg) >= 0.95 or seg.sum() == 0
 
 
+@pytest.mark.slow
 def test_mask_cost_per_frame(twin, setup_config, capsys):
     w, kin, intr, exact, default = twin
     T = moved(setup_config.extrinsics().matrix)

@@ -170,10 +170,13 @@ def test_blocked_descent_is_reported_blocked_not_a_fault(setup_config, guard):
             top = placed_top(w, jar, (0.65, -0.20), 0.0)
             det = ScriptedDetector(top + [0.012, 0.0, 0.0], 0.0, 0.046)
             table_z = w.table_top_z
+            # The finger check would move this grasp clear of the jar's top: off, so that the
+            # guard is what is tested.
             ex = GraspExecutive(d, det, setup_config.driver.arm, table_z, setup_config.workspace,
-                                config=ExecutiveConfig(guard_force=guard))
+                                config=ExecutiveConfig(guard_force=guard, finger_check=False))
             d.gripper_calibrate(setup_config.driver.arm)
-            r = ex.attempt(TwinJudge(w, "spice_jar"))
+            with ex:
+                r = ex.attempt(TwinJudge(w, "spice_jar"))
             assert det.calls == 1
             assert r.outcome == "blocked", r.message
             descent = next(m for m in r.details.motions if m.motion == "descent")
@@ -187,6 +190,58 @@ def test_blocked_descent_is_reported_blocked_not_a_fault(setup_config, guard):
             q = d.joint_positions(setup_config.driver.arm)
             neutral = np.array(d.arm_config(setup_config.driver.arm).neutral)
             assert np.max(np.abs(q - neutral)) < 0.05
+
+
+@pytest.mark.parametrize("offset, expected", [(0.012, "moved"), (0.0, "as is")])
+def test_the_finger_check_centres_a_grasp_whose_finger_would_land_on_the_object(setup_config, offset, expected):
+    """The spice jar upright: a grasp 12 mm off its axis has a finger over the jar's top, and the
+    finger check (on by default) moves it back over the jar before the guarded descent, which then
+    is not blocked; a centred grasp goes as it is."""
+    from twin.drivers import create_driver
+    from twin.executive import ExecutiveConfig, GraspExecutive
+    from twin.config import SceneConfig
+    from twin.trial import TwinJudge
+
+    jar = load_object_set("set1").get("spice_jar")
+    with World(setup_config.robot, SceneConfig(finger_stiffness=3e4)) as w:
+        d = create_driver(setup_config, world=w)
+        with d:
+            top = placed_top(w, jar, (0.65, -0.20), 0.0)
+            det = ScriptedDetector(top + [offset, 0.0, 0.0], 0.0, 0.046)
+            with GraspExecutive(d, det, setup_config.driver.arm, w.table_top_z, setup_config.workspace,
+                                config=ExecutiveConfig(guard_force=DEFAULT_GUARD_FORCE)) as ex:
+                d.gripper_calibrate(setup_config.driver.arm)
+                r = ex.attempt(TwinJudge(w, "spice_jar"))
+            assert r.outcome not in ("blocked", "no_clear_grasp", "error"), r.message
+            descent = next(m for m in r.details.motions if m.motion == "descent")
+            assert not descent.stopped_by_contact and descent.peak_force_n < DEFAULT_GUARD_FORCE
+            moved = r.details.fingers_moved
+            if expected == "moved":
+                assert moved is not None and moved["shift_mm"] < -5.0, moved
+                assert abs(r.grasp_base.x - top[0]) < 0.005
+            else:
+                assert moved is None
+
+
+def test_no_clear_grasp_when_every_candidate_s_finger_would_land_on_the_object(setup_config):
+    """A grasp across the long side of a soap bar lying flat (85 mm, more than the 46 mm the
+    gripper opens) has both fingers over the bar's top: nothing within 10 mm and 45 degrees clears
+    them, the attempt ends ``no_clear_grasp`` before any motion."""
+    from twin.drivers import create_driver
+    from twin.executive import ExecutiveConfig, GraspExecutive
+    from twin.trial import TwinJudge
+
+    soap = load_object_set("set1").get("soap_bar")
+    with World(setup_config.robot) as w:
+        d = create_driver(setup_config, world=w)
+        with d:
+            top = placed_top(w, soap, (0.65, -0.20), 0.0)     # long side along base x
+            det = ScriptedDetector(top, 0.0, 0.09)            # closing along x: across 85 mm
+            with GraspExecutive(d, det, setup_config.driver.arm, w.table_top_z, setup_config.workspace,
+                                config=ExecutiveConfig()) as ex:
+                r = ex.attempt(TwinJudge(w, "soap_bar"))
+            assert r.outcome == "no_clear_grasp", r.message
+            assert "fingers not clear" in r.message and not r.details.motions
 
 
 def test_lift_after_a_slightly_short_descent_starts_where_the_arm_is(setup_config):

@@ -284,10 +284,16 @@ class GraspExecutive:
         self.support = SupportFilter(table_z, workspace) if c.support_check else None
 
     def close(self) -> None:
-        """Free the self-mask's renderer."""
+        """Free the self-mask's renderer (the driver stays the caller's)."""
         if self.robot_mask is not None:
             self.robot_mask.close()
             self.robot_mask = None
+
+    def __enter__(self) -> "GraspExecutive":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
     def measured_joints(self) -> dict[str, float]:
         """Every arm's joints and finger positions as the driver measures them (name -> rad / m)."""
@@ -305,9 +311,11 @@ class GraspExecutive:
 
     # ------------------------------------------------------------------ stages
     def perceive(self, details: AttemptDetails | None = None) -> tuple[RGBDFrame, Detection]:
-        """Capture a frame and detect grasps in it: the robot's own pixels taken out of the
-        network's input, candidates not on the table dropped (``ExecutiveConfig``).  The frame
-        returned is the camera's, untouched (the planner's geometry sees the arm as it is)."""
+        """Capture a frame and detect grasps in it: the robot's own pixels replaced by the bare
+        table (``ExecutiveConfig.self_mask``; the mask in ``metadata["robot_mask"]``), candidates
+        not on the table dropped (``support_check``).  The frame returned is that one, and the
+        planner works on it too: where the arm was at the capture is no obstacle to its own
+        fingers, and no part of the object under a rectangle."""
         frame = self.driver.capture()
         seen, mask_ms = frame, None
         if self.robot_mask is not None:
@@ -321,7 +329,7 @@ class GraspExecutive:
         if mask_ms is not None:
             det.timings_ms["self_mask"] = mask_ms
             det.timings_ms["total"] += mask_ms
-        return frame, det
+        return seen, det
 
     def _line(self, start: np.ndarray, end: np.ndarray, yaw: float, q_seed: np.ndarray) -> list[np.ndarray] | None:
         """IK at waypoints every ``waypoint_spacing`` on the straight line start -> end."""

@@ -305,7 +305,11 @@ class RosFaults:
         self.arm = setup.robot.arm(self.side)
         self.driver = driver_class("baxter").from_setup(setup)
         self.driver.connect()
-        self.driver.gripper_calibrate(self.side)
+        try:
+            self.driver.gripper_calibrate(self.side)
+        except BaseException:
+            self.driver.disconnect()
+            raise
         import rospy
         from std_msgs.msg import Bool, Empty, String
 
@@ -492,6 +496,7 @@ class RosFaults:
 
         name = "gripper fault while holding: object still held"
         d = self.driver
+        back_error = ""
         try:
             xy = self._place("spice_jar")
             mid = self.table_z + SPICE_JAR_HEIGHT / 2
@@ -526,13 +531,14 @@ class RosFaults:
             self._recover()
             try:
                 self._back_to_neutral()
-            except Exception:  # noqa: BLE001 - the next check starts from wherever the arm is
-                pass
+            except Exception as exc:  # noqa: BLE001 - the next check recovers first (run)
+                back_error = f"; back to neutral failed ({type(exc).__name__}: {exc})"
             self._clear_table()
         notes = ["the driver reported it" if reported else "the driver did not report the fault",
                  "motor power on" if enabled else "motor power off" if enabled is False else ""]
         return Check("ros", name, verdict(held and reported is not None and enabled is not False),
-                     1.0 if held else 0.0, "(1 = yes)", "yes, 1 s after the fault", "; ".join(n for n in notes if n))
+                     1.0 if held else 0.0, "(1 = yes)", "yes, 1 s after the fault",
+                     "; ".join(n for n in notes if n) + back_error)
 
     def command_timeout(self) -> Check:
         """One joint command 0.6 rad away, then silence (a client that hangs): Baxter stops
@@ -547,13 +553,15 @@ class RosFaults:
         goal[0] += 0.6 if q0[0] + 0.6 < self.arm.upper[0] else -0.6
         t0 = time.monotonic()
         d.link.command_joints(self.side, list(self.arm.joints), goal.tolist())
-        last, last_move, rest_at = q0, t0, None
+        # Time from the command until the arm is at rest, once it has started to move (ROS and
+        # the controller's lag delay the start; a rest before it started is no rest).
+        last, started, last_move, rest_at = q0, False, t0, None
         while time.monotonic() - t0 < 2.0:
             time.sleep(0.01)
             q = d.joint_positions(self.side)
             if np.max(np.abs(q - last)) > 2e-4:
-                last_move = time.monotonic()
-            elif time.monotonic() - last_move > 0.1:
+                started, last_move = True, time.monotonic()
+            elif started and time.monotonic() - last_move > 0.1:
                 rest_at = last_move
                 break
             last = q
@@ -572,16 +580,24 @@ class RosFaults:
                      f"moved {moved:.3f} of the commanded 0.6 rad (timeout {timeout:g} s)")
 
     def run(self) -> list[Check]:
+        from twin.drivers import DriverError
+
         out = []
-        for check in (self.estop, self.blocked_descent, self.gripper_fault_while_holding, self.stall,
-                      self.command_timeout, self.tracking):
-            # Each check starts from a running robot and a driver without a fault, whatever the
-            # one before left.
-            if self.driver.fault is not None:
-                self._recover()
-            out.append(check())
-        out.append(Check("ros", "camera clearance", NA, note="the housing is the twin's (see the twin line)"))
-        self.driver.disconnect()
+        try:
+            for check in (self.estop, self.blocked_descent, self.gripper_fault_while_holding, self.stall,
+                          self.command_timeout, self.tracking):
+                # Each check starts from a running robot and a driver without a fault, whatever the
+                # one before left; a check that breaks is not measured, and the next one goes on.
+                try:
+                    if self.driver.fault is not None:
+                        self._recover()
+                    out.append(check())
+                except (RuntimeError, DriverError) as exc:
+                    out.append(Check("ros", check.__name__.replace("_", " "), NOT_MEASURED,
+                                     note=f"{type(exc).__name__}: {exc}"))
+            out.append(Check("ros", "camera clearance", NA, note="the housing is the twin's (see the twin line)"))
+        finally:
+            self.driver.disconnect()
         return out
 
 

@@ -180,8 +180,24 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     summary_path = args.out / "mounts.json"
     results = {}
-    if args.resume and summary_path.is_file():
-        results = {int(k): v for k, v in json.loads(summary_path.read_text()).get("mounts", {}).items()}
+    sweep_id = {"error": args.error, "objects": args.objects, "seed": args.seed,
+                "trials_per_object": args.trials_per_object, "setup": str(Path(setup.source).resolve()),
+                "model": args.model}
+    if summary_path.is_file():
+        before = json.loads(summary_path.read_text())
+        if not args.resume:
+            print(f"error: {summary_path} holds a sweep already: --resume to finish it, or another --out",
+                  file=sys.stderr)
+            return 2
+        differ = {k: (before.get(k), v) for k, v in sweep_id.items() if before.get(k) != v}
+        offsets = {int(k): (v["translation_mm"], v["rotation_deg"]) for k, v in before.get("mounts", {}).items()}
+        now = {m.index: (m.to_dict()["translation_mm"], m.to_dict()["rotation_deg"]) for m in sweep}
+        differ.update({f"mount {i}": (offsets[i], now[i]) for i in offsets if i in now and offsets[i] != now[i]})
+        if differ:
+            print(f"error: --resume: {summary_path} was another sweep: " +
+                  "; ".join(f"{k} was {a!r}, now {b!r}" for k, (a, b) in differ.items()), file=sys.stderr)
+            return 2
+        results = {int(k): v for k, v in before.get("mounts", {}).items()}
     for m in sweep:
         folder = args.out / f"mount_{m.index}"
         cfg = write_setup(setup, m, args.error, folder)
@@ -201,18 +217,18 @@ def main(argv: list[str] | None = None) -> int:
         ok = sum(a["success"] for a in report["attempts"])
         results[m.index] = {**m.to_dict(), "attempts": n, "successes": ok, "success_rate": ok / n if n else None,
                             "outcomes": {k: v for k, v in report["outcomes"].items() if v}}
-        summary_path.write_text(json.dumps({"error": args.error, "objects": args.objects, "seed": args.seed,
-                                            "trials_per_object": args.trials_per_object, "setup": setup.source,
-                                            "mounts": {str(k): v for k, v in sorted(results.items())}}, indent=2))
+        summary_path.write_text(json.dumps({**sweep_id, "mounts": {str(k): v for k, v in sorted(results.items())}},
+                                           indent=2))
     print(f"\n{'mount':>5}  {'offset (mm)':>22}  {'rotation (deg)':>20}  success")
     for i, r in sorted(results.items()):
         t = ", ".join(f"{v:+.0f}" for v in r["translation_mm"])
         rot = ", ".join(f"{v:+.1f}" for v in r["rotation_deg"])
         others = ", ".join(f"{k} {v}" for k, v in r["outcomes"].items() if k != "success")
-        print(f"{i:>5}  {t:>22}  {rot:>20}  {r['successes']}/{r['attempts']} ({100 * r['success_rate']:.0f} %)"
+        rate = "-" if r["success_rate"] is None else f"{100 * r['success_rate']:.0f} %"
+        print(f"{i:>5}  {t:>22}  {rot:>20}  {r['successes']}/{r['attempts']} ({rate})"
               + (f"  [{others}]" if others else ""))
-    worst = min(r["success_rate"] for r in results.values())
-    print(f"worst mount: {100 * worst:.0f} %; summary: {summary_path}")
+    rates = [r["success_rate"] for r in results.values() if r["success_rate"] is not None]
+    print(f"worst mount: {'-' if not rates else f'{100 * min(rates):.0f} %'}; summary: {summary_path}")
     return 0
 
 

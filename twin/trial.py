@@ -118,8 +118,8 @@ def summarise(attempts: list[dict]) -> dict:
     n = len(attempts)
     rate = sum(int(a["success"]) for a in attempts) / n if n else 0.0
     med = {}
-    for k in ("perception", "planning", "execution", "wall"):
-        vals = [a["timings_ms"][k] for a in attempts if k in a["timings_ms"]]
+    for k in ("perception", "self_mask", "planning", "execution", "wall"):
+        vals = [a["timings_ms"][k] for a in attempts if a["timings_ms"].get(k) is not None]
         if vals:
             med[k] = round(statistics.median(vals), 1)
     outcomes = {o: sum(1 for a in attempts if a["outcome"] == o) for o in OUTCOMES}

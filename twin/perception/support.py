@@ -14,6 +14,7 @@ from twin import transforms as tf
 from twin.camera import RGBDFrame, deproject, robust_depth
 from twin.config import Workspace
 from twin.grasp import GraspRectangle
+from twin.grasp_geometry import TABLE_TOLERANCE
 from twin.perception.selfmask import ROBOT_MASK_KEY
 
 __all__ = ["SupportFilter", "CENTRE_DEPTH_RADIUS"]
@@ -38,7 +39,7 @@ class SupportFilter:
         ValueError: ``min_height`` not below ``max_height``.
     """
 
-    def __init__(self, table_z: float, workspace: Workspace | None = None, min_height: float = 0.003,
+    def __init__(self, table_z: float, workspace: Workspace | None = None, min_height: float = TABLE_TOLERANCE,
                  max_height: float = 0.25):
         if not min_height < max_height:
             raise ValueError(f"min_height {min_height} m must be below max_height {max_height} m")

@@ -78,8 +78,8 @@ SHEET_KINDS = {
     "tape": SheetKind(length=(0.10, 0.40), width=(0.019, 0.05), thickness=0.0002, friction=0.5,
                       weight=0.4, layer=2),
 }
-#: m, the most the sheets may rise above the table top, stacked: under the executive's 3 mm
-#: "on an object resting on the table" height, so they never pass for objects.
+#: m, the most the sheets may rise above the table top, stacked: under the 4 mm above the table
+#: where the executive starts to see an object (``twin.grasp_geometry.TABLE_TOLERANCE``).
 MAX_SHEET_STACK = 0.0028
 #: m, sheets are centred in the object region grown by this much on every side.
 SHEET_REGION_MARGIN = 0.10
