@@ -96,3 +96,20 @@ def test_single_noisy_pixels_do_not_block():
     u, v = int(round(INTR.fx * p[0] / p[2] + INTR.cx)), int(round(INTR.fy * p[1] / p[2] + INTR.cy))
     frame.depth[v, u] = CAMERA_Z - 0.03
     assert check(frame, grasp(0.0, 0.0, 0.0), FINGERS, TABLE_Z).clear
+
+
+def test_the_table_is_taken_where_the_frame_sees_it():
+    """A calibration error of 6 mm raises the table seen in the frame above the configured height:
+    the table is taken from the frame, so a centred grasp at the right height above it is clear,
+    and bare table is still nothing between the pads."""
+    from twin.finger_clearance import local_table_z
+
+    lifted = frame_of([(x, y, sx, sy, h + 0.006) for x, y, sx, sy, h in [BLOCK]] + [(0.0, 0.0, 0.6, 0.6, 0.006)])
+    assert local_table_z(lifted, np.zeros(2), TABLE_Z) == pytest.approx(0.006, abs=1e-3)
+    c = check(lifted, grasp(0.0, 0.0, 0.0, z=0.006 + 0.0105), FINGERS, TABLE_Z)
+    assert c.clear and c.between > 20
+    # Trusting the configured height instead, the table stands above the tips' bottom.
+    from twin.finger_clearance import SurfacePoints
+    pts = SurfacePoints(lifted, np.array([0.0, 0.0, 0.0105]), 0.1, TABLE_Z)
+    pts.table_z = TABLE_Z
+    assert not pts.check(np.array([0.0, 0.0, 0.0105]), 0.0, FINGERS).clear

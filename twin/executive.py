@@ -38,7 +38,7 @@ from twin.perception.selfmask import remove_robot
 from twin.perception.support import SupportFilter
 from twin.selfmask import RobotMask
 from twin.drivers.base import START_TOLERANCE, Driver, DriverError, ExecutionResult
-from twin.finger_clearance import FingerGeometry, refine
+from twin.finger_clearance import FingerGeometry, local_table_z, refine
 from twin.grasp import GraspRectangle
 from twin.grasp_geometry import TableGrasp, image_to_table_grasp
 from twin.ik import Kinematics, top_down_pose
@@ -356,6 +356,11 @@ class GraspExecutive:
         for i, rect in enumerate(detection.grasps[:c.max_candidates]):
             try:
                 g = image_to_table_grasp(rect, frame.depth, frame.intrinsics, frame.T_base_camera, self.table_z)
+                # The table where the frame sees it around the grasp (a calibration error puts it
+                # millimetres off the configured height): the grasp's height above it from there.
+                table_here = local_table_z(frame, g.position, self.table_z)
+                if abs(table_here - self.table_z) > 1e-3:
+                    g = image_to_table_grasp(rect, frame.depth, frame.intrinsics, frame.T_base_camera, table_here)
             except ValueError as exc:
                 reasons.append(f"#{i}: {exc}")
                 continue
@@ -364,7 +369,7 @@ class GraspExecutive:
                 continue
             moved = None
             if c.finger_check:
-                ref, as_is = refine(frame, g, self.fingers, self.table_z)
+                ref, as_is = refine(frame, g, self.fingers, table_here)
                 if ref is None:
                     what = (f"the {as_is.where} would come down {-as_is.margin * 1e3:.0f} mm into a surface"
                             if as_is.margin < 0 else

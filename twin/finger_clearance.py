@@ -79,6 +79,12 @@ class Refinement:
     clearance: Clearance
 
 
+#: m, how far from the configured table height the table seen in the frame may be.
+LOCAL_TABLE_RANGE = 0.02
+#: Points near the table needed to take its height from the frame (else the configured one).
+LOCAL_TABLE_MIN_POINTS = 200
+
+
 class SurfacePoints:
     """The frame's surface points around a grasp, base frame, ready for many checks.
 
@@ -111,6 +117,14 @@ class SurfacePoints:
         p = tf.apply(T, deproject(np.stack([uu + x0, vv + y0], axis=1).astype(float), d[vv, uu], intr))
         near = np.hypot(p[:, 0] - centre[0], p[:, 1] - centre[1]) <= radius
         self.xyz = p[near]
+        # The table as this frame sees it here: a calibration error of a few mm and tenths of a
+        # degree moves the table seen through T_base_camera off table_z by millimetres, which
+        # would stand it above the tips' bottom.  Most of the region is table: its lower
+        # quartile, among the points within 2 cm of table_z.
+        z = self.xyz[:, 2]
+        low = z[np.abs(z - self.table_z) < LOCAL_TABLE_RANGE]
+        if low.size >= LOCAL_TABLE_MIN_POINTS:
+            self.table_z = float(np.percentile(low, 25))
 
     def check(self, position: np.ndarray, yaw: float, fingers: FingerGeometry, min_points: int = 3) -> Clearance:
         """The clearance of a grasp at ``position`` (TCP, m) closing along ``yaw`` (rad).
@@ -179,6 +193,15 @@ def _denoised(depth: np.ndarray) -> np.ndarray:
         idx = ndimage.distance_transform_edt(~valid, return_distances=False, return_indices=True)
         d = d[tuple(idx)]
     return np.where(valid, cv2.medianBlur(np.ascontiguousarray(d), MEDIAN_PX), 0.0).astype(np.float32)
+
+
+def local_table_z(frame: RGBDFrame, near: np.ndarray, table_z: float, radius: float = 0.11) -> float:
+    """The table's height (m, base frame) as ``frame`` sees it within ``radius`` (m) of ``near``
+    (x, y): the lower quartile of the surface points within ``LOCAL_TABLE_RANGE`` of ``table_z``,
+    or ``table_z`` itself where too few are seen.  With a calibration error the table seen through
+    ``T_base_camera`` sits millimetres off the configured height; grasp heights and the finger
+    check take it from here."""
+    return SurfacePoints(frame, np.array([near[0], near[1], table_z]), radius, table_z).table_z
 
 
 def check(frame: RGBDFrame, grasp: TableGrasp, fingers: FingerGeometry, table_z: float) -> Clearance:
