@@ -356,19 +356,20 @@ class GraspExecutive:
         for i, rect in enumerate(detection.grasps[:c.max_candidates]):
             try:
                 g = image_to_table_grasp(rect, frame.depth, frame.intrinsics, frame.T_base_camera, self.table_z)
-                # The table where the frame sees it around the grasp (a calibration error puts it
-                # millimetres off the configured height): the grasp's height above it from there.
+                # Heights are read against the table as the frame sees it around the grasp (a
+                # calibration error puts it millimetres off the configured height, which the
+                # touch-off measured with the robot); the grasp is then placed on the table the
+                # robot knows.
                 table_here = local_table_z(frame, g.position, self.table_z)
-                if abs(table_here - self.table_z) > 1e-3:
+                if abs(table_here - self.table_z) <= 1e-3:
+                    table_here = self.table_z
+                else:
                     g = image_to_table_grasp(rect, frame.depth, frame.intrinsics, frame.T_base_camera, table_here)
             except ValueError as exc:
                 reasons.append(f"#{i}: {exc}")
                 continue
-            if self.workspace is not None and not self.workspace.contains(g.position):
-                reasons.append(f"#{i}: grasp {np.round(g.position, 3).tolist()} outside the workspace")
-                continue
             moved = None
-            if c.finger_check:
+            if c.finger_check:          # in the frame's own terms: its surfaces, its table
                 ref, as_is = refine(frame, g, self.fingers, table_here)
                 if ref is None:
                     what = (f"the {as_is.where} would come down {-as_is.margin * 1e3:.0f} mm into a surface"
@@ -379,10 +380,13 @@ class GraspExecutive:
                 if ref.shift or ref.turn:
                     moved = {"shift_mm": round(ref.shift * 1e3, 1), "turn_deg": round(math.degrees(ref.turn), 1)}
                     g = ref.grasp
-                    if self.workspace is not None and not self.workspace.contains(g.position):
-                        reasons.append(f"#{i}: moved clear of the surface, {np.round(g.position, 3).tolist()} "
-                                       "is outside the workspace")
-                        continue
+            offset = self.table_z - table_here
+            if offset:
+                g = dataclasses.replace(g, position=g.position + [0.0, 0.0, offset], top_z=g.top_z + offset)
+            if self.workspace is not None and not self.workspace.contains(g.position):
+                reasons.append(f"#{i}: grasp {np.round(g.position, 3).tolist()} outside the workspace"
+                               + (" (moved clear of a surface)" if moved else ""))
+                continue
             pre = g.position.copy()
             pre[2] = max(g.position[2] + c.approach_height, g.top_z + c.min_clearance)
             lift = g.position + [0.0, 0.0, c.lift_height]
