@@ -204,7 +204,9 @@ def test_bad_command_lines_exit_2_before_anything_is_written(tmp_path, capsys):
     assert "unknown object set 'sett1'" in capsys.readouterr().err and not out.exists()
     for extra, msg in ((["--scenes", "0"], "--scenes must be >= 1"),
                        (["--scenes", "1", "--antipodal", "-3"], "at least one candidate"),
-                       (["--scenes", "1", "--primitive-fraction", "2"], "in [0, 1]")):
+                       (["--scenes", "1", "--primitive-fraction", "2"], "in [0, 1]"),
+                       (["--scenes", "1", "--camera-jitter", "0.5"], "--camera-jitter must be in [0, 0.1] m"),
+                       (["--scenes", "1", "--camera-rotation-jitter", "-1"], "--camera-rotation-jitter must be")):
         assert datagen_main(["--objects", "set1", "--out", str(out), *extra]) == 2
         assert msg in capsys.readouterr().err
     out.mkdir()

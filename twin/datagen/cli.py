@@ -1,6 +1,7 @@
 """Command line of the data generator.
 
     python -m twin.datagen --objects POOL --scenes N --out DIR [--workers W] [--seed S] [--distractors]
+                           [--camera-jitter M] [--camera-rotation-jitter DEG]
 
 POOL: ``train`` (random_urdfs 000-799 rescaled, and primitives), ``validation`` (800-899),
 ``primitives``, ``random_urdfs:A-B``, or an object-set name / YAML file for your own objects.
@@ -15,6 +16,7 @@ import sys
 from twin.config import ConfigError
 from twin.datagen.candidates import CandidateConfig
 from twin.datagen.generate import GenerationConfig, run
+from twin.datagen.scene import Randomisation
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -33,6 +35,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--distractors", action="store_true",
                    help="paper, a mat, tape, a table texture, a table edge in view and a random light "
                         "on the table (twin.config.SceneConfig.distractors); labels stay on the objects")
+    p.add_argument("--camera-jitter", type=float, default=Randomisation.camera_translation,
+                   help="m, std of the camera position per axis around its mount (default %(default)s; "
+                        "0.03 spreads the views over the +-6 cm that python -m twin.mounts tries)")
+    p.add_argument("--camera-rotation-jitter", type=float, default=Randomisation.camera_rotation_deg,
+                   help="degrees, std of the camera orientation per axis (default %(default)s)")
     p.add_argument("--no-progress", action="store_true")
     return p
 
@@ -48,6 +55,10 @@ def usage_error(args) -> str | None:
                 f"got {args.antipodal} and {args.random}")
     if args.primitive_fraction is not None and not 0.0 <= args.primitive_fraction <= 1.0:
         return f"--primitive-fraction must be in [0, 1], got {args.primitive_fraction}"
+    if not 0.0 <= args.camera_jitter <= 0.1:
+        return f"--camera-jitter must be in [0, 0.1] m, got {args.camera_jitter}"
+    if not 0.0 <= args.camera_rotation_jitter <= 10.0:
+        return f"--camera-rotation-jitter must be in [0, 10] degrees, got {args.camera_rotation_jitter}"
     return None
 
 
@@ -60,6 +71,8 @@ def main(argv=None) -> int:
     cfg = GenerationConfig(objects=args.objects, seed=args.seed, primitive_fraction=args.primitive_fraction,
                            candidates=dataclasses.replace(CandidateConfig(), antipodal=args.antipodal,
                                                           random=args.random),
+                           randomisation=dataclasses.replace(Randomisation(), camera_translation=args.camera_jitter,
+                                                             camera_rotation_deg=args.camera_rotation_jitter),
                            noise=not args.no_noise, distractors=args.distractors)
     try:
         s = run(args.out, args.scenes, cfg, workers=args.workers, progress=not args.no_progress)
