@@ -78,6 +78,23 @@ class Check:
         return " ".join(p for p in parts if p)
 
 
+def ik_line(kin, start, end, yaw: float, q_seed, n: int = 10) -> list[np.ndarray]:
+    """Joints at ``n`` IK waypoints of the straight top-down line ``start`` -> ``end`` (m), each
+    seeded from the one before.
+
+    Raises:
+        RuntimeError: no IK solution along the line.
+    """
+    W, q = [q_seed], q_seed
+    for s in np.linspace(0, 1, n + 1)[1:]:
+        r = kin.ik(top_down_pose(start + s * (end - start), yaw), seed=q, rest=q_seed)
+        if not r.success:
+            raise RuntimeError(f"no IK along the line to {np.round(end, 3).tolist()}")
+        W.append(r.q)
+        q = r.q
+    return W
+
+
 def verdict(ok: bool) -> str:
     return PASS if ok else FAIL
 
@@ -108,11 +125,7 @@ class TwinFaults:
         d.execute_trajectory(self.side, plan_joint_motion(self.arm, d.joint_positions(self.side), self.arm.neutral))
 
     def _line(self, start, end, yaw, q_seed, n=10):
-        W, q = [q_seed], q_seed
-        for s in np.linspace(0, 1, n + 1)[1:]:
-            q = self.kin.ik(top_down_pose(start + s * (end - start), yaw), seed=q, rest=q_seed).q
-            W.append(q)
-        return W
+        return ik_line(self.kin, start, end, yaw, q_seed, n)
 
     def estop(self) -> Check:
         """The twin has no e-stop input: the press is ``stop()`` halfway through a motion."""
@@ -431,14 +444,7 @@ class RosFaults:
         self._pub("/twin/emulator/place", self.String).publish(self.String(""))
 
     def _line(self, start, end, yaw, q_seed, n=10):
-        W, q = [q_seed], q_seed
-        for s in np.linspace(0, 1, n + 1)[1:]:
-            r = self.kin.ik(top_down_pose(start + s * (end - start), yaw), seed=q, rest=q_seed)
-            if not r.success:
-                raise RuntimeError(f"no IK along the line to {np.round(end, 3).tolist()}")
-            W.append(r.q)
-            q = r.q
-        return W
+        return ik_line(self.kin, start, end, yaw, q_seed, n)
 
     def _above(self, p: np.ndarray, yaw: float = 0.0) -> np.ndarray:
         """Move the TCP to ``p`` (m) from wherever the arm is; its joints there."""
