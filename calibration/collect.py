@@ -13,6 +13,7 @@ import numpy as np
 from calibration.poses import PoseSampler, hold, order_poses, plan_cartesian_move, plan_clear_joint_move
 from calibration.target import DEFAULT_TARGET, CharucoTarget, TargetObservation
 from twin.config import Intrinsics
+from twin.safety import SafetyError
 from twin.trajectory import TrajectoryError
 
 if TYPE_CHECKING:
@@ -102,7 +103,12 @@ def collect(driver, arm: str, poses: list[np.ndarray], target: CharucoTarget = D
                 out.skipped.append(SkippedPose(i, f"no path: {exc}; {exc2}"))
                 log(f"[{k + 1}/{len(poses)}] pose {i}: skipped, no path ({exc}; {exc2})")
                 continue
-        res = driver.execute_trajectory(arm, traj)
+        try:
+            res = driver.execute_trajectory(arm, traj)
+        except SafetyError as exc:     # refused before it moved (e.g. it would leave the workspace)
+            out.skipped.append(SkippedPose(i, f"the move was refused: {exc}"))
+            log(f"[{k + 1}/{len(poses)}] pose {i}: skipped, the move was refused ({exc})")
+            continue
         if res.collisions:
             log(f"  warning: the arm touched {', '.join(map(str, res.collisions))} on the way to pose {i}")
         short = float(np.max(np.abs(driver.joint_positions(arm) - traj.positions[-1])))

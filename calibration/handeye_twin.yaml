@@ -7,185 +7,183 @@ transform:
   parent: base
   child: camera_color_optical_frame
   translation:
-  - 0.199923477110928
-  - -0.22006865746559193
-  - 0.4501696386004125
+  - 0.2500178896899227
+  - 0.03987152138635893
+  - 0.4498476780025164
   quaternion_xyzw:
-  - -0.6698818534978072
-  - 0.6700097465409957
-  - -0.22619021513293913
-  - 0.22623710675423692
+  - -0.46347619254396666
+  - 0.8222258258742269
+  - -0.287721878737787
+  - 0.1623287734999311
 method: shah (cv2.calibrateRobotWorldHandEye) + reprojection least squares over all
   corners (scipy, Huber 1 px)
-date: '2026-12-13T15:40:41+00:00'
-poses_used: 30
-poses_skipped: 0
-poses_unreachable: 72
-skipped: []
-reprojection_rms_px: 0.4965
+date: '2026-12-18T01:38:45+00:00'
+poses_used: 29
+poses_skipped: 1
+poses_unreachable: 71
+skipped:
+- pose: 2
+  reason: 'the move was refused: TCP [0.246, 0.007, 0.239] m at setpoint 139 of 439
+    would leave the workspace [0.25, -0.95, -0.172]..[1.1, 0.95, 0.6]'
+reprojection_rms_px: 0.4703
 residuals:
-- pose: 10
+- pose: 7
   corners: 24
-  reprojection_px: 0.6384
-  translation_mm: 0.6818
-  rotation_deg: 0.21491
-- pose: 16
-  corners: 24
-  reprojection_px: 0.3208
-  translation_mm: 0.528
-  rotation_deg: 0.66185
+  reprojection_px: 0.246
+  translation_mm: 0.1724
+  rotation_deg: 0.14929
 - pose: 18
   corners: 24
-  reprojection_px: 0.4775
-  translation_mm: 0.5881
-  rotation_deg: 0.40645
-- pose: 12
+  reprojection_px: 0.3009
+  translation_mm: 0.4644
+  rotation_deg: 0.24429
+- pose: 16
   corners: 24
-  reprojection_px: 0.1956
-  translation_mm: 0.3319
-  rotation_deg: 0.52764
-- pose: 22
-  corners: 24
-  reprojection_px: 0.4305
-  translation_mm: 0.4909
-  rotation_deg: 0.2409
-- pose: 19
-  corners: 21
-  reprojection_px: 0.1991
-  translation_mm: 0.341
-  rotation_deg: 0.30565
-- pose: 17
-  corners: 24
-  reprojection_px: 0.8367
-  translation_mm: 0.5067
-  rotation_deg: 0.4451
-- pose: 26
-  corners: 24
-  reprojection_px: 0.6365
-  translation_mm: 0.4124
-  rotation_deg: 0.35743
-- pose: 11
-  corners: 24
-  reprojection_px: 0.5928
-  translation_mm: 0.5918
-  rotation_deg: 0.34089
-- pose: 27
-  corners: 20
-  reprojection_px: 0.7567
-  translation_mm: 0.5309
-  rotation_deg: 0.19917
-- pose: 29
-  corners: 24
-  reprojection_px: 0.5595
-  translation_mm: 0.3598
-  rotation_deg: 0.4187
-- pose: 23
-  corners: 24
-  reprojection_px: 0.4973
-  translation_mm: 0.5047
-  rotation_deg: 0.16252
-- pose: 8
-  corners: 24
-  reprojection_px: 0.4017
-  translation_mm: 1.079
-  rotation_deg: 0.43086
-- pose: 24
-  corners: 24
-  reprojection_px: 0.4303
-  translation_mm: 0.2826
-  rotation_deg: 0.03347
-- pose: 2
-  corners: 24
-  reprojection_px: 0.482
-  translation_mm: 0.3514
-  rotation_deg: 0.16416
-- pose: 7
-  corners: 19
-  reprojection_px: 0.2967
-  translation_mm: 0.2589
-  rotation_deg: 0.0733
+  reprojection_px: 0.7795
+  translation_mm: 0.8193
+  rotation_deg: 0.87142
 - pose: 21
-  corners: 22
-  reprojection_px: 0.4291
-  translation_mm: 0.2221
-  rotation_deg: 0.1071
-- pose: 14
-  corners: 21
-  reprojection_px: 0.3505
-  translation_mm: 0.1611
-  rotation_deg: 0.42931
-- pose: 5
-  corners: 21
-  reprojection_px: 0.6651
-  translation_mm: 0.4165
-  rotation_deg: 0.50741
-- pose: 6
-  corners: 19
-  reprojection_px: 0.4669
-  translation_mm: 0.5944
-  rotation_deg: 0.4544
-- pose: 25
   corners: 24
-  reprojection_px: 0.3993
-  translation_mm: 0.4028
-  rotation_deg: 0.18601
-- pose: 13
-  corners: 22
-  reprojection_px: 0.348
-  translation_mm: 0.2725
-  rotation_deg: 0.05685
-- pose: 0
-  corners: 21
-  reprojection_px: 0.2799
-  translation_mm: 0.5879
-  rotation_deg: 0.25954
-- pose: 28
-  corners: 17
-  reprojection_px: 0.6454
-  translation_mm: 0.448
-  rotation_deg: 0.12867
-- pose: 20
-  corners: 24
-  reprojection_px: 0.5178
-  translation_mm: 0.4177
-  rotation_deg: 0.13865
+  reprojection_px: 0.1772
+  translation_mm: 0.0367
+  rotation_deg: 0.34023
 - pose: 15
   corners: 24
-  reprojection_px: 0.3455
-  translation_mm: 0.2377
-  rotation_deg: 0.15158
-- pose: 1
-  corners: 22
-  reprojection_px: 0.4667
-  translation_mm: 0.2889
-  rotation_deg: 0.1061
-- pose: 4
+  reprojection_px: 0.5147
+  translation_mm: 0.3544
+  rotation_deg: 0.11582
+- pose: 12
   corners: 24
-  reprojection_px: 0.5279
-  translation_mm: 0.2632
-  rotation_deg: 0.42551
+  reprojection_px: 0.2884
+  translation_mm: 0.2316
+  rotation_deg: 0.01101
+- pose: 23
+  corners: 24
+  reprojection_px: 0.6328
+  translation_mm: 0.468
+  rotation_deg: 0.15789
+- pose: 19
+  corners: 21
+  reprojection_px: 0.4824
+  translation_mm: 0.3256
+  rotation_deg: 0.09275
+- pose: 17
+  corners: 24
+  reprojection_px: 0.6687
+  translation_mm: 0.3187
+  rotation_deg: 0.59625
+- pose: 27
+  corners: 24
+  reprojection_px: 0.5366
+  translation_mm: 1.623
+  rotation_deg: 0.64225
+- pose: 11
+  corners: 24
+  reprojection_px: 0.5465
+  translation_mm: 0.4048
+  rotation_deg: 0.04022
+- pose: 28
+  corners: 20
+  reprojection_px: 0.6009
+  translation_mm: 0.5763
+  rotation_deg: 0.10876
+- pose: 5
+  corners: 19
+  reprojection_px: 0.5703
+  translation_mm: 0.4892
+  rotation_deg: 0.31402
+- pose: 26
+  corners: 24
+  reprojection_px: 0.2673
+  translation_mm: 0.1707
+  rotation_deg: 0.14927
+- pose: 13
+  corners: 22
+  reprojection_px: 0.4933
+  translation_mm: 0.3708
+  rotation_deg: 0.22157
+- pose: 0
+  corners: 21
+  reprojection_px: 0.4427
+  translation_mm: 1.1552
+  rotation_deg: 0.31381
+- pose: 29
+  corners: 17
+  reprojection_px: 0.2769
+  translation_mm: 0.1511
+  rotation_deg: 0.23164
+- pose: 20
+  corners: 24
+  reprojection_px: 0.35
+  translation_mm: 0.1527
+  rotation_deg: 0.08424
+- pose: 4
+  corners: 21
+  reprojection_px: 0.2731
+  translation_mm: 0.2035
+  rotation_deg: 0.22532
+- pose: 14
+  corners: 21
+  reprojection_px: 0.3023
+  translation_mm: 0.1622
+  rotation_deg: 0.35821
+- pose: 22
+  corners: 22
+  reprojection_px: 0.6219
+  translation_mm: 0.6681
+  rotation_deg: 0.08244
+- pose: 6
+  corners: 19
+  reprojection_px: 0.2539
+  translation_mm: 0.3692
+  rotation_deg: 0.2929
+- pose: 1
+  corners: 24
+  reprojection_px: 0.3801
+  translation_mm: 0.3083
+  rotation_deg: 0.19753
+- pose: 25
+  corners: 24
+  reprojection_px: 0.1829
+  translation_mm: 0.1654
+  rotation_deg: 0.08012
+- pose: 8
+  corners: 24
+  reprojection_px: 0.5829
+  translation_mm: 0.8481
+  rotation_deg: 0.30697
+- pose: 24
+  corners: 24
+  reprojection_px: 0.3354
+  translation_mm: 0.946
+  rotation_deg: 0.11424
 - pose: 9
   corners: 24
-  reprojection_px: 0.5347
-  translation_mm: 0.558
-  rotation_deg: 0.52037
+  reprojection_px: 0.4524
+  translation_mm: 0.5649
+  rotation_deg: 0.45813
 - pose: 3
-  corners: 20
-  reprojection_px: 0.4802
-  translation_mm: 0.13
-  rotation_deg: 0.28398
+  corners: 24
+  reprojection_px: 0.6897
+  translation_mm: 0.9849
+  rotation_deg: 0.2881
+- pose: 10
+  corners: 24
+  reprojection_px: 0.4842
+  translation_mm: 1.0319
+  rotation_deg: 0.19878
 T_tcp_target:
   parent: right_gripper
   child: calibration_target
   translation:
-  - 0.030654395385269755
-  - -0.08790550421353163
-  - 0.015406619915605624
+  - 0.030475895961288402
+  - -0.08803789439623587
+  - 0.015259186222574581
   quaternion_xyzw:
-  - -0.497245939929166
-  - -0.5005941658366011
-  - 0.5101362176297015
-  - 0.4918465165239856
+  - -0.49735673818143017
+  - -0.5006725048996085
+  - 0.509891645688703
+  - 0.49190835272431177
 target:
   type: charuco
   squares:
@@ -199,10 +197,10 @@ config: configs/sim.yaml
 intrinsics: calibration/d435.yaml
 twin:
   truth: calibration/T_base_camera.yaml
-  T_base_camera_error_mm: 0.1984
-  T_base_camera_error_deg: 0.01598
-  T_tcp_target_error_mm: 0.2101
-  T_tcp_target_error_deg: 0.03059
+  T_base_camera_error_mm: 0.2001
+  T_base_camera_error_deg: 0.02249
+  T_tcp_target_error_mm: 0.1655
+  T_tcp_target_error_deg: 0.02792
   noise:
     image_sigma_grey_levels: 2.0
     blur_sigma_px: 0.7

@@ -38,6 +38,7 @@ camera:
   intrinsics: ../calibration/d435.yaml
   extrinsics: ../calibration/T_base_camera.yaml
   noise: false                 # the emulated camera adds the D435's own
+  housing: true                # the camera on its torso mount: a collision body the preview keeps the arm from (false: not on the robot)
   timeout: 10.0                # s, the emulator renders a frame in ~0.1-1 s
 # As configs/sim.yaml: the twin's table and workspace.
 workspace:

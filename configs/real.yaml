@@ -44,6 +44,7 @@ camera:
   # (python -m calibration.handeye writes this format).
   extrinsics: ../calibration/T_base_camera.yaml
   noise: false                 # a real camera brings its own
+  housing: true                # the camera on its torso mount: a collision body the preview keeps the arm from (false: not on the robot)
 # The TCP must stay inside this box (m, base frame).  Measure your table: its top must be at
 # the height scene.table_height gives, and min z 8 mm above it (the pads reach ~5 mm below the TCP).
 workspace:

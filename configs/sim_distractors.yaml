@@ -12,23 +12,23 @@ driver:
   arm: right                 # the grasping arm
   speed_scale: 1.0           # fraction of Baxter's joint velocity limits
   rate_hz: 100               # setpoint rate, as on the real robot
-  guard_force: null          # N: the descent and the close stop above this contact force (null: off)
+  guard_force: 15            # N: the descent and the close (until the fingers grip) stop above this
+                             # contact force, as on the real robot (null: off)
 camera:
   type: sim
   intrinsics: ../calibration/d435.yaml
   extrinsics: ../calibration/T_base_camera.yaml
   noise: true                # D435 depth noise model
-  # The camera's 90 x 25 x 25 mm housing at its mount: true, a collision body the arms hit and
-  # the preview avoids; false, measured only (python -m twin.faults reports its clearance).
-  # The design mount sits where the right arm's upper elbow passes on the way to the object
-  # region (it overlaps the housing by up to ~40 mm), so it is measured only until it moves.
-  housing: false
+  # The camera's 90 x 25 x 25 mm housing at its mount is a collision body the arms avoid
+  # (false: measured only; python -m twin.faults reports the clearance either way).
+  housing: true
 # The TCP must stay inside this box (m, base frame): from 8 mm above the table top up
 # (the finger pads reach ~5 mm below the TCP).
 workspace:
   min: [0.25, -0.95, -0.172]
   max: [1.10, 0.95, 0.60]
 scene:                       # twin.config.SceneConfig
+  finger_stiffness: 30000.0   # N/m: compliant finger pads, as configs/sim.yaml
   distractors: true          # sheets, texture, table edge and light per attempt (default false)
   max_distractors: 3         # sheets per attempt: 0 to this many
   table_edge_chance: 0.25    # chance per attempt of a table edge in the workspace crop

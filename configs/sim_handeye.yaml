@@ -8,14 +8,17 @@ driver:
   arm: right                 # the grasping arm
   speed_scale: 1.0           # fraction of Baxter's joint velocity limits
   rate_hz: 100               # setpoint rate, as on the real robot
+  guard_force: 15            # N: the descent and the close (until the fingers grip) stop above this
 camera:
   type: sim
   intrinsics: ../calibration/d435.yaml
   extrinsics: ../calibration/handeye_twin.yaml        # what the executive believes
   true_extrinsics: ../calibration/T_base_camera.yaml  # twin only: where the camera really is
   noise: true                # D435 depth noise model
+  housing: true              # the housing at the true mount is a collision body
 # The TCP must stay inside this box (m, base frame): from 8 mm above the table top up.
 workspace:
   min: [0.25, -0.95, -0.172]
   max: [1.10, 0.95, 0.60]
-scene: {}                    # overrides of twin.sim.world.SceneConfig (table, object region, time step)
+scene:
+  finger_stiffness: 30000.0   # N/m: compliant finger pads, as configs/sim.yaml

@@ -89,3 +89,28 @@ def test_training_throughput_times_both_ways():
     assert out["full"]["images_per_s"] > 0 and out["crop"]["images_per_s"] > 0
     assert out["speedup"] == pytest.approx(out["crop"]["images_per_s"] / out["full"]["images_per_s"])
     assert out["full"]["cpu_ms_per_step"] > 0 and out["cpu_speedup"] > 0
+
+
+def test_compile_section_runs_only_when_asked(monkeypatch, capsys):
+    calls = _fake_runs(monkeypatch, bf16=False)
+
+    def compiled(k, runs=30, **_):
+        calls.append(("compile", k, runs))
+        return {"grconvnet": {"eager_ms": 100.0, "compiled_ms": 110.0, "ratio": 1.1, "compile_s": 50.0,
+                              "max_abs_diff": 0.0},
+                "sparse-grconvnet": {"error": "RuntimeError: no"}}
+
+    monkeypatch.setattr(bench, "bench_compile", compiled)
+    assert bench.run_bench(k=0.1, sections=["train-throughput"], throughput_steps=1)["compile"] is None
+    assert ("compile", 0.1, 30) not in calls
+    assert bench.main(["--sections", "compile"]) == 0
+    out = capsys.readouterr().out
+    assert "torch.compile grconvnet" in out and "(x1.10; compiling took 50 s" in out
+    assert "sparse-grconvnet: does not compile (RuntimeError: no)" in out
+
+
+@pytest.mark.slow
+def test_compiled_models_give_the_eager_maps():
+    out = bench.bench_compile(0.1, runs=1, warmup=0)
+    for name, d in out.items():
+        assert "error" in d or (d["max_abs_diff"] < 1e-4 and d["eager_ms"] > 0 and d["compiled_ms"] > 0), name

@@ -16,7 +16,7 @@ from twin.sim.world import World
 
 @pytest.fixture(scope="module")
 def rig(setup_config):
-    # Compliant finger pads, as the guarded setups have them (configs/sim_guarded.yaml).
+    # Compliant finger pads, as the guarded setups have them (configs/sim.yaml).
     with World(setup_config.robot, SceneConfig(finger_stiffness=3e4)) as w:
         d = create_driver(setup_config, world=w)
         with d:
@@ -189,6 +189,35 @@ def test_guarded_close_does_not_stop_on_the_squeeze_and_stop_force_is_checked(ri
         d.gripper_open("right")
         w.settle()
         w.remove_objects()
+        d.execute_trajectory("right", plan_joint_motion(d.arm_config("right"), d.joint_positions("right"),
+                                                        d.arm_config("right").neutral))
+
+
+def test_guarded_close_stops_when_one_finger_pushes_what_it_cannot_move(rig):
+    """Before the fingers grip, a finger closing onto something that does not give (a 20 kg
+    3 cm block off the gap's middle) is a contact to stop on; the other finger never reaches it."""
+    w, d = rig
+    spec = ObjectSpec(name="anvil", urdf=OBJECTS_DIR / "urdf" / "toy_cube.urdf", scale=1.0, mass=20.0,
+                      friction=1.0)
+    w.remove_objects()
+    d.gripper_open("right")
+    centre = np.array([0.68, -0.22, w.table_top_z + 0.02])
+    W = _move_tcp_to(d, centre)
+    near = w.link_pose("r_gripper_l_finger_tip")[:3, 3]         # base frame
+    along = (near[:2] - centre[:2]) / np.linalg.norm(near[:2] - centre[:2])
+    # 4 mm towards the near finger: its face is 19 mm out, inside the open pad (23 mm), and
+    # the far one stops as far out on its side, 8 mm short of the block.
+    xy = (centre[:2] + 0.004 * along).tolist()
+    try:
+        w.add_object(spec, tuple(xy), 0.0)
+        w.settle()
+        assert d.gripper_close("right", stop_force=DEFAULT_GUARD_FORCE) is True
+        assert d.held_object("right") is None
+        assert d.gripper_opening("right") > 0.01        # stopped on the block, not closed
+    finally:
+        d.gripper_open("right")
+        w.remove_objects()
+        d.execute_trajectory("right", plan_path(d.arm_config("right"), W[::-1]))
         d.execute_trajectory("right", plan_joint_motion(d.arm_config("right"), d.joint_positions("right"),
                                                         d.arm_config("right").neutral))
 

@@ -1,10 +1,14 @@
 """The twin previews every motion: normal grasp motions pass, a gripper driven into the table,
 a self-collision and a workspace exit are refused with the time, the link and the obstacle,
 and a refused motion never reaches the robot."""
+import dataclasses
+
 import fakes
 import numpy as np
 import pytest
 
+from twin.config import SetupConfig
+from twin.paths import CONFIGS_DIR
 from twin.safety import Workspace
 from fakes import shared
 
@@ -154,14 +158,19 @@ def test_preview_refusal_never_reaches_the_real_robot(monkeypatch):
         world.reset_joints(g.joints, [g.finger_travel, -g.finger_travel])
 
 
+#: A camera above the right shoulder, aimed at the workspace: where the right upper elbow passes.
+SHOULDER_MOUNT = ((0.20, -0.22, 0.45), (0.68, -0.22, -0.18))
+
+
 def test_the_camera_housing_is_avoided_where_it_is_a_collision_body(setup_config):
-    """With the housing at the camera's true mount as a collision body, the preview refuses a
+    """With the housing as a collision body at a mount in the arm's way, the preview refuses a
     motion that sweeps the upper arm through it, naming the camera; measured only, it does not."""
+    from twin import transforms as tf
     from twin.ik import Kinematics
 
     for collide in (True, False):
         with World(setup_config.robot) as w:
-            w.add_camera_body(setup_config.true_extrinsics().matrix, collide=collide)
+            w.add_camera_body(tf.look_at(*SHOULDER_MOUNT), collide=collide)
             arm = setup_config.robot.arm("right")
             kin = Kinematics(setup_config.robot, "right")
             pre = kin.ik(top_down_pose(np.array([0.68, -0.22, w.table_top_z + 0.12]), 0.0), rest=np.array(arm.neutral))
@@ -173,3 +182,32 @@ def test_the_camera_housing_is_avoided_where_it_is_a_collision_body(setup_config
                     preview.check("right", traj)
             else:
                 assert preview.check("right", traj).min_camera_clearance == np.inf
+
+
+def test_the_design_mount_keeps_clear_of_the_arm_and_the_real_preview_knows_it(setup_config, tmp_path):
+    """At the design mount the same motion passes with room to spare, and a real robot's preview
+    (``with_preview``) puts the housing where ``camera.extrinsics`` says, unless ``housing: false``."""
+    from twin.drivers import with_preview
+    from twin.ik import Kinematics
+
+    with World(setup_config.robot) as w:
+        w.add_camera_body(setup_config.extrinsics().matrix, collide=True)
+        arm = setup_config.robot.arm("right")
+        kin = Kinematics(setup_config.robot, "right")
+        pre = kin.ik(top_down_pose(np.array([0.68, -0.22, w.table_top_z + 0.12]), 0.0), rest=np.array(arm.neutral))
+        kin.close()
+        report = TwinPreview(w, workspace=setup_config.workspace, report_distance=0.5).check(
+            "right", plan_joint_motion(arm, np.array(arm.neutral), pre.q))
+        assert report.min_camera_clearance > 0.05
+
+    real = SetupConfig.from_yaml(CONFIGS_DIR / "real.yaml")
+    assert real.camera.housing
+    for housing in (True, False):
+        setup = dataclasses.replace(real, camera=dataclasses.replace(real.camera, housing=housing))
+        with World(setup.robot, setup.scene) as w:
+            with_preview(setup, object(), world=w)     # the robot is not reached: no driver needed
+            assert (w.camera_body is not None) == housing
+            if housing:
+                assert w.camera_body_collides
+                pos, _ = w.client.getBasePositionAndOrientation(w.camera_body)
+                assert np.linalg.norm(np.asarray(pos) - (w.T_world_base @ setup.extrinsics().matrix)[:3, 3]) < 0.02

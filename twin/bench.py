@@ -11,7 +11,9 @@ bf16 is not useful), dense vs Edge-PopUp. Dense and sparse runs are interleaved 
 other processes on a shared machine falls on both alike, and the sparse/dense ratios come from
 the same run. Training throughput: images per second of Sparse-GRConvNet training steps (batch 8,
 fp32) on whole 224 x 224 inputs and on the native-scale windows of ``twin.train --train-crop``
-(112 x 112 by default), interleaved in the same way. ``--sections`` runs a selection.
+(112 x 112 by default), interleaved in the same way. Compile: the two GR-ConvNets as inference
+runs them, eager against ``torch.compile`` (inductor), fp32, with the time the compilation takes;
+the detector stays eager unless the compiled model is faster. ``--sections`` runs a selection.
 """
 from __future__ import annotations
 
@@ -49,7 +51,9 @@ GINNET_K = 0.5
 #: Side of the training windows (``twin.train --train-crop``) timed against whole inputs.
 TRAIN_CROP = 112
 #: What ``--sections`` selects from, in the order they run.
-SECTIONS = ("inference", "train-step", "train-throughput")
+SECTIONS = ("inference", "train-step", "train-throughput", "compile")
+#: The sections run when ``--sections`` is not given (compiling takes a minute or two).
+DEFAULT_SECTIONS = ("inference", "train-step", "train-throughput")
 
 
 def _median_ms(times: List[float]) -> float:
@@ -200,9 +204,48 @@ def bench_train_throughput(k: float, steps: int = 3, warmup: int = 1, batch_size
     return out
 
 
+def bench_compile(k: float, runs: int = 30, warmup: int = 5, seed: int = 0) -> dict:
+    """GR-ConvNet and Sparse-GRConvNet (K = ``k``) as inference runs them (``inference_model``),
+    eager and through ``torch.compile`` (inductor), fp32, batch 1, 224 x 224, interleaved.
+
+    Returns: {model name: {"eager_ms", "compiled_ms", "ratio" (compiled / eager), "compile_s"
+    (the first call, which compiles), "max_abs_diff" (compiled against eager maps)}, or
+    {"error": why} for a model that does not compile}.
+    """
+    g = torch.Generator().manual_seed(seed)
+    x = torch.randn(1, 4, 224, 224, generator=g)
+    out: Dict[str, dict] = {}
+    for name in ("grconvnet", "sparse-grconvnet"):
+        m = inference_model(nets.build(name, k=k if name.startswith("sparse-") else None, seed=seed))
+        sparse = any(c.chosen == "sparse" for c in getattr(m, "sparse_choices", []))
+        xi = x if sparse else x.contiguous(memory_format=torch.channels_last)
+        t0 = time.perf_counter()
+        try:
+            mc = torch.compile(m)
+            with torch.inference_mode():
+                got = mc(xi)
+        except Exception as exc:   # noqa: BLE001 - a backend that cannot compile is a result
+            out[name] = {"error": f"{type(exc).__name__}: {str(exc).splitlines()[0][:200]}"}
+            continue
+        compile_s = time.perf_counter() - t0
+        with torch.inference_mode():
+            ref = m(xi)
+        diff = max(float((a - b).abs().max()) for a, b in zip(ref, got))
+
+        def call(mm, xi=xi):
+            def fn():
+                with torch.inference_mode():
+                    mm(xi)
+            return fn
+        t = _interleaved({"eager": call(m), "compiled": call(mc)}, warmup, runs)
+        out[name] = {"eager_ms": t["eager"], "compiled_ms": t["compiled"],
+                     "ratio": t["compiled"] / t["eager"], "compile_s": compile_s, "max_abs_diff": diff}
+    return out
+
+
 def run_bench(k: float = 0.1, runs: int = 30, train_steps: int = 6,
               threads: Optional[int] = None, tta: Optional[str] = None, ginnet_k: float = GINNET_K,
-              sections=SECTIONS, throughput_steps: int = 3, train_crop: int = TRAIN_CROP) -> dict:
+              sections=DEFAULT_SECTIONS, throughput_steps: int = 3, train_crop: int = TRAIN_CROP) -> dict:
     """Run the benchmarks of ``sections`` (of ``SECTIONS``) and compute the sparse/dense ratios
     and the target checks of those that ran."""
     if threads:
@@ -221,6 +264,7 @@ def run_bench(k: float = 0.1, runs: int = 30, train_steps: int = 6,
         train = bench_train_step(k, steps=train_steps, bf16=prec.bf16)
     throughput = (bench_train_throughput(k, steps=throughput_steps, crop=train_crop)
                   if "train-throughput" in sections else None)
+    compiled = bench_compile(k, runs=runs) if "compile" in sections else None
     p = "bf16" if prec.bf16 else "fp32"
     ratios = {
         f"inference_{pr}_{arch}": inf[pr][f"sparse-{arch}"] / inf[pr][arch]
@@ -280,6 +324,7 @@ def run_bench(k: float = 0.1, runs: int = 30, train_steps: int = 6,
         "train_step_ms": {"precision": p, "batch_size": 8, "steps": train_steps, **train}
         if train else {},
         "train_throughput": throughput,
+        "compile": compiled,
         "sparse_dense_ratios": ratios,
         "checks": checks,
     }
@@ -307,8 +352,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     ap.add_argument("--tta", choices=list(TTA_MODES), default=None,
                     help="also time the sparse models with this test-time averaging mode")
-    ap.add_argument("--sections", default=",".join(SECTIONS), metavar="LIST",
-                    help=f"comma-separated sections to run, of {', '.join(SECTIONS)} (default: all)")
+    ap.add_argument("--sections", default=",".join(DEFAULT_SECTIONS), metavar="LIST",
+                    help=f"comma-separated sections to run, of {', '.join(SECTIONS)} "
+                         f"(default: {','.join(DEFAULT_SECTIONS)})")
     ap.add_argument("--throughput-steps", type=int, default=3,
                     help="timed training steps per way in train-throughput (after 1 warm-up)")
     ap.add_argument("--train-crop", type=int, default=TRAIN_CROP,
@@ -367,6 +413,13 @@ def main(argv=None) -> int:
                       f"{d['cpu_ms_per_step']:8.1f} ms CPU time)")
             print(f"train throughput windows / whole inputs: {tp['speedup']:.2f}x "
                   f"({tp['cpu_speedup']:.2f}x in CPU time)")
+        for name, d in (result["compile"] or {}).items():
+            if "error" in d:
+                print(f"torch.compile {name}: does not compile ({d['error']})")
+            else:
+                print(f"torch.compile {name:16s} fp32: eager {d['eager_ms']:7.1f} ms, compiled "
+                      f"{d['compiled_ms']:7.1f} ms (x{d['ratio']:.2f}; compiling took {d['compile_s']:.0f} s, "
+                      f"max abs diff {d['max_abs_diff']:.1e})")
         for n, c in result["checks"].items():
             if c["ok"] is None:
                 print(f"{n}: not measured ({c['note']}); fp32 {c['value']:.3f} "

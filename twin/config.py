@@ -520,6 +520,10 @@ class CameraSettings:
     # Twin only: the mount the simulated camera renders from, when ``extrinsics`` is a
     # calibration of it (e.g. a hand-eye result); default: ``extrinsics`` itself.
     true_extrinsics: Path | None = None
+    # The camera's housing at its mount is a collision body the arms avoid (the twin's world and
+    # the real robot's preview); false: a camera that is not on the robot (a tripod, measured only
+    # in the twin).
+    housing: bool = True
 
 
 @dataclass(frozen=True)
@@ -599,13 +603,17 @@ class SetupConfig:
         if not isinstance(noise, bool):
             raise ConfigError(f"{wc}: 'noise' must be true or false, got {noise!r}")
         true_ext = value(cd, "true_extrinsics", wc, str, default=None)
+        housing = value(cd, "housing", wc, default=True)
+        if not isinstance(housing, bool):
+            raise ConfigError(f"{wc}: 'housing' must be true or false, got {housing!r}")
         camera = CameraSettings(type=value(cd, "type", wc, str, default="sim"),
                                 intrinsics=rel(value(cd, "intrinsics", wc, str)),
                                 extrinsics=rel(value(cd, "extrinsics", wc, str)), noise=noise,
                                 options={k: v for k, v in cd.items()
                                          if k not in ("type", "intrinsics", "extrinsics", "noise",
-                                                      "true_extrinsics")},
-                                true_extrinsics=rel(true_ext) if true_ext is not None else None)
+                                                      "true_extrinsics", "housing")},
+                                true_extrinsics=rel(true_ext) if true_ext is not None else None,
+                                housing=housing)
         for f in (camera.intrinsics, camera.extrinsics) + ((camera.true_extrinsics,) if true_ext else ()):
             if not f.is_file():
                 raise ConfigError(f"{wc}: calibration file {f} not found")

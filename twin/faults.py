@@ -2,7 +2,7 @@
 
     python -m twin.faults [--config FILE] [--json] [--where twin|ros|both]
 
-In the twin (``configs/sim_guarded.yaml``, ``SimBaxter``) and, where ROS is installed, against the twin
+In the twin (``configs/sim.yaml``, ``SimBaxter``) and, where ROS is installed, against the twin
 acting as a ROS Baxter (``python -m twin.emulate``, driven by ``BaxterDriver`` over a private
 ``roscore``; both are started as child processes and ended).  Each line is one fault, what was
 measured and its threshold, and ``pass``, ``fail``, ``not measured`` (the behaviour it needs is
@@ -49,6 +49,7 @@ TRACKING_STOP_MS = 1000.0          # a blocked joint: the motion is stopped this
 MAX_BLOCKED_FORCE = 25.0           # N, a blocked descent's peak (and at most the guard + 10 N)
 GUARD_OVERSHOOT = 10.0             # N
 CAMERA_CLEARANCE_MM = 20.0         # the arm keeps this far from the camera's housing
+CAMERA_CLEARANCE_YAWS = (0.0, np.pi / 2)   # rad, the grasp yaws tried at each of 3 x 3 points
 COMMAND_TIMEOUT_REACT_MS = 250.0   # commands stop: the arm is at rest this soon after Baxter's
                                    # joint_command_timeout (the driver sets it at connect): the
                                    # joint controller's lag (50 ms) settles in ~3-4 time constants
@@ -198,22 +199,26 @@ class TwinFaults:
                          "the world has no camera housing")
         s, z_grasp = w.scene, w.table_top_z + 0.02
         d.camera_clearance = np.inf
-        for x in s.object_x_range:
-            for y in s.object_y_range:
-                grasp = np.array([x, y, z_grasp])
-                pre = grasp + [0, 0, 0.10]
-                r = self.kin.ik(top_down_pose(pre, 0.0), rest=np.array(self.arm.neutral))
-                if not r.success:
-                    continue
-                d.execute_trajectory(self.side, plan_joint_motion(self.arm, d.joint_positions(self.side), r.q))
-                down = self._line(pre, grasp, 0.0, d.joint_positions(self.side))
-                d.execute_trajectory(self.side, plan_path(self.arm, down))
-                up = self._line(grasp, grasp + [0, 0, 0.15], 0.0, d.joint_positions(self.side))
-                d.execute_trajectory(self.side, plan_path(self.arm, up))
-                self._to_neutral()
+        n = 0
+        for x in np.linspace(*s.object_x_range, 3):
+            for y in np.linspace(*s.object_y_range, 3):
+                for yaw in CAMERA_CLEARANCE_YAWS:
+                    grasp = np.array([x, y, z_grasp])
+                    pre = grasp + [0, 0, 0.10]
+                    r = self.kin.ik(top_down_pose(pre, yaw), rest=np.array(self.arm.neutral))
+                    if not r.success:
+                        continue
+                    d.execute_trajectory(self.side, plan_joint_motion(self.arm, d.joint_positions(self.side), r.q))
+                    down = self._line(pre, grasp, yaw, d.joint_positions(self.side))
+                    d.execute_trajectory(self.side, plan_path(self.arm, down))
+                    up = self._line(grasp, grasp + [0, 0, 0.15], yaw, d.joint_positions(self.side))
+                    d.execute_trajectory(self.side, plan_path(self.arm, up))
+                    self._to_neutral()
+                    n += 1
         mm = 1e3 * d.camera_clearance
-        note = ("the housing is a collision body" if w.camera_body_collides else
-                "the housing is measured only (camera.housing: false); negative = the arm passes through it")
+        note = (f"{n} grasp motions over the object region; " +
+                ("the housing is a collision body" if w.camera_body_collides else
+                 "the housing is measured only (camera.housing: false); negative = the arm passes through it"))
         return Check("twin", "camera clearance", verdict(mm >= CAMERA_CLEARANCE_MM), mm, "mm",
                      f">= {CAMERA_CLEARANCE_MM:g} mm", note)
 
@@ -622,7 +627,7 @@ def ros_checks(config: Path | None) -> list[Check]:
     try:
         # The emulator with set1 to place from and compliant finger pads (a real contact force).
         with EmulatedBaxter(("--camera-fps", "1", "--objects", "set1",
-                             "--config", str(paths.CONFIGS_DIR / "sim_guarded.yaml"))):
+                             "--config", str(paths.CONFIGS_DIR / "sim.yaml"))):
             return RosFaults(setup).run()
     except (RuntimeError, DriverError, RosError) as exc:     # the emulator or the driver did not come up
         return [Check("ros", "all ROS checks", NOT_MEASURED, note=f"{type(exc).__name__}: {exc}")]
@@ -632,7 +637,7 @@ def ros_checks(config: Path | None) -> list[Check]:
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m twin.faults", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--config", default=None, help="the twin's setup file (default configs/sim_guarded.yaml)")
+    p.add_argument("--config", default=None, help="the twin's setup file (default configs/sim.yaml)")
     p.add_argument("--ros-config", default=None, help="the driver's setup over ROS (default configs/emulated.yaml)")
     p.add_argument("--where", choices=("twin", "ros", "both"), default="both", help="where to inject (default both)")
     p.add_argument("--json", action="store_true", help="print the checks as JSON")
@@ -642,7 +647,7 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
-        setup = SetupConfig.from_yaml(args.config or paths.CONFIGS_DIR / "sim_guarded.yaml")
+        setup = SetupConfig.from_yaml(args.config or paths.CONFIGS_DIR / "sim.yaml")
         checks = twin_checks(setup) if args.where in ("twin", "both") else []
         if args.where in ("ros", "both"):
             checks += ros_checks(Path(args.ros_config) if args.ros_config else None)

@@ -73,6 +73,10 @@ def with_preview(setup: SetupConfig, inner: Driver, world=None) -> Driver:
     own_world = world is None
     if own_world:
         world = World(setup.robot, setup.scene)
+    if setup.camera.housing and world.camera_body is None:
+        # The camera on its torso mount, where the calibration says it is: the preview refuses
+        # trajectories that would run the arm into it.
+        world.add_camera_body(setup.extrinsics().matrix, collide=True)
     try:
         check = TwinPreview(world, workspace=setup.workspace, **dict(setup.driver.preview_options))
     except (TypeError, ValueError) as exc:

@@ -53,19 +53,15 @@ class SimBaxter(Driver):
         if setup.camera.type != "sim":
             raise ConfigError(f"{setup.source}: camera: the sim driver renders its own camera: type must be "
                               f"'sim', got {setup.camera.type!r}")
-        cam_opts = dict(setup.camera.options)
-        housing = cam_opts.pop("housing", True)
-        if cam_opts:
-            raise ConfigError(f"{setup.source}: camera: unknown keys {sorted(cam_opts)} for the sim camera; it "
-                              "reads type, intrinsics, extrinsics, true_extrinsics, noise and housing")
-        if not isinstance(housing, bool):
-            raise ConfigError(f"{setup.source}: camera: 'housing' must be true or false, got {housing!r}")
+        if setup.camera.options:
+            raise ConfigError(f"{setup.source}: camera: unknown keys {sorted(setup.camera.options)} for the sim "
+                              "camera; it reads type, intrinsics, extrinsics, true_extrinsics, noise and housing")
         intr, noise = setup.intrinsics()
         # The camera renders from the true mount; frames report the calibration in use.
         T_base_camera_true = setup.true_extrinsics().matrix
         cam = SimCamera(world.client, intr, world.T_world_base, T_base_camera_true, noise)
         if world.camera_body is None:           # the camera's housing: in the arm's way, or measured only
-            world.add_camera_body(T_base_camera_true, collide=housing)
+            world.add_camera_body(T_base_camera_true, collide=setup.camera.housing)
         return cls(world, cam, speed_scale=setup.driver.speed_scale, workspace=setup.workspace,
                    noise=setup.camera.noise, T_base_camera=setup.extrinsics().matrix)
 
@@ -245,14 +241,20 @@ class SimBaxter(Driver):
 
     def _drive_fingers(self, arm, travel: float, force: float, max_time: float = 1.0,
                        stop_force: float | None = None) -> bool:
-        """Drive the fingers to ``travel`` until they stop; True if ``stop_force`` stopped them."""
+        """Drive the fingers to ``travel`` until they stop; True if ``stop_force`` stopped them.
+
+        The guard holds until the fingers grip (both touch one object), as on the robot, whose
+        close ends when the gripper reports ``gripping``: from then on the force is the grasp's
+        own squeeze, which on a rounded object wedges the wrist with up to twice the grip force
+        (set1's rubber duck: ~25-30 N) without pushing the scene anywhere."""
         g = self.robot.arm(arm).gripper
         self.world.hold_joints(g.joints, [travel, g.mimic.multiplier * travel], [force, force])
         steps = int(max_time / self.world.scene.time_step)
         last = self._finger_travel(arm)
         for i in range(steps):
             self.world.step()
-            if stop_force is not None and self.contact_force(arm) > stop_force:
+            if (stop_force is not None and self.contact_force(arm) > stop_force
+                    and self.held_object(arm) is None):
                 here = self._finger_travel(arm)
                 self.world.hold_joints(g.joints, [here, g.mimic.multiplier * here], [force, force])
                 self.world.step(max(int(round(self.HALT_TIME / self.world.scene.time_step)), 1))
