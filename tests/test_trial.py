@@ -115,6 +115,9 @@ def test_full_attempt_with_the_shipped_model_succeeds(tmp_path):
     assert main(["--objects", str(objs), "--trials-per-object", "1", "--seed", "1", "--out", str(out)]) == 0
     r = json.loads((out / "report.json").read_text())
     assert r["attempts"][0]["outcome"] == "success", r["attempts"][0]["message"]
+    # The twin tracks how near the arm came to the camera's housing; at the design mount it
+    # keeps well clear (python -m twin.faults requires 20 mm).
+    assert r["min_camera_clearance_mm"] == r["attempts"][0]["camera_clearance_mm"] > 20.0
 
 
 def placed_top(w, spec, xy, yaw):
@@ -217,10 +220,15 @@ def test_the_finger_check_centres_a_grasp_whose_finger_would_land_on_the_object(
             assert not descent.stopped_by_contact and descent.peak_force_n < DEFAULT_GUARD_FORCE
             moved = r.details.fingers_moved
             if expected == "moved":
-                assert moved is not None and moved["shift_mm"] < -5.0, moved
+                # Back over the jar (the shift's sign is along the closing direction the planner
+                # took, which may be the detected one turned by 180 degrees).
+                assert moved is not None and abs(moved["shift_mm"]) >= 5.0, moved
                 assert abs(r.grasp_base.x - top[0]) < 0.005
             else:
-                assert moved is None
+                # Centred: as it is, or nudged by a millimetre or two where the depth's edge of the
+                # jar stands closer to a pad than the 2.5 mm the check calls comfortable.
+                assert moved is None or (abs(moved["shift_mm"]) <= 2.0 and moved["turn_deg"] == 0.0), moved
+                assert abs(r.grasp_base.x - top[0]) < 0.003
 
 
 def test_no_clear_grasp_when_every_candidate_s_finger_would_land_on_the_object(setup_config):

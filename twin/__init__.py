@@ -28,11 +28,12 @@ Perception and learning:
 Robot and simulation:
     drivers         the driver interface, its composition, the real Baxter and cameras
     ros             Baxter's ROS 1 interface from Python 3 (message types, rospy)
-    sim             the PyBullet scene, simulated camera and driver, preview, mirror
+    sim             the PyBullet scene, simulated camera and driver, trial staging, clutter scenes,
+                    preview, mirror
     executive       one grasp attempt: perceive, plan, execute, judge
 
 Command lines (thin: parse, build, run):
-    trial           python -m twin.trial       grasp trials with a report
+    trial           python -m twin.trial       grasp trials (one object, or clutter removal) with a report
     train           python -m twin.train       training (the Trainer)
     evaluate        python -m twin.evaluate    rectangle-metric accuracy
     bench           python -m twin.bench       network speed on this machine

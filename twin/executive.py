@@ -9,7 +9,8 @@ Stages, each a method with its own timing:
                  (the arm only, within limits, rest posture for the null space); jerk-limited
                  ruckig trajectories.  The first grasp that is reachable is kept.
 3. ``execute``   open; move to the pre-grasp; descend; close force-limited; lift; hold; verify;
-                 release and return to neutral.  The descent and the close are guarded moves:
+                 release (with ``ExecutiveConfig.drop_at``: carry the object off and release it
+                 there) and return to neutral.  The descent and the close are guarded moves:
                  they stop as soon as the contact force on the arm and gripper exceeds
                  ``guard_force`` (the fingers on the object's top), and the attempt retreats as
                  blocked.  The descent's last stretch, from just above the object's top, is slow,
@@ -80,6 +81,11 @@ class ExecutiveConfig:
     finger_check: bool = True          # check each candidate's open fingers against the depth
                                        # image and move it (a few mm, a few degrees) until they
                                        # come down clear, or skip it (``twin.finger_clearance``)
+    drop_at: tuple[float, float, float] | None = None   # m, base frame: after the judge, carry
+                                       # what the gripper still holds there (top-down) and open,
+                                       # off the table (clutter removal); None: release it on the
+                                       # way back to neutral, where it was lifted
+    drop_wait: float = 0.5             # s, after opening at ``drop_at``, for the object to fall
 
 
 @dataclass
@@ -168,6 +174,7 @@ class AttemptDetails:
     descent_short_rad: float | None = None      # the descent stopped this far from the grasp pose
     lift_replanned_from_rad: float | None = None
     retreat_error: str | None = None            # the retreat after a judged grasp failed
+    drop_off_error: str | None = None           # the object could not be carried to ``drop_at``
     recovered: bool | None = None               # after an error: the arm went back to neutral
 
     def to_dict(self) -> dict:
@@ -473,6 +480,30 @@ class GraspExecutive:
         self.driver.execute_trajectory(self.arm, plan_joint_motion(self.arm_cfg, q, self.arm_cfg.neutral,
                                                                    self.speed_scale))
 
+    def _drop_off(self, details: AttemptDetails) -> None:
+        """Carry what the gripper holds to ``config.drop_at`` (top-down, the wrist turned either
+        way) and open there.  Where no IK reaches it, says so in ``details.drop_off_error`` and
+        leaves the arm where it is (the retreat then releases the object).
+
+        Raises:
+            TrajectoryError: no feasible timing to the drop-off pose.
+        """
+        c, d = self.config, self.driver
+        q = d.joint_positions(self.arm)
+        T = d.tcp_pose(self.arm)
+        yaw = math.atan2(T[1, 1], T[0, 1])
+        for turn in (yaw, yaw + math.pi):
+            r = self.kin.ik(top_down_pose(np.asarray(c.drop_at, dtype=float), turn), seed=q,
+                            rest=np.array(self.arm_cfg.neutral))
+            if r.success:
+                break
+        else:
+            details.drop_off_error = f"no IK solution for the drop-off point {list(c.drop_at)}"
+            return
+        self._run(plan_joint_motion(self.arm_cfg, q, r.q, self.speed_scale), "drop-off", details)
+        d.gripper_open(self.arm)
+        d.wait(c.drop_wait)
+
     # ------------------------------------------------------------------ one attempt
     def attempt(self, judge: SuccessJudge) -> AttemptResult:
         """Perceive, plan, execute and verify one grasp.  Never raises: faults become the
@@ -590,6 +621,8 @@ class GraspExecutive:
         d.wait(self.config.hold_time)
         ok, why = judge.verify(d, arm)
         try:
+            if self.config.drop_at is not None and d.gripper_is_holding(arm):
+                self._drop_off(details)
             self._retreat()
         except (SafetyError, TrajectoryError, DriverError) as exc:
             # The grasp has been judged; a retreat that fails does not change that.

@@ -17,6 +17,8 @@ class Outcome(str, enum.Enum):
     BLOCKED = "blocked"                      # a guarded move (descent, close) stopped on contact
     NO_CONTACT = "no_contact"                # the fingers closed on nothing
     SLIPPED = "slipped"                      # held after closing, not after the lift and hold
+    MULTIPLE_OBJECTS = "multiple_objects"    # clutter: two or more objects came up together (no success)
+    DISTURBED = "disturbed"                  # clutter: nothing came up, but another object moved > 2 cm
     ERROR = "error"                          # a fault (safety refusal, driver error); the arm stopped
 
     def __str__(self) -> str:

@@ -2,6 +2,7 @@
 
     python -m twin.trial --objects set1 [--trials-per-object N] [--model default|PATH]
                          [--config FILE] [--seed S] [--gui] [--out DIR] [--resume]
+    python -m twin.trial --objects set1 --scene packed|pile [--objects-per-round N] [--rounds R] ...
 
 In the twin each attempt places one object anew at a random pose on the table (from a generator
 seeded by ``--seed``, the object and the trial number, so a resumed run places the same way),
@@ -9,10 +10,21 @@ runs the grasp executive and judges success from the object's pose: at least 10 
 rest height and between the fingers after a 1 s hold.  With a real-robot config the operator
 places the objects and success is judged from the gripper.
 
+``--scene packed`` or ``pile`` runs clutter removal instead (``--scene isolated``, the default, is
+the trial above): each round lays out N distinct objects of the set at once (``twin.sim.clutter``:
+upright and packed close together, or dropped into a pile from a box), drawn with their layout
+from a generator seeded by ``--seed`` and the round.  The executive grasps, lifts, carries the
+object off the table and drops it beside it, until the table is clear, after two failures in a
+row, or after N + 2 attempts.  Success: exactly one object came up and is between the fingers;
+the twin takes whatever left the table out of the world.  The report adds the grasp success
+rate and the share of the objects cleared (carried off), per round and overall.  ``--resume``
+continues at the first round not finished; a round that was interrupted is rebuilt from its seed
+and rerun from its start (its attempts so far are dropped).
+
 Writes as it goes, into ``--out``: ``report.json``, ``attempts.csv``, ``overlays/*.png`` (the
 frame with the chosen rectangle and the Q map) and, at the end, ``summary.png``.
 Exit codes: 0 the run completed; 2 bad input (missing checkpoint, unknown object set,
-malformed config).
+malformed config, an unknown scene, more objects per round than the set has or the table fits).
 """
 from __future__ import annotations
 
@@ -20,10 +32,12 @@ import argparse
 import csv
 import datetime as dt
 import json
+import math
 import os
 import statistics
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -35,26 +49,54 @@ from twin.perception.preprocess import CropBox
 from twin.perception.detector import GraspDetector
 from twin.drivers import DriverError, create_driver, driver_class
 from twin.ros import RosError
-from twin.executive import ExecutiveConfig, GraspExecutive, GripperJudge, SuccessJudge, csv_columns, csv_row
+from twin.executive import (AttemptResult, ExecutiveConfig, GraspExecutive, GripperJudge, SuccessJudge,
+                             csv_columns, csv_row)
 from twin.outcomes import OUTCOMES
 from twin.nets.checkpoint import CheckpointError
 from twin.nets.tta import TTA_MODES
-from twin.objects import load_object_set
+from twin.objects import ObjectSet, ObjectSpec, load_object_set
 from twin.perception.crop import workspace_crop
-from twin.sim.stage import TwinJudge, TwinStage, attempt_rng  # noqa: F401 (TwinJudge, attempt_rng: re-exported)
+from twin.sim import clutter
+from twin.sim.stage import (AttemptEffect, ClutterStage, TwinJudge, TwinStage,  # noqa: F401 (TwinJudge,
+                            attempt_rng, round_rng)                              # attempt_rng: re-exported)
 from twin.sim.world import World
 
 DEFAULT_MODEL = paths.CHECKPOINTS_DIR / "sparse-grconvnet-k10.pt"
 MODELS = {"default": DEFAULT_MODEL, "sparse-grconvnet": DEFAULT_MODEL,
           "sparse-ginnet": paths.CHECKPOINTS_DIR / "sparse-ginnet-k50.pt"}
 CSV_FIELDS = csv_columns()
+#: The attempts CSV of a clutter trial: the round, the isolated trial's columns, what came up and
+#: what left the table (names separated by spaces).
+CLUTTER_CSV_FIELDS = ["round", *CSV_FIELDS, "held", "removed"]
+
+#: ``--scene``: one object at a time, or a clutter round (``twin.sim.clutter``).
+SCENES = ("isolated", *clutter.SCENES)
+DEFAULT_TRIALS_PER_OBJECT = 5
+DEFAULT_OBJECTS_PER_ROUND = 5
+DEFAULT_ROUNDS = 10
+#: A clutter round ends after this many failed attempts in a row.
+MAX_FAILURES_IN_A_ROW = 2
+#: A clutter attempt's ``object`` when it chose no grasp (so went for no object).
+NO_TARGET = "none"
+#: m: where clutter attempts drop what they carried off, beside the table's side of the
+#: grasping arm (the right: -y), 28 cm above the table top; near the arm's neutral pose.
+DROP_OFF_BEYOND_TABLE = 0.15
+DROP_OFF_X = 0.60
+DROP_OFF_ABOVE_TABLE = 0.28
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m twin.trial", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--objects", default="set1", help="object set name or YAML path (default set1)")
-    p.add_argument("--trials-per-object", type=int, default=5, help="attempts per object (default 5)")
+    p.add_argument("--trials-per-object", type=int, default=None,
+                   help=f"attempts per object, --scene isolated (default {DEFAULT_TRIALS_PER_OBJECT})")
+    p.add_argument("--scene", default="isolated",
+                   help=f"{', '.join(SCENES)}: one object per attempt (default), or clutter-removal rounds of "
+                        "objects packed close together or dropped in a pile")
+    p.add_argument("--objects-per-round", type=int, default=None,
+                   help=f"objects laid out per clutter round, all different (default {DEFAULT_OBJECTS_PER_ROUND})")
+    p.add_argument("--rounds", type=int, default=None, help=f"clutter rounds (default {DEFAULT_ROUNDS})")
     p.add_argument("--model", default="default",
                    help="'default' (Sparse-GRConvNet K=10%%), 'sparse-ginnet', or a checkpoint path")
     p.add_argument("--config", default=None, help="setup file (default configs/sim.yaml)")
@@ -123,20 +165,74 @@ def summarise(attempts: list[dict]) -> dict:
         if vals:
             med[k] = round(statistics.median(vals), 1)
     outcomes = {o: sum(1 for a in attempts if a["outcome"] == o) for o in OUTCOMES}
-    return {"success_rate": rate, "per_object": per, "outcomes": outcomes, "median_timings_ms": med}
+    out = {"success_rate": rate, "per_object": per, "outcomes": outcomes, "median_timings_ms": med}
+    clear = [a["camera_clearance_mm"] for a in attempts if a.get("camera_clearance_mm") is not None]
+    if clear:
+        out["min_camera_clearance_mm"] = min(clear)
+    return out
 
 
-def write_report(out: Path, meta: dict, attempts: list[dict]):
-    """report.json (atomically) and attempts.csv from the attempts so far."""
-    report = {**summarise(attempts), "n_attempts": len(attempts), "attempts": attempts, "config": meta}
+def attempt(executive: GraspExecutive, judge: SuccessJudge) -> tuple[AttemptResult, float | None]:
+    """``executive.attempt(judge)`` and, where the driver tracks it (the twin:
+    ``SimBaxter.camera_clearance``), the closest the arm came to the camera's housing meanwhile
+    (mm; None where it is not tracked or nothing came within the driver's watch distance)."""
+    d = getattr(executive, "driver", None)
+    tracked = hasattr(d, "camera_clearance")
+    if tracked:
+        d.camera_clearance = math.inf
+    result = executive.attempt(judge)
+    mm = 1e3 * d.camera_clearance if tracked and math.isfinite(d.camera_clearance) else None
+    return result, (round(mm, 1) if mm is not None else None)
+
+
+def summarise_rounds(attempts: list[dict], rounds: list[dict]) -> dict:
+    """The clutter figures of ``rounds`` (each ``round``, ``objects`` placed, ``finished``) from
+    their attempts: per round and overall the grasp success rate (successes / attempts) and the
+    share cleared (objects carried off, i.e. lifted and then off the table, / objects placed);
+    per object also how often it was placed and carried off.  Objects that left the table
+    without being lifted are ``knocked_off``, not cleared."""
+    per_round = []
+    for r in rounds:
+        mine = [a for a in attempts if a["round"] == r["round"]]
+        removed = sorted({n for a in mine for n in a["removed"] if n in a["held"]})
+        knocked = sorted({n for a in mine for n in a["removed"] if n not in a["held"]})
+        wins = sum(int(a["success"]) for a in mine)
+        outcomes = {o: sum(1 for a in mine if a["outcome"] == o) for o in OUTCOMES}
+        per_round.append({"round": r["round"], "finished": r["finished"], "objects": r["objects"],
+                          "removed": removed, "knocked_off": knocked, "attempts": len(mine), "successes": wins,
+                          "grasp_success_rate": wins / len(mine) if mine else 0.0,
+                          "cleared": len(removed) / len(r["objects"]) if r["objects"] else 0.0,
+                          "outcomes": {o: n for o, n in outcomes.items() if n}})
+    per = summarise(attempts)["per_object"]
+    for r in per_round:
+        for name in r["objects"]:
+            o = per.setdefault(name, {"attempts": 0, "successes": 0, "outcomes": {}})
+            o["placed"] = o.get("placed", 0) + 1
+            o["removed"] = o.get("removed", 0) + int(name in r["removed"])
+    n, placed = len(attempts), sum(len(r["objects"]) for r in per_round)
+    return {"per_object": per,
+            "grasp_success_rate": sum(int(a["success"]) for a in attempts) / n if n else 0.0,
+            "cleared": sum(len(r["removed"]) for r in per_round) / placed if placed else 0.0,
+            "rounds": per_round}
+
+
+def write_report(out: Path, meta: dict, attempts: list[dict], rounds: list[dict] | None = None):
+    """report.json (atomically) and attempts.csv from the attempts so far; with ``rounds`` (a
+    clutter trial's) the clutter figures too (``summarise_rounds``)."""
+    report = {**summarise(attempts), **({} if rounds is None else summarise_rounds(attempts, rounds)),
+              "n_attempts": len(attempts), "attempts": attempts, "config": meta}
     tmp = out / "report.json.tmp"
     tmp.write_text(json.dumps(report, indent=1))
     os.replace(tmp, out / "report.json")
     with open(out / "attempts.csv.tmp", "w", newline="") as f:
-        w = csv.DictWriter(f, CSV_FIELDS)
+        w = csv.DictWriter(f, CSV_FIELDS if rounds is None else CLUTTER_CSV_FIELDS)
         w.writeheader()
         for a in attempts:
-            w.writerow(csv_row(a))
+            if rounds is None:
+                w.writerow(csv_row(a))
+            else:
+                w.writerow({"round": a["round"], **csv_row(a), "held": " ".join(a["held"]),
+                            "removed": " ".join(a["removed"])})
     os.replace(out / "attempts.csv.tmp", out / "attempts.csv")
     return report
 
@@ -156,8 +252,9 @@ def summary_plot(report: dict, path: Path):
     a.set_xticks(range(len(names)), names, rotation=45, ha="right")
     a.set_ylim(0, 105)
     a.set_ylabel("grasp success (%)")
+    cleared = f", {100 * report['cleared']:.0f} % cleared" if "cleared" in report else ""
     a.set_title(f"{report['config'].get('objects')}: {100 * report['success_rate']:.1f} % overall "
-                f"({report['n_attempts']} attempts)")
+                f"({report['n_attempts']} attempts{cleared})")
     oc = {k: v for k, v in report["outcomes"].items() if v}
     b.bar(range(len(oc)), list(oc.values()), color="tab:blue")
     b.set_xticks(range(len(oc)), list(oc), rotation=30, ha="right")
@@ -168,78 +265,183 @@ def summary_plot(report: dict, path: Path):
 
 
 def print_table(report: dict, stream=sys.stdout):
+    if "rounds" in report:
+        print(f"\n{'round':>5s} {'placed':>7s} {'cleared':>8s} {'attempts':>8s} {'success':>8s}  outcomes", file=stream)
+        for r in report["rounds"]:
+            print(f"{r['round']:5d} {len(r['objects']):7d} {len(r['removed']):8d} {r['attempts']:8d} "
+                  f"{r['successes']:8d}  {', '.join(f'{k} {v}' for k, v in r['outcomes'].items())}", file=stream)
+        print(f"grasp success {100 * report['grasp_success_rate']:.1f} %, cleared {100 * report['cleared']:.1f} %",
+              file=stream)
     print(f"\n{'object':16s} {'attempts':>8s} {'success':>8s} {'rate':>7s}", file=stream)
     for name, o in report["per_object"].items():
-        print(f"{name:16s} {o['attempts']:8d} {o['successes']:8d} {100 * o['successes'] / o['attempts']:6.1f}%",
-              file=stream)
+        print(f"{name:16s} {o['attempts']:8d} {o['successes']:8d} "
+              f"{100 * o['successes'] / max(o['attempts'], 1):6.1f}%", file=stream)
     print(f"{'overall':16s} {report['n_attempts']:8d} "
           f"{sum(o['successes'] for o in report['per_object'].values()):8d} {100 * report['success_rate']:6.1f}%",
           file=stream)
     print(f"outcomes: {', '.join(f'{k} {v}' for k, v in report['outcomes'].items() if v)}", file=stream)
     print(f"median timings (ms): {report['median_timings_ms']}", file=stream)
+    if "min_camera_clearance_mm" in report:
+        print(f"closest the arm came to the camera's housing: {report['min_camera_clearance_mm']:.1f} mm",
+              file=stream)
 
 
 #: Settings a resumed trial must share with the attempts already in its report.
-RESUME_KEYS = ("objects", "objects_file", "model", "tta", "setup", "driver", "seed")
+RESUME_KEYS = ("objects", "objects_file", "model", "tta", "setup", "driver", "seed", "objects_per_round")
 
 
 def resume_conflicts(previous: dict, now: dict) -> list[str]:
     """What differs between a report's settings (``previous``) and a resumed run's (``now``):
-    the ``RESUME_KEYS``, and fewer trials per object than the report already holds (more are
-    fine: the run adds them)."""
-    out = [f"{k} {previous[k]!r}, now {now.get(k)!r}" for k in RESUME_KEYS
-           if k in previous and previous[k] != now.get(k)]
-    before = previous.get("trials_per_object")
-    if before is not None and now["trials_per_object"] < before:
-        out.append(f"trials_per_object {before}, now {now['trials_per_object']} (fewer)")
+    the scene (an isolated trial's report names none), the ``RESUME_KEYS``, and fewer trials per
+    object or rounds than the report already holds (more are fine: the run adds them)."""
+    out = []
+    if previous and previous.get("scene", "isolated") != now.get("scene", "isolated"):
+        out.append(f"scene {previous.get('scene', 'isolated')!r}, now {now.get('scene', 'isolated')!r}")
+    out += [f"{k} {previous[k]!r}, now {now.get(k)!r}" for k in RESUME_KEYS
+            if k in previous and previous[k] != now.get(k)]
+    for key in ("trials_per_object", "rounds"):
+        before = previous.get(key)
+        if before is not None and key in now and now[key] < before:
+            out.append(f"{key} {before}, now {now[key]} (fewer)")
     return out
+
+
+@dataclass(frozen=True)
+class ClutterPlan:
+    """The rounds of a clutter trial."""
+
+    scene: str                  # ``twin.sim.clutter.SCENES``
+    objects_per_round: int
+    rounds: int
+
+
+def clutter_plan(args: argparse.Namespace, objects: ObjectSet, scene) -> ClutterPlan | None:
+    """The clutter rounds the command line asks for (None: ``--scene isolated``), checked against
+    the object set and the table (``scene``, a ``SceneConfig``; ``clutter.check_fits``).
+
+    Raises:
+        ConfigError: an unknown scene, an option of the other kind of trial, fewer than one round
+            or object per round, more objects per round than the set has (they are distinct) or
+            than fit the table.
+    """
+    if args.scene not in SCENES:
+        raise ConfigError(f"unknown --scene {args.scene!r}: known scenes are {', '.join(SCENES)}")
+    if args.scene == "isolated":
+        given = [o for o, v in (("--objects-per-round", args.objects_per_round), ("--rounds", args.rounds))
+                 if v is not None]
+        if given:
+            raise ConfigError(f"{' and '.join(given)} {'apply' if len(given) > 1 else 'applies'} to the packed and "
+                              "pile scenes, not to --scene isolated")
+        return None
+    if args.trials_per_object is not None:
+        raise ConfigError(f"--trials-per-object applies to --scene isolated; a {args.scene} trial runs --rounds "
+                          "of --objects-per-round objects")
+    plan = ClutterPlan(args.scene, DEFAULT_OBJECTS_PER_ROUND if args.objects_per_round is None
+                       else args.objects_per_round, DEFAULT_ROUNDS if args.rounds is None else args.rounds)
+    if plan.objects_per_round < 1:
+        raise ConfigError(f"--objects-per-round must be at least 1, got {plan.objects_per_round}")
+    if plan.rounds < 1:
+        raise ConfigError(f"--rounds must be at least 1, got {plan.rounds}")
+    if plan.objects_per_round > len(objects):
+        raise ConfigError(f"--objects-per-round {plan.objects_per_round} is more than the {len(objects)} objects "
+                          f"of the set {objects.name!r} (the objects of a round are all different)")
+    clutter.check_fits(plan.scene, list(clutter.measure_footprints(objects).values()), plan.objects_per_round,
+                       scene)
+    return plan
+
+
+def drop_off_point(setup: SetupConfig) -> tuple[float, float, float]:
+    """Where clutter attempts drop what they carried off (m, base frame): ``DROP_OFF_BEYOND_TABLE``
+    beyond the table's edge on the grasping arm's side, ``DROP_OFF_ABOVE_TABLE`` above its top."""
+    side = -1.0 if setup.driver.arm == "right" else 1.0
+    table_z = setup.scene.table_height - setup.robot.base_xyz[2]
+    return (DROP_OFF_X, side * (setup.scene.table_y_half + DROP_OFF_BEYOND_TABLE), table_z + DROP_OFF_ABOVE_TABLE)
+
+
+def round_objects(objects: ObjectSet, n: int, rng: np.random.Generator) -> list[ObjectSpec]:
+    """``n`` different objects of the set, drawn from ``rng`` (a round's, ``round_rng``)."""
+    return [objects.objects[int(i)] for i in rng.choice(len(objects), size=n, replace=False)]
 
 
 class OperatorStage:
     """A real robot: the operator places each object and confirms the grasp (``GripperJudge``).
+    In a clutter round the operator lays out the round's objects and, after each success, names
+    the object the robot carried off.
 
     Args:
         setup: robot and scene of the twin the preview checks on.
         gui: show that twin (the preview) in the PyBullet GUI; without it the driver's preview
             builds a hidden one of its own.
+        scene: ``SCENES``, how a clutter round's objects are laid out.
+        ask: how the operator is asked (``input``).
     """
 
-    def __init__(self, setup: SetupConfig, gui: bool = False):
+    LAYOUTS = {"packed": "upright and close together (a few mm apart)", "pile": "in a pile"}
+
+    def __init__(self, setup: SetupConfig, gui: bool = False, scene: str = "isolated", ask=input):
         self.world = World(setup.robot, setup.scene, gui=True) if gui else None
+        self.scene, self.ask = scene, ask
+        self.remaining: list[str] = []       # a clutter round's objects still on the table
 
     def prepare(self, spec, object_index: int, trial: int) -> SuccessJudge:
-        input(f"Place the {spec.name} in the workspace and press Enter ")
-        return GripperJudge(ask_operator=True)
+        self.ask(f"Place the {spec.name} in the workspace and press Enter ")
+        return GripperJudge(ask_operator=True, ask=self.ask)
+
+    def prepare_round(self, specs: list[ObjectSpec], rng: np.random.Generator) -> list[str]:
+        """Ask for the round's objects on the table (``rng``: the twin's layout, unused here)."""
+        self.remaining = [s.name for s in specs]
+        self.ask(f"Lay out {', '.join(self.remaining)} in the workspace, {self.LAYOUTS[self.scene]}, "
+                 "and press Enter ")
+        return list(self.remaining)
+
+    def judge(self) -> SuccessJudge:
+        return GripperJudge(ask_operator=True, ask=self.ask)
+
+    def conclude(self, judge: SuccessJudge, result) -> AttemptEffect:
+        """After a success, the operator names the object carried off (asked until it is one
+        of those on the table)."""
+        if not result.success:
+            return AttemptEffect(None, [], [])
+        name = ""
+        while name not in self.remaining:
+            name = self.ask(f"Which object did it carry off? [{'/'.join(self.remaining)}] ").strip()
+        self.remaining.remove(name)
+        return AttemptEffect(name, [name], [name])
+
+    def on_table(self) -> list[str]:
+        return list(self.remaining)
 
     def close(self) -> None:
         if self.world is not None:
             self.world.close()
 
 
-def make_stage(setup: SetupConfig, seed: int, gui: bool):
-    """How this setup's attempts are staged and judged: by the twin, when the driver is the
-    twin itself, else by the operator."""
+def make_stage(setup: SetupConfig, seed: int, gui: bool, scene: str = "isolated"):
+    """How this setup's attempts (or clutter rounds, for another ``scene``) are staged and
+    judged: by the twin, when the driver is the twin itself, else by the operator."""
     if driver_class(setup.driver.type).is_twin:
-        return TwinStage(setup, seed, gui=gui)
-    return OperatorStage(setup, gui=gui)
+        return TwinStage(setup, seed, gui=gui) if scene == "isolated" else ClutterStage(setup, scene, gui=gui)
+    return OperatorStage(setup, gui=gui, scene=scene)
 
 
-def previous_report(out: Path, resume: bool) -> tuple[list[dict], dict]:
-    """The attempts and settings of the report in ``out`` that ``--resume`` continues
-    (none without ``--resume``: the report is overwritten, which is said).
+def previous_report(out: Path, resume: bool) -> tuple[list[dict], dict, list[dict]]:
+    """The attempts, settings and clutter rounds (none for an isolated trial) of the report in
+    ``out`` that ``--resume`` continues (none without ``--resume``: the report is overwritten,
+    which is said).
 
     Raises:
         ConfigError: the report is not a trial report.
     """
     path = out / "report.json"
     if not path.is_file():
-        return [], {}
+        return [], {}, []
     if not resume:
         print(f"note: {path} exists and will be overwritten (use --resume to continue it)")
-        return [], {}
+        return [], {}, []
     try:
         saved = json.loads(path.read_text())
-        return saved["attempts"], saved.get("config", {})
+        rounds = [{k: r[k] for k in ("round", "objects", "finished")} for r in saved.get("rounds", [])]
+        return saved["attempts"], saved.get("config", {}), rounds
     except (json.JSONDecodeError, KeyError, TypeError) as exc:
         raise ConfigError(f"{path} is not a trial report ({exc}); remove it or drop --resume") from None
 
@@ -255,9 +457,9 @@ def run_attempts(executive: GraspExecutive, stage, todo, out: Path, meta: dict, 
     for i, spec, t in bar:
         t0 = time.perf_counter()
         judge = stage.prepare(spec, i, t)
-        result = executive.attempt(judge)
+        result, clearance = attempt(executive, judge)
         result.timings_ms["wall"] = 1e3 * (time.perf_counter() - t0)
-        rec = {"object": spec.name, "trial": t, **result.to_dict()}
+        rec = {"object": spec.name, "trial": t, **result.to_dict(), "camera_clearance_mm": clearance}
         rec["timings_ms"] = {k: round(v, 1) for k, v in rec["timings_ms"].items()}
         done.append(rec)
         if overlays:
@@ -267,13 +469,63 @@ def run_attempts(executive: GraspExecutive, stage, todo, out: Path, meta: dict, 
     return report
 
 
+def run_rounds(executive: GraspExecutive, stage, objects: ObjectSet, plan: ClutterPlan, seed: int, out: Path,
+               meta: dict, done: list[dict], rounds: list[dict], overlays: bool) -> dict:
+    """Run the clutter rounds of ``plan`` not finished in ``rounds`` (each ``round``, ``objects``,
+    ``finished``), writing the report after each attempt; the final report.
+
+    A round draws its objects and layout from ``round_rng(seed, round)`` and ends when the table
+    is clear, after ``MAX_FAILURES_IN_A_ROW`` failed attempts, or after N + 2 attempts.  A round
+    found unfinished is dropped, with its attempts, and run again from its start.
+    """
+    from tqdm import tqdm
+
+    finished = {r["round"] for r in rounds if r["finished"]}
+    dropped = sorted({r["round"] for r in rounds} - finished)
+    if dropped:
+        print(f"note: round(s) {dropped} were interrupted and run again from their start")
+    rounds[:] = [r for r in rounds if r["finished"]]
+    done[:] = [a for a in done if a["round"] in finished]
+    report = write_report(out, meta, done, rounds)
+    bar = tqdm([k for k in range(plan.rounds) if k not in finished], desc="clutter rounds", unit="round",
+               dynamic_ncols=True)
+    for k in bar:
+        rng = round_rng(seed, k)
+        rec = {"round": k, "objects": stage.prepare_round(round_objects(objects, plan.objects_per_round, rng), rng),
+               "finished": False}
+        rounds.append(rec)
+        failures = 0
+        for t in range(plan.objects_per_round + 2):
+            if not stage.on_table() or failures >= MAX_FAILURES_IN_A_ROW:
+                break
+            t0 = time.perf_counter()
+            judge = stage.judge()
+            result, clearance = attempt(executive, judge)
+            effect = stage.conclude(judge, result)
+            result.timings_ms["wall"] = 1e3 * (time.perf_counter() - t0)
+            rec_a = {"object": effect.target or NO_TARGET, "trial": t, "round": k, "held": effect.held,
+                     "removed": effect.removed, **result.to_dict(), "camera_clearance_mm": clearance}
+            rec_a["timings_ms"] = {n: round(v, 1) for n, v in rec_a["timings_ms"].items()}
+            done.append(rec_a)
+            if overlays:
+                draw_overlay(result, out / "overlays" / f"r{k:02d}_{t:02d}_{rec_a['object']}_{result.outcome}.png")
+            failures = 0 if result.success else failures + 1
+            report = write_report(out, meta, done, rounds)
+        rec["finished"] = True
+        report = write_report(out, meta, done, rounds)
+        bar.set_postfix(success=f"{100 * report['grasp_success_rate']:.0f}%",
+                        cleared=f"{100 * report['cleared']:.0f}%")
+    return report
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        if args.trials_per_object < 1:
+        if args.trials_per_object is not None and args.trials_per_object < 1:
             raise ConfigError(f"--trials-per-object must be at least 1, got {args.trials_per_object}")
         setup = SetupConfig.from_yaml(args.config)
         objects = load_object_set(args.objects)
+        plan = clutter_plan(args, objects, setup.scene)
         model_path = resolve_model(args.model)
         driver_class(setup.driver.type)           # an unknown driver type, before anything runs
         intr, _ = setup.intrinsics()
@@ -283,7 +535,7 @@ def main(argv=None) -> int:
         out = args.out
         out.mkdir(parents=True, exist_ok=True)
         (out / "overlays").mkdir(exist_ok=True)
-        done, previous = previous_report(out, args.resume)
+        done, previous, rounds = previous_report(out, args.resume)
         table_z = setup.scene.table_height - setup.robot.base_xyz[2]
         box = CropBox(*workspace_crop(intr, T_base_camera, setup.scene.object_x_range, setup.scene.object_y_range,
                                       table_z))
@@ -292,8 +544,10 @@ def main(argv=None) -> int:
     except (ConfigError, CheckpointError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    meta = {"objects": objects.name, "objects_file": objects.source, "trials_per_object": args.trials_per_object,
-            "model": str(model_path), "model_name": detector.name, "k": detector.k, "bf16": detector.bf16,
+    trials = DEFAULT_TRIALS_PER_OBJECT if args.trials_per_object is None else args.trials_per_object
+    counts = ({"trials_per_object": trials} if plan is None else
+              {"scene": plan.scene, "objects_per_round": plan.objects_per_round, "rounds": plan.rounds})
+    meta = {"objects": objects.name, "objects_file": objects.source, **counts, "model": str(model_path), "model_name": detector.name, "k": detector.k, "bf16": detector.bf16,
             "tta": detector.tta, "sparse_layers": sum(c.chosen == "sparse" for c in detector.sparse_choices),
             "setup": setup.source, "driver": setup.driver.type, "seed": args.seed,
             "started": dt.datetime.now().isoformat(timespec="seconds"), "crop_box": [box.x0, box.y0, box.side],
@@ -305,7 +559,7 @@ def main(argv=None) -> int:
               "resume with the same settings, or use another --out", file=sys.stderr)
         return 2
 
-    stage = make_stage(setup, args.seed, args.gui)
+    stage = make_stage(setup, args.seed, args.gui, args.scene)
     try:
         try:
             driver = create_driver(setup, world=stage.world)
@@ -314,15 +568,20 @@ def main(argv=None) -> int:
             print(f"error: {exc}", file=sys.stderr)
             return 2
         finished = {(a["object"], a["trial"]) for a in done}
-        todo = [(i, spec, t) for i, spec in enumerate(objects) for t in range(args.trials_per_object)
+        todo = [(i, spec, t) for i, spec in enumerate(objects) for t in range(trials)
                 if (spec.name, t) not in finished]
+        drop_at = None if plan is None else drop_off_point(setup)
         with driver:
             executive = GraspExecutive(driver, detector, setup.driver.arm, table_z, setup.workspace,
                                        kinematics=driver.kinematics.get(setup.driver.arm),
-                                       config=ExecutiveConfig(guard_force=setup.driver.guard_force))
+                                       config=ExecutiveConfig(guard_force=setup.driver.guard_force, drop_at=drop_at))
             try:
                 driver.gripper_calibrate(setup.driver.arm)
-                report = run_attempts(executive, stage, todo, out, meta, done, overlays=not args.no_overlays)
+                if plan is None:
+                    report = run_attempts(executive, stage, todo, out, meta, done, overlays=not args.no_overlays)
+                else:
+                    report = run_rounds(executive, stage, objects, plan, args.seed, out, meta, done, rounds,
+                                        overlays=not args.no_overlays)
             finally:
                 executive.close()
     finally:

@@ -5,6 +5,7 @@
     camera    the D435 rendered by PyBullet
     driver    the simulated Baxter behind the driver interface
     stage     trial attempts staged and judged in the twin
+    clutter   packed and piled scenes for clutter-removal trials
     preview   real-robot trajectories checked in the twin first
     mirror    the twin following the real robot's joints
     viewer    what ``python -m twin.scene`` shows
