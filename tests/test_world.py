@@ -88,3 +88,19 @@ def test_held_out_objects_refused_for_training(tmp_path):
     f.write_text("name: t\nobjects:\n  - {name: a, urdf: nothing.urdf}\n")
     with pytest.raises(ConfigError, match=r"objects\[0\] \(a\).*not found"):
         load_object_set(f)
+
+
+def test_the_camera_housing_is_bolted_to_the_torso_only_the_arms_hit_it():
+    """A housing moved back into the torso's outline touches the torso, which is no collision;
+    the arms' links still collide with it."""
+    from twin import transforms as tf
+
+    with World() as w:
+        arms = w.arm_links()
+        names = {n for n, i in w.link_index.items() if i in arms}
+        assert {"right_upper_shoulder", "left_upper_shoulder", "r_gripper_l_finger_tip"} <= names
+        assert not {"torso", "head", "pedestal"} & names
+        w.add_camera_body(tf.look_at([0.05, 0.0, 0.45], [0.68, -0.22, -0.18]), collide=True)
+        w.step(10)
+        assert w.client.getContactPoints(bodyA=w.robot, bodyB=w.camera_body) == ()
+        assert w.client.getClosestPoints(w.robot, w.camera_body, 0.0, linkIndexA=w.link_index["torso"])

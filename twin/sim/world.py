@@ -457,10 +457,28 @@ class World:
         pos, quat = tf.to_pos_quat(self.T_world_base @ np.asarray(T_base_camera, dtype=float) @ T_camera_housing)
         self.camera_body = c.createMultiBody(0, col, vis, basePosition=pos.tolist(), baseOrientation=quat.tolist())
         self.camera_body_collides = bool(collide)
-        if not collide:
-            for link in range(-1, c.getNumJoints(self.robot)):
+        # It is bolted to the torso: only the arms can run into it (a mount moved back into the
+        # torso's outline must not read as the torso hitting the camera).
+        arms = self.arm_links()
+        for link in range(-1, c.getNumJoints(self.robot)):
+            if not collide or link not in arms:
                 c.setCollisionFilterPair(self.robot, self.camera_body, link, -1, 0)
         return self.camera_body
+
+    def arm_links(self) -> frozenset[int]:
+        """The robot's links that its arms' joints move (every arm, from its first joint down to
+        the finger tips)."""
+        c = self.client
+        parent = {j: c.getJointInfo(self.robot, j)[16] for j in range(c.getNumJoints(self.robot))}
+        roots = {self.joint_index[self.robot_config.arm(side).joints[0]] for side in self.robot_config.arms}
+        out = set()
+        for j in parent:
+            k = j
+            while k != -1 and k not in roots:
+                k = parent[k]
+            if k != -1:
+                out.add(j)
+        return frozenset(out)
 
     # ------------------------------------------------------------------ joints
     def reset_joints(self, names, positions):
