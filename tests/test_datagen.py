@@ -49,7 +49,7 @@ def test_tiny_run_is_read_by_the_jacquard_loader(tiny_run):
     for i in range(len(src)):
         s = src.load(i)
         h, w = s.depth.shape
-        assert s.rgb.shape == (h, w, 3) and h == w and 250 <= h <= 300
+        assert s.rgb.shape == (h, w, 3) and h == w and 250 <= h <= 340      # the workspace crop: ~320 px
         assert s.mask is not None and s.mask.any()
         assert s.rectangles
         for r in s.rectangles:
