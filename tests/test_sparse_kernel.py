@@ -96,7 +96,8 @@ def test_the_sparse_path_gives_the_folded_models_maps_and_grasp(name, k):
     assert float((a - b).abs().max()) <= 1e-4
     # An untrained network's Q map is low everywhere: take its best peak whatever its height.
     (ga,), (gb,) = decode(*a.numpy(), n=1, threshold=-1e9), decode(*b.numpy(), n=1, threshold=-1e9)
-    assert (ga.x, ga.y) == (gb.x, gb.y)
+    # The same peak: its sub-pixel centre agrees to rounding (float sums in another order).
+    assert ga.x == pytest.approx(gb.x, abs=1e-6) and ga.y == pytest.approx(gb.y, abs=1e-6)
     assert ga.angle == pytest.approx(gb.angle, abs=1e-5) and ga.opening == pytest.approx(gb.opening, abs=1e-3)
 
 

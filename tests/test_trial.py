@@ -176,7 +176,7 @@ def test_blocked_descent_is_reported_blocked_not_a_fault(setup_config, guard):
             # The finger check would move this grasp clear of the jar's top: off, so that the
             # guard is what is tested.
             ex = GraspExecutive(d, det, setup_config.driver.arm, table_z, setup_config.workspace,
-                                config=ExecutiveConfig(guard_force=guard, finger_check=False))
+                                config=ExecutiveConfig(guard_force=guard, finger_check=False, touch_retries=0))
             d.gripper_calibrate(setup_config.driver.arm)
             with ex:
                 r = ex.attempt(TwinJudge(w, "spice_jar"))
@@ -193,6 +193,39 @@ def test_blocked_descent_is_reported_blocked_not_a_fault(setup_config, guard):
             q = d.joint_positions(setup_config.driver.arm)
             neutral = np.array(d.arm_config(setup_config.driver.arm).neutral)
             assert np.max(np.abs(q - neutral)) < 0.05
+
+
+def test_a_descent_stopped_by_one_finger_is_re_aimed_from_the_wrench(setup_config):
+    """The finger check off, a grasp 12 mm off the spice jar's axis puts one finger on its top:
+    the guarded descent stops there, the wrench says which finger touched and where, and the
+    executive moves the grasp back over the jar, descends again and closes on it (this light,
+    smooth jar then slips from the compliant pads at the lift, as it does from a centred grasp)."""
+    from twin.config import SceneConfig
+    from twin.drivers import create_driver
+    from twin.executive import ExecutiveConfig, GraspExecutive
+    from twin.trial import TwinJudge
+
+    jar = load_object_set("set1").get("spice_jar")
+    with World(setup_config.robot, SceneConfig(finger_stiffness=3e4)) as w:
+        d = create_driver(setup_config, world=w)
+        with d:
+            top = placed_top(w, jar, (0.65, -0.20), 0.0)
+            det = ScriptedDetector(top + [0.012, 0.0, 0.0], 0.0, 0.046)
+            with GraspExecutive(d, det, setup_config.driver.arm, w.table_top_z, setup_config.workspace,
+                                config=ExecutiveConfig(guard_force=DEFAULT_GUARD_FORCE, finger_check=False)) as ex:
+                d.gripper_calibrate(setup_config.driver.arm)
+                r = ex.attempt(TwinJudge(w, "spice_jar"))
+            assert r.outcome in ("success", "slipped"), r.message
+            assert r.details.gap_after_close_m > 0.03           # closed on the jar, not beside it
+            descents = [m for m in r.details.motions if m.motion == "descent"]
+            assert len(descents) == 2 and descents[0].stopped_by_contact and not descents[1].stopped_by_contact
+            (touch,) = r.details.touches
+            # The finger on the jar's side touched, beyond its pad's inner face (23 mm from the
+            # TCP), and the grasp moved toward that finger by about the 12 mm it was off.
+            assert abs(touch["contact_mm"]) > 20.0, touch
+            assert np.sign(touch["shift_mm"]) == np.sign(touch["contact_mm"]), touch
+            assert 8.0 < abs(touch["shift_mm"]) < 16.0, touch
+            assert r.details.blocked_force_n <= DEFAULT_GUARD_FORCE + 10.0
 
 
 @pytest.mark.parametrize("offset, expected", [(0.012, "moved"), (0.0, "as is")])

@@ -39,7 +39,7 @@ from twin.perception.selfmask import remove_robot
 from twin.perception.support import SupportFilter
 from twin.selfmask import RobotMask
 from twin.drivers.base import START_TOLERANCE, Driver, DriverError, ExecutionResult
-from twin.finger_clearance import FingerGeometry, local_table_z, refine
+from twin.finger_clearance import FingerGeometry, local_table_z, refine, touch_point, touch_shift
 from twin.grasp import GraspRectangle
 from twin.grasp_geometry import TableGrasp, image_to_table_grasp
 from twin.ik import Kinematics, top_down_pose
@@ -86,6 +86,11 @@ class ExecutiveConfig:
                                        # off the table (clutter removal); None: release it on the
                                        # way back to neutral, where it was lifted
     drop_wait: float = 0.5             # s, after opening at ``drop_at``, for the object to fall
+    touch_retries: int = 1             # a guarded descent stopped by one finger on the object's
+                                       # top: this many times, read from the wrench where the
+                                       # finger touched, move the grasp by what the camera pose
+                                       # was off and descend again (``twin.finger_clearance.
+                                       # touch_shift``); 0: report it blocked at once
 
 
 @dataclass
@@ -101,6 +106,10 @@ class GraspPlan:
                                         # ``guard_height`` over the object's top at full speed
     lift: JointTrajectory               # grasp -> lift (straight line)
     moved: dict | None = None           # the finger check moved the grasp: shift_mm, turn_deg
+    frame: RGBDFrame | None = field(default=None, repr=False)   # the frame it was planned in
+    seen: TableGrasp | None = None      # the grasp in that frame's terms (before ``grasp`` was put
+                                        # onto the table the robot knows)
+    table_here: float | None = None     # m, the table's height as that frame sees it there
 
 
 def _csv(column: str) -> dict:
@@ -176,6 +185,9 @@ class AttemptDetails:
     retreat_error: str | None = None            # the retreat after a judged grasp failed
     drop_off_error: str | None = None           # the object could not be carried to ``drop_at``
     recovered: bool | None = None               # after an error: the arm went back to neutral
+    touches: list[dict] | None = None           # guarded descents stopped by a finger's touch and
+                                                # how each re-aimed the grasp (contact_mm,
+                                                # shift_mm or why not, peak_n)
 
     def to_dict(self) -> dict:
         d = _set_fields(self)
@@ -359,7 +371,6 @@ class GraspExecutive:
         c = self.config
         reasons = []
         q_now = self.driver.joint_positions(self.arm)
-        rest = np.array(self.arm_cfg.neutral)
         for i, rect in enumerate(detection.grasps[:c.max_candidates]):
             try:
                 g = image_to_table_grasp(rect, frame.depth, frame.intrinsics, frame.T_base_camera, self.table_z)
@@ -387,55 +398,107 @@ class GraspExecutive:
                 if ref.shift or ref.turn:
                     moved = {"shift_mm": round(ref.shift * 1e3, 1), "turn_deg": round(math.degrees(ref.turn), 1)}
                     g = ref.grasp
-            offset = self.table_z - table_here
-            if offset:
-                g = dataclasses.replace(g, position=g.position + [0.0, 0.0, offset], top_z=g.top_z + offset)
-            if self.workspace is not None and not self.workspace.contains(g.position):
-                reasons.append(f"#{i}: grasp {np.round(g.position, 3).tolist()} outside the workspace"
-                               + (" (moved clear of a surface)" if moved else ""))
-                continue
-            pre = g.position.copy()
-            pre[2] = max(g.position[2] + c.approach_height, g.top_z + c.min_clearance)
-            lift = g.position + [0.0, 0.0, c.lift_height]
-            # The lines are straight: if both ends are in the box, so is everything between.
-            out = next(((name, p) for name, p in (("pre-grasp", pre), ("lift", lift))
-                        if self.workspace is not None and not self.workspace.contains(p)), None)
-            if out is not None:
-                reasons.append(f"#{i}: the {out[0]} point {np.round(out[1], 3).tolist()} is outside the workspace")
-                continue
-            # The gripper is symmetric: of yaw and yaw + pi, try first the one nearer the wrist's rest.
-            options = []
-            for yaw in (g.yaw, g.yaw + math.pi):
-                r = self.kin.ik(top_down_pose(pre, yaw), rest=rest)
-                if r.success:
-                    options.append((abs(r.q[6] - rest[6]), yaw, r.q))
-            if not options:
-                reasons.append(f"#{i}: no IK solution for the pre-grasp {np.round(pre, 3).tolist()}")
-                continue
-            # A guarded descent slows down just above the object's top, where the fingers may land
-            # on it; an unguarded one is one straight line at full speed.
-            slow_z = (float(np.clip(g.top_z + c.guard_height, g.position[2], pre[2])) if c.guard_force is not None
-                      else float(pre[2]))
-            slow_speed = c.guard_speed_scale if c.guard_force is not None else 1.0
-            split = np.array([pre[0], pre[1], slow_z])
-            for _, yaw, q_pre in sorted(options, key=lambda o: o[0]):
-                fast = self._line(pre, split, yaw, q_pre) if slow_z < pre[2] - 1e-3 else [q_pre]
-                slow = self._line(split, g.position, yaw, fast[-1]) if fast else None
-                up = self._line(g.position, lift, yaw, slow[-1]) if slow else None
-                if slow is None or up is None:
-                    reasons.append(f"#{i}: no IK along the straight {'descent' if slow is None else 'lift'}")
-                    continue
-                try:
-                    approach = plan_joint_motion(self.arm_cfg, q_now, q_pre, self.speed_scale)
-                    descent = plan_path(self.arm_cfg, slow, min(self.speed_scale, slow_speed))
-                    if len(fast) > 1:
-                        descent = plan_path(self.arm_cfg, fast, self.speed_scale) + descent
-                    lift_t = plan_path(self.arm_cfg, up, self.speed_scale)
-                except TrajectoryError as exc:
-                    reasons.append(f"#{i}: {exc}")
-                    continue
-                return GraspPlan(i, rect, g, yaw, approach, descent, lift_t, moved), reasons
+            plan, why = self._plan_motions(i, rect, g, self.table_z - table_here, moved, q_now, frame, table_here)
+            if plan is not None:
+                return plan, reasons
+            reasons.extend(why)
         return None, reasons
+
+    def _plan_motions(self, i: int, rect: GraspRectangle, g: TableGrasp, offset: float, moved: dict | None,
+                      q_now: np.ndarray, frame: RGBDFrame, table_here: float) -> tuple[GraspPlan | None, list[str]]:
+        """The motions for the grasp ``g`` (in the frame's terms; ``offset`` up onto the table the
+        robot knows) from the joints ``q_now``; or None and why not."""
+        c = self.config
+        reasons = []
+        seen = g
+        rest = np.array(self.arm_cfg.neutral)
+        if offset:
+            g = dataclasses.replace(g, position=g.position + [0.0, 0.0, offset], top_z=g.top_z + offset)
+        if self.workspace is not None and not self.workspace.contains(g.position):
+            reasons.append(f"#{i}: grasp {np.round(g.position, 3).tolist()} outside the workspace"
+                           + (" (moved clear of a surface)" if moved else ""))
+            return None, reasons
+        pre = g.position.copy()
+        pre[2] = max(g.position[2] + c.approach_height, g.top_z + c.min_clearance)
+        lift = g.position + [0.0, 0.0, c.lift_height]
+        # The lines are straight: if both ends are in the box, so is everything between.
+        out = next(((name, p) for name, p in (("pre-grasp", pre), ("lift", lift))
+                    if self.workspace is not None and not self.workspace.contains(p)), None)
+        if out is not None:
+            reasons.append(f"#{i}: the {out[0]} point {np.round(out[1], 3).tolist()} is outside the workspace")
+            return None, reasons
+        # The gripper is symmetric: of yaw and yaw + pi, try first the one nearer the wrist's rest.
+        options = []
+        for yaw in (g.yaw, g.yaw + math.pi):
+            r = self.kin.ik(top_down_pose(pre, yaw), rest=rest)
+            if r.success:
+                options.append((abs(r.q[6] - rest[6]), yaw, r.q))
+        if not options:
+            reasons.append(f"#{i}: no IK solution for the pre-grasp {np.round(pre, 3).tolist()}")
+            return None, reasons
+        # A guarded descent slows down just above the object's top, where the fingers may land
+        # on it; an unguarded one is one straight line at full speed.
+        slow_z = (float(np.clip(g.top_z + c.guard_height, g.position[2], pre[2])) if c.guard_force is not None
+                  else float(pre[2]))
+        slow_speed = c.guard_speed_scale if c.guard_force is not None else 1.0
+        split = np.array([pre[0], pre[1], slow_z])
+        for _, yaw, q_pre in sorted(options, key=lambda o: o[0]):
+            fast = self._line(pre, split, yaw, q_pre) if slow_z < pre[2] - 1e-3 else [q_pre]
+            slow = self._line(split, g.position, yaw, fast[-1]) if fast else None
+            up = self._line(g.position, lift, yaw, slow[-1]) if slow else None
+            if slow is None or up is None:
+                reasons.append(f"#{i}: no IK along the straight {'descent' if slow is None else 'lift'}")
+                continue
+            try:
+                approach = plan_joint_motion(self.arm_cfg, q_now, q_pre, self.speed_scale)
+                descent = plan_path(self.arm_cfg, slow, min(self.speed_scale, slow_speed))
+                if len(fast) > 1:
+                    descent = plan_path(self.arm_cfg, fast, self.speed_scale) + descent
+                lift_t = plan_path(self.arm_cfg, up, self.speed_scale)
+            except TrajectoryError as exc:
+                reasons.append(f"#{i}: {exc}")
+                continue
+            return GraspPlan(i, rect, g, yaw, approach, descent, lift_t, moved, frame, seen, table_here), reasons
+        return None, reasons
+
+    def _re_aim(self, plan: GraspPlan, stopped: ExecutionResult, details: AttemptDetails) -> GraspPlan | None:
+        """After a guarded descent stopped on contact: where the wrench says a finger touched
+        the object's top, the grasp moved by what the frame had the object off
+        (``touch_shift``), and the arm straight up to its new pre-grasp height, planned from
+        there; None (said in ``details.touches``) where it cannot be re-aimed."""
+        note = {"peak_n": round(stopped.peak_force, 1)}
+        details.touches = (details.touches or []) + [note]
+        if stopped.contact_wrench is None or plan.frame is None or plan.seen is None:
+            note["why_not"] = "the robot did not say where the touch was"
+            return None
+        a = touch_point(stopped.contact_wrench, plan.seen.yaw, self.fingers)
+        if a is None:
+            note["why_not"] = "the contact force was not upward: a push from the side"
+            return None
+        t = touch_shift(plan.frame, plan.seen, self.fingers, plan.table_here, a)
+        note["contact_mm"] = round(a * 1e3, 1)
+        if t.shift is None:
+            note["why_not"] = t.why
+            return None
+        note["shift_mm"] = round(t.shift * 1e3, 1)
+        axis = np.array([math.cos(plan.seen.yaw), math.sin(plan.seen.yaw), 0.0])
+        seen = dataclasses.replace(plan.seen, position=plan.seen.position + t.shift * axis)
+        offset = float(plan.grasp.position[2] - plan.seen.position[2])
+        pre_z = max(plan.grasp.position[2] + self.config.approach_height, plan.grasp.top_z + self.config.min_clearance)
+        try:
+            up = self._up_from_here(pre_z - float(self.driver.tcp_pose(self.arm)[2, 3]), plan.yaw)
+        except TrajectoryError as exc:
+            note["why_not"] = f"no way up from the touch: {exc}"
+            return None
+        if up is None:
+            note["why_not"] = "no IK straight up from the touch"
+            return None
+        self._run(up, "up from the touch", details)
+        again, why = self._plan_motions(plan.index, plan.rect, seen, offset, plan.moved,
+                                        self.driver.joint_positions(self.arm), plan.frame, plan.table_here)
+        if again is None:
+            note["why_not"] = "; ".join(why) or "no plan for the re-aimed grasp"
+        return again
 
     def _run(self, traj: JointTrajectory, what: str, details: AttemptDetails,
              stop_force: float | None = None) -> ExecutionResult:
@@ -583,6 +646,10 @@ class GraspExecutive:
         if r.stopped_by_contact:
             details.blocked_force_n = round(r.peak_force, 1)
             d.stop(arm)
+            touches = len(details.touches or [])
+            again = self._re_aim(plan, r, details) if touches < self.config.touch_retries else None
+            if again is not None:
+                return self._execute(again, judge, details)
             self._retreat()
             return Outcome.BLOCKED, f"the descent stopped on contact, peak {r.peak_force:.1f} N: {r.message}"
         hit = arm_hits(r.collisions)

@@ -161,17 +161,34 @@ class SurfacePoints:
                 clear = False
             if gap < margin:
                 margin, where = float(gap), name
+        room = min(self._rooms(a, band, dz, fingers, min_points))
+        between = int(np.count_nonzero((np.abs(a) < half - m) & band))
+        return Clearance(clear and room > m, margin, where, between, room)
+
+    def rooms(self, position: np.ndarray, yaw: float, fingers: FingerGeometry,
+              min_points: int = 3) -> tuple[float, float]:
+        """The room (m) beside the near (closing coordinate below 0) and the far pad of a grasp
+        at ``position`` closing along ``yaw``: how far inside each pad's inner face the nearest
+        surface standing above the tips' bottom lies (+inf where nothing does)."""
+        p = self.xyz
+        ca, sa = math.cos(yaw), math.sin(yaw)
+        dx, dy = p[:, 0] - position[0], p[:, 1] - position[1]
+        a, b = dx * ca + dy * sa, -dx * sa + dy * ca
+        band = (np.abs(b) <= fingers.tip_size / 2 + fingers.margin) & (p[:, 2] > self.table_z + TABLE_TOLERANCE)
+        return self._rooms(a, band, p[:, 2] - position[2], fingers, min_points)
+
+    @staticmethod
+    def _rooms(a, band, dz, fingers: FingerGeometry, min_points: int) -> tuple[float, float]:
         # Room beside the pads: how far the nearest surface that stands above the tips' bottom
         # lies inside each pad's inner face (the min_points-th nearest, noise aside).
+        half = fingers.gap_open / 2
         high = band & (dz > -fingers.tip_below_tcp) & (np.abs(a) < half + fingers.tip_size)
-        room = math.inf
+        out = []
         for sign in (-1.0, 1.0):
             side = sign * a[high]
             side = np.sort(half - side[side > -fingers.tip_size])
-            if side.size >= min_points:
-                room = min(room, float(side[min_points - 1]))
-        between = int(np.count_nonzero((np.abs(a) < half - m) & band))
-        return Clearance(clear and room > m, margin, where, between, room)
+            out.append(float(side[min_points - 1]) if side.size >= min_points else math.inf)
+        return out[0], out[1]
 
 
 #: Side (pixels) of the median filter the depth goes through first: the D435's noise (~2.7 mm RMS
@@ -252,3 +269,68 @@ def refine(frame: RGBDFrame, grasp: TableGrasp, fingers: FingerGeometry, table_z
                 best, best_score = Refinement(replace(grasp, position=grasp.position + shift * axis,
                                                       yaw=grasp.yaw + turn), shift, turn, c), score
     return best, as_is
+
+
+#: m, the most a touch re-aims a grasp (``touch_shift``): a hand-eye calibration good to a few
+#: millimetres and tenths of a degree puts the table's objects up to ~12 mm off at the table.
+MAX_TOUCH_SHIFT = 0.015
+
+
+def touch_point(wrench, yaw: float, fingers: FingerGeometry) -> float | None:
+    """Where along the closing direction ``yaw`` (m from the TCP; + toward the pad at +a) the
+    contact that stopped a descent pressed, from the wrench the arm felt: force (N) and torque
+    about the TCP (N m), base frame, (6,).  The contact is taken at the tips' bottom height;
+    None where the force is not mostly upward (a push from the side says nothing of where).
+
+    A force F at r from the TCP gives the torque r x F; with F mostly along +z,
+    r_x = (r_z F_x - t_y) / F_z and r_y = (t_x + r_z F_y) / F_z."""
+    w = np.asarray(wrench, dtype=float)
+    f, t = w[:3], w[3:6]
+    if not np.all(np.isfinite(w)) or f[2] < 1.0 or f[2] < 0.7 * np.linalg.norm(f):
+        return None
+    rz = -fingers.tip_below_tcp
+    rx = (rz * f[0] - t[1]) / f[2]
+    ry = (t[0] + rz * f[1]) / f[2]
+    return float(rx * math.cos(yaw) + ry * math.sin(yaw))
+
+
+@dataclass(frozen=True)
+class TouchShift:
+    """How a touch re-aims a grasp: ``shift`` (m along its closing direction; None: it cannot
+    be re-aimed, ``why``)."""
+
+    shift: float | None
+    contact: float                      # m along the closing direction, where the touch was
+    why: str = ""
+
+
+def touch_shift(frame: RGBDFrame, grasp: TableGrasp, fingers: FingerGeometry, table_z: float,
+                contact: float, max_shift: float = MAX_TOUCH_SHIFT) -> TouchShift:
+    """Re-aim ``grasp`` (in the frame's terms, as the finger check saw it) after its descent
+    stopped on one finger's touch at ``contact`` (``touch_point``).
+
+    The touch tells where the object's edge on that side really is: at the contact, where the
+    edge lies under the tip's inner half (the rounded tip meets it there first), or beyond the
+    tip's middle, where the contact is its lowest point.  The frame put that edge ``room``
+    inside the pad's inner face; the difference is how far the object really is from where the
+    frame (through ``T_base_camera``) shows it.  The grasp moves by that, and onto the middle
+    of the object as the frame saw it between the pads, at most ``max_shift``.
+    """
+    half = fingers.gap_open / 2
+    side = 1.0 if contact > 0 else -1.0
+    if abs(contact) < half - fingers.margin - 0.002:
+        return TouchShift(None, contact, f"the touch was between the pads ({contact * 1e3:+.1f} mm), "
+                                         "not on a finger")
+    pts = SurfacePoints(frame, grasp.position, _radius(fingers), table_z)
+    near, far = pts.rooms(grasp.position, grasp.yaw, fingers)
+    r_t, r_o = (far, near) if side > 0 else (near, far)
+    if not math.isfinite(r_t):
+        return TouchShift(None, contact, "the frame shows nothing under the finger that touched")
+    edge = min(abs(contact), half + fingers.tip_size / 2)
+    error = side * (edge - (half - r_t))                      # real edge - edge as seen
+    centre = side * (r_o - r_t) / 2 if math.isfinite(r_o) else side * fingers.margin
+    shift = error + centre
+    if abs(shift) > max_shift:
+        return TouchShift(None, contact, f"re-aiming would move the grasp {abs(shift) * 1e3:.0f} mm "
+                                         f"(more than {max_shift * 1e3:.0f} mm)")
+    return TouchShift(float(shift), contact)

@@ -544,6 +544,18 @@ class BaxterDriver(Driver):
         f = self.link.endpoint_state(side).msg.wrench.force
         return float(np.linalg.norm(np.array([f.x, f.y, f.z], dtype=float) - bias))
 
+    def _contact_wrench(self, side: str, bias: np.ndarray, torque_bias: np.ndarray) -> tuple[float, ...]:
+        """The contact's force (N) and torque about the TCP (N m), base frame, from Baxter's
+        endpoint wrench (estimated from the joint torques, about Baxter's own endpoint) less its
+        reading at the start of the motion; the torque moved from the endpoint to the TCP."""
+        st = self.link.endpoint_state(side).msg
+        w, p = st.wrench, st.pose.position
+        f = np.array([w.force.x, w.force.y, w.force.z], dtype=float) - bias
+        t = np.array([w.torque.x, w.torque.y, w.torque.z], dtype=float) - torque_bias
+        p_tcp = self.kinematics[side].fk(self._measured(side, "position"))[:3, 3]
+        t = t + np.cross(np.array([p.x, p.y, p.z], dtype=float) - p_tcp, f)
+        return tuple(float(x) for x in np.concatenate([f, t]))
+
     def _track(self, side: str, measured: np.ndarray, commanded: np.ndarray, limits: np.ndarray, what: str):
         """Raise when a joint trails its last setpoint by more than its tracking limit."""
         err = np.abs(measured - commanded)
@@ -564,8 +576,9 @@ class BaxterDriver(Driver):
 
         wd = Watchdog(o.watchdog_timeout, watchdog_stop, clock=self.clock)
         sent_at, late, err, contact, pushed = [], 0, 0.0, None, False
-        f0 = self.link.endpoint_state(side).msg.wrench.force
-        bias = np.array([f0.x, f0.y, f0.z], dtype=float)
+        w0 = self.link.endpoint_state(side).msg.wrench
+        bias = np.array([w0.force.x, w0.force.y, w0.force.z], dtype=float)
+        torque_bias = np.array([w0.torque.x, w0.torque.y, w0.torque.z], dtype=float)
         peak = 0.0
 
         def touched() -> bool:
@@ -619,6 +632,7 @@ class BaxterDriver(Driver):
                     self._send(side, wd, names, final, "the final setpoint")
                     e = float(np.max(np.abs(self._measured(side, "position") - final)))
             settle = self.clock() - t_end
+        wrench = self._contact_wrench(side, bias, torque_bias) if pushed else None
         if stopped:
             self._hold(side)
         intervals = np.diff(sent_at)
@@ -638,7 +652,8 @@ class BaxterDriver(Driver):
             log.info(msg)
         return BaxterExecutionResult(not stopped, sent_at[-1] - sent_at[0] if sent_at else 0.0, len(sent_at),
                                      max(err, e), [contact] if contact else [], msg, stopped_by_contact=pushed,
-                                     peak_force=peak, achieved_rate_hz=rate, max_interval=max_iv,
+                                     peak_force=peak, contact_wrench=wrench, achieved_rate_hz=rate,
+                                     max_interval=max_iv,
                                      late_setpoints=late, settle_time=settle)
 
     def _send(self, side: str, wd: Watchdog, names, q, what: str):

@@ -105,10 +105,12 @@ class SimBaxter(Driver):
                 if stop_force is not None and f > stop_force:
                     collisions |= self._unexpected_contacts(fingers)
                     touched = ", ".join(sorted(self._touching(arm)))
+                    wrench = self.contact_wrench(arm)
                     peak = max(peak, self._halt(arm, q_free))
                     return ExecutionResult(False, sent * dt, sent, err, sorted(collisions, key=str),
                                            f"stopped by contact: {f:.1f} N > {stop_force:g} N ({touched})",
-                                           stopped_by_contact=True, peak_force=peak)
+                                           stopped_by_contact=True, peak_force=peak,
+                                           contact_wrench=tuple(float(x) for x in wrench))
             err = max(err, float(np.max(np.abs(self.joint_positions(arm) - sp.positions))))
             collisions |= self._unexpected_contacts(fingers)
             self._watch_camera(arm)
@@ -175,6 +177,13 @@ class SimBaxter(Driver):
             f = cp[9] * np.asarray(cp[7])
             per_body[other] = per_body.get(other, 0.0) + f
         return float(sum(np.linalg.norm(f) for f in per_body.values()))
+
+    def contact_wrench(self, arm: str) -> np.ndarray:
+        """The scene's force (N) and torque about the TCP (N m) on ``arm``'s links and fingers,
+        base frame, (6,): what a wrist force-torque sensor would read (twin only)."""
+        f, t = self.world.contact_wrench(self._arm_links(arm),
+                                         self.world.link_pose(self.robot.arm(arm).tcp_link)[:3, 3])
+        return np.concatenate([f, t])
 
     def _arm_links(self, arm: str) -> frozenset[int]:
         """The links ``arm``'s joints move (from its first joint down to the finger tips)."""

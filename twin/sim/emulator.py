@@ -300,18 +300,12 @@ class Emulator:
         is ``endpoint_state``'s wrench, the force a guarded move stops on."""
         w = self.world
         arm_links, fingers = self._arm_links[side], self._finger_links[side]
-        R_base_world = tf.inv(w.T_world_base)[:3, :3]
-        p_tcp = w.link_pose(self.setup.robot.arm(side).tcp_link)[:3, 3]
-        force, torque, collision = np.zeros(3), np.zeros(3), False
+        force, torque = w.contact_wrench(arm_links, w.link_pose(self.setup.robot.arm(side).tcp_link)[:3, 3])
+        collision = False
         for cp in w.client.getContactPoints(bodyA=w.robot):
             other, link = cp[2], cp[3]
             if link not in arm_links or other in (w.robot, w.floor):
                 continue
-            f_world = cp[9] * np.asarray(cp[7]) + cp[10] * np.asarray(cp[11]) + cp[12] * np.asarray(cp[13])
-            f = R_base_world @ f_world
-            p = tf.apply(tf.inv(w.T_world_base), np.asarray(cp[5]))
-            force += f
-            torque += np.cross(p - p_tcp, f)
             if link in fingers:
                 collision |= other == w.table and cp[9] > FINGER_TABLE_FORCE
             else:

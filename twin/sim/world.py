@@ -670,6 +670,24 @@ class World:
             kwargs["linkIndexA"] = link_a
         return list(self.client.getContactPoints(**kwargs))
 
+    def contact_wrench(self, links, about: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The force (N) and the torque about the point ``about`` (N m, base frame) that the
+        scene (the table, its objects, the camera) exerts on the robot's ``links`` (link
+        indices), base frame: normal and friction forces of every contact, summed.  What a
+        wrist force-torque sensor at ``about`` feels (the fingers' squeeze on a held object,
+        equal and opposite, cancels)."""
+        R_base_world = tf.inv(self.T_world_base)[:3, :3]
+        T_base_world = tf.inv(self.T_world_base)
+        force, torque = np.zeros(3), np.zeros(3)
+        for cp in self.client.getContactPoints(bodyA=self.robot):
+            if cp[3] not in links or cp[2] in (self.robot, self.floor):
+                continue
+            f = R_base_world @ (cp[9] * np.asarray(cp[7]) + cp[10] * np.asarray(cp[11])
+                                + cp[12] * np.asarray(cp[13]))
+            force += f
+            torque += np.cross(tf.apply(T_base_world, np.asarray(cp[5])) - about, f)
+        return force, torque
+
     # ------------------------------------------------------------------ state
     def save(self) -> SceneState:
         """Snapshot the physics state (positions, velocities, contacts) in memory."""
