@@ -8,7 +8,7 @@ import pytest
 from twin import transforms as tf
 from twin.camera import RGBDFrame
 from twin.config import Intrinsics
-from twin.finger_clearance import FingerGeometry, check, refine
+from twin.finger_clearance import FingerGeometry, SurfacePoints, check, refine, touch_point, touch_shift
 from twin.grasp_geometry import TableGrasp
 
 TABLE_Z = 0.0
@@ -113,3 +113,63 @@ def test_the_table_is_taken_where_the_frame_sees_it():
     pts = SurfacePoints(lifted, np.array([0.0, 0.0, 0.0105]), 0.1, TABLE_Z)
     pts.table_z = TABLE_Z
     assert not pts.check(np.array([0.0, 0.0, 0.0105]), 0.0, FINGERS).clear
+
+
+def wrench_at(r, f):
+    """The wrench (force, torque about the TCP) of a force ``f`` (N) pressing at ``r`` (m from the TCP)."""
+    r, f = np.asarray(r, float), np.asarray(f, float)
+    return np.concatenate([f, np.cross(r, f)])
+
+
+@pytest.mark.parametrize("yaw", [0.0, math.pi / 2, 2.5, -math.pi])
+def test_the_touch_point_is_read_from_the_wrench(yaw):
+    """An upward push at the far tip (28 mm along the closing direction, at the tips' bottom)
+    is located there whatever the yaw; with friction pulling sideways too; a push from the
+    side says nothing of where."""
+    a = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+    r = 0.028 * a + [0.0, 0.0, -FINGERS.tip_below_tcp]
+    assert touch_point(wrench_at(r, [0.0, 0.0, 18.0]), yaw, FINGERS) == pytest.approx(0.028, abs=1e-9)
+    assert touch_point(wrench_at(r, [3.0, -2.0, 18.0]), yaw, FINGERS) == pytest.approx(0.028, abs=1e-9)
+    assert touch_point(wrench_at(-r * [1, 1, -1], [0.0, 0.0, 18.0]), yaw, FINGERS) == pytest.approx(-0.028, abs=2e-3)
+    assert touch_point(wrench_at(r, [18.0, 0.0, 2.0]), yaw, FINGERS) is None
+    assert touch_point(np.zeros(6), yaw, FINGERS) is None
+
+
+def test_the_room_beside_each_pad():
+    """The block 35 mm wide between the 46 mm pads: 5.5 mm each side centred, 12.5 and -1.5 mm
+    (the edge under the far pad) 7 mm off."""
+    frame = frame_of([BLOCK])
+    pts = SurfacePoints(frame, np.zeros(3), 0.1, TABLE_Z)
+    near, far = pts.rooms(grasp(0.0, 0.0, 0.0).position, 0.0, FINGERS)
+    assert near == pytest.approx(0.0055, abs=1.5e-3) and far == pytest.approx(0.0055, abs=1.5e-3)
+    near, far = pts.rooms(grasp(-0.007, 0.0, 0.0).position, 0.0, FINGERS)
+    assert near == pytest.approx(0.0125, abs=1.5e-3) and far == pytest.approx(-0.0015, abs=1.5e-3)
+
+
+@pytest.mark.parametrize("error", [0.006, -0.008, 0.011, 0.016])
+def test_a_touch_re_aims_by_what_the_frame_had_the_object_off(error):
+    """The frame shows the block where it is not: really ``error`` (m) further along x.  A grasp
+    centred on it as seen puts a finger on the real block's top edge; the touch there (at the
+    real edge, where it lies under the tip's inner half) moves the grasp onto the real block's
+    middle; where the edge lies beyond the tip's middle (the contact is there), it moves toward
+    it by less, and a second touch takes it the rest of the way."""
+    frame = frame_of([BLOCK])
+    g = grasp(0.0, 0.0, 0.0)
+    half, edge = FINGERS.gap_open / 2, BLOCK[2] / 2 + abs(error)
+    contact = math.copysign(min(edge, half + FINGERS.tip_size / 2), error)
+    t = touch_shift(frame, g, FINGERS, TABLE_Z, contact)
+    assert t.shift is not None, t.why
+    if edge <= half + FINGERS.tip_size / 2:
+        assert t.shift == pytest.approx(error, abs=1.5e-3)
+    else:
+        assert 0.005 < t.shift * np.sign(error) < abs(error)
+
+
+def test_a_touch_between_the_pads_or_beyond_the_limit_is_not_re_aimed():
+    frame = frame_of([BLOCK])
+    g = grasp(0.0, 0.0, 0.0)
+    assert touch_shift(frame, g, FINGERS, TABLE_Z, 0.005).shift is None            # the palm, the object higher
+    far = touch_shift(frame, g, FINGERS, TABLE_Z, 0.030, max_shift=0.004)
+    assert far.shift is None and "more than 4 mm" in far.why
+    bare = touch_shift(frame_of([]), g, FINGERS, TABLE_Z, 0.028)
+    assert bare.shift is None and "nothing under the finger" in bare.why

@@ -7,6 +7,7 @@ node per process); they skip where ROS is not installed.  The rest runs everywhe
 """
 import contextlib
 import json
+import math
 import re
 import subprocess
 import sys
@@ -504,6 +505,35 @@ def test_a_guarded_move_stops_on_contact_force(rig):
         r = d.execute_trajectory(ARM, approach(d), stop_force=5.0)
         assert r.stopped_by_contact and not r.completed and 5.0 < r.peak_force < 6.0 and d.fault is None
         assert r.setpoints < 50
+
+
+def test_a_guarded_stop_says_where_the_contact_pressed_about_the_tcp(rig):
+    """Baxter's endpoint wrench is about its own endpoint (here 30 mm along x from the TCP);
+    the stop's ``contact_wrench`` is the contact's, about the TCP, less the start's reading:
+    a push at the endpoint reads as pressing 30 mm along x."""
+    from twin.finger_clearance import FingerGeometry, touch_point
+
+    d = fake_driver(rig)
+    real = rig.link.command_joints
+    sent = []
+    rig.link.endpoint_offset = (0.03, 0.0, 0.0)
+    rig.link.force[ARM] = (0.0, 0.0, -12.0)                  # the gripper's weight: the bias
+    rig.link.torque[ARM] = (0.05, -0.02, 0.0)
+
+    def pressing(side, names, q, raw=False):
+        sent.append(1)
+        if len(sent) > 40:
+            rig.link.force[ARM] = (0.0, 0.0, -12.0 + 0.5 * (len(sent) - 40))
+        real(side, names, q, raw)
+
+    with d:
+        rig.link.command_joints = pressing
+        r = d.execute_trajectory(ARM, approach(d), stop_force=5.0)
+    assert r.stopped_by_contact and r.contact_wrench is not None
+    f, t = np.array(r.contact_wrench[:3]), np.array(r.contact_wrench[3:])
+    assert f[:2] == pytest.approx([0.0, 0.0]) and 5.0 < f[2] < 6.0
+    assert touch_point(r.contact_wrench, 0.0, FingerGeometry(gap_open=0.046)) == pytest.approx(0.03, abs=1e-3)
+    assert touch_point(r.contact_wrench, math.pi / 2, FingerGeometry(gap_open=0.046)) == pytest.approx(0.0, abs=1e-3)
 
 
 def test_gripper_not_electric_is_refused_at_connect(rig):

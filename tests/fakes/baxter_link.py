@@ -46,6 +46,7 @@ class FakeBaxterLink:
         self.blocked: set[str] = set()  # joints that do not follow commands (held back)
         self.ui_type = {s: 2 for s in self.sides}              # EndEffectorProperties.ui_type
         self.force = {s: (0.0, 0.0, 0.0) for s in self.sides}  # N, endpoint wrench force, base frame
+        self.torque = {s: (0.0, 0.0, 0.0) for s in self.sides}  # N m, about the endpoint, base frame
         self.endpoint_offset = (0.0, 0.0, 0.0)                 # m, added to the endpoint pose
         self.open_calls = 0
         self._sequence = 0
@@ -84,9 +85,10 @@ class FakeBaxterLink:
         xyz = [a + b for a, b in zip(xyz, self.endpoint_offset)]
         pose = _msg(position=_msg(x=xyz[0], y=xyz[1], z=xyz[2]), orientation=_msg(x=q[0], y=q[1], z=q[2], w=q[3]))
         zero = _msg(x=0.0, y=0.0, z=0.0)
-        f = self.force[side]
+        f, t = self.force[side], self.torque[side]
         return self._stamped(_msg(pose=pose, twist=_msg(linear=zero, angular=zero),
-                                  wrench=_msg(force=_msg(x=f[0], y=f[1], z=f[2]), torque=zero)))
+                                  wrench=_msg(force=_msg(x=f[0], y=f[1], z=f[2]),
+                                              torque=_msg(x=t[0], y=t[1], z=t[2]))))
 
     def collision_state(self, side):
         return self._stamped(_msg(collision_state=self.collision[side]))
