@@ -131,6 +131,7 @@ def test_the_touch_point_is_read_from_the_wrench(yaw):
     assert touch_point(wrench_at(r, [0.0, 0.0, 18.0]), yaw, FINGERS) == pytest.approx(0.028, abs=1e-9)
     assert touch_point(wrench_at(r, [3.0, -2.0, 18.0]), yaw, FINGERS) == pytest.approx(0.028, abs=1e-9)
     assert touch_point(wrench_at(-r * [1, 1, -1], [0.0, 0.0, 18.0]), yaw, FINGERS) == pytest.approx(-0.028, abs=2e-3)
+    assert touch_point(wrench_at(r, [9.0, -4.0, 14.0]), yaw, FINGERS) == pytest.approx(0.028, abs=1e-9)   # a slope
     assert touch_point(wrench_at(r, [18.0, 0.0, 2.0]), yaw, FINGERS) is None
     assert touch_point(np.zeros(6), yaw, FINGERS) is None
 

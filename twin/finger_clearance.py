@@ -280,13 +280,14 @@ def touch_point(wrench, yaw: float, fingers: FingerGeometry) -> float | None:
     """Where along the closing direction ``yaw`` (m from the TCP; + toward the pad at +a) the
     contact that stopped a descent pressed, from the wrench the arm felt: force (N) and torque
     about the TCP (N m), base frame, (6,).  The contact is taken at the tips' bottom height;
-    None where the force is not mostly upward (a push from the side says nothing of where).
+    None where the force is more than 60 degrees from upward (a push from the side says little
+    of where; a tip on a rounded top is pushed up and out, and is read).
 
     A force F at r from the TCP gives the torque r x F; with F mostly along +z,
     r_x = (r_z F_x - t_y) / F_z and r_y = (t_x + r_z F_y) / F_z."""
     w = np.asarray(wrench, dtype=float)
     f, t = w[:3], w[3:6]
-    if not np.all(np.isfinite(w)) or f[2] < 1.0 or f[2] < 0.7 * np.linalg.norm(f):
+    if not np.all(np.isfinite(w)) or f[2] < 1.0 or f[2] < 0.5 * np.linalg.norm(f):
         return None
     rz = -fingers.tip_below_tcp
     rx = (rz * f[0] - t[1]) / f[2]
