@@ -25,6 +25,8 @@ driver:
   gripper_dead_zone: 5.0       # percent of the stroke: a go is done this close to its target (configure)
   moving_force: 100.0          # percent of the gripper's force while closing (configure); a close's force in N overrides it
   # holding_force: 30.0        # percent, force kept on a held object (default: the moving force)
+  guard_force: 15              # N: the descent and the close (until the fingers grip) stop above this endpoint force (null: off)
+  touch_retries: 2             # a descent stopped by one finger on the object's top: re-aimed from the endpoint wrench, tried again
   tcp_warning: 0.005           # m, warn at connect when the twin's TCP and Baxter's endpoint_state differ by more
   preview: true                # run every trajectory in the twin first; refuse collisions
   preview_options:             # twin.sim.preview.TwinPreview

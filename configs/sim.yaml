@@ -8,6 +8,8 @@ driver:
   rate_hz: 100               # setpoint rate, as on the real robot
   guard_force: 15            # N: the descent and the close (until the fingers grip) stop above this
                              # contact force, as on the real robot (null: off)
+  touch_retries: 2           # a descent stopped by one finger on the object's top: re-aimed from the
+                             # wrench and tried again this often (0: reported blocked at once)
 camera:
   type: sim
   intrinsics: ../calibration/d435.yaml

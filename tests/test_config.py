@@ -78,6 +78,13 @@ def test_setup_file(setup_config, tmp_path):
     bad.write_text(text.replace("calibration/d435.yaml", "calibration/missing.yaml"))
     with pytest.raises(ConfigError, match="missing.yaml not found"):
         SetupConfig.from_yaml(bad)
+    assert s.driver.touch_retries == 2
+    for retries in ("-1", "1.5", "yes", "9"):
+        bad.write_text(text.replace("touch_retries: 2", f"touch_retries: {retries}"))
+        with pytest.raises(ConfigError, match=rf"s\.yaml: driver: touch_retries must be a whole number from 0 to 5"):
+            SetupConfig.from_yaml(bad)
+    bad.write_text(text.replace("touch_retries: 2", "touch_retries: 0"))
+    assert SetupConfig.from_yaml(bad).driver.touch_retries == 0
 
 
 def test_setup_typos_and_wrong_types_are_named(setup_config, tmp_path):

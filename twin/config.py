@@ -485,6 +485,8 @@ REAL_ROBOT_SPEED_SCALE = 0.3
 #: ``driver.guard_force`` when a setup file leaves it out (N): the descent and the close stop as
 #: soon as the contact force on the arm and gripper exceeds it.
 DEFAULT_GUARD_FORCE = 15.0
+#: ``driver.touch_retries`` when a setup file leaves it out.
+DEFAULT_TOUCH_RETRIES = 2
 
 
 @dataclass(frozen=True)
@@ -506,6 +508,9 @@ class DriverSettings:
     # N: guarded moves (the descent, the close) stop when the contact force on the arm and
     # gripper exceeds this; null turns the guards off.
     guard_force: float | None = DEFAULT_GUARD_FORCE
+    # A guarded descent stopped by one finger on the object's top is re-aimed from where the
+    # wrench says it touched and tried again, this many times (0: reported blocked at once).
+    touch_retries: int = DEFAULT_TOUCH_RETRIES
 
 
 @dataclass(frozen=True)
@@ -589,14 +594,17 @@ class SetupConfig:
         guard = value(dd, "guard_force", wd, float, default=DEFAULT_GUARD_FORCE, none_ok=True)
         if guard is not None and guard <= 0:
             raise ConfigError(f"{wd}: guard_force must be a positive force (N) or null, got {guard}")
-        common = ("type", "arm", "speed_scale", "rate_hz", "guard_force")
+        retries = value(dd, "touch_retries", wd, default=DEFAULT_TOUCH_RETRIES)
+        if isinstance(retries, bool) or not isinstance(retries, int) or not 0 <= retries <= 5:
+            raise ConfigError(f"{wd}: touch_retries must be a whole number from 0 to 5, got {retries!r}")
+        common = ("type", "arm", "speed_scale", "rate_hz", "guard_force", "touch_retries")
         if dtype != "sim":          # the twin is its own preview: there these keys are unknown options
             common += ("preview", "preview_options")
         preview = value(dd, "preview", wd, bool, default=dtype != "sim")
         preview_options = value(dd, "preview_options", wd, dict, default={}, none_ok=True) or {}
         opts = {k: v for k, v in dd.items() if k not in common}
         driver = DriverSettings(dtype, arm, speed, rate, opts, preview and dtype != "sim", preview_options,
-                                guard)
+                                guard, retries)
         cd = value(d, "camera", w, dict)
         wc = f"{w}: camera"
         noise = value(cd, "noise", wc, default=True)

@@ -33,7 +33,7 @@ import numpy as np
 import pybullet as pb
 
 from twin.camera import RGBDFrame
-from twin.config import DEFAULT_GUARD_FORCE
+from twin.config import DEFAULT_GUARD_FORCE, DEFAULT_TOUCH_RETRIES
 from twin.perception.detector import Detection, GraspDetector
 from twin.perception.selfmask import remove_robot
 from twin.perception.support import SupportFilter
@@ -86,7 +86,7 @@ class ExecutiveConfig:
                                        # off the table (clutter removal); None: release it on the
                                        # way back to neutral, where it was lifted
     drop_wait: float = 0.5             # s, after opening at ``drop_at``, for the object to fall
-    touch_retries: int = 2             # a guarded descent stopped by one finger on the object's
+    touch_retries: int = DEFAULT_TOUCH_RETRIES   # a guarded descent stopped by one finger on the object's
                                        # top: this many times, read from the wrench where the
                                        # finger touched, move the grasp by what the camera pose
                                        # was off and descend again (``twin.finger_clearance.

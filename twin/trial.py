@@ -574,7 +574,8 @@ def main(argv=None) -> int:
         with driver:
             executive = GraspExecutive(driver, detector, setup.driver.arm, table_z, setup.workspace,
                                        kinematics=driver.kinematics.get(setup.driver.arm),
-                                       config=ExecutiveConfig(guard_force=setup.driver.guard_force, drop_at=drop_at))
+                                       config=ExecutiveConfig(guard_force=setup.driver.guard_force, drop_at=drop_at,
+                                                              touch_retries=setup.driver.touch_retries))
             try:
                 driver.gripper_calibrate(setup.driver.arm)
                 if plan is None:
