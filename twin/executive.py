@@ -14,9 +14,13 @@ Stages, each a method with its own timing:
                  they stop as soon as the contact force on the arm and gripper exceeds
                  ``guard_force`` (the fingers on the object's top), and the attempt retreats as
                  blocked.  The descent's last stretch, from just above the object's top, is slow,
-                 so that a stop comes before the force overshoots.  A descent that stops short of
-                 the grasp pose beyond ``START_TOLERANCE`` is blocked too; a little short, the
-                 lift is re-planned from the measured joints.
+                 so that a stop comes before the force overshoots.  A descent stopped by one
+                 finger on the object's top is re-aimed first (``touch_retries`` times): the
+                 wrench at the stop says where the finger touched, and so how far the object
+                 really is from where the frame showed it (a calibration error); the arm goes
+                 straight up, the grasp moves by that, and the descent is tried again.  A descent
+                 that stops short of the grasp pose beyond ``START_TOLERANCE`` is blocked too; a
+                 little short, the lift is re-planned from the measured joints.
 
 Every attempt ends with one outcome (``twin.outcomes.Outcome``).  Success is decided by a judge: in the
 twin from the object's true pose, on the real robot from the gripper (and the operator).
