@@ -361,3 +361,20 @@ def test_after_an_error_the_arm_goes_back_and_a_lift_out_of_the_box_is_not_plann
             q = d.joint_positions(arm)
             assert np.max(np.abs(q - np.array(d.arm_config(arm).neutral))) < 0.05
             assert d.gripper_opening(arm) > 0.04
+
+
+def test_the_touches_say_how_far_the_camera_had_the_objects_off():
+    """Touches on closing directions that span the table give the objects' offset by least
+    squares; touches all along one direction give none."""
+    from twin.trial import touch_summary
+
+    off = np.array([3.0, -5.0])
+    axes = [0.0, 40.0, 95.0, 150.0, -60.0]
+    touched = [{"success": i != 2, "details": {"touches": [
+        {"peak_n": 15.0, "axis_deg": a, "error_mm": float(off @ [np.cos(np.radians(a)), np.sin(np.radians(a))]),
+         "shift_mm": 4.0}]}} for i, a in enumerate(axes)]
+    s = touch_summary(touched)
+    assert s["attempts"] == 5 and s["touches"] == 5 and s["re_aimed"] == 5 and s["succeeded"] == 4
+    assert s["object_offset_mm"] == pytest.approx(off.tolist(), abs=0.11) and s["offset_rms_mm"] <= 0.1
+    one_way = [{"success": True, "details": {"touches": [{"axis_deg": 10.0, "error_mm": 4.0}]}}] * 4
+    assert "object_offset_mm" not in touch_summary(one_way)

@@ -190,8 +190,9 @@ class AttemptDetails:
     drop_off_error: str | None = None           # the object could not be carried to ``drop_at``
     recovered: bool | None = None               # after an error: the arm went back to neutral
     touches: list[dict] | None = None           # guarded descents stopped by a finger's touch and
-                                                # how each re-aimed the grasp (contact_mm,
-                                                # shift_mm or why not, peak_n)
+                                                # how each re-aimed the grasp: peak_n, contact_mm
+                                                # and error_mm along the closing direction
+                                                # axis_deg (base frame), shift_mm or why_not
 
     def to_dict(self) -> dict:
         d = _set_fields(self)
@@ -481,6 +482,9 @@ class GraspExecutive:
             return None
         t = touch_shift(plan.frame, plan.seen, self.fingers, plan.table_here, a)
         note["contact_mm"] = round(a * 1e3, 1)
+        note["axis_deg"] = round(math.degrees(plan.seen.yaw), 1)
+        if t.error is not None:
+            note["error_mm"] = round(t.error * 1e3, 1)
         if t.shift is None:
             note["why_not"] = t.why
             return None

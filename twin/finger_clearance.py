@@ -303,6 +303,8 @@ class TouchShift:
     shift: float | None
     contact: float                      # m along the closing direction, where the touch was
     why: str = ""
+    error: float | None = None          # m along the closing direction: how far the object's edge
+                                        # really is from where the frame showed it
 
 
 def touch_shift(frame: RGBDFrame, grasp: TableGrasp, fingers: FingerGeometry, table_z: float,
@@ -333,5 +335,5 @@ def touch_shift(frame: RGBDFrame, grasp: TableGrasp, fingers: FingerGeometry, ta
     shift = error + centre
     if abs(shift) > max_shift:
         return TouchShift(None, contact, f"re-aiming would move the grasp {abs(shift) * 1e3:.0f} mm "
-                                         f"(more than {max_shift * 1e3:.0f} mm)")
-    return TouchShift(float(shift), contact)
+                                         f"(more than {max_shift * 1e3:.0f} mm)", float(error))
+    return TouchShift(float(shift), contact, error=float(error))

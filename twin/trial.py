@@ -169,6 +169,30 @@ def summarise(attempts: list[dict]) -> dict:
     clear = [a["camera_clearance_mm"] for a in attempts if a.get("camera_clearance_mm") is not None]
     if clear:
         out["min_camera_clearance_mm"] = min(clear)
+    touched = [a for a in attempts if a.get("details", {}).get("touches")]
+    if touched:
+        out["touches"] = touch_summary(touched)
+    return out
+
+
+def touch_summary(touched: list[dict]) -> dict:
+    """What the descents stopped by a finger's touch said (``AttemptDetails.touches``): how many,
+    how many were re-aimed and succeeded, and, where the touches' closing directions span the
+    table, the offset (mm, base x and y) of the objects from where the camera showed them, by
+    least squares over each touch's error along its closing direction.  A consistent offset of
+    several millimetres is the hand-eye calibration's."""
+    notes = [t for a in touched for t in a["details"]["touches"]]
+    out = {"attempts": len(touched), "touches": len(notes),
+           "re_aimed": sum(1 for t in notes if "shift_mm" in t),
+           "succeeded": sum(1 for a in touched if a["success"])}
+    seen = [t for t in notes if "error_mm" in t and "axis_deg" in t]
+    if len(seen) >= 3:
+        A = np.array([[math.cos(math.radians(t["axis_deg"])), math.sin(math.radians(t["axis_deg"]))] for t in seen])
+        e = np.array([t["error_mm"] for t in seen])
+        if np.linalg.svd(A, compute_uv=False)[-1] > 0.3 * math.sqrt(len(seen)):
+            xy = np.linalg.lstsq(A, e, rcond=None)[0]
+            out["object_offset_mm"] = [round(float(v), 1) for v in xy]
+            out["offset_rms_mm"] = round(float(np.sqrt(np.mean((A @ xy - e) ** 2))), 1)
     return out
 
 
@@ -284,6 +308,15 @@ def print_table(report: dict, stream=sys.stdout):
     if "min_camera_clearance_mm" in report:
         print(f"closest the arm came to the camera's housing: {report['min_camera_clearance_mm']:.1f} mm",
               file=stream)
+    t = report.get("touches")
+    if t:
+        print(f"{t['touches']} descents stopped on a finger's touch in {t['attempts']} attempts, {t['re_aimed']} "
+              f"re-aimed; {t['succeeded']} of those attempts succeeded", file=stream)
+        if "object_offset_mm" in t:
+            dx, dy = t["object_offset_mm"]
+            print(f"the touches put the objects ({dx:+.1f}, {dy:+.1f}) mm (base x, y; rms {t['offset_rms_mm']:.1f} "
+                  "mm) from where the camera showed them" + ("; check the hand-eye calibration (docs/calibration.md)"
+                                                            if math.hypot(dx, dy) > 3.0 else ""), file=stream)
 
 
 #: Settings a resumed trial must share with the attempts already in its report.
