@@ -11,7 +11,7 @@ Core (pure: no scene, no robot, no network):
     camera          D435 camera model: frames, project / deproject, depth noise
     grasp           grasp rectangles and the rectangle metric
     grasp_geometry  image grasp <-> table grasp (depth, intrinsics, extrinsics)
-    finger_clearance  do the open fingers come down clear? (depth image, gripper geometry)
+    finger_clearance  do the open fingers come down clear? (depth image, gripper geometry); a touch re-aims
     selfmask        the robot's own pixels in a frame, rendered from its joints and the camera pose
     safety          the one validation every robot command passes
     ik, trajectory  PyBullet IK at Cartesian waypoints; ruckig jerk-limited trajectories
