@@ -192,7 +192,9 @@ class AttemptDetails:
     touches: list[dict] | None = None           # guarded descents stopped by a finger's touch and
                                                 # how each re-aimed the grasp: peak_n, contact_mm
                                                 # and error_mm along the closing direction
-                                                # axis_deg (base frame), shift_mm or why_not
+                                                # axis_deg (base frame), shift_mm or why_not;
+                                                # halfway_back: the other finger touched after a
+                                                # re-aim, which is then halved back
 
     def to_dict(self) -> dict:
         d = _set_fields(self)
@@ -485,12 +487,19 @@ class GraspExecutive:
         note["axis_deg"] = round(math.degrees(plan.seen.yaw), 1)
         if t.error is not None:
             note["error_mm"] = round(t.error * 1e3, 1)
-        if t.shift is None:
+        shift = t.shift
+        last = details.touches[-2] if len(details.touches) > 1 else None
+        if last is not None and "shift_mm" in last and last["contact_mm"] * a < 0:
+            # The other finger touched this time: the last move overshot, and the object lies
+            # between the two aims.  Halfway back.
+            shift = -0.5e-3 * last["shift_mm"]
+            note["halfway_back"] = True
+        if shift is None:
             note["why_not"] = t.why
             return None
-        note["shift_mm"] = round(t.shift * 1e3, 1)
+        note["shift_mm"] = round(shift * 1e3, 1)
         axis = np.array([math.cos(plan.seen.yaw), math.sin(plan.seen.yaw), 0.0])
-        seen = dataclasses.replace(plan.seen, position=plan.seen.position + t.shift * axis)
+        seen = dataclasses.replace(plan.seen, position=plan.seen.position + shift * axis)
         offset = float(plan.grasp.position[2] - plan.seen.position[2])
         pre_z = max(plan.grasp.position[2] + self.config.approach_height, plan.grasp.top_z + self.config.min_clearance)
         try:
