@@ -105,6 +105,25 @@ def test_decode_orders_by_quality_and_limits_count():
     assert decode(*t, threshold=0.95) == []
 
 
+def test_decode_searches_peaks_only_inside_the_mask():
+    """A better grasp outside the mask neither comes back nor suppresses the one inside, though
+    the two lie closer than min_distance."""
+    a = GraspRectangle.from_params(100, 100, 0.0, 60, 30)
+    b = GraspRectangle.from_params(122, 100, 0.0, 60, 30)
+    t = make_targets([a])
+    t[0] *= 0.6
+    tb = make_targets([b])
+    t = np.where(tb[0] > 0, tb, t)                   # b: Q 1.0, beside a (Q 0.6)
+    assert len(decode(*t, min_distance=25)) == 1 and decode(*t, min_distance=25)[0].quality > 0.9
+    mask = np.zeros((NET_SIZE, NET_SIZE), bool)
+    mask[:, :106] = True
+    (g,) = decode(*t, min_distance=25, mask=mask)
+    assert abs(g.x - 100) <= 2 and g.quality < 0.7
+    assert decode(*t, mask=np.zeros((NET_SIZE, NET_SIZE), bool)) == []
+    with pytest.raises(ValueError, match="mask shape"):
+        decode(*t, mask=np.ones((10, 10), bool))
+
+
 def test_decode_accepts_torch_and_batch_of_one():
     r = GraspRectangle.from_params(100, 100, 20 * DEG, 50, 20)
     y = torch.from_numpy(make_targets([r]))[None]

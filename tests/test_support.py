@@ -98,6 +98,27 @@ def test_support_filter(frame):
         SupportFilter(TABLE_Z, min_height=0.3)
 
 
+def test_the_pixel_mask_is_where_objects_can_be(frame):
+    """In the network's input (here the whole frame at half size): the block, not the table,
+    not the robot (marked in the metadata), not outside the workspace; grown a few pixels."""
+    T_net_image = np.array([[0.5, 0.0, 0.0], [0.0, 0.5, 0.0], [0.0, 0.0, 1.0]])
+    shape = (frame.depth.shape[0] // 2, frame.depth.shape[1] // 2)
+    marked = dataclasses.replace(frame, metadata={"robot_mask": robot_mask(frame)})
+    f = SupportFilter(TABLE_Z, Workspace((0.4, -0.5, TABLE_Z), (1.0, 0.2, 0.5)))
+    m = f.pixel_mask(marked, T_net_image, shape, grow=0)
+    block = np.zeros(shape, bool)
+    block[150:165, 125:145] = True
+    assert m[block].mean() > 0.9 and m.sum() <= 1.1 * block.sum()
+    assert not m[50:100, 200:260].any()                       # the arm
+    # Unmarked, the arm 20 cm up stands within max_height: there too; below a lower ceiling not.
+    assert f.pixel_mask(frame, T_net_image, shape, grow=0)[50:100, 200:260].mean() > 0.9
+    assert not SupportFilter(TABLE_Z, max_height=0.15).pixel_mask(frame, T_net_image, shape, grow=0)[50:100, 200:260].any()
+    grown = f.pixel_mask(marked, T_net_image, shape, grow=3)
+    assert grown[m].all() and grown.sum() > m.sum()
+    assert not SupportFilter(TABLE_Z, Workspace((0.9, -0.5, TABLE_Z), (1.0, 0.2, 0.5))).pixel_mask(
+        marked, T_net_image, shape)[block].any()
+
+
 @pytest.fixture(scope="module")
 def arm_over_the_table(setup_config):
     """A twin frame with the right gripper 10 cm above the table inside the workspace crop, a
@@ -151,11 +172,12 @@ def test_detector_finds_no_grasp_on_the_arm(arm_over_the_table):
     assert det.grasps and not any(on(mask, g) for g in det.grasps)
     assert all(on(brick, g) for g in det.grasps)
     assert len(det.grasps_net) == len(det.grasps) <= detector.top_n
-    # The mask in the metadata alone is enough for the filter to refuse the arm, and to say so.
+    # The mask in the metadata alone is enough: the peaks are not even searched on the arm.
     marked = dataclasses.replace(frame, metadata={"robot_mask": mask})
     det = detector.detect(marked, support=support)
     assert det.grasps and not any(on(mask, g) for g in det.grasps)
-    assert any(r.endswith("on the robot") for r in det.rejected)
+    assert all(on(brick, g) for g in det.grasps)
+    assert not any(r.endswith("on the robot") for r in det.rejected)
 
 
 def test_detector_without_support_is_unchanged(arm_over_the_table):

@@ -190,6 +190,7 @@ def decode(
     smooth: bool = True,
     jaw_ratio: float = JAW_RATIO,
     peak_tolerance: float = 0.05,
+    mask: np.ndarray | None = None,
 ) -> list[GraspRectangle]:
     """Grasps from the four predicted maps of one image.
 
@@ -205,6 +206,8 @@ def decode(
             sigma 1 px on width.
         jaw_ratio: jaw width = jaw_ratio * opening (the networks do not predict it).
         peak_tolerance: relative tolerance defining a peak's flat top (see :func:`find_peaks`).
+        mask: (H, W) bool: peaks only where true (searched in the smoothed Q map, so that Q
+            outside does not suppress the peaks inside); None: anywhere.
 
     Returns:
         Rectangles in network-input pixels, best Q first, each with ``quality`` = smoothed Q at its
@@ -219,6 +222,11 @@ def decode(
         c = ndimage.gaussian_filter(c, 2.0)
         s = ndimage.gaussian_filter(s, 2.0)
         w = ndimage.gaussian_filter(w, 1.0)
+    if mask is not None:
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != q.shape:
+            raise ValueError(f"mask shape {mask.shape} differs from the maps' {q.shape}")
+        q = np.where(mask, q, -np.inf)
     grasps = []
     for y, x, value in find_peaks(q, n=n, min_distance=min_distance, threshold=threshold,
                                   rel_tol=peak_tolerance):

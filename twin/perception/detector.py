@@ -100,7 +100,8 @@ class GraspDetector:
     def detect(self, frame: RGBDFrame, support: SupportFilter | None = None) -> Detection:
         """Propose grasps for ``frame`` (its rgb and metric depth).
 
-        With ``support``, ``CANDIDATE_FACTOR * top_n`` candidates are decoded, those the filter
+        With ``support``, the peaks are searched only where the filter's ``pixel_mask`` says
+        an object's surface can be, ``CANDIDATE_FACTOR * top_n`` candidates are decoded, those the filter
         refuses are dropped (``Detection.rejected``: "#i (q Q): reason", i counting candidates
         from 0, best first) and the best ``top_n`` of the rest are returned (candidates below the
         last one kept are not judged).  Without it the ``top_n`` best are returned unfiltered.
@@ -120,7 +121,8 @@ class GraspDetector:
         maps = torch.cat([o.float() for o in out], dim=1)[0].cpu().numpy()
         t2 = time.perf_counter()
         n = self.top_n if support is None else CANDIDATE_FACTOR * self.top_n
-        net = decode(*maps, n=n, threshold=self.threshold, min_distance=self.min_distance)
+        region = None if support is None else support.pixel_mask(frame, pre.T_net_image, maps.shape[1:])
+        net = decode(*maps, n=n, threshold=self.threshold, min_distance=self.min_distance, mask=region)
         grasps = to_image_pixels(net, pre.T_net_image) if net else []
         rejected = []
         if support is not None:
