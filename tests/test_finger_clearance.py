@@ -74,8 +74,9 @@ def test_a_neighbour_under_the_far_finger_is_seen():
     assert not c.clear and c.where == "far finger"
     # 5 mm beyond the pad, nothing clears both the cube and the block.
     assert refine(frame, grasp(0.0, 0.0, 0.0), FINGERS, TABLE_Z)[0] is None
-    # 14 mm beyond it, a few mm away from the cube clears both, and the block stays between.
-    frame = frame_of([BLOCK, (0.052, 0.0, 0.03, 0.03, 0.05)])
+    # 18 mm beyond it (the finger behind the tip reaches 20 mm out), a few mm away from the cube
+    # clears both, and the block stays between.
+    frame = frame_of([BLOCK, (0.056, 0.0, 0.03, 0.03, 0.05)])
     assert not check(frame, grasp(0.0, 0.0, 0.0), FINGERS, TABLE_Z).clear
     ref, _ = refine(frame, grasp(0.0, 0.0, 0.0), FINGERS, TABLE_Z)
     assert ref is not None and ref.clearance.clear and ref.clearance.between >= 5
@@ -158,12 +159,25 @@ def test_a_touch_re_aims_by_what_the_frame_had_the_object_off(error):
     g = grasp(0.0, 0.0, 0.0)
     half, edge = FINGERS.gap_open / 2, BLOCK[2] / 2 + abs(error)
     contact = math.copysign(min(edge, half + FINGERS.tip_size / 2), error)
-    t = touch_shift(frame, g, FINGERS, TABLE_Z, contact)
+    t = touch_shift(frame, g, FINGERS, TABLE_Z, contact, max_shift=0.02)
     assert t.shift is not None, t.why
     if edge <= half + FINGERS.tip_size / 2:
         assert t.shift == pytest.approx(error, abs=1.5e-3)
     else:
         assert 0.005 < t.shift * np.sign(error) < abs(error)
+
+
+def test_a_neighbour_under_the_outside_of_a_finger_moves_the_grasp_away_from_it():
+    """A touch 42 mm out, beyond the tip's outer face (41 mm), is a neighbour's edge under the
+    finger behind the tip (43.3 mm): away from it by the overlap and a little, when the block
+    leaves the room; a block that fills the gap leaves none."""
+    g = grasp(0.0, 0.0, 0.0)
+    t = touch_shift(frame_of([BLOCK]), g, FINGERS, TABLE_Z, 0.042)
+    assert t.shift == pytest.approx(-(FINGERS.finger_reach - 0.042 + 2 * FINGERS.margin)) and t.error is None
+    assert touch_shift(frame_of([BLOCK]), g, FINGERS, TABLE_Z, -0.042).shift > 0
+    wide = frame_of([(0.0, 0.0, 0.045, 0.105, 0.021)])
+    t = touch_shift(wide, g, FINGERS, TABLE_Z, 0.042)
+    assert t.shift is None and "no 3.3 mm to move away" in t.why
 
 
 def test_a_touch_between_the_pads_or_beyond_the_limit_is_not_re_aimed():

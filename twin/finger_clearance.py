@@ -37,7 +37,11 @@ class FingerGeometry:
     """
 
     gap_open: float                    # pad gap fully open (the inner faces of the tips)
-    tip_size: float = 0.016            # the half-round tips' diameter, along and across
+    tip_size: float = 0.018            # the half-round tips' size, along and across (the
+                                       # URDF's collision mesh: 23.1-41.1 mm from the TCP, ±9 mm)
+    finger_reach: float = 0.0433       # how far from the TCP the finger's outer face lies along
+                                       # the closing direction, from the tip up to the palm (the
+                                       # finger behind the tip stands 2 mm proud of it)
     tip_below_tcp: float = 0.0053      # the tips' lowest point below the TCP
     palm_half: tuple[float, float] = (0.045, 0.030)   # palm half extents (a, b)
     palm_above_tcp: float = 0.105      # the palm's lowest point above the TCP
@@ -142,9 +146,10 @@ class SurfacePoints:
         m, half = fingers.margin, fingers.gap_open / 2
         tip_b = fingers.tip_size / 2 + m
         band = (np.abs(b) <= tip_b) & above
+        reach = max(fingers.finger_reach, half + fingers.tip_size)
         footprints = {
-            "near finger": band & (a <= -half + m) & (a >= -half - fingers.tip_size - m),
-            "far finger": band & (a >= half - m) & (a <= half + fingers.tip_size + m),
+            "near finger": band & (a <= -half + m) & (a >= -reach - m),
+            "far finger": band & (a >= half - m) & (a <= reach + m),
         }
         bottoms = {"near finger": -fingers.tip_below_tcp, "far finger": -fingers.tip_below_tcp}
         palm = (np.abs(a) <= fingers.palm_half[0] + m) & (np.abs(b) <= fingers.palm_half[1] + m) & above
@@ -312,7 +317,9 @@ def touch_shift(frame: RGBDFrame, grasp: TableGrasp, fingers: FingerGeometry, ta
     """Re-aim ``grasp`` (in the frame's terms, as the finger check saw it) after its descent
     stopped on one finger's touch at ``contact`` (``touch_point``).
 
-    The touch tells where the object's edge on that side really is: at the contact, where the
+    A touch beyond the tip's outer face is a neighbour under the outside of the finger: the
+    grasp moves away from it by the overlap, where the object leaves the room on the other side.
+    Otherwise the touch tells where the object's edge on that side really is: at the contact, where the
     edge lies under the tip's inner half (the rounded tip meets it there first), or beyond the
     tip's middle, where the contact is its lowest point.  The frame put that edge ``room``
     inside the pad's inner face; the difference is how far the object really is from where the
@@ -327,6 +334,15 @@ def touch_shift(frame: RGBDFrame, grasp: TableGrasp, fingers: FingerGeometry, ta
     pts = SurfacePoints(frame, grasp.position, _radius(fingers), table_z)
     near, far = pts.rooms(grasp.position, grasp.yaw, fingers)
     r_t, r_o = (far, near) if side > 0 else (near, far)
+    outer = half + fingers.tip_size
+    if abs(contact) > outer:
+        # Beyond the tip's outer face: a neighbour's edge under the outside of the finger.  Away
+        # from it, by as much as the finger overlaps it, if the object leaves that much room.
+        away = max(fingers.finger_reach, outer) - abs(contact) + 2 * fingers.margin
+        if not r_o > away + fingers.margin:
+            return TouchShift(None, contact, f"a neighbour under the outside of the finger ({abs(contact) * 1e3:.1f} "
+                                             f"mm out), and the object leaves no {away * 1e3:.1f} mm to move away")
+        return TouchShift(float(-side * away), contact)
     if not math.isfinite(r_t):
         return TouchShift(None, contact, "the frame shows nothing under the finger that touched")
     edge = min(abs(contact), half + fingers.tip_size / 2)

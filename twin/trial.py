@@ -177,15 +177,18 @@ def summarise(attempts: list[dict]) -> dict:
 
 def touch_summary(touched: list[dict]) -> dict:
     """What the descents stopped by a finger's touch said (``AttemptDetails.touches``): how many,
-    how many were re-aimed and succeeded, and, where the touches' closing directions span the
-    table, the offset (mm, base x and y) of the objects from where the camera showed them, by
-    least squares over each touch's error along its closing direction.  A consistent offset of
+    how many were re-aimed and succeeded, and, where the closing directions of the touches
+    that led to a grasp span the table, the offset (mm, base x and y) of the objects from where
+    the camera showed them, by least squares over each touch's error along its direction.  A consistent offset of
     several millimetres is the hand-eye calibration's."""
     notes = [t for a in touched for t in a["details"]["touches"]]
     out = {"attempts": len(touched), "touches": len(notes),
            "re_aimed": sum(1 for t in notes if "shift_mm" in t),
            "succeeded": sum(1 for a in touched if a["success"])}
-    seen = [t for t in notes if "error_mm" in t and "axis_deg" in t]
+    # Only the touches whose re-aim led to a grasp: those were the object's own edge, seen off
+    # by the camera pose (a neighbour's, in clutter, says nothing of it).
+    seen = [t for a in touched if a["success"] for t in a["details"]["touches"]
+            if "error_mm" in t and "axis_deg" in t and "shift_mm" in t]
     if len(seen) >= 3:
         A = np.array([[math.cos(math.radians(t["axis_deg"])), math.sin(math.radians(t["axis_deg"]))] for t in seen])
         e = np.array([t["error_mm"] for t in seen])
