@@ -378,3 +378,34 @@ def test_the_touches_say_how_far_the_camera_had_the_objects_off():
     assert s["object_offset_mm"] == pytest.approx(off.tolist(), abs=0.11) and s["offset_rms_mm"] <= 0.1
     one_way = [{"success": True, "details": {"touches": [{"axis_deg": 10.0, "error_mm": 4.0}]}}] * 4
     assert "object_offset_mm" not in touch_summary(one_way)
+
+
+def test_a_remembered_failure_is_not_tried_again(setup_config):
+    """Clutter removal remembers a round's failed grasps: the same candidate (its closing
+    direction either way round) is skipped with a reason until the executive forgets."""
+    import math
+
+    from twin.drivers import create_driver
+    from twin.executive import FAILED_BEFORE, AttemptResult, BaseGrasp, GraspExecutive
+    from twin.outcomes import Outcome
+
+    cube = load_object_set("set1").get("toy_cube")
+    with World(setup_config.robot, setup_config.scene) as w:
+        d = create_driver(setup_config, world=w)
+        with d:
+            top = placed_top(w, cube, (0.65, -0.20), 0.0)
+            det = ScriptedDetector(top, 0.0, 0.046)
+            with GraspExecutive(d, det, setup_config.driver.arm, w.table_top_z, setup_config.workspace) as ex:
+                frame, detection = ex.perceive()
+                plan, _ = ex.plan(frame, detection)
+                assert plan is not None
+                p = plan.grasp.position
+                failed = AttemptResult(Outcome.NO_CONTACT, grasp_base=BaseGrasp(
+                    float(p[0]) + 0.01, float(p[1]), float(p[2]), math.degrees(plan.yaw) + 180.0, 0.04, float(p[2])))
+                ex.remember_failure(AttemptResult(Outcome.SUCCESS, grasp_base=failed.grasp_base))   # not a failure
+                assert ex.plan(frame, detection)[0] is not None
+                ex.remember_failure(failed)
+                again, reasons = ex.plan(frame, detection)
+                assert again is None and FAILED_BEFORE in reasons[0], reasons
+                ex.forget()
+                assert ex.plan(frame, detection)[0] is not None

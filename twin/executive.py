@@ -53,6 +53,8 @@ from twin.trajectory import JointTrajectory, TrajectoryError, plan_joint_motion,
 
 #: The reason a candidate was skipped when its open fingers would land on a surface.
 FINGERS_BLOCKED = "fingers not clear"
+#: The reason a candidate was skipped where a grasp failed before (``GraspExecutive.remember_failure``).
+FAILED_BEFORE = "a grasp failed there before"
 
 #: A descent that stops more than this short of the grasp pose (rad, any joint) gets its lift
 #: re-planned from the measured joints (beyond ``START_TOLERANCE`` it counts as blocked).
@@ -90,6 +92,9 @@ class ExecutiveConfig:
                                        # off the table (clutter removal); None: release it on the
                                        # way back to neutral, where it was lifted
     drop_wait: float = 0.5             # s, after opening at ``drop_at``, for the object to fall
+    avoid_radius: float = 0.015        # m, and
+    avoid_turn: float = math.radians(30.0)   # rad: a candidate this near a remembered failed
+                                       # grasp is skipped (``GraspExecutive.remember_failure``)
     touch_retries: int = DEFAULT_TOUCH_RETRIES   # a guarded descent stopped by one finger on the object's
                                        # top: this many times, read from the wrench where the
                                        # finger touched, move the grasp by what the camera pose
@@ -308,6 +313,27 @@ class GraspExecutive:
         c = self.config
         self.robot_mask = RobotMask(driver.robot) if c.self_mask else None
         self.support = SupportFilter(table_z, workspace) if c.support_check else None
+        self.failed: list[tuple[float, float, float]] = []     # (x, y, yaw rad), base frame
+
+    def remember_failure(self, result: "AttemptResult") -> None:
+        """Keep a failed attempt's grasp: until ``forget``, candidates within ``avoid_radius``
+        and ``avoid_turn`` of it are skipped (the same frame of an unchanged scene would
+        otherwise propose the same grasp again).  Clutter removal remembers a round's failures."""
+        g = result.grasp_base
+        if g is not None and not result.success and result.outcome is not Outcome.ERROR:
+            self.failed.append((g.x, g.y, math.radians(g.yaw_deg)))
+
+    def forget(self) -> None:
+        """Forget the failed grasps (a new scene)."""
+        self.failed.clear()
+
+    def _failed_near(self, g: TableGrasp) -> bool:
+        c = self.config
+        for x, y, yaw in self.failed:
+            turn = abs((g.yaw - yaw + math.pi / 2) % math.pi - math.pi / 2)
+            if math.hypot(g.position[0] - x, g.position[1] - y) <= c.avoid_radius and turn <= c.avoid_turn:
+                return True
+        return False
 
     def close(self) -> None:
         """Free the self-mask's renderer (the driver stays the caller's)."""
@@ -405,6 +431,10 @@ class GraspExecutive:
                 if ref.shift or ref.turn:
                     moved = {"shift_mm": round(ref.shift * 1e3, 1), "turn_deg": round(math.degrees(ref.turn), 1)}
                     g = ref.grasp
+            if self.failed and self._failed_near(g):
+                reasons.append(f"#{i}: {FAILED_BEFORE} (within {c.avoid_radius * 1e3:.0f} mm and "
+                               f"{math.degrees(c.avoid_turn):.0f} deg)")
+                continue
             plan, why = self._plan_motions(i, rect, g, self.table_z - table_here, moved, q_now, frame, table_here)
             if plan is not None:
                 return plan, reasons
@@ -615,7 +645,7 @@ class GraspExecutive:
             if plan is not None:
                 details.fingers_moved = plan.moved
             if plan is None:
-                clearance_only = reasons and all(FINGERS_BLOCKED in r for r in reasons)
+                clearance_only = reasons and all(FINGERS_BLOCKED in r or FAILED_BEFORE in r for r in reasons)
                 res.outcome = Outcome.NO_CLEAR_GRASP if clearance_only else Outcome.IK_FAILED
                 res.message = "; ".join(reasons[-3:])
                 return res

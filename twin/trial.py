@@ -531,6 +531,7 @@ def run_rounds(executive: GraspExecutive, stage, objects: ObjectSet, plan: Clutt
                "finished": False}
         rounds.append(rec)
         failures = 0
+        executive.forget()
         for t in range(plan.objects_per_round + 2):
             if not stage.on_table() or failures >= MAX_FAILURES_IN_A_ROW:
                 break
@@ -546,6 +547,8 @@ def run_rounds(executive: GraspExecutive, stage, objects: ObjectSet, plan: Clutt
             if overlays:
                 draw_overlay(result, out / "overlays" / f"r{k:02d}_{t:02d}_{rec_a['object']}_{result.outcome}.png")
             failures = 0 if result.success else failures + 1
+            # The next look at this scene skips where this grasp failed.
+            executive.remember_failure(result)
             report = write_report(out, meta, done, rounds)
         rec["finished"] = True
         report = write_report(out, meta, done, rounds)
