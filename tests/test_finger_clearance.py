@@ -133,6 +133,8 @@ def test_the_touch_point_is_read_from_the_wrench(yaw):
     assert touch_point(wrench_at(r, [3.0, -2.0, 18.0]), yaw, FINGERS) == pytest.approx(0.028, abs=1e-9)
     assert touch_point(wrench_at(-r * [1, 1, -1], [0.0, 0.0, 18.0]), yaw, FINGERS) == pytest.approx(-0.028, abs=2e-3)
     assert touch_point(wrench_at(r, [9.0, -4.0, 14.0]), yaw, FINGERS) == pytest.approx(0.028, abs=1e-9)   # a slope
+    # The wrench the arm exerts (every sign flipped): the same point.
+    assert touch_point(-wrench_at(r, [3.0, -2.0, 18.0]), yaw, FINGERS) == pytest.approx(0.028, abs=1e-9)
     assert touch_point(wrench_at(r, [18.0, 0.0, 2.0]), yaw, FINGERS) is None
     assert touch_point(np.zeros(6), yaw, FINGERS) is None
 
@@ -172,12 +174,19 @@ def test_a_neighbour_under_the_outside_of_a_finger_moves_the_grasp_away_from_it(
     finger behind the tip (43.3 mm): away from it by the overlap and a little, when the block
     leaves the room; a block that fills the gap leaves none."""
     g = grasp(0.0, 0.0, 0.0)
+    assert FINGERS.reach == pytest.approx(0.0433)
     t = touch_shift(frame_of([BLOCK]), g, FINGERS, TABLE_Z, 0.042)
-    assert t.shift == pytest.approx(-(FINGERS.finger_reach - 0.042 + 2 * FINGERS.margin)) and t.error is None
+    assert t.shift == pytest.approx(-(FINGERS.reach - 0.042 + 2 * FINGERS.margin)) and t.error is None
     assert touch_shift(frame_of([BLOCK]), g, FINGERS, TABLE_Z, -0.042).shift > 0
     wide = frame_of([(0.0, 0.0, 0.045, 0.105, 0.021)])
     t = touch_shift(wide, g, FINGERS, TABLE_Z, 0.042)
     assert t.shift is None and "no 3.3 mm to move away" in t.why
+    # The block 4 mm toward the touched finger (room 1.5 mm inside it, 9.5 mm inside the other):
+    # moving away from the neighbour would put that finger on the block, so it does not.
+    off = frame_of([(0.004, 0.0, 0.035, 0.105, 0.021)])
+    assert touch_shift(off, g, FINGERS, TABLE_Z, 0.042).shift is None
+    assert touch_shift(off, g, FINGERS, TABLE_Z, -0.042).shift == pytest.approx(
+        FINGERS.reach - 0.042 + 2 * FINGERS.margin)
 
 
 def test_a_touch_between_the_pads_or_beyond_the_limit_is_not_re_aimed():

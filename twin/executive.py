@@ -314,6 +314,7 @@ class GraspExecutive:
         self.robot_mask = RobotMask(driver.robot) if c.self_mask else None
         self.support = SupportFilter(table_z, workspace) if c.support_check else None
         self.failed: list[tuple[float, float, float]] = []     # (x, y, yaw rad), base frame
+        self._executed: GraspPlan | None = None                # the plan carried out last
 
     def remember_failure(self, result: "AttemptResult") -> None:
         """Keep a failed attempt's grasp: until ``forget``, candidates within ``avoid_radius``
@@ -498,11 +499,13 @@ class GraspExecutive:
             return GraspPlan(i, rect, g, yaw, approach, descent, lift_t, moved, frame, seen, table_here), reasons
         return None, reasons
 
-    def _re_aim(self, plan: GraspPlan, stopped: ExecutionResult, details: AttemptDetails) -> GraspPlan | None:
+    def _re_aim(self, plan: GraspPlan, stopped: ExecutionResult, details: AttemptDetails,
+                allowed: bool = True) -> GraspPlan | None:
         """After a guarded descent stopped on contact: where the wrench says a finger touched
         the object's top, the grasp moved by what the frame had the object off
         (``touch_shift``), and the arm straight up to its new pre-grasp height, planned from
-        there; None (said in ``details.touches``) where it cannot be re-aimed."""
+        there; None (said in ``details.touches``) where it cannot be re-aimed, or is not
+        ``allowed`` (no re-aims left: the touch is only noted)."""
         note = {"peak_n": round(stopped.peak_force, 1)}
         details.touches = (details.touches or []) + [note]
         if stopped.contact_wrench is None or plan.frame is None or plan.seen is None:
@@ -512,16 +515,22 @@ class GraspExecutive:
         if a is None:
             note["why_not"] = "the contact force was not upward: a push from the side"
             return None
-        t = touch_shift(plan.frame, plan.seen, self.fingers, plan.table_here, a)
         note["contact_mm"] = round(a * 1e3, 1)
         note["axis_deg"] = round(math.degrees(plan.seen.yaw), 1)
+        if not allowed:
+            note["why_not"] = f"no re-aims left (touch_retries {self.config.touch_retries})"
+            return None
+        t = touch_shift(plan.frame, plan.seen, self.fingers, plan.table_here, a)
         if t.error is not None:
             note["error_mm"] = round(t.error * 1e3, 1)
         shift = t.shift
+        half = self.fingers.gap_open / 2
+        on_a_tip = half - self.fingers.margin - 0.002 <= abs(a) <= half + self.fingers.tip_size
         last = details.touches[-2] if len(details.touches) > 1 else None
-        if last is not None and "shift_mm" in last and last["contact_mm"] * a < 0:
-            # The other finger touched this time: the last move overshot, and the object lies
-            # between the two aims.  Halfway back.
+        if (on_a_tip and last is not None and "error_mm" in last and "shift_mm" in last
+                and "why_not" not in last and last["contact_mm"] * a < 0):
+            # The other finger's tip touched after a re-aim onto the object's edge: that move
+            # overshot, and the object lies between the two aims.  Halfway back.
             shift = -0.5e-3 * last["shift_mm"]
             note["halfway_back"] = True
         if shift is None:
@@ -649,15 +658,16 @@ class GraspExecutive:
                 res.outcome = Outcome.NO_CLEAR_GRASP if clearance_only else Outcome.IK_FAILED
                 res.message = "; ".join(reasons[-3:])
                 return res
-            g = plan.grasp
             res.grasp_image = ImageGrasp.of(plan.rect, plan.index)
-            res.grasp_base = BaseGrasp(float(g.position[0]), float(g.position[1]), float(g.position[2]),
-                                       float(np.degrees(plan.yaw)), float(g.opening), float(g.top_z))
+            res.grasp_base = self._base_grasp(plan)
             t2 = time.perf_counter()
+            self._executed = plan
             try:
                 res.outcome, res.message = self._execute(plan, judge, details)
             finally:
                 timings["execution"] = 1e3 * (time.perf_counter() - t2)
+                if self._executed is not plan:         # re-aimed after a touch: the grasp made
+                    res.grasp_base = self._base_grasp(self._executed)
         except (SafetyError, TrajectoryError, DriverError, ValueError, RuntimeError, pb.error) as exc:
             res.outcome, res.message = Outcome.ERROR, f"{type(exc).__name__}: {exc}"
             try:
@@ -674,8 +684,15 @@ class GraspExecutive:
                 res.message += f"; the arm could not go back to neutral ({type(again).__name__}: {again})"
         return res
 
+    @staticmethod
+    def _base_grasp(plan: GraspPlan) -> BaseGrasp:
+        g = plan.grasp
+        return BaseGrasp(float(g.position[0]), float(g.position[1]), float(g.position[2]),
+                         float(np.degrees(plan.yaw)), float(g.opening), float(g.top_z))
+
     def _execute(self, plan: GraspPlan, judge: SuccessJudge, details: AttemptDetails) -> tuple[Outcome, str]:
         d, arm = self.driver, self.arm
+        self._executed = plan
         finger_table = False
 
         def arm_hits(collisions: list[Contact]) -> list[str]:
@@ -693,8 +710,7 @@ class GraspExecutive:
         if r.stopped_by_contact:
             details.blocked_force_n = round(r.peak_force, 1)
             d.stop(arm)
-            touches = len(details.touches or [])
-            again = self._re_aim(plan, r, details) if touches < self.config.touch_retries else None
+            again = self._re_aim(plan, r, details, len(details.touches or []) < self.config.touch_retries)
             if again is not None:
                 return self._execute(again, judge, details)
             self._retreat()

@@ -39,13 +39,18 @@ class FingerGeometry:
     gap_open: float                    # pad gap fully open (the inner faces of the tips)
     tip_size: float = 0.018            # the half-round tips' size, along and across (the
                                        # URDF's collision mesh: 23.1-41.1 mm from the TCP, ±9 mm)
-    finger_reach: float = 0.0433       # how far from the TCP the finger's outer face lies along
-                                       # the closing direction, from the tip up to the palm (the
-                                       # finger behind the tip stands 2 mm proud of it)
+    finger_proud: float = 0.0023       # how far the finger behind the tip stands out beyond the
+                                       # tip's outer face, from the tip up to the palm (the URDF's:
+                                       # 43.3 mm from the TCP at the full gap)
     tip_below_tcp: float = 0.0053      # the tips' lowest point below the TCP
     palm_half: tuple[float, float] = (0.045, 0.030)   # palm half extents (a, b)
     palm_above_tcp: float = 0.105      # the palm's lowest point above the TCP
     margin: float = 0.001              # added around every footprint (position error)
+
+    @property
+    def reach(self) -> float:
+        """How far from the TCP the finger's outer face lies along the closing direction (m)."""
+        return self.gap_open / 2 + self.tip_size + max(self.finger_proud, 0.0)
 
     @classmethod
     def of(cls, gripper: GripperConfig, **kwargs) -> "FingerGeometry":
@@ -146,7 +151,7 @@ class SurfacePoints:
         m, half = fingers.margin, fingers.gap_open / 2
         tip_b = fingers.tip_size / 2 + m
         band = (np.abs(b) <= tip_b) & above
-        reach = max(fingers.finger_reach, half + fingers.tip_size)
+        reach = fingers.reach
         footprints = {
             "near finger": band & (a <= -half + m) & (a >= -reach - m),
             "far finger": band & (a >= half - m) & (a <= reach + m),
@@ -284,14 +289,19 @@ MAX_TOUCH_SHIFT = 0.015
 def touch_point(wrench, yaw: float, fingers: FingerGeometry) -> float | None:
     """Where along the closing direction ``yaw`` (m from the TCP; + toward the pad at +a) the
     contact that stopped a descent pressed, from the wrench the arm felt: force (N) and torque
-    about the TCP (N m), base frame, (6,).  The contact is taken at the tips' bottom height;
-    None where the force is more than 60 degrees from upward (a push from the side says little
-    of where; a tip on a rounded top is pushed up and out, and is read).
+    about the TCP (N m), base frame, (6,), as the scene pushes on the arm or (all signs flipped)
+    as the arm pushes on the scene: the point is the same.  The contact is taken at the tips'
+    bottom height; None where the force is more than 60 degrees from vertical (a push from the
+    side says little of where; a tip on a rounded top is pushed up and out, and is read).
 
     A force F at r from the TCP gives the torque r x F; with F mostly along +z,
     r_x = (r_z F_x - t_y) / F_z and r_y = (t_x + r_z F_y) / F_z."""
     w = np.asarray(wrench, dtype=float)
     f, t = w[:3], w[3:6]
+    if np.all(np.isfinite(w)) and f[2] < 0:
+        # The wrench the arm exerts rather than the one it feels (a robot's convention): the
+        # same contact point, both signs flipped.
+        f, t = -f, -t
     if not np.all(np.isfinite(w)) or f[2] < 1.0 or f[2] < 0.5 * np.linalg.norm(f):
         return None
     rz = -fingers.tip_below_tcp
@@ -318,7 +328,8 @@ def touch_shift(frame: RGBDFrame, grasp: TableGrasp, fingers: FingerGeometry, ta
     stopped on one finger's touch at ``contact`` (``touch_point``).
 
     A touch beyond the tip's outer face is a neighbour under the outside of the finger: the
-    grasp moves away from it by the overlap, where the object leaves the room on the other side.
+    grasp moves away from it by the overlap, where the object leaves that much room inside the
+    finger that touched.
     Otherwise the touch tells where the object's edge on that side really is: at the contact, where the
     edge lies under the tip's inner half (the rounded tip meets it there first), or beyond the
     tip's middle, where the contact is its lowest point.  The frame put that edge ``room``
@@ -337,9 +348,10 @@ def touch_shift(frame: RGBDFrame, grasp: TableGrasp, fingers: FingerGeometry, ta
     outer = half + fingers.tip_size
     if abs(contact) > outer:
         # Beyond the tip's outer face: a neighbour's edge under the outside of the finger.  Away
-        # from it, by as much as the finger overlaps it, if the object leaves that much room.
-        away = max(fingers.finger_reach, outer) - abs(contact) + 2 * fingers.margin
-        if not r_o > away + fingers.margin:
+        # from it, by as much as the finger overlaps it, if the object leaves that much room
+        # inside the finger that touched (which moves toward the object).
+        away = fingers.reach - abs(contact) + 2 * fingers.margin
+        if not r_t > away + fingers.margin:
             return TouchShift(None, contact, f"a neighbour under the outside of the finger ({abs(contact) * 1e3:.1f} "
                                              f"mm out), and the object leaves no {away * 1e3:.1f} mm to move away")
         return TouchShift(float(-side * away), contact)

@@ -183,12 +183,12 @@ def touch_summary(touched: list[dict]) -> dict:
     several millimetres is the hand-eye calibration's."""
     notes = [t for a in touched for t in a["details"]["touches"]]
     out = {"attempts": len(touched), "touches": len(notes),
-           "re_aimed": sum(1 for t in notes if "shift_mm" in t),
+           "re_aimed": sum(1 for t in notes if "shift_mm" in t and "why_not" not in t),
            "succeeded": sum(1 for a in touched if a["success"])}
     # Only the touches whose re-aim led to a grasp: those were the object's own edge, seen off
     # by the camera pose (a neighbour's, in clutter, says nothing of it).
     seen = [t for a in touched if a["success"] for t in a["details"]["touches"]
-            if "error_mm" in t and "axis_deg" in t and "shift_mm" in t]
+            if "error_mm" in t and "axis_deg" in t and "shift_mm" in t and "why_not" not in t]
     if len(seen) >= 3:
         A = np.array([[math.cos(math.radians(t["axis_deg"])), math.sin(math.radians(t["axis_deg"]))] for t in seen])
         e = np.array([t["error_mm"] for t in seen])
