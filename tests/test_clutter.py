@@ -221,11 +221,21 @@ class ScriptedStage:
 
 
 class ScriptedExecutive:
+    """The executive's part the rounds use: attempts with scripted outcomes, and the memory of
+    a round's failures (``remember_failure`` / ``forget``), recorded."""
+
     def __init__(self, outcomes):
         self.outcomes = iter(outcomes)
+        self.calls = []
 
     def attempt(self, judge):
         return AttemptResult(next(self.outcomes))
+
+    def remember_failure(self, result):
+        self.calls.append(result.outcome.value)
+
+    def forget(self):
+        self.calls.append("forget")
 
 
 def test_rounds_stop_on_a_clear_table_two_failures_or_n_plus_2_and_resume_reruns_a_broken_round(tmp_path):
@@ -236,7 +246,11 @@ def test_rounds_stop_on_a_clear_table_two_failures_or_n_plus_2_and_resume_reruns
     # round 0: clear after 3 successes and a failure between; round 1: two failures in a row;
     # round 2: S F S F S... clears with the 5th = N + 2
     script = [S, F, S, S] + [F, F] + [S, F, S, F, S]
-    report = run_rounds(ScriptedExecutive(script), stage, objects, plan, 0, tmp_path, {}, done, rounds, False)
+    ex = ScriptedExecutive(script)
+    report = run_rounds(ex, stage, objects, plan, 0, tmp_path, {}, done, rounds, False)
+    # Each round starts with a clean memory, and every attempt is offered to it.
+    assert ex.calls == (["forget"] + [o.value for o in script[:4]] + ["forget"] + [o.value for o in script[4:6]]
+                        + ["forget"] + [o.value for o in script[6:]])
     assert [r["attempts"] for r in report["rounds"]] == [4, 2, 5]
     assert [r["cleared"] for r in report["rounds"]] == [1.0, 0.0, 1.0]
     assert report["cleared"] == pytest.approx(6 / 9) and report["grasp_success_rate"] == pytest.approx(6 / 11)

@@ -411,3 +411,21 @@ def test_a_remembered_failure_is_not_tried_again(setup_config):
                 assert again is None and FAILED_BEFORE in reasons[0], reasons
                 ex.forget()
                 assert ex.plan(frame, detection)[0] is not None
+
+
+def test_both_fingers_touched_means_the_object_does_not_fit_this_way():
+    """Tip touches on both sides (23-41 mm out) send the executive to the frame's next
+    candidate; one side, a touch between the pads or a neighbour beyond the tip do not."""
+    import types
+
+    from twin.executive import AttemptDetails, GraspExecutive
+    from twin.finger_clearance import FingerGeometry
+
+    ex = types.SimpleNamespace(fingers=FingerGeometry(gap_open=0.046))
+
+    def both(*contacts):
+        return GraspExecutive._both_fingers_touched(ex, AttemptDetails(touches=[
+            {"peak_n": 15.0, "contact_mm": c} for c in contacts] + [{"peak_n": 15.0, "why_not": "sideways"}]))
+
+    assert both(24.0, -26.3) and both(-23.5, 40.0, 25.0)
+    assert not both(24.0, 30.0) and not both(24.0, -9.0) and not both(-24.0, 42.5) and not both()

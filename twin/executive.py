@@ -18,7 +18,9 @@ Stages, each a method with its own timing:
                  finger on the object's top is re-aimed first (``touch_retries`` times): the
                  wrench at the stop says where the finger touched, and so how far the object
                  really is from where the frame showed it (a calibration error); the arm goes
-                 straight up, the grasp moves by that, and the descent is tried again.  A descent
+                 straight up, the grasp moves by that, and the descent is tried again; where
+                 both fingers have touched, the object does not fit that way, and the frame's
+                 next candidate is tried (once, from neutral).  A descent
                  that stops short of the grasp pose beyond ``START_TOLERANCE`` is blocked too; a
                  little short, the lift is re-planned from the measured joints.
 
@@ -194,6 +196,8 @@ class AttemptDetails:
     retreat_error: str | None = None            # the retreat after a judged grasp failed
     drop_off_error: str | None = None           # the object could not be carried to ``drop_at``
     recovered: bool | None = None               # after an error: the arm went back to neutral
+    next_candidate: dict | None = None          # both fingers touched: the frame's next candidate
+                                                # tried (index) or why not (why_not)
     touches: list[dict] | None = None           # guarded descents stopped by a finger's touch and
                                                 # how each re-aimed the grasp: peak_n, contact_mm
                                                 # and error_mm along the closing direction
@@ -315,6 +319,7 @@ class GraspExecutive:
         self.support = SupportFilter(table_z, workspace) if c.support_check else None
         self.failed: list[tuple[float, float, float]] = []     # (x, y, yaw rad), base frame
         self._executed: GraspPlan | None = None                # the plan carried out last
+        self._touches_before = 0                               # touches before this candidate's
 
     def remember_failure(self, result: "AttemptResult") -> None:
         """Keep a failed attempt's grasp: until ``forget``, candidates within ``avoid_radius``
@@ -396,8 +401,9 @@ class GraspExecutive:
             q = r.q
         return out
 
-    def plan(self, frame: RGBDFrame, detection: Detection) -> tuple[GraspPlan | None, list[str]]:
-        """The first reachable grasp (best quality first) and its trajectories.
+    def plan(self, frame: RGBDFrame, detection: Detection, start: int = 0) -> tuple[GraspPlan | None, list[str]]:
+        """The first reachable grasp (best quality first, from candidate ``start`` on) and its
+        trajectories.
 
         Returns:
             (plan or None, why each rejected candidate was rejected).
@@ -406,6 +412,8 @@ class GraspExecutive:
         reasons = []
         q_now = self.driver.joint_positions(self.arm)
         for i, rect in enumerate(detection.grasps[:c.max_candidates]):
+            if i < start:
+                continue
             try:
                 g = image_to_table_grasp(rect, frame.depth, frame.intrinsics, frame.T_base_camera, self.table_z)
                 # Heights are read against the table as the frame sees it around the grasp (a
@@ -526,7 +534,7 @@ class GraspExecutive:
         shift = t.shift
         half = self.fingers.gap_open / 2
         on_a_tip = half - self.fingers.margin - 0.002 <= abs(a) <= half + self.fingers.tip_size
-        last = details.touches[-2] if len(details.touches) > 1 else None
+        last = details.touches[-2] if len(details.touches) - 1 > self._touches_before else None
         if (on_a_tip and last is not None and "error_mm" in last and "shift_mm" in last
                 and "why_not" not in last and last["contact_mm"] * a < 0):
             # The other finger's tip touched after a re-aim onto the object's edge: that move
@@ -661,9 +669,19 @@ class GraspExecutive:
             res.grasp_image = ImageGrasp.of(plan.rect, plan.index)
             res.grasp_base = self._base_grasp(plan)
             t2 = time.perf_counter()
-            self._executed = plan
+            self._executed, self._touches_before = plan, 0
             try:
                 res.outcome, res.message = self._execute(plan, judge, details)
+                if res.outcome is Outcome.BLOCKED and self._both_fingers_touched(details):
+                    # The object does not fit between the pads this way: the frame's next
+                    # candidate, once (the arm is back at neutral).
+                    again, why = self.plan(frame, det, start=plan.index + 1)
+                    details.next_candidate = ({"index": again.index} if again is not None
+                                              else {"why_not": "; ".join(why[-2:]) or "no other candidate"})
+                    if again is not None:
+                        res.grasp_image = ImageGrasp.of(again.rect, again.index)
+                        self._touches_before = len(details.touches or [])
+                        res.outcome, res.message = self._execute(again, judge, details)
             finally:
                 timings["execution"] = 1e3 * (time.perf_counter() - t2)
                 if self._executed is not plan:         # re-aimed after a touch: the grasp made
@@ -683,6 +701,13 @@ class GraspExecutive:
                 details.recovered = False
                 res.message += f"; the arm could not go back to neutral ({type(again).__name__}: {again})"
         return res
+
+    def _both_fingers_touched(self, details: AttemptDetails) -> bool:
+        """Both fingers' tips have touched the object's top in this attempt's descents."""
+        half, outer = self.fingers.gap_open / 2, self.fingers.gap_open / 2 + self.fingers.tip_size
+        sides = {np.sign(t["contact_mm"]) for t in details.touches or []
+                 if "contact_mm" in t and half - 0.003 <= abs(t["contact_mm"]) * 1e-3 <= outer}
+        return len(sides) == 2
 
     @staticmethod
     def _base_grasp(plan: GraspPlan) -> BaseGrasp:
@@ -710,7 +735,8 @@ class GraspExecutive:
         if r.stopped_by_contact:
             details.blocked_force_n = round(r.peak_force, 1)
             d.stop(arm)
-            again = self._re_aim(plan, r, details, len(details.touches or []) < self.config.touch_retries)
+            again = self._re_aim(plan, r, details,
+                                 len(details.touches or []) - self._touches_before < self.config.touch_retries)
             if again is not None:
                 return self._execute(again, judge, details)
             self._retreat()
