@@ -488,20 +488,25 @@ def test_disconnect_leaves_a_robot_found_enabled_enabled_and_disable_is_the_oper
         assert rig.link.state["enabled"]
 
 
-def test_a_guarded_move_stops_on_contact_force(rig):
-    d = fake_driver(rig)
-    real = rig.link.command_joints
-    sent = []
-    rig.link.force[ARM] = (0.0, 0.0, -12.0)                  # the gripper's weight: the bias
+def press_after(rig, n: int, force):
+    """From the ``n``-th joint command on, the endpoint force is ``force(k)`` (k commands past
+    ``n``): a contact building up while the arm moves."""
+    real, sent = rig.link.command_joints, []
 
     def pressing(side, names, q, raw=False):
         sent.append(1)
-        if len(sent) > 40:
-            rig.link.force[ARM] = (0.0, 3.0, -12.0 + 0.5 * (len(sent) - 40))
+        if len(sent) > n:
+            rig.link.force[ARM] = force(len(sent) - n)
         real(side, names, q, raw)
 
+    rig.link.command_joints = pressing
+
+
+def test_a_guarded_move_stops_on_contact_force(rig):
+    d = fake_driver(rig)
+    rig.link.force[ARM] = (0.0, 0.0, -12.0)                  # the gripper's weight: the bias
     with d:
-        rig.link.command_joints = pressing
+        press_after(rig, 40, lambda k: (0.0, 3.0, -12.0 + 0.5 * k))
         r = d.execute_trajectory(ARM, approach(d), stop_force=5.0)
         assert r.stopped_by_contact and not r.completed and 5.0 < r.peak_force < 6.0 and d.fault is None
         assert r.setpoints < 50
@@ -514,23 +519,14 @@ def test_a_guarded_stop_says_where_the_contact_pressed_about_the_tcp(rig):
     from twin.finger_clearance import FingerGeometry, touch_point
 
     d = fake_driver(rig)
-    real = rig.link.command_joints
-    sent = []
     rig.link.endpoint_offset = (0.03, 0.0, 0.0)
     rig.link.force[ARM] = (0.0, 0.0, -12.0)                  # the gripper's weight: the bias
     rig.link.torque[ARM] = (0.05, -0.02, 0.0)
-
-    def pressing(side, names, q, raw=False):
-        sent.append(1)
-        if len(sent) > 40:
-            rig.link.force[ARM] = (0.0, 0.0, -12.0 + 0.5 * (len(sent) - 40))
-        real(side, names, q, raw)
-
     with d:
-        rig.link.command_joints = pressing
+        press_after(rig, 40, lambda k: (0.0, 0.0, -12.0 + 0.5 * k))
         r = d.execute_trajectory(ARM, approach(d), stop_force=5.0)
     assert r.stopped_by_contact and r.contact_wrench is not None
-    f, t = np.array(r.contact_wrench[:3]), np.array(r.contact_wrench[3:])
+    f = np.array(r.contact_wrench[:3])
     assert f[:2] == pytest.approx([0.0, 0.0]) and 5.0 < f[2] < 6.0
     assert touch_point(r.contact_wrench, 0.0, FingerGeometry(gap_open=0.046)) == pytest.approx(0.03, abs=1e-3)
     assert touch_point(r.contact_wrench, math.pi / 2, FingerGeometry(gap_open=0.046)) == pytest.approx(0.0, abs=1e-3)
