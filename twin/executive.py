@@ -532,8 +532,7 @@ class GraspExecutive:
         if t.error is not None:
             note["error_mm"] = round(t.error * 1e3, 1)
         shift = t.shift
-        half = self.fingers.gap_open / 2
-        on_a_tip = half - self.fingers.margin - 0.002 <= abs(a) <= half + self.fingers.tip_size
+        on_a_tip = self.fingers.touched(a) == "tip"
         last = details.touches[-2] if len(details.touches) - 1 > self._touches_before else None
         if (on_a_tip and last is not None and "error_mm" in last and "shift_mm" in last
                 and "why_not" not in last and last["contact_mm"] * a < 0):
@@ -704,9 +703,8 @@ class GraspExecutive:
 
     def _both_fingers_touched(self, details: AttemptDetails) -> bool:
         """Both fingers' tips have touched the object's top in this attempt's descents."""
-        half, outer = self.fingers.gap_open / 2, self.fingers.gap_open / 2 + self.fingers.tip_size
         sides = {np.sign(t["contact_mm"]) for t in details.touches or []
-                 if "contact_mm" in t and half - 0.003 <= abs(t["contact_mm"]) * 1e-3 <= outer}
+                 if "contact_mm" in t and self.fingers.touched(1e-3 * t["contact_mm"]) == "tip"}
         return len(sides) == 2
 
     @staticmethod

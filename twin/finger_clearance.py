@@ -47,6 +47,15 @@ class FingerGeometry:
     palm_above_tcp: float = 0.105      # the palm's lowest point above the TCP
     margin: float = 0.001              # added around every footprint (position error)
 
+    def touched(self, contact: float) -> str:
+        """Where a touch ``contact`` m along the closing direction from the TCP was:
+        "between" the pads (the palm, or an object higher than seen), on a "tip", or
+        "outside" the tip's outer face (a neighbour under the finger behind it)."""
+        half = self.gap_open / 2
+        if abs(contact) < half - self.margin - 0.002:
+            return "between"
+        return "tip" if abs(contact) <= half + self.tip_size else "outside"
+
     @property
     def reach(self) -> float:
         """How far from the TCP the finger's outer face lies along the closing direction (m)."""
@@ -141,9 +150,7 @@ class SurfacePoints:
         A footprint counts as hit when at least ``min_points`` surface points in it stand above
         what sweeps it (single noisy depth pixels do not)."""
         p = self.xyz
-        ca, sa = math.cos(yaw), math.sin(yaw)
-        dx, dy = p[:, 0] - position[0], p[:, 1] - position[1]
-        a, b = dx * ca + dy * sa, -dx * sa + dy * ca
+        a, b = self._along_across(position, yaw)
         # The table itself is never in the way (the grasp height keeps the tips above it): only
         # what stands on it counts, so the table's depth noise does not.
         above = p[:, 2] > self.table_z + TABLE_TOLERANCE
@@ -181,11 +188,16 @@ class SurfacePoints:
         at ``position`` closing along ``yaw``: how far inside each pad's inner face the nearest
         surface standing above the tips' bottom lies (+inf where nothing does)."""
         p = self.xyz
-        ca, sa = math.cos(yaw), math.sin(yaw)
-        dx, dy = p[:, 0] - position[0], p[:, 1] - position[1]
-        a, b = dx * ca + dy * sa, -dx * sa + dy * ca
+        a, b = self._along_across(position, yaw)
         band = (np.abs(b) <= fingers.tip_size / 2 + fingers.margin) & (p[:, 2] > self.table_z + TABLE_TOLERANCE)
         return self._rooms(a, band, p[:, 2] - position[2], fingers, min_points)
+
+    def _along_across(self, position: np.ndarray, yaw: float) -> tuple[np.ndarray, np.ndarray]:
+        """The points' coordinates (m) along the closing direction ``yaw`` and across it, from
+        ``position``."""
+        ca, sa = math.cos(yaw), math.sin(yaw)
+        dx, dy = self.xyz[:, 0] - position[0], self.xyz[:, 1] - position[1]
+        return dx * ca + dy * sa, -dx * sa + dy * ca
 
     @staticmethod
     def _rooms(a, band, dz, fingers: FingerGeometry, min_points: int) -> tuple[float, float]:
@@ -339,14 +351,14 @@ def touch_shift(frame: RGBDFrame, grasp: TableGrasp, fingers: FingerGeometry, ta
     """
     half = fingers.gap_open / 2
     side = 1.0 if contact > 0 else -1.0
-    if abs(contact) < half - fingers.margin - 0.002:
+    where = fingers.touched(contact)
+    if where == "between":
         return TouchShift(None, contact, f"the touch was between the pads ({contact * 1e3:+.1f} mm), "
                                          "not on a finger")
     pts = SurfacePoints(frame, grasp.position, _radius(fingers), table_z)
     near, far = pts.rooms(grasp.position, grasp.yaw, fingers)
     r_t, r_o = (far, near) if side > 0 else (near, far)
-    outer = half + fingers.tip_size
-    if abs(contact) > outer:
+    if where == "outside":
         # Beyond the tip's outer face: a neighbour's edge under the outside of the finger.  Away
         # from it, by as much as the finger overlaps it, if the object leaves that much room
         # inside the finger that touched (which moves toward the object).
