@@ -39,6 +39,20 @@ class ObjectSpec:
         i = self.random_urdf_id
         return i is not None and i in HELD_OUT_RANDOM_URDFS
 
+    def create(self, client, position_world, quat_world) -> int:
+        """Make the body in ``client`` (a PyBullet client) at a world pose, with this spec's
+        scale, friction, mass and colour; returns its body id.  ``twin.datagen``'s objects have
+        the same method, so the scene builders take either."""
+        c = client
+        body = c.loadURDF(str(self.urdf), list(position_world), list(quat_world), globalScaling=self.scale)
+        dyn = {"lateralFriction": self.friction, "rollingFriction": 2e-3, "spinningFriction": 2e-3}
+        if self.mass is not None:
+            dyn["mass"] = self.mass
+        c.changeDynamics(body, -1, **dyn)
+        if self.color is not None:
+            c.changeVisualShape(body, -1, rgbaColor=list(self.color))
+        return body
+
 
 @dataclass(frozen=True)
 class ObjectSet:

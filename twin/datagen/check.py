@@ -24,8 +24,7 @@ import numpy as np
 from twin.config import Intrinsics
 from twin.datagen.generate import read_manifest
 from twin.datagen.gripper import AttemptConfig, Outcome
-from twin.datagen.objects import SceneObject
-from twin.datagen.scene import GenerationScene
+from twin.datagen.scene import object_labels, rebuild_scene
 from twin.datasets.io import read_depth
 from twin.datasets.jacquard import parse_jacquard_grasps
 from twin.grasp import GraspRectangle
@@ -57,13 +56,19 @@ def execute_rectangle(data_dir: Path, path: str, rect: GraspRectangle, seed: int
     cam = meta["camera"]
     intr = Intrinsics(**cam["intrinsics"])
     T_base_camera = np.array(cam["T_base_camera"]["matrix"])
-    scene = GenerationScene(SceneObject.from_dict(meta["object_spec"]), np.random.default_rng(seed),
-                            attempt=_attempt_config(str(data_dir)))
+    labels = object_labels(str(base), meta)
+    target = None
+    if labels is not None:      # a cluttered scene: the grasp is on the object under its centre
+        x, y = (int(round(v)) for v in rect.center)
+        label = int(labels[min(max(y, 0), labels.shape[0] - 1), min(max(x, 0), labels.shape[1] - 1)])
+        if label == 0:
+            return Outcome.NO_CONTACT
+        target = meta["objects"][label - 1]["name"]
+    scene = rebuild_scene(meta, np.random.default_rng(seed), attempt=_attempt_config(str(data_dir)))
     try:
-        scene.set_object_pose(np.array(meta["T_base_object"]["matrix"]))
         tg = image_to_table_grasp(rect, depth, intr, T_base_camera, scene.table_z)
         scene.add_gripper()
-        return scene.try_grasp(tg)
+        return scene.try_grasp(tg, target)
     finally:
         scene.close()
 

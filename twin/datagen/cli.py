@@ -2,10 +2,16 @@
 
     python -m twin.datagen --objects POOL --scenes N --out DIR [--workers W] [--seed S] [--distractors]
                            [--camera-jitter M] [--camera-rotation-jitter DEG]
+                           [--scene isolated|packed|pile] [--objects-per-scene N]
 
 POOL: ``train`` (random_urdfs 000-799 rescaled, and primitives), ``validation`` (800-899),
 ``primitives``, ``random_urdfs:A-B``, or an object-set name / YAML file for your own objects.
 Run it again with the same arguments (or a larger ``--scenes``) to resume or extend a run.
+
+``--scene packed`` or ``pile`` makes cluttered scenes, laid out as ``python -m twin.trial
+--scene`` lays them out: N objects (default 5) packed upright close together, or dropped from a box
+that is then removed; every object gets candidates, and each is tried among the others (a grasp
+that touches a neighbour on the way down or lifts two objects is not a success).
 """
 from __future__ import annotations
 
@@ -17,6 +23,10 @@ from twin.config import ConfigError
 from twin.datagen.candidates import CandidateConfig
 from twin.datagen.generate import GenerationConfig, run
 from twin.datagen.scene import Randomisation
+from twin.sim.clutter import SCENES as CLUTTER_SCENES
+
+#: The most objects a cluttered scene takes (the labels image is 8-bit; more do not fit the region).
+MAX_OBJECTS_PER_SCENE = 10
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -40,6 +50,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "0.03 spreads the views over the +-6 cm that python -m twin.mounts tries)")
     p.add_argument("--camera-rotation-jitter", type=float, default=Randomisation.camera_rotation_deg,
                    help="degrees, std of the camera orientation per axis (default %(default)s)")
+    p.add_argument("--scene", default="isolated", choices=("isolated",) + CLUTTER_SCENES,
+                   help="one object per scene (default), or several packed close together or in a pile")
+    p.add_argument("--objects-per-scene", type=int, default=GenerationConfig.objects_per_scene,
+                   help="objects of a packed or pile scene (default %(default)s)")
     p.add_argument("--no-progress", action="store_true")
     return p
 
@@ -59,6 +73,9 @@ def usage_error(args) -> str | None:
         return f"--camera-jitter must be in [0, 0.1] m, got {args.camera_jitter}"
     if not 0.0 <= args.camera_rotation_jitter <= 10.0:
         return f"--camera-rotation-jitter must be in [0, 10] degrees, got {args.camera_rotation_jitter}"
+    if args.scene != "isolated" and not 2 <= args.objects_per_scene <= MAX_OBJECTS_PER_SCENE:
+        return (f"--objects-per-scene must be in [2, {MAX_OBJECTS_PER_SCENE}] for a {args.scene} scene, "
+                f"got {args.objects_per_scene}")
     return None
 
 
@@ -73,7 +90,9 @@ def main(argv=None) -> int:
                                                           random=args.random),
                            randomisation=dataclasses.replace(Randomisation(), camera_translation=args.camera_jitter,
                                                              camera_rotation_deg=args.camera_rotation_jitter),
-                           noise=not args.no_noise, distractors=args.distractors)
+                           noise=not args.no_noise, distractors=args.distractors, scene=args.scene,
+                           objects_per_scene=args.objects_per_scene if args.scene != "isolated"
+                           else GenerationConfig.objects_per_scene)
     try:
         s = run(args.out, args.scenes, cfg, workers=args.workers, progress=not args.no_progress)
     except ConfigError as exc:

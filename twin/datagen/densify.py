@@ -10,7 +10,9 @@ grasps per view in its files). This pass rebuilds each scene from its files, as 
 does (the object at its recorded pose in a fresh simulation, the camera from the meta file),
 samples new candidates from the written perfect depth and mask with the generator's sampler, tries
 them with the same attempt, confirmation and depth rule, and adds the successes to the scene's
-``_grasps.txt``. The image files are not touched.
+``_grasps.txt``. The image files are not touched.  A cluttered scene is rebuilt with all its
+objects; the pass's candidates are shared among the objects in view (``_objects.png``), each
+sampled on its own pixels and tried among its neighbours.
 
 Bookkeeping in DIR: ``densify.json`` lists the passes (settings; a pass is resumed by running the
 same command again), ``densify.jsonl`` has one line per finished scene and pass (added grasps,
@@ -41,9 +43,9 @@ import numpy as np
 from twin.config import ConfigError, Intrinsics
 from twin.datagen.candidates import sample_candidates
 from twin.datagen.check import _attempt_config
-from twin.datagen.generate import GenerationConfig, imap_tasks, read_manifest, try_candidates
-from twin.datagen.objects import SceneObject
-from twin.datagen.scene import GenerationScene
+from twin.datagen.generate import (MIN_OBJECT_PIXELS, GenerationConfig, imap_tasks, read_manifest,
+                                   try_candidates)
+from twin.datagen.scene import object_labels, rebuild_scene
 from twin.datasets.io import read_depth, read_mask
 
 __all__ = ["DensifyConfig", "densify_scene", "parse_scenes", "run", "main"]
@@ -121,14 +123,31 @@ def densify_scene(data_dir: Path, record: dict, config: DensifyConfig, gen: Gene
     intr = Intrinsics(**cam["intrinsics"])
     T_base_camera = np.array(cam["T_base_camera"]["matrix"])
     rng = np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(int(record["scene"]), config.key())))
-    candidates = dataclasses.replace(gen.candidates, antipodal=config.antipodal, random=config.random)
-    scene = GenerationScene(SceneObject.from_dict(meta["object_spec"]), rng, attempt=_attempt_config(str(data_dir)))
+    labels = object_labels(str(base), meta)
+    scene = rebuild_scene(meta, rng, attempt=_attempt_config(str(data_dir)))
     try:
-        scene.set_object_pose(np.array(meta["T_base_object"]["matrix"]))
         gripper_cfg = scene.robot.arm().gripper
-        cands = sample_candidates(depth, mask, intr, T_base_camera, scene.table_z, gripper_cfg, rng, candidates)
         scene.add_gripper()
-        attempts, good = try_candidates(scene, cands, stereo, intr, T_base_camera, gripper_cfg, rng, gen)
+        if labels is None:
+            candidates = dataclasses.replace(gen.candidates, antipodal=config.antipodal, random=config.random)
+            cands = sample_candidates(depth, mask, intr, T_base_camera, scene.table_z, gripper_cfg, rng, candidates)
+            attempts, good = try_candidates(scene, cands, stereo, intr, T_base_camera, gripper_cfg, rng, gen)
+        else:
+            # A cluttered scene: the pass's candidates shared among the objects in view, each
+            # sampled on its own pixels and tried among its neighbours.
+            objs = [(i, o) for i, o in enumerate(meta["objects"]) if (labels == i + 1).sum() >= MIN_OBJECT_PIXELS]
+            share = max(len(objs), 1)
+            candidates = dataclasses.replace(gen.candidates, antipodal=-(-config.antipodal // share),
+                                             random=-(-config.random // share))
+            cands, attempts, good = [], [], []
+            for i, o in objs:
+                own = sample_candidates(depth, labels == i + 1, intr, T_base_camera, scene.table_z, gripper_cfg,
+                                        rng, candidates)
+                tried, found = try_candidates(scene, own, stereo, intr, T_base_camera, gripper_cfg, rng, gen,
+                                              target=o["name"])
+                cands += own
+                attempts += tried
+                good += found
     finally:
         scene.close()
     grasps = Path(f"{base}_grasps.txt")

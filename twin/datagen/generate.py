@@ -12,6 +12,13 @@ Output folder layout (read by ``twin.datasets.JacquardSource`` / ``make_dataset(
     DIR/<object>/<scene>_<object>_mask.png         object pixels 255
     DIR/<object>/<scene>_<object>_grasps.txt       successful grasps, x;y;theta_deg;opening;jaw (crop px)
     DIR/<object>/<scene>_<object>_meta.json        object, its pose, camera, every attempt
+    DIR/<object>/<scene>_<object>_objects.png      cluttered scenes: which object each pixel shows
+                                                   (0 none, i + 1 the meta file's objects[i])
+
+A cluttered scene (``GenerationConfig.scene`` "packed" or "pile": several objects laid out as the
+clutter trials lay them out) is one view whose ``<object>`` folder is named after the scene
+(``packed000012``); its grasps are those found on every object, each tried among its neighbours:
+one that touches a neighbour on the way down or lifts two objects is not a success.
 
 Scenes with no successful grasp write no image files (a training image needs a grasp) but are
 in the manifest with ``"grasps": 0``.  A scene's files are written under temporary names and
@@ -33,6 +40,7 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from twin.config import ConfigError, SceneConfig
@@ -42,6 +50,7 @@ from twin.datagen.objects import ObjectPool, parse_pool
 from twin.datagen.scene import GenerationScene, Randomisation
 from twin.datasets.jacquard import write_jacquard_view
 from twin.grasp_geometry import TableGrasp, image_to_table_grasp
+from twin.sim.clutter import SCENES as CLUTTER_SCENES
 
 FORMAT_VERSION = 1
 
@@ -61,13 +70,21 @@ class GenerationConfig:
     confirm_position: float = 0.002    # m, std of the TCP shift (per horizontal axis)
     confirm_yaw_deg: float = 3.0       # deg, std of the yaw change
     distractors: bool = False          # the table's distractors and light (SceneConfig.distractors)
+    scene: str = "isolated"            # "isolated" (one object), or a cluttered layout: "packed", "pile"
+    objects_per_scene: int = 5         # objects of a cluttered scene
 
     def to_dict(self) -> dict:
         d = asdict(self)
         d["format_version"] = FORMAT_VERSION
         if not self.distractors:
             del d["distractors"]       # a run without them keeps the run.json it had before them
+        if self.scene == "isolated":   # and one of single objects the run.json it had before clutter
+            del d["scene"], d["objects_per_scene"]
         return d
+
+    @property
+    def cluttered(self) -> bool:
+        return self.scene != "isolated"
 
     def scene_config(self) -> SceneConfig:
         """The twin's scene the run generates in."""
@@ -85,7 +102,8 @@ class GenerationConfig:
                                                   for k, v in d["randomisation"].items()}),
                    noise=d.get("noise", True), confirm=d.get("confirm", 1),
                    confirm_position=d.get("confirm_position", 0.002),
-                   confirm_yaw_deg=d.get("confirm_yaw_deg", 3.0), distractors=d.get("distractors", False))
+                   confirm_yaw_deg=d.get("confirm_yaw_deg", 3.0), distractors=d.get("distractors", False),
+                   scene=d.get("scene", "isolated"), objects_per_scene=d.get("objects_per_scene", 5))
 
 
 def perturb(grasp: TableGrasp, rng: np.random.Generator, position: float, yaw_deg: float) -> TableGrasp:
@@ -109,10 +127,12 @@ def object_order(pool: ObjectPool, seed: int) -> np.ndarray | None:
 
 
 def try_candidates(scene: GenerationScene, cands, stereo_depth: np.ndarray, intr, T_base_camera: np.ndarray,
-                   gripper_cfg, rng: np.random.Generator, config: GenerationConfig) -> tuple[list[dict], list]:
-    """Try each candidate in ``scene`` (its gripper added): the gripper pose from the rectangle and
-    the noisy depth (the trial executive's rule), then the attempt; a success counts only if
-    ``config.confirm`` perturbed copies succeed too.
+                   gripper_cfg, rng: np.random.Generator, config: GenerationConfig,
+                   target: str | None = None) -> tuple[list[dict], list]:
+    """Try each candidate in ``scene`` (its gripper added) on the object ``target`` (default: the
+    scene's first): the gripper pose from the rectangle and the noisy depth (the trial
+    executive's rule), then the attempt; a success counts only if ``config.confirm`` perturbed
+    copies succeed too.
 
     Returns:
         (one record per candidate: source, rectangle, outcome, TCP, ...; the successful rectangles)
@@ -120,6 +140,8 @@ def try_candidates(scene: GenerationScene, cands, stereo_depth: np.ndarray, intr
     attempts, good = [], []
     for cand in cands:
         entry = {"source": cand.source, "rect": cand.rect.to_jacquard_line()}
+        if target is not None:
+            entry["object"] = target
         try:
             tg = image_to_table_grasp(cand.rect, stereo_depth, intr, T_base_camera, scene.table_z)
         except ValueError:
@@ -130,13 +152,13 @@ def try_candidates(scene: GenerationScene, cands, stereo_depth: np.ndarray, intr
             entry["outcome"] = "opening_out_of_range"
             attempts.append(entry)
             continue
-        outcome = scene.try_grasp(tg)
+        outcome = scene.try_grasp(tg, target)
         entry.update(outcome=outcome.value, tcp=tg.position.tolist(), yaw=tg.yaw, opening_m=tg.opening)
         if outcome is Outcome.SUCCESS:
             # A label must survive the small errors of the trial (calibration, depth noise):
             # keep it only if perturbed copies of the grasp succeed too.
             for _ in range(config.confirm):
-                again = scene.try_grasp(perturb(tg, rng, config.confirm_position, config.confirm_yaw_deg))
+                again = scene.try_grasp(perturb(tg, rng, config.confirm_position, config.confirm_yaw_deg), target)
                 entry.setdefault("confirm", []).append(again.value)
                 if again is not Outcome.SUCCESS:
                     outcome = Outcome.SLIPPED
@@ -167,6 +189,8 @@ def generate_scene(index: int, config: GenerationConfig, out_dir: Path, pool: Ob
     if order is None:
         order = object_order(pool, config.seed)
     rng = scene_rng(config.seed, index)
+    if config.cluttered:
+        return generate_cluttered_scene(index, config, out_dir, pool, order, rng, t0)
     obj = pool.sample(index, rng, order)
     scene = GenerationScene(obj, rng, scene=config.scene_config(), attempt=config.attempt)
     record = {"scene": index, "object": obj.name, "grasps": 0, "attempts": 0}
@@ -206,6 +230,70 @@ def generate_scene(index: int, config: GenerationConfig, out_dir: Path, pool: Ob
         scene.close()
 
 
+#: Cluttered scenes: an object showing fewer pixels than this gets no candidates (too little of
+#: it in view to aim at).
+MIN_OBJECT_PIXELS = 30
+
+
+def generate_cluttered_scene(index: int, config: GenerationConfig, out_dir: Path, pool: ObjectPool,
+                             order: np.ndarray | None, rng: np.random.Generator, t0: float) -> dict:
+    """``generate_scene`` for a cluttered scene: ``config.objects_per_scene`` objects laid out as
+    ``config.scene``, candidates sampled on each object's own pixels and tried among the others."""
+    objs = pool.sample_many(index, config.objects_per_scene, rng, order)
+    name = f"{config.scene}{index:06d}"
+    scene = GenerationScene(objs, rng, scene=config.scene_config(), attempt=config.attempt)
+    record = {"scene": index, "object": name, "grasps": 0, "attempts": 0}
+    try:
+        try:
+            names = scene.place_clutter(config.scene)
+        except RuntimeError as exc:
+            record.update(status="no_layout", error=str(exc), seconds=time.perf_counter() - t0)
+            return record
+        if not names:
+            record.update(status="unstable", seconds=time.perf_counter() - t0)
+            return record
+        view = scene.render(config.randomisation)
+        if not config.noise:
+            view.stereo_depth = view.depth.copy()
+        gripper_cfg = scene.robot.arm().gripper
+        poses = {o.name: scene.object_pose(o.name) for o in scene.objs}    # at rest, as the image shows them
+        scene.add_gripper()
+        attempts, good, objects = [], [], []
+        for i, o in enumerate(scene.objs):
+            own = view.labels == i + 1
+            found = []
+            if own.sum() >= MIN_OBJECT_PIXELS:
+                cands = sample_candidates(view.depth, own, view.intrinsics, view.T_base_camera, scene.table_z,
+                                          gripper_cfg, rng, config.candidates)
+                tried, found = try_candidates(scene, cands, view.stereo_depth, view.intrinsics, view.T_base_camera,
+                                              gripper_cfg, rng, config, target=o.name)
+                attempts += tried
+                good += found
+            objects.append({"name": o.name, "label": i + 1, "object_spec": o.to_dict(),
+                            "T_base_object": _pose_dict(poses[o.name]), "rest_z": scene.rest_zs[o.name],
+                            "pixels": int(own.sum()), "grasps": len(found)})
+        record.update(grasps=len(good), attempts=sum("tcp" in a for a in attempts), status="ok",
+                      objects=[o["name"] for o in objects], objects_placed=len(objs))
+        meta = {
+            **record,
+            "format_version": FORMAT_VERSION,
+            "seed": config.seed,
+            "scene_kind": config.scene,
+            "objects": objects,
+            "table_z": scene.table_z,
+            "camera": {"T_base_camera": _pose_dict(view.T_base_camera),
+                       "intrinsics": view.intrinsics.to_dict(), "crop_u0_v0_side": list(view.crop),
+                       "light_direction": list(view.light_direction), **view.meta},
+            "attempt_list": attempts,
+        }
+        if good:
+            record.update(_write_scene(out_dir, index, name, view, good, meta))
+        record["seconds"] = time.perf_counter() - t0
+        return record
+    finally:
+        scene.close()
+
+
 def scene_prefix(index: int, object_name: str) -> str:
     return f"{index:06d}_{object_name}"
 
@@ -219,10 +307,16 @@ def _write_scene(out_dir: Path, index: int, object_name: str, view, rects, meta)
     tmp.mkdir(parents=True)
     files = write_jacquard_view(tmp, prefix, view.rgb, view.depth, rects, stereo_depth=view.stereo_depth,
                                 mask=view.mask)
+    written = [files.rgb, files.perfect_depth, files.stereo_depth, files.mask, files.grasps]
+    if "objects" in meta:
+        labels = tmp / f"{prefix}_objects.png"
+        if not cv2.imwrite(str(labels), view.labels):
+            raise OSError(f"could not write {labels}")
+        written.append(labels)
     meta_tmp = tmp / f"{prefix}_meta.json"
     meta_tmp.write_text(json.dumps(meta))
     folder.mkdir(parents=True, exist_ok=True)
-    for p in (files.rgb, files.perfect_depth, files.stereo_depth, files.mask, files.grasps, meta_tmp):
+    for p in written + [meta_tmp]:
         os.replace(p, folder / p.name)
     tmp.rmdir()
     return {"path": f"{object_name}/{prefix}"}
@@ -343,7 +437,11 @@ def run(out_dir: str | Path, n_scenes: int, config: GenerationConfig, workers: i
     out_dir = Path(out_dir)
     # The pool is parsed here first: a bad --objects fails once, before the folder is set up,
     # rather than in every worker process.
-    parse_pool(config.objects, config.primitive_fraction)
+    pool = parse_pool(config.objects, config.primitive_fraction)
+    if config.cluttered:
+        if config.scene not in CLUTTER_SCENES:
+            raise ConfigError(f"unknown scene {config.scene!r}: known are isolated, {', '.join(CLUTTER_SCENES)}")
+        pool.check_scene_size(config.objects_per_scene)
     prepare_run(out_dir, config)
     done = read_manifest(out_dir)
     todo = [i for i in range(n_scenes) if i not in done or (retry_errors and done[i].get("status") == "error")]

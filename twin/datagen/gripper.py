@@ -38,6 +38,8 @@ class Outcome(str, enum.Enum):
     COLLISION_TABLE = "collision_table"      # fingers hit the table on the way down
     NO_CONTACT = "no_contact"                # closed on nothing
     SLIPPED = "slipped"                      # lost during the lift or the shake
+    COLLISION_NEIGHBOUR = "collision_neighbour"  # clutter: the gripper hit another object on the way down
+    TWO_OBJECTS = "two_objects"              # clutter: another object came up with the grasped one
 
 
 @dataclass(frozen=True)
@@ -195,25 +197,34 @@ class FreeGripper:
                     break
                 last = now
 
-    def attempt(self, grasp: TableGrasp, body: int, table: int, rest_z: float) -> Outcome:
+    def attempt(self, grasp: TableGrasp, body: int, table: int, rest_z: float,
+                neighbours: dict[int, float] | None = None) -> Outcome:
         """Try ``grasp`` on ``body`` resting with its centre of mass at ``rest_z`` (m, base z).
 
         The gripper starts open to ``grasp.opening`` above the object, descends vertically, closes,
         lifts, shakes sideways; success when the object ends ``success_lift`` above its rest
-        height with both fingers touching it.
+        height with both fingers touching it.  In clutter, ``neighbours`` (body -> its rest
+        height) are the other objects: touching one on the way down ends the attempt
+        (``COLLISION_NEIGHBOUR``), and one lifted with the object spoils it (``TWO_OBJECTS``).
         """
         cfg, c = self.config, self.client
+        neighbours = neighbours or {}
         T_grasp = grasp.T_base_tcp()
         T_pre = T_grasp.copy()
         T_pre[2, 3] = max(grasp.top_z, grasp.position[2]) + cfg.approach_height
         self.teleport(T_pre)
         self.set_opening(grasp.opening, teleport=True)
+        hit = []
 
-        def hit_table():
-            return bool(c.getContactPoints(bodyA=self.body, bodyB=table))
+        def hit_something():
+            if c.getContactPoints(bodyA=self.body, bodyB=table):
+                hit.append(Outcome.COLLISION_TABLE)
+            elif any(c.getContactPoints(bodyA=self.body, bodyB=b) for b in neighbours):
+                hit.append(Outcome.COLLISION_NEIGHBOUR)
+            return bool(hit)
 
-        if not self.move_line(T_grasp, cfg.descend_speed, stop_on=hit_table):
-            return Outcome.COLLISION_TABLE
+        if not self.move_line(T_grasp, cfg.descend_speed, stop_on=hit_something):
+            return hit[0]
         self.close()
         if not any(self.touching(body)):
             return Outcome.NO_CONTACT
@@ -227,7 +238,13 @@ class FreeGripper:
             self.move_line(T_s, cfg.shake_speed)
         self.move_line(T_up, cfg.shake_speed)
         self._step(int(0.1 / self.time_step))
-        z = tf.inv(self.T_world_base) @ tf.from_pos_quat(*c.getBasePositionAndOrientation(body))
-        if z[2, 3] > rest_z + cfg.success_lift and all(self.touching(body)):
-            return Outcome.SUCCESS
-        return Outcome.SLIPPED
+        if not (self._base_z(body) > rest_z + cfg.success_lift and all(self.touching(body))):
+            return Outcome.SLIPPED
+        if any(self._base_z(b) > z + cfg.success_lift for b, z in neighbours.items()):
+            return Outcome.TWO_OBJECTS
+        return Outcome.SUCCESS
+
+    def _base_z(self, body: int) -> float:
+        """Height of ``body``'s centre of mass (m, base frame)."""
+        pos, quat = self.client.getBasePositionAndOrientation(body)
+        return float((tf.inv(self.T_world_base) @ tf.from_pos_quat(pos, quat))[2, 3])

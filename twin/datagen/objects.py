@@ -182,6 +182,36 @@ class ObjectPool:
         return random_urdf(i, rng)
 
 
+    def check_scene_size(self, n: int) -> None:
+        """Raises ConfigError when a scene of ``n`` distinct objects cannot be drawn from this pool."""
+        have = len(self.fixed) if self.fixed else len(self.random_urdf_ids)
+        if (self.fixed or (self.random_urdf_ids and self.primitive_fraction == 0.0)) and n > have:
+            raise ConfigError(f"--objects {self.name}: {have} objects, fewer than the {n} of a cluttered scene "
+                              "(--objects-per-scene)")
+
+    def sample_many(self, scene: int, n: int, rng: np.random.Generator, order: np.ndarray | None) -> list[SceneObject]:
+        """The ``n`` objects of cluttered scene ``scene``, with distinct names.  random_urdfs are
+        taken in the run's ``order`` (scene i uses ``order[i * n + j]``, wrapping), primitives
+        are named ``prim<scene>_<j>``; a fixed set gives ``n`` of its objects without repeats.
+
+        Raises:
+            ConfigError: a fixed set of fewer than ``n`` objects, or a pool of fewer random_urdfs.
+        """
+        self.check_scene_size(n)
+        if self.fixed:
+            return [self.fixed[int(i)] for i in rng.choice(len(self.fixed), size=n, replace=False)]
+        out = []
+        for j in range(n):
+            if not self.random_urdf_ids or rng.random() < self.primitive_fraction:
+                out.append(random_primitive(f"prim{scene:06d}_{j}", rng))
+            else:
+                k = scene * n + j
+                i = int(order[k % len(order)]) if order is not None else self.random_urdf_ids[
+                    int(rng.integers(len(self.random_urdf_ids)))]
+                out.append(random_urdf(i, rng))
+        return out
+
+
 def parse_pool(spec: str, primitive_fraction: float | None = None) -> ObjectPool:
     """``--objects`` value -> ObjectPool (see the module docstring).
 

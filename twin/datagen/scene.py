@@ -1,5 +1,7 @@
-"""One generation scene: the twin's table with one object on it, seen by the trial's camera model
-with a jittered viewpoint and randomised light, plus the free gripper that tries the grasps.
+"""One generation scene: the twin's table with one object on it, or several packed close together
+or dropped in a pile (``twin.sim.clutter``'s builders, as the clutter trials lay them out), seen by
+the trial's camera model with a jittered viewpoint and randomised light, plus the free gripper that
+tries the grasps.
 With ``SceneConfig.distractors`` the table carries the twin's distractors (paper, a mat, tape, a
 texture, an edge in view) under a random light (``twin.sim.world.World.lay_out_distractors``).
 
@@ -59,7 +61,8 @@ class View:
         rgb: (S, S, 3) uint8.
         depth: (S, S) float32, m, perfect depth; 0 = nothing.
         stereo_depth: (S, S) float32, m, with the D435 noise model; 0 = invalid.
-        mask: (S, S) bool, the object's pixels.
+        mask: (S, S) bool, the objects' pixels.
+        labels: (S, S) uint8, which object each pixel shows: 0 none, i + 1 the scene's object i.
         intrinsics: of the crop (S x S).
         T_base_camera: (4, 4) the jittered camera pose used, m.
         crop: (u0, v0, side) of the crop in the 640x480 frame.
@@ -72,6 +75,7 @@ class View:
     intrinsics: Intrinsics
     T_base_camera: np.ndarray
     crop: tuple[int, int, int]
+    labels: np.ndarray | None = None
     light_direction: tuple[float, float, float] = DEFAULT_LIGHT
     meta: dict = field(default_factory=dict)
 
@@ -93,23 +97,28 @@ def jitter_pose(T: np.ndarray, rng: np.random.Generator, translation: float, rot
 
 
 class GenerationScene:
-    """A fresh world holding one settled object.
+    """A fresh world holding one settled object, or several (``place_clutter``).
 
     Args:
-        obj: the object.
+        obj: the object, or the objects of a cluttered scene (distinct names).
         rng: the scene's generator (placement, camera, light, noise).
         robot: the robot description (gripper geometry, base pose).
         scene: table and object region.
     """
 
-    def __init__(self, obj: SceneObject, rng: np.random.Generator, robot: RobotConfig | None = None,
+    def __init__(self, obj: SceneObject | list[SceneObject], rng: np.random.Generator, robot: RobotConfig | None = None,
                  scene: SceneConfig | None = None, attempt: AttemptConfig | None = None):
-        self.obj = obj
+        self.objs = list(obj) if isinstance(obj, (list, tuple)) else [obj]
+        if len({o.name for o in self.objs}) != len(self.objs):
+            raise ValueError(f"a scene's objects need distinct names, got {[o.name for o in self.objs]}")
+        self.obj = self.objs[0]
         self.rng = rng
         self.robot = robot or RobotConfig.from_yaml()
         self.world = GenerationWorld(self.robot, scene)
         self.attempt_config = attempt
-        self.body: int | None = None
+        self.body: int | None = None       # the (first) object's body
+        self.bodies: dict[str, int] = {}   # every object's body, by name
+        self.rest_zs: dict[str, float] = {}
         self.gripper: FreeGripper | None = None
         self.rest_z = 0.0
         self._state = None
@@ -154,8 +163,40 @@ class GenerationScene:
                 # Attempts start from the pose the image shows, at rest (as set_object_pose does).
                 self.client.resetBaseVelocity(self.body, [0, 0, 0], [0, 0, 0])
                 self.rest_z = float(T[2, 3])
+                self.bodies, self.rest_zs = {self.obj.name: self.body}, {self.obj.name: self.rest_z}
                 return True
         return False
+
+    def place_clutter(self, kind: str) -> list[str]:
+        """Lay the scene's objects out as a ``kind`` ("packed" or "pile") scene of the clutter
+        trials (``twin.sim.clutter.BUILDERS``: packed upright close together, or dropped from a
+        box that is then removed), drawn from the scene's generator; objects that leave the
+        object region (by more than 3 cm) or the table are taken out.  Returns the names of
+        those left, in the scene's order.
+
+        Raises:
+            RuntimeError: the builder found no layout (``twin.sim.clutter.pack``).
+        """
+        from twin.sim import clutter
+
+        w, s = self.world, self.world.scene
+        placed = clutter.BUILDERS[kind](w, self.objs, self.rng)
+        margin = 0.03
+        for o in placed:
+            p = w.object_pose(o.name)[:3, 3]
+            inside = (s.object_x_range[0] - margin <= p[0] <= s.object_x_range[1] + margin
+                      and s.object_y_range[0] - margin <= p[1] <= s.object_y_range[1] + margin)
+            if not inside or clutter.off_table(w, o.name):
+                clutter.remove_object(w, o.name)
+        for o in w.objects.values():
+            self.client.resetBaseVelocity(o.body, [0, 0, 0], [0, 0, 0])
+        self.objs = [o for o in self.objs if o.name in w.objects]
+        self.bodies = {o.name: w.objects[o.name].body for o in self.objs}
+        self.rest_zs = {o.name: float(w.object_pose(o.name)[2, 3]) for o in self.objs}
+        if self.objs:
+            self.obj, self.body = self.objs[0], self.bodies[self.objs[0].name]
+            self.rest_z = self.rest_zs[self.obj.name]
+        return [o.name for o in self.objs]
 
     def set_object_pose(self, T_base_object: np.ndarray, settle_time: float = 0.0):
         """Create the object at rest at a recorded pose (4x4, m, base frame), optionally letting
@@ -172,10 +213,28 @@ class GenerationScene:
             self.world.settle(max_time=settle_time)
         self.client.resetBaseVelocity(self.body, [0, 0, 0], [0, 0, 0])
         self.rest_z = float(self.object_pose()[2, 3])
+        self.bodies, self.rest_zs = {self.obj.name: self.body}, {self.obj.name: self.rest_z}
 
-    def object_pose(self) -> np.ndarray:
-        """``T_base_object`` (4x4, m)."""
-        pos, quat = self.client.getBasePositionAndOrientation(self.body)
+    def set_object_poses(self, poses: dict[str, np.ndarray]):
+        """A cluttered scene rebuilt from its record: each object (by name) created at rest at its
+        recorded pose (4x4, m, base frame; the centre of mass, as ``object_pose`` gives it).
+        Nothing settles: the recorded poses are the scene at rest."""
+        w = self.world
+        w.objects = {}
+        for o in self.objs:
+            pos, quat = tf.to_pos_quat(w.T_world_base @ poses[o.name])
+            body = o.create(self.client, pos, quat)
+            self.client.resetBasePositionAndOrientation(body, pos, quat)
+            w.objects[o.name] = _Placed(o.name, body)
+            self.bodies[o.name] = body
+        for o in self.objs:
+            self.rest_zs[o.name] = float(self.object_pose(o.name)[2, 3])
+        self.body, self.rest_z = self.bodies[self.obj.name], self.rest_zs[self.obj.name]
+
+    def object_pose(self, name: str | None = None) -> np.ndarray:
+        """``T_base_object`` (4x4, m) of the object ``name`` (default: the first)."""
+        body = self.body if name is None else self.bodies[name]
+        pos, quat = self.client.getBasePositionAndOrientation(body)
         return tf.inv(self.world.T_world_base) @ tf.from_pos_quat(pos, quat)
 
     # ------------------------------------------------------------------ camera
@@ -210,14 +269,18 @@ class GenerationScene:
         rgb *= rng.uniform(*rand.brightness) * rng.uniform(*rand.channel_gain, 3)
         rgb += rng.normal(0, rand.pixel_noise, rgb.shape)
         rgb = np.clip(np.round(rgb), 0, 255).astype(np.uint8)
-        # The object's pixels only: the table's sheets segment as the table.
-        mask = frame.segmentation[box] == self.body
+        # The objects' pixels only: the table's sheets segment as the table.
+        seg = frame.segmentation[box]
+        labels = np.zeros(seg.shape, np.uint8)
+        for i, o in enumerate(self.objs):
+            labels[seg == self.bodies.get(o.name, self.body)] = i + 1
+        mask = labels > 0
         meta = {"table_rgba": table_rgba}
         lighting = cam.lighting
         if lighting is not None:
             meta["distractors"] = distractor_meta(self.world)
         return View(rgb=rgb, depth=depth, stereo_depth=stereo, mask=mask,
-                    intrinsics=crop_intrinsics(intr, *crop), T_base_camera=T_bc, crop=crop,
+                    intrinsics=crop_intrinsics(intr, *crop), T_base_camera=T_bc, crop=crop, labels=labels,
                     light_direction=lighting.direction if lighting is not None else cam.light_direction,
                     meta=meta)
 
@@ -229,10 +292,41 @@ class GenerationScene:
                                    self.attempt_config)
         self._state = self.client.saveState()
 
-    def try_grasp(self, grasp) -> "Outcome":
-        """Run one attempt from the snapshot taken by ``add_gripper``."""
+    def try_grasp(self, grasp, target: str | None = None) -> "Outcome":
+        """Run one attempt on the object ``target`` (default: the first) from the snapshot taken
+        by ``add_gripper``; the scene's other objects are its neighbours."""
         self.client.restoreState(stateId=self._state)
-        return self.gripper.attempt(grasp, self.body, self.world.table, self.rest_z)
+        name = self.obj.name if target is None else target
+        neighbours = {b: self.rest_zs[n] for n, b in self.bodies.items() if n != name}
+        return self.gripper.attempt(grasp, self.bodies.get(name, self.body), self.world.table,
+                                    self.rest_zs.get(name, self.rest_z), neighbours)
+
+
+def rebuild_scene(meta: dict, rng: np.random.Generator, attempt: AttemptConfig | None = None) -> GenerationScene:
+    """A written scene rebuilt from its meta file in a fresh world: its object, or every object of
+    a cluttered scene, at the recorded pose (for the label check and the densify pass)."""
+    if "objects" in meta:
+        objs = meta["objects"]
+        scene = GenerationScene([SceneObject.from_dict(o["object_spec"]) for o in objs], rng, attempt=attempt)
+        scene.set_object_poses({o["name"]: np.array(o["T_base_object"]["matrix"]) for o in objs})
+    else:
+        scene = GenerationScene(SceneObject.from_dict(meta["object_spec"]), rng, attempt=attempt)
+        scene.set_object_pose(np.array(meta["T_base_object"]["matrix"]))
+    return scene
+
+
+def object_labels(base: str, meta: dict) -> np.ndarray | None:
+    """The ``_objects.png`` of a cluttered scene written under ``base`` (which object each pixel
+    shows: 0 none, i + 1 ``meta["objects"][i]``), or None for a scene of one object."""
+    if "objects" not in meta:
+        return None
+    import cv2
+
+    path = f"{base}_objects.png"
+    labels = cv2.imread(path, cv2.IMREAD_UNCHANGED)
+    if labels is None:
+        raise FileNotFoundError(f"{path}: the object labels of a cluttered scene are missing or unreadable")
+    return labels
 
 
 def distractor_meta(world: World) -> dict:

@@ -73,8 +73,9 @@ class Footprint:
 
 def footprint(client, spec: ObjectSpec) -> Footprint:
     """``spec``'s footprint, measured by loading it in ``client`` (a PyBullet client; the body is
-    removed again)."""
-    body = client.loadURDF(str(spec.urdf), [0.0, 0.0, 5.0], globalScaling=spec.scale)
+    removed again).  ``spec``: anything with ``create(client, position, quaternion)``, as for
+    ``World.add_object``."""
+    body = spec.create(client, [0.0, 0.0, 5.0], [0.0, 0.0, 0.0, 1.0])
     try:
         lo, hi = (np.array(v) for v in client.getAABB(body))
         base = np.array(client.getBasePositionAndOrientation(body)[0])

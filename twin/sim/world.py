@@ -537,6 +537,8 @@ class World:
     def add_object(self, spec: ObjectSpec, xy: tuple[float, float], yaw: float,
                    name: str | None = None) -> PlacedObject:
         """Load ``spec`` and put it on the table at ``xy`` (m, base frame) turned by ``yaw`` (rad).
+        ``spec`` is a ``twin.objects.ObjectSpec`` or anything else that makes its body with
+        ``create(client, position, quaternion)`` (``twin.datagen.objects.SceneObject``).
 
         The object is dropped from ``drop_clearance`` above the table; call ``settle`` afterwards.
         """
@@ -544,15 +546,7 @@ class World:
         name = name or spec.name
         if name in self.objects:
             raise ValueError(f"an object named {name!r} is already in the scene")
-        body = c.loadURDF(str(spec.urdf), [0, 0, 2.0], globalScaling=spec.scale)
-        dyn = {"lateralFriction": spec.friction, "rollingFriction": 2e-3, "spinningFriction": 2e-3}
-        if spec.mass is not None:
-            dyn["mass"] = spec.mass
-        c.changeDynamics(body, -1, **dyn)
-        if spec.color is not None:
-            c.changeVisualShape(body, -1, rgbaColor=list(spec.color))
-
-
+        body = spec.create(c, [0, 0, 2.0], [0, 0, 0, 1])
         R = Rotation.from_euler("z", yaw).as_matrix()
         T_world = self.T_world_base @ tf.make(R, [xy[0], xy[1], 0.0])
         pos, quat = tf.to_pos_quat(T_world)
