@@ -1,0 +1,28 @@
+#!/bin/bash
+# Third fine-tuning: clutter and table distractors.  From the shipped checkpoint, on the mixed
+# data of experiments/datagen/generate_finetune.sh (cluttered packed and pile scenes, isolated
+# scenes plain and with distractors): 8 epochs x 150 batches = 1,200 steps of 8 native-scale
+# 112 x 112 windows (--train-crop), Adam 1e-4 with a fresh cosine schedule, the width loss
+# weighted 4 (as the second fine-tuning), augmentation, bf16 where the CPU has it, seed 0, a
+# 92 / 8 image split of the mixed data; the best epoch is chosen on 64 of its held-out images.
+# Rerunning resumes a run that has a last.pt.  Names (sgr_k10, sgi_k50) pick the runs.
+set -euo pipefail
+cd "$(dirname "$0")/../../.."
+O=${OUT:-/work/runs/clutter_ft}
+DATA=${DATA:-/work/data/mix}
+COMMON="--dataset twin --path $DATA --split 0.92 --epochs 8 --batch-size 8 --schedule cosine --batches-per-epoch 150
+        --val-batches 8 --workers 0 --augment --seed 0 --train-crop 112 --cache-samples --lr 1e-4 --loss-weights 1,1,1,4"
+mkdir -p "$O"
+go() {  # name start-checkpoint model-args
+  local name=$1 init=$2; shift 2
+  local start="--init $init"
+  [ -f "$O/$name/last.pt" ] && start="--resume"
+  python -m twin.train "$@" $COMMON --out "$O/$name" $start
+}
+for name in ${*:-sgr_k10}; do
+  case $name in
+    sgr_k10) go sgr_k10 checkpoints/sparse-grconvnet-k10.pt --model sparse-grconvnet --k 0.1 ;;
+    sgi_k50) go sgi_k50 checkpoints/sparse-ginnet-k50.pt --model sparse-ginnet --k 0.5 ;;
+    *) echo "unknown run $name (sgr_k10, sgi_k50)" >&2; exit 2 ;;
+  esac
+done
