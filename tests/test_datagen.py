@@ -238,3 +238,22 @@ def test_a_recorded_pose_is_rebuilt_where_it_was_with_an_off_centre_centre_of_ma
         np.testing.assert_allclose(again.client.getAABB(again.body), box, atol=1e-4)
     finally:
         again.close()
+
+
+def test_the_validation_pool_object_set_is_the_generators_draw(tmp_path):
+    """objects/validation_pool.yaml (random_urdfs 800-899 as the data has them, for clutter trials)
+    is what python -m twin.datagen.objects writes, and loads as an object set."""
+    from twin import paths
+    from twin.datagen.objects import _urdf_extent, main as objects_main
+    from twin.objects import load_object_set
+
+    out = tmp_path / "v.yaml"
+    assert objects_main(["--pool", "validation", "--out", str(out)]) == 0
+    shipped = paths.OBJECTS_DIR / "validation_pool.yaml"
+    mine, theirs = out.read_text(), shipped.read_text()
+    assert mine[mine.index("\nname:"):] == theirs[theirs.index("\nname:"):]     # past the header
+    s = load_object_set("validation_pool")
+    assert [o.random_urdf_id for o in s] == list(range(800, 900))
+    for o in s:
+        assert 0.03 - 1e-4 <= _urdf_extent(str(o.urdf)) * o.scale <= 0.08 + 1e-4
+    assert objects_main(["--pool", "primitives", "--out", str(out)]) == 2

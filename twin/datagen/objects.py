@@ -242,3 +242,50 @@ def parse_pool(spec: str, primitive_fraction: float | None = None) -> ObjectPool
                               friction=o.friction, color=o.color, random_urdf_id=o.random_urdf_id)
                   for o in oset)
     return ObjectPool(oset.name, (), 0.0, fixed)
+
+
+def pool_object_set(pool: ObjectPool, seed: int = 0) -> dict:
+    """An object-set document (``objects/README.md``'s schema) of a pool's random_urdfs, each
+    rescaled, weighted and coloured the way the generator draws it for a scene (``random_urdf``;
+    one draw per object, from ``SeedSequence(seed, spawn_key=(id,))``), so a trial can run on
+    objects of the kind the data holds: e.g. the validation pool (800-899) in clutter."""
+    if not pool.random_urdf_ids:
+        raise ConfigError(f"--objects {pool.name}: not a pool of random_urdfs")
+    objects = []
+    for i in pool.random_urdf_ids:
+        o = random_urdf(i, np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(i,))))
+        objects.append({"name": o.name, "urdf": f"pybullet_data/{o.urdf}", "scale": round(o.scale, 6),
+                        "mass": round(o.mass, 4), "friction": round(o.friction, 3),
+                        "color": [round(c, 3) for c in o.color]})
+    return {"name": f"{pool.name}_pool", "objects": objects}
+
+
+def main(argv=None) -> int:
+    """``python -m twin.datagen.objects --pool validation --out objects/validation_pool.yaml``:
+    write a pool's random_urdfs, rescaled as in the data, as an object set for the trial."""
+    import argparse
+    import sys
+
+    import yaml
+
+    p = argparse.ArgumentParser(prog="python -m twin.datagen.objects", description=main.__doc__)
+    p.add_argument("--pool", required=True, help="validation, train or random_urdfs:A-B")
+    p.add_argument("--out", required=True, help="the object-set YAML to write")
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args(argv)
+    try:
+        doc = pool_object_set(parse_pool(args.pool, primitive_fraction=0.0), args.seed)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    header = (f"# {args.pool} pool as an object set: pybullet_data/random_urdfs rescaled to a largest side of\n"
+              f"# 3-8 cm with random mass, friction and colour, drawn as twin.datagen draws them for a scene\n"
+              f"# (one draw per object, seed {args.seed}).\n"
+              f"# Written by: python -m twin.datagen.objects --pool {args.pool} --out {args.out} --seed {args.seed}\n")
+    Path(args.out).write_text(header + yaml.safe_dump(doc, sort_keys=False, default_flow_style=None))
+    print(f"{args.out}: {len(doc['objects'])} objects")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
