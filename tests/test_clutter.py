@@ -128,6 +128,28 @@ def test_fitting_rule_by_hand():
         clutter.check_fits("pile", [sq9] * 4, 4, scene)
     with pytest.raises(ConfigError, match="fits the 12 cm pile box in no orientation"):
         clutter.check_fits("pile", [clutter.Footprint((0.07, 0.07), (0.0, 0.0), 0.02)], 1, scene)
+    # A set whose three largest do not go together but whose three smallest do: some rounds fit.
+    sq4 = clutter.Footprint((0.02, 0.02), (0.0, 0.0), 0.02)
+    mixed = [sq9, sq9, sq9, sq9, sq4, sq4, sq4]
+    with pytest.raises(ConfigError):
+        clutter.check_fits("pile", mixed, 4, scene)
+    clutter.check_fits("pile", mixed, 4, scene, smallest=True)
+    assert clutter.fits("pile", [sq9, sq9, sq4, sq4], scene) and not clutter.fits("pile", [sq9] * 4, scene)
+    with pytest.raises(ConfigError, match="the 4 smallest footprints"):
+        clutter.check_fits("pile", [sq9] * 5, 4, scene, smallest=True)
+
+
+def test_a_round_that_does_not_fit_is_drawn_again():
+    from twin.trial import round_objects
+
+    objects = load_object_set("set1")
+    big = {"jenga_block", "spice_jar"}
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        drawn = round_objects(objects, 5, rng, lambda d: not big & {o.name for o in d})
+        assert len({o.name for o in drawn}) == 5 and not big & {o.name for o in drawn}
+    with pytest.raises(ConfigError, match="drawn in 100 tries fit the round"):
+        round_objects(objects, 5, rng, lambda d: False)
 
 
 class Fingers:

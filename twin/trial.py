@@ -37,8 +37,10 @@ import os
 import statistics
 import sys
 import time
-from dataclasses import dataclass
+import dataclasses
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import cv2
 import numpy as np
@@ -349,6 +351,14 @@ class ClutterPlan:
     scene: str                  # ``twin.sim.clutter.SCENES``
     objects_per_round: int
     rounds: int
+    footprints: dict = field(default_factory=dict, compare=False)   # name -> clutter.Footprint
+    table: object = field(default=None, compare=False)              # the SceneConfig the rounds fit
+
+    def fits(self, specs: list[ObjectSpec]) -> bool:
+        """Whether a round of these objects fits the table (always, where nothing was measured)."""
+        if not self.footprints or self.table is None:
+            return True
+        return clutter.fits(self.scene, [self.footprints[o.name] for o in specs], self.table)
 
 
 def clutter_plan(args: argparse.Namespace, objects: ObjectSet, scene) -> ClutterPlan | None:
@@ -381,9 +391,10 @@ def clutter_plan(args: argparse.Namespace, objects: ObjectSet, scene) -> Clutter
     if plan.objects_per_round > len(objects):
         raise ConfigError(f"--objects-per-round {plan.objects_per_round} is more than the {len(objects)} objects "
                           f"of the set {objects.name!r} (the objects of a round are all different)")
-    clutter.check_fits(plan.scene, list(clutter.measure_footprints(objects).values()), plan.objects_per_round,
-                       scene)
-    return plan
+    footprints = clutter.measure_footprints(objects)
+    # Some N of the set must fit (a round whose draw does not is drawn again: round_objects).
+    clutter.check_fits(plan.scene, list(footprints.values()), plan.objects_per_round, scene, smallest=True)
+    return dataclasses.replace(plan, footprints=footprints, table=scene)
 
 
 def drop_off_point(setup: SetupConfig) -> tuple[float, float, float]:
@@ -394,9 +405,25 @@ def drop_off_point(setup: SetupConfig) -> tuple[float, float, float]:
     return (DROP_OFF_X, side * (setup.scene.table_y_half + DROP_OFF_BEYOND_TABLE), table_z + DROP_OFF_ABOVE_TABLE)
 
 
-def round_objects(objects: ObjectSet, n: int, rng: np.random.Generator) -> list[ObjectSpec]:
-    """``n`` different objects of the set, drawn from ``rng`` (a round's, ``round_rng``)."""
-    return [objects.objects[int(i)] for i in rng.choice(len(objects), size=n, replace=False)]
+#: Draws of a round's objects before a round that does not fit the table is given up.
+ROUND_DRAWS = 100
+
+
+def round_objects(objects: ObjectSet, n: int, rng: np.random.Generator,
+                  fits: Callable[[list[ObjectSpec]], bool] | None = None) -> list[ObjectSpec]:
+    """``n`` different objects of the set, drawn from ``rng`` (a round's, ``round_rng``); where
+    ``fits`` says a draw does not fit the round's layout (a large set whose largest objects do not
+    go together), drawn again, up to ``ROUND_DRAWS`` times.
+
+    Raises:
+        ConfigError: no draw fitted.
+    """
+    for _ in range(ROUND_DRAWS):
+        drawn = [objects.objects[int(i)] for i in rng.choice(len(objects), size=n, replace=False)]
+        if fits is None or fits(drawn):
+            return drawn
+    raise ConfigError(f"no {n} objects of the set {objects.name!r} drawn in {ROUND_DRAWS} tries fit the round; "
+                      "use fewer --objects-per-round")
 
 
 class OperatorStage:
@@ -527,7 +554,8 @@ def run_rounds(executive: GraspExecutive, stage, objects: ObjectSet, plan: Clutt
                dynamic_ncols=True)
     for k in bar:
         rng = round_rng(seed, k)
-        rec = {"round": k, "objects": stage.prepare_round(round_objects(objects, plan.objects_per_round, rng), rng),
+        specs = round_objects(objects, plan.objects_per_round, rng, plan.fits)
+        rec = {"round": k, "objects": stage.prepare_round(specs, rng),
                "finished": False}
         rounds.append(rec)
         failures = 0

@@ -95,11 +95,13 @@ def measure_footprints(specs) -> dict[str, Footprint]:
         client.disconnect()
 
 
-def check_fits(scene_kind: str, footprints: list[Footprint], n: int, scene: SceneConfig) -> None:
-    """Whether any ``n`` of the objects with ``footprints`` fit a ``scene_kind`` round: the ``n``
-    largest, packed, cover at most ``PACK_FILL`` of the object region (each grown by half the
-    largest gap all round); piled, at most ``PILE_LAYERS`` times the box's floor, every one fitting the box upright
-    or on its side, and the box inside the object region.
+def check_fits(scene_kind: str, footprints: list[Footprint], n: int, scene: SceneConfig,
+               smallest: bool = False) -> None:
+    """Whether every ``n`` of the objects with ``footprints`` fit a ``scene_kind`` round (with
+    ``smallest``: whether any ``n`` do): the ``n`` largest (smallest), packed, cover at most
+    ``PACK_FILL`` of the object region (each grown by half the largest gap all round); piled, at
+    most ``PILE_LAYERS`` times the box's floor, every one fitting the box upright or on its side,
+    and the box inside the object region.
 
     Raises:
         ConfigError: they do not (the message names ``n`` and the areas).
@@ -108,7 +110,7 @@ def check_fits(scene_kind: str, footprints: list[Footprint], n: int, scene: Scen
         raise ConfigError(f"unknown cluttered scene {scene_kind!r}: known are {', '.join(SCENES)}")
     (x0, x1), (y0, y1) = scene.object_x_range, scene.object_y_range
     if scene_kind == "packed":
-        areas = sorted((f.grown_area(PACK_GAP[1] / 2) for f in footprints), reverse=True)[:n]
+        areas = sorted((f.grown_area(PACK_GAP[1] / 2) for f in footprints), reverse=not smallest)[:n]
         room, what = PACK_FILL * (x1 - x0) * (y1 - y0), f"{PACK_FILL:g} of the object region"
     else:
         if PILE_BOX[0] > x1 - x0 or PILE_BOX[1] > y1 - y0:
@@ -119,11 +121,21 @@ def check_fits(scene_kind: str, footprints: list[Footprint], n: int, scene: Scen
             if sorted((2 * f.half[0], 2 * f.half[1], f.height))[1] > side:
                 raise ConfigError(f"an object of {2 * f.half[0] * 100:.1f} x {2 * f.half[1] * 100:.1f} x "
                                   f"{f.height * 100:.1f} cm fits the {side * 100:g} cm pile box in no orientation")
-        areas = sorted((f.area for f in footprints), reverse=True)[:n]
+        areas = sorted((f.area for f in footprints), reverse=not smallest)[:n]
         room, what = PILE_LAYERS * PILE_BOX[0] * PILE_BOX[1], f"{PILE_LAYERS:g} x the pile box's floor"
     if sum(areas) > room:
-        raise ConfigError(f"--objects-per-round {n} does not fit a {scene_kind} round: the {n} largest footprints "
+        raise ConfigError(f"--objects-per-round {n} does not fit a {scene_kind} round: the {n} "
+                          f"{'smallest' if smallest else 'largest'} footprints "
                           f"cover {sum(areas) * 1e4:.0f} cm^2, more than {what} ({room * 1e4:.0f} cm^2)")
+
+
+def fits(scene_kind: str, footprints: list[Footprint], scene: SceneConfig) -> bool:
+    """Whether these objects (all of them) fit one ``scene_kind`` round (``check_fits``)."""
+    try:
+        check_fits(scene_kind, footprints, len(footprints), scene)
+    except ConfigError:
+        return False
+    return True
 
 
 # --------------------------------------------------------------------------------------
