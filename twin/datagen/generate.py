@@ -170,6 +170,12 @@ def try_candidates(scene: GenerationScene, cands, stereo_depth: np.ndarray, intr
     return attempts, good
 
 
+def _camera_meta(view) -> dict:
+    """What a scene's meta file records of the camera that rendered ``view``."""
+    return {"T_base_camera": _pose_dict(view.T_base_camera), "intrinsics": view.intrinsics.to_dict(),
+            "crop_u0_v0_side": list(view.crop), "light_direction": list(view.light_direction), **view.meta}
+
+
 def _pose_dict(T: np.ndarray) -> dict:
     from twin import transforms as tf
 
@@ -217,9 +223,7 @@ def generate_scene(index: int, config: GenerationConfig, out_dir: Path, pool: Ob
             "T_base_object": _pose_dict(T_base_object),
             "rest_z": scene.rest_z,
             "table_z": scene.table_z,
-            "camera": {"T_base_camera": _pose_dict(view.T_base_camera),
-                       "intrinsics": view.intrinsics.to_dict(), "crop_u0_v0_side": list(view.crop),
-                       "light_direction": list(view.light_direction), **view.meta},
+            "camera": _camera_meta(view),
             "attempt_list": attempts,
         }
         if good:
@@ -261,8 +265,8 @@ def generate_cluttered_scene(index: int, config: GenerationConfig, out_dir: Path
         attempts, good, objects = [], [], []
         for i, o in enumerate(scene.objs):
             own = view.labels == i + 1
-            found = []
-            if own.sum() >= MIN_OBJECT_PIXELS:
+            found, pixels = [], int(own.sum())
+            if pixels >= MIN_OBJECT_PIXELS:
                 cands = sample_candidates(view.depth, own, view.intrinsics, view.T_base_camera, scene.table_z,
                                           gripper_cfg, rng, config.candidates)
                 tried, found = try_candidates(scene, cands, view.stereo_depth, view.intrinsics, view.T_base_camera,
@@ -271,7 +275,7 @@ def generate_cluttered_scene(index: int, config: GenerationConfig, out_dir: Path
                 good += found
             objects.append({"name": o.name, "label": i + 1, "object_spec": o.to_dict(),
                             "T_base_object": _pose_dict(poses[o.name]), "rest_z": scene.rest_zs[o.name],
-                            "pixels": int(own.sum()), "grasps": len(found)})
+                            "pixels": pixels, "grasps": len(found)})
         record.update(grasps=len(good), attempts=sum("tcp" in a for a in attempts), status="ok",
                       objects=[o["name"] for o in objects], objects_placed=len(objs))
         meta = {
@@ -281,9 +285,7 @@ def generate_cluttered_scene(index: int, config: GenerationConfig, out_dir: Path
             "scene_kind": config.scene,
             "objects": objects,
             "table_z": scene.table_z,
-            "camera": {"T_base_camera": _pose_dict(view.T_base_camera),
-                       "intrinsics": view.intrinsics.to_dict(), "crop_u0_v0_side": list(view.crop),
-                       "light_direction": list(view.light_direction), **view.meta},
+            "camera": _camera_meta(view),
             "attempt_list": attempts,
         }
         if good:

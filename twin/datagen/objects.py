@@ -181,7 +181,6 @@ class ObjectPool:
             int(rng.integers(len(self.random_urdf_ids)))]
         return random_urdf(i, rng)
 
-
     def check_scene_size(self, n: int) -> None:
         """Raises ConfigError when a scene of ``n`` distinct objects cannot be drawn from this pool."""
         have = len(self.fixed) if self.fixed else len(self.random_urdf_ids)

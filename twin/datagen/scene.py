@@ -156,16 +156,19 @@ class GenerationScene:
             w.objects = {self.obj.name: _Placed(self.obj.name, self.body)}
             w.settle(max_time=2.0)
             T = self.object_pose()
-            margin = 0.03
-            if (s.object_x_range[0] - margin <= T[0, 3] <= s.object_x_range[1] + margin
-                    and s.object_y_range[0] - margin <= T[1, 3] <= s.object_y_range[1] + margin
-                    and T[2, 3] > self.table_z):
+            if self._in_object_region(T[:3, 3]) and T[2, 3] > self.table_z:
                 # Attempts start from the pose the image shows, at rest (as set_object_pose does).
                 self.client.resetBaseVelocity(self.body, [0, 0, 0], [0, 0, 0])
                 self.rest_z = float(T[2, 3])
                 self.bodies, self.rest_zs = {self.obj.name: self.body}, {self.obj.name: self.rest_z}
                 return True
         return False
+
+    def _in_object_region(self, p, margin: float = 0.03) -> bool:
+        """Whether a point (m, base frame) lies within ``margin`` of the object region."""
+        s = self.world.scene
+        return bool(s.object_x_range[0] - margin <= p[0] <= s.object_x_range[1] + margin
+                    and s.object_y_range[0] - margin <= p[1] <= s.object_y_range[1] + margin)
 
     def place_clutter(self, kind: str) -> list[str]:
         """Lay the scene's objects out as a ``kind`` ("packed" or "pile") scene of the clutter
@@ -179,14 +182,9 @@ class GenerationScene:
         """
         from twin.sim import clutter
 
-        w, s = self.world, self.world.scene
-        placed = clutter.BUILDERS[kind](w, self.objs, self.rng)
-        margin = 0.03
-        for o in placed:
-            p = w.object_pose(o.name)[:3, 3]
-            inside = (s.object_x_range[0] - margin <= p[0] <= s.object_x_range[1] + margin
-                      and s.object_y_range[0] - margin <= p[1] <= s.object_y_range[1] + margin)
-            if not inside or clutter.off_table(w, o.name):
+        w = self.world
+        for o in clutter.BUILDERS[kind](w, self.objs, self.rng):
+            if not self._in_object_region(w.object_pose(o.name)[:3, 3]) or clutter.off_table(w, o.name):
                 clutter.remove_object(w, o.name)
         for o in w.objects.values():
             self.client.resetBaseVelocity(o.body, [0, 0, 0], [0, 0, 0])
@@ -202,33 +200,29 @@ class GenerationScene:
         """Create the object at rest at a recorded pose (4x4, m, base frame), optionally letting
         it settle for ``settle_time`` (s).  A recorded pose is already at rest: settling again
         lets objects that rock or creep move away from where the image shows them."""
-        pos, quat = tf.to_pos_quat(self.world.T_world_base @ T_base_object)
-        self.body = self.obj.create(self.client, pos, quat)
-        # The recorded pose is the base's centre of mass (object_pose), while loadURDF places
-        # the link frame: set the centre of mass itself, or an object whose URDF has an off-centre
-        # inertial origin would be rebuilt that offset away from where the image shows it.
-        self.client.resetBasePositionAndOrientation(self.body, pos, quat)
-        self.world.objects = {self.obj.name: _Placed(self.obj.name, self.body)}
-        if settle_time > 0:
-            self.world.settle(max_time=settle_time)
-        self.client.resetBaseVelocity(self.body, [0, 0, 0], [0, 0, 0])
-        self.rest_z = float(self.object_pose()[2, 3])
-        self.bodies, self.rest_zs = {self.obj.name: self.body}, {self.obj.name: self.rest_z}
+        self.set_object_poses({self.obj.name: T_base_object}, settle_time)
 
-    def set_object_poses(self, poses: dict[str, np.ndarray]):
-        """A cluttered scene rebuilt from its record: each object (by name) created at rest at its
-        recorded pose (4x4, m, base frame; the centre of mass, as ``object_pose`` gives it).
-        Nothing settles: the recorded poses are the scene at rest."""
+    def set_object_poses(self, poses: dict[str, np.ndarray], settle_time: float = 0.0):
+        """Every object (by name) created at rest at its recorded pose (4x4, m, base frame; the
+        centre of mass, as ``object_pose`` gives it), optionally settled for ``settle_time`` (s):
+        a written scene rebuilt from its record."""
         w = self.world
-        w.objects = {}
+        w.objects, self.bodies = {}, {}
         for o in self.objs:
             pos, quat = tf.to_pos_quat(w.T_world_base @ poses[o.name])
             body = o.create(self.client, pos, quat)
+            # The recorded pose is the base's centre of mass (object_pose), while loadURDF places
+            # the link frame: set the centre of mass itself, or an object whose URDF has an
+            # off-centre inertial origin would be rebuilt that offset away from where the image
+            # shows it.
             self.client.resetBasePositionAndOrientation(body, pos, quat)
             w.objects[o.name] = _Placed(o.name, body)
             self.bodies[o.name] = body
-        for o in self.objs:
-            self.rest_zs[o.name] = float(self.object_pose(o.name)[2, 3])
+        if settle_time > 0:
+            w.settle(max_time=settle_time)
+        for body in self.bodies.values():
+            self.client.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0])
+        self.rest_zs = {n: float(self.object_pose(n)[2, 3]) for n in self.bodies}
         self.body, self.rest_z = self.bodies[self.obj.name], self.rest_zs[self.obj.name]
 
     def object_pose(self, name: str | None = None) -> np.ndarray:
@@ -273,7 +267,7 @@ class GenerationScene:
         seg = frame.segmentation[box]
         labels = np.zeros(seg.shape, np.uint8)
         for i, o in enumerate(self.objs):
-            labels[seg == self.bodies.get(o.name, self.body)] = i + 1
+            labels[seg == self.bodies[o.name]] = i + 1
         mask = labels > 0
         meta = {"table_rgba": table_rgba}
         lighting = cam.lighting
@@ -298,8 +292,7 @@ class GenerationScene:
         self.client.restoreState(stateId=self._state)
         name = self.obj.name if target is None else target
         neighbours = {b: self.rest_zs[n] for n, b in self.bodies.items() if n != name}
-        return self.gripper.attempt(grasp, self.bodies.get(name, self.body), self.world.table,
-                                    self.rest_zs.get(name, self.rest_z), neighbours)
+        return self.gripper.attempt(grasp, self.bodies[name], self.world.table, self.rest_zs[name], neighbours)
 
 
 def rebuild_scene(meta: dict, rng: np.random.Generator, attempt: AttemptConfig | None = None) -> GenerationScene:
