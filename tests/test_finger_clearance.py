@@ -8,7 +8,8 @@ import pytest
 from twin import transforms as tf
 from twin.camera import RGBDFrame
 from twin.config import Intrinsics
-from twin.finger_clearance import FingerGeometry, SurfacePoints, check, refine, touch_point, touch_shift
+from twin.finger_clearance import (FingerGeometry, SurfacePoints, centre_between_touches, check, refine, touch_point,
+                                   touch_shift)
 from twin.grasp_geometry import TableGrasp
 
 TABLE_Z = 0.0
@@ -197,3 +198,14 @@ def test_a_touch_between_the_pads_or_beyond_the_limit_is_not_re_aimed():
     assert far.shift is None and "more than 4 mm" in far.why
     bare = touch_shift(frame_of([]), g, FINGERS, TABLE_Z, 0.028)
     assert bare.shift is None and "nothing under the finger" in bare.why
+
+
+def test_after_both_tips_touched_the_grasp_is_centred_between_the_felt_edges():
+    """The left tip touched at +22.4 mm and moved the grasp +8.1 mm; the right tip then touched
+    at -26.6 mm: the edges lie at +14.3 and -26.6 mm from here, and the object's middle at
+    -6.15 mm (halving the last move back, -4.05 mm, would leave 0.5 mm beside it).  The move
+    never goes past where the grasp was before the last move, nor away from it."""
+    assert centre_between_touches(-0.0266, 0.0224, 0.0081) == pytest.approx(-0.00615, abs=1e-9)
+    assert centre_between_touches(0.0266, -0.0224, -0.0081) == pytest.approx(0.00615, abs=1e-9)
+    assert centre_between_touches(-0.040, 0.020, 0.004) == pytest.approx(-0.004)     # clipped at the last grasp
+    assert centre_between_touches(-0.020, 0.030, 0.004) == 0.0                       # not further on

@@ -19,8 +19,10 @@ Stages, each a method with its own timing:
                  wrench at the stop says where the finger touched, and so how far the object
                  really is from where the frame showed it (a calibration error); the arm goes
                  straight up, the grasp moves by that, and the descent is tried again; where
-                 both fingers have touched, the object does not fit that way, and the frame's
-                 next candidate is tried (once, from neutral).  A descent
+                 the other finger touches after such a move, both of the object's edges have
+                 been felt and the grasp is centred between them; where both fingers have
+                 touched and the descent is still stopped, the object does not fit that way,
+                 and the frame's next candidate is tried (once, from neutral).  A descent
                  that stops short of the grasp pose beyond ``START_TOLERANCE`` is blocked too; a
                  little short, the lift is re-planned from the measured joints.
 
@@ -45,7 +47,8 @@ from twin.perception.selfmask import remove_robot
 from twin.perception.support import SupportFilter
 from twin.selfmask import RobotMask
 from twin.drivers.base import START_TOLERANCE, Driver, DriverError, ExecutionResult
-from twin.finger_clearance import FingerGeometry, local_table_z, refine, touch_point, touch_shift
+from twin.finger_clearance import (FingerGeometry, centre_between_touches, local_table_z, refine, touch_point,
+                                   touch_shift)
 from twin.grasp import GraspRectangle
 from twin.grasp_geometry import TableGrasp, image_to_table_grasp
 from twin.ik import Kinematics, top_down_pose
@@ -202,8 +205,9 @@ class AttemptDetails:
                                                 # how each re-aimed the grasp: peak_n, contact_mm
                                                 # and error_mm along the closing direction
                                                 # axis_deg (base frame), shift_mm or why_not;
-                                                # halfway_back: the other finger touched after a
-                                                # re-aim, which is then halved back
+                                                # between_touches: the other finger touched after
+                                                # a re-aim, and the grasp is centred between the
+                                                # two touched edges
 
     def to_dict(self) -> dict:
         d = _set_fields(self)
@@ -537,9 +541,9 @@ class GraspExecutive:
         if (on_a_tip and last is not None and "error_mm" in last and "shift_mm" in last
                 and "why_not" not in last and last["contact_mm"] * a < 0):
             # The other finger's tip touched after a re-aim onto the object's edge: that move
-            # overshot, and the object lies between the two aims.  Halfway back.
-            shift = -0.5e-3 * last["shift_mm"]
-            note["halfway_back"] = True
+            # overshot, and both of the object's edges have now been felt.  Centre between them.
+            shift = centre_between_touches(a, 1e-3 * last["contact_mm"], 1e-3 * last["shift_mm"])
+            note["between_touches"] = True
         if shift is None:
             note["why_not"] = t.why
             return None

@@ -322,6 +322,19 @@ def touch_point(wrench, yaw: float, fingers: FingerGeometry) -> float | None:
     return float(rx * math.cos(yaw) + ry * math.sin(yaw))
 
 
+def centre_between_touches(contact: float, last_contact: float, last_shift: float) -> float:
+    """Where to move a grasp whose descent stopped on one finger's tip (``contact``, m along the
+    closing direction from the grasp) after the other finger's tip had touched the descent
+    before (``last_contact``, from the grasp as it was then) and that touch moved the grasp by
+    ``last_shift`` toward it: the object's two edges are known, at ``contact`` and at
+    ``last_contact - last_shift`` from here, and the grasp goes to the middle between them.  The
+    object lies between the two aims, so the move stays between here and the last grasp (at
+    ``-last_shift``)."""
+    middle = 0.5 * (contact + last_contact - last_shift)
+    lo, hi = sorted((0.0, -last_shift))
+    return float(min(max(middle, lo), hi))
+
+
 @dataclass(frozen=True)
 class TouchShift:
     """How a touch re-aims a grasp: ``shift`` (m along its closing direction; None: it cannot
