@@ -429,3 +429,36 @@ def test_both_fingers_touched_means_the_object_does_not_fit_this_way():
 
     assert both(24.0, -26.3) and both(-23.5, 40.0, 25.0)
     assert not both(24.0, 30.0) and not both(24.0, -9.0) and not both(-24.0, 42.5) and not both()
+
+
+def test_both_tips_blocked_with_no_other_candidate_looks_again(setup_config):
+    """Both fingers' tips touched and the descent is still stopped: with no other candidate in the
+    frame (the scripted detector has one), the touches may have pushed the object, so the
+    executive captures a fresh frame and tries its best candidate, once."""
+    from twin.drivers import create_driver
+    from twin.executive import ExecutiveConfig, GraspExecutive
+    from twin.outcomes import Outcome
+    from twin.trial import TwinJudge
+
+    jar = load_object_set("set1").get("spice_jar")
+    with World(setup_config.robot) as w:
+        d = create_driver(setup_config, world=w)
+        with d:
+            top = placed_top(w, jar, (0.65, -0.20), 0.0)
+            det = ScriptedDetector(top, 0.0, 0.046)
+            with GraspExecutive(d, det, setup_config.driver.arm, w.table_top_z, setup_config.workspace,
+                                config=ExecutiveConfig(finger_check=False)) as ex:
+                executed = []
+
+                def execute(plan, judge, details):
+                    executed.append(plan)
+                    if len(executed) == 1:
+                        details.touches = [{"peak_n": 15.1, "contact_mm": 22.5}, {"peak_n": 15.0, "contact_mm": -26.1}]
+                        return Outcome.BLOCKED, "the descent stopped on contact"
+                    return Outcome.SUCCESS, "held"
+
+                ex._execute = execute
+                r = ex.attempt(TwinJudge(w, "spice_jar"))
+    assert det.calls == 2 and len(executed) == 2 and executed[1].frame is not executed[0].frame
+    assert r.details.next_candidate == {"index": 0, "looked_again": True}
+    assert r.outcome == "success", r.message

@@ -22,7 +22,9 @@ Stages, each a method with its own timing:
                  the other finger touches after such a move, both of the object's edges have
                  been felt and the grasp is centred between them; where both fingers have
                  touched and the descent is still stopped, the object does not fit that way,
-                 and the frame's next candidate is tried (once, from neutral).  A descent
+                 and the frame's next candidate is tried (once, from neutral); where the frame
+                 has none that can be planned, the touches may have pushed the object, and a
+                 fresh frame's best candidate is tried instead.  A descent
                  that stops short of the grasp pose beyond ``START_TOLERANCE`` is blocked too; a
                  little short, the lift is re-planned from the measured joints.
 
@@ -200,7 +202,9 @@ class AttemptDetails:
     drop_off_error: str | None = None           # the object could not be carried to ``drop_at``
     recovered: bool | None = None               # after an error: the arm went back to neutral
     next_candidate: dict | None = None          # both fingers touched: the frame's next candidate
-                                                # tried (index) or why not (why_not)
+                                                # tried (index), or where none could be planned a
+                                                # fresh frame's best (index, looked_again), or why
+                                                # not (why_not)
     touches: list[dict] | None = None           # guarded descents stopped by a finger's touch and
                                                 # how each re-aimed the grasp: peak_n, contact_mm
                                                 # and error_mm along the closing direction
@@ -679,8 +683,15 @@ class GraspExecutive:
                     # The object does not fit between the pads this way: the frame's next
                     # candidate, once (the arm is back at neutral).
                     again, why = self.plan(frame, det, start=plan.index + 1)
-                    details.next_candidate = ({"index": again.index} if again is not None
-                                              else {"why_not": "; ".join(why[-2:]) or "no other candidate"})
+                    details.next_candidate = {"index": again.index} if again is not None else None
+                    if again is None:
+                        # None that can be reached: the touches may have pushed the object, so
+                        # a fresh look (the arm is back at neutral) and its best candidate.
+                        frame, det = self.perceive()
+                        again, why2 = self.plan(frame, det)
+                        details.next_candidate = (
+                            {"index": again.index, "looked_again": True} if again is not None else
+                            {"why_not": "; ".join(why[-2:] + why2[-2:]) or "no other candidate"})
                     if again is not None:
                         res.grasp_image = ImageGrasp.of(again.rect, again.index)
                         self._touches_before = len(details.touches or [])
