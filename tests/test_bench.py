@@ -114,3 +114,20 @@ def test_compiled_models_give_the_eager_maps():
     out = bench.bench_compile(0.1, runs=1, warmup=0)
     for name, d in out.items():
         assert "error" in d or (d["max_abs_diff"] < 1e-4 and d["eager_ms"] > 0 and d["compiled_ms"] > 0), name
+
+
+def test_the_paired_ratio_tells_not_slower_from_noise():
+    """Run-by-run ratios spread around 1 give an interval that holds 1; ratios all above 1.02
+    do not, and the check's verdict follows the interval's low end."""
+    same = bench.paired_ratio([1.0 + 0.01 * ((i * 7) % 5 - 2) for i in range(30)], [1.0] * 30)
+    assert same["runs"] == 30 and same["ci95_low"] <= 1.0 <= same["ci95_high"]
+    slower = bench.paired_ratio([1.03 + 0.001 * i for i in range(30)], [1.0] * 30)
+    assert slower["ci95_low"] > 1.02 and slower["median"] == pytest.approx(1.0445)
+    assert bench.paired_ratio([2.0, 1.0], [1.0, 1.0]) == {"median": 1.5, "ci95_low": 1.0, "ci95_high": 2.0, "runs": 2}
+
+
+def test_interleaving_rotates_the_order():
+    seen = []
+    fns = {n: (lambda n=n: seen.append(n)) for n in "abc"}
+    bench._interleaved_times(fns, warmup=0, runs=3)
+    assert seen == list("abc" "bca" "cab")

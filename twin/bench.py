@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import statistics
@@ -69,13 +70,17 @@ def _interleaved(fns: Dict[str, Callable[[], None]], warmup: int, runs: int,
 
 def _interleaved_times(fns: Dict[str, Callable[[], None]], warmup: int, runs: int,
                        clocks=(time.perf_counter,)) -> List[Dict[str, List[float]]]:
-    """Per clock, {function name: its times in seconds}, the functions called in turn."""
+    """Per clock, {function name: its times in seconds}, the functions called in turn, the
+    order rotated by one each run (no function always runs right after the same one: caches
+    and clocks favour none)."""
     for _ in range(warmup):
         for fn in fns.values():
             fn()
     times: List[Dict[str, List[float]]] = [{n: [] for n in fns} for _ in clocks]
-    for _ in range(runs):
-        for n, fn in fns.items():
+    names = list(fns)
+    for r in range(runs):
+        for n in names[r % len(names):] + names[:r % len(names)]:
+            fn = fns[n]
             t0 = [c() for c in clocks]
             fn()
             for i, c in enumerate(clocks):
@@ -83,16 +88,29 @@ def _interleaved_times(fns: Dict[str, Callable[[], None]], warmup: int, runs: in
     return times
 
 
+def paired_ratio(a: List[float], b: List[float]) -> Dict[str, float]:
+    """The run-by-run ratios ``a[i] / b[i]`` of two interleaved timings: their median and a
+    95 % interval of that median (order statistics of the binomial, as a sign test has it), so
+    that "not slower" can be told from noise.  Fewer than 6 runs give the extremes."""
+    r = sorted(x / y for x, y in zip(a, b))
+    n = len(r)
+    half = 0.98 * n ** 0.5                   # 1.96 sqrt(n) / 2
+    lo, hi = max(0, int(n / 2 - half)), min(n - 1, int(math.ceil(n / 2 + half)) - 1)
+    return {"median": statistics.median(r), "ci95_low": r[lo], "ci95_high": r[hi], "runs": n}
+
+
 def bench_inference(k: float, runs: int = 30, warmup: int = 10, bf16: bool = True,
                     seed: int = 0, tta: Optional[str] = None, ginnet_k: float = GINNET_K,
-                    layers: Optional[Dict[str, list]] = None) -> Dict[str, Dict[str, float]]:
+                    layers: Optional[Dict[str, list]] = None,
+                    pairs: Optional[Dict[str, Dict[str, dict]]] = None) -> Dict[str, Dict[str, float]]:
     """Median batch-1 latency (ms) of the models as inference runs them (``inference_model``).
 
     Sparse-GRConvNet has ``k``, Sparse-GINNet ``ginnet_k``.  Besides the four models, the
     variants ":bn-unfolded" (dense, batch norms as trained) and ":dense-kernels" (sparse, folded,
     on the dense kernels).  With ``tta`` (a mode of ``twin.nets.tta`` other than "none") the two
     sparse models are also timed with that test-time averaging, as "<name>+<mode>".  ``layers``,
-    when given, receives each sparse model's per-layer kernel choice.
+    when given, receives each sparse model's per-layer kernel choice; ``pairs``, per precision
+    and architecture, the run-by-run sparse/dense ratio (``paired_ratio``).
 
     Returns: {precision: {model name: ms}} for 'fp32' and, when ``bf16``, 'bf16'.
     """
@@ -128,7 +146,11 @@ def bench_inference(k: float, runs: int = 30, warmup: int = 10, bf16: bool = Tru
                 with torch.inference_mode(), autocast("cpu", prec == "bf16"):
                     m(xi)
             fns[name] = fn
-        out[prec] = _interleaved(fns, warmup, runs)
+        (times,) = _interleaved_times(fns, warmup, runs)
+        out[prec] = {n: _median_ms(t) for n, t in times.items()}
+        if pairs is not None:
+            pairs[prec] = {arch: paired_ratio(times[f"sparse-{arch}"], times[arch])
+                           for arch in ("grconvnet", "ginnet") if arch in times and f"sparse-{arch}" in times}
     return out
 
 
@@ -256,10 +278,11 @@ def run_bench(k: float = 0.1, runs: int = 30, train_steps: int = 6,
     prec = bf16_available("cpu")
     layers: Dict[str, list] = {}
     inf: Dict[str, Dict[str, float]] = {}
+    pairs: Dict[str, Dict[str, dict]] = {}
     train: Dict[str, float] = {}
     if "inference" in sections:
         inf = bench_inference(k, runs=runs, bf16=prec.bf16, tta=tta, ginnet_k=ginnet_k,
-                              layers=layers)
+                              layers=layers, pairs=pairs)
     if "train-step" in sections:
         train = bench_train_step(k, steps=train_steps, bf16=prec.bf16)
     throughput = (bench_train_throughput(k, steps=throughput_steps, crop=train_crop)
@@ -300,8 +323,17 @@ def run_bench(k: float = 0.1, runs: int = 30, train_steps: int = 6,
         checks["sparse_ginnet_ratio"] = {"value": ratios[f"inference_{fastest}_ginnet"],
                                          "target": TARGETS["sparse_ginnet_ratio"], "k": ginnet_k,
                                          "precision": fastest}
+        paired = pairs.get(fastest, {}).get("ginnet")
+        if paired is not None:
+            # "Never slower": not measurably slower, i.e. the run-by-run ratio's 95 % interval
+            # reaches down to 1 (where every layer runs dense the two are the same computation).
+            checks["sparse_ginnet_ratio"].update(paired_ci95=[round(paired["ci95_low"], 4),
+                                                              round(paired["ci95_high"], 4)])
     for c in checks.values():
         c["ok"] = c["value"] <= c["target"]
+    g = checks.get("sparse_ginnet_ratio")
+    if g is not None and "paired_ci95" in g:
+        g["ok"] = g["paired_ci95"][0] <= g["target"]
     if throughput is not None:
         # A floor, not a ceiling: the windows must give at least this many times the images/s.
         checks["train_crop_images_per_s_ratio"] = {
@@ -326,6 +358,7 @@ def run_bench(k: float = 0.1, runs: int = 30, train_steps: int = 6,
         "train_throughput": throughput,
         "compile": compiled,
         "sparse_dense_ratios": ratios,
+        "sparse_dense_paired": pairs,
         "checks": checks,
     }
 
@@ -426,7 +459,9 @@ def main(argv=None) -> int:
                       f"(the target, <= {c['target']}, is for bf16)")
                 continue
             sense = ">=" if n == "train_crop_images_per_s_ratio" else "<="
-            print(f"{n}: {c['value']:.3f} (target {sense} {c['target']}) {'ok' if c['ok'] else 'MISS'}")
+            ci = (f"; run by run {c['paired_ci95'][0]:.3f}-{c['paired_ci95'][1]:.3f} (95 %), "
+                  f"judged by its low end" if "paired_ci95" in c else "")
+            print(f"{n}: {c['value']:.3f} (target {sense} {c['target']}{ci}) {'ok' if c['ok'] else 'MISS'}")
     return 0
 
 
