@@ -820,7 +820,8 @@ print(json.dumps(out))
     assert r["after"] < 1.5, r
 
 
-@pytest.mark.parametrize("start, expect", [({}, "calibrate"), ({"gripper_error": True}, "error")])
+@pytest.mark.parametrize("start, expect", [({}, "calibrate"),
+                                           pytest.param({"gripper_error": True}, "error", marks=pytest.mark.slow)])
 def test_gripper_faults_are_reported(ros_master, emulators, start, expect):
     emulators.get(*CAMERA, **start)
     r = driver_child(ros_master, """

@@ -136,6 +136,7 @@ def test_every_layout_renders(tmp_path):
         ptables.write_csv(plan, results, tmp_path / name / "results.csv")
 
 
+@pytest.mark.slow
 def test_smoke_table_runs_end_to_end_and_resumes(tmp_path, capsys):
     d = _configs(tmp_path, mini=MINI)
     out = tmp_path / "runs"
@@ -194,6 +195,7 @@ splits: [0.9]
 """
 
 
+@pytest.mark.slow
 def test_filters_narrow_a_run_and_tables_share_finished_cells(tmp_path, capsys):
     d = _configs(tmp_path, mini=MINI, minik=MINI_K)
     out = tmp_path / "runs"

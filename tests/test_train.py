@@ -207,6 +207,7 @@ def test_refuses_to_overwrite_a_run(tmp_path, capsys):
 @pytest.mark.skipif(shutil.which("torchrun") is None and
                     not (Path(sys.executable).parent / "torchrun").exists(),
                     reason="torchrun not installed")
+@pytest.mark.slow
 def test_same_command_runs_under_torchrun(tmp_path):
     torchrun = shutil.which("torchrun") or str(Path(sys.executable).parent / "torchrun")
     out = tmp_path / "ddp"
@@ -234,6 +235,7 @@ def test_sparse_grconvnet_overfits_a_handful_of_images(tmp_path):
     assert best >= 0.9, _log(out)
 
 
+@pytest.mark.slow
 def test_the_split_travels_with_the_checkpoint(tmp_path, capsys):
     from twin.datasets import load_split, split_fingerprint
 

@@ -97,6 +97,7 @@ def test_real_network_batch_is_averaged_per_image():
     assert SymmetryAverage(net, "rot2").config == net.config
 
 
+@pytest.mark.slow
 def test_a_checkpoint_records_its_mode_and_the_tools_use_it(tmp_path, capsys):
     from twin import evaluate
     from twin.perception.preprocess import CropBox
