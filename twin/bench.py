@@ -7,9 +7,12 @@ warm-up, in fp32 and bf16 autocast, of what deployment runs (``inference_model``
 ginnet dense (batch norms folded), and the sparse ones folded, on the sparse kernel where it is
 faster per layer; beside them, for the figures of each step, the dense models with their batch
 norms unfolded (":bn-unfolded") and the sparse ones on the dense kernels (":dense-kernels"). Training: batch 8, forward + backward + Adam step, bf16 autocast (fp32 where
-bf16 is not useful), dense vs Edge-PopUp. Dense and sparse runs are interleaved so that load from
-other processes on a shared machine falls on both alike, and the sparse/dense ratios come from
-the same run. Training throughput: images per second of Sparse-GRConvNet training steps (batch 8,
+bf16 is not useful), dense vs Edge-PopUp. Dense and sparse runs are interleaved (the order
+rotated run by run) so that load from other processes on a shared machine falls on both alike,
+and the sparse/dense ratios come from the same run; for inference also run by run, with a 95 %
+interval of their median (``sparse_dense_paired``): Sparse-GINNet's "never slower" is judged by
+that interval's low end, since at K = 50 % every layer may run dense and the two be one
+computation. Training throughput: images per second of Sparse-GRConvNet training steps (batch 8,
 fp32) on whole 224 x 224 inputs and on the native-scale windows of ``twin.train --train-crop``
 (112 x 112 by default), interleaved in the same way. Compile: the two GR-ConvNets as inference
 runs them, eager against ``torch.compile`` (inductor), fp32, with the time the compilation takes;

@@ -2,7 +2,8 @@
 # The fine-tuning data of the shipped checkpoints' clutter and distractor round (not committed;
 # written to /work/data/mix, one generation run per folder, all read as one twin dataset):
 # cluttered scenes (packed and pile, 5 objects, some with distractors) and isolated scenes (plain,
-# and with distractors and a wider camera jitter).  Resumable: run it again after an interruption.
+# and with distractors and a wider camera jitter).  The third fine-tuning (the shipped clutter model) read
+# every folder but isolated_more; a fourth (not shipped: checkpoints/README.md) all of them.  Resumable: run it again after an interruption.
 # The held-out sets it is scored on are steps 2, 4 and 5 of generate_all.sh.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -15,6 +16,9 @@ $G --scenes 300 --out "$D/isolated_distractors" --seed 32 --distractors --camera
 $G --scenes 40 --out "$D/packed_distractors" --seed 33 --scene packed --antipodal 8 --random 2 --distractors --camera-jitter 0.02 --camera-rotation-jitter 2
 $G --scenes 40 --out "$D/pile_distractors" --seed 34 --scene pile --antipodal 8 --random 2 --distractors --camera-jitter 0.02 --camera-rotation-jitter 2
 $G --scenes 150 --out "$D/isolated" --seed 35 --antipodal 40 --random 10
+# More plain isolated scenes of today's mount (the fourth fine-tuning, so that isolated grasps keep
+# their weight beside the clutter; the run that made them stopped at 439 scenes, 424 with grasps).
+$G --scenes 439 --out "$D/isolated_more" --seed 40 --antipodal 40 --random 10
 # Denser labels on the plain cluttered scenes (the densify pass rebuilds a scene without its
 # distractors, so the scenes with them keep the generator's labels).
 python -m twin.datagen.densify --data "$D/packed" --workers "$W" --seed 0 --no-progress
