@@ -99,6 +99,7 @@ def test_densify_refuses_a_folder_that_is_not_a_run(tmp_path, capsys):
     assert densify.main(["--data", str(tmp_path), "--antipodal", "0", "--random", "0"]) == 2
 
 
+@pytest.mark.slow
 def test_densify_a_subset_of_scenes_matches_the_full_pass(generated, tmp_path):
     full, part = tmp_path / "full", tmp_path / "part"
     shutil.copytree(generated, full)

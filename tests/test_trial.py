@@ -151,7 +151,7 @@ class ScriptedDetector:
                          {"preprocess": 0.0, "network": 0.0, "decode": 0.0, "total": 0.0})
 
 
-@pytest.mark.parametrize("guard", [DEFAULT_GUARD_FORCE, None])
+@pytest.mark.parametrize("guard", [DEFAULT_GUARD_FORCE, pytest.param(None, marks=pytest.mark.slow)])
 def test_blocked_descent_is_reported_blocked_not_a_fault(setup_config, guard):
     """A grasp centred 12 mm off the axis of an upright spice jar (made heavy, so that it cannot be
     pushed aside) puts one finger on its top: the guarded descent stops on contact, at most 10 N
@@ -228,7 +228,7 @@ def test_a_descent_stopped_by_one_finger_is_re_aimed_from_the_wrench(setup_confi
             assert r.details.blocked_force_n <= DEFAULT_GUARD_FORCE + 10.0
 
 
-@pytest.mark.parametrize("offset, expected", [(0.012, "moved"), (0.0, "as is")])
+@pytest.mark.parametrize("offset, expected", [(0.012, "moved"), pytest.param(0.0, "as is", marks=pytest.mark.slow)])
 def test_the_finger_check_centres_a_grasp_whose_finger_would_land_on_the_object(setup_config, offset, expected):
     """The spice jar upright: a grasp 12 mm off its axis has a finger over the jar's top, and the
     finger check (on by default) moves it back over the jar before the guarded descent, which then
