@@ -333,10 +333,7 @@ def run_bench(k: float = 0.1, runs: int = 30, train_steps: int = 6,
             checks["sparse_ginnet_ratio"].update(paired_ci95=[round(paired["ci95_low"], 4),
                                                               round(paired["ci95_high"], 4)])
     for c in checks.values():
-        c["ok"] = c["value"] <= c["target"]
-    g = checks.get("sparse_ginnet_ratio")
-    if g is not None and "paired_ci95" in g:
-        g["ok"] = g["paired_ci95"][0] <= g["target"]
+        c["ok"] = (c["paired_ci95"][0] if "paired_ci95" in c else c["value"]) <= c["target"]
     if throughput is not None:
         # A floor, not a ceiling: the windows must give at least this many times the images/s.
         checks["train_crop_images_per_s_ratio"] = {

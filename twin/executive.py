@@ -683,15 +683,15 @@ class GraspExecutive:
                     # The object does not fit between the pads this way: the frame's next
                     # candidate, once (the arm is back at neutral).
                     again, why = self.plan(frame, det, start=plan.index + 1)
-                    details.next_candidate = {"index": again.index} if again is not None else None
-                    if again is None:
+                    if again is not None:
+                        details.next_candidate = {"index": again.index}
+                    else:
                         # None that can be reached: the touches may have pushed the object, so
                         # a fresh look (the arm is back at neutral) and its best candidate.
-                        frame, det = self.perceive()
-                        again, why2 = self.plan(frame, det)
+                        again, why_fresh = self.plan(*self.perceive())
                         details.next_candidate = (
                             {"index": again.index, "looked_again": True} if again is not None else
-                            {"why_not": "; ".join(why[-2:] + why2[-2:]) or "no other candidate"})
+                            {"why_not": "; ".join(why[-2:] + why_fresh[-2:]) or "no other candidate"})
                     if again is not None:
                         res.grasp_image = ImageGrasp.of(again.rect, again.index)
                         self._touches_before = len(details.touches or [])
