@@ -28,6 +28,7 @@ driver:
   guard_force: 15              # N: the descent and the close (until the fingers grip) stop above this endpoint force (null: off)
   touch_retries: 2             # a descent stopped by one finger on the object's top: re-aimed from the endpoint wrench, tried again
   tcp_warning: 0.005           # m, warn at connect when the twin's TCP and Baxter's endpoint_state differ by more
+  wrench: on_arm               # endpoint_state's wrench is the force on the arm (on_arm) or the one it exerts (by_arm): docs/real_robot.md
   preview: true                # run every trajectory in the twin first; refuse collisions
   preview_options:             # twin.sim.preview.TwinPreview
     finger_table_tolerance: 0.001   # m the finger pads may press into the table

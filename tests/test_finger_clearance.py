@@ -8,8 +8,8 @@ import pytest
 from twin import transforms as tf
 from twin.camera import RGBDFrame
 from twin.config import Intrinsics
-from twin.finger_clearance import (FingerGeometry, SurfacePoints, centre_between_touches, check, refine, touch_point,
-                                   touch_shift)
+from twin.finger_clearance import (FingerGeometry, SurfacePoints, centre_between_touches, check, refine, side_push,
+                                   side_shift, touch_point, touch_shift)
 from twin.grasp_geometry import TableGrasp
 
 TABLE_Z = 0.0
@@ -138,6 +138,42 @@ def test_the_touch_point_is_read_from_the_wrench(yaw):
     assert touch_point(-wrench_at(r, [3.0, -2.0, 18.0]), yaw, FINGERS) == pytest.approx(0.028, abs=1e-9)
     assert touch_point(wrench_at(r, [18.0, 0.0, 2.0]), yaw, FINGERS) is None
     assert touch_point(np.zeros(6), yaw, FINGERS) is None
+
+
+@pytest.mark.parametrize("yaw", [0.0, 2.5, -math.pi / 2])
+def test_a_push_from_the_side_is_read_along_the_closing_direction(yaw):
+    """A tip on a steep flank is pushed sideways (the rubber duck's wrench in a packed round: 17 N
+    along the closing direction, 0.3 N up): the push along the closing direction, with its sign;
+    an upward touch, a push across the closing direction, a weak or unknown one: None."""
+    a = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+    b = np.array([-math.sin(yaw), math.cos(yaw), 0.0])
+    r = 0.03 * a + [0.0, 0.0, -FINGERS.tip_below_tcp]
+    assert side_push(wrench_at(r, 17.0 * a + [0.0, 0.0, 0.3]), yaw) == pytest.approx(17.0)
+    assert side_push(wrench_at(-r, -15.0 * a + 4.0 * b + [0.0, 0.0, 2.0]), yaw) == pytest.approx(-15.0)
+    assert side_push(wrench_at(r, [0.0, 0.0, 18.0]), yaw) is None          # from below: touch_point's
+    assert touch_point(wrench_at(r, 17.0 * a + [0.0, 0.0, 0.3]), yaw, FINGERS) is None
+    assert side_push(wrench_at(r, 16.0 * b), yaw) is None                  # across: no move along it
+    assert side_push(wrench_at(r, 0.6 * a), yaw) is None
+    assert side_push(np.full(6, np.nan), yaw) is None
+
+
+def test_a_push_from_the_side_moves_the_grasp_half_a_tip_along_it_where_the_object_leaves_room():
+    """The block 35 mm wide centred between the 46 mm pads leaves 5.5 mm beside each: a push
+    toward +x moves the grasp by that (less the margin) rather than half a tip.  The block 8 mm
+    toward -x lies under the near tip (its flank pushes that tip toward -x) and 14 mm inside the
+    far pad: the move toward it is the full 9 mm, and none the other way, which would put the
+    near pad further onto it.  On a bare table, half a tip; a block that fills the gap leaves
+    no room either way."""
+    g = grasp(0.0, 0.0, 0.0)
+    t = side_shift(frame_of([BLOCK]), g, FINGERS, TABLE_Z, 17.0)
+    assert t.shift == pytest.approx(0.0055 - FINGERS.margin, abs=1.5e-3)
+    assert side_shift(frame_of([BLOCK]), g, FINGERS, TABLE_Z, -17.0).shift == pytest.approx(-t.shift)
+    off = frame_of([(-0.008, 0.0, 0.035, 0.105, 0.021)])
+    assert side_shift(off, g, FINGERS, TABLE_Z, -17.0).shift == pytest.approx(-FINGERS.tip_size / 2)
+    assert side_shift(off, g, FINGERS, TABLE_Z, 17.0).shift is None
+    assert side_shift(frame_of([]), g, FINGERS, TABLE_Z, -17.0).shift == pytest.approx(-FINGERS.tip_size / 2)
+    full = side_shift(frame_of([(0.0, 0.0, 0.045, 0.105, 0.021)]), g, FINGERS, TABLE_Z, 17.0)
+    assert full.shift is None and "a push from the side" in full.why
 
 
 def test_the_room_beside_each_pad():

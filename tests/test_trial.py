@@ -384,7 +384,9 @@ def test_the_touches_say_how_far_the_camera_had_the_objects_off():
 
 def test_a_remembered_failure_is_not_tried_again(setup_config):
     """Clutter removal remembers a round's failed grasps: the same candidate (its closing
-    direction either way round) is skipped with a reason until the executive forgets."""
+    direction either way round) is not tried again until the executive forgets.  The toy cube
+    held across its other way clears the fingers in the frame, so that is tried instead; once
+    that failed too, the candidate is skipped with a reason."""
     import math
 
     from twin.drivers import create_driver
@@ -407,10 +409,54 @@ def test_a_remembered_failure_is_not_tried_again(setup_config):
                 ex.remember_failure(AttemptResult(Outcome.SUCCESS, grasp_base=failed.grasp_base))   # not a failure
                 assert ex.plan(frame, detection)[0] is not None
                 ex.remember_failure(failed)
+                turned, _ = ex.plan(frame, detection)
+                assert turned is not None and turned.moved["failed_before"]
+                quarter = abs((turned.yaw - plan.yaw + math.pi / 2) % math.pi - math.pi / 2)
+                assert abs(quarter - math.pi / 2) <= math.radians(45.0) + 1e-9, math.degrees(quarter)
+                q = turned.grasp.position
+                ex.remember_failure(AttemptResult(Outcome.NO_CONTACT, grasp_base=BaseGrasp(
+                    float(q[0]), float(q[1]), float(q[2]), math.degrees(turned.yaw), 0.04, float(q[2]))))
                 again, reasons = ex.plan(frame, detection)
                 assert again is None and FAILED_BEFORE in reasons[0], reasons
                 ex.forget()
                 assert ex.plan(frame, detection)[0] is not None
+
+
+def test_a_descent_that_pushed_the_object_away_looks_again(setup_config):
+    """The descent pushed something below the guard and the fingers closed on nothing: the
+    object has moved, so the executive captures a fresh frame and tries its best candidate,
+    once; a miss without such a push is reported as it is."""
+    from twin.drivers import create_driver
+    from twin.executive import GraspExecutive
+    from twin.outcomes import Outcome
+    from twin.trial import TwinJudge
+
+    jar = load_object_set("set1").get("spice_jar")
+    with World(setup_config.robot) as w:
+        d = create_driver(setup_config, world=w)
+        with d:
+            top = placed_top(w, jar, (0.65, -0.20), 0.0)
+            for pushed, looks in ((6.9, 2), (None, 1)):
+                det = ScriptedDetector(top, 0.0, 0.046)
+                with GraspExecutive(d, det, setup_config.driver.arm, w.table_top_z, setup_config.workspace) as ex:
+                    executed = []
+
+                    def execute(plan, judge, details, pushed=pushed):
+                        executed.append(plan)
+                        if len(executed) == 1:
+                            details.pushed_n = pushed
+                            return Outcome.NO_CONTACT, "the fingers closed on nothing"
+                        return Outcome.SUCCESS, "held"
+
+                    ex._execute = execute
+                    r = ex.attempt(TwinJudge(w, "spice_jar"))
+                assert det.calls == looks and len(executed) == looks
+                if pushed:
+                    assert executed[1].frame is not executed[0].frame
+                    assert r.details.next_candidate == {"index": 0, "looked_again": True}
+                    assert r.outcome == "success", r.message
+                else:
+                    assert r.details.next_candidate is None and r.outcome == "no_contact"
 
 
 def test_both_fingers_touched_means_the_object_does_not_fit_this_way():

@@ -49,8 +49,8 @@ from twin.perception.selfmask import remove_robot
 from twin.perception.support import SupportFilter
 from twin.selfmask import RobotMask
 from twin.drivers.base import START_TOLERANCE, Driver, DriverError, ExecutionResult
-from twin.finger_clearance import (FingerGeometry, centre_between_touches, local_table_z, refine, touch_point,
-                                   touch_shift)
+from twin.finger_clearance import (FingerGeometry, centre_between_touches, local_table_z, refine, side_push,
+                                   side_shift, touch_point, touch_shift)
 from twin.grasp import GraspRectangle
 from twin.grasp_geometry import TableGrasp, image_to_table_grasp
 from twin.ik import Kinematics, top_down_pose
@@ -107,6 +107,11 @@ class ExecutiveConfig:
                                        # finger touched, move the grasp by what the camera pose
                                        # was off and descend again (``twin.finger_clearance.
                                        # touch_shift``); 0: report it blocked at once
+    touch_force: float = 4.0           # N: a descent whose peak contact force reached this (below
+                                       # the guard) and whose fingers then closed on nothing pushed
+                                       # the object away: the frame is out of date, and the attempt
+                                       # looks again once (on a noisy wrench a false reading costs
+                                       # one more look after a grasp that failed anyway)
 
 
 @dataclass
@@ -192,7 +197,9 @@ class AttemptDetails:
     rejected: list[str] | None = None           # why each candidate before the chosen one failed
     not_on_table: list[str] | None = None       # candidates the support check dropped, and why
     robot_pixels: int | None = None             # pixels of the frame the robot's own links cover
-    fingers_moved: dict | None = None           # the finger check moved the grasp (shift_mm, turn_deg)
+    fingers_moved: dict | None = None           # the finger check moved the grasp (shift_mm, turn_deg;
+                                                # failed_before: a quarter turn away from where a
+                                                # grasp failed before)
     motions: list[Motion] = field(default_factory=list)
     gap_after_close_m: float | None = None
     blocked_force_n: float | None = None        # a guarded move stopped: the peak contact force (N)
@@ -204,14 +211,20 @@ class AttemptDetails:
     next_candidate: dict | None = None          # both fingers touched: the frame's next candidate
                                                 # tried (index), or where none could be planned a
                                                 # fresh frame's best (index, looked_again), or why
-                                                # not (why_not)
+                                                # not (why_not); after ``pushed_n``, the fresh
+                                                # frame's best
     touches: list[dict] | None = None           # guarded descents stopped by a finger's touch and
                                                 # how each re-aimed the grasp: peak_n, contact_mm
                                                 # and error_mm along the closing direction
                                                 # axis_deg (base frame), shift_mm or why_not;
                                                 # between_touches: the other finger touched after
                                                 # a re-aim, and the grasp is centred between the
-                                                # two touched edges
+                                                # two touched edges; side_push_n instead of
+                                                # contact_mm: a push from the side, along the
+                                                # closing direction (``side_push``)
+    pushed_n: float | None = None               # the descent pushed something below the guard
+                                                # (peak N, at least ``touch_force``) and the fingers
+                                                # then closed on nothing
 
     def to_dict(self) -> dict:
         d = _set_fields(self)
@@ -349,6 +362,16 @@ class GraspExecutive:
                 return True
         return False
 
+    def _turned(self, frame: RGBDFrame, g: TableGrasp, table_here: float) -> tuple[TableGrasp, dict] | None:
+        """A candidate ``g`` where a grasp failed before, turned a quarter (the object held across
+        its other way) and refined in the frame like any candidate; None where its fingers would
+        not come down clear or it is still near a failure."""
+        ref, _ = refine(frame, dataclasses.replace(g, yaw=g.yaw + math.pi / 2), self.fingers, table_here)
+        if ref is None or self._failed_near(ref.grasp):
+            return None
+        return ref.grasp, {"shift_mm": round(ref.shift * 1e3, 1), "turn_deg": round(math.degrees(math.pi / 2 + ref.turn), 1),
+                           "failed_before": True}
+
     def close(self) -> None:
         """Free the self-mask's renderer (the driver stays the caller's)."""
         if self.robot_mask is not None:
@@ -449,9 +472,13 @@ class GraspExecutive:
                     moved = {"shift_mm": round(ref.shift * 1e3, 1), "turn_deg": round(math.degrees(ref.turn), 1)}
                     g = ref.grasp
             if self.failed and self._failed_near(g):
-                reasons.append(f"#{i}: {FAILED_BEFORE} (within {c.avoid_radius * 1e3:.0f} mm and "
-                               f"{math.degrees(c.avoid_turn):.0f} deg)")
-                continue
+                turned = self._turned(frame, g, table_here) if c.finger_check else None
+                if turned is None:
+                    reasons.append(f"#{i}: {FAILED_BEFORE} (within {c.avoid_radius * 1e3:.0f} mm and "
+                                   f"{math.degrees(c.avoid_turn):.0f} deg)")
+                    continue
+                # The same place across the other way, where the frame shows the fingers clear.
+                g, moved = turned
             plan, why = self._plan_motions(i, rect, g, self.table_z - table_here, moved, q_now, frame, table_here)
             if plan is not None:
                 return plan, reasons
@@ -528,26 +555,36 @@ class GraspExecutive:
             note["why_not"] = "the robot did not say where the touch was"
             return None
         a = touch_point(stopped.contact_wrench, plan.seen.yaw, self.fingers)
-        if a is None:
-            note["why_not"] = "the contact force was not upward: a push from the side"
+        push = side_push(stopped.contact_wrench, plan.seen.yaw) if a is None else None
+        if a is None and push is None:
+            note["why_not"] = ("the contact force was neither upward nor along the closing direction: "
+                               "a push from the side")
             return None
-        note["contact_mm"] = round(a * 1e3, 1)
+        if a is not None:
+            note["contact_mm"] = round(a * 1e3, 1)
+        else:
+            note["side_push_n"] = round(push, 1)
         note["axis_deg"] = round(math.degrees(plan.seen.yaw), 1)
         if not allowed:
             note["why_not"] = f"no re-aims left (touch_retries {self.config.touch_retries})"
             return None
-        t = touch_shift(plan.frame, plan.seen, self.fingers, plan.table_here, a)
-        if t.error is not None:
-            note["error_mm"] = round(t.error * 1e3, 1)
-        shift = t.shift
-        on_a_tip = self.fingers.touched(a) == "tip"
-        last = details.touches[-2] if len(details.touches) - 1 > self._touches_before else None
-        if (on_a_tip and last is not None and "error_mm" in last and "shift_mm" in last
-                and "why_not" not in last and last["contact_mm"] * a < 0):
-            # The other finger's tip touched after a re-aim onto the object's edge: that move
-            # overshot, and both of the object's edges have now been felt.  Centre between them.
-            shift = centre_between_touches(a, 1e-3 * last["contact_mm"], 1e-3 * last["shift_mm"])
-            note["between_touches"] = True
+        if a is None:
+            # A tip on a steep flank, pushed sideways: further along the push, by half a tip.
+            t = side_shift(plan.frame, plan.seen, self.fingers, plan.table_here, push)
+            shift = t.shift
+        else:
+            t = touch_shift(plan.frame, plan.seen, self.fingers, plan.table_here, a)
+            if t.error is not None:
+                note["error_mm"] = round(t.error * 1e3, 1)
+            shift = t.shift
+            on_a_tip = self.fingers.touched(a) == "tip"
+            last = details.touches[-2] if len(details.touches) - 1 > self._touches_before else None
+            if (on_a_tip and last is not None and "error_mm" in last and "shift_mm" in last
+                    and "why_not" not in last and last["contact_mm"] * a < 0):
+                # The other finger's tip touched after a re-aim onto the object's edge: that move
+                # overshot, and both of the object's edges have now been felt.  Centre between them.
+                shift = centre_between_touches(a, 1e-3 * last["contact_mm"], 1e-3 * last["shift_mm"])
+                note["between_touches"] = True
         if shift is None:
             note["why_not"] = t.why
             return None
@@ -696,6 +733,17 @@ class GraspExecutive:
                         res.grasp_image = ImageGrasp.of(again.rect, again.index)
                         self._touches_before = len(details.touches or [])
                         res.outcome, res.message = self._execute(again, judge, details)
+                elif res.outcome is Outcome.NO_CONTACT and details.pushed_n is not None:
+                    # The descent pushed the object away before the fingers closed: the frame no
+                    # longer shows where it is.  A fresh look (the arm is back at neutral) and
+                    # its best candidate, once.
+                    again, why = self.plan(*self.perceive())
+                    details.next_candidate = ({"index": again.index, "looked_again": True} if again is not None
+                                              else {"why_not": "; ".join(why[-2:]) or "no candidate in a fresh look"})
+                    if again is not None:
+                        res.grasp_image = ImageGrasp.of(again.rect, again.index)
+                        self._touches_before = len(details.touches or [])
+                        res.outcome, res.message = self._execute(again, judge, details)
             finally:
                 timings["execution"] = 1e3 * (time.perf_counter() - t2)
                 if self._executed is not plan:         # re-aimed after a touch: the grasp made
@@ -775,6 +823,10 @@ class GraspExecutive:
             self._retreat()
             if finger_table:
                 return Outcome.COLLISION, "the fingers hit the table and closed on nothing"
+            if r.peak_force >= self.config.touch_force:
+                details.pushed_n = round(r.peak_force, 1)
+                return Outcome.NO_CONTACT, (f"the descent pushed something ({r.peak_force:.1f} N) and the fingers "
+                                            f"closed on nothing (gap {details.gap_after_close_m * 1e3:.1f} mm)")
             return Outcome.NO_CONTACT, f"the fingers closed on nothing (gap {details.gap_after_close_m * 1e3:.1f} mm)"
         lift = plan.lift
         if short > LIFT_REPLAN_TOLERANCE:

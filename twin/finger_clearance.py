@@ -390,3 +390,40 @@ def touch_shift(frame: RGBDFrame, grasp: TableGrasp, fingers: FingerGeometry, ta
         return TouchShift(None, contact, f"re-aiming would move the grasp {abs(shift) * 1e3:.0f} mm "
                                          f"(more than {max_shift * 1e3:.0f} mm)", float(error))
     return TouchShift(float(shift), contact, error=float(error))
+
+
+def side_push(wrench, yaw: float) -> float | None:
+    """The push from the side that stopped a descent, where ``touch_point`` cannot say where a
+    finger touched: the horizontal force on the arm along the closing direction ``yaw`` (N; + toward
+    the pad at +a), from the wrench as the scene pushes on the arm (``ExecutionResult.contact_wrench``).
+    None where the force is within 60 degrees of vertical (a touch from below, which
+    ``touch_point`` reads), weaker than 1 N, or mostly across the closing direction.
+
+    A finger's tip on a steep flank is pushed away from what it stands on: off an object's own
+    side (the object lies off-centre toward that push) or off a neighbour's side under the finger's
+    outside (the neighbour lies against it).  Either way the grasp belongs further along the push."""
+    w = np.asarray(wrench, dtype=float)
+    f = w[:3]
+    norm = float(np.linalg.norm(f)) if np.all(np.isfinite(f)) else 0.0
+    if norm < 1.0 or abs(f[2]) >= 0.5 * norm:
+        return None
+    along = float(f[0] * math.cos(yaw) + f[1] * math.sin(yaw))
+    if abs(along) < 0.7 * math.hypot(f[0], f[1]):
+        return None
+    return along
+
+
+def side_shift(frame: RGBDFrame, grasp: TableGrasp, fingers: FingerGeometry, table_z: float,
+               push: float) -> TouchShift:
+    """Re-aim ``grasp`` (in the frame's terms) after a push from the side (``side_push``) stopped
+    its descent: along the push by half a tip (the flank was under it), less where the frame shows
+    the object closer than that inside the pad that moves toward it; no move under 2 mm."""
+    side = 1.0 if push > 0 else -1.0
+    pts = SurfacePoints(frame, grasp.position, _radius(fingers), table_z)
+    near, far = pts.rooms(grasp.position, grasp.yaw, fingers)
+    behind = near if side > 0 else far              # the pad that moves toward the object
+    step = min(fingers.tip_size / 2, behind - fingers.margin) if math.isfinite(behind) else fingers.tip_size / 2
+    if step < 0.002:
+        return TouchShift(None, math.nan, f"a push from the side, and the object leaves the other pad "
+                                          f"{max(behind, 0.0) * 1e3:.1f} mm to move toward it")
+    return TouchShift(float(side * step), math.nan)

@@ -45,7 +45,8 @@ class ExecutionResult:
     peak_force: float = 0.0               # N, largest contact force on the arm and gripper while it ran
     contact_wrench: tuple[float, ...] | None = None   # a guarded stop: the contact's force (N) and
                                           # its torque about the TCP (N m), base frame, as the stop
-                                          # fired (fx, fy, fz, tx, ty, tz); None where not known
+                                          # fired (fx, fy, fz, tx, ty, tz), as the scene pushes on
+                                          # the arm; None where not known
 
 
 class Driver(abc.ABC):

@@ -123,6 +123,8 @@ class BaxterOptions:
     moving_force: float = 100.0           # percent of the gripper's force, closing (a close's force in N overrides)
     holding_force: float | None = None    # percent, force kept on a held object (default: the moving force)
     tcp_warning: float = 0.005            # m, FK and Baxter's endpoint further apart than this at connect: warn
+    wrench: str = "on_arm"                # endpoint_state's wrench: the force on the arm ("on_arm") or the
+                                          # force the arm exerts ("by_arm"); reported on_arm either way
 
     def __post_init__(self):
         if not self.node_name:
@@ -138,6 +140,9 @@ class BaxterOptions:
         if self.raw:
             raise ConfigError("raw: true (RAW_POSITION_MODE) is refused: it bypasses Baxter's own safety and "
                               "collision avoidance, which must stay on next to people; use position mode (raw: false)")
+        if self.wrench not in ("on_arm", "by_arm"):
+            raise ConfigError(f"wrench must be 'on_arm' (endpoint_state's wrench is the force on the arm) or "
+                              f"'by_arm' (the force the arm exerts), got {self.wrench!r}")
         for k in ("gripper_velocity", "gripper_dead_zone", "moving_force", "holding_force"):
             v = getattr(self, k)
             if v is not None and v > 100:
@@ -150,7 +155,7 @@ class BaxterOptions:
         Raises:
             ConfigError: an unknown key or a value of the wrong kind or range.
         """
-        numbers = [f.name for f in dataclasses.fields(cls) if f.name not in ("node_name", "raw")]
+        numbers = [f.name for f in dataclasses.fields(cls) if f.name not in ("node_name", "raw", "wrench")]
         return validation.from_mapping(cls, d, where, owner="the baxter driver", positive=numbers)
 
     def tracking_limits(self, arm: ArmConfig, speed_scale: float) -> np.ndarray:
@@ -547,14 +552,16 @@ class BaxterDriver(Driver):
     def _contact_wrench(self, side: str, bias: np.ndarray, torque_bias: np.ndarray) -> tuple[float, ...]:
         """The contact's force (N) and torque about the TCP (N m), base frame, from Baxter's
         endpoint wrench (estimated from the joint torques, about Baxter's own endpoint) less its
-        reading at the start of the motion; the torque moved from the endpoint to the TCP."""
+        reading at the start of the motion; the torque moved from the endpoint to the TCP; as the
+        scene pushes on the arm (``BaxterOptions.wrench`` says which way Baxter reports it)."""
         st = self.link.endpoint_state(side).msg
         w, p = st.wrench, st.pose.position
         f = np.array([w.force.x, w.force.y, w.force.z], dtype=float) - bias
         t = np.array([w.torque.x, w.torque.y, w.torque.z], dtype=float) - torque_bias
         p_tcp = self.kinematics[side].fk(self._measured(side, "position"))[:3, 3]
         t = t + np.cross(np.array([p.x, p.y, p.z], dtype=float) - p_tcp, f)
-        return tuple(float(x) for x in np.concatenate([f, t]))
+        sign = -1.0 if self.options.wrench == "by_arm" else 1.0
+        return tuple(float(sign * x) for x in np.concatenate([f, t]))
 
     def _track(self, side: str, measured: np.ndarray, commanded: np.ndarray, limits: np.ndarray, what: str):
         """Raise when a joint trails its last setpoint by more than its tracking limit."""
