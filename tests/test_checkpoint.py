@@ -176,3 +176,23 @@ def test_fine_tuning_from_a_compact_checkpoint_can_change_the_mask(tmp_path):
         opt.step()
     flips = sum(int((a != layer.masks()[0]).sum()) for a, (_, layer) in zip(before, nets.masked_layers(back)))
     assert flips > 0
+
+
+def test_a_sparse_checkpoint_folds_into_a_dense_one_that_computes_the_same(tmp_path):
+    """``python -m twin.nets --fold``: the dense checkpoint holds the base architecture with the
+    kept weights (every weight free to train), computes the sparse model's maps, and loads as the
+    base model; a dense checkpoint or no --out is refused."""
+    from twin.nets.__main__ import main as nets_main
+
+    sparse = nets.build("sparse-grconvnet", k=0.1, seed=3).eval()
+    src = checkpoint.save(sparse, tmp_path / "sparse.pt")
+    out = tmp_path / "dense.pt"
+    assert nets_main(["--fold", str(src), "--out", str(out)]) == 0
+    dense = checkpoint.load(out, expect_name="grconvnet").eval()
+    assert not nets.is_sparse(dense) and all(p.requires_grad for p in dense.parameters())
+    x = torch.randn(1, 4, 96, 96, generator=torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        for a, b in zip(sparse(x), dense(x)):
+            assert torch.allclose(a, b, atol=1e-5)
+    assert nets_main(["--fold", str(out), "--out", str(tmp_path / "again.pt")]) == 2
+    assert nets_main(["--fold", str(src)]) == 2

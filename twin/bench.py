@@ -127,7 +127,7 @@ def bench_inference(k: float, runs: int = 30, warmup: int = 10, bf16: bool = Tru
             models[name] = inference_model(m)
             models[f"{name}:dense-kernels"] = inference_model(m, sparse_kernel=False)
             if layers is not None:
-                layers[name] = [asdict(c) for c in models[name].sparse_choices]
+                layers[name] = [asdict(c) for c in models[name].sparse_choices + models[name].transposed_choices]
         else:
             models[name] = inference_model(m)
             models[f"{name}:bn-unfolded"] = m.eval().to(memory_format=torch.channels_last)
@@ -425,7 +425,9 @@ def main(argv=None) -> int:
         m = result["machine"]
         print(f"CPU {m['cpu_model']}, SIMD {m['simd']}, {m['torch_threads']} threads; {m['sparse_kernel']}")
         for name, rows in result["layers"].items():
-            print(f"{name}: per-layer kernel (ms {'dense / sparse' if name.startswith('sparse') else 'transposed / as convolution'})")
+            print(f"{name}: per-layer kernel (ms "
+                  f"{'dense / sparse; a transposed layer left dense: ' if name.startswith('sparse') else ''}"
+                  "transposed / as convolution)")
             for c in rows:
                 sp = "-" if c["sparse_ms"] is None else f"{c['sparse_ms']:.2f}"
                 print(f"  {c['name']:14s} {c['shape']:26s} density {c['density']:.2f}  "

@@ -3,7 +3,12 @@ paper's figures (K x base count).
 
 ``python -m twin.nets --set-tta MODE --checkpoint FILE`` records in a checkpoint the test-time
 averaging mode (``twin.nets.tta``) that ``twin.evaluate``, ``twin.trial`` and the grasp detector
-use with it by default; ``--set-tta none`` goes back to one pass."""
+use with it by default; ``--set-tta none`` goes back to one pass.
+
+``python -m twin.nets --fold SPARSE.pt --out DENSE.pt`` writes a sparse checkpoint's folded model
+(the base architecture holding the kept weights, every weight free) as a dense checkpoint: the
+start of a dense baseline fine-tuned with the sparse model's recipe (``twin.train --model
+grconvnet --init DENSE.pt``)."""
 from __future__ import annotations
 
 import argparse
@@ -43,6 +48,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--set-tta", choices=list(TTA_MODES), default=None, metavar="MODE",
                     help=f"record a test-time averaging mode in --checkpoint ({', '.join(TTA_MODES)})")
     ap.add_argument("--checkpoint", default=None, help="checkpoint file for --set-tta")
+    ap.add_argument("--fold", default=None, metavar="SPARSE", help="sparse checkpoint to write folded, as a "
+                    "dense checkpoint (--out)")
+    ap.add_argument("--out", default=None, help="where --fold writes the dense checkpoint")
     return ap
 
 
@@ -62,6 +70,26 @@ def main(argv=None) -> int:
             return 2
         print(f"{args.checkpoint}: test-time averaging {args.set_tta} "
               f"({len(TTA_MODES[args.set_tta])} network pass(es) per image)")
+        return 0
+    if args.fold is not None:
+        if not args.out:
+            print("python -m twin.nets: error: --fold needs --out FILE", file=sys.stderr)
+            return 2
+        try:
+            ck = checkpoint.read(args.fold)
+            if not ck.config.name.startswith("sparse-"):
+                print(f"python -m twin.nets: error: {args.fold} holds the dense {ck.config.name}, "
+                      "not a sparse model to fold", file=sys.stderr)
+                return 2
+            dense = checkpoint.model_from(ck, fold=True)
+        except checkpoint.CheckpointError as e:
+            print(f"python -m twin.nets: error: {e}", file=sys.stderr)
+            return 2
+        checkpoint.save(dense, args.out, metadata={"folded_from_checkpoint": str(args.fold),
+                                                   "inference": {"tta": checkpoint.inference_tta(ck)}})
+        c = nets.count_parameters(dense)
+        print(f"{args.out}: {dense.config.name}, {c.total:,d} parameters (folded from {args.fold}, "
+              f"{ck.config.name} K = {ck.config.k:g})")
         return 0
     if not (args.table or args.json):
         build_parser().print_help()

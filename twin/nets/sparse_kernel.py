@@ -411,16 +411,25 @@ def transposed_as_convolutions(model: nn.Module, example: torch.Tensor, runs: in
                 and all(k - 1 - p >= 0 for k, p in zip(m.kernel_size, m.padding)) and name in shapes):
             continue
         conv = as_convolution(m).to(memory_format=torch.channels_last)
-        x = torch.randn(shapes[name]).contiguous(memory_format=torch.channels_last)
-        mt = m.to(memory_format=torch.channels_last)
-        with torch.inference_mode():
-            t_ms = _median_ms(lambda: mt(x), runs, warmup=1)
-            c_ms = _median_ms(lambda: conv(x), runs, warmup=1)
-        chosen = "conv" if c_ms <= margin * t_ms else "transposed"
-        if chosen == "conv":
-            _set_submodule(model, name, conv)
         desc = f"{m.in_channels}->{m.out_channels} k{m.kernel_size[0]} s1 {shapes[name][2]}x{shapes[name][3]}"
-        choices.append(LayerChoice(name, "transposed", desc, 1.0, round(t_ms, 3), round(c_ms, 3), chosen))
+        # The dense kernels' time does not depend on the weights' values: a layer of this shape
+        # measured before in this process keeps its choice, so two models of one architecture
+        # (a sparse model left dense and its dense counterpart) run the same computation.
+        key = ("as-convolution", desc, tuple(shapes[name]), tuple(m.padding), m.bias is not None,
+               torch.get_num_threads())
+        choice = _MEASURED.get(key)
+        if choice is None:
+            x = torch.randn(shapes[name]).contiguous(memory_format=torch.channels_last)
+            mt = m.to(memory_format=torch.channels_last)
+            with torch.inference_mode():
+                t_ms = _median_ms(lambda: mt(x), runs, warmup=1)
+                c_ms = _median_ms(lambda: conv(x), runs, warmup=1)
+            chosen = "conv" if c_ms <= margin * t_ms else "transposed"
+            choice = _MEASURED[key] = LayerChoice(name, "transposed", desc, 1.0, round(t_ms, 3), round(c_ms, 3),
+                                                  chosen)
+        if choice.chosen == "conv":
+            _set_submodule(model, name, conv)
+        choices.append(LayerChoice(name, "transposed", desc, 1.0, choice.dense_ms, choice.sparse_ms, choice.chosen))
     return choices
 
 

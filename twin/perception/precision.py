@@ -71,9 +71,11 @@ def inference_model(model: torch.nn.Module, sparse_kernel: bool = True, input_si
     * for a folded sparse model, with ``sparse_kernel`` and where this install has the kernel,
       each convolution on the sparse kernel where that measured faster at ``input_size``
       (``twin.nets.sparse_kernel.sparsify``; the choices are kept in ``sparse_choices``);
-    * otherwise channels-last (oneDNN's fast layout: ~4x less layout conversion than NCHW here),
-      with each stride-1 transposed convolution run as its equivalent convolution where that
-      measured faster (``transposed_choices``).
+    * every layer left on the dense kernels channels-last (oneDNN's fast layout: ~4x less layout
+      conversion than NCHW here), each stride-1 transposed convolution among them run as its
+      equivalent convolution where that measured faster (``transposed_choices``; one choice per
+      layer shape in a process, so a sparse model left dense runs as its dense counterpart);
+    * the sparse path kept only where the whole model measured faster than all-dense.
 
     The result keeps the model's ``config`` and ``folded_from``; ``sparse_choices`` is a list of
     ``LayerChoice`` (empty when every layer runs dense).
@@ -91,17 +93,25 @@ def inference_model(model: torch.nn.Module, sparse_kernel: bool = True, input_si
         c = in_channels or getattr(getattr(model, "config", None), "in_channels", 4)
         example = torch.zeros(1, c, input_size, input_size)
         dense = copy.deepcopy(model).to(memory_format=torch.channels_last)
+        dense_transposed = sk.transposed_as_convolutions(dense, example)
         choices = sk.sparsify(model, example)
-        # Layer by layer the kernel may win and the whole still lose (the dense layers left run
-        # in NCHW then): keep the sparse path only where the whole model measured faster.
-        if any(ch.chosen == "sparse" for ch in choices) and not sk.faster_whole(model, dense, example):
-            model = dense
+        if any(ch.chosen == "sparse" for ch in choices):
+            # The layers left dense run channels-last as in the dense model (the sparse ones
+            # read and write NCHW; the weights they hold are no module parameters).
+            model = model.to(memory_format=torch.channels_last)
+            transposed = sk.transposed_as_convolutions(model, example)
+            # Layer by layer the kernel may win and the whole still lose (the layout changes
+            # between sparse and dense layers cost too): keep the sparse path only where the
+            # whole model measured faster.
+            if sk.faster_whole(model, dense, example):
+                model.sparse_choices, model.transposed_choices = choices, transposed
+                return model.eval()
             for ch in choices:
                 ch.chosen = "dense"
+        dense.sparse_choices, dense.transposed_choices = choices, dense_transposed
+        return dense.eval()
+    model = model.to(memory_format=torch.channels_last)
     model.sparse_choices = choices
-    model.transposed_choices = []
-    if not any(ch.chosen == "sparse" for ch in choices):
-        model = model.to(memory_format=torch.channels_last)
-        c = in_channels or getattr(getattr(model, "config", None), "in_channels", 4)
-        model.transposed_choices = sk.transposed_as_convolutions(model, torch.zeros(1, c, input_size, input_size))
+    c = in_channels or getattr(getattr(model, "config", None), "in_channels", 4)
+    model.transposed_choices = sk.transposed_as_convolutions(model, torch.zeros(1, c, input_size, input_size))
     return model.eval()
