@@ -267,9 +267,13 @@ def test_the_finger_check_centres_a_grasp_whose_finger_would_land_on_the_object(
 def test_no_clear_grasp_when_every_candidate_s_finger_would_land_on_the_object(setup_config):
     """A grasp across the long side of a soap bar lying flat (85 mm, more than the 46 mm the
     gripper opens) has both fingers over the bar's top: nothing within 10 mm and 45 degrees clears
-    them, the attempt ends ``no_clear_grasp`` before any motion."""
+    them, so the planner turns it a quarter, across the bar's 40 mm.  Where a grasp failed that way
+    before, the attempt ends ``no_clear_grasp`` before any motion."""
+    import math
+
     from twin.drivers import create_driver
-    from twin.executive import ExecutiveConfig, GraspExecutive
+    from twin.executive import AttemptResult, BaseGrasp, ExecutiveConfig, GraspExecutive
+    from twin.outcomes import Outcome
     from twin.trial import TwinJudge
 
     soap = load_object_set("set1").get("soap_bar")
@@ -280,6 +284,12 @@ def test_no_clear_grasp_when_every_candidate_s_finger_would_land_on_the_object(s
             det = ScriptedDetector(top, 0.0, 0.09)            # closing along x: across 85 mm
             with GraspExecutive(d, det, setup_config.driver.arm, w.table_top_z, setup_config.workspace,
                                 config=ExecutiveConfig()) as ex:
+                plan, _ = ex.plan(*ex.perceive())
+                assert plan is not None and plan.moved["fingers_blocked"], plan and plan.moved
+                assert abs(math.cos(plan.yaw)) < math.sin(math.radians(20.0)), math.degrees(plan.yaw)
+                p = plan.grasp.position
+                ex.remember_failure(AttemptResult(Outcome.SLIPPED, grasp_base=BaseGrasp(
+                    float(p[0]), float(p[1]), float(p[2]), math.degrees(plan.yaw), 0.04, float(p[2]))))
                 r = ex.attempt(TwinJudge(w, "soap_bar"))
             assert r.outcome == "no_clear_grasp", r.message
             assert "fingers not clear" in r.message and not r.details.motions

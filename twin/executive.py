@@ -198,8 +198,9 @@ class AttemptDetails:
     not_on_table: list[str] | None = None       # candidates the support check dropped, and why
     robot_pixels: int | None = None             # pixels of the frame the robot's own links cover
     fingers_moved: dict | None = None           # the finger check moved the grasp (shift_mm, turn_deg;
-                                                # failed_before: a quarter turn away from where a
-                                                # grasp failed before)
+                                                # turned a quarter, because a grasp failed there
+                                                # before, failed_before, or its fingers would not
+                                                # come down clear as it was, fingers_blocked)
     motions: list[Motion] = field(default_factory=list)
     gap_after_close_m: float | None = None
     blocked_force_n: float | None = None        # a guarded move stopped: the peak contact force (N)
@@ -362,15 +363,16 @@ class GraspExecutive:
                 return True
         return False
 
-    def _turned(self, frame: RGBDFrame, g: TableGrasp, table_here: float) -> tuple[TableGrasp, dict] | None:
-        """A candidate ``g`` where a grasp failed before, turned a quarter (the object held across
-        its other way) and refined in the frame like any candidate; None where its fingers would
-        not come down clear or it is still near a failure."""
+    def _turned(self, frame: RGBDFrame, g: TableGrasp, table_here: float, why: str) -> tuple[TableGrasp, dict] | None:
+        """A candidate ``g`` that cannot be tried as it is (``why``: "failed_before", a grasp
+        failed there before; "fingers_blocked", its fingers would not come down clear), turned a
+        quarter (the object held across its other way) and refined in the frame like any
+        candidate; None where its fingers would not come down clear or it is near a failure."""
         ref, _ = refine(frame, dataclasses.replace(g, yaw=g.yaw + math.pi / 2), self.fingers, table_here)
         if ref is None or self._failed_near(ref.grasp):
             return None
-        return ref.grasp, {"shift_mm": round(ref.shift * 1e3, 1), "turn_deg": round(math.degrees(math.pi / 2 + ref.turn), 1),
-                           "failed_before": True}
+        return ref.grasp, {"shift_mm": round(ref.shift * 1e3, 1),
+                           "turn_deg": round(math.degrees(math.pi / 2 + ref.turn), 1), why: True}
 
     def close(self) -> None:
         """Free the self-mask's renderer (the driver stays the caller's)."""
@@ -463,16 +465,22 @@ class GraspExecutive:
             if c.finger_check:          # in the frame's own terms: its surfaces, its table
                 ref, as_is = refine(frame, g, self.fingers, table_here)
                 if ref is None:
-                    what = (f"the {as_is.where} would come down {-as_is.margin * 1e3:.0f} mm into a surface"
-                            if as_is.margin < 0 else
-                            f"the object leaves the fingers {max(as_is.room, 0.0) * 1e3:.1f} mm of room")
-                    reasons.append(f"#{i}: {FINGERS_BLOCKED}: {what}, and no pose within 10 mm and 45 deg clears it")
-                    continue
-                if ref.shift or ref.turn:
+                    # Across the other way, the fingers may come down clear (a neighbour beside one
+                    # side only, an object lying on another).
+                    turned = self._turned(frame, g, table_here, "fingers_blocked")
+                    if turned is None:
+                        what = (f"the {as_is.where} would come down {-as_is.margin * 1e3:.0f} mm into a surface"
+                                if as_is.margin < 0 else
+                                f"the object leaves the fingers {max(as_is.room, 0.0) * 1e3:.1f} mm of room")
+                        reasons.append(f"#{i}: {FINGERS_BLOCKED}: {what}, and no pose within 10 mm and 45 deg "
+                                       "(nor turned a quarter) clears it")
+                        continue
+                    g, moved = turned
+                elif ref.shift or ref.turn:
                     moved = {"shift_mm": round(ref.shift * 1e3, 1), "turn_deg": round(math.degrees(ref.turn), 1)}
                     g = ref.grasp
             if self.failed and self._failed_near(g):
-                turned = self._turned(frame, g, table_here) if c.finger_check else None
+                turned = self._turned(frame, g, table_here, "failed_before") if c.finger_check else None
                 if turned is None:
                     reasons.append(f"#{i}: {FAILED_BEFORE} (within {c.avoid_radius * 1e3:.0f} mm and "
                                    f"{math.degrees(c.avoid_turn):.0f} deg)")
