@@ -189,10 +189,16 @@ def test_a_sparse_checkpoint_folds_into_a_dense_one_that_computes_the_same(tmp_p
     out = tmp_path / "dense.pt"
     assert nets_main(["--fold", str(src), "--out", str(out)]) == 0
     dense = checkpoint.load(out, expect_name="grconvnet").eval()
-    assert not nets.is_sparse(dense) and all(p.requires_grad for p in dense.parameters())
+    assert not nets.is_sparse(dense)
     x = torch.randn(1, 4, 96, 96, generator=torch.Generator().manual_seed(0))
     with torch.no_grad():
         for a, b in zip(sparse(x), dense(x)):
             assert torch.allclose(a, b, atol=1e-5)
+    # The pruned weights are zeros that train: a loss gives them gradients.
+    conv = next(m for m in dense.modules() if isinstance(m, torch.nn.Conv2d) and m.weight.numel() > 1000)
+    pruned = conv.weight.detach() == 0
+    assert 0.5 < pruned.float().mean() < 1.0
+    sum(o.square().sum() for o in dense.train()(torch.randn(2, 4, 64, 64))).backward()
+    assert torch.count_nonzero(conv.weight.grad[pruned]) > 0
     assert nets_main(["--fold", str(out), "--out", str(tmp_path / "again.pt")]) == 2
     assert nets_main(["--fold", str(src)]) == 2

@@ -532,6 +532,24 @@ def test_a_guarded_stop_says_where_the_contact_pressed_about_the_tcp(rig):
     assert touch_point(r.contact_wrench, math.pi / 2, FingerGeometry(gap_open=0.046)) == pytest.approx(0.0, abs=1e-3)
 
 
+def test_a_robot_that_reports_the_force_the_arm_exerts_is_read_as_the_force_on_it(rig):
+    """``wrench: by_arm``: Baxter's endpoint wrench taken as the force the arm exerts; the stop's
+    ``contact_wrench`` is still the force on the arm (every sign flipped), so the contact reads
+    the same; any other value is refused by name."""
+    from twin.finger_clearance import FingerGeometry, touch_point
+
+    d = fake_driver(rig, options=BaxterOptions(wrench="by_arm"))
+    rig.link.endpoint_offset = (0.03, 0.0, 0.0)
+    rig.link.force[ARM] = (0.0, 0.0, 12.0)                   # the gripper's weight, as exerted
+    with d:
+        press_after(rig, 40, lambda k: (0.0, 0.0, 12.0 - 0.5 * k))
+        r = d.execute_trajectory(ARM, approach(d), stop_force=5.0)
+    assert r.stopped_by_contact and 5.0 < r.contact_wrench[2] < 6.0
+    assert touch_point(r.contact_wrench, 0.0, FingerGeometry(gap_open=0.046)) == pytest.approx(0.03, abs=1e-3)
+    with pytest.raises(ConfigError, match="wrench must be 'on_arm' .* got 'exerted'"):
+        BaxterOptions.from_mapping({"wrench": "exerted"})
+
+
 def test_gripper_not_electric_is_refused_at_connect(rig):
     from twin.drivers import DriverError
 

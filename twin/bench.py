@@ -141,9 +141,8 @@ def bench_inference(k: float, runs: int = 30, warmup: int = 10, bf16: bool = Tru
     for prec in (["fp32", "bf16"] if bf16 else ["fp32"]):
         fns = {}
         for name, m in models.items():
-            # Each model gets its input in the layout it runs in, as the detector's would be.
-            inner = getattr(m, "model", m)          # a test-time averaging wrapper's model
-            xi = x if any(c.chosen == "sparse" for c in getattr(inner, "sparse_choices", [])) else x_cl
+            # Every model gets its input channels-last, as the detector feeds it.
+            xi = x_cl
 
             def fn(m=m, prec=prec, xi=xi):
                 with torch.inference_mode(), autocast("cpu", prec == "bf16"):

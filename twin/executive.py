@@ -7,7 +7,11 @@ Stages, each a method with its own timing:
                  -> base frame (``T_base_camera`` from calibration) -> top-down pre-grasp, grasp
                  and lift poses; IK at Cartesian waypoints along the straight approach and lift
                  (the arm only, within limits, rest posture for the null space); jerk-limited
-                 ruckig trajectories.  The first grasp that is reachable is kept.
+                 ruckig trajectories.  The first grasp that is reachable is kept.  A
+                 candidate whose open fingers would not come down clear in the depth image is
+                 moved until they do; where no move clears it, or a grasp failed there before
+                 in this scene, it is tried turned a quarter (the object held across its other
+                 way) where that is clear.
 3. ``execute``   open; move to the pre-grasp; descend; close force-limited; lift; hold; verify;
                  release (with ``ExecutiveConfig.drop_at``: carry the object off and release it
                  there) and return to neutral.  The descent and the close are guarded moves:
@@ -24,7 +28,12 @@ Stages, each a method with its own timing:
                  touched and the descent is still stopped, the object does not fit that way,
                  and the frame's next candidate is tried (once, from neutral); where the frame
                  has none that can be planned, the touches may have pushed the object, and a
-                 fresh frame's best candidate is tried instead.  A descent
+                 fresh frame's best candidate is tried instead.  A descent stopped by a push
+                 from the side (a tip on a steep flank: ``side_push``) moves half a tip along
+                 the push, less where the frame shows less room (``side_shift``).  A descent
+                 that pushed something below the guard (``touch_force``) and whose fingers then
+                 closed on nothing moved the object: a fresh frame's best candidate is tried,
+                 once (``details.pushed_n``).  A descent
                  that stops short of the grasp pose beyond ``START_TOLERANCE`` is blocked too; a
                  little short, the lift is re-planned from the measured joints.
 
@@ -60,6 +69,9 @@ from twin.trajectory import JointTrajectory, TrajectoryError, plan_joint_motion,
 
 #: The reason a candidate was skipped when its open fingers would land on a surface.
 FINGERS_BLOCKED = "fingers not clear"
+#: Surface points of the object a candidate turned a quarter must hold between its pads (``refine``'s
+#: ``min_between``, asked of the turned pose as it is too).
+TURNED_MIN_BETWEEN = 5
 #: The reason a candidate was skipped where a grasp failed before (``GraspExecutive.remember_failure``).
 FAILED_BEFORE = "a grasp failed there before"
 
@@ -364,12 +376,15 @@ class GraspExecutive:
         return False
 
     def _turned(self, frame: RGBDFrame, g: TableGrasp, table_here: float, why: str) -> tuple[TableGrasp, dict] | None:
-        """A candidate ``g`` that cannot be tried as it is (``why``: "failed_before", a grasp
-        failed there before; "fingers_blocked", its fingers would not come down clear), turned a
-        quarter (the object held across its other way) and refined in the frame like any
-        candidate; None where its fingers would not come down clear or it is near a failure."""
-        ref, _ = refine(frame, dataclasses.replace(g, yaw=g.yaw + math.pi / 2), self.fingers, table_here)
-        if ref is None or self._failed_near(ref.grasp):
+        """A detected candidate ``g`` that cannot be tried as it is (``why``: "failed_before", a
+        grasp failed there before; "fingers_blocked", its fingers would not come down clear),
+        turned a quarter (the object held across its other way) and refined in the frame like any
+        candidate, by at most 20 degrees more; None where its fingers would not come down clear,
+        fewer surface points than a refined pose needs lie between the pads, or it is near a
+        failure."""
+        ref, _ = refine(frame, dataclasses.replace(g, yaw=g.yaw + math.pi / 2), self.fingers, table_here,
+                        max_turn=math.radians(20.0))
+        if ref is None or ref.clearance.between < TURNED_MIN_BETWEEN or self._failed_near(ref.grasp):
             return None
         return ref.grasp, {"shift_mm": round(ref.shift * 1e3, 1),
                            "turn_deg": round(math.degrees(math.pi / 2 + ref.turn), 1), why: True}
@@ -461,7 +476,7 @@ class GraspExecutive:
             except ValueError as exc:
                 reasons.append(f"#{i}: {exc}")
                 continue
-            moved = None
+            moved, detected = None, g
             if c.finger_check:          # in the frame's own terms: its surfaces, its table
                 ref, as_is = refine(frame, g, self.fingers, table_here)
                 if ref is None:
@@ -480,7 +495,7 @@ class GraspExecutive:
                     moved = {"shift_mm": round(ref.shift * 1e3, 1), "turn_deg": round(math.degrees(ref.turn), 1)}
                     g = ref.grasp
             if self.failed and self._failed_near(g):
-                turned = self._turned(frame, g, table_here, "failed_before") if c.finger_check else None
+                turned = self._turned(frame, detected, table_here, "failed_before") if c.finger_check else None
                 if turned is None:
                     reasons.append(f"#{i}: {FAILED_BEFORE} (within {c.avoid_radius * 1e3:.0f} mm and "
                                    f"{math.degrees(c.avoid_turn):.0f} deg)")
@@ -505,7 +520,7 @@ class GraspExecutive:
             g = dataclasses.replace(g, position=g.position + [0.0, 0.0, offset], top_z=g.top_z + offset)
         if self.workspace is not None and not self.workspace.contains(g.position):
             reasons.append(f"#{i}: grasp {np.round(g.position, 3).tolist()} outside the workspace"
-                           + (" (moved clear of a surface)" if moved else ""))
+                           + (" (moved by the finger check)" if moved else ""))
             return None, reasons
         pre = g.position.copy()
         pre[2] = max(g.position[2] + c.approach_height, g.top_z + c.min_clearance)

@@ -727,7 +727,9 @@ class BaxterDriver(Driver):
         return tf.from_pos_quat(np.array([p.x, p.y, p.z], dtype=float), quat / n)
 
     def endpoint_wrench(self, arm: str) -> np.ndarray:
-        """Force (N) and torque (Nm) at the endpoint, base frame, from Baxter's endpoint state: (6,)."""
+        """Force (N) and torque (Nm) at the endpoint, base frame, from Baxter's endpoint state: (6,),
+        as Baxter reports it (``options.wrench`` says which way; guarded stops' ``contact_wrench``
+        is the force on the arm either way)."""
         self._require()
         w = self.link.endpoint_state(self.robot.arm(arm).side).msg.wrench
         return np.array([w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z], dtype=float)

@@ -82,11 +82,12 @@ def main(argv=None) -> int:
                       "not a sparse model to fold", file=sys.stderr)
                 return 2
             dense = checkpoint.model_from(ck, fold=True)
+            tta = checkpoint.inference_tta(ck)
         except checkpoint.CheckpointError as e:
             print(f"python -m twin.nets: error: {e}", file=sys.stderr)
             return 2
         checkpoint.save(dense, args.out, metadata={"folded_from_checkpoint": str(args.fold),
-                                                   "inference": {"tta": checkpoint.inference_tta(ck)}})
+                                                   "inference": {"tta": tta}})
         c = nets.count_parameters(dense)
         print(f"{args.out}: {dense.config.name}, {c.total:,d} parameters (folded from {args.fold}, "
               f"{ck.config.name} K = {ck.config.k:g})")

@@ -307,7 +307,8 @@ def _set_submodule(model: nn.Module, name: str, new: nn.Module) -> None:
     setattr(model.get_submodule(parent) if parent else model, leaf, new)
 
 
-#: Choices already measured in this process: (layer name, shape, kept weights, threads) -> choice.
+#: Choices already measured in this process: ``sparsify``'s (layer name, shape, kept weights,
+#: threads, ...) and ``transposed_as_convolutions``' (layer shape, threads, ...) -> choice.
 _MEASURED: dict[tuple, LayerChoice] = {}
 
 
@@ -361,16 +362,17 @@ def sparsify(model: nn.Module, example: torch.Tensor, runs: int = 5, max_density
 def faster_whole(sparse: nn.Module, dense: nn.Module, example: torch.Tensor, runs: int = 5,
                  margin: float = 0.95) -> bool:
     """The model on the sparse kernel takes at most ``margin`` of the dense model's time on
-    ``example`` (the dense one fed channels-last, as it runs), medians of ``runs`` interleaved."""
+    ``example`` (both fed channels-last, as the detector feeds them), medians of ``runs``
+    interleaved."""
     x_cl = example.contiguous(memory_format=torch.channels_last)
     with torch.inference_mode():
         for _ in range(2):
-            sparse(example)
+            sparse(x_cl)
             dense(x_cl)
         ts, td = [], []
         for _ in range(runs):
             t0 = time.perf_counter()
-            sparse(example)
+            sparse(x_cl)
             t1 = time.perf_counter()
             dense(x_cl)
             td.append(time.perf_counter() - t1)
@@ -415,7 +417,7 @@ def transposed_as_convolutions(model: nn.Module, example: torch.Tensor, runs: in
         # The dense kernels' time does not depend on the weights' values: a layer of this shape
         # measured before in this process keeps its choice, so two models of one architecture
         # (a sparse model left dense and its dense counterpart) run the same computation.
-        key = ("as-convolution", desc, tuple(shapes[name]), tuple(m.padding), m.bias is not None,
+        key = ("as-convolution", desc, tuple(m.kernel_size), tuple(shapes[name]), tuple(m.padding), m.bias is not None,
                torch.get_num_threads())
         choice = _MEASURED.get(key)
         if choice is None:

@@ -3,6 +3,7 @@ or GPU runs it fast, fp32 elsewhere; and the model form inference runs (sparse m
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 from dataclasses import dataclass
 
 import torch
@@ -78,7 +79,7 @@ def inference_model(model: torch.nn.Module, sparse_kernel: bool = True, input_si
     * the sparse path kept only where the whole model measured faster than all-dense.
 
     The result keeps the model's ``config`` and ``folded_from``; ``sparse_choices`` is a list of
-    ``LayerChoice`` (empty when every layer runs dense).
+    ``LayerChoice`` (empty without the kernel; every one "dense" where the sparse path lost).
     """
     from twin.nets import sparse_kernel as sk
 
@@ -106,8 +107,8 @@ def inference_model(model: torch.nn.Module, sparse_kernel: bool = True, input_si
             if sk.faster_whole(model, dense, example):
                 model.sparse_choices, model.transposed_choices = choices, transposed
                 return model.eval()
-            for ch in choices:
-                ch.chosen = "dense"
+            # (copies: the measured choices stay as measured for the next model of this process)
+            choices = [dataclasses.replace(ch, chosen="dense") for ch in choices]
         dense.sparse_choices, dense.transposed_choices = choices, dense_transposed
         return dense.eval()
     model = model.to(memory_format=torch.channels_last)
