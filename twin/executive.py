@@ -10,8 +10,9 @@ Stages, each a method with its own timing:
                  ruckig trajectories.  The first grasp that is reachable is kept.  A
                  candidate whose open fingers would not come down clear in the depth image is
                  moved until they do; where no move clears it, or a grasp failed there before
-                 in this scene, it is tried turned a quarter (the object held across its other
-                 way) where that is clear.
+                 in this scene, the next candidate is taken, and only where none can be, the
+                 first such one turned a quarter (the object held across its other way) where
+                 that is clear.
 3. ``execute``   open; move to the pre-grasp; descend; close force-limited; lift; hold; verify;
                  release (with ``ExecutiveConfig.drop_at``: carry the object off and release it
                  there) and return to neutral.  The descent and the close are guarded moves:
@@ -459,6 +460,7 @@ class GraspExecutive:
         c = self.config
         reasons = []
         q_now = self.driver.joint_positions(self.arm)
+        turned_ones = []            # (i, rect, grasp, moved, table_here): tried when no candidate as it is can be
         for i, rect in enumerate(detection.grasps[:c.max_candidates]):
             if i < start:
                 continue
@@ -483,25 +485,32 @@ class GraspExecutive:
                     # Across the other way, the fingers may come down clear (a neighbour beside one
                     # side only, an object lying on another).
                     turned = self._turned(frame, g, table_here, "fingers_blocked")
-                    if turned is None:
-                        what = (f"the {as_is.where} would come down {-as_is.margin * 1e3:.0f} mm into a surface"
-                                if as_is.margin < 0 else
-                                f"the object leaves the fingers {max(as_is.room, 0.0) * 1e3:.1f} mm of room")
-                        reasons.append(f"#{i}: {FINGERS_BLOCKED}: {what}, and no pose within 10 mm and 45 deg "
-                                       "(nor turned a quarter) clears it")
-                        continue
-                    g, moved = turned
+                    what = (f"the {as_is.where} would come down {-as_is.margin * 1e3:.0f} mm into a surface"
+                            if as_is.margin < 0 else
+                            f"the object leaves the fingers {max(as_is.room, 0.0) * 1e3:.1f} mm of room")
+                    reasons.append(f"#{i}: {FINGERS_BLOCKED}: {what}, and no pose within 10 mm and 45 deg clears it"
+                                   + ("" if turned is None else " (turned a quarter it does: tried if no other can be)"))
+                    if turned is not None:
+                        turned_ones.append((i, rect, *turned, table_here))
+                    continue
                 elif ref.shift or ref.turn:
                     moved = {"shift_mm": round(ref.shift * 1e3, 1), "turn_deg": round(math.degrees(ref.turn), 1)}
                     g = ref.grasp
             if self.failed and self._failed_near(g):
                 turned = self._turned(frame, detected, table_here, "failed_before") if c.finger_check else None
-                if turned is None:
-                    reasons.append(f"#{i}: {FAILED_BEFORE} (within {c.avoid_radius * 1e3:.0f} mm and "
-                                   f"{math.degrees(c.avoid_turn):.0f} deg)")
-                    continue
-                # The same place across the other way, where the frame shows the fingers clear.
-                g, moved = turned
+                reasons.append(f"#{i}: {FAILED_BEFORE} (within {c.avoid_radius * 1e3:.0f} mm and "
+                               f"{math.degrees(c.avoid_turn):.0f} deg)"
+                               + ("" if turned is None else "; turned a quarter: tried if no other can be"))
+                if turned is not None:
+                    turned_ones.append((i, rect, *turned, table_here))
+                continue
+            plan, why = self._plan_motions(i, rect, g, self.table_z - table_here, moved, q_now, frame, table_here)
+            if plan is not None:
+                return plan, reasons
+            reasons.extend(why)
+        # No candidate can be tried as the network proposed it: the same places across the other
+        # way, where the frame shows the fingers clear (best quality first).
+        for i, rect, g, moved, table_here in turned_ones:
             plan, why = self._plan_motions(i, rect, g, self.table_z - table_here, moved, q_now, frame, table_here)
             if plan is not None:
                 return plan, reasons
