@@ -460,7 +460,8 @@ class GraspExecutive:
         c = self.config
         reasons = []
         q_now = self.driver.joint_positions(self.arm)
-        turned_ones = []            # (i, rect, grasp, moved, table_here): tried when no candidate as it is can be
+        turned_ones = []            # (i, rect, detected grasp, table_here, why): turned a quarter where
+                                    # no candidate can be tried as it is
         for i, rect in enumerate(detection.grasps[:c.max_candidates]):
             if i < start:
                 continue
@@ -482,27 +483,22 @@ class GraspExecutive:
             if c.finger_check:          # in the frame's own terms: its surfaces, its table
                 ref, as_is = refine(frame, g, self.fingers, table_here)
                 if ref is None:
-                    # Across the other way, the fingers may come down clear (a neighbour beside one
-                    # side only, an object lying on another).
-                    turned = self._turned(frame, g, table_here, "fingers_blocked")
                     what = (f"the {as_is.where} would come down {-as_is.margin * 1e3:.0f} mm into a surface"
                             if as_is.margin < 0 else
                             f"the object leaves the fingers {max(as_is.room, 0.0) * 1e3:.1f} mm of room")
-                    reasons.append(f"#{i}: {FINGERS_BLOCKED}: {what}, and no pose within 10 mm and 45 deg clears it"
-                                   + ("" if turned is None else " (turned a quarter it does: tried if no other can be)"))
-                    if turned is not None:
-                        turned_ones.append((i, rect, *turned, table_here))
+                    reasons.append(f"#{i}: {FINGERS_BLOCKED}: {what}, and no pose within 10 mm and 45 deg clears it")
+                    # Across the other way, the fingers may come down clear (a neighbour beside one
+                    # side only, an object lying on another).
+                    turned_ones.append((i, rect, g, table_here, "fingers_blocked"))
                     continue
-                elif ref.shift or ref.turn:
+                if ref.shift or ref.turn:
                     moved = {"shift_mm": round(ref.shift * 1e3, 1), "turn_deg": round(math.degrees(ref.turn), 1)}
                     g = ref.grasp
             if self.failed and self._failed_near(g):
-                turned = self._turned(frame, detected, table_here, "failed_before") if c.finger_check else None
                 reasons.append(f"#{i}: {FAILED_BEFORE} (within {c.avoid_radius * 1e3:.0f} mm and "
-                               f"{math.degrees(c.avoid_turn):.0f} deg)"
-                               + ("" if turned is None else "; turned a quarter: tried if no other can be"))
-                if turned is not None:
-                    turned_ones.append((i, rect, *turned, table_here))
+                               f"{math.degrees(c.avoid_turn):.0f} deg)")
+                if c.finger_check:
+                    turned_ones.append((i, rect, detected, table_here, "failed_before"))
                 continue
             plan, why = self._plan_motions(i, rect, g, self.table_z - table_here, moved, q_now, frame, table_here)
             if plan is not None:
@@ -510,7 +506,11 @@ class GraspExecutive:
             reasons.extend(why)
         # No candidate can be tried as the network proposed it: the same places across the other
         # way, where the frame shows the fingers clear (best quality first).
-        for i, rect, g, moved, table_here in turned_ones:
+        for i, rect, detected, table_here, why_turned in turned_ones:
+            turned = self._turned(frame, detected, table_here, why_turned)
+            if turned is None:
+                continue
+            g, moved = turned
             plan, why = self._plan_motions(i, rect, g, self.table_z - table_here, moved, q_now, frame, table_here)
             if plan is not None:
                 return plan, reasons
@@ -603,12 +603,12 @@ class GraspExecutive:
         if a is None:
             # A tip on a steep flank, pushed sideways: further along the push, by half a tip.
             t = side_shift(plan.frame, plan.seen, self.fingers, plan.table_here, push)
-            shift = t.shift
         else:
             t = touch_shift(plan.frame, plan.seen, self.fingers, plan.table_here, a)
             if t.error is not None:
                 note["error_mm"] = round(t.error * 1e3, 1)
-            shift = t.shift
+        shift = t.shift
+        if a is not None:
             on_a_tip = self.fingers.touched(a) == "tip"
             last = details.touches[-2] if len(details.touches) - 1 > self._touches_before else None
             if (on_a_tip and last is not None and "error_mm" in last and "shift_mm" in last
@@ -748,6 +748,7 @@ class GraspExecutive:
             self._executed, self._touches_before = plan, 0
             try:
                 res.outcome, res.message = self._execute(plan, judge, details)
+                again = None
                 if res.outcome is Outcome.BLOCKED and self._both_fingers_touched(details):
                     # The object does not fit between the pads this way: the frame's next
                     # candidate, once (the arm is back at neutral).
@@ -757,25 +758,15 @@ class GraspExecutive:
                     else:
                         # None that can be reached: the touches may have pushed the object, so
                         # a fresh look (the arm is back at neutral) and its best candidate.
-                        again, why_fresh = self.plan(*self.perceive())
-                        details.next_candidate = (
-                            {"index": again.index, "looked_again": True} if again is not None else
-                            {"why_not": "; ".join(why[-2:] + why_fresh[-2:]) or "no other candidate"})
-                    if again is not None:
-                        res.grasp_image = ImageGrasp.of(again.rect, again.index)
-                        self._touches_before = len(details.touches or [])
-                        res.outcome, res.message = self._execute(again, judge, details)
+                        again = self._look_again(details, why[-2:], "no other candidate")
                 elif res.outcome is Outcome.NO_CONTACT and details.pushed_n is not None:
                     # The descent pushed the object away before the fingers closed: the frame no
-                    # longer shows where it is.  A fresh look (the arm is back at neutral) and
-                    # its best candidate, once.
-                    again, why = self.plan(*self.perceive())
-                    details.next_candidate = ({"index": again.index, "looked_again": True} if again is not None
-                                              else {"why_not": "; ".join(why[-2:]) or "no candidate in a fresh look"})
-                    if again is not None:
-                        res.grasp_image = ImageGrasp.of(again.rect, again.index)
-                        self._touches_before = len(details.touches or [])
-                        res.outcome, res.message = self._execute(again, judge, details)
+                    # longer shows where it is.  A fresh look and its best candidate, once.
+                    again = self._look_again(details, [], "no candidate in a fresh look")
+                if again is not None:
+                    res.grasp_image = ImageGrasp.of(again.rect, again.index)
+                    self._touches_before = len(details.touches or [])
+                    res.outcome, res.message = self._execute(again, judge, details)
             finally:
                 timings["execution"] = 1e3 * (time.perf_counter() - t2)
                 if self._executed is not plan:         # re-aimed after a touch: the grasp made
@@ -795,6 +786,14 @@ class GraspExecutive:
                 details.recovered = False
                 res.message += f"; the arm could not go back to neutral ({type(again).__name__}: {again})"
         return res
+
+    def _look_again(self, details: AttemptDetails, why_before: list[str], none: str) -> GraspPlan | None:
+        """A fresh frame (the arm back at neutral) and the plan of its best candidate, said in
+        ``details.next_candidate`` (with why not, after ``why_before``, where there is none)."""
+        again, why = self.plan(*self.perceive())
+        details.next_candidate = ({"index": again.index, "looked_again": True} if again is not None else
+                                  {"why_not": "; ".join(why_before + why[-2:]) or none})
+        return again
 
     def _both_fingers_touched(self, details: AttemptDetails) -> bool:
         """Both fingers' tips have touched the object's top in this attempt's descents."""

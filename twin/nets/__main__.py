@@ -54,38 +54,37 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _error(message: str) -> int:
+    print(f"python -m twin.nets: error: {message}", file=sys.stderr)
+    return 2
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     if args.set_tta is not None:
         if not args.checkpoint:
-            print("python -m twin.nets: error: --set-tta needs --checkpoint FILE", file=sys.stderr)
-            return 2
+            return _error("--set-tta needs --checkpoint FILE")
         try:
             ck = checkpoint.read(args.checkpoint)
             inference = dict(ck.metadata.get("inference") or {})
             inference["tta"] = args.set_tta
             checkpoint.update_metadata(args.checkpoint, {"inference": inference})
         except checkpoint.CheckpointError as e:
-            print(f"python -m twin.nets: error: {e}", file=sys.stderr)
-            return 2
+            return _error(str(e))
         print(f"{args.checkpoint}: test-time averaging {args.set_tta} "
               f"({len(TTA_MODES[args.set_tta])} network pass(es) per image)")
         return 0
     if args.fold is not None:
         if not args.out:
-            print("python -m twin.nets: error: --fold needs --out FILE", file=sys.stderr)
-            return 2
+            return _error("--fold needs --out FILE")
         try:
             ck = checkpoint.read(args.fold)
             if not ck.config.name.startswith("sparse-"):
-                print(f"python -m twin.nets: error: {args.fold} holds the dense {ck.config.name}, "
-                      "not a sparse model to fold", file=sys.stderr)
-                return 2
+                return _error(f"{args.fold} holds the dense {ck.config.name}, not a sparse model to fold")
             dense = checkpoint.model_from(ck, fold=True)
             tta = checkpoint.inference_tta(ck)
         except checkpoint.CheckpointError as e:
-            print(f"python -m twin.nets: error: {e}", file=sys.stderr)
-            return 2
+            return _error(str(e))
         checkpoint.save(dense, args.out, metadata={"folded_from_checkpoint": str(args.fold),
                                                    "inference": {"tta": tta}})
         c = nets.count_parameters(dense)

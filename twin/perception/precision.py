@@ -88,11 +88,11 @@ def inference_model(model: torch.nn.Module, sparse_kernel: bool = True, input_si
         model = nets.fold(model)
     model, _ = sk.fold_batch_norms(model.eval())
     choices: list = []
+    c = in_channels or getattr(getattr(model, "config", None), "in_channels", 4)
+    example = torch.zeros(1, c, input_size, input_size)
     if (was_sparse or getattr(model, "folded_from", None)) and sparse_kernel and sk.kernel().available:
         import copy
 
-        c = in_channels or getattr(getattr(model, "config", None), "in_channels", 4)
-        example = torch.zeros(1, c, input_size, input_size)
         dense = copy.deepcopy(model).to(memory_format=torch.channels_last)
         dense_transposed = sk.transposed_as_convolutions(dense, example)
         choices = sk.sparsify(model, example)
@@ -113,6 +113,5 @@ def inference_model(model: torch.nn.Module, sparse_kernel: bool = True, input_si
         return dense.eval()
     model = model.to(memory_format=torch.channels_last)
     model.sparse_choices = choices
-    c = in_channels or getattr(getattr(model, "config", None), "in_channels", 4)
-    model.transposed_choices = sk.transposed_as_convolutions(model, torch.zeros(1, c, input_size, input_size))
+    model.transposed_choices = sk.transposed_as_convolutions(model, example)
     return model.eval()
