@@ -8,8 +8,8 @@ import pytest
 from twin import transforms as tf
 from twin.camera import RGBDFrame
 from twin.config import Intrinsics
-from twin.finger_clearance import (FingerGeometry, SurfacePoints, centre_between_touches, check, refine, side_push,
-                                   side_shift, touch_point, touch_shift)
+from twin.finger_clearance import (FingerGeometry, SurfacePoints, centre_between_touches, check, half_way_back, refine,
+                                   side_push, side_shift, touch_point, touch_shift)
 from twin.grasp_geometry import TableGrasp
 
 TABLE_Z = 0.0
@@ -83,6 +83,40 @@ def test_a_neighbour_under_the_far_finger_is_seen():
     assert ref is not None and ref.clearance.clear and ref.clearance.between >= 5
     assert -0.006 <= ref.shift < 0
     assert check(frame, ref.grasp, FINGERS, TABLE_Z).clear
+
+
+#: A 3 cm cube, 3 cm tall.
+CUBE = (0.0, 0.0, 0.03, 0.03, 0.03)
+
+
+def test_tips_closing_past_a_small_objects_edge_are_moved_across_onto_its_middle():
+    frame = frame_of([CUBE])
+    # 14 mm off across the closing direction (+y): the 18 mm tips would hold 10 mm of the cube.
+    off = grasp(0.0, 0.014, 0.0, z=0.015)
+    pts = SurfacePoints(frame, off.position, 0.1, TABLE_Z)
+    assert pts.across_shift(off.position, off.yaw, FINGERS) == pytest.approx(-0.014, abs=2.5e-3)
+    ref, as_is = refine(frame, off, FINGERS, TABLE_Z)
+    assert as_is.clear and ref is not None and ref.across == pytest.approx(-0.014, abs=2.5e-3)
+    assert ref.grasp.position[1] == pytest.approx(0.014 + ref.across, abs=1e-9)
+    assert abs(ref.grasp.position[1]) <= 0.003 and ref.clearance.clear
+    # Closing along y instead, the same offset lies along the closing direction: not this move.
+    assert refine(frame, grasp(0.0, 0.014, math.pi / 2, z=0.015), FINGERS, TABLE_Z)[0].across == 0.0
+    # Centred, it stays; without the option, it is not moved across.
+    assert refine(frame, grasp(0.0, 0.0, 0.0, z=0.015), FINGERS, TABLE_Z)[0].across == 0.0
+    assert refine(frame, off, FINGERS, TABLE_Z, centre_across=False)[0].across == 0.0
+
+
+def test_a_grasp_across_a_long_block_moves_only_to_keep_the_tips_inside_its_end():
+    frame = frame_of([BLOCK])                     # 105 mm long along y
+    pts = SurfacePoints(frame, np.zeros(3), 0.15, TABLE_Z)
+    # Anywhere along the middle: the tips are on the block, nothing moves.
+    for y in (0.0, 0.02, -0.03):
+        assert pts.across_shift(np.array([0.0, y, 0.0105]), 0.0, FINGERS) == 0.0
+    # 46 mm from the middle the tips reach 2.5 mm past the end: in by that and the 3 mm inset.
+    move = pts.across_shift(np.array([0.0, 0.046, 0.0105]), 0.0, FINGERS)
+    assert -0.009 <= move <= -0.004
+    # Over bare table nothing stands between the pads.
+    assert pts.across_shift(np.array([0.0, 0.12, 0.0105]), 0.0, FINGERS) == 0.0
 
 
 def test_a_grasp_over_bare_table_finds_nothing_between_the_pads():
@@ -245,3 +279,14 @@ def test_after_both_tips_touched_the_grasp_is_centred_between_the_felt_edges():
     assert centre_between_touches(0.0266, -0.0224, -0.0081) == pytest.approx(0.00615, abs=1e-9)
     assert centre_between_touches(-0.040, 0.020, 0.004) == pytest.approx(-0.004)     # clipped at the last grasp
     assert centre_between_touches(-0.020, 0.030, 0.004) == 0.0                       # not further on
+
+
+def test_a_push_from_the_side_the_other_way_after_a_move_along_one_goes_half_way_back():
+    """The rubber duck's flanks: pushed one way, moved 9 mm along the push, then pushed back the
+    other way; a second 9 mm step would return to where it started."""
+    last = {"peak_n": 15.0, "side_push_n": -14.5, "axis_deg": 171.0, "shift_mm": -9.0}
+    assert half_way_back(14.5, last) == pytest.approx(0.0045)
+    assert half_way_back(-14.5, last) is None                      # the same way: along it again
+    assert half_way_back(14.5, {**last, "why_not": "no re-aims left"}) is None
+    assert half_way_back(14.5, {"peak_n": 15.0, "contact_mm": -25.0, "shift_mm": -9.0}) is None   # a tip's touch
+    assert half_way_back(14.5, None) is None

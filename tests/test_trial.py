@@ -518,3 +518,62 @@ def test_both_tips_blocked_with_no_other_candidate_looks_again(setup_config):
     assert det.calls == 2 and len(executed) == 2 and executed[1].frame is not executed[0].frame
     assert r.details.next_candidate == {"index": 0, "looked_again": True}
     assert r.outcome == "success", r.message
+
+
+class FaintDetector(ScriptedDetector):
+    """Proposes nothing above its threshold, or only a grasp at ``other``, and the scripted grasp
+    as its fainter peak."""
+
+    def __init__(self, centre, yaw, opening, other=None):
+        super().__init__(centre, yaw, opening)
+        self.other, self.asked = other, 0
+
+    def detect(self, frame, support=None):
+        d = super().detect(frame, support)
+        if self.other is None:
+            d.grasps, d.grasps_net = [], []
+        else:
+            rect = table_to_image_grasp(self.other, self.yaw, self.opening, frame.intrinsics,
+                                        frame.T_base_camera).with_quality(0.9)
+            d.grasps, d.grasps_net = [rect], [rect]
+        return d
+
+    def fainter(self, frame, detection, support=None, threshold=0.03):
+        self.asked += 1
+        rect = table_to_image_grasp(self.centre, self.yaw, self.opening, frame.intrinsics,
+                                    frame.T_base_camera).with_quality(0.05)
+        return [rect], [rect]
+
+
+@pytest.mark.parametrize("case", ["none detected", "none planned"])
+def test_where_no_candidate_can_be_tried_the_fainter_peaks_are(setup_config, case):
+    """Nothing above the quality threshold, or only a candidate that cannot be planned (here
+    beyond the workspace): the frame's fainter peaks are planned next, once
+    (``ExecutiveConfig.faint_threshold``); without them the attempt ends as before."""
+    from twin.config import Workspace
+    from twin.drivers import create_driver
+    from twin.executive import ExecutiveConfig, GraspExecutive
+    from twin.outcomes import Outcome
+    from twin.trial import TwinJudge
+
+    jar = load_object_set("set1").get("spice_jar")
+    box = Workspace(setup_config.workspace.min, (0.70, *setup_config.workspace.max[1:]))
+    with World(setup_config.robot) as w:
+        d = create_driver(setup_config, world=w)
+        with d:
+            top = placed_top(w, jar, (0.65, -0.20), 0.0)
+            other = None if case == "none detected" else top + [0.10, 0.0, 0.0]   # x 0.75, beyond the box
+            for faint in (0.03, None):
+                det = FaintDetector(top, 0.0, 0.046, other)
+                with GraspExecutive(d, det, setup_config.driver.arm, w.table_top_z, box,
+                                    config=ExecutiveConfig(faint_threshold=faint)) as ex:
+                    ex._execute = lambda plan, judge, details: (Outcome.SUCCESS, "held")
+                    r = ex.attempt(TwinJudge(w, "spice_jar"))
+                if faint is None:
+                    assert det.asked == 0
+                    assert r.outcome == ("no_grasp_detected" if other is None else "ik_failed"), r.message
+                    continue
+                assert det.asked == 1 and r.outcome == "success", r.message
+                n = 0 if other is None else 1
+                assert r.grasp_image.index == n and r.detection.faint_from == n
+                assert r.grasp_image.quality == pytest.approx(0.05)

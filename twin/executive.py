@@ -59,8 +59,8 @@ from twin.perception.selfmask import remove_robot
 from twin.perception.support import SupportFilter
 from twin.selfmask import RobotMask
 from twin.drivers.base import START_TOLERANCE, Driver, DriverError, ExecutionResult
-from twin.finger_clearance import (FingerGeometry, centre_between_touches, local_table_z, refine, side_push,
-                                   side_shift, touch_point, touch_shift)
+from twin.finger_clearance import (FingerGeometry, centre_between_touches, half_way_back, local_table_z, refine,
+                                   side_push, side_shift, touch_point, touch_shift)
 from twin.grasp import GraspRectangle
 from twin.grasp_geometry import TableGrasp, image_to_table_grasp
 from twin.ik import Kinematics, top_down_pose
@@ -90,6 +90,10 @@ class ExecutiveConfig:
     waypoint_spacing: float = 0.01     # IK waypoints along straight lines
     hold_time: float = 1.0             # hold after the lift before judging
     max_candidates: int = 5            # grasps tried in planning, best quality first
+    faint_threshold: float | None = 0.03   # where none of them can be tried (none detected, or
+                                       # none planned: fingers blocked, failed before, no IK), the
+                                       # same maps' peaks down to this quality are tried next
+                                       # (``GraspDetector.fainter``); None: the attempt ends there
     max_joint_step: float = 0.25       # rad between neighbouring IK waypoints (no flips)
     gripper_force: float | None = None # N; default the gripper's limit
     guard_force: float | None = DEFAULT_GUARD_FORCE   # N; the descent and the close stop above
@@ -387,8 +391,11 @@ class GraspExecutive:
                         max_turn=math.radians(20.0))
         if ref is None or ref.clearance.between < TURNED_MIN_BETWEEN or self._failed_near(ref.grasp):
             return None
-        return ref.grasp, {"shift_mm": round(ref.shift * 1e3, 1),
-                           "turn_deg": round(math.degrees(math.pi / 2 + ref.turn), 1), why: True}
+        moved = {"shift_mm": round(ref.shift * 1e3, 1), "turn_deg": round(math.degrees(math.pi / 2 + ref.turn), 1),
+                 why: True}
+        if ref.across:
+            moved["across_mm"] = round(ref.across * 1e3, 1)
+        return ref.grasp, moved
 
     def close(self) -> None:
         """Free the self-mask's renderer (the driver stays the caller's)."""
@@ -462,7 +469,8 @@ class GraspExecutive:
         q_now = self.driver.joint_positions(self.arm)
         turned_ones = []            # (i, rect, detected grasp, table_here, why): turned a quarter where
                                     # no candidate can be tried as it is
-        for i, rect in enumerate(detection.grasps[:c.max_candidates]):
+        limit = c.max_candidates if detection.faint_from is None else detection.faint_from + c.max_candidates
+        for i, rect in enumerate(detection.grasps[:limit]):
             if i < start:
                 continue
             try:
@@ -491,8 +499,10 @@ class GraspExecutive:
                     # side only, an object lying on another).
                     turned_ones.append((i, rect, g, table_here, "fingers_blocked"))
                     continue
-                if ref.shift or ref.turn:
+                if ref.shift or ref.turn or ref.across:
                     moved = {"shift_mm": round(ref.shift * 1e3, 1), "turn_deg": round(math.degrees(ref.turn), 1)}
+                    if ref.across:
+                        moved["across_mm"] = round(ref.across * 1e3, 1)
                     g = ref.grasp
             if self.failed and self._failed_near(g):
                 reasons.append(f"#{i}: {FAILED_BEFORE} (within {c.avoid_radius * 1e3:.0f} mm and "
@@ -515,7 +525,23 @@ class GraspExecutive:
             if plan is not None:
                 return plan, reasons
             reasons.extend(why)
+        if self._add_fainter(frame, detection):
+            plan, why = self.plan(frame, detection, start=detection.faint_from)
+            return plan, reasons + why
         return None, reasons
+
+    def _add_fainter(self, frame: RGBDFrame, detection: Detection) -> bool:
+        """Append the frame's candidates under the detector's threshold to ``detection``, once
+        (``ExecutiveConfig.faint_threshold``); whether there are any."""
+        c = self.config
+        fainter = getattr(self.detector, "fainter", None)
+        if c.faint_threshold is None or detection.faint_from is not None or fainter is None:
+            return False
+        detection.faint_from = len(detection.grasps)
+        grasps, net = fainter(frame, detection, self.support, c.faint_threshold)
+        detection.grasps.extend(grasps)
+        detection.grasps_net.extend(net)
+        return bool(grasps)
 
     def _plan_motions(self, i: int, rect: GraspRectangle, g: TableGrasp, offset: float, moved: dict | None,
                       q_now: np.ndarray, frame: RGBDFrame, table_here: float) -> tuple[GraspPlan | None, list[str]]:
@@ -608,9 +634,13 @@ class GraspExecutive:
             if t.error is not None:
                 note["error_mm"] = round(t.error * 1e3, 1)
         shift = t.shift
+        last = details.touches[-2] if len(details.touches) - 1 > self._touches_before else None
+        back = half_way_back(push, last) if a is None and shift is not None else None
+        if back is not None:
+            shift = back
+            note["between_pushes"] = True
         if a is not None:
             on_a_tip = self.fingers.touched(a) == "tip"
-            last = details.touches[-2] if len(details.touches) - 1 > self._touches_before else None
             if (on_a_tip and last is not None and "error_mm" in last and "shift_mm" in last
                     and "why_not" not in last and last["contact_mm"] * a < 0):
                 # The other finger's tip touched after a re-aim onto the object's edge: that move
@@ -728,7 +758,7 @@ class GraspExecutive:
             if det.box is not None:
                 details.crop_box = [det.box.x0, det.box.y0, det.box.side]
             details.object_found = det.object_found
-            if not det.grasps:
+            if not det.grasps and not self._add_fainter(frame, det):
                 res.outcome, res.message = Outcome.NO_GRASP_DETECTED, "no grasp above the quality threshold"
                 return res
             t1 = time.perf_counter()

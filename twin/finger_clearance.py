@@ -95,12 +95,21 @@ class Refinement:
     shift: float                       # m along the closing direction
     turn: float                        # rad about base z
     clearance: Clearance
+    across: float = 0.0                # m across it (``SurfacePoints.across_shift``), first
 
 
 #: m, how far from the configured table height the table seen in the frame may be.
 LOCAL_TABLE_RANGE = 0.02
 #: Points near the table needed to take its height from the frame (else the configured one).
 LOCAL_TABLE_MIN_POINTS = 200
+
+
+#: m, the most ``SurfacePoints.across_shift`` moves a grasp across its closing direction.
+MAX_ACROSS_SHIFT = 0.012
+#: m, the bins of the object's extent across the closing direction.
+ACROSS_BIN = 0.002
+#: m, how far inside a wide object's edges across the closing direction the tips are put.
+ACROSS_INSET = 0.003
 
 
 class SurfacePoints:
@@ -182,6 +191,53 @@ class SurfacePoints:
         between = int(np.count_nonzero((np.abs(a) < half - m) & band))
         return Clearance(clear and room > m, margin, where, between, room)
 
+    def across_shift(self, position: np.ndarray, yaw: float, fingers: FingerGeometry,
+                     max_shift: float = MAX_ACROSS_SHIFT, min_points: int = 3) -> float:
+        """How far (m, + toward +b) to move a grasp at ``position`` closing along ``yaw`` across
+        its closing direction so that the tips close on the object rather than past its edge.
+
+        The object is what stands between the open pads above the tips' bottom: its extent
+        across, the run of ``ACROSS_BIN`` bins holding ``min_points`` points each (one empty bin
+        bridged) that overlaps the tips most.  The image centre of a grasp is often the middle
+        of the object's silhouette, top and the face toward the camera together, and its depth
+        then a point on that face, nearer the camera than the top's middle: for a 3 cm cube seen
+        at 45 degrees, 10 mm.  An object no wider across than two tips is centred on; a wider one
+        is moved only as far as it takes to put the tips ``ACROSS_INSET`` inside its edges.  At
+        most ``max_shift``; 0 where nothing stands between the pads."""
+        p = self.xyz
+        if not len(p):
+            return 0.0
+        a, b = self._along_across(position, yaw)
+        t = fingers.tip_size / 2
+        reach = t + max_shift + 0.02
+        dz = p[:, 2] - position[2]
+        held = ((np.abs(a) < fingers.gap_open / 2 - fingers.margin) & (np.abs(b) <= reach)
+                & (p[:, 2] > self.table_z + TABLE_TOLERANCE) & (dz > -fingers.tip_below_tcp))
+        if np.count_nonzero(held) < min_points:
+            return 0.0
+        n = int(math.ceil(reach / ACROSS_BIN))
+        counts, edges = np.histogram(b[held], bins=2 * n, range=(-n * ACROSS_BIN, n * ACROSS_BIN))
+        full = counts >= min_points
+        full[1:-1] |= full[:-2] & full[2:]                 # one empty bin between two full ones
+        runs, start = [], None
+        for k, f in enumerate(np.append(full, False)):
+            if f and start is None:
+                start = k
+            elif not f and start is not None:
+                runs.append((float(edges[start]), float(edges[k])))
+                start = None
+        overlap = [(min(hi, t) - max(lo, -t), lo, hi) for lo, hi in runs]
+        best = max(overlap, default=None)
+        if best is None or best[0] <= 0:
+            return 0.0
+        _, lo, hi = best
+        if hi - lo <= 2 * fingers.tip_size:
+            move = 0.5 * (lo + hi)
+        else:
+            move = float(np.clip(0.0, lo + t + ACROSS_INSET, hi - t - ACROSS_INSET))
+        move = float(np.clip(move, -max_shift, max_shift))
+        return move if abs(move) >= ACROSS_BIN / 2 else 0.0
+
     def rooms(self, position: np.ndarray, yaw: float, fingers: FingerGeometry,
               min_points: int = 3) -> tuple[float, float]:
         """The room (m) beside the near (closing coordinate below 0) and the far pad of a grasp
@@ -256,11 +312,14 @@ def _radius(fingers: FingerGeometry) -> float:
 def refine(frame: RGBDFrame, grasp: TableGrasp, fingers: FingerGeometry, table_z: float, *,
            max_shift: float = 0.010, shift_step: float = 0.001, max_turn: float = math.radians(45.0),
            turn_step: float = math.radians(5.0), min_between: int = 5,
-           comfortable: float = 0.0025) -> tuple[Refinement | None, Clearance]:
+           comfortable: float = 0.0025, centre_across: bool = True) -> tuple[Refinement | None, Clearance]:
     """The best clear version of ``grasp``: shifted along its closing direction by up to
     ``max_shift`` and turned about the vertical by up to ``max_turn``, with at least
     ``min_between`` surface points of the object left between the pads and the most room
-    beside them (the object centred between the open fingers).
+    beside them (the object centred between the open fingers).  With ``centre_across``, a grasp
+    whose tips would close past the object's edge is first moved across onto it
+    (``SurfacePoints.across_shift``; ``Refinement.across``), and the search runs about that pose,
+    or about ``grasp`` itself where nothing near that pose clears.
 
     A grasp that is clear with at least ``comfortable`` room as it is comes back unchanged
     (shift 0, turn 0); moves cost room: a pose must gain 1 mm of room per 5 mm or 10 degrees it
@@ -269,10 +328,28 @@ def refine(frame: RGBDFrame, grasp: TableGrasp, fingers: FingerGeometry, table_z
     Returns:
         (the refinement, or None when no such pose exists; the clearance of ``grasp`` itself).
     """
-    pts = SurfacePoints(frame, grasp.position, _radius(fingers) + max_shift, table_z)
+    pts = SurfacePoints(frame, grasp.position, _radius(fingers) + max_shift + MAX_ACROSS_SHIFT, table_z)
     as_is = pts.check(grasp.position, grasp.yaw, fingers)
+    across = pts.across_shift(grasp.position, grasp.yaw, fingers) if centre_across else 0.0
+    if across:
+        # The tips closing past the object's edge: first the grasp moved across onto it, and
+        # where nothing near that clears, the grasp as it was.
+        b = np.array([-math.sin(grasp.yaw), math.cos(grasp.yaw), 0.0])
+        moved = _refined(pts, replace(grasp, position=grasp.position + across * b), fingers, max_shift, shift_step,
+                         max_turn, turn_step, min_between, comfortable)
+        if moved is not None:
+            return replace(moved, across=across), as_is
+    return _refined(pts, grasp, fingers, max_shift, shift_step, max_turn, turn_step, min_between, comfortable,
+                    as_is), as_is
+
+
+def _refined(pts: SurfacePoints, grasp: TableGrasp, fingers: FingerGeometry, max_shift: float, shift_step: float,
+             max_turn: float, turn_step: float, min_between: int, comfortable: float,
+             as_is: Clearance | None = None) -> Refinement | None:
+    """``refine``'s search about ``grasp`` (whose clearance is ``as_is`` where known)."""
+    as_is = as_is or pts.check(grasp.position, grasp.yaw, fingers)
     if as_is.clear and as_is.room >= comfortable:
-        return Refinement(grasp, 0.0, 0.0, as_is), as_is
+        return Refinement(grasp, 0.0, 0.0, as_is)
     n_s, n_t = int(round(max_shift / shift_step)), int(round(max_turn / turn_step)) if turn_step > 0 else 0
     best, best_score = None, -math.inf
     if as_is.clear:
@@ -290,7 +367,7 @@ def refine(frame: RGBDFrame, grasp: TableGrasp, fingers: FingerGeometry, table_z
             if score > best_score:
                 best, best_score = Refinement(replace(grasp, position=grasp.position + shift * axis,
                                                       yaw=grasp.yaw + turn), shift, turn, c), score
-    return best, as_is
+    return best
 
 
 #: m, the most a touch re-aims a grasp (``touch_shift``): a hand-eye calibration good to a few
@@ -411,6 +488,18 @@ def side_push(wrench, yaw: float) -> float | None:
     if abs(along) < 0.7 * math.hypot(f[0], f[1]):
         return None
     return along
+
+
+def half_way_back(push: float, last: dict | None) -> float | None:
+    """The move (m along the closing direction) after a push from the side ``push`` (N, along
+    the closing direction) stopped a descent that the touch before it (``last``: its note in
+    ``AttemptDetails.touches``) had re-aimed along a push the other way: half way back, since
+    the tips have now pressed on both of the object's flanks and it lies between the two aims
+    (a second step along this push would only return to the first).  None otherwise."""
+    if (last is None or "side_push_n" not in last or "shift_mm" not in last or "why_not" in last
+            or last["side_push_n"] * push >= 0):
+        return None
+    return -0.5e-3 * float(last["shift_mm"])
 
 
 def side_shift(frame: RGBDFrame, grasp: TableGrasp, fingers: FingerGeometry, table_z: float,

@@ -1,13 +1,16 @@
 #!/bin/bash
-# Third fine-tuning: clutter and table distractors.  From the shipped checkpoint, on the mixed
-# data of experiments/datagen/generate_finetune.sh (cluttered packed and pile scenes, isolated
-# scenes plain and with distractors): 8 epochs x 150 batches = 1,200 steps of 8 native-scale
+# The clutter fine-tuning of the shipped default (checkpoints/sparse-grconvnet-k10.pt, the
+# "fourth fine-tuning" of checkpoints/README.md).  From the isolated-scene weights before it
+# (checkpoints/sparse-grconvnet-k10-isolated.pt), on the mixed data of
+# experiments/datagen/generate_finetune.sh (cluttered packed and pile scenes, isolated scenes plain
+# and with distractors; every folder of it): 8 epochs x 150 batches = 1,200 steps of 8 native-scale
 # 112 x 112 windows (--train-crop), Adam 1e-4 with a fresh cosine schedule, the width loss
 # weighted 4 (as the second fine-tuning), augmentation, bf16 where the CPU has it, seed 0, a
-# 92 / 8 image split of the mixed data; the best epoch is chosen on 64 of its held-out images.
-# Rerunning resumes a run that has a last.pt.  Names (sgr_k10, sgi_k50, gr_dense) pick the runs.
-# gr_dense is the dense baseline: GR-ConvNet holding the default's kept weights (folded, every
-# weight free: python -m twin.nets --fold), fine-tuned with the same recipe.
+# 92 / 8 image split of the mixed data; the final epoch's last.pt is the shipped one (the
+# epochs' held-out scores were one image apart).  Rerunning resumes a run that has a last.pt.
+# Names (sgr_k10, sgi_k50, gr_dense) pick the runs.  gr_dense is the dense baseline: GR-ConvNet
+# holding the isolated weights' kept weights (folded, every weight free: python -m twin.nets
+# --fold), fine-tuned with the same recipe.
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 O=${OUT:-/work/runs/clutter_ft}
@@ -23,10 +26,10 @@ go() {  # name start-checkpoint model-args
 }
 for name in ${*:-sgr_k10}; do
   case $name in
-    sgr_k10) go sgr_k10 checkpoints/sparse-grconvnet-k10.pt --model sparse-grconvnet --k 0.1 ;;
+    sgr_k10) go sgr_k10 checkpoints/sparse-grconvnet-k10-isolated.pt --model sparse-grconvnet --k 0.1 ;;
     sgi_k50) go sgi_k50 checkpoints/sparse-ginnet-k50.pt --model sparse-ginnet --k 0.5 ;;
     gr_dense)
-      [ -f "$O/grconvnet-folded.pt" ] || python -m twin.nets --fold checkpoints/sparse-grconvnet-k10.pt --out "$O/grconvnet-folded.pt"
+      [ -f "$O/grconvnet-folded.pt" ] || python -m twin.nets --fold checkpoints/sparse-grconvnet-k10-isolated.pt --out "$O/grconvnet-folded.pt"
       go gr_dense "$O/grconvnet-folded.pt" --model grconvnet ;;
     *) echo "unknown run $name (sgr_k10, sgi_k50, gr_dense)" >&2; exit 2 ;;
   esac
