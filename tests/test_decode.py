@@ -156,34 +156,3 @@ def test_to_image_pixels_inverts_the_crop_resize():
     np.testing.assert_allclose(back.corners, r_img.corners, atol=1e-9)
     assert back.quality == pytest.approx(0.8)
     assert math.degrees(back.angle) == pytest.approx(20.0)
-
-
-class TwoPeaks(torch.nn.Module):
-    """Fixed maps: a strong peak (Q 0.6) at (60, 60) and a faint one (Q 0.06) at (160, 150), the
-    angle 0 and a 40 px opening everywhere."""
-
-    def forward(self, x):
-        yy, xx = torch.meshgrid(torch.arange(NET_SIZE), torch.arange(NET_SIZE), indexing="ij")
-        blob = lambda r, c: torch.exp(-((yy - r) ** 2 + (xx - c) ** 2) / (2 * 6.0 ** 2))
-        q = 0.6 * blob(60, 60) + 0.06 * blob(160, 150)
-        ones = torch.ones_like(q)
-        maps = [q, ones, 0 * ones, ones * 40.0 / WIDTH_NORM]
-        return tuple(m[None, None].expand(x.shape[0], 1, -1, -1).to(x.dtype) for m in maps)
-
-
-def test_the_detector_gives_its_fainter_peaks_only_when_asked():
-    """``detect`` proposes what is above the threshold; ``fainter`` the same maps' peaks between a
-    lower threshold and it, away from those already proposed."""
-    from twin.camera import RGBDFrame
-    from twin.config import Intrinsics
-    from twin.perception.detector import GraspDetector
-
-    intr = Intrinsics(width=224, height=224, fx=200.0, fy=200.0, cx=112.0, cy=112.0, depth_min=0.1, depth_max=3.0)
-    frame = RGBDFrame(np.zeros((224, 224, 3), np.uint8), np.full((224, 224), 0.8, np.float32), intr, np.eye(4), 0.0)
-    det = GraspDetector(TwoPeaks(), CropBox(0, 0, 224), bf16=False, sparse_kernel=False)
-    d = det.detect(frame)
-    assert [(round(g.center[0]), round(g.center[1])) for g in d.grasps_net] == [(60, 60)]
-    grasps, net = det.fainter(frame, d, threshold=0.03)
-    assert [(round(g.center[0]), round(g.center[1])) for g in net] == [(150, 160)]
-    assert 0.03 < grasps[0].quality <= det.threshold
-    assert det.fainter(frame, d, threshold=0.07) == ([], [])

@@ -90,10 +90,6 @@ class ExecutiveConfig:
     waypoint_spacing: float = 0.01     # IK waypoints along straight lines
     hold_time: float = 1.0             # hold after the lift before judging
     max_candidates: int = 5            # grasps tried in planning, best quality first
-    faint_threshold: float | None = 0.03   # where none of them can be tried (none detected, or
-                                       # none planned: fingers blocked, failed before, no IK), the
-                                       # same maps' peaks down to this quality are tried next
-                                       # (``GraspDetector.fainter``); None: the attempt ends there
     max_joint_step: float = 0.25       # rad between neighbouring IK waypoints (no flips)
     gripper_force: float | None = None # N; default the gripper's limit
     guard_force: float | None = DEFAULT_GUARD_FORCE   # N; the descent and the close stop above
@@ -469,8 +465,7 @@ class GraspExecutive:
         q_now = self.driver.joint_positions(self.arm)
         turned_ones = []            # (i, rect, detected grasp, table_here, why): turned a quarter where
                                     # no candidate can be tried as it is
-        limit = c.max_candidates if detection.faint_from is None else detection.faint_from + c.max_candidates
-        for i, rect in enumerate(detection.grasps[:limit]):
+        for i, rect in enumerate(detection.grasps[:c.max_candidates]):
             if i < start:
                 continue
             try:
@@ -525,23 +520,7 @@ class GraspExecutive:
             if plan is not None:
                 return plan, reasons
             reasons.extend(why)
-        if self._add_fainter(frame, detection):
-            plan, why = self.plan(frame, detection, start=detection.faint_from)
-            return plan, reasons + why
         return None, reasons
-
-    def _add_fainter(self, frame: RGBDFrame, detection: Detection) -> bool:
-        """Append the frame's candidates under the detector's threshold to ``detection``, once
-        (``ExecutiveConfig.faint_threshold``); whether there are any."""
-        c = self.config
-        fainter = getattr(self.detector, "fainter", None)
-        if c.faint_threshold is None or detection.faint_from is not None or fainter is None:
-            return False
-        detection.faint_from = len(detection.grasps)
-        grasps, net = fainter(frame, detection, self.support, c.faint_threshold)
-        detection.grasps.extend(grasps)
-        detection.grasps_net.extend(net)
-        return bool(grasps)
 
     def _plan_motions(self, i: int, rect: GraspRectangle, g: TableGrasp, offset: float, moved: dict | None,
                       q_now: np.ndarray, frame: RGBDFrame, table_here: float) -> tuple[GraspPlan | None, list[str]]:
@@ -758,7 +737,7 @@ class GraspExecutive:
             if det.box is not None:
                 details.crop_box = [det.box.x0, det.box.y0, det.box.side]
             details.object_found = det.object_found
-            if not det.grasps and not self._add_fainter(frame, det):
+            if not det.grasps:
                 res.outcome, res.message = Outcome.NO_GRASP_DETECTED, "no grasp above the quality threshold"
                 return res
             t1 = time.perf_counter()

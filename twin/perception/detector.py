@@ -39,8 +39,6 @@ class Detection:
     timings_ms: dict = field(default_factory=dict)   # preprocess, network, decode, total
     object_found: bool | None = None   # object-centred crop: whether an object was found
     rejected: list[str] = field(default_factory=list)  # candidates the support filter refused, and why
-    faint_from: int | None = None      # ``grasps`` from this index on are under the threshold
-                                       # (``GraspDetector.fainter``, added where none above it could be tried)
 
 
 class GraspDetector:
@@ -122,48 +120,23 @@ class GraspDetector:
             out = self.model(x)
         maps = torch.cat([o.float() for o in out], dim=1)[0].cpu().numpy()
         t2 = time.perf_counter()
-        grasps, net, rejected = self._candidates(frame, maps, pre.T_net_image, self.threshold, support)
+        n = self.top_n if support is None else CANDIDATE_FACTOR * self.top_n
+        region = None if support is None else support.pixel_mask(frame, pre.T_net_image, maps.shape[1:])
+        net = decode(*maps, n=n, threshold=self.threshold, min_distance=self.min_distance, mask=region)
+        grasps = to_image_pixels(net, pre.T_net_image) if net else []
+        rejected = []
+        if support is not None:
+            kept = []
+            for i, (g, g_net) in enumerate(zip(grasps, net)):
+                if len(kept) == self.top_n:
+                    break
+                why = support.reject(frame, g)
+                if why is None:
+                    kept.append((g, g_net))
+                else:
+                    rejected.append(f"#{i} (q {g.quality:.2f}): {why}")
+            grasps, net = [g for g, _ in kept], [g for _, g in kept]
         t3 = time.perf_counter()
         timings = {"preprocess": 1e3 * (t1 - t0), "network": 1e3 * (t2 - t1), "decode": 1e3 * (t3 - t2),
                    "total": 1e3 * (t3 - t0)}
         return Detection(grasps, net, maps, pre.box, pre.T_net_image, timings, found, rejected)
-
-    def fainter(self, frame: RGBDFrame, detection: Detection, support: SupportFilter | None = None,
-                threshold: float = 0.03) -> tuple[list[GraspRectangle], list[GraspRectangle]]:
-        """Candidates of ``detection`` (``frame``'s, as ``detect`` made it) that the quality
-        threshold left out: the peaks of the same maps (the network is not run again) between
-        ``threshold`` and this detector's threshold, away from the candidates already proposed
-        (``min_distance``), dropped by ``support`` as ``detect`` drops them; best first.
-
-        Returns:
-            (camera-image pixels, network-input pixels), at most ``top_n``."""
-        grasps, net, _ = self._candidates(frame, detection.maps, detection.T_net_image, threshold, support,
-                                          below=self.threshold, away_from=detection.grasps_net)
-        return grasps, net
-
-    def _candidates(self, frame: RGBDFrame, maps: np.ndarray, T_net_image: np.ndarray, threshold: float,
-                    support: SupportFilter | None, below: float | None = None,
-                    away_from: list[GraspRectangle] = ()) -> tuple[list, list, list[str]]:
-        """The best ``top_n`` peaks of ``maps`` above ``threshold`` (and at most ``below``, away
-        from ``away_from``), in image and network pixels, with why ``support`` refused others."""
-        n = self.top_n if support is None else CANDIDATE_FACTOR * self.top_n
-        if below is not None:
-            n += len(away_from)
-        region = None if support is None else support.pixel_mask(frame, T_net_image, maps.shape[1:])
-        net = decode(*maps, n=n, threshold=threshold, min_distance=self.min_distance, mask=region)
-        if below is not None:
-            net = [g for g in net if g.quality <= below and all(
-                max(abs(g.center[0] - o.center[0]), abs(g.center[1] - o.center[1])) >= self.min_distance
-                for o in away_from)]
-        grasps = to_image_pixels(net, T_net_image) if net else []
-        rejected = []
-        kept = []
-        for i, (g, g_net) in enumerate(zip(grasps, net)):
-            if len(kept) == self.top_n:
-                break
-            why = None if support is None else support.reject(frame, g)
-            if why is None:
-                kept.append((g, g_net))
-            else:
-                rejected.append(f"#{i} (q {g.quality:.2f}): {why}")
-        return [g for g, _ in kept], [g for _, g in kept], rejected
