@@ -59,8 +59,8 @@ from twin.perception.selfmask import remove_robot
 from twin.perception.support import SupportFilter
 from twin.selfmask import RobotMask
 from twin.drivers.base import START_TOLERANCE, Driver, DriverError, ExecutionResult
-from twin.finger_clearance import (FingerGeometry, centre_between_touches, half_way_back, local_table_z, refine,
-                                   side_push, side_shift, touch_point, touch_shift)
+from twin.finger_clearance import (FingerGeometry, Refinement, centre_between_touches, half_way_back, local_table_z,
+                                   refine, side_push, side_shift, touch_point, touch_shift)
 from twin.grasp import GraspRectangle
 from twin.grasp_geometry import TableGrasp, image_to_table_grasp
 from twin.ik import Kinematics, top_down_pose
@@ -144,6 +144,16 @@ class GraspPlan:
     seen: TableGrasp | None = None      # the grasp in that frame's terms (before ``grasp`` was put
                                         # onto the table the robot knows)
     table_here: float | None = None     # m, the table's height as that frame sees it there
+
+
+def _moved(ref: Refinement, quarter: bool = False) -> dict:
+    """How the finger check moved a candidate (``AttemptDetails.fingers_moved``): ``ref`` made
+    from it, turned a quarter first where ``quarter``."""
+    moved = {"shift_mm": round(ref.shift * 1e3, 1),
+             "turn_deg": round(math.degrees(ref.turn + (math.pi / 2 if quarter else 0.0)), 1)}
+    if ref.across:
+        moved["across_mm"] = round(ref.across * 1e3, 1)
+    return moved
 
 
 def _csv(column: str) -> dict:
@@ -387,11 +397,7 @@ class GraspExecutive:
                         max_turn=math.radians(20.0))
         if ref is None or ref.clearance.between < TURNED_MIN_BETWEEN or self._failed_near(ref.grasp):
             return None
-        moved = {"shift_mm": round(ref.shift * 1e3, 1), "turn_deg": round(math.degrees(math.pi / 2 + ref.turn), 1),
-                 why: True}
-        if ref.across:
-            moved["across_mm"] = round(ref.across * 1e3, 1)
-        return ref.grasp, moved
+        return ref.grasp, {**_moved(ref, quarter=True), why: True}
 
     def close(self) -> None:
         """Free the self-mask's renderer (the driver stays the caller's)."""
@@ -495,10 +501,7 @@ class GraspExecutive:
                     turned_ones.append((i, rect, g, table_here, "fingers_blocked"))
                     continue
                 if ref.shift or ref.turn or ref.across:
-                    moved = {"shift_mm": round(ref.shift * 1e3, 1), "turn_deg": round(math.degrees(ref.turn), 1)}
-                    if ref.across:
-                        moved["across_mm"] = round(ref.across * 1e3, 1)
-                    g = ref.grasp
+                    moved, g = _moved(ref), ref.grasp
             if self.failed and self._failed_near(g):
                 reasons.append(f"#{i}: {FAILED_BEFORE} (within {c.avoid_radius * 1e3:.0f} mm and "
                                f"{math.degrees(c.avoid_turn):.0f} deg)")
