@@ -1,7 +1,7 @@
 """Does re-estimating a checkpoint's batch-norm statistics for its final mask change its accuracy?
 
     python -m experiments.bn_reestimate --checkpoint checkpoints/sparse-grconvnet-k10.pt \
-        --train /work/data/twin_train --eval /work/data/twin_val --batches 16,64 \
+        --train data/twin_train --eval data/twin_val --batches 16,64 \
         --json experiments/results/accuracy/bn_reestimate_sgr.json
 
 Edge-PopUp changes the mask at every step, so the running batch-norm statistics a checkpoint

@@ -1,7 +1,7 @@
 """Rectangle-metric accuracy of a checkpoint at several input scales and decoded-width factors.
 
     python -m experiments.input_scale --checkpoint checkpoints/sparse-grconvnet-k10.pt \
-        --data /work/data/twin_select_dense --sizes 224,252,280,320 --modes none,rot4 \
+        --data data/twin_select_dense --sizes 224,252,280,320 --modes none,rot4 \
         --width-factors 1,0.9,0.8 --json experiments/results/accuracy/input_scale/sgr_select.json
 
 The networks are fully convolutional, so the same crop can be fed at more pixels than they were

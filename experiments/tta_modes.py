@@ -1,7 +1,7 @@
 """Rectangle-metric accuracy of a checkpoint under every test-time averaging mode, in one run.
 
     python -m experiments.tta_modes --checkpoint checkpoints/sparse-ginnet-k50.pt \
-        --data /work/data/twin_val_dense --json experiments/results/accuracy/tta/sgi_val.json
+        --data data/twin_val_dense --json experiments/results/accuracy/tta/sgi_val.json
 
 Every image of ``--data`` is scored (no split: give data the network never trained on). The
 network runs once on each of the eight rotated / mirrored copies of a batch

@@ -550,9 +550,11 @@ print(json.dumps(out))
     assert r["go_uncalibrated"]["command"] == "go" and r["after_go_uncalibrated"]["position"] > 95
     assert r["calibrated"]["ready"] == 1
     assert r["configured"]["dead_zone"] == 3.0 and r["configured"]["velocity"] == 80.0
-    assert abs(r["half"]["position"] - 50) < 3.0
-    assert r["closed"]["position"] < 3.0 and r["closed"]["missed"] == 1 and r["closed"]["gripping"] == 0
-    assert r["open"]["position"] > 97 and r["open"]["missed"] == 0
+    # a go is done once the fingers are within the dead zone (3 %) of its target; F rounds the
+    # position to 0.1 %, so 2.96 reads 3.0
+    assert abs(r["half"]["position"] - 50) <= 3.0
+    assert r["closed"]["position"] <= 3.0 and r["closed"]["missed"] == 1 and r["closed"]["gripping"] == 0
+    assert r["open"]["position"] >= 97 and r["open"]["missed"] == 0
     assert r["stopped"]["moving"] == 0 and 10 < r["stopped"]["position"] < 97
     assert not r["wrong_id_seq"], "a command for another gripper id was taken"
     assert r["error"]["ready"] == 0

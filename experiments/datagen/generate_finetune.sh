@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The fine-tuning data of the shipped checkpoints' clutter and distractor round (not committed;
-# written to /work/data/mix, one generation run per folder, all read as one twin dataset):
+# written to DATA_ROOT/mix, DATA_ROOT defaulting to data/ in the repository, one generation run per folder, all read as one twin dataset):
 # cluttered scenes (packed and pile, 5 objects, some with distractors) and isolated scenes (plain,
 # and with distractors and a wider camera jitter).  The third fine-tuning (the shipped clutter model) read
 # every folder but isolated_more; a fourth (not shipped: checkpoints/README.md) all of them.  Resumable: run it again after an interruption.
@@ -8,7 +8,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 W=${WORKERS:-2}
-D=${OUT:-/work/data/mix}
+D=${OUT:-${DATA_ROOT:-data}/mix}
 G="python -m twin.datagen --objects train --workers $W --no-progress"
 $G --scenes 100 --out "$D/packed" --seed 30 --scene packed --antipodal 8 --random 2
 $G --scenes 100 --out "$D/pile" --seed 31 --scene pile --antipodal 8 --random 2

@@ -13,8 +13,8 @@
 # --fold), fine-tuned with the same recipe.
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
-O=${OUT:-/work/runs/clutter_ft}
-DATA=${DATA:-/work/data/mix}
+O=${OUT:-${RUNS:-runs}/clutter_ft}
+DATA=${DATA:-${DATA_ROOT:-data}/mix}
 COMMON="--dataset twin --path $DATA --split 0.92 --epochs 8 --batch-size 8 --schedule cosine --batches-per-epoch 150
         --val-batches 8 --workers 0 --augment --seed 0 --train-crop 112 --cache-samples --lr 1e-4 --loss-weights 1,1,1,4"
 mkdir -p "$O"

@@ -6,12 +6,15 @@
 #   the sparse models: Adam 2e-4 and the width map's loss weighted 4 (--loss-weights 1,1,1,4).
 # Run with model names (sgr_k10 sgi_k50 gr_dense) to start only those; rerunning resumes (a run
 # folder with last.pt continues with --resume instead of --init).
-cd /work/main
-PY=/work/venv/bin/python
-COMMON="--dataset twin --path /work/data/twin_train_dense --split 0.9 --epochs 12 --batch-size 8 --schedule cosine --batches-per-epoch 200 --val-batches 8 --workers 0 --augment --seed 0"
+# Data under DATA_ROOT (default data/ in the repository, git-ignored), runs under RUNS (default runs/).
+cd "$(dirname "$0")/../../.."
+PY=${PYTHON:-python}
+D=${DATA_ROOT:-data}
+R=${RUNS:-runs}
+COMMON="--dataset twin --path $D/twin_train_dense --split 0.9 --epochs 12 --batch-size 8 --schedule cosine --batches-per-epoch 200 --val-batches 8 --workers 0 --augment --seed 0"
 SPARSE="--lr 2e-4 --loss-weights 1,1,1,4"
-O=/work/runs/dense2
-I=/work/runs/dense
+O=$R/dense2
+I=$R/dense
 mkdir -p $O
 go() {  # name model-args
   local name=$1; shift

@@ -3,11 +3,14 @@
 # steps, Adam 5e-4 with a fresh cosine schedule, otherwise the settings of the original runs.
 # Run after experiments/datagen/generate_all.sh (step 4, the densified data).
 # Rerunning resumes (a run folder with last.pt continues with --resume instead of --init).
-cd /work/main
-PY=/work/venv/bin/python
-COMMON="--dataset twin --path /work/data/twin_train_dense --split 0.9 --epochs 5 --batch-size 8 --lr 5e-4 --schedule cosine --batches-per-epoch 200 --val-batches 8 --workers 0 --augment --seed 0"
-O=/work/runs/dense
-L=/work/runs/long
+# Data under DATA_ROOT (default data/ in the repository, git-ignored), runs under RUNS (default runs/).
+cd "$(dirname "$0")/../../../.."
+PY=${PYTHON:-python}
+D=${DATA_ROOT:-data}
+R=${RUNS:-runs}
+COMMON="--dataset twin --path $D/twin_train_dense --split 0.9 --epochs 5 --batch-size 8 --lr 5e-4 --schedule cosine --batches-per-epoch 200 --val-batches 8 --workers 0 --augment --seed 0"
+O=$R/dense
+L=$R/long
 go() {  # name model-args
   local name=$1; shift
   local start="--init $L/$name/last.pt"
