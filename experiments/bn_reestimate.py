@@ -18,40 +18,12 @@ import json
 import sys
 import time
 
-import torch
 
-from twin.perception.precision import autocast, bf16_available, inference_model
+from twin.perception.precision import bf16_available, inference_model
 from twin.datasets import make_dataset
 from twin.evaluate import rectangle_accuracy, trained_input
 from twin.nets import checkpoint as ckpt_io
-
-
-def reestimate_bn(model: torch.nn.Module, dataset, batches: int, batch_size: int = 8,
-                  seed: int = 0, bf16: bool = False) -> torch.nn.Module:
-    """Reset every batch norm's running statistics and recompute them as the plain average over
-    ``batches`` shuffled batches of ``dataset``; returns the model in eval mode."""
-    bns = [m for m in model.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
-    if not bns:
-        raise ValueError("the model has no batch norm")
-    momenta = [m.momentum for m in bns]
-    for m in bns:
-        m.reset_running_stats()
-        m.momentum = None                       # cumulative average over the batches below
-    loader = torch.utils.data.DataLoader(dataset, batch_size=batch_size, shuffle=True,
-                                         generator=torch.Generator().manual_seed(seed))
-    model.train()
-    done = 0
-    with torch.no_grad():
-        while done < batches:
-            for batch in loader:
-                with autocast("cpu", bf16):
-                    model(batch["x"].contiguous(memory_format=torch.channels_last))
-                done += 1
-                if done >= batches:
-                    break
-    for m, mom in zip(bns, momenta):
-        m.momentum = mom
-    return model.eval()
+from twin.train import recalibrate_batch_norm
 
 
 def _score(model, dataset, bf16: bool) -> dict:
@@ -91,8 +63,8 @@ def main(argv=None) -> int:
           flush=True)
     for n in counts:
         t0 = time.perf_counter()
-        model = reestimate_bn(ckpt_io.model_from(ck, fold=False), tr, n, args.batch_size,
-                              args.seed, bf16)
+        model = recalibrate_batch_norm(ckpt_io.model_from(ck, fold=False), tr, n,
+                                       args.batch_size, args.seed, bf16=bf16)
         row = {"batches": n, "seconds": time.perf_counter() - t0, **_score(model, ev, bf16)}
         rows.append(row)
         print(f"re-estimated on {n} batches: {100 * row['accuracy']:.1f} % "

@@ -301,7 +301,7 @@ def test_zoom_range_sets_the_augmentation_and_is_logged(tmp_path, capsys):
     args = train.build_parser().parse_args(["--model", "grconvnet", *TINY,
                                             "--out", str(tmp_path / "other"),
                                             "--augment", "--zoom-range", "0.8,1"])
-    train_ds, val_ds = train.make_datasets(train.config_from_args(args), train.Dist())
+    train_ds, val_ds, _ = train.make_datasets(train.config_from_args(args), train.Dist())
     assert train_ds.augment == AugmentConfig(zoom_range=(0.8, 1.0)) and val_ds.augment is None
     for bad, msg in ((["--augment", "--zoom-range", "1,0.8"], "'1,0.8'"),
                      (["--augment", "--zoom-range", "0,1"], "'0,1'"),
@@ -340,6 +340,59 @@ def test_train_crop_trains_on_windows_and_validates_on_whole_inputs(tmp_path):
     # The command line, end to end.
     assert _run(tmp_path / "cli", "--epochs", "1", "--train-crop", "32") == 0
     assert _log(tmp_path / "cli")[0]["val_images"] == "3"
+
+
+def _bn_buffers(model):
+    return {n: b.clone() for n, b in model.named_buffers() if "running" in n}
+
+
+def test_recalibrated_batch_norm_is_the_average_of_whole_inputs_and_keeps_the_mask():
+    from twin.datasets import make_dataset
+    from twin.nets.layers import masked_layers
+
+    ds = make_dataset("synthetic", None, split=None, n_images=4, out_size=64)
+    model = nets.build("sparse-grconvnet", k=0.5, seed=0)
+    masks = [torch.cat([m.reshape(-1) for m in layer.masks() if m is not None])
+             for _, layer in masked_layers(model)]
+    for bn in model.modules():
+        if isinstance(bn, torch.nn.BatchNorm2d):
+            bn.running_mean.fill_(5.0)                   # stale statistics, e.g. of windows
+    train.recalibrate_batch_norm(model, ds, batches=2, batch_size=2, seed=0)
+    assert not model.training and all(not m.training for m in model.modules())
+    # Two batches of two cover the four images once: the first batch norm's mean is then the
+    # mean over every image of what the first convolution gives for it.
+    x = torch.stack([ds[i]["x"] for i in range(len(ds))])
+    with torch.no_grad():
+        w, b = model.conv1.masked_weight_bias()
+        first = torch.nn.functional.conv2d(x, w, b, stride=model.conv1.stride,
+                                           padding=model.conv1.padding)
+    assert torch.allclose(model.bn1.running_mean, first.mean(dim=(0, 2, 3)), atol=1e-5)
+    assert model.bn1.momentum == 0.1
+    after = [torch.cat([m.reshape(-1) for m in layer.masks() if m is not None])
+             for _, layer in masked_layers(model)]
+    assert all(torch.equal(a, b) for a, b in zip(masks, after))
+
+
+def test_bn_recalibrate_changes_the_saved_statistics_not_the_training(tmp_path):
+    """With --train-crop the steps' running statistics are of windows; --bn-recalibrate (on by
+    default there) recomputes them over whole inputs after each epoch. The steps themselves are
+    the same: the running statistics do not enter a training forward pass."""
+    runs = {}
+    for n in ("0", "2"):
+        out = tmp_path / f"bn{n}"
+        assert _run(out, "--epochs", "2", "--no-bf16", "--train-crop", "32",
+                    "--bn-recalibrate", n) == 0
+        runs[n] = (_log(out), checkpoint.model_from(checkpoint.read(out / "last.pt")))
+    (log0, m0), (log2, m2) = runs["0"], runs["2"]
+    assert [r["train_loss"] for r in log0] == [r["train_loss"] for r in log2]
+    assert all(torch.equal(a, b) for a, b in zip(m0.parameters(), m2.parameters()))
+    b0, b2 = _bn_buffers(m0), _bn_buffers(m2)
+    assert any(not torch.allclose(b0[n], b2[n]) for n in b0 if "mean" in n)
+    cfg = lambda *extra: train.config_from_args(train.build_parser().parse_args(
+        ["--model", "grconvnet", *TINY, "--out", str(tmp_path / "c"), *extra]))
+    assert cfg("--train-crop", "32").bn_recalibrate == train.BN_RECALIBRATE_BATCHES
+    assert cfg().bn_recalibrate == 0 and cfg("--bn-recalibrate", "4").bn_recalibrate == 4
+    assert _run(tmp_path / "bad", "--bn-recalibrate", "-1") == 2
 
 
 @pytest.mark.parametrize("extra,msg", [

@@ -19,6 +19,10 @@ same command runs under ``torchrun --nproc-per-node N``: DDP over gloo (CPU) or 
 ``--train-crop C`` trains on native-scale C x C windows of the input that hold the labelled
 grasps (``twin.datasets.augment.sample_train_window``), about (S / C)^2 times fewer pixels per
 image; the networks are fully convolutional and validation still scores whole inputs.
+The batch-norm statistics the steps gather are then those of windows, which hold more object and
+less table than a whole input: after each epoch ``--bn-recalibrate N`` (default 32 with
+``--train-crop``) recomputes them over N batches of whole training inputs before the epoch is
+validated and saved (:func:`recalibrate_batch_norm`).
 ``--cache-samples`` keeps decoded (or, without augmentation, finished) samples in memory. On a CPU,
 ``--workers 0`` (the default) leaves both cores to the training step.
 
@@ -50,6 +54,8 @@ from twin.grasp import MISS_REASONS
 # Optimiser defaults per kind of model: name, learning rate, weight decay, schedule.
 DENSE_DEFAULTS = {"optimizer": "adam", "lr": 1e-3, "weight_decay": 0.0, "schedule": "constant"}
 SPARSE_DEFAULTS = {"optimizer": "adam", "lr": 1e-3, "weight_decay": 0.0, "schedule": "cosine"}
+#: Batches of whole inputs ``--bn-recalibrate`` averages over by default with ``--train-crop``.
+BN_RECALIBRATE_BATCHES = 32
 # Model options the sparse models train with by default (see twin.nets.build).
 SPARSE_MODEL_DEFAULTS: Dict[str, Any] = {}
 
@@ -228,6 +234,7 @@ class TrainConfig:
     crop_centre: str = "image"
     crop_side: Optional[int] = None
     train_crop: Optional[int] = None
+    bn_recalibrate: int = 0
     cache_samples: bool = False
     threads: Optional[int] = None
     cpu: bool = False
@@ -314,6 +321,12 @@ def build_parser() -> argparse.ArgumentParser:
                     help="train on C x C windows (pixels, a multiple of 4, <= --input-size) of "
                          "the preprocessed input and its targets that hold the grasp centres: "
                          "native scale, no resizing; validation sees whole inputs")
+    ap.add_argument("--bn-recalibrate", type=int, default=None, metavar="N",
+                    help="after each epoch, recompute the batch-norm running statistics as the "
+                         "average over N batches of whole training inputs (no augmentation, no "
+                         "step) before validating and saving: windows of --train-crop give other "
+                         "statistics than the whole inputs the robot runs (default 32 with "
+                         "--train-crop, else 0 = keep the steps' running statistics)")
     ap.add_argument("--cache-samples", action="store_true",
                     help="keep samples in memory between epochs: finished inputs and targets "
                          "without augmentation (~1.6 MB each at 224), decoded images with it")
@@ -377,6 +390,11 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
                              f"{args.input_size}], got {args.train_crop}")
     if args.threads is not None and args.threads < 1:
         raise UsageError(f"--threads must be >= 1, got {args.threads}")
+    if args.bn_recalibrate is not None and args.bn_recalibrate < 0:
+        raise UsageError(f"--bn-recalibrate must be >= 0 batches, got {args.bn_recalibrate}")
+    bn_recalibrate = args.bn_recalibrate
+    if bn_recalibrate is None:
+        bn_recalibrate = BN_RECALIBRATE_BATCHES if args.train_crop is not None else 0
     for name in ("batches_per_epoch", "val_batches"):
         v = getattr(args, name)
         if v is not None and v < 1:
@@ -431,7 +449,8 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         zoom_range=zoom_range, loss_weights=loss_weights, model_options=options,
         synthetic_images=args.synthetic_images, input_size=args.input_size,
         crop_centre=args.crop_centre, crop_side=args.crop_side, train_crop=args.train_crop,
-        cache_samples=args.cache_samples, threads=args.threads, cpu=args.cpu)
+        bn_recalibrate=bn_recalibrate, cache_samples=args.cache_samples, threads=args.threads,
+        cpu=args.cpu)
 
 
 # ------------------------------------------------------------------------------------- data
@@ -483,7 +502,8 @@ def check_init_split(init_metadata: Optional[dict], cfg: TrainConfig, split) -> 
 
 
 def make_datasets(cfg: TrainConfig, dist: Dist):
-    """(train dataset, validation dataset) for the run; rank 0 writes a new split file first."""
+    """(train dataset, validation dataset, the training side as whole inputs without augmentation
+    for ``--bn-recalibrate``, else None); rank 0 writes a new split file first."""
     from twin.datasets import AugmentConfig, make_dataset
 
     source_options = {"n_images": cfg.synthetic_images} if cfg.dataset == "synthetic" else {}
@@ -508,7 +528,50 @@ def make_datasets(cfg: TrainConfig, dist: Dist):
     # Validation scores whole inputs, as evaluation and the robot run them.
     val = make_dataset(cfg.dataset, cfg.path, train=False,
                        augment=None, cache=cfg.cache_samples, **common)
-    return train, val
+    whole = None
+    if cfg.bn_recalibrate > 0:
+        whole = make_dataset(cfg.dataset, cfg.path, train=True, augment=None,
+                             cache=cfg.cache_samples, **common)
+    return train, val, whole
+
+
+def recalibrate_batch_norm(model: torch.nn.Module, dataset, batches: int, batch_size: int = 8,
+                           seed: int = 0, device="cpu", bf16: bool = False) -> torch.nn.Module:
+    """Reset every batch norm's running statistics and recompute them as the plain average over
+    ``batches`` batches of ``dataset`` drawn in a ``seed``-ed order (once through and round
+    again if it is smaller). Only the batch norms run in training mode, without gradients: an
+    Edge-PopUp mask stays as it is. Returns ``model`` in eval mode; a model without batch norm is
+    returned unchanged."""
+    from torch.utils.data import DataLoader
+
+    from twin.perception.precision import autocast
+
+    bns = [m for m in model.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
+    if not bns or batches < 1 or len(dataset) == 0:
+        return model.eval()
+    momenta = [m.momentum for m in bns]
+    model.eval()
+    for m in bns:
+        m.reset_running_stats()
+        m.momentum = None                       # cumulative average over the batches below
+        m.train()
+    loader = DataLoader(dataset, batch_size=batch_size, shuffle=True,
+                        generator=torch.Generator().manual_seed(seed))
+    done = 0
+    try:
+        with torch.no_grad():
+            while done < batches:
+                for batch in loader:
+                    x = batch["x"].to(device).contiguous(memory_format=torch.channels_last)
+                    with autocast(torch.device(device).type, bf16):
+                        model(x)
+                    done += 1
+                    if done >= batches:
+                        break
+    finally:
+        for m, mom in zip(bns, momenta):
+            m.momentum = mom
+    return model.eval()
 
 
 def _batches(loader, sampler, n_batches: Optional[int], epoch: int):
@@ -532,7 +595,7 @@ def _batches(loader, sampler, n_batches: Optional[int], epoch: int):
 
 #: Settings ``--resume`` may change: how the run is computed, and how long it runs.
 RESUMABLE_CHANGES = frozenset({"resume", "workers", "bf16", "cpu", "init", "epochs",
-                               "cache_samples", "threads"})
+                               "cache_samples", "threads", "bn_recalibrate"})
 
 
 def resume_conflicts(log_json: Path, cfg: "TrainConfig") -> List[str]:
@@ -612,7 +675,7 @@ class Trainer:
         if self.dist.is_main:
             self.out.mkdir(parents=True, exist_ok=True)
 
-        self.train_ds, self.val_ds = make_datasets(cfg, self.dist)
+        self.train_ds, self.val_ds, self.whole_ds = make_datasets(cfg, self.dist)
         if len(self.train_ds) == 0:
             raise UsageError("the training side of the split is empty")
         self.sparse = cfg.model.startswith("sparse-")
@@ -886,6 +949,11 @@ class Trainer:
         for epoch in range(self.start_epoch, cfg.epochs + 1):
             t_epoch = time.perf_counter()
             trained = self.train_epoch(epoch)
+            if self.whole_ds is not None:
+                # Every rank draws the same batches, so the ranks keep the same statistics.
+                recalibrate_batch_norm(self.model, self.whole_ds, cfg.bn_recalibrate,
+                                       batch_size=cfg.batch_size, seed=cfg.seed * 1000 + epoch,
+                                       device=self.device, bf16=self.use_bf16)
             validated = self.validate()
             record = {"epoch": epoch, "step": self.step, **trained, **validated,
                       "lr": self.opt.param_groups[0]["lr"],

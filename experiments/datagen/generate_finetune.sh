@@ -2,7 +2,7 @@
 # The fine-tuning data of the shipped checkpoints' clutter and distractor round (not committed;
 # written to DATA_ROOT/mix, DATA_ROOT defaulting to data/ in the repository, one generation run per folder, all read as one twin dataset):
 # cluttered scenes (packed and pile, 5 objects, some with distractors) and isolated scenes (plain,
-# and with distractors and a wider camera jitter).  The third fine-tuning (the shipped clutter model) read
+# and with distractors and a wider camera jitter), and Sparse-GINNet's subset of them (below).  The third fine-tuning (the shipped clutter model) read
 # every folder but isolated_more; a fourth (not shipped: checkpoints/README.md) all of them.  Resumable: run it again after an interruption.
 # The held-out sets it is scored on are steps 2, 4 and 5 of generate_all.sh.
 set -euo pipefail
@@ -19,6 +19,14 @@ $G --scenes 150 --out "$D/isolated" --seed 35 --antipodal 40 --random 10
 # More plain isolated scenes of today's mount (the fourth fine-tuning, so that isolated grasps keep
 # their weight beside the clutter; the run that made them stopped at 439 scenes, 424 with grasps).
 $G --scenes 439 --out "$D/isolated_more" --seed 40 --antipodal 40 --random 10
+# Sparse-GINNet's fine-tuning data (DATA_ROOT/mix_ginnet): the plain packed, pile and isolated
+# folders as generated (hard links made before the densify pass below, which replaces the grasp
+# files of mix/ and so leaves these as they are) and the first 300 scenes of isolated_more; no
+# distractor scenes.  630 images with grasps.
+DG=${OUT_GINNET:-${DATA_ROOT:-data}/mix_ginnet}
+mkdir -p "$DG"
+for f in packed pile isolated; do [ -e "$DG/$f" ] || cp -al "$D/$f" "$DG/$f"; done
+$G --scenes 300 --out "$DG/isolated_more" --seed 40 --antipodal 40 --random 10
 # Denser labels on the plain cluttered scenes (the densify pass rebuilds a scene without its
 # distractors, so the scenes with them keep the generator's labels).
 python -m twin.datagen.densify --data "$D/packed" --workers "$W" --seed 0 --no-progress
