@@ -244,7 +244,7 @@ def test_filters_narrow_a_run_and_tables_share_finished_cells(tmp_path, capsys):
 def test_bn_reestimate_recomputes_the_statistics_without_moving_the_mask():
     import torch
 
-    from experiments.bn_reestimate import reestimate_bn
+    from experiments.bn_reestimate import recalibrate_batch_norm
     from twin import nets
     from twin.datasets import make_dataset
 
@@ -253,7 +253,7 @@ def test_bn_reestimate_recomputes_the_statistics_without_moving_the_mask():
     bns = [m for m in model.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
     before = [m.running_var.clone() for m in bns]
     scores = [p.detach().clone() for n, p in model.named_parameters() if n.endswith("_scores")]
-    out = reestimate_bn(model, ds, batches=3, batch_size=2)
+    out = recalibrate_batch_norm(model, ds, batches=3, batch_size=2)
     assert out is model and not model.training
     assert all(int(m.num_batches_tracked) == 3 and m.momentum == 0.1 for m in bns)
     assert all(not torch.equal(a, m.running_var) for a, m in zip(before, bns))

@@ -194,7 +194,8 @@ def test_shipped_checkpoints_record_valid_modes():
 
     modes = {p.name: checkpoint.inference_tta(checkpoint.read(p))
              for p in sorted(paths.CHECKPOINTS_DIR.glob("*.pt"))}
-    assert modes == {"sparse-ginnet-k50.pt": "rot4", "sparse-grconvnet-k10.pt": "rot4",
+    assert modes == {"sparse-ginnet-k50.pt": "rot4", "sparse-ginnet-k50-isolated.pt": "rot4",
+                     "sparse-grconvnet-k10.pt": "rot4",
                      "sparse-grconvnet-k10-isolated.pt": "none"}
 
 
