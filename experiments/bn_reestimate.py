@@ -6,10 +6,12 @@
 
 Edge-PopUp changes the mask at every step, so the running batch-norm statistics a checkpoint
 carries mix the last few dozen masks. This probe resets them, recomputes them as a plain average
-over N batches of training images (no augmentation, the network in training mode, no gradient
-step: the mask does not move) and scores the rectangle metric on every image of ``--eval``,
+over N batches of training images (``twin.train.recalibrate_batch_norm``: no augmentation, only
+the batch norms in training mode, no gradient step, so the mask does not move) and scores the rectangle metric on every image of ``--eval``,
 beside the checkpoint as shipped. Use images of objects the network was trained on for
-``--train`` and data it never saw for ``--eval`` (the validation objects).
+``--train`` and data it never saw for ``--eval`` (the validation objects). The figures in
+``experiments/results/accuracy/regenerated_data/bn_reestimate_*.json`` were made when the probe ran
+the whole network in training mode (Sparse-GINNet's dropout on as well).
 """
 from __future__ import annotations
 

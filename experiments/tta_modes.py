@@ -1,6 +1,6 @@
 """Rectangle-metric accuracy of a checkpoint under every test-time averaging mode, in one run.
 
-    python -m experiments.tta_modes --checkpoint checkpoints/sparse-ginnet-k50.pt \
+    python -m experiments.tta_modes --checkpoint checkpoints/sparse-ginnet-k50-isolated.pt \
         --data data/twin_val_dense --json experiments/results/accuracy/tta/sgi_val.json
 
 Every image of ``--data`` is scored (no split: give data the network never trained on). The

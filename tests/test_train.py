@@ -357,7 +357,10 @@ def test_recalibrated_batch_norm_is_the_average_of_whole_inputs_and_keeps_the_ma
     for bn in model.modules():
         if isinstance(bn, torch.nn.BatchNorm2d):
             bn.running_mean.fill_(5.0)                   # stale statistics, e.g. of windows
+            bn.num_batches_tracked.fill_(1000)
+    rng = torch.get_rng_state()
     train.recalibrate_batch_norm(model, ds, batches=2, batch_size=2, seed=0)
+    assert torch.equal(rng, torch.get_rng_state())       # the training's random stream is left alone
     assert not model.training and all(not m.training for m in model.modules())
     # Two batches of two cover the four images once: the first batch norm's mean is then the
     # mean over every image of what the first convolution gives for it.
@@ -371,6 +374,14 @@ def test_recalibrated_batch_norm_is_the_average_of_whole_inputs_and_keeps_the_ma
     after = [torch.cat([m.reshape(-1) for m in layer.masks() if m is not None])
              for _, layer in masked_layers(model)]
     assert all(torch.equal(a, b) for a, b in zip(masks, after))
+    # Sparse-GINNet has dropout: it stays off while the batch norms gather their statistics.
+    gi = nets.build("sparse-ginnet", k=0.5, seed=0).train()
+    seen = []
+    for m in gi.modules():
+        if isinstance(m, torch.nn.modules.dropout._DropoutNd):
+            m.register_forward_hook(lambda mod, i, o: seen.append(mod.training))
+    train.recalibrate_batch_norm(gi, ds, batches=1, batch_size=2, seed=0)
+    assert seen and not any(seen)
 
 
 def test_bn_recalibrate_changes_the_saved_statistics_not_the_training(tmp_path):
@@ -388,6 +399,9 @@ def test_bn_recalibrate_changes_the_saved_statistics_not_the_training(tmp_path):
     assert all(torch.equal(a, b) for a, b in zip(m0.parameters(), m2.parameters()))
     b0, b2 = _bn_buffers(m0), _bn_buffers(m2)
     assert any(not torch.allclose(b0[n], b2[n]) for n in b0 if "mean" in n)
+    meta = checkpoint.read(tmp_path / "bn2" / "last.pt").metadata
+    assert meta["bn_recalibrated"]["batches"] == 2
+    assert "bn_recalibrated" not in checkpoint.read(tmp_path / "bn0" / "last.pt").metadata
     cfg = lambda *extra: train.config_from_args(train.build_parser().parse_args(
         ["--model", "grconvnet", *TINY, "--out", str(tmp_path / "c"), *extra]))
     assert cfg("--train-crop", "32").bn_recalibrate == train.BN_RECALIBRATE_BATCHES

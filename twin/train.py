@@ -540,8 +540,8 @@ def recalibrate_batch_norm(model: torch.nn.Module, dataset, batches: int, batch_
     """Reset every batch norm's running statistics and recompute them as the plain average over
     ``batches`` batches of ``dataset`` drawn in a ``seed``-ed order (once through and round
     again if it is smaller). Only the batch norms run in training mode, without gradients: an
-    Edge-PopUp mask stays as it is. Returns ``model`` in eval mode; a model without batch norm is
-    returned unchanged."""
+    Edge-PopUp mask stays as it is, and dropout is off. Returns ``model`` in eval mode (also when
+    there is no batch norm or nothing to average, the statistics then untouched)."""
     from torch.utils.data import DataLoader
 
     from twin.perception.precision import autocast
@@ -571,7 +571,8 @@ def recalibrate_batch_norm(model: torch.nn.Module, dataset, batches: int, batch_
     finally:
         for m, mom in zip(bns, momenta):
             m.momentum = mom
-    return model.eval()
+        model.eval()
+    return model
 
 
 def _batches(loader, sampler, n_batches: Optional[int], epoch: int):
@@ -899,6 +900,11 @@ class Trainer:
         epoch = record["epoch"]
         metrics = {k: record[k] for k in ("train_loss", "val_loss", "val_accuracy")}
         meta = {**self.metadata_base, "epoch": epoch, "step": self.step, "metrics": metrics}
+        if self.whole_ds is not None:
+            meta["bn_recalibrated"] = {"batches": self.cfg.bn_recalibrate,
+                                       "batch_size": self.cfg.batch_size,
+                                       "seed": self.cfg.seed * 1000 + epoch,
+                                       "images": len(self.whole_ds)}
         if improved:
             ckpt_io.save(self.model, self.out / "best.pt", metadata=meta)
         extra = {"optimizer": self.opt.state_dict(), "scheduler": self.sched.state_dict(),

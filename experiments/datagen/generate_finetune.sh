@@ -2,8 +2,8 @@
 # The fine-tuning data of the shipped checkpoints' clutter and distractor round (not committed;
 # written to DATA_ROOT/mix, DATA_ROOT defaulting to data/ in the repository, one generation run per folder, all read as one twin dataset):
 # cluttered scenes (packed and pile, 5 objects, some with distractors) and isolated scenes (plain,
-# and with distractors and a wider camera jitter), and Sparse-GINNet's subset of them (below).  The third fine-tuning (the shipped clutter model) read
-# every folder but isolated_more; a fourth (not shipped: checkpoints/README.md) all of them.  Resumable: run it again after an interruption.
+# and with distractors and a wider camera jitter), and Sparse-GINNet's subset of them (below).  The third fine-tuning (removed) read
+# every folder but isolated_more; the fourth (the shipped default: checkpoints/README.md) all of them.  Resumable: run it again after an interruption.
 # The held-out sets it is scored on are steps 2, 4 and 5 of generate_all.sh.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -25,7 +25,14 @@ $G --scenes 439 --out "$D/isolated_more" --seed 40 --antipodal 40 --random 10
 # distractor scenes.  630 images with grasps.
 DG=${OUT_GINNET:-${DATA_ROOT:-data}/mix_ginnet}
 mkdir -p "$DG"
-for f in packed pile isolated; do [ -e "$DG/$f" ] || cp -al "$D/$f" "$DG/$f"; done
+for f in packed pile isolated; do
+  if [ ! -e "$DG/$f" ]; then
+    if [ -e "$D/$f/densify.json" ]; then
+      echo "$D/$f is densified already: $DG needs its labels as generated (start from an empty $D)" >&2; exit 2
+    fi
+    cp -al "$D/$f" "$DG/$f"
+  fi
+done
 $G --scenes 300 --out "$DG/isolated_more" --seed 40 --antipodal 40 --random 10
 # Denser labels on the plain cluttered scenes (the densify pass rebuilds a scene without its
 # distractors, so the scenes with them keep the generator's labels).

@@ -11,6 +11,7 @@ R=${RUNS:-runs}
 COMMON="--dataset twin --path $D/twin_train_dense --split 0.9 --epochs 5 --batch-size 8 --lr 5e-4 --schedule cosine --batches-per-epoch 200 --val-batches 8 --workers 0 --augment --seed 0"
 O=$R/dense
 L=$R/long
+mkdir -p "$O"
 go() {  # name model-args
   local name=$1; shift
   local start="--init $L/$name/last.pt"
