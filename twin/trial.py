@@ -55,6 +55,7 @@ from twin.executive import (AttemptResult, ExecutiveConfig, GraspExecutive, Grip
                              csv_columns, csv_row)
 from twin.outcomes import OUTCOMES
 from twin.nets.checkpoint import CheckpointError
+from twin.nets.sparse_kernel import KernelPlan
 from twin.nets.tta import TTA_MODES
 from twin.objects import ObjectSet, ObjectSpec, load_object_set
 from twin.perception.crop import workspace_crop
@@ -114,7 +115,31 @@ def build_parser() -> argparse.ArgumentParser:
                         "(twin.nets.tta; default: what the checkpoint records, the shipped "
                         "Sparse-GINNet rot4, Sparse-GRConvNet none)")
     p.add_argument("--no-overlays", action="store_true", help="do not write an overlay PNG per attempt")
+    p.add_argument("--kernel-plan", type=Path, default=None,
+                   help="a JSON kernel plan (a report's 'kernel_plan') to run instead of this machine's own; "
+                        "--resume always reuses the report's")
     return p
+
+
+def kernel_plan_for(args, previous: dict):
+    """The kernel plan the trial runs: the resumed report's, ``--kernel-plan``'s, else this
+    machine's for the model ("machine": measured once, then reused), so that the numbers, and
+    with them the grasps, do not depend on how busy the machine was at start-up."""
+    if previous.get("kernel_plan"):
+        try:
+            return KernelPlan.from_dict(previous["kernel_plan"], "the resumed report's kernel_plan")
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
+    if args.kernel_plan is None:
+        return "machine"
+    try:
+        data = json.loads(args.kernel_plan.read_text())
+        return KernelPlan.from_dict(data.get("kernel_plan", data) if isinstance(data, dict) else data,
+                                    str(args.kernel_plan))
+    except OSError as exc:
+        raise ConfigError(f"--kernel-plan {args.kernel_plan}: {exc.strerror}") from None
+    except (json.JSONDecodeError, ValueError) as exc:
+        raise ConfigError(f"--kernel-plan {args.kernel_plan}: not a kernel plan ({exc})") from None
 
 
 def resolve_model(model: str) -> Path:
@@ -607,7 +632,8 @@ def main(argv=None) -> int:
         box = CropBox(*workspace_crop(intr, T_base_camera, setup.scene.object_x_range, setup.scene.object_y_range,
                                       table_z))
         detector = GraspDetector.from_checkpoint(model_path, box, bf16=False if args.no_bf16 else None, tta=args.tta,
-                                                 sparse_kernel=not args.dense)
+                                                 sparse_kernel=not args.dense,
+                                                 kernel_plan=kernel_plan_for(args, previous))
     except (ConfigError, CheckpointError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -619,6 +645,7 @@ def main(argv=None) -> int:
             "setup": setup.source, "driver": setup.driver.type, "seed": args.seed,
             "started": dt.datetime.now().isoformat(timespec="seconds"), "crop_box": [box.x0, box.y0, box.side],
             "object_crop_side": getattr(detector, "object_side", None),
+            "kernel_plan": detector.kernel_plan.to_dict(),
             "command": " ".join(["python -m twin.trial"] + (argv if argv is not None else sys.argv[1:]))}
     changed = resume_conflicts(previous, meta)
     if changed:

@@ -267,9 +267,46 @@ class LayerChoice:
     kind: str                # "conv" or "transposed"
     shape: str               # e.g. "128->128 k3 s1 56x56"
     density: float
-    dense_ms: float
-    sparse_ms: float | None  # None: not measured (no kernel, or a layer the kernel cannot run)
+    dense_ms: float | None   # None: not measured (the choice came from a ``KernelPlan``)
+    sparse_ms: float | None  # None: not measured (no kernel, a layer the kernel cannot run, a plan)
     chosen: str              # "sparse" or "dense"
+
+
+@dataclass
+class KernelPlan:
+    """Which kernel each layer of one model runs, decided once and then reused, so that the same
+    model gives the same numbers on a busy machine and an idle one (the kernels round
+    differently, at the 1e-6 level).
+
+    ``sparse``: layer name -> "sparse" or "dense" (``sparsify``); ``transposed`` and
+    ``dense_transposed``: layer name -> "conv" or "transposed" (``transposed_as_convolutions`` on
+    the sparse path and on the all-dense model); ``whole``: "sparse" where the sparse path is
+    kept, "dense" where the all-dense model runs; ``key``: what the plan was measured for (the
+    model's weights, the CPU, threads, input size; ``twin.perception.precision.plan_key``).
+    """
+
+    sparse: dict[str, str]
+    transposed: dict[str, str]
+    dense_transposed: dict[str, str]
+    whole: str
+    key: str = ""
+
+    def to_dict(self) -> dict:
+        return {"sparse": dict(self.sparse), "transposed": dict(self.transposed),
+                "dense_transposed": dict(self.dense_transposed), "whole": self.whole, "key": self.key}
+
+    @classmethod
+    def from_dict(cls, d: dict, source: str = "kernel plan") -> "KernelPlan":
+        """Raises ``ValueError`` naming ``source`` and the field where ``d`` is not a plan."""
+        if not isinstance(d, dict):
+            raise ValueError(f"{source}: a kernel plan is a mapping, got {type(d).__name__}")
+        for field_ in ("sparse", "transposed", "dense_transposed"):
+            if not isinstance(d.get(field_, {}), dict):
+                raise ValueError(f"{source}: {field_!r} must map layer names to choices")
+        if d.get("whole") not in ("sparse", "dense"):
+            raise ValueError(f"{source}: 'whole' must be 'sparse' or 'dense', got {d.get('whole')!r}")
+        return cls(dict(d.get("sparse", {})), dict(d.get("transposed", {})), dict(d.get("dense_transposed", {})),
+                   d["whole"], str(d.get("key", "")))
 
 
 def _median_ms(fn, runs: int, warmup: int = 2) -> float:
@@ -313,7 +350,7 @@ _MEASURED: dict[tuple, LayerChoice] = {}
 
 
 def sparsify(model: nn.Module, example: torch.Tensor, runs: int = 5, max_density: float = 0.5,
-             margin: float = 0.95) -> list[LayerChoice]:
+             margin: float = 0.95, forced: dict[str, str] | None = None) -> list[LayerChoice]:
     """Swap each convolution of ``model`` (in place) for a ``SparseConv2d`` where that is faster.
 
     Each layer is timed at the input shape it sees when ``model`` runs ``example`` (float32,
@@ -321,6 +358,8 @@ def sparsify(model: nn.Module, example: torch.Tensor, runs: int = 5, max_density
     ``margin`` of the dense time.  Layers denser than ``max_density`` are not tried (the kernel
     loses there).  Without a kernel nothing changes.  A layer measured before in this process
     (same name, shape, kept weights and threads) keeps its choice without being timed again.
+    ``forced`` (layer name -> "sparse" or "dense", from a ``KernelPlan``) decides the layers it
+    names without timing them ("sparse" only where the kernel can run the layer).
 
     Returns:
         one ``LayerChoice`` per convolution, in model order.
@@ -340,7 +379,14 @@ def sparsify(model: nn.Module, example: torch.Tensor, runs: int = 5, max_density
         key = (name, kind, desc, tuple(shape), tuple(m.padding), nnz, torch.get_num_threads())
         runnable = runs_on_kernel(m)
         choice = _MEASURED.get(key)
-        if choice is None:
+        if forced is not None and name in forced:
+            want = forced[name]
+            if want not in ("sparse", "dense"):
+                raise ValueError(f"kernel plan: layer {name!r} is {want!r}, not 'sparse' or 'dense'")
+            ok = k.available and runnable
+            choice = LayerChoice(name, kind, desc, round(density, 4), None, None,
+                                 "sparse" if want == "sparse" and ok else "dense")
+        elif choice is None:
             x = torch.randn(shape)
             with torch.inference_mode():
                 dense_ms = _median_ms(lambda: m(x), runs, warmup=1)
@@ -397,9 +443,11 @@ def as_convolution(layer: nn.ConvTranspose2d) -> nn.Conv2d:
 
 
 def transposed_as_convolutions(model: nn.Module, example: torch.Tensor, runs: int = 5,
-                               margin: float = 0.95) -> list[LayerChoice]:
+                               margin: float = 0.95, forced: dict[str, str] | None = None) -> list[LayerChoice]:
     """Swap each stride-1 transposed convolution of ``model`` (in place) for its equivalent
-    convolution where that measured faster (channels-last, at the shape ``example`` gives it).
+    convolution where that measured faster (channels-last, at the shape ``example`` gives it);
+    ``forced`` (layer name -> "conv" or "transposed", from a ``KernelPlan``) decides the layers
+    it names without timing them.
 
     Returns:
         one ``LayerChoice`` per such layer: ``sparse_ms`` holds the convolution's time and
@@ -420,7 +468,11 @@ def transposed_as_convolutions(model: nn.Module, example: torch.Tensor, runs: in
         key = ("as-convolution", desc, tuple(m.kernel_size), tuple(shapes[name]), tuple(m.padding), m.bias is not None,
                torch.get_num_threads())
         choice = _MEASURED.get(key)
-        if choice is None:
+        if forced is not None and name in forced:
+            if forced[name] not in ("conv", "transposed"):
+                raise ValueError(f"kernel plan: layer {name!r} is {forced[name]!r}, not 'conv' or 'transposed'")
+            choice = LayerChoice(name, "transposed", desc, 1.0, None, None, forced[name])
+        elif choice is None:
             x = torch.randn(shapes[name]).contiguous(memory_format=torch.channels_last)
             mt = m.to(memory_format=torch.channels_last)
             with torch.inference_mode():

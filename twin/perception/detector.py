@@ -56,17 +56,22 @@ class GraspDetector:
             whose maps are averaged; ``from_checkpoint`` defaults to the checkpoint's own.
         sparse_kernel: run a folded sparse model's layers on the sparse kernel where that is
             faster (``twin.perception.precision.inference_model``); False forces the dense kernels.
+        kernel_plan: which kernel each layer runs (``inference_model``'s ``plan``): None measures
+            now, "machine" reuses this machine's plan for the model, or a ``KernelPlan``.
     """
 
     def __init__(self, model: torch.nn.Module, box: CropBox, bf16: bool | None = None, top_n: int = 5,
                  threshold: float = 0.1, min_distance: int = 10, device: str = "cpu",
-                 object_side: int | None = None, tta: str = "none", sparse_kernel: bool = True):
+                 object_side: int | None = None, tta: str = "none", sparse_kernel: bool = True,
+                 kernel_plan=None):
         self.device = device
         self.object_side = None if object_side is None else int(object_side)
         self.tta = tta
-        net = inference_model(model, sparse_kernel=sparse_kernel and device == "cpu")
+        net = inference_model(model, sparse_kernel=sparse_kernel and device == "cpu", plan=kernel_plan)
         #: per-layer choice of kernel (``twin.nets.sparse_kernel.LayerChoice``); empty: all dense
         self.sparse_choices = list(getattr(net, "sparse_choices", []))
+        #: the plan those choices make (``twin.nets.sparse_kernel.KernelPlan``)
+        self.kernel_plan = net.kernel_plan
         self.model = with_tta(net.to(device), tta)
         self.box = box
         self.bf16 = bf16_available(device).bf16 if bf16 is None else bf16

@@ -4,11 +4,20 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import hashlib
+import json
+import os
+import platform
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+from pathlib import Path
 
 import torch
 
 from twin import nets
+
+if TYPE_CHECKING:
+    from twin.nets.sparse_kernel import KernelPlan
 
 
 @dataclass
@@ -63,8 +72,62 @@ def autocast(device: str, enabled: bool):
                           dtype=torch.bfloat16)
 
 
+def plan_key(model: torch.nn.Module, input_size: int, sparse_kernel: bool) -> str:
+    """What a kernel plan is valid for: the model's weights and buffers, the input size, this
+    CPU and its SIMD level, torch's version and threads, whether the sparse kernel is used."""
+    from twin.nets import sparse_kernel as sk
+
+    h = hashlib.sha1()
+    for name, t in sorted(model.state_dict().items()):
+        h.update(name.encode())
+        h.update(t.detach().cpu().contiguous().numpy().tobytes())
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    parts = [h.hexdigest()[:16], str(input_size), cpu, sk.cpu_simd(), torch.__version__,
+             str(torch.get_num_threads()), "sparse" if sparse_kernel and sk.kernel().available else "dense"]
+    return "|".join(parts)
+
+
+def plan_cache_dir() -> Path:
+    """Where this machine keeps the kernel plans it measured (``$XDG_CACHE_HOME`` or
+    ``~/.cache``, then ``baxter-twin/kernel-plans``)."""
+    root = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(root) / "baxter-twin" / "kernel-plans"
+
+
+def machine_plan(key: str) -> "KernelPlan | None":
+    """The plan this machine measured for ``key`` before, or None (none yet, or unreadable)."""
+    from twin.nets.sparse_kernel import KernelPlan
+
+    path = plan_cache_dir() / (hashlib.sha1(key.encode()).hexdigest()[:20] + ".json")
+    try:
+        plan = KernelPlan.from_dict(json.loads(path.read_text()), str(path))
+    except (OSError, ValueError):
+        return None
+    return plan if plan.key == key else None
+
+
+def remember_plan(plan: "KernelPlan") -> Path | None:
+    """Keep ``plan`` as this machine's plan for its key; None where the cache cannot be written."""
+    path = plan_cache_dir() / (hashlib.sha1(plan.key.encode()).hexdigest()[:20] + ".json")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(plan.to_dict(), indent=1))
+        tmp.replace(path)
+    except OSError:
+        return None
+    return path
+
+
 def inference_model(model: torch.nn.Module, sparse_kernel: bool = True, input_size: int = 224,
-                    in_channels: int | None = None) -> torch.nn.Module:
+                    in_channels: int | None = None, plan: "KernelPlan | str | None" = None) -> torch.nn.Module:
     """What inference runs, eval mode, computing the model's function:
 
     * a sparse model folded to its dense architecture (``twin.nets.fold``);
@@ -78,8 +141,14 @@ def inference_model(model: torch.nn.Module, sparse_kernel: bool = True, input_si
       layer shape in a process, so a sparse model left dense runs as its dense counterpart);
     * the sparse path kept only where the whole model measured faster than all-dense.
 
+    ``plan``: None measures every choice now; a ``KernelPlan`` applies its choices without
+    timing anything; "machine" applies the plan this machine measured before for this model
+    (``machine_plan``), measuring and keeping one (``remember_plan``) the first time.  The kernels
+    round differently, so only a fixed plan gives the same numbers on an idle and a busy machine.
+
     The result keeps the model's ``config`` and ``folded_from``; ``sparse_choices`` is a list of
-    ``LayerChoice`` (empty without the kernel; every one "dense" where the sparse path lost).
+    ``LayerChoice`` (empty without the kernel; every one "dense" where the sparse path lost);
+    ``kernel_plan`` is the plan it ran (a ``KernelPlan``).
     """
     from twin.nets import sparse_kernel as sk
 
@@ -87,31 +156,60 @@ def inference_model(model: torch.nn.Module, sparse_kernel: bool = True, input_si
     if was_sparse:
         model = nets.fold(model)
     model, _ = sk.fold_batch_norms(model.eval())
-    choices: list = []
     c = in_channels or getattr(getattr(model, "config", None), "in_channels", 4)
     example = torch.zeros(1, c, input_size, input_size)
-    if (was_sparse or getattr(model, "folded_from", None)) and sparse_kernel and sk.kernel().available:
+    key = plan_key(model, input_size, sparse_kernel)
+    given = plan
+    if plan == "machine":
+        plan = machine_plan(key)
+    elif plan is not None and not isinstance(plan, sk.KernelPlan):
+        raise ValueError(f"plan must be a KernelPlan, 'machine' or None, got {plan!r}")
+    net = _apply_plan(model, example, sparse_kernel, plan)
+    on_sparse_path = net.whole == "sparse"
+    net.kernel_plan = sk.KernelPlan({ch.name: ch.chosen for ch in net.sparse_choices},
+                                    {ch.name: ch.chosen for ch in net.transposed_choices} if on_sparse_path else {},
+                                    net.dense_transposed, net.whole, key)
+    if given == "machine" and plan is None:
+        remember_plan(net.kernel_plan)
+    return net
+
+
+def _apply_plan(model: torch.nn.Module, example: torch.Tensor, sparse_kernel: bool,
+                plan: "KernelPlan | None") -> torch.nn.Module:
+    """``inference_model``'s choices, measured (``plan`` None) or as ``plan`` says."""
+    from twin.nets import sparse_kernel as sk
+
+    sparse_forced = None if plan is None else plan.sparse
+    dense_forced = None if plan is None else plan.dense_transposed
+    if (nets.is_sparse(model) or getattr(model, "folded_from", None)) and sparse_kernel and sk.kernel().available:
         import copy
 
         dense = copy.deepcopy(model).to(memory_format=torch.channels_last)
-        dense_transposed = sk.transposed_as_convolutions(dense, example)
-        choices = sk.sparsify(model, example)
+        dense_transposed = sk.transposed_as_convolutions(dense, example, forced=dense_forced)
+        dense.dense_transposed = {ch.name: ch.chosen for ch in dense_transposed}
+        choices = sk.sparsify(model, example, forced=sparse_forced)
         if any(ch.chosen == "sparse" for ch in choices):
             # The layers left dense run channels-last as in the dense model (the sparse ones
             # read and write NCHW; the weights they hold are no module parameters).
             model = model.to(memory_format=torch.channels_last)
-            transposed = sk.transposed_as_convolutions(model, example)
+            transposed = sk.transposed_as_convolutions(model, example,
+                                                       forced=None if plan is None else plan.transposed)
             # Layer by layer the kernel may win and the whole still lose (the layout changes
             # between sparse and dense layers cost too): keep the sparse path only where the
             # whole model measured faster.
-            if sk.faster_whole(model, dense, example):
+            keep = sk.faster_whole(model, dense, example) if plan is None else plan.whole == "sparse"
+            if keep:
                 model.sparse_choices, model.transposed_choices = choices, transposed
+                model.dense_transposed, model.whole = dense.dense_transposed, "sparse"
                 return model.eval()
             # (copies: the measured choices stay as measured for the next model of this process)
             choices = [dataclasses.replace(ch, chosen="dense") for ch in choices]
         dense.sparse_choices, dense.transposed_choices = choices, dense_transposed
+        dense.whole = "dense"
         return dense.eval()
     model = model.to(memory_format=torch.channels_last)
-    model.sparse_choices = choices
-    model.transposed_choices = sk.transposed_as_convolutions(model, example)
+    model.sparse_choices = []
+    model.transposed_choices = sk.transposed_as_convolutions(model, example, forced=dense_forced)
+    model.dense_transposed = {ch.name: ch.chosen for ch in model.transposed_choices}
+    model.whole = "dense"
     return model.eval()
