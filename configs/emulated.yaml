@@ -33,6 +33,13 @@ driver:
   preview: true
   preview_options:
     finger_table_tolerance: 0.001
+executive:                   # twin.config.ExecutiveSettings: the guards and the recoveries
+  guard_force: 15            # N: the descent and the close (until the fingers grip) stop above this
+                             # contact force, as on the real robot (null: off)
+  touch_retries: 2           # a descent stopped by one finger on the object's top: re-aimed from the
+                             # wrench and tried again this often (0: reported blocked at once)
+  second_tries: 1            # after both fingers touched, or a push moved the object: another candidate
+  recoveries: {touch_reaim: true, centring: true, side_push: true, next_candidate: true, look_again: true}
 camera:
   type: ros                    # twin.drivers.ros_camera.RosCamera on realsense2_camera's topics
   intrinsics: ../calibration/d435.yaml
@@ -45,4 +52,4 @@ workspace:
   min: [0.25, -0.95, -0.172]
   max: [1.10, 0.95, 0.60]
 scene:
-  finger_stiffness: 30000.0     # N/m: compliant finger pads, so the guard (driver.guard_force) reads real forces
+  finger_stiffness: 30000.0     # N/m: compliant finger pads, so the guard (executive.guard_force) reads real forces

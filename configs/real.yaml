@@ -25,13 +25,18 @@ driver:
   gripper_dead_zone: 5.0       # percent of the stroke: a go is done this close to its target (configure)
   moving_force: 100.0          # percent of the gripper's force while closing (configure); a close's force in N overrides it
   # holding_force: 30.0        # percent, force kept on a held object (default: the moving force)
-  guard_force: 15              # N: the descent and the close (until the fingers grip) stop above this endpoint force (null: off)
-  touch_retries: 2             # a descent stopped by one finger on the object's top: re-aimed from the endpoint wrench, tried again
   tcp_warning: 0.005           # m, warn at connect when the twin's TCP and Baxter's endpoint_state differ by more
   wrench: on_arm               # endpoint_state's wrench is the force on the arm (on_arm) or the one it exerts (by_arm): docs/real_robot.md
   preview: true                # run every trajectory in the twin first; refuse collisions
   preview_options:             # twin.sim.preview.TwinPreview
     finger_table_tolerance: 0.001   # m the finger pads may press into the table
+executive:                   # twin.config.ExecutiveSettings: the guards and the recoveries
+  guard_force: 15            # N: the descent and the close (until the fingers grip) stop above this
+                             # endpoint force (null: off)
+  touch_retries: 2           # a descent stopped by one finger on the object's top: re-aimed from the
+                             # endpoint wrench and tried again this often (0: reported blocked at once)
+  second_tries: 1            # after both fingers touched, or a push moved the object: another candidate
+  recoveries: {touch_reaim: true, centring: true, side_push: true, next_candidate: true, look_again: true}
 camera:
   # realsense: twin.drivers.realsense.RealSenseCamera, the D435 on this machine's USB (pip install pyrealsense2);
   # ros: twin.drivers.ros_camera.RosCamera, the topics of Intel's realsense2_camera node (or the twin emulator),

@@ -51,3 +51,12 @@ gripper:
   force_limit: 20.0            # N per finger
   finger_friction: 1.5
   tcp_offset: 0.1327           # m, TCP below the gripper base (the URDF's {side}_endpoint joint), between the finger tips; the TCP itself is each arm's tcp_link
+  # What sweeps down around a top-down grasp (twin.finger_clearance), from the URDF's collision
+  # meshes: the half-round tips 23.1-41.1 mm from the TCP along the closing direction, +-9 mm across.
+  fingers:
+    tip_size: 0.018            # m, the tips' size, along and across
+    finger_proud: 0.0023       # m, the finger behind the tip beyond the tip's outer face (43.3 mm from the TCP at the full gap)
+    tip_below_tcp: 0.0053      # m, the tips' lowest point below the TCP
+    palm_half: [0.045, 0.030]  # m, the palm's half extents along and across the closing direction
+    palm_above_tcp: 0.105      # m, the palm's lowest point above the TCP
+    margin: 0.001              # m, added around every footprint (position error)

@@ -78,13 +78,32 @@ def test_setup_file(setup_config, tmp_path):
     bad.write_text(text.replace("calibration/d435.yaml", "calibration/missing.yaml"))
     with pytest.raises(ConfigError, match="missing.yaml not found"):
         SetupConfig.from_yaml(bad)
-    assert s.driver.touch_retries == 2
+    assert s.executive.touch_retries == 2 and s.executive.guard_force == 15.0
     for retries in ("-1", "1.5", "yes", "9"):
         bad.write_text(text.replace("touch_retries: 2", f"touch_retries: {retries}"))
-        with pytest.raises(ConfigError, match=rf"s\.yaml: driver: touch_retries must be a whole number from 0 to 5"):
+        with pytest.raises(ConfigError, match=r"s\.yaml: executive: touch_retries must be a whole number from 0 to 5"):
             SetupConfig.from_yaml(bad)
     bad.write_text(text.replace("touch_retries: 2", "touch_retries: 0"))
-    assert SetupConfig.from_yaml(bad).driver.touch_retries == 0
+    assert SetupConfig.from_yaml(bad).executive.touch_retries == 0
+    bad.write_text(text.replace("recoveries: {touch_reaim: true", "recoveries: {touch_reaim: false"))
+    assert SetupConfig.from_yaml(bad).executive.recoveries.touch_reaim is False
+    bad.write_text(text.replace("recoveries: {touch_reaim: true", "recoveries: {touch_raim: true"))
+    with pytest.raises(ConfigError, match=r"executive: recoveries: unknown \['touch_raim'\]"):
+        SetupConfig.from_yaml(bad)
+    bad.write_text(text.replace("recoveries: {touch_reaim: true", "recoveries: {touch_reaim: 1"))
+    with pytest.raises(ConfigError, match=r"recoveries.touch_reaim must be true or false"):
+        SetupConfig.from_yaml(bad)
+
+
+def test_guard_keys_under_driver_are_refused_with_their_new_place(setup_config, tmp_path):
+    """``guard_force`` and ``touch_retries`` moved from ``driver:`` to ``executive:``: an old setup
+    file is refused with a message naming the new keys, not run with the defaults."""
+    text = open(setup_config.source).read().replace("../", str(CONFIGS_DIR.parent) + "/")
+    bad = tmp_path / "old.yaml"
+    bad.write_text(text.replace("  rate_hz: 100 ", "  guard_force: 12\n  touch_retries: 1\n  rate_hz: 100 ", 1))
+    with pytest.raises(ConfigError, match=r"old\.yaml: driver: guard_force, touch_retries moved to the executive "
+                                          r"section: write executive\.guard_force, executive\.touch_retries"):
+        SetupConfig.from_yaml(bad)
 
 
 def test_setup_typos_and_wrong_types_are_named(setup_config, tmp_path):

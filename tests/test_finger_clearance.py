@@ -284,9 +284,7 @@ def test_after_both_tips_touched_the_grasp_is_centred_between_the_felt_edges():
 def test_a_push_from_the_side_the_other_way_after_a_move_along_one_goes_half_way_back():
     """The rubber duck's flanks: pushed one way, moved 9 mm along the push, then pushed back the
     other way; a second 9 mm step would return to where it started."""
-    last = {"peak_n": 15.0, "side_push_n": -14.5, "axis_deg": 171.0, "shift_mm": -9.0}
-    assert half_way_back(14.5, last) == pytest.approx(0.0045)
-    assert half_way_back(-14.5, last) is None                      # the same way: along it again
-    assert half_way_back(14.5, {**last, "why_not": "no re-aims left"}) is None
-    assert half_way_back(14.5, {"peak_n": 15.0, "contact_mm": -25.0, "shift_mm": -9.0}) is None   # a tip's touch
-    assert half_way_back(14.5, None) is None
+    assert half_way_back(14.5, -14.5, -0.009) == pytest.approx(0.0045)
+    assert half_way_back(-14.5, -14.5, -0.009) is None             # the same way: along it again
+    assert half_way_back(14.5, None, -0.009) is None               # the touch before was a tip's
+    assert half_way_back(14.5, -14.5, None) is None                # ... or did not re-aim

@@ -67,6 +67,37 @@ class Mimic:
 
 
 @dataclass(frozen=True)
+class FingerDimensions:
+    """The finger tips and palm as they sweep down around a top-down grasp (the robot file's
+    ``gripper.fingers``; ``twin.finger_clearance.FingerGeometry``).  Metres, in the grasp's frame:
+    along the closing direction, across it, heights from the TCP."""
+
+    tip_size: float = 0.018          # the half-round tips' size, along and across
+    finger_proud: float = 0.0023     # the finger behind the tip beyond the tip's outer face
+    tip_below_tcp: float = 0.0053    # the tips' lowest point below the TCP
+    palm_half: tuple[float, float] = (0.045, 0.030)   # palm half extents (along, across)
+    palm_above_tcp: float = 0.105    # the palm's lowest point above the TCP
+    margin: float = 0.001            # added around every footprint (position error)
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any], where: str) -> "FingerDimensions":
+        """Raises ``ConfigError`` naming ``where`` and the key."""
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise ConfigError(f"{where}: unknown keys {sorted(unknown)}; known are {sorted(known)}")
+        kw = {k: value(d, k, where, float) for k in known - {"palm_half"} if k in d}
+        if "palm_half" in d:
+            kw["palm_half"] = tuple(vector(d, "palm_half", where, 2))
+        dims = cls(**kw)
+        for k in known:
+            v = getattr(dims, k)
+            if any(x < 0 for x in (v if isinstance(v, tuple) else (v,))):
+                raise ConfigError(f"{where}: {k} must not be negative, got {v}")
+        return dims
+
+
+@dataclass(frozen=True)
 class GripperConfig:
     """Baxter electric parallel gripper.  Metres and newtons."""
 
@@ -79,6 +110,7 @@ class GripperConfig:
     force_limit: float               # N, per finger
     finger_friction: float
     tcp_offset: float                # m, TCP below the gripper base
+    fingers: FingerDimensions = field(default_factory=lambda: FingerDimensions())   # what sweeps down
 
     def gap_from_travel(self, travel: float) -> float:
         """Pad gap (m) for a finger travel ``travel`` (m, 0 = closed)."""
@@ -214,7 +246,9 @@ class RobotConfig:
                 joints=gj, mimic=mimic,
                 **{k: value(g, k, f"{w}: gripper", float) for k in
                    ("finger_travel", "stroke", "gap_closed", "gap_open", "force_limit",
-                    "finger_friction", "tcp_offset")})
+                    "finger_friction", "tcp_offset")},
+                fingers=FingerDimensions.from_dict(value(g, "fingers", f"{w}: gripper", dict, default={}),
+                                                   f"{w}: gripper.fingers"))
             if not 0 < gripper.gap_closed < gripper.gap_open:
                 raise ConfigError(f"{w}: gripper gap_closed must be positive and below gap_open")
             arms[side] = ArmConfig(side, joints, tuple(lims), tuple(neutral), tuple(parked),
@@ -482,11 +516,76 @@ class SceneConfig:
 #: a real robot at 0.3 of its velocity limits.
 SIM_SPEED_SCALE = 1.0
 REAL_ROBOT_SPEED_SCALE = 0.3
-#: ``driver.guard_force`` when a setup file leaves it out (N): the descent and the close stop as
+#: ``executive.guard_force`` when a setup file leaves it out (N): the descent and the close stop as
 #: soon as the contact force on the arm and gripper exceeds it.
 DEFAULT_GUARD_FORCE = 15.0
-#: ``driver.touch_retries`` when a setup file leaves it out.
+#: ``executive.touch_retries`` when a setup file leaves it out.
 DEFAULT_TOUCH_RETRIES = 2
+#: ``executive.touch_force`` when a setup file leaves it out (N).
+DEFAULT_TOUCH_FORCE = 4.0
+#: The most ``touch_retries`` and ``second_tries`` a setup file may ask for.
+MAX_TOUCH_RETRIES = 5
+MAX_SECOND_TRIES = 3
+#: Keys that moved from ``driver:`` to ``executive:``.
+MOVED_TO_EXECUTIVE = ("guard_force", "touch_retries")
+
+
+@dataclass(frozen=True)
+class RecoverySettings:
+    """Which of the executive's recoveries run (``twin.executive.recoveries``); each is
+    switched in the setup file's ``executive.recoveries`` section."""
+
+    touch_reaim: bool = True           # a finger's tip on the object's top: re-aimed by where it touched
+    centring: bool = True              # both tips touched in turn: centred between the two edges
+    side_push: bool = True             # a push from the side: moved along the push
+    next_candidate: bool = True        # both fingers touched: the frame's next candidate
+    look_again: bool = True            # the touches or the descent moved the object: a fresh frame
+
+
+@dataclass(frozen=True)
+class ExecutiveSettings:
+    """The ``executive`` section of a setup file: the guards and the recoveries' budgets."""
+
+    # N: guarded moves (the descent, the close) stop when the contact force on the arm and
+    # gripper exceeds this; null turns the guards off.
+    guard_force: float | None = DEFAULT_GUARD_FORCE
+    # Re-aims per candidate after a descent stopped by a touch (0: reported blocked at once).
+    touch_retries: int = DEFAULT_TOUCH_RETRIES
+    # Candidates per attempt after the first (the frame's next one, or a fresh look's best).
+    second_tries: int = 1
+    # N: a descent that pushed this hard (below the guard) before an empty close moved the object.
+    touch_force: float = DEFAULT_TOUCH_FORCE
+    recoveries: RecoverySettings = field(default_factory=RecoverySettings)
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any], where: str) -> "ExecutiveSettings":
+        """Raises ``ConfigError`` naming ``where`` and the key."""
+        known = {"guard_force", "touch_retries", "second_tries", "touch_force", "recoveries"}
+        unknown = set(d) - known
+        if unknown:
+            raise ConfigError(f"{where}: unknown keys {sorted(unknown)}; known are {sorted(known)}")
+        guard = value(d, "guard_force", where, float, default=DEFAULT_GUARD_FORCE, none_ok=True)
+        if guard is not None and guard <= 0:
+            raise ConfigError(f"{where}: guard_force must be a positive force (N) or null, got {guard}")
+        counts = {}
+        for key, default, most in (("touch_retries", DEFAULT_TOUCH_RETRIES, MAX_TOUCH_RETRIES),
+                                   ("second_tries", 1, MAX_SECOND_TRIES)):
+            n = value(d, key, where, default=default)
+            if isinstance(n, bool) or not isinstance(n, int) or not 0 <= n <= most:
+                raise ConfigError(f"{where}: {key} must be a whole number from 0 to {most}, got {n!r}")
+            counts[key] = n
+        touch = value(d, "touch_force", where, float, default=DEFAULT_TOUCH_FORCE)
+        if touch <= 0:
+            raise ConfigError(f"{where}: touch_force must be a positive force (N), got {touch}")
+        rd = value(d, "recoveries", where, dict, default={}, none_ok=True) or {}
+        names = [f.name for f in dataclasses.fields(RecoverySettings)]
+        bad = set(rd) - set(names)
+        if bad:
+            raise ConfigError(f"{where}: recoveries: unknown {sorted(bad)}; known are {names}")
+        for k, v in rd.items():
+            if not isinstance(v, bool):
+                raise ConfigError(f"{where}: recoveries.{k} must be true or false, got {v!r}")
+        return cls(guard, counts["touch_retries"], counts["second_tries"], touch, RecoverySettings(**rd))
 
 
 @dataclass(frozen=True)
@@ -505,12 +604,6 @@ class DriverSettings:
     # these keyword arguments of ``TwinPreview``.  The twin itself needs no preview.
     preview: bool = True
     preview_options: Mapping[str, Any] = field(default_factory=dict)
-    # N: guarded moves (the descent, the close) stop when the contact force on the arm and
-    # gripper exceeds this; null turns the guards off.
-    guard_force: float | None = DEFAULT_GUARD_FORCE
-    # A guarded descent stopped by one finger on the object's top is re-aimed from where the
-    # wrench says it touched and tried again, this many times (0: reported blocked at once).
-    touch_retries: int = DEFAULT_TOUCH_RETRIES
 
 
 @dataclass(frozen=True)
@@ -543,6 +636,7 @@ class SetupConfig:
     scene: SceneConfig                # the twin's lab (the preview and mirror use it too)
     source: str = ""
     raw: Mapping[str, Any] = field(default_factory=dict)
+    executive: ExecutiveSettings = field(default_factory=ExecutiveSettings)   # guards, recoveries
 
     def intrinsics(self) -> tuple[Intrinsics, DepthNoise]:
         intr, noise = load_intrinsics(self.camera.intrinsics)
@@ -568,7 +662,7 @@ class SetupConfig:
         path = Path(path) if path else paths.CONFIGS_DIR / "sim.yaml"
         d = load_yaml(path)
         w = str(path)
-        known = {"robot", "driver", "camera", "workspace", "scene"}
+        known = {"robot", "driver", "camera", "workspace", "scene", "executive"}
         unknown = set(d) - known
         if unknown:
             raise ConfigError(f"{w}: unknown sections {sorted(unknown)}; known are {sorted(known)}")
@@ -591,20 +685,20 @@ class SetupConfig:
         rate = value(dd, "rate_hz", wd, float, default=100.0)
         if not 5 < rate <= 1000:
             raise ConfigError(f"{wd}: rate_hz must be in (5, 1000] (Baxter times out below 5 Hz), got {rate}")
-        guard = value(dd, "guard_force", wd, float, default=DEFAULT_GUARD_FORCE, none_ok=True)
-        if guard is not None and guard <= 0:
-            raise ConfigError(f"{wd}: guard_force must be a positive force (N) or null, got {guard}")
-        retries = value(dd, "touch_retries", wd, default=DEFAULT_TOUCH_RETRIES)
-        if isinstance(retries, bool) or not isinstance(retries, int) or not 0 <= retries <= 5:
-            raise ConfigError(f"{wd}: touch_retries must be a whole number from 0 to 5, got {retries!r}")
-        common = ("type", "arm", "speed_scale", "rate_hz", "guard_force", "touch_retries")
+        moved = [k for k in MOVED_TO_EXECUTIVE if k in dd]
+        if moved:
+            raise ConfigError(f"{wd}: {', '.join(moved)} moved to the executive section: write "
+                              + ", ".join(f"executive.{k}" for k in moved) + " instead of "
+                              + ", ".join(f"driver.{k}" for k in moved))
+        common = ("type", "arm", "speed_scale", "rate_hz")
         if dtype != "sim":          # the twin is its own preview: there these keys are unknown options
             common += ("preview", "preview_options")
         preview = value(dd, "preview", wd, bool, default=dtype != "sim")
         preview_options = value(dd, "preview_options", wd, dict, default={}, none_ok=True) or {}
         opts = {k: v for k, v in dd.items() if k not in common}
-        driver = DriverSettings(dtype, arm, speed, rate, opts, preview and dtype != "sim", preview_options,
-                                guard, retries)
+        driver = DriverSettings(dtype, arm, speed, rate, opts, preview and dtype != "sim", preview_options)
+        executive = ExecutiveSettings.from_dict(value(d, "executive", w, dict, default={}, none_ok=True) or {},
+                                                f"{w}: executive")
         cd = value(d, "camera", w, dict)
         wc = f"{w}: camera"
         noise = value(cd, "noise", wc, default=True)
@@ -627,4 +721,5 @@ class SetupConfig:
                 raise ConfigError(f"{wc}: calibration file {f} not found")
         ws = Workspace.from_dict(d["workspace"], f"{w}: workspace") if "workspace" in d else DEFAULT_WORKSPACE
         scene = SceneConfig.from_dict(value(d, "scene", w, dict, default={}), f"{w}: scene")
-        return cls(robot=robot, driver=driver, camera=camera, workspace=ws, scene=scene, source=w, raw=d)
+        return cls(robot=robot, driver=driver, camera=camera, workspace=ws, scene=scene, source=w, raw=d,
+                   executive=executive)

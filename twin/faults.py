@@ -168,7 +168,7 @@ class TwinFaults:
         from twin.executive import ExecutiveConfig
 
         d, w = self.driver, self.world
-        guard = self.setup.driver.guard_force
+        guard = self.setup.executive.guard_force
         limit = MAX_BLOCKED_FORCE if guard is None else min(MAX_BLOCKED_FORCE, guard + GUARD_OVERSHOOT)
         jar = load_object_set("set1").get("spice_jar")
         w.remove_objects()
@@ -186,7 +186,7 @@ class TwinFaults:
         self._to_neutral()
         w.remove_objects()
         note = ("stopped on contact" if r.stopped_by_contact else
-                "guards off (driver.guard_force: null): pushed on" if guard is None else "did not stop")
+                "guards off (executive.guard_force: null): pushed on" if guard is None else "did not stop")
         return Check("twin", "blocked descent: peak contact force", verdict(r.peak_force <= limit),
                      r.peak_force, "N", f"<= {limit:g} N", f"spice jar top; {note}")
 
@@ -477,7 +477,7 @@ class RosFaults:
         force is the robot's endpoint wrench (the emulator's, from its contact forces)."""
         from twin.executive import ExecutiveConfig
 
-        guard = self.setup.driver.guard_force
+        guard = self.setup.executive.guard_force
         limit = MAX_BLOCKED_FORCE if guard is None else min(MAX_BLOCKED_FORCE, guard + GUARD_OVERSHOOT)
         name = "blocked descent: peak contact force"
         try:
@@ -496,7 +496,7 @@ class RosFaults:
         finally:
             self._clear_table()
         note = ("stopped on contact" if r.stopped_by_contact else
-                "guards off (driver.guard_force: null): pushed on" if guard is None else "did not stop")
+                "guards off (executive.guard_force: null): pushed on" if guard is None else "did not stop")
         return Check("ros", name, verdict(r.stopped_by_contact and r.peak_force <= limit), r.peak_force, "N",
                      f"<= {limit:g} N", f"spice jar top, endpoint wrench; {note}")
 

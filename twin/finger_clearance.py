@@ -18,6 +18,7 @@ through a small median filter first, so that the sensor's noise does not raise t
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, replace
 
@@ -25,7 +26,7 @@ import numpy as np
 
 from twin import transforms as tf
 from twin.camera import RGBDFrame, deproject, project
-from twin.config import GripperConfig
+from twin.config import FingerDimensions, GripperConfig
 from twin.grasp_geometry import TABLE_TOLERANCE, TableGrasp
 
 
@@ -37,15 +38,12 @@ class FingerGeometry:
     """
 
     gap_open: float                    # pad gap fully open (the inner faces of the tips)
-    tip_size: float = 0.018            # the half-round tips' size, along and across (the
-                                       # URDF's collision mesh: 23.1-41.1 mm from the TCP, ±9 mm)
-    finger_proud: float = 0.0023       # how far the finger behind the tip stands out beyond the
-                                       # tip's outer face, from the tip up to the palm (the URDF's:
-                                       # 43.3 mm from the TCP at the full gap)
-    tip_below_tcp: float = 0.0053      # the tips' lowest point below the TCP
-    palm_half: tuple[float, float] = (0.045, 0.030)   # palm half extents (a, b)
-    palm_above_tcp: float = 0.105      # the palm's lowest point above the TCP
-    margin: float = 0.001              # added around every footprint (position error)
+    tip_size: float = FingerDimensions.tip_size             # the half-round tips' size, along and across
+    finger_proud: float = FingerDimensions.finger_proud     # the finger behind the tip beyond its outer face
+    tip_below_tcp: float = FingerDimensions.tip_below_tcp   # the tips' lowest point below the TCP
+    palm_half: tuple[float, float] = FingerDimensions.palm_half   # palm half extents (a, b)
+    palm_above_tcp: float = FingerDimensions.palm_above_tcp # the palm's lowest point above the TCP
+    margin: float = FingerDimensions.margin                 # added around every footprint (position error)
 
     def touched(self, contact: float) -> str:
         """Where a touch ``contact`` m along the closing direction from the TCP was:
@@ -63,7 +61,9 @@ class FingerGeometry:
 
     @classmethod
     def of(cls, gripper: GripperConfig, **kwargs) -> "FingerGeometry":
-        return cls(gap_open=gripper.gap_open, **kwargs)
+        """The geometry the robot file gives (``gripper.gap_open`` and ``gripper.fingers``),
+        with ``kwargs`` on top."""
+        return cls(**{"gap_open": gripper.gap_open, **dataclasses.asdict(gripper.fingers), **kwargs})
 
 
 @dataclass(frozen=True)
@@ -309,8 +309,19 @@ def _radius(fingers: FingerGeometry) -> float:
     return math.hypot(*fingers.palm_half) + fingers.gap_open / 2 + fingers.tip_size + 0.02
 
 
+#: m and rad: how far ``refine`` moves a grasp along its closing direction and turns it at most.
+REFINE_MAX_SHIFT = 0.010
+REFINE_MAX_TURN = math.radians(45.0)
+#: m: ``refine``'s score takes the room beside the pads up to this, and charges a move
+#: ``ROOM_PER_MOVE`` of room per ``SHIFT_PER_ROOM`` it shifts and per ``TURN_PER_ROOM`` it turns.
+ROOM_CAP = 0.01
+ROOM_PER_MOVE = 0.001
+SHIFT_PER_ROOM = 0.005
+TURN_PER_ROOM = math.radians(10.0)
+
+
 def refine(frame: RGBDFrame, grasp: TableGrasp, fingers: FingerGeometry, table_z: float, *,
-           max_shift: float = 0.010, shift_step: float = 0.001, max_turn: float = math.radians(45.0),
+           max_shift: float = REFINE_MAX_SHIFT, shift_step: float = 0.001, max_turn: float = REFINE_MAX_TURN,
            turn_step: float = math.radians(5.0), min_between: int = 5,
            comfortable: float = 0.0025, centre_across: bool = True) -> tuple[Refinement | None, Clearance]:
     """The best clear version of ``grasp``: shifted along its closing direction by up to
@@ -353,7 +364,7 @@ def _refined(pts: SurfacePoints, grasp: TableGrasp, fingers: FingerGeometry, max
     n_s, n_t = int(round(max_shift / shift_step)), int(round(max_turn / turn_step)) if turn_step > 0 else 0
     best, best_score = None, -math.inf
     if as_is.clear:
-        best, best_score = Refinement(grasp, 0.0, 0.0, as_is), min(as_is.room, 0.01)
+        best, best_score = Refinement(grasp, 0.0, 0.0, as_is), min(as_is.room, ROOM_CAP)
     axis = np.array([math.cos(grasp.yaw), math.sin(grasp.yaw), 0.0])
     for i in range(-n_s, n_s + 1):
         for j in range(-n_t, n_t + 1):
@@ -363,7 +374,7 @@ def _refined(pts: SurfacePoints, grasp: TableGrasp, fingers: FingerGeometry, max
             c = pts.check(grasp.position + shift * axis, grasp.yaw + turn, fingers)
             if not c.clear or c.between < min_between:
                 continue
-            score = min(c.room, 0.01) - 0.001 * (abs(shift) / 0.005 + abs(turn) / math.radians(10.0))
+            score = min(c.room, ROOM_CAP) - ROOM_PER_MOVE * (abs(shift) / SHIFT_PER_ROOM + abs(turn) / TURN_PER_ROOM)
             if score > best_score:
                 best, best_score = Refinement(replace(grasp, position=grasp.position + shift * axis,
                                                       yaw=grasp.yaw + turn), shift, turn, c), score
@@ -490,16 +501,16 @@ def side_push(wrench, yaw: float) -> float | None:
     return along
 
 
-def half_way_back(push: float, last: dict | None) -> float | None:
+def half_way_back(push: float, last_push: float | None, last_shift: float | None) -> float | None:
     """The move (m along the closing direction) after a push from the side ``push`` (N, along
-    the closing direction) stopped a descent that the touch before it (``last``: its note in
-    ``AttemptDetails.touches``) had re-aimed along a push the other way: half way back, since
+    the closing direction) stopped a descent that the touch before it had re-aimed by
+    ``last_shift`` (m) along a push the other way (``last_push``, N): half way back, since
     the tips have now pressed on both of the object's flanks and it lies between the two aims
-    (a second step along this push would only return to the first).  None otherwise."""
-    if (last is None or "side_push_n" not in last or "shift_mm" not in last or "why_not" in last
-            or last["side_push_n"] * push >= 0):
+    (a second step along this push would only return to the first).  None otherwise (the touch
+    before was no push that re-aimed the grasp: either is None)."""
+    if last_push is None or last_shift is None or last_push * push >= 0:
         return None
-    return -0.5e-3 * float(last["shift_mm"])
+    return -0.5 * float(last_shift)
 
 
 def side_shift(frame: RGBDFrame, grasp: TableGrasp, fingers: FingerGeometry, table_z: float,

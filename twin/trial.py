@@ -52,7 +52,7 @@ from twin.perception.detector import GraspDetector
 from twin.drivers import DriverError, create_driver, driver_class
 from twin.ros import RosError
 from twin.executive import (AttemptResult, ExecutiveConfig, GraspExecutive, GripperJudge, SuccessJudge,
-                             csv_columns, csv_row)
+                             TouchNote, csv_columns, csv_row)
 from twin.outcomes import OUTCOMES
 from twin.nets.checkpoint import CheckpointError
 from twin.nets.sparse_kernel import KernelPlan
@@ -208,17 +208,17 @@ def touch_summary(touched: list[dict]) -> dict:
     that led to a grasp span the table, the offset (mm, base x and y) of the objects from where
     the camera showed them, by least squares over each touch's error along its direction.  A consistent offset of
     several millimetres is the hand-eye calibration's."""
-    notes = [t for a in touched for t in a["details"]["touches"]]
+    notes = [TouchNote.from_dict(t) for a in touched for t in a["details"]["touches"]]
     out = {"attempts": len(touched), "touches": len(notes),
-           "re_aimed": sum(1 for t in notes if "shift_mm" in t and "why_not" not in t),
+           "re_aimed": sum(1 for t in notes if t.re_aimed),
            "succeeded": sum(1 for a in touched if a["success"])}
     # Only the touches whose re-aim led to a grasp: those were the object's own edge, seen off
     # by the camera pose (a neighbour's, in clutter, says nothing of it).
-    seen = [t for a in touched if a["success"] for t in a["details"]["touches"]
-            if "error_mm" in t and "axis_deg" in t and "shift_mm" in t and "why_not" not in t]
+    seen = [n for n in (TouchNote.from_dict(t) for a in touched if a["success"] for t in a["details"]["touches"])
+            if n.error is not None and n.axis is not None and n.re_aimed]
     if len(seen) >= 3:
-        A = np.array([[math.cos(math.radians(t["axis_deg"])), math.sin(math.radians(t["axis_deg"]))] for t in seen])
-        e = np.array([t["error_mm"] for t in seen])
+        A = np.array([[math.cos(t.axis), math.sin(t.axis)] for t in seen])
+        e = np.array([1e3 * t.error for t in seen])
         if np.linalg.svd(A, compute_uv=False)[-1] > 0.3 * math.sqrt(len(seen)):
             xy = np.linalg.lstsq(A, e, rcond=None)[0]
             out["object_offset_mm"] = [round(float(v), 1) for v in xy]
@@ -668,8 +668,7 @@ def main(argv=None) -> int:
         with driver:
             executive = GraspExecutive(driver, detector, setup.driver.arm, table_z, setup.workspace,
                                        kinematics=driver.kinematics.get(setup.driver.arm),
-                                       config=ExecutiveConfig(guard_force=setup.driver.guard_force, drop_at=drop_at,
-                                                              touch_retries=setup.driver.touch_retries))
+                                       config=ExecutiveConfig.from_settings(setup.executive, drop_at=drop_at))
             try:
                 driver.gripper_calibrate(setup.driver.arm)
                 if plan is None:
