@@ -39,13 +39,15 @@ class ScriptedDetector:
 class PoseDetector:
     """Proposes grasps about an object's true pose in the twin, read at each frame: on the first
     frame ``first`` and on later ones ``later``, each (dx, dy, yaw, opening) from the centre of
-    the object's top (m, rad).  A test instrument: what it proposes follows the object, so a
-    fresh look finds an object that was pushed."""
+    the object's top (m, rad), where the image shows it: projected through ``T_true``, the
+    camera's true pose, where the executive's calibration is off.  A test instrument: what it
+    proposes follows the object, so a fresh look finds an object that was pushed."""
 
     name, k, bf16, object_side = "pose", None, False, None
 
-    def __init__(self, world, obj, first, later=None):
+    def __init__(self, world, obj, first, later=None, T_true=None):
         self.w, self.obj, self.first, self.later = world, obj, list(first), list(later or first)
+        self.T_true = T_true          # where the camera really is (default: where the frame says)
         self.calls = 0
 
     def top(self):
@@ -60,8 +62,8 @@ class PoseDetector:
 
         self.calls += 1
         top = self.top()
-        rects = [table_to_image_grasp(top + [dx, dy, 0.0], yaw, opening, frame.intrinsics,
-                                      frame.T_base_camera).with_quality(0.9 - 0.1 * i)
+        T = frame.T_base_camera if self.T_true is None else self.T_true
+        rects = [table_to_image_grasp(top + [dx, dy, 0.0], yaw, opening, frame.intrinsics, T).with_quality(0.9 - 0.1 * i)
                  for i, (dx, dy, yaw, opening) in enumerate(self.first if self.calls == 1 else self.later)]
         box = CropBox(0, 0, min(frame.rgb.shape[:2]))
         return Detection(rects, rects, np.zeros((4, 224, 224), np.float32), box, np.eye(3),

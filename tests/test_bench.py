@@ -1,4 +1,6 @@
 """twin.bench: target checks judged in the precision they are defined for; what it times."""
+import warnings
+
 import pytest
 
 from twin import bench
@@ -111,9 +113,18 @@ def test_compile_section_runs_only_when_asked(monkeypatch, capsys):
 
 @pytest.mark.slow
 def test_compiled_models_give_the_eager_maps():
+    """Each model that compiles gives the eager model's maps; where none compiles here (no C++
+    compiler for inductor, ...) there is nothing to compare, and the test says why it skipped."""
     out = bench.bench_compile(0.1, runs=1, warmup=0)
-    for name, d in out.items():
-        assert "error" in d or (d["max_abs_diff"] < 1e-4 and d["eager_ms"] > 0 and d["compiled_ms"] > 0), name
+    assert set(out) == {"grconvnet", "sparse-grconvnet"}
+    compiled = {n: d for n, d in out.items() if "error" not in d}
+    if not compiled:
+        pytest.skip("nothing compiles here: " + "; ".join(f"{n}: {d['error']}" for n, d in out.items()))
+    for name in set(out) - set(compiled):
+        warnings.warn(f"{name} does not compile here ({out[name]['error']}): not compared")
+    for name, d in compiled.items():
+        assert d["max_abs_diff"] < 1e-4 and d["eager_ms"] > 0 and d["compiled_ms"] > 0, (name, d)
+        assert d["compile_s"] > 0 and d["ratio"] == pytest.approx(d["compiled_ms"] / d["eager_ms"]), (name, d)
 
 
 def test_the_paired_ratio_tells_not_slower_from_noise():

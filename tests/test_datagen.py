@@ -154,11 +154,40 @@ def test_held_out_objects_are_refused():
     assert max(parse_pool("train").random_urdf_ids) == 799
 
 
-def test_label_check_re_executes_recorded_grasps(tiny_run):
+#: The share of recorded grasps that hold again when re-executed (docs/results.md: 96.5 % of a
+#: 200-grasp sample of the training data).  On the tiny run's ten grasps it means all ten.
+STATED_RECHECK_RATE = 0.965
+
+
+def test_label_check_re_executes_recorded_grasps(tiny_run, tmp_path):
+    import shutil
+
     out, _ = tiny_run
+    records = read_manifest(out)
+    total = sum(r["grasps"] for r in records.values())
+    with_grasps = sum(r["grasps"] > 0 for r in records.values())
     s = check(out, sample=2, progress=False)
-    assert s["checked"] == 2 and 0.0 <= s["success_fraction"] <= 1.0
-    assert s["scenes"] == 2 and s["scenes_with_grasps"] + s["scenes_without_grasps"] == 2
+    assert s["checked"] == 2 and sum(s["outcomes"].values()) == 2
+    assert s["scenes"] == 2 and s["scenes_with_grasps"] == with_grasps and s["scenes_without_grasps"] == 2 - with_grasps
+    assert s["grasps_total"] == total
+    # Every recorded grasp, re-executed in a fresh simulation from the files alone, holds again.
+    every = check(out, sample=total, progress=False)
+    assert every["checked"] == total
+    assert every["success_fraction"] >= STATED_RECHECK_RATE, every["outcomes"]
+    assert every["success_fraction"] == every["outcomes"].get("success", 0) / total
+    # The check can tell a bad label: one scene's grasps moved 60 px sideways, off the object, fail.
+    bad = tmp_path / "moved"
+    shutil.copytree(out, bad)
+    r = next(r for r in records.values() if r["grasps"] > 0)
+    src = JacquardSource(out)
+    w = src.image_shape(src.names.index(r["path"]))[1]
+    grasps = bad / f"{r['path']}_grasps.txt"
+    lines = [ln.split(";") for ln in grasps.read_text().splitlines() if ln.strip()]
+    grasps.write_text("".join(f"{float(x) + (60 if float(x) < w / 2 else -60):.5f};" + ";".join(rest) + "\n"
+                              for x, *rest in lines))
+    moved = check(bad, sample=total, progress=False)
+    assert moved["checked"] == total
+    assert moved["outcomes"].get("success", 0) == every["outcomes"]["success"] - r["grasps"], moved["outcomes"]
 
 
 def test_simulated_grasp_trial_of_labels_and_of_a_miss(tiny_run):

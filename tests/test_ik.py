@@ -18,22 +18,25 @@ def kin(robot_config):
 
 
 def test_ik_fk_round_trip_over_the_workspace(kin):
+    """Every one of 60 targets sampled over the grasp workspace (top-down, any yaw, tilted ~6
+    degrees) is reached: IK succeeds within the joint limits and FK of its answer is the target."""
     rng = np.random.default_rng(0)
     arm = kin.arm
-    n_ok = 0
-    for _ in range(60):
+    failures = []
+    for i in range(60):
         p = np.array([rng.uniform(0.55, 0.80), rng.uniform(-0.38, -0.06), rng.uniform(-0.17, 0.05)])
         yaw = rng.uniform(-np.pi / 2, np.pi / 2)
         tilt = tf.make(Rotation.from_rotvec(rng.normal(0, 0.1, 3)).as_matrix())
         target = top_down_pose(p, yaw) @ tilt
         r = kin.ik(target)
-        assert r.success, f"IK failed at {p} yaw {yaw:.2f}: {r.position_error * 1e3:.2f} mm, {r.orientation_error:.2f} deg"
-        assert np.all(r.q >= arm.lower) and np.all(r.q <= arm.upper)
         T = kin.fk(r.q)
-        assert np.linalg.norm(T[:3, 3] - target[:3, 3]) < POSITION_TOL_M
-        assert tf.rotation_error_deg(T[:3, :3], target[:3, :3]) < ORIENTATION_TOL_DEG
-        n_ok += 1
-    assert n_ok >= 50
+        dp = np.linalg.norm(T[:3, 3] - target[:3, 3])
+        da = tf.rotation_error_deg(T[:3, :3], target[:3, :3])
+        within = bool(np.all(r.q >= arm.lower) and np.all(r.q <= arm.upper))
+        if not (r.success and within and dp < POSITION_TOL_M and da < ORIENTATION_TOL_DEG):
+            failures.append(f"#{i} {np.round(p, 3).tolist()} yaw {yaw:+.2f}: success {r.success}, "
+                            f"within limits {within}, {dp * 1e3:.2f} mm, {da:.2f} deg")
+    assert not failures, f"{len(failures)} of 60 targets not reached:\n" + "\n".join(failures)
 
 
 def test_unreachable_pose_is_reported(kin):

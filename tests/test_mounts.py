@@ -1,6 +1,7 @@
 """The camera-mount sweep (twin.mounts): its mounts, the setup files it writes, and a short sweep."""
 import json
 import math
+from collections import Counter
 
 import numpy as np
 import pytest
@@ -63,10 +64,26 @@ def test_a_two_mount_sweep_runs_end_to_end(tmp_path, capsys):
                  "--no-overlays"]) == 0
     r = json.loads((out / "mounts.json").read_text())
     assert sorted(r["mounts"]) == ["0", "1"]
-    for m in r["mounts"].values():
-        assert m["attempts"] == 1 and 0 <= m["successes"] <= 1
+    rates = []
     printed = capsys.readouterr().out
-    assert "worst mount" in printed and "-60, +50, +50" in printed
+    for mount in mounts("mount", 2, seed=7):
+        m = r["mounts"][str(mount.index)]
+        assert (m["translation_mm"], m["rotation_deg"]) == (mount.to_dict()["translation_mm"],
+                                                          mount.to_dict()["rotation_deg"])
+        # Each mount's figures are its trial's, recomputed from that trial's attempts list.
+        report = json.loads((out / f"mount_{mount.index}" / "trial" / "report.json").read_text())
+        attempts = report["attempts"]
+        assert [a["object"] for a in attempts] == ["jenga_block"]          # one object, one trial
+        assert m["attempts"] == report["n_attempts"] == len(attempts) == 1
+        assert m["successes"] == sum(bool(a["success"]) for a in attempts)
+        assert m["success_rate"] == m["successes"] / m["attempts"]
+        assert m["outcomes"] == dict(Counter(a["outcome"] for a in attempts))
+        assert all(a["success"] == (a["outcome"] == "success") for a in attempts)
+        rates.append(m["success_rate"])
+        row = f"{m['successes']}/{m['attempts']} ({100 * m['success_rate']:.0f} %)"
+        assert any(ln.lstrip().startswith(f"{mount.index} ") and row in ln for ln in printed.splitlines()), printed
+    assert "-60, +50, +50" in printed
+    assert f"worst mount: {100 * min(rates):.0f} %" in printed
     # --resume runs nothing new.
     assert main(["--mounts", "2", "--trials-per-object", "1", "--objects", str(objs), "--out", str(out),
                  "--resume", "--no-overlays"]) == 0

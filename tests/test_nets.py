@@ -262,9 +262,39 @@ def test_output_tail_and_q_head_init():
         nets.build("ginnet", tail_gain=1.0)
 
 
-def test_bf16_helper_says_why():
+@pytest.mark.parametrize("flags,capability,bf16,names", [
+    ({"avx2", "amx_bf16", "amx_tile"}, "AVX512", True, "AMX-BF16"),
+    ({"avx2", "avx512f", "avx512_bf16"}, "AVX512", True, "AVX512-BF16"),
+    (set(), "AMX", True, "AMX-BF16"),                  # torch's own reading of the CPU
+    ({"avx2", "avx512f", "amx_tile"}, "AVX512", False, "no AMX/AVX512-BF16"),
+    ({"avx2", "fma"}, "AVX2", False, "no AMX/AVX512-BF16"),
+])
+def test_bf16_helper_says_why(monkeypatch, flags, capability, bf16, names):
+    from twin.perception import precision
+
+    monkeypatch.setattr(precision, "_cpu_flags", lambda: set(flags))
+    monkeypatch.setattr(torch.backends.cpu, "get_cpu_capability", lambda: capability)
     p = bf16_available("cpu")
-    assert isinstance(p, Precision) and isinstance(p.bf16, bool) and p.reason
+    assert isinstance(p, Precision) and p.bf16 is bf16
+    assert names in p.reason and f"capability {capability}" in p.reason, p.reason
+    assert ("fp32" in p.reason) is not bf16, p.reason
+
+
+def test_bf16_helper_reads_the_flags_of_this_cpu(monkeypatch):
+    from twin.perception import precision
+
+    flags = precision._cpu_flags()
+    try:
+        text = open("/proc/cpuinfo").read()
+    except OSError:
+        text = ""
+    line = next((ln for ln in text.splitlines() if ln.startswith("flags")), None)
+    assert flags == (set(line.split(":", 1)[1].split()) if line else set())
+    capability = torch.backends.cpu.get_cpu_capability()
+    expected = "amx_bf16" in flags or "avx512_bf16" in flags or "AMX" in capability.upper()
+    assert bf16_available("cpu").bf16 is expected
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    assert bf16_available("cuda") == Precision(False, "CUDA bf16 not supported; using fp32")
 
 
 def test_parameter_table(capsys):

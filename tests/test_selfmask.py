@@ -1,8 +1,7 @@
 """The robot's mask (twin.selfmask): the twin's own segmentation of the robot, reproduced from the
 joints, the camera pose and the intrinsics alone."""
-import time
-
 import numpy as np
+import pybullet as pb
 import pytest
 
 from twin import transforms as tf
@@ -102,19 +101,34 @@ def test_mask_of_random_postures_of_both_arms(twin, setup_config):
         assert iou(exact.render(joints, T, intr), seg) >= 0.95 or seg.sum() == 0
 
 
-@pytest.mark.slow
-def test_mask_cost_per_frame(twin, setup_config, capsys):
+def test_a_mask_is_one_render_at_its_scale_on_its_own_client(twin, setup_config, monkeypatch):
+    """What a mask costs, structurally: one TinyRenderer pass per frame at ``scale`` times the
+    image's resolution, on the client the mask made once, with the links wholly out of view (the
+    parked left arm) hidden and those in view (the right hand) drawn; the mask comes back at the
+    image's resolution.  (The time per frame is a benchmark's figure, not a test's:
+    ``python -m twin.selfmask`` prints it.)"""
     w, kin, intr, exact, default = twin
     T = moved(setup_config.extrinsics().matrix)
     joints = pose(w, kin, TARGETS[0])
-    for name, m in (("scale 1.0", exact), ("scale 0.5, dilate 2", default)):
-        m.render(joints, T, intr)
-        t0 = time.perf_counter()
-        for _ in range(3):
-            m.render(joints, T, intr)
-        ms = 1e3 * (time.perf_counter() - t0) / 3
-        with capsys.disabled():
-            print(f"\nrobot mask {intr.width} x {intr.height}, {name}: {ms:.0f} ms per frame")
+    for m, size in ((exact, (640, 480)), (default, (320, 240))):
+        c = m._kinematics.client
+        real, calls = c.getCameraImage, []
+
+        def spy(width, height, *args, real=real, calls=calls, **kwargs):
+            calls.append((width, height, kwargs.get("renderer")))
+            return real(width, height, *args, **kwargs)
+
+        monkeypatch.setattr(c, "getCameraImage", spy)
+        for _ in range(2):
+            assert m.render(joints, T, intr).shape == (intr.height, intr.width)
+        assert calls == [(*size, pb.ER_TINY_RENDERER)] * 2
+        assert m._kinematics.client is c
+        body = m._kinematics.body
+        hidden = {c.getJointInfo(body, link)[12].decode() for link, shown in m._shown.items() if not shown}
+        assert {"left_wrist", "left_hand_link", "l_gripper_l_finger"} <= hidden, hidden
+        in_view = {"right_wrist", "right_hand_link", "right_gripper_base_link", "r_gripper_l_finger",
+                   "r_gripper_r_finger"}
+        assert not in_view & hidden, hidden
 
 
 def test_joints_are_checked(twin, setup_config):

@@ -1,4 +1,6 @@
 """The sparse inference kernel: the same convolutions as the dense layers, on kept weights only."""
+import json
+
 import pytest
 import torch
 from torch import nn
@@ -161,3 +163,65 @@ def test_layers_the_kernel_cannot_compute_are_refused(layer):
     assert not sk.runs_on_kernel(layer)
     with pytest.raises(ValueError, match="zero-padded"):
         sk.SparseConv2d(layer)
+
+
+def _maps(model, x):
+    with torch.inference_mode():
+        return torch.cat(model(x.contiguous(memory_format=torch.channels_last)), 1)
+
+
+@needs_kernel
+def test_a_kernel_plan_gives_the_same_numbers_whatever_the_timings_say(monkeypatch):
+    """The per-layer choice is timed, and the kernels round differently: two models built while
+    the timings favour opposite kernels give different maps, and the same plan forced on both
+    gives bit-identical ones (a report's plan reused on --resume, or this machine's)."""
+    model = nets.build("sparse-grconvnet", k=0.1, seed=3)
+    x = torch.rand(1, 4, 224, 224)
+
+    def timed(sparse_wins):
+        sk._MEASURED.clear()
+        # each layer's sparse version times 1 ms, its dense one 2 ms (``sparsify`` times
+        # ``lambda: s(x)`` against ``lambda: m(x)``); the whole model wins or loses as asked
+        monkeypatch.setattr(sk, "_median_ms", lambda fn, runs, warmup=2: 1.0 if "s" in fn.__code__.co_freevars else 2.0)
+        monkeypatch.setattr(sk, "faster_whole", lambda *a, **k: sparse_wins)
+        return inference_model(model)
+
+    sparse_first = timed(True)
+    dense_first = timed(False)
+    assert sparse_first.kernel_plan.whole == "sparse" and dense_first.kernel_plan.whole == "dense"
+    a, b = _maps(sparse_first, x), _maps(dense_first, x)
+    assert not torch.equal(a, b) and float((a - b).abs().max()) < 1e-4      # different roundings
+    sk._MEASURED.clear()
+    forced = [inference_model(model, plan=m.kernel_plan) for m in (sparse_first, dense_first)]
+    assert torch.equal(_maps(forced[0], x), a) and torch.equal(_maps(forced[1], x), b)
+    assert forced[0].kernel_plan.to_dict() == sparse_first.kernel_plan.to_dict()
+    # A plan survives JSON (a report) unchanged; a malformed one is refused by name.
+    plan = sk.KernelPlan.from_dict(json.loads(json.dumps(sparse_first.kernel_plan.to_dict())), "report.json")
+    assert torch.equal(_maps(inference_model(model, plan=plan), x), a)
+    with pytest.raises(ValueError, match="report.json: 'whole' must be 'sparse' or 'dense'"):
+        sk.KernelPlan.from_dict({**plan.to_dict(), "whole": "fast"}, "report.json")
+
+
+@needs_kernel
+def test_this_machine_measures_a_plan_once_and_reuses_it(monkeypatch, tmp_path):
+    """``plan="machine"``: the first build measures and keeps the plan under the cache folder;
+    later builds apply it without timing anything."""
+    from twin.perception import precision
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    model = nets.build("sparse-grconvnet", k=0.1, seed=3)
+    sk._MEASURED.clear()
+    first = inference_model(model, plan="machine")
+    files = list((tmp_path / "baxter-twin" / "kernel-plans").glob("*.json"))
+    assert len(files) == 1 and precision.machine_plan(first.kernel_plan.key) == first.kernel_plan
+    sk._MEASURED.clear()
+
+    def no_timing(*a, **k):
+        raise AssertionError("a kept plan must not be timed again")
+
+    monkeypatch.setattr(sk, "_median_ms", no_timing)
+    monkeypatch.setattr(sk, "faster_whole", no_timing)
+    again = inference_model(model, plan="machine")
+    assert again.kernel_plan == first.kernel_plan
+    x = torch.rand(1, 4, 224, 224)
+    assert torch.equal(_maps(again, x), _maps(first, x))
