@@ -243,9 +243,7 @@ def attach_to_gripper(world, target: CharucoTarget = DEFAULT_TARGET,
         mass: kg; small, so that the constraint holds it with negligible sag.
         texture: PNG of the printed face (default: generated under ``calibration/``).
     """
-    import pybullet as pb
-
-    c = world.client
+    c = world.client      # a pybullet client: its constants too (the commands import no pybullet)
     cfg = world.robot_config.arm(arm)
     texture = Path(texture) if texture else ensure_texture(target)
     x0, y0 = -target.margin, -target.margin
@@ -259,7 +257,7 @@ def attach_to_gripper(world, target: CharucoTarget = DEFAULT_TARGET,
     normals = [[0, 0, -1]] * 4 + [[0, 0, 1]] * 4
     # Both windings on both faces: the renderer may cull either.
     indices = [0, 1, 2, 0, 2, 3, 0, 2, 1, 0, 3, 2, 4, 5, 6, 4, 6, 7, 4, 6, 5, 4, 7, 6]
-    vis = c.createVisualShape(pb.GEOM_MESH, vertices=verts, indices=indices, uvs=uvs, normals=normals)
+    vis = c.createVisualShape(c.GEOM_MESH, vertices=verts, indices=indices, uvs=uvs, normals=normals)
     body = c.createMultiBody(baseMass=mass, baseCollisionShapeIndex=-1, baseVisualShapeIndex=vis,
                              basePosition=[0, 0, 3])
     c.changeVisualShape(body, -1, textureUniqueId=c.loadTexture(str(texture)), rgbaColor=[1, 1, 1, 1])
@@ -272,7 +270,7 @@ def attach_to_gripper(world, target: CharucoTarget = DEFAULT_TARGET,
     s = c.getLinkState(world.robot, link)
     T_link_com = tf.from_pos_quat(s[2], s[3])
     pp, pq = tf.to_pos_quat(tf.inv(T_link_com) @ T_tcp_target)
-    cid = c.createConstraint(world.robot, link, body, -1, pb.JOINT_FIXED, [0, 0, 0],
+    cid = c.createConstraint(world.robot, link, body, -1, c.JOINT_FIXED, [0, 0, 0],
                              parentFramePosition=pp.tolist(), childFramePosition=[0, 0, 0],
                              parentFrameOrientation=pq.tolist(), childFrameOrientation=[0, 0, 0, 1])
     c.changeConstraint(cid, maxForce=1000.0)

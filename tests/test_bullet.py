@@ -1,4 +1,4 @@
-"""twin.sim.bullet: DIRECT clients and URDF loads without pybullet's C chatter on the output."""
+"""twin.bullet: DIRECT clients and URDF loads without pybullet's C chatter on the output."""
 import os
 import subprocess
 import sys
@@ -7,11 +7,11 @@ import textwrap
 import pybullet as pb
 import pytest
 
-from twin.sim.bullet import connect, load_urdf, quiet
+from twin.bullet import connect, load_urdf, quiet
 
 RAW = ("from pybullet_utils.bullet_client import BulletClient; import pybullet as pb; "
        "BulletClient(pb.DIRECT).disconnect(); print('done')")
-QUIET = ("from twin.sim.bullet import connect; c = connect(); c.stepSimulation(); "
+QUIET = ("from twin.bullet import connect; c = connect(); c.stepSimulation(); "
          "print('bodies', c.getNumBodies()); c.disconnect(); print('done')")
 
 # One link with a collision box and no <inertial>: pybullet warns "No inertial data for link".
@@ -59,7 +59,7 @@ def test_loading_a_link_without_inertia_is_quiet_and_a_missing_file_raises(bare_
     missing = tmp_path / "missing.urdf"
     done = _run(f"""
         import pybullet as pb
-        from twin.sim.bullet import connect, load_urdf
+        from twin.bullet import connect, load_urdf
         print("before", flush=True)
         c = connect()
         print("body", c.loadURDF({str(bare_urdf)!r}, [0, 0, 1], useFixedBase=True))
@@ -112,7 +112,7 @@ def test_load_urdf_drops_warnings_but_passes_errors_on(capfd):
 def test_quiet_captures_c_output_and_restores_the_descriptors_after_an_error():
     code = """
         import ctypes, os
-        from twin.sim.bullet import quiet
+        from twin.bullet import quiet
         print("before", flush=True)
         try:
             with quiet() as got:

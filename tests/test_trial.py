@@ -135,7 +135,8 @@ def test_the_touches_say_how_far_the_camera_had_the_objects_off():
     s = touch_summary(touched)
     assert s["attempts"] == 5 and s["touches"] == 5 and s["re_aimed"] == 5 and s["succeeded"] == 4
     assert s["object_offset_mm"] == pytest.approx(off.tolist(), abs=0.11) and s["offset_rms_mm"] <= 0.1
-    one_way = [{"success": True, "details": {"touches": [{"axis_deg": a, "error_mm": 4.0, "shift_mm": 4.0}]}}
+    one_way = [{"success": True, "details": {"touches": [{"peak_n": 15.0, "axis_deg": a, "error_mm": 4.0,
+                                                          "shift_mm": 4.0}]}}
                for a in (10.0, 12.0, 9.0, 190.0)]
     assert touch_summary(one_way)["re_aimed"] == 4 and "object_offset_mm" not in touch_summary(one_way)
     assert "object_offset_mm" in touch_summary(one_way + touched)

@@ -1,9 +1,10 @@
 """Baxter grasping twin: a PyBullet digital twin of a Rethink Baxter with a RealSense D435,
 and the Sparse-GRConvNet / Sparse-GINNet grasp networks (Edge-PopUp) that drive it.
 
-Layers, lowest first; a module imports only from its own layer or below (tests/test_layers.py).
+Layers, lowest first, ranked 0 to 6; a module imports only from its own layer or below, and
+PyBullet only in the kinematics and the simulation (tests/test_layers.py, which ranks every module):
 
-Core (pure: no scene, no robot, no network):
+Core (rank 0; pure: no scene, no robot, no network, no PyBullet):
     config          typed robot / camera / setup configuration from YAML
     validation      the one checker of values read from users' files
     paths           where the repository's data and installed packages are
@@ -12,27 +13,36 @@ Core (pure: no scene, no robot, no network):
     grasp           grasp rectangles and the rectangle metric
     grasp_geometry  image grasp <-> table grasp (depth, intrinsics, extrinsics)
     finger_clearance  do the open fingers come down clear? (depth image, gripper geometry); a touch re-aims
-    selfmask        the robot's own pixels in a frame, rendered from its joints and the camera pose
     safety          the one validation every robot command passes
-    ik, trajectory  PyBullet IK at Cartesian waypoints; ruckig jerk-limited trajectories
+    trajectory      ruckig jerk-limited trajectories
     outcomes        how an attempt ends (Outcome) and what the arm touched (Contact)
     objects         object sets (``objects/*.yaml``)
     watchdog        stops the arm when setpoints stop arriving
 
-Perception and learning:
+Kinematics (rank 1; PyBullet on clients of their own, no scene: they serve the real robot too):
+    bullet          PyBullet clients (quiet URDF loads); pybullet's errors turned into the callers' own
+    ik              forward kinematics and iterated PyBullet IK at Cartesian waypoints
+    selfmask        the robot's own pixels in a frame, rendered from its joints and the camera pose
+
+Perception and learning (rank 2):
     perception      crop, preprocessing, robot removal, grasp support, decoding, the grasp detector
     nets            GR-ConvNet, GI-NNet and their Edge-PopUp sparse versions, checkpoints
     datasets        Cornell, Jacquard and twin-generated data
-    datagen         the twin's own grasp dataset generator
 
-Robot and simulation:
-    drivers         the driver interface, its composition, the real Baxter and cameras
+Robot (rank 3):
+    drivers         the driver interface, its composition (the twin's driver reached by name only),
+                    the real Baxter and cameras
     ros             Baxter's ROS 1 interface from Python 3 (message types, rospy)
+
+Simulation (rank 4):
     sim             the PyBullet scene, simulated camera and driver, trial staging, clutter scenes,
                     preview, mirror
+    datagen         the twin's own grasp dataset generator (scenes and a floating gripper in PyBullet)
+
+Executive (rank 5):
     executive       one grasp attempt: perceive, plan, execute, judge
 
-Command lines (thin: parse, build, run):
+Command lines (rank 6; thin: parse, build, run; ``calibration`` and ``experiments`` too):
     trial           python -m twin.trial       grasp trials (one object, or clutter removal) with a report
     train           python -m twin.train       training (the Trainer)
     evaluate        python -m twin.evaluate    rectangle-metric accuracy

@@ -2,7 +2,8 @@
 
 A ``Kinematics`` owns its own DIRECT physics client holding a kinematic copy of the robot, so
 solving IK never disturbs the simulation (or needs one: it serves the real robot too).
-Poses are ``T_base_tcp`` (4x4, metres) of the arm's TCP link in the robot base frame.
+Poses are ``T_base_tcp`` (4x4, metres) of the arm's TCP link in the robot base frame.  A failure
+of that client comes out as ``KinematicsError``, not as ``pybullet.error``.
 """
 from __future__ import annotations
 
@@ -11,9 +12,14 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet as pb
 
-from twin.sim import bullet
+from twin import bullet
 from twin import transforms as tf
 from twin.config import ArmConfig, RobotConfig
+
+
+class KinematicsError(RuntimeError):
+    """The kinematics' own PyBullet client failed (e.g. it was disconnected); pybullet's message
+    says why."""
 
 
 @dataclass
@@ -72,6 +78,7 @@ class Kinematics:
         for j, v in zip(self._arm_idx, q):
             self.client.resetJointState(self.body, j, float(v))
 
+    @bullet.errors_as(KinematicsError)
     def fk(self, q) -> np.ndarray:
         """``T_base_tcp`` (4x4, m) for arm joint positions ``q`` (7, rad)."""
         self._set(q)
@@ -96,6 +103,7 @@ class Kinematics:
         """TCP position (3, m, base frame) for ``q``: the safety layer's workspace check."""
         return self.fk(q)[:3, 3]
 
+    @bullet.errors_as(KinematicsError)
     def ik(self, T_base_tcp: np.ndarray, rest: np.ndarray | None = None, seed: np.ndarray | None = None,
            position_tolerance: float = 5e-4, orientation_tolerance_deg: float = 0.25,
            max_rounds: int = 30, restarts: int = 3) -> IKResult:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass
+from typing import Protocol
 
 
 class Outcome(str, enum.Enum):
@@ -46,3 +47,22 @@ class Contact:
 
     def __str__(self) -> str:
         return f"{self.link}->{self.other}"
+
+
+class TablePoint(Protocol):
+    """A point on the table, robot base frame (m)."""
+
+    x: float
+    y: float
+
+
+class AttemptRecord(Protocol):
+    """What the staging of a trial reads and amends of an attempt's result (``twin.sim.stage``
+    judges clutter rounds by it); ``twin.executive.AttemptResult`` is one."""
+
+    outcome: Outcome
+    message: str
+
+    @property
+    def grasp_base(self) -> TablePoint | None:
+        """Where the chosen grasp is on the table; None: no grasp was chosen."""

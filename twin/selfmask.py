@@ -21,9 +21,10 @@ import cv2
 import numpy as np
 import pybullet as pb
 
+from twin import bullet
 from twin import transforms as tf
 from twin.config import Intrinsics, RobotConfig
-from twin.ik import Kinematics
+from twin.ik import Kinematics, KinematicsError
 
 __all__ = ["RobotMask", "render_intrinsics"]
 
@@ -184,6 +185,7 @@ class RobotMask:
         self._bounds = _VISUAL_BOUNDS[key]
         self._shown = dict.fromkeys(self._links, True)
 
+    @bullet.errors_as(KinematicsError)
     def set_joints(self, joints: dict[str, float]) -> None:
         """Put the model at ``joints`` (name -> rad or m); every movable joint not named goes to 0.
 
@@ -193,6 +195,7 @@ class RobotMask:
         Raises:
             ValueError: a name the URDF does not have, or a position that is not finite.
             RuntimeError: the mask was closed.
+            twin.ik.KinematicsError: its PyBullet client failed.
         """
         kin = self._kinematics
         if kin.client is None:
@@ -206,6 +209,7 @@ class RobotMask:
         for name, j in self._movable.items():
             kin.client.resetJointState(kin.body, j, float(joints.get(name, 0.0)))
 
+    @bullet.errors_as(KinematicsError)
     def render(self, joints: dict[str, float], T_base_camera: np.ndarray, intrinsics: Intrinsics) -> np.ndarray:
         """The robot's pixels in the image of a camera at ``T_base_camera``.
 
@@ -220,6 +224,7 @@ class RobotMask:
 
         Raises:
             ValueError: as :meth:`set_joints`; ``T_base_camera`` not a finite (4, 4) transform.
+            twin.ik.KinematicsError: its PyBullet client failed.
         """
         T = np.asarray(T_base_camera, dtype=float)
         if T.shape != (4, 4) or not np.all(np.isfinite(T)):

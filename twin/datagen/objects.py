@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pybullet as pb
 
-from twin.sim import bullet
+from twin import bullet
 from twin import paths
 from twin.config import ConfigError
 from twin.objects import (HELD_OUT_RANDOM_URDFS, TRAIN_RANDOM_URDFS, VALIDATION_RANDOM_URDFS,

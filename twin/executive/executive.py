@@ -238,7 +238,7 @@ class GraspExecutive:
             details.blocked_force_n = round(r.peak_force, 1)
             d.stop(arm)
             return PassOutcome(Outcome.BLOCKED, f"the descent stopped on contact, peak {r.peak_force:.1f} N: "
-                               f"{r.message}", touch=self._touch(plan, r, details), stop=r)
+                               f"{r.message}", touch=self.read_touch(plan, r, details), stop=r)
         hit = arm_hits(r.collisions)
         if hit:
             return self._retreated(Outcome.COLLISION, f"arm contact during the descent: {hit}")
@@ -308,7 +308,7 @@ class GraspExecutive:
             d.stop(arm)
         return PassOutcome(Outcome.SUCCESS if ok else Outcome.SLIPPED, why)
 
-    def _touch(self, plan: GraspPlan, stopped: ExecutionResult, details: AttemptDetails) -> TouchReading:
+    def read_touch(self, plan: GraspPlan, stopped: ExecutionResult, details: AttemptDetails) -> TouchReading:
         """What the wrench at a guarded stop says (a tip's touch, a push from the side, or
         neither), noted in ``details.touches``."""
         note = TouchNote(stopped.peak_force)

@@ -1,6 +1,6 @@
-"""The simulation layer: the PyBullet twin of the lab and everything that runs on it.
+"""The simulation layer: the PyBullet twin of the lab and everything that runs on it (its physics
+clients come from ``twin.bullet``, which the kinematics use as well).
 
-    bullet    physics clients (owned, quiet when loading URDFs)
     world     the scene: floor, table, Baxter, objects
     camera    the D435 rendered by PyBullet
     driver    the simulated Baxter behind the driver interface

@@ -16,7 +16,7 @@ import pybullet as pb
 from twin import transforms as tf
 from twin.config import ConfigError, SceneConfig
 from twin.objects import ObjectSpec
-from twin.sim import bullet
+from twin import bullet
 from twin.sim.world import PlacedObject, World
 
 #: The cluttered scenes, by their ``--scene`` name.

@@ -1,15 +1,19 @@
-"""The simulated Baxter: the driver interface implemented on a ``twin.sim.world.World``."""
+"""The simulated Baxter: the driver interface implemented on a ``twin.sim.world.World``.
+
+A PyBullet failure in any of its verbs (``pybullet.error``: the world's client disconnected, a
+body gone) comes out as ``DriverError``, as a real robot's fault does.
+"""
 from __future__ import annotations
 
 import functools
 
 import numpy as np
 
-from twin import safety
+from twin import bullet, safety
 from twin.camera import RGBDFrame
 from twin.sim.camera import SimCamera
 from twin.config import ConfigError, SetupConfig
-from twin.drivers.base import Driver, ExecutionResult
+from twin.drivers.base import FORWARDED_VERBS, Driver, DriverError, ExecutionResult
 from twin.ik import Kinematics
 from twin.outcomes import Contact
 from twin.sim.world import World
@@ -43,6 +47,7 @@ class SimBaxter(Driver):
     is_twin = True
 
     @classmethod
+    @bullet.errors_as(DriverError)
     def from_setup(cls, setup: SetupConfig, *, world: World) -> "SimBaxter":
         """Build from a setup file's settings on ``world`` (the twin; its owner closes it).
         Captured frames draw their depth noise from ``world.rng``."""
@@ -317,3 +322,12 @@ class SimBaxter(Driver):
         if self.T_base_camera is not None:
             frame.T_base_camera = self.T_base_camera.copy()
         return frame
+
+
+#: The verbs whose ``pybullet.error`` comes out as ``DriverError``: the whole driver interface
+#: (those inherited from ``Driver`` too: ``execute_trajectory`` streams on the world) and the
+#: twin's own sensing verbs.  (The arm's kinematics raise their own ``twin.ik.KinematicsError``.)
+SIM_VERBS = FORWARDED_VERBS + ("held_object", "contact_force", "contact_wrench")
+for _name in SIM_VERBS:
+    setattr(SimBaxter, _name, bullet.errors_as(DriverError)(getattr(SimBaxter, _name)))
+del _name

@@ -12,7 +12,10 @@ fingers are meant to reach them.
 
 ``PreviewDriver`` wraps any driver: ``execute_trajectory`` is previewed in the twin first and
 forwarded only if the preview passes; after it the twin is set to the robot's measured joint
-states (unless the twin *is* the robot, as with the simulated driver).
+states (unless the twin *is* the robot, as with the simulated driver).  A PyBullet failure in
+the twin comes out of its verbs as ``DriverError``.  ``preview_driver`` builds one from a setup
+file; the driver composition (``twin.drivers.create_driver``, ``with_preview``) reaches it by
+name (``twin.drivers.compose.PREVIEW``), so that the drivers import no simulator.
 
 Which link pairs are never checked against each other (``TwinPreview.ignored_pairs``):
 
@@ -41,7 +44,8 @@ from typing import Iterable, Mapping
 
 import numpy as np
 
-from twin import safety
+from twin import bullet, safety
+from twin.config import ConfigError, SetupConfig
 from twin.drivers.base import Driver, DriverDecorator, DriverError, ExecutionResult
 from twin.trajectory import JointTrajectory
 
@@ -368,6 +372,7 @@ class PreviewDriver(DriverDecorator):
         self.owns_world = owns_world
         self.last_report: PreviewReport | None = None
 
+    @bullet.errors_as(DriverError)
     def connect(self) -> None:
         self.inner.connect()
         if self.mirror:
@@ -380,6 +385,7 @@ class PreviewDriver(DriverDecorator):
     def __exit__(self, *exc):
         self.close()
 
+    @bullet.errors_as(DriverError)
     def close(self) -> None:
         """Disconnect, and close the preview's world if it was built for this wrapper (the end
         of a ``with`` block does this)."""
@@ -389,6 +395,7 @@ class PreviewDriver(DriverDecorator):
             if self.owns_world:
                 self.world.close()
 
+    @bullet.errors_as(DriverError)
     def sync_twin(self) -> None:
         """Set the twin's arms and fingers to the robot's measured state."""
         from twin.sim.mirror import sync_twin
@@ -396,6 +403,7 @@ class PreviewDriver(DriverDecorator):
         sync_twin(self.world, self.inner)
 
     # ------------------------------------------------------------------ the point of it
+    @bullet.errors_as(DriverError)
     def execute_trajectory(self, arm: str, trajectory: JointTrajectory, *,
                            stop_force: float | None = None) -> ExecutionResult:
         """Preview ``trajectory`` in the twin; forward it to the robot only if it passes
@@ -404,6 +412,7 @@ class PreviewDriver(DriverDecorator):
         Raises:
             PreviewError: the twin found a collision or a workspace exit (nothing is sent).
             safety.SafetyError, DriverError: from the inner driver.
+            DriverError: PyBullet failed in the twin.
         """
         if not self.inner.is_connected:
             raise DriverError(f"{type(self.inner).__name__} is not connected: call connect() first")
@@ -419,3 +428,30 @@ class PreviewDriver(DriverDecorator):
         finally:
             if self.mirror and self.inner.is_connected:
                 self.sync_twin()
+
+
+@bullet.errors_as(DriverError)
+def preview_driver(setup: SetupConfig, inner: Driver, world=None) -> PreviewDriver:
+    """``inner`` wrapped in a ``PreviewDriver``, checking on ``world`` (default: a hidden twin of
+    ``setup``'s robot and scene, owned by the wrapper): what ``twin.drivers.with_preview`` builds.
+
+    Raises:
+        ConfigError: ``driver.preview_options`` that ``TwinPreview`` does not take.
+        DriverError: PyBullet failed building the twin or its check.
+    """
+    from twin.sim.world import World
+
+    own_world = world is None
+    if own_world:
+        world = World(setup.robot, setup.scene)
+    if setup.camera.housing and world.camera_body is None:
+        # The camera on its torso mount, where the calibration says it is: the preview refuses
+        # trajectories that would run the arm into it.
+        world.add_camera_body(setup.extrinsics().matrix, collide=True)
+    try:
+        check = TwinPreview(world, workspace=setup.workspace, **dict(setup.driver.preview_options))
+    except (TypeError, ValueError) as exc:
+        if own_world:
+            world.close()
+        raise ConfigError(f"{setup.source}: driver: preview_options: {exc}") from None
+    return PreviewDriver(inner, check, owns_world=own_world)

@@ -1,16 +1,18 @@
 """Grasp attempts staged and judged in the twin: each attempt places its object anew and the
 judge reads the object's true pose; a clutter round lays out several objects at once and the
-judge names whichever one came up."""
+judge names whichever one came up.  A judge's PyBullet failure comes out as ``DriverError``, as
+the twin driver's do."""
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
 
+from twin import bullet
 from twin.config import SetupConfig
-from twin.executive import AttemptResult
+from twin.drivers.base import DriverError
 from twin.objects import ObjectSpec
-from twin.outcomes import Outcome
+from twin.outcomes import AttemptRecord, Outcome
 from twin.sim import clutter
 from twin.sim.world import World
 
@@ -27,6 +29,7 @@ class TwinJudge:
     def __init__(self, world: World, name: str, min_lift: float = 0.10):
         self.world, self.name, self.min_lift = world, name, min_lift
 
+    @bullet.errors_as(DriverError)
     def verify(self, driver, arm: str) -> tuple[bool, str]:
         o = self.world.objects[self.name]
         rise = float(self.world.object_pose(self.name)[2, 3] - o.rest_z)
@@ -102,6 +105,7 @@ class ClutterJudge:
         self.lifted: list[str] = []          # set by ``verify``
         self.between: str | None = None      # set by ``verify``
 
+    @bullet.errors_as(DriverError)
     def verify(self, driver, arm: str) -> tuple[bool, str]:
         w = self.world
         self.lifted = [n for n, p in self.start.items() if w.object_pose(n)[2, 3] - p[2] >= self.min_lift]
@@ -117,7 +121,7 @@ class ClutterJudge:
         now = {n: float(np.linalg.norm(self.world.object_pose(n)[:3, 3] - p)) for n, p in self.start.items()}
         return {n: d for n, d in now.items() if d > DISTURB_DISTANCE}
 
-    def target(self, result: AttemptResult) -> str | None:
+    def target(self, result: AttemptRecord) -> str | None:
         """The object the attempt went for (``AttemptEffect.target``)."""
         if self.between is not None:
             return self.between
@@ -158,7 +162,7 @@ class ClutterStage:
         """The judge of the next attempt (made before it starts)."""
         return ClutterJudge(self.world)
 
-    def conclude(self, judge: ClutterJudge, result: AttemptResult) -> AttemptEffect:
+    def conclude(self, judge: ClutterJudge, result: AttemptRecord) -> AttemptEffect:
         """After an attempt: its outcome made ``multiple_objects`` when two or more objects came
         up, ``disturbed`` when nothing came up but another object moved (``DISTURBABLE``); the
         objects off the table removed from the world.  What it did."""

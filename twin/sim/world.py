@@ -17,7 +17,7 @@ import numpy as np
 import pybullet as pb
 from scipy.spatial.transform import Rotation
 
-from twin.sim import bullet
+from twin import bullet
 from twin.sim.camera import Lighting, set_scene_lighting
 from twin import paths
 from twin import transforms as tf

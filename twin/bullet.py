@@ -1,4 +1,9 @@
-"""PyBullet connections and URDF loading for the twin, with pybullet's C chatter kept quiet.
+"""PyBullet connections and URDF loading, with pybullet's C chatter kept quiet; pybullet's
+errors turned into the callers' own (:func:`errors_as`).
+
+The kinematics layer (``twin.ik``, ``twin.selfmask``: IK and the robot's own pixels, on a DIRECT
+client of their own) and the simulation (``twin.sim``, ``twin.datagen``) connect through here;
+nothing above them sees ``pybullet.error``.
 
 ``pybullet_utils.bullet_client.BulletClient`` prints ``argv[0]=`` from C on every DIRECT
 connection (bullet3 issue #4514); the data generator and the IK solver open many, so
@@ -24,7 +29,7 @@ from dataclasses import dataclass
 import pybullet as pb
 from pybullet_utils.bullet_client import BulletClient
 
-__all__ = ["Captured", "QuietClient", "connect", "load_urdf", "quiet"]
+__all__ = ["Captured", "QuietClient", "connect", "errors_as", "load_urdf", "quiet"]
 
 
 _LIBC = None
@@ -183,3 +188,25 @@ def connect(gui: bool = False) -> QuietClient:
     if client._client < 0:  # not connected: pybullet's reason is worth seeing, not "argv[0]="
         sys.stderr.write(out.text)
     return client
+
+
+def errors_as(error: type[Exception]):
+    """A decorator: ``pybullet.error`` raised inside the function comes out as ``error`` (chained
+    to it, with pybullet's message), so that the layers above need not import pybullet to
+    catch it.  Other exceptions pass unchanged.
+
+    Args:
+        error: the exception class raised instead, built from one message string (e.g.
+            ``twin.drivers.base.DriverError``).
+    """
+    def decorate(fn):
+        @functools.wraps(fn)
+        def wrapper(*args, **kwargs):
+            try:
+                return fn(*args, **kwargs)
+            except pb.error as exc:
+                raise error(f"pybullet: {exc}") from exc
+
+        return wrapper
+
+    return decorate
