@@ -60,11 +60,10 @@ def test_blocked_descent_is_reported_blocked_not_a_fault(setup_config, guard):
 
 
 def test_a_descent_stopped_by_one_finger_is_re_aimed_from_the_wrench(setup_config):
-    """The finger check off, a grasp 12 mm off the spice jar's axis puts one finger on its top:
-    the guarded descent stops there, the wrench says which finger touched and where, and the
-    executive moves the grasp back over the jar, descends again and closes on it (this light,
-    smooth jar then slips from the compliant pads at the lift, as it does from a centred grasp)."""
-
+    """``TouchReAim``.  The finger check off, a grasp 12 mm off the spice jar's axis puts one
+    finger on its top: the guarded descent stops there, the wrench says which finger touched and
+    where, and the executive moves the grasp back over the jar (within 3 mm of its axis), descends
+    again without a stop and closes on the jar, not beside it."""
     jar = load_object_set("set1").get("spice_jar")
     with World(setup_config.robot, SceneConfig(finger_stiffness=3e4)) as w:
         d = create_driver(setup_config, world=w)
@@ -75,17 +74,244 @@ def test_a_descent_stopped_by_one_finger_is_re_aimed_from_the_wrench(setup_confi
                                 config=ExecutiveConfig(guard_force=DEFAULT_GUARD_FORCE, finger_check=False)) as ex:
                 d.gripper_calibrate(setup_config.driver.arm)
                 r = ex.attempt(TwinJudge(w, "spice_jar"))
-            assert r.outcome in ("success", "slipped"), r.message
-            assert r.details.gap_after_close_m > 0.03           # closed on the jar, not beside it
+            assert r.details.gap_after_close_m > 0.03, r.message      # closed on the jar, not beside it
+            assert "between the fingers" in r.message, r.message
             descents = [m for m in r.details.motions if m.motion == "descent"]
             assert len(descents) == 2 and descents[0].stopped_by_contact and not descents[1].stopped_by_contact
+            assert [m.motion for m in r.details.motions].count("up from the touch") == 1
             (touch,) = r.details.touches
             # The finger on the jar's side touched, beyond its pad's inner face (23 mm from the
             # TCP), and the grasp moved toward that finger by about the 12 mm it was off.
             assert touch.re_aimed and abs(touch.contact) > 0.020, touch
             assert np.sign(touch.shift) == np.sign(touch.contact), touch
             assert 0.008 < abs(touch.shift) < 0.016, touch
+            assert abs(r.grasp_base.x - top[0]) < 0.003 and abs(r.grasp_base.y - top[1]) < 0.003, r.grasp_base
             assert r.details.blocked_force_n <= DEFAULT_GUARD_FORCE + 10.0
+            assert r.to_dict()["details"]["touches"][0]["shift_mm"] == round(touch.shift * 1e3, 1)
+
+
+def _calibrated_off(setup_config, tmp_path, dx):
+    """The setup with the executive's camera pose ``dx`` m off in base x (a hand-eye error): the
+    twin renders from the true pose, the frames carry the wrong one."""
+    from twin import paths
+    from twin.config import SetupConfig
+
+    cal = (paths.ROOT / "calibration" / "T_base_camera.yaml").read_text()
+    (tmp_path / "off.yaml").write_text(cal.replace("translation: [0.25, 0.04, 0.45]",
+                                                   f"translation: [{0.25 + dx}, 0.04, 0.45]"))
+    text = (paths.CONFIGS_DIR / "sim.yaml").read_text().replace("../", f"{paths.ROOT}/")
+    text = text.replace(f"extrinsics: {paths.ROOT}/calibration/T_base_camera.yaml",
+                        f"extrinsics: {tmp_path}/off.yaml\n  true_extrinsics: {paths.ROOT}/calibration/T_base_camera.yaml")
+    (tmp_path / "off_setup.yaml").write_text(text)
+    return SetupConfig.from_yaml(tmp_path / "off_setup.yaml")
+
+
+def test_a_calibration_error_is_felt_by_the_touch_and_re_aimed(setup_config, tmp_path):
+    """``TouchReAim`` as the robot meets it: the camera pose 12 mm off, the frame shows the jar
+    12 mm from where it is; the finger check finds the grasp clear in the frame, a tip lands on the
+    jar's top, and the touch measures the error (within 3 mm of the 12 mm) and moves the grasp by it."""
+    setup = _calibrated_off(setup_config, tmp_path, 0.012)
+    from scripted import PoseDetector
+
+    jar = load_object_set("set1").get("spice_jar")
+    with World(setup.robot, setup.scene) as w:
+        d = create_driver(setup, world=w)
+        with d:
+            top = placed_top(w, jar, (0.65, -0.20), 0.0)
+            det = PoseDetector(w, "spice_jar", [(0.0, 0.0, 0.0, 0.046)], T_true=setup.true_extrinsics().matrix)
+            with GraspExecutive(d, det, setup.driver.arm, w.table_top_z, setup.workspace,
+                                config=ExecutiveConfig.from_settings(setup.executive)) as ex:
+                d.gripper_calibrate(setup.driver.arm)
+                r = ex.attempt(TwinJudge(w, "spice_jar"))
+    (touch,) = r.details.touches
+    assert touch.re_aimed and touch.error is not None, touch
+    # the closing direction is base x either way round: the error along it is the 12 mm
+    assert abs(abs(touch.error) - 0.012) < 0.003 and abs(abs(touch.shift) - 0.012) < 0.003, touch
+    assert abs(r.grasp_base.x - top[0]) < 0.004, (r.grasp_base, top)
+    assert r.details.gap_after_close_m > 0.03, r.message
+
+
+@pytest.fixture(scope="module")
+def jar_twin(setup_config):
+    """One twin for the tests that touch the heavy spice jar: (world, driver)."""
+    jar = dataclasses.replace(load_object_set("set1").get("spice_jar"), mass=3.0, friction=1.0)
+    with World(setup_config.robot, SceneConfig(finger_stiffness=3e4)) as w:
+        d = create_driver(setup_config, world=w)
+        with d:
+            d.gripper_calibrate(setup_config.driver.arm)
+            w.jar_top = placed_top(w, jar, (0.65, -0.20), 0.0)
+            yield w, d
+
+
+def _touched(setup_config, jar_twin, offset=0.012, **config):
+    """A real guarded descent onto the heavy jar's top, ``offset`` m off its axis (the finger
+    check off): the executive, the plan, the attempt's history and what the wrench said at the
+    stop (None where the descent did not stop)."""
+    from scripted import PoseDetector
+    from twin.executive import AttemptDetails, History
+
+    w, d = jar_twin
+    det = PoseDetector(w, "spice_jar", [(offset, 0.0, 0.0, 0.046), (0.0, 0.0, math.pi / 2, 0.046)])
+    ex = GraspExecutive(d, det, setup_config.driver.arm, w.table_top_z, setup_config.workspace,
+                        config=ExecutiveConfig(finger_check=False, **config))
+    frame, detection = ex.perceive()
+    plan, _ = ex.plan(frame, detection)
+    details = ex.details = AttemptDetails()
+    ex.motions.run(plan.approach, "approach", details)
+    history = History(frame, detection, details, plan, plan)
+    if not offset:
+        return ex, plan, history, None
+    stop = ex.motions.run(plan.descent, "descent", details, stop_force=ex.config.guard_force)
+    assert stop.stopped_by_contact, "the descent must stop on the jar's top"
+    d.stop(ex.arm)
+    return ex, plan, history, ex.read_touch(plan, stop, details)
+
+
+def _axis_shift(a, b, yaw):
+    return float((b.grasp.position - a.grasp.position)[:2] @ [math.cos(yaw), math.sin(yaw)])
+
+
+def test_the_other_tip_touching_after_a_re_aim_centres_between_the_two_edges(setup_config, jar_twin):
+    """``CentreBetweenTouches``: the tip that touched now is on the other side of the last one,
+    which re-aimed the grasp: both edges are known and the grasp goes to the middle between them
+    (``centre_between_touches``), from above the touch, instead of a plain re-aim."""
+    from twin.executive import CentreBetweenTouches, PassOutcome, TouchNote, TouchReAim
+    from twin.finger_clearance import centre_between_touches
+
+    ex, plan, history, reading = _touched(setup_config, jar_twin)
+    with ex:
+        out = PassOutcome(Outcome.BLOCKED, "stopped", touch=reading)
+        a = reading.contact
+        assert a is not None and ex.fingers.touched(a) == "tip"
+        centring = CentreBetweenTouches()
+        assert not centring.applies(out, history, ex)         # the first touch of this candidate
+        last = TouchNote(15.0, axis=plan.seen.yaw)
+        last.set_contact(-a)
+        last.set_error(0.004)
+        last.set_shift(-0.006)
+        history.details.touches.insert(0, last)                # as if the other tip had touched before
+        assert centring.applies(out, history, ex) and TouchReAim().applies(out, history, ex)
+        again = centring.next_plan(out, history, ex)
+    assert again is not None and reading.note.between_touches and reading.note.re_aimed
+    want = centre_between_touches(a, last.contact, last.shift)
+    assert reading.note.shift == pytest.approx(want, abs=1e-4)
+    assert _axis_shift(plan, again, plan.seen.yaw) == pytest.approx(want, abs=1e-6)
+    assert history.details.motions[-1].motion == "up from the touch"
+    assert jar_twin[1].tcp_pose(ex.arm)[2, 3] > jar_twin[0].jar_top[2] + ex.config.min_clearance - 0.01
+    ex.motions.retreat()
+
+
+def test_a_push_from_the_side_moves_along_it_and_half_way_back_after_one_the_other_way(setup_config, jar_twin):
+    """``SidePush``: a push along the closing direction moves the grasp along it by at most half a
+    tip (``side_shift``); after a push the other way that re-aimed, half way back.  (The arm waits
+    above a grasp centred on the jar, so the frame leaves room both ways; the pushes are given.)"""
+    from twin.executive import PassOutcome, SidePush, TouchNote, TouchReading
+    from twin.finger_clearance import side_shift
+
+    ex, plan, history, _ = _touched(setup_config, jar_twin, offset=0.0)
+    push = SidePush()
+    with ex:
+        first = TouchNote(15.0, side_push=9.0, axis=plan.seen.yaw)
+        history.details.touches = [first]
+        out = PassOutcome(Outcome.BLOCKED, "stopped", touch=TouchReading(first, push=9.0))
+        assert push.applies(out, history, ex)
+        step = side_shift(plan.frame, plan.seen, ex.fingers, plan.table_here, 9.0).shift
+        again = push.next_plan(out, history, ex)
+        assert again is not None and 0 < step <= ex.fingers.tip_size / 2
+        assert first.shift == pytest.approx(step, abs=1e-4) and not first.between_pushes
+        assert _axis_shift(plan, again, plan.seen.yaw) == pytest.approx(step, abs=1e-6)
+        assert history.details.motions[-1].motion == "up from the touch"
+        # pushed back the other way on the next descent: half way back
+        back = TouchNote(15.0, side_push=-9.0, axis=plan.seen.yaw)
+        history.details.touches.append(back)
+        history.last_plan = again
+        third = push.next_plan(PassOutcome(Outcome.BLOCKED, "stopped", touch=TouchReading(back, push=-9.0)),
+                               history, ex)
+        assert third is not None and back.between_pushes, back
+        assert back.shift == pytest.approx(-0.5 * first.shift, abs=1e-4)
+        assert _axis_shift(again, third, plan.seen.yaw) == pytest.approx(-0.5 * step, abs=2e-4)
+        ex.motions.retreat()
+
+
+def test_the_re_aim_budget_and_switches_are_said_in_the_touch_note(setup_config, jar_twin):
+    """No re-aims left (``touch_retries``), or the re-aim for such a touch switched off: the
+    loop says so in the touch's note and makes no plan (the attempt then retreats, blocked)."""
+    from twin.config import RecoverySettings
+    from twin.executive import PassOutcome
+
+    for config, why in (({"touch_retries": 0}, "no re-aims left (touch_retries 0)"),
+                        ({"recoveries": RecoverySettings(touch_reaim=False, centring=False)},
+                         "centring, touch_reaim off")):
+        ex, plan, history, reading = _touched(setup_config, jar_twin, **config)
+        with ex:
+            assert ex.recoveries.re_aim(PassOutcome(Outcome.BLOCKED, "stopped", touch=reading), history) is None
+            assert why in reading.note.why_not and not reading.note.re_aimed
+            ex.motions.retreat()
+
+
+def test_both_fingers_touched_tries_the_frame_s_next_candidate_within_the_budget(setup_config, jar_twin):
+    """``TryNextCandidate``: with a tip's touch on each side the object does not fit this way;
+    the frame's next candidate (here the same jar across the other way) is planned from neutral,
+    and said in ``details.next_candidate``; with ``second_tries`` 0 nothing more is tried.  One
+    side touched twice, or a touch between the pads, is not both fingers."""
+    from twin.executive import NextCandidate, PassOutcome, TouchNote
+
+    ex, plan, history, reading = _touched(setup_config, jar_twin)
+    with ex:
+        ex.motions.retreat()
+        out = PassOutcome(Outcome.BLOCKED, "stopped")
+        a = reading.contact
+        assert not history.both_fingers_touched(ex.fingers)
+        other = TouchNote(15.0)
+        other.set_contact(-a)
+        history.details.touches.append(other)
+        assert history.both_fingers_touched(ex.fingers)
+        again = ex.recoveries.second_try(out, history)
+        assert again is not None and again.index == 1 and history.details.next_candidate == NextCandidate(1)
+        assert history.candidate is again and history.second_tries == 1
+        assert history.touches_before == len(history.details.touches)
+        assert ex.recoveries.second_try(out, history) is None          # the budget is spent
+    between = TouchNote(15.0)
+    between.set_contact(0.004)
+    same = TouchNote(15.0)
+    same.set_contact(a * 1.1)
+    history.details.touches = [reading.note, same, between]
+    assert not history.both_fingers_touched(ex.fingers)
+
+
+def test_a_descent_that_pushed_the_object_away_looks_again(setup_config):
+    """``LookAgain``: a light cube under the outside of one finger is pushed along the table below
+    the guard and the fingers close on nothing; the object has moved, so a fresh frame is taken
+    and its best candidate (where the cube is now) tried, once.  Switched off, the attempt ends
+    as it was."""
+    from scripted import PoseDetector
+    from twin.config import RecoverySettings
+
+    cube = dataclasses.replace(load_object_set("set1").get("toy_cube"), mass=0.01)
+    with World(setup_config.robot, setup_config.scene) as w:
+        d = create_driver(setup_config, world=w)
+        with d:
+            d.gripper_calibrate(setup_config.driver.arm)
+            for look in (True, False):
+                w.remove_objects()
+                start = placed_top(w, cube, (0.65, -0.20), 0.0)
+                det = PoseDetector(w, "toy_cube", [(0.035, 0.0, 0.0, 0.046)], [(0.0, 0.0, 0.0, 0.046)])
+                config = ExecutiveConfig(finger_check=False, recoveries=RecoverySettings(look_again=look))
+                with GraspExecutive(d, det, setup_config.driver.arm, w.table_top_z, setup_config.workspace,
+                                    config=config) as ex:
+                    r = ex.attempt(TwinJudge(w, "toy_cube"))
+                descents = [m for m in r.details.motions if m.motion == "descent"]
+                assert r.details.pushed_n is not None and r.details.pushed_n >= ex.config.touch_force, r.message
+                assert not descents[0].stopped_by_contact
+                if look:
+                    assert det.calls == 2 and len(descents) == 2
+                    assert r.details.next_candidate.to_dict() == {"index": 0, "looked_again": True}
+                    moved_to = det.top()
+                    assert np.linalg.norm(moved_to[:2] - start[:2]) > 0.003      # it was pushed
+                    assert r.details.gap_after_close_m > 0.02, r.message        # the second close found it
+                else:
+                    assert det.calls == 1 and len(descents) == 1 and r.details.next_candidate is None
+                    assert r.outcome == "no_contact", r.message
 
 
 @pytest.mark.parametrize("offset, expected", [(0.012, "moved"), pytest.param(0.0, "as is", marks=pytest.mark.slow)])

@@ -48,7 +48,7 @@ class GraspExecutive:
                  config: ExecutiveConfig | None = None, speed_scale: float | None = None):
         self.driver, self.detector, self.arm = driver, detector, arm
         self.arm_cfg = driver.arm_config(arm)
-        self.table_z, self.workspace = table_z, workspace
+        self.table_z, self._workspace = table_z, workspace
         self.kin = kinematics or Kinematics(driver.robot, arm)
         self.config = c = config or ExecutiveConfig()
         self.speed_scale = driver.speed_scale if speed_scale is None else speed_scale
@@ -61,6 +61,15 @@ class GraspExecutive:
         self.motions = Motions(driver, arm, self.arm_cfg, self.kin, c, table_z, self.speed_scale)
         self.recoveries = RecoveryLoop(self)
         self.details = AttemptDetails()            # the attempt under way (the last one, after it)
+
+    @property
+    def workspace(self) -> Workspace | None:
+        """The box the grasps must lie in (the planner's)."""
+        return self._workspace
+
+    @workspace.setter
+    def workspace(self, box: Workspace | None) -> None:
+        self._workspace = self.planner.workspace = box
 
     # ------------------------------------------------------------------ the scene's memory
     @property
