@@ -40,7 +40,9 @@ Simulation (rank 4):
     datagen         the twin's own grasp dataset generator (scenes and a floating gripper in PyBullet)
 
 Executive (rank 5):
-    executive       one grasp attempt: perceive, plan, execute, judge
+    executive       one grasp attempt: perceive, plan, execute, judge, recover
+                    (records: what an attempt saw and did; planner: candidate filters and motion
+                    planning; motions; recoveries: the strategies and their loop; judges; settings)
 
 Command lines (rank 6; thin: parse, build, run; ``calibration`` and ``experiments`` too):
     trial           python -m twin.trial       grasp trials (one object, or clutter removal) with a report
