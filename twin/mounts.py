@@ -129,7 +129,7 @@ def write_setup(setup: SetupConfig, mount: Mount, kind: str, folder: Path) -> Pa
     cam = raw["camera"]
     cam["intrinsics"] = str(setup.camera.intrinsics.resolve())
     true = setup.camera.true_extrinsics or setup.camera.extrinsics
-    cam["extrinsics"] = str(ext)
+    cam["extrinsics"] = str(Path(ext).resolve())
     if kind == "mount":
         cam.pop("true_extrinsics", None)
     else:
