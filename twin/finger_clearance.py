@@ -158,22 +158,21 @@ class SurfacePoints:
 
         A footprint counts as hit when at least ``min_points`` surface points in it stand above
         what sweeps it (single noisy depth pixels do not)."""
-        p = self.xyz
-        a, b = self._along_across(position, yaw)
         # The table itself is never in the way (the grasp height keeps the tips above it): only
         # what stands on it counts, so the table's depth noise does not.
-        above = p[:, 2] > self.table_z + TABLE_TOLERANCE
+        p = self._standing()
+        a, b = self._along_across(position, yaw, p)
         dz = p[:, 2] - position[2]
         m, half = fingers.margin, fingers.gap_open / 2
         tip_b = fingers.tip_size / 2 + m
-        band = (np.abs(b) <= tip_b) & above
+        band = np.abs(b) <= tip_b
         reach = fingers.reach
         footprints = {
             "near finger": band & (a <= -half + m) & (a >= -reach - m),
             "far finger": band & (a >= half - m) & (a <= reach + m),
         }
         bottoms = {"near finger": -fingers.tip_below_tcp, "far finger": -fingers.tip_below_tcp}
-        palm = (np.abs(a) <= fingers.palm_half[0] + m) & (np.abs(b) <= fingers.palm_half[1] + m) & above
+        palm = (np.abs(a) <= fingers.palm_half[0] + m) & (np.abs(b) <= fingers.palm_half[1] + m)
         footprints["palm"], bottoms["palm"] = palm, fingers.palm_above_tcp
         margin, where, clear = math.inf, "", True
         for name, inside in footprints.items():
@@ -204,15 +203,15 @@ class SurfacePoints:
         at 45 degrees, 10 mm.  An object no wider across than two tips is centred on; a wider one
         is moved only as far as it takes to put the tips ``ACROSS_INSET`` inside its edges.  At
         most ``max_shift``; 0 where nothing stands between the pads."""
-        p = self.xyz
+        p = self._standing()
         if not len(p):
             return 0.0
-        a, b = self._along_across(position, yaw)
+        a, b = self._along_across(position, yaw, p)
         t = fingers.tip_size / 2
         reach = t + max_shift + 0.02
         dz = p[:, 2] - position[2]
         held = ((np.abs(a) < fingers.gap_open / 2 - fingers.margin) & (np.abs(b) <= reach)
-                & (p[:, 2] > self.table_z + TABLE_TOLERANCE) & (dz > -fingers.tip_below_tcp))
+                & (dz > -fingers.tip_below_tcp))
         if np.count_nonzero(held) < min_points:
             return 0.0
         n = int(math.ceil(reach / ACROSS_BIN))
@@ -243,16 +242,26 @@ class SurfacePoints:
         """The room (m) beside the near (closing coordinate below 0) and the far pad of a grasp
         at ``position`` closing along ``yaw``: how far inside each pad's inner face the nearest
         surface standing above the tips' bottom lies (+inf where nothing does)."""
-        p = self.xyz
-        a, b = self._along_across(position, yaw)
-        band = (np.abs(b) <= fingers.tip_size / 2 + fingers.margin) & (p[:, 2] > self.table_z + TABLE_TOLERANCE)
+        p = self._standing()
+        a, b = self._along_across(position, yaw, p)
+        band = np.abs(b) <= fingers.tip_size / 2 + fingers.margin
         return self._rooms(a, band, p[:, 2] - position[2], fingers, min_points)
 
-    def _along_across(self, position: np.ndarray, yaw: float) -> tuple[np.ndarray, np.ndarray]:
-        """The points' coordinates (m) along the closing direction ``yaw`` and across it, from
-        ``position``."""
+    def _standing(self) -> np.ndarray:
+        """The points that stand on the table (above ``table_z + TABLE_TOLERANCE``), in their order:
+        the only ones the checks of a pose look at, picked once for the many poses ``refine`` tries."""
+        of = getattr(self, "_standing_of", None)
+        if of is None or of[0] is not self.xyz or of[1] != self.table_z:
+            self._standing_of = (self.xyz, self.table_z)
+            self._standing_xyz = self.xyz[self.xyz[:, 2] > self.table_z + TABLE_TOLERANCE]
+        return self._standing_xyz
+
+    def _along_across(self, position: np.ndarray, yaw: float, p: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The coordinates (m) of the points ``p`` (default all) along the closing direction ``yaw``
+        and across it, from ``position``."""
+        p = self.xyz if p is None else p
         ca, sa = math.cos(yaw), math.sin(yaw)
-        dx, dy = self.xyz[:, 0] - position[0], self.xyz[:, 1] - position[1]
+        dx, dy = p[:, 0] - position[0], p[:, 1] - position[1]
         return dx * ca + dy * sa, -dx * sa + dy * ca
 
     @staticmethod

@@ -75,8 +75,10 @@ class Kinematics:
             self.client = None
 
     def _set(self, q):
-        for j, v in zip(self._arm_idx, q):
-            self.client.resetJointState(self.body, j, float(v))
+        # One call for the 7 joints: the same positions and zero velocities as one
+        # resetJointState per joint, for a seventh of the cost (each reset updates the body).
+        self.client.resetJointStatesMultiDof(self.body, self._arm_idx, [[float(v)] for v in q],
+                                             targetVelocities=[[0.0]] * len(self._arm_idx))
 
     @bullet.errors_as(KinematicsError)
     def fk(self, q) -> np.ndarray:
@@ -85,9 +87,11 @@ class Kinematics:
         s = self.client.getLinkState(self.body, self.tcp, computeForwardKinematics=True)
         return tf.from_pos_quat(s[4], s[5])
 
-    def _jacobian(self, q) -> np.ndarray:
-        """Geometric Jacobian (6x7: linear over angular) of the TCP in the base frame."""
-        self._set(q)
+    def _jacobian(self, q, is_set: bool = False) -> np.ndarray:
+        """Geometric Jacobian (6x7: linear over angular) of the TCP in the base frame (``is_set``:
+        the copy is at ``q`` already, as ``fk(q)`` left it)."""
+        if not is_set:
+            self._set(q)
         all_q = [s[0] for s in self.client.getJointStates(self.body, [self.joint_index[n] for n in self.movable])]
         zeros = [0.0] * len(all_q)
         # calculateJacobian's point is relative to the link's centre of mass: ask for the link
@@ -99,9 +103,12 @@ class Kinematics:
         J = np.vstack([np.asarray(lin), np.asarray(ang)])
         return J[:, self._arm_pos]
 
+    @bullet.errors_as(KinematicsError)
     def tcp_position(self, q) -> np.ndarray:
         """TCP position (3, m, base frame) for ``q``: the safety layer's workspace check."""
-        return self.fk(q)[:3, 3]
+        # ``fk(q)[:3, 3]`` without the orientation (the same numbers).
+        self._set(q)
+        return np.array(self.client.getLinkState(self.body, self.tcp, computeForwardKinematics=True)[4], dtype=float)
 
     @bullet.errors_as(KinematicsError)
     def ik(self, T_base_tcp: np.ndarray, rest: np.ndarray | None = None, seed: np.ndarray | None = None,
@@ -118,10 +125,12 @@ class Kinematics:
         """
         rest = np.asarray(self.arm.neutral if rest is None else rest, dtype=float)
         best = self._solve(T_base_tcp, rest, seed, position_tolerance, orientation_tolerance_deg, max_rounds)
-        perturb = np.random.default_rng(0)
+        perturb = None          # made only where a restart needs it (the same fixed sequence)
         for _ in range(restarts):
             if best.success:
                 break
+            if perturb is None:
+                perturb = np.random.default_rng(0)
             start = np.clip(rest + perturb.normal(0, 0.4, 7), self.arm.lower, self.arm.upper)
             r = self._solve(T_base_tcp, rest, start, position_tolerance, orientation_tolerance_deg, max_rounds)
             r.iterations += best.iterations
@@ -156,7 +165,7 @@ class Kinematics:
             if pe <= position_tolerance and oe <= orientation_tolerance_deg:
                 best.success = True
                 break
-            J = self._jacobian(q)
+            J = self._jacobian(q, is_set=True)        # fk(q) has just put the copy at q
             e = np.concatenate([dp, dw])
             lam = 1e-3
             JJt = J @ J.T + lam * np.eye(6)

@@ -26,7 +26,7 @@ from twin import transforms as tf
 from twin.config import Intrinsics, RobotConfig
 from twin.ik import Kinematics, KinematicsError
 
-__all__ = ["RobotMask", "render_intrinsics"]
+__all__ = ["RobotMask", "link_visual_bounds", "render_intrinsics"]
 
 
 # Optical frame (z forward, y down) -> OpenGL eye frame (z backward, y up).
@@ -138,6 +138,21 @@ def _measure_visual_bounds(c, body: int, links: list[int], reach: float = 1.2, d
     for link in links:
         c.changeVisualShape(body, link, rgbaColor=[1.0, 1.0, 1.0, 1.0])
     return bounds
+
+
+def link_visual_bounds(robot: RobotConfig) -> dict[int, np.ndarray]:
+    """Each link's visual bounding box (8, 3 corners, m, in its own frame; ``_measure_visual_bounds``)
+    of ``robot``'s URDF, by link index: measured once per process (on a kinematic copy of its own),
+    shared with every ``RobotMask``."""
+    key = str(robot.urdf_file())
+    if key not in _VISUAL_BOUNDS:
+        kin = Kinematics(robot)
+        try:
+            c, body = kin.client, kin.body
+            _VISUAL_BOUNDS[key] = _measure_visual_bounds(c, body, sorted({v[1] for v in c.getVisualShapeData(body)}))
+        finally:
+            kin.close()
+    return _VISUAL_BOUNDS[key]
 
 
 class RobotMask:

@@ -131,6 +131,7 @@ class SparseConv2d(nn.Module):
 
     The input is float32 NCHW (other dtypes and layouts are converted); the output is float32
     NCHW, equal to the dense layer's within float rounding (the sums run in another order).
+    The layer lays each sample out in a buffer of its own: one forward at a time per layer.
     """
 
     def __init__(self, layer: nn.Conv2d | nn.ConvTranspose2d, threads: int | None = None):
@@ -152,6 +153,38 @@ class SparseConv2d(nn.Module):
         self.density = self.nnz / self.weight.numel()
         self.threads = threads
         self._plans: dict[tuple[int, int], tuple] = {}
+        #: apply ReLU to the input as it is laid out (``fuse_sparse``: a ReLU whose only user is
+        #: this layer, folded into it)
+        self.relu_input = False
+        self._inputs: dict[tuple, torch.Tensor] = {}   # (h, w) -> a sample's zero-bordered input layout
+
+    @classmethod
+    def merged(cls, layers: list["SparseConv2d"]) -> "SparseConv2d":
+        """One layer computing what ``layers`` (of one input and one geometry) compute, their
+        output channels one after the other: one input layout and one kernel call for all.  Each
+        output channel is summed exactly as in its own layer (the same kept weights, in the same
+        order, from the same bias)."""
+        first = layers[0]
+        geometry = lambda m: (m.transposed, m.in_channels, m.kernel_size, m.stride, m.padding,  # noqa: E731
+                              m.output_padding, m.relu_input)
+        if any(geometry(m) != geometry(first) for m in layers):
+            raise ValueError("only layers of one input geometry can be merged")
+        m = cls.__new__(cls)
+        nn.Module.__init__(m)
+        m.transposed = first.transposed
+        m.weight = torch.cat([x.weight for x in layers]).contiguous()
+        m.out_channels, m.in_channels = m.weight.shape[:2]
+        m.kernel_size, m.stride, m.padding = first.kernel_size, first.stride, first.padding
+        m.output_padding = first.output_padding
+        m.bias = (None if all(x.bias is None for x in layers) else
+                  torch.cat([x.bias if x.bias is not None else torch.zeros(x.out_channels) for x in layers]).contiguous())
+        m.nnz = sum(x.nnz for x in layers)
+        m.density = m.nnz / m.weight.numel()
+        m.threads = first.threads
+        m._plans = {}
+        m.relu_input = first.relu_input
+        m._inputs = {}
+        return m
 
     def extra_repr(self) -> str:
         kind = "transposed " if self.transposed else ""
@@ -227,23 +260,58 @@ class SparseConv2d(nn.Module):
         return plan
 
     # ------------------------------------------------------------------ forward
+    def _layout(self, x: torch.Tensor, layout) -> torch.Tensor:
+        """Sample ``x`` (C, h, w, any dtype and layout) laid out for the kernel, float32: the
+        zero-padded planes (and, for a strided convolution, its column phases), contiguous; ReLU
+        applied on the way with ``relu_input``.  One copy into a zero-bordered buffer this layer
+        keeps (its borders are never written, and each sample is laid out just before the kernel
+        reads it, while it is in cache), instead of padding (zeros, then a copy) and stacking the
+        phases anew per sample."""
+        kind, pad, sw, Hp, Wq = layout
+        c, h, w = x.shape
+        if (kind == "conv" and sw == 1 and not any(pad) and not self.relu_input and x.dtype == torch.float32
+                and x.is_contiguous()):
+            return x                        # nothing to pad: the input itself
+        key = (h, w)
+        buf = self._inputs.get(key)
+        if buf is None:             # one size kept: the last
+            self._inputs.clear()
+            shape = (sw, c, Hp, Wq) if kind == "conv" and sw > 1 else (c, Hp, Wq)
+            buf = self._inputs[key] = torch.zeros(shape, dtype=torch.float32)
+        left, _, top, _ = pad
+
+        def put(dst, src):
+            if self.relu_input:
+                torch.clamp_min(src, 0, out=dst)        # what F.relu computes
+            else:
+                dst.copy_(src)
+
+        if kind == "conv" and sw > 1:
+            # Phase q holds the padded columns q, q + sw, ...: input columns q - left + j * sw.
+            for q in range(sw):
+                j0 = max(0, -(-(left - q) // sw))
+                c0 = q + j0 * sw - left
+                cols = len(range(c0, w, sw))
+                if cols:
+                    put(buf[q, :, top:top + h, j0:j0 + cols], x[:, :, c0::sw])
+        else:
+            put(buf[:, top:top + h, left:left + w], x)
+        return buf
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         k = kernel()
         if not k.available:
             raise RuntimeError(k.reason)
-        x = x.float().contiguous()
         n, c, h, w = x.shape
         if c != self.in_channels:
             raise ValueError(f"expected {self.in_channels} input channels, got {c}")
-        (kind, pad, sw, Hp, Wq), row_step, phases, OH, OW = self._plan(h, w)
+        layout, row_step, phases, OH, OW = self._plan(h, w)
+        kind = layout[0]
         threads = self.threads or torch.get_num_threads()
         out = torch.empty((n, self.out_channels, OH, OW), dtype=torch.float32)
         bias = self.bias
         for b in range(n):
-            xp = F.pad(x[b:b + 1], pad)[0]
-            if kind == "conv" and sw > 1:
-                xp = torch.stack([xp[:, :, q::sw] for q in range(sw)])
-            xp = xp.contiguous()
+            xp = self._layout(x[b], layout)
             ob = out[b]
             for ph_ in phases:
                 osy, osx = (self.stride if kind == "transposed" else (1, 1))
@@ -254,6 +322,78 @@ class SparseConv2d(nn.Module):
                 if rc != 0:
                     raise RuntimeError(f"the sparse kernel refused an output {OW} pixels wide")
         return out
+
+
+def fuse_sparse(model: nn.Module) -> int:
+    """Fold, in place, the work around the sparse layers of a traced model (``fold_batch_norms``'
+    ``GraphModule``) into them, computing the same numbers:
+
+    * a ReLU whose only user is a ``SparseConv2d`` is applied by that layer as it lays out its
+      input (``relu_input``: one pass over the tensor instead of two);
+    * ``SparseConv2d`` layers reading the same input with the same geometry (GR-ConvNet's four
+      heads) become one (``SparseConv2d.merged``), whose output channels are handed on as slices.
+
+    Layers called from more than one place are left alone.  Returns how many nodes were folded
+    away (0 for a model that is not traced).
+    """
+    import collections
+    import operator
+
+    import torch.fx as fx
+
+    if not isinstance(model, fx.GraphModule):
+        return 0
+    g = model.graph
+    mods = dict(model.named_modules())
+    calls = collections.Counter(n.target for n in g.nodes if n.op == "call_module")
+
+    def sparse(node) -> SparseConv2d | None:
+        m = mods.get(node.target) if node.op == "call_module" else None
+        ok = (isinstance(m, SparseConv2d) and calls[node.target] == 1 and len(node.args) == 1
+              and not node.kwargs and isinstance(node.args[0], fx.Node))
+        return m if ok else None
+
+    folded = 0
+    for node in list(g.nodes):
+        is_relu = ((node.op == "call_function" and node.target in (F.relu, torch.relu) and len(node.args) == 1
+                    and not node.kwargs.get("inplace", False) and set(node.kwargs) <= {"inplace"})
+                   or (node.op == "call_module" and isinstance(mods.get(node.target), nn.ReLU)
+                       and not mods[node.target].inplace and len(node.args) == 1 and not node.kwargs))
+        if not is_relu or len(node.users) != 1 or not isinstance(node.args[0], fx.Node):
+            continue
+        user = next(iter(node.users))
+        m = sparse(user)
+        if m is None or m.relu_input or user.args[0] is not node:
+            continue
+        m.relu_input = True
+        user.args = (node.args[0],)
+        g.erase_node(node)
+        folded += 1
+    groups: dict[tuple, list] = collections.defaultdict(list)
+    for node in g.nodes:
+        m = sparse(node)
+        if m is not None:
+            groups[(node.args[0], m.transposed, m.in_channels, m.kernel_size, m.stride, m.padding,
+                    m.output_padding, m.relu_input)].append(node)
+    for (source, *_), nodes in groups.items():
+        if len(nodes) < 2:
+            continue
+        layers = [mods[n.target] for n in nodes]
+        name = "merged_" + "_".join(n.target.replace(".", "_") for n in nodes)
+        model.add_submodule(name, SparseConv2d.merged(layers))
+        start = 0
+        with g.inserting_before(nodes[0]):
+            merged = g.call_module(name, (source,))
+            for n, m in zip(nodes, layers):
+                part = g.call_function(operator.getitem, (merged, (slice(None), slice(start, start + m.out_channels))))
+                start += m.out_channels
+                n.replace_all_uses_with(part)
+        for n in nodes:
+            g.erase_node(n)
+        folded += len(nodes) - 1
+    g.lint()
+    model.recompile()
+    return folded
 
 
 # --------------------------------------------------------------------------------------

@@ -201,6 +201,7 @@ def _apply_plan(model: torch.nn.Module, example: torch.Tensor, sparse_kernel: bo
             if keep:
                 model.sparse_choices, model.transposed_choices = choices, transposed
                 model.dense_transposed, model.whole = dense.dense_transposed, "sparse"
+                sk.fuse_sparse(model)       # the same numbers, less work around the sparse layers
                 return model.eval()
             # (copies: the measured choices stay as measured for the next model of this process)
             choices = [dataclasses.replace(ch, chosen="dense") for ch in choices]

@@ -63,14 +63,15 @@ def remove_robot(frame: RGBDFrame, mask: np.ndarray, table_z: float, table_toler
     if mask.shape != frame.depth.shape:
         raise ValueError(f"robot mask of shape {mask.shape} does not fit a frame of shape {frame.depth.shape}")
     mask = mask.astype(bool, copy=True)
-    plane = table_plane_depth(frame.intrinsics, frame.T_base_camera, table_z)
-    with np.errstate(invalid="ignore"):
-        bare = ~mask & (plane > 0) & (np.abs(frame.depth - plane) <= table_tolerance)
-    colour = (np.median(frame.rgb[bare], axis=0).round().astype(np.uint8) if bare.sum() >= MIN_TABLE_PIXELS
-              else np.array(NEUTRAL_GREY, dtype=np.uint8))
     rgb, depth = frame.rgb.copy(), frame.depth.copy()
-    rgb[mask] = colour
-    depth[mask] = plane[mask]
+    if mask.any():          # (no robot in view: nothing to replace, the table's colour not needed)
+        plane = table_plane_depth(frame.intrinsics, frame.T_base_camera, table_z)
+        with np.errstate(invalid="ignore"):
+            bare = ~mask & (plane > 0) & (np.abs(frame.depth - plane) <= table_tolerance)
+        colour = (np.median(frame.rgb[bare], axis=0).round().astype(np.uint8) if bare.sum() >= MIN_TABLE_PIXELS
+                  else np.array(NEUTRAL_GREY, dtype=np.uint8))
+        rgb[mask] = colour
+        depth[mask] = plane[mask]
     metadata = dict(frame.metadata, **{ROBOT_MASK_KEY: mask})
     return dataclasses.replace(frame, rgb=rgb, depth=depth, T_base_camera=frame.T_base_camera.copy(),
                                metadata=metadata)

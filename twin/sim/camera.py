@@ -113,6 +113,10 @@ def scene_lighting(client) -> Lighting | None:
 # --------------------------------------------------------------------------------------
 # The simulated camera
 # --------------------------------------------------------------------------------------
+#: The 12 edges of a box given by its 8 corners ordered x, then y, then z (bit 2, 1, 0 of the index).
+_BOX_EDGES = np.array([(i, i | bit) for i in range(8) for bit in (1, 2, 4) if not i & bit])
+
+
 class SimCamera:
     """A D435 rendered by PyBullet (TinyRenderer, works headless).
 
@@ -143,6 +147,84 @@ class SimCamera:
         self.light_direction = (0.5, -0.3, 1.0)
         self._proj = projection_matrix(intrinsics, raster_offset=(0.0, 0.0) if self.renderer == pb.ER_TINY_RENDERER
                                        else (0.5, 0.5))
+        self._unseen: tuple | None = None       # ``hide_unseen``: (body, {link: bound corners}, colours)
+
+    #: m, the margin beyond a link's visual bounds, and px beyond the image's edges, within which
+    #: ``hide_unseen`` still draws it.
+    HIDE_MARGIN = 0.02
+    HIDE_MARGIN_PX = 4.0
+
+    def hide_unseen(self, body: int, bounds) -> None:
+        """Skip drawing, in every render, the links of ``body`` that lie wholly outside the view.
+
+        ``bounds``: link index -> (8, 3) corners of its visual bounding box in its own frame
+        (``twin.selfmask.link_visual_bounds``), or a function returning that, called at the first
+        render; links without one are always drawn.  A link is left out when what of its box,
+        grown by ``HIDE_MARGIN``, lies beyond the near plane (nothing nearer is drawn) lies wholly
+        beyond one image edge (``HIDE_MARGIN_PX`` outside it), or nothing does: such a link puts
+        no pixel in the image.  It is left out of TinyRenderer's colour pass only (made fully
+        transparent for the render alone, its colour put back at once): the shadow pass draws
+        every shape whatever its alpha, so its shadow stays.  The frames are the same as with
+        every link drawn, only cheaper (at the twin's mount 37 of Baxter's 44 drawn links are
+        out of view, a seventh of a frame's time).  Only for TinyRenderer."""
+        import pybullet as pb
+
+        if self.renderer != pb.ER_TINY_RENDERER:
+            return
+        self._unseen = (body, bounds, None)
+
+    def _unseen_setup(self) -> None:
+        body, bounds, _ = self._unseen
+        if callable(bounds):
+            bounds = bounds()
+        colours = {v[1]: list(v[7]) for v in self.client.getVisualShapeData(body)}
+        grown = {}
+        for link, corners in bounds.items():
+            if link in colours and link >= 0:
+                lo, hi = corners.min(axis=0) - self.HIDE_MARGIN, corners.max(axis=0) + self.HIDE_MARGIN
+                grown[link] = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                                        for z in (lo[2], hi[2])])
+        self._unseen = (body, grown, colours)
+
+    def _unseen_links(self) -> list[int]:
+        """The links ``hide_unseen`` leaves out of this render (see there)."""
+        from scipy.spatial.transform import Rotation
+
+        if self._unseen[2] is None:
+            self._unseen_setup()
+        body, bounds, _ = self._unseen
+        links = sorted(bounds)
+        if not links:
+            return []
+        intr = self.intrinsics
+        states = self.client.getLinkStates(body, links)
+        pos = np.array([s[4] for s in states])
+        R = Rotation.from_quat(np.array([s[5] for s in states])).as_matrix()        # (L, 3, 3)
+        T_camera_world = tf.inv(self.T_world_camera)
+        corners = np.stack([bounds[l] for l in links])                                # (L, 8, 3)
+        world = np.einsum("lij,lkj->lki", R, corners) + pos[:, None, :]
+        p = world @ T_camera_world[:3, :3].T + T_camera_world[:3, 3]                   # (L, 8, 3)
+        # The part of each box beyond the near plane (convex): its corners there and where its
+        # edges cross that plane.  Where nothing of a box lies there, or all of that lies beyond
+        # one edge of the image, nothing of the link is drawn.  (The far plane is not used:
+        # TinyRenderer draws beyond it what crosses behind the lens.)
+        near = intr.depth_min
+        a, b = p[:, _BOX_EDGES[:, 0]], p[:, _BOX_EDGES[:, 1]]                            # (L, 12, 3)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (near - a[..., 2]) / (b[..., 2] - a[..., 2])
+            crossing = (t >= 0) & (t <= 1)
+            cut = np.where(crossing[..., None], a + np.clip(np.nan_to_num(t), 0, 1)[..., None] * (b - a), np.nan)
+        q = np.concatenate([p, cut], axis=1)                                               # (L, 20, 3)
+        x, y, z = q[..., 0], q[..., 1], q[..., 2]
+        m = self.HIDE_MARGIN_PX
+        x_lo, x_hi = (-m - intr.cx) / intr.fx, (intr.width - 1 + m - intr.cx) / intr.fx
+        y_lo, y_hi = (-m - intr.cy) / intr.fy, (intr.height - 1 + m - intr.cy) / intr.fy
+        with np.errstate(invalid="ignore"):
+            ahead = z >= near - 1e-6                   # NaN (no crossing) is not
+            out = ~ahead.any(axis=1)
+            for beyond in (x < x_lo * z, x > x_hi * z, y < y_lo * z, y > y_hi * z):
+                out |= np.all(beyond | ~ahead, axis=1)
+        return [l for l, o in zip(links, out) if o]
 
     @property
     def T_world_camera(self) -> np.ndarray:
@@ -161,9 +243,18 @@ class SimCamera:
         lighting = self.lighting
         light = (lighting.render_kwargs() if lighting is not None
                  else {"lightDirection": list(self.light_direction), "shadow": 1})
-        _, _, rgba, zbuf, seg = self.client.getCameraImage(
-            intr.width, intr.height, viewMatrix=view_matrix(self.T_world_camera),
-            projectionMatrix=self._proj, renderer=self.renderer, **light)
+        hidden = self._unseen_links() if self._unseen is not None else []
+        if hidden:
+            body, _, colours = self._unseen
+            for link in hidden:
+                self.client.changeVisualShape(body, link, rgbaColor=colours[link][:3] + [0.0])
+        try:
+            _, _, rgba, zbuf, seg = self.client.getCameraImage(
+                intr.width, intr.height, viewMatrix=view_matrix(self.T_world_camera),
+                projectionMatrix=self._proj, renderer=self.renderer, **light)
+        finally:
+            for link in hidden:
+                self.client.changeVisualShape(body, link, rgbaColor=colours[link])
         rgb = np.asarray(rgba, dtype=np.uint8).reshape(intr.height, intr.width, 4)[..., :3].copy()
         zbuf = np.asarray(zbuf, dtype=np.float64).reshape(intr.height, intr.width)
         depth = linearise_depth(zbuf, intr.depth_min, intr.depth_max).astype(np.float32)

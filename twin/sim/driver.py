@@ -65,6 +65,10 @@ class SimBaxter(Driver):
         # The camera renders from the true mount; frames report the calibration in use.
         T_base_camera_true = setup.true_extrinsics().matrix
         cam = SimCamera(world.client, intr, world.T_world_base, T_base_camera_true, noise)
+        if not world.gui:       # the frames as with every link drawn, only cheaper (a GUI would flicker)
+            from twin.selfmask import link_visual_bounds
+
+            cam.hide_unseen(world.robot, lambda: link_visual_bounds(world.robot_config))
         if world.camera_body is None:           # the camera's housing: in the arm's way, or measured only
             world.add_camera_body(T_base_camera_true, collide=setup.camera.housing)
         return cls(world, cam, speed_scale=setup.driver.speed_scale, workspace=setup.workspace,
@@ -96,18 +100,22 @@ class SimBaxter(Driver):
                     if n.startswith(cfg.gripper.joints[0][:2]) and n.endswith("_tip")}
         collisions: set[Contact] = set()
         err, peak, sent = 0.0, 0.0, 0
-        q_free = self.joint_positions(arm)     # the arm's last pose without contact
+        guarded = stop_force is not None
+        # The arm's last pose without contact, where a guarded stop goes back to (only a guarded
+        # move needs it).
+        q_free = self.joint_positions(arm) if guarded else None
         for sp in setpoints:
             self.world.hold_joints(cfg.joints, sp.positions, cfg.max_effort,
                                    velocities=sp.velocities if sp.velocities is not None else None)
             sent += 1
             for _ in range(n_sub):
                 self.world.step()
+                q_now = None                   # the joints read after this physics step
                 f = self.contact_force(arm)
                 peak = max(peak, f)
-                if f == 0.0:
-                    q_free = self.joint_positions(arm)
-                if stop_force is not None and f > stop_force:
+                if f == 0.0 and guarded:
+                    q_free = q_now = self.joint_positions(arm)
+                if guarded and f > stop_force:
                     collisions |= self._unexpected_contacts(fingers)
                     touched = ", ".join(sorted(self._touching(arm)))
                     wrench = self.contact_wrench(arm)
@@ -116,7 +124,9 @@ class SimBaxter(Driver):
                                            f"stopped by contact: {f:.1f} N > {stop_force:g} N ({touched})",
                                            stopped_by_contact=True, peak_force=peak,
                                            contact_wrench=tuple(float(x) for x in wrench))
-            err = max(err, float(np.max(np.abs(self.joint_positions(arm) - sp.positions))))
+            if q_now is None:
+                q_now = self.joint_positions(arm)
+            err = max(err, float(np.max(np.abs(q_now - sp.positions))))
             collisions |= self._unexpected_contacts(fingers)
             self._watch_camera(arm)
         return ExecutionResult(True, len(setpoints) * dt, len(setpoints), err, sorted(collisions, key=str),
