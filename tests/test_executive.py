@@ -10,9 +10,7 @@ import pytest
 
 from twin.config import DEFAULT_GUARD_FORCE, SceneConfig
 from twin.drivers import create_driver
-from twin.executive import (FAILED_BEFORE, AttemptResult, BaseGrasp, ExecutiveConfig, GraspExecutive, RejectReason,
-                            TouchNote)
-from twin.grasp_geometry import table_to_image_grasp
+from twin.executive import FAILED_BEFORE, AttemptResult, BaseGrasp, ExecutiveConfig, GraspExecutive, RejectReason
 from twin.objects import load_object_set
 from twin.outcomes import Outcome
 from twin.sim.stage import TwinJudge
