@@ -21,6 +21,8 @@ ROBOT_MD5SUMS = {
     "baxter_core_msgs/EndEffectorProperties": "21b83773ab9a35216d11e427573c76cc",
     "baxter_core_msgs/EndpointState": "44bea01d596ff699fa1447bec34167ac",
     "baxter_core_msgs/CollisionDetectionState": "7bde38c182b4d08fdc0635b116f65d04",
+    "baxter_core_msgs/CollisionAvoidanceState": "30f5cb8ae019f1ffe8b599e6d2e589c7",
+    "baxter_core_msgs/DigitalIOState": "29d0be3859dae81a66b28f167ecec98c",
     "sensor_msgs/JointState": "3066dcd76a6cfaef579bd0f34173e9fd",
     "sensor_msgs/Image": "060021388200f6f0f447d0fcd9c64743",
     "sensor_msgs/CameraInfo": "c9a58c1b0b154e0e6da7578cb991d214",

@@ -117,6 +117,21 @@ geometry_msgs/Wrench wrench
 std_msgs/Header header
 bool collision_state
 """,
+    # /robot/limb/<arm>/collision_avoidance_state: what the avoidance "force field" pushes off.
+    "CollisionAvoidanceState": """\
+std_msgs/Header header
+bool other_arm
+string[] collision_object
+""",
+    # /robot/digital_io/<arm>_lower_cuff/state: the cuff's squeeze (zero-G), among others.
+    "DigitalIOState": """\
+int8 state
+bool isInputOnly
+int8 OFF=0
+int8 ON=1
+int8 PRESSED=1
+int8 UNPRESSED=0
+""",
 }
 
 #: The md5sums Baxter's own ``baxter_core_msgs`` 1.2 advertise.
@@ -128,6 +143,8 @@ MD5SUMS = {
     "EndEffectorProperties": "21b83773ab9a35216d11e427573c76cc",
     "EndpointState": "44bea01d596ff699fa1447bec34167ac",
     "CollisionDetectionState": "7bde38c182b4d08fdc0635b116f65d04",
+    "CollisionAvoidanceState": "30f5cb8ae019f1ffe8b599e6d2e589c7",
+    "DigitalIOState": "29d0be3859dae81a66b28f167ecec98c",
 }
 
 #: Standard types Baxter and realsense2_camera use, with their md5sums.
