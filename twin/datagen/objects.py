@@ -9,6 +9,12 @@ Pools (``--objects``):
 * ``validation``: random_urdfs 800-899, rescaled the same way, no primitives.
 * ``random_urdfs:A-B``: a range of random_urdfs (never 900-999: held out).
 * ``primitives``: primitives only.
+* ``shapes`` / ``shapes_validation``: the procedural families of ``twin.shapes`` (extruded
+  polygons, concave ones included; thin plates and blocks at the gripper's limits;
+  superquadrics; handles; rims), ids 0-7999 / 8000-8999 (9000-9999 are held out).
+* ``varied``: ``train``'s random_urdfs and primitives with the training shapes beside them
+  (45 % random_urdfs, 15 % primitives, 40 % shapes); ``varied_validation``: random_urdfs 800-899
+  and shapes 8000-8999, half each.  The data of unfamiliar objects.
 * an object-set name or YAML (``set1``, ``my_objects.yaml``; schema in ``objects/README.md``):
   those objects at their own scale, mass, friction and colour.
 """
@@ -24,6 +30,7 @@ import pybullet as pb
 from twin import bullet
 from twin import paths
 from twin.config import ConfigError
+from twin import shapes
 from twin.objects import (HELD_OUT_RANDOM_URDFS, TRAIN_RANDOM_URDFS, VALIDATION_RANDOM_URDFS,
                           load_object_set)
 
@@ -36,13 +43,14 @@ class SceneObject:
 
     Attributes:
         name: the object id, also the dataset folder (object-wise splits group by it).
-        kind: "urdf" or one of ``PRIMITIVE_KINDS``.
+        kind: "urdf", "shape" (``twin.shapes``) or one of ``PRIMITIVE_KINDS``.
         urdf: URDF path (kind "urdf"): absolute, or relative to ``pybullet_data``.
         scale: globalScaling of the URDF.
         size: primitives: box (x, y, z) or cylinder (diameter, length).
         mass, friction: dynamics; mass None keeps the URDF's.
         color: RGBA in [0, 1], or None to keep the URDF's.
         random_urdf_id: the random_urdfs id, if it is one.
+        shape_id: the ``twin.shapes`` id, kind "shape".
     """
 
     name: str
@@ -54,6 +62,7 @@ class SceneObject:
     friction: float = 0.8
     color: tuple[float, float, float, float] | None = None
     random_urdf_id: int | None = None
+    shape_id: int | None = None
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -79,6 +88,8 @@ class SceneObject:
         if self.kind == "urdf":
             body = c.loadURDF(str(self.urdf_path()), list(position_world), list(quat_world),
                               globalScaling=self.scale)
+        elif self.kind == "shape":
+            body = c.loadURDF(str(shapes.shape_urdf(self.shape_id)), list(position_world), list(quat_world))
         else:
             if self.kind == "box":
                 half = [s / 2 for s in self.size]
@@ -95,7 +106,7 @@ class SceneObject:
         if self.mass is not None:
             dyn["mass"] = self.mass
         c.changeDynamics(body, -1, **dyn)
-        if self.color is not None and self.kind == "urdf":
+        if self.color is not None and self.kind in ("urdf", "shape"):
             c.changeVisualShape(body, -1, rgbaColor=list(self.color))
         return body
 
@@ -105,7 +116,7 @@ class SceneObject:
         from scipy.spatial.transform import Rotation
 
         yaw = Rotation.from_euler("z", rng.uniform(-np.pi, np.pi))
-        if self.kind == "urdf":
+        if self.kind == "urdf" or (self.kind == "shape" and not shapes.make_shape(self.shape_id).upright):
             return Rotation.random(random_state=int(rng.integers(2 ** 31))).as_quat()
         if self.kind == "cylinder_lying":
             return (yaw * Rotation.from_euler("x", np.pi / 2)).as_quat()
@@ -161,20 +172,42 @@ def random_primitive(name: str, rng: np.random.Generator) -> SceneObject:
                        color=_random_color(rng))
 
 
+def random_shape(i: int, rng: np.random.Generator) -> SceneObject:
+    """Procedural shape ``i`` (``twin.shapes``, at its own size and mass) with a random friction
+    (0.5-1.0) and colour."""
+    if i in shapes.HELD_OUT_SHAPES:
+        raise ConfigError(f"shape {i} is held out (9000-9999) and never used for data")
+    return SceneObject(name=f"sh{i:04d}", kind="shape", friction=float(rng.uniform(0.5, 1.0)),
+                       color=_random_color(rng), shape_id=i)
+
+
 @dataclass(frozen=True)
 class ObjectPool:
-    """Where a run's objects come from: random_urdf ids, a share of primitives, or fixed specs."""
+    """Where a run's objects come from: random_urdf ids, a share of primitives, a share of
+    procedural shapes (drawn at random from ``shape_ids``), or fixed specs."""
 
     name: str
     random_urdf_ids: tuple[int, ...] = ()
     primitive_fraction: float = 0.0
     fixed: tuple[SceneObject, ...] = field(default=(), repr=False)
+    shape_ids: tuple[int, ...] = field(default=(), repr=False)
+    shape_fraction: float = 0.0
+
+    def _shape(self, rng: np.random.Generator) -> SceneObject | None:
+        """A procedural shape, at the pool's share of them (no draw at all for a pool without)."""
+        if self.shape_ids and (not self.random_urdf_ids and self.primitive_fraction == 0.0
+                               or rng.random() < self.shape_fraction):
+            return random_shape(self.shape_ids[int(rng.integers(len(self.shape_ids)))], rng)
+        return None
 
     def sample(self, scene: int, rng: np.random.Generator, order: np.ndarray | None) -> SceneObject:
         """The object of scene ``scene``.  random_urdfs are taken in the run's shuffled ``order``
         (scene i uses ``order[i % n]``) so that every id is used before any repeats."""
         if self.fixed:
             return self.fixed[int(rng.integers(len(self.fixed)))]
+        shape = self._shape(rng)
+        if shape is not None:
+            return shape
         if not self.random_urdf_ids or rng.random() < self.primitive_fraction:
             return random_primitive(f"prim{scene:06d}", rng)
         i = int(order[scene % len(order)]) if order is not None else self.random_urdf_ids[
@@ -201,7 +234,10 @@ class ObjectPool:
             return [self.fixed[int(i)] for i in rng.choice(len(self.fixed), size=n, replace=False)]
         out = []
         for j in range(n):
-            if not self.random_urdf_ids or rng.random() < self.primitive_fraction:
+            shape = self._shape(rng)
+            if shape is not None and shape.name not in {o.name for o in out}:
+                out.append(shape)
+            elif not self.random_urdf_ids or rng.random() < self.primitive_fraction:
                 out.append(random_primitive(f"prim{scene:06d}_{j}", rng))
             else:
                 k = scene * n + j
@@ -224,6 +260,18 @@ def parse_pool(spec: str, primitive_fraction: float | None = None) -> ObjectPool
         return ObjectPool("validation", tuple(VALIDATION_RANDOM_URDFS), primitive_fraction or 0.0)
     if spec == "primitives":
         return ObjectPool("primitives", (), 1.0)
+    if spec == "shapes":
+        return ObjectPool("shapes", shape_ids=tuple(shapes.TRAIN_SHAPES), shape_fraction=1.0)
+    if spec == "shapes_validation":
+        return ObjectPool("shapes_validation", shape_ids=tuple(shapes.VALIDATION_SHAPES), shape_fraction=1.0)
+    if spec == "varied":
+        # 40 % shapes; of the rest, 25 % primitives (train's share): 15 % and 45 % random_urdfs
+        return ObjectPool("varied", tuple(TRAIN_RANDOM_URDFS),
+                          0.25 if primitive_fraction is None else primitive_fraction,
+                          shape_ids=tuple(shapes.TRAIN_SHAPES), shape_fraction=0.4)
+    if spec == "varied_validation":
+        return ObjectPool("varied_validation", tuple(VALIDATION_RANDOM_URDFS), primitive_fraction or 0.0,
+                          shape_ids=tuple(shapes.VALIDATION_SHAPES), shape_fraction=0.5)
     if spec.startswith("random_urdfs:"):
         try:
             a, b = (int(v) for v in spec.split(":", 1)[1].split("-"))
