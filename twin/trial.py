@@ -11,7 +11,12 @@ lift, and after a shake (sideways moves of 2 cm, as the data generator's labels 
 ``executive.shake_amplitude``, ``shake_moves``) and a 1 s hold the object's pose says it is at
 least 10 cm above its rest height and between the fingers.  An object lost during the lift, the
 shake or the hold is ``slipped``, the message saying when.  With a real-robot config the operator
-places the objects and success is judged from the gripper (after the same shake and hold).  The
+places the objects and success is judged from the gripper (after the same shake and hold);
+``--operator emulator`` lets the twin emulating Baxter (``python -m twin.emulate``) play the
+operator, so a trial over the wire runs unattended: each object is placed through the emulator's
+``/twin/emulator/place`` topic at the pose the twin's own trial draws for that attempt (the same
+``--seed``), and the "is it held?" question is answered from the emulator's ground truth
+(``/twin/emulator/held``: the object both fingers hold off the table).  The
 report gives, overall and per object, the ``success_rate``, the ``first_close_success_rate``
 (attempts that succeeded on their first close of the gripper: no earlier pass, a fresh look or
 another candidate, had closed it) and the ``closes_per_attempt`` (mean).
@@ -131,6 +136,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--friction-scale", type=float, default=None, metavar="S",
                    help="scale the finger pads' friction per material by S (the fidelity profile's contact "
                         "model; a sensitivity run: e.g. 0.6 and 1.4)")
+    p.add_argument("--operator", choices=("person", "emulator"), default="person",
+                   help="a robot driver's config: who places the objects and says whether one is held; "
+                        "person (default: asked at the terminal) or emulator (twin.emulate does it over its "
+                        "topics: an unattended trial against the emulated Baxter; isolated trials only)")
     p.add_argument("--kernel-plan", type=Path, default=None,
                    help="a JSON kernel plan (a report's 'kernel_plan') to run instead of this machine's own; "
                         "--resume always reuses the report's")
@@ -587,11 +596,91 @@ class OperatorStage:
             self.world.close()
 
 
-def make_stage(setup: SetupConfig, seed: int, gui: bool, scene: str = "isolated"):
+class OperatorError(RuntimeError):
+    """The emulator playing the operator did not answer (``EmulatorOperator``)."""
+
+
+class EmulatorOperator(OperatorStage):
+    """The operator played by the twin that emulates Baxter (``python -m twin.emulate``): each
+    object placed through ``/twin/emulator/place`` at the pose the twin's trial draws for that
+    attempt (a JSON request naming the object, this trial's seed and the attempt), the "is it
+    held?" question answered from ``/twin/emulator/held`` (the object both fingers hold off the
+    table, by the emulator's ground truth), the "press Enter" prompts passed.  Isolated trials
+    only: the emulator places one object at a time.  ROS subscriptions start at the first
+    attempt, on the node the driver started when it connected.
+
+    Args:
+        timeout: s, wait this long for the emulator to report an object placed and settled.
+    """
+
+    HELD_FRESH = 0.3   # s: the held answer must come from a message received after the question
+
+    def __init__(self, setup: SetupConfig, seed: int, gui: bool = False, timeout: float = 20.0):
+        super().__init__(setup, gui=gui, scene="isolated", ask=self._answer)
+        self.seed, self.timeout = seed, timeout
+        self._placed: dict = {}
+        self._held: tuple[str, float] = ("", 0.0)
+        self._pub = None
+
+    def _start(self) -> None:
+        if self._pub is not None:
+            return
+        from twin.ros import import_ros
+
+        ros = import_ros()
+        String = ros.std_msgs.String
+        ros.rospy.Subscriber("/twin/emulator/placed", String, lambda m: self._placed.update(json.loads(m.data)))
+        ros.rospy.Subscriber("/twin/emulator/held", String,
+                             lambda m: setattr(self, "_held", (m.data, time.monotonic())))
+        self._pub = ros.rospy.Publisher("/twin/emulator/place", String, queue_size=1, latch=True)
+        self._String = String
+        end = time.monotonic() + self.timeout
+        while self._pub.get_num_connections() == 0:
+            if time.monotonic() > end:
+                raise OperatorError(f"no emulator listens on /twin/emulator/place after {self.timeout:g} s: "
+                                   "start python -m twin.emulate --objects SET on this ROS master")
+            time.sleep(0.05)
+
+    def prepare(self, spec, object_index: int, trial: int) -> SuccessJudge:
+        self._start()
+        before = self._placed.get("placement", 0)
+        self._pub.publish(self._String(json.dumps({"object": spec.name, "seed": self.seed, "trial": trial})))
+        end = time.monotonic() + self.timeout
+        while not (self._placed.get("object") == spec.name and self._placed.get("placement", 0) > before):
+            if time.monotonic() > end:
+                raise OperatorError(f"the emulator did not place {spec.name!r} within {self.timeout:g} s "
+                                   "(is it running with the same --objects set?)")
+            time.sleep(0.05)
+        return GripperJudge(ask_operator=True, ask=self._answer)
+
+    def _answer(self, question: str) -> str:
+        if "Is the object held" not in question:
+            return ""
+        asked = time.monotonic()
+        while self._held[1] < asked:
+            if time.monotonic() > asked + self.HELD_FRESH + 1.0:
+                raise OperatorError("the emulator's /twin/emulator/held stopped (no message for over 1 s)")
+            time.sleep(0.02)
+        return "y" if self._held[0] else "n"
+
+
+def make_stage(setup: SetupConfig, seed: int, gui: bool, scene: str = "isolated", operator: str = "person"):
     """How this setup's attempts (or clutter rounds, for another ``scene``) are staged and
-    judged: by the twin, when the driver is the twin itself, else by the operator."""
+    judged: by the twin, when the driver is the twin itself, else by the operator (a person, or
+    the emulator's ground truth: ``EmulatorOperator``).
+
+    Raises:
+        ConfigError: ``operator`` "emulator" with the twin's own driver or a clutter scene.
+    """
     if driver_class(setup.driver.type).is_twin:
+        if operator != "person":
+            raise ConfigError(f"--operator {operator}: the twin's own driver places and judges by itself "
+                              "(--operator is for a robot driver's config, e.g. configs/emulated.yaml)")
         return TwinStage(setup, seed, gui=gui) if scene == "isolated" else ClutterStage(setup, scene, gui=gui)
+    if operator == "emulator":
+        if scene != "isolated":
+            raise ConfigError(f"--operator emulator places one object at a time: --scene {scene} needs a person")
+        return EmulatorOperator(setup, seed, gui=gui)
     return OperatorStage(setup, gui=gui, scene=scene)
 
 
@@ -736,7 +825,11 @@ def main(argv=None) -> int:
               "resume with the same settings, or use another --out", file=sys.stderr)
         return 2
 
-    stage = make_stage(setup, args.seed, args.gui, args.scene)
+    try:
+        stage = make_stage(setup, args.seed, args.gui, args.scene, args.operator)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     try:
         try:
             driver = create_driver(setup, world=stage.world)
@@ -759,6 +852,10 @@ def main(argv=None) -> int:
                 else:
                     report = run_rounds(executive, stage, objects, plan, args.seed, out, meta, done, rounds,
                                         overlays=not args.no_overlays)
+            except OperatorError as exc:
+                print(f"error: {exc}; the attempts so far are in {out / 'report.json'} (--resume continues)",
+                      file=sys.stderr)
+                return 1
             finally:
                 executive.close()
     finally:
