@@ -419,3 +419,69 @@ def test_bn_recalibrate_changes_the_saved_statistics_not_the_training(tmp_path):
 def test_bad_train_crop_exits_2(tmp_path, capsys, extra, msg):
     assert _run(tmp_path / "r", "--epochs", "1", *extra) == 2
     assert msg in capsys.readouterr().err
+
+
+RECIPE = """\
+description: a tiny recipe
+model: sparse-grconvnet
+k: 0.5
+dataset: synthetic
+synthetic_images: 6
+split: 0.5
+batch_size: 2
+input_size: 64
+batches_per_epoch: 2
+steps: 4
+seed: 3
+"""
+
+
+def test_a_recipe_runs_its_command_and_continues_rather_than_restarts(tmp_path, capsys):
+    recipe = tmp_path / "tiny.yaml"
+    recipe.write_text(RECIPE + "synthetic_images_typo: 1\n")
+    assert train.main(["--recipe", str(recipe), "--out", str(tmp_path / "x")]) == 2
+    assert "unknown recipe key(s) synthetic_images_typo" in capsys.readouterr().err
+    recipe.write_text(RECIPE)
+    run = tmp_path / "run"
+    assert train.main(["--recipe", str(recipe), "--out", str(run)]) == 0
+    said = capsys.readouterr().out
+    assert "--epochs 2" in said and "--resume" not in said
+    direct = tmp_path / "direct"
+    assert _run(direct, "--epochs", "2") == 0
+    assert [r["train_loss"] for r in _log(run)] == [r["train_loss"] for r in _log(direct)]
+    # run again: it continues the run (finished here: nothing more to do), never starts over
+    assert train.main(["--recipe", str(recipe), "--out", str(run)]) == 0
+    assert "--resume" in capsys.readouterr().out
+    assert len(_log(run)) == 2
+    # a changed recipe is not the run's recipe any more
+    recipe.write_text(RECIPE.replace("seed: 3", "seed: 4"))
+    assert train.main(["--recipe", str(recipe), "--out", str(run)]) == 2
+    assert "seed differ" in capsys.readouterr().err
+
+
+def test_a_recipe_says_what_is_inconsistent(tmp_path, capsys):
+    recipe = tmp_path / "r.yaml"
+    for text, said in ((RECIPE.replace("steps: 4", "steps: 5"), "not a whole number of epochs"),
+                       (RECIPE + "epochs: 3\n", "not both"),
+                       (RECIPE.replace("dataset: synthetic", "dataset: twin"), "needs 'data'"),
+                       ("- a list\n", "a mapping")):
+        recipe.write_text(text)
+        assert train.main(["--recipe", str(recipe), "--out", str(tmp_path / "o")]) == 2
+        assert said in capsys.readouterr().err
+    assert train.main(["--recipe", str(tmp_path / "none.yaml")]) == 2
+    assert "no recipe file" in capsys.readouterr().err
+
+
+def test_every_shipped_recipe_reads_and_names_a_file_that_ships():
+    from twin.paths import CHECKPOINTS_DIR, ROOT
+
+    recipes = sorted((CHECKPOINTS_DIR / "recipes").glob("*.yaml"))
+    assert recipes
+    for path in recipes:
+        r = train.load_recipe(path)
+        assert (ROOT / r["ships_as"]).is_file(), path
+        if r.get("init"):
+            assert (ROOT / r["init"]).is_file(), path
+        argv = train.recipe_argv(r, Path("/data"), Path("/tmp/unused-run"))
+        args = train.build_parser().parse_args(argv)
+        assert args.model == r["model"] and args.path == f"/data/{r['data']}"

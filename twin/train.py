@@ -29,6 +29,15 @@ validated and saved (:func:`recalibrate_batch_norm`).
 Defaults for the sparse models (chosen from the learning-curve probes in
 experiments/results/learning_curves/README.md): see ``SPARSE_DEFAULTS``.
 Bad input (missing dataset path, bad K, ...) prints a message and exits with status 2.
+
+``python -m twin.train --recipe checkpoints/recipes/NAME.yaml [--data-root DIR] [--out DIR]``
+runs a recipe file: the data, model, steps, schedule and seed of one shipped checkpoint, written
+down once (``RECIPE_KEYS``; ``steps`` is ``epochs x batches_per_epoch``).  It runs into
+``runs/NAME`` by default and continues where it stopped when run again (``--resume`` is implied
+once the folder holds ``last.pt``; a recipe changed since is refused, as its run would no longer
+be the recipe's), so a long training can be stopped and continued over several days.  ``data``
+is relative to ``--data-root`` (default ``$DATA_ROOT``, else ``data/`` in the repository),
+``init`` to the repository.
 """
 from __future__ import annotations
 
@@ -984,8 +993,126 @@ def train(cfg: TrainConfig, argv: List[str]) -> Dict[str, Any]:
     return trainer.fit()
 
 
+#: What a recipe file may hold: the command line's options (underscores for dashes), and
+#: ``data`` (the dataset root, under the data root), ``steps`` (instead of ``epochs``), ``bf16``,
+#: ``model_options`` (a mapping), ``ships_as`` and ``description`` (documentation only).
+RECIPE_KEYS = ("model", "k", "dataset", "data", "split", "object_wise", "split_file", "epochs", "steps",
+               "batch_size", "lr", "optimizer", "weight_decay", "momentum", "schedule", "warmup_steps",
+               "batches_per_epoch", "val_batches", "top_n", "bf16", "seed", "init", "augment", "zoom_range",
+               "loss_weights", "model_options", "input_size", "crop_centre", "crop_side", "train_crop",
+               "bn_recalibrate", "cache_samples", "threads", "synthetic_images", "ships_as", "description")
+_RECIPE_DOCS = ("ships_as", "description")
+
+
+def load_recipe(path) -> dict:
+    """A recipe file's mapping, checked.
+
+    Raises:
+        UsageError: the file is missing, not a mapping, or holds an unknown or inconsistent key.
+    """
+    import yaml
+
+    path = Path(path)
+    if not path.is_file():
+        raise UsageError(f"--recipe: no recipe file {path}")
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as e:
+        raise UsageError(f"{path}: not YAML ({e})") from None
+    if not isinstance(doc, dict):
+        raise UsageError(f"{path}: a recipe is a mapping of settings, got {type(doc).__name__}")
+    unknown = sorted(set(doc) - set(RECIPE_KEYS))
+    if unknown:
+        raise UsageError(f"{path}: unknown recipe key(s) {', '.join(unknown)} (known: {', '.join(RECIPE_KEYS)})")
+    for need in ("model", "dataset"):
+        if need not in doc:
+            raise UsageError(f"{path}: a recipe needs '{need}'")
+    if "steps" in doc:
+        if "epochs" in doc:
+            raise UsageError(f"{path}: give 'steps' or 'epochs', not both")
+        if not doc.get("batches_per_epoch"):
+            raise UsageError(f"{path}: 'steps' needs 'batches_per_epoch' (steps = epochs x batches_per_epoch)")
+        if int(doc["steps"]) % int(doc["batches_per_epoch"]):
+            raise UsageError(f"{path}: steps {doc['steps']} is not a whole number of epochs of "
+                             f"{doc['batches_per_epoch']} batches")
+    if doc["dataset"] != "synthetic" and "data" not in doc:
+        raise UsageError(f"{path}: a recipe on {doc['dataset']} data needs 'data' (its folder under the data root)")
+    return doc
+
+
+def recipe_argv(recipe: dict, data_root: Path, out: Path) -> List[str]:
+    """The command line a recipe stands for (``--out out``; ``--resume`` when ``out`` holds a run)."""
+    from twin.paths import ROOT
+
+    r = {k: v for k, v in recipe.items() if k not in _RECIPE_DOCS}
+    if "steps" in r:
+        r["epochs"] = int(r.pop("steps")) // int(r["batches_per_epoch"])
+    argv: List[str] = []
+    if "data" in r:
+        argv += ["--path", str(Path(data_root) / r.pop("data"))]
+    resume = (Path(out) / "last.pt").is_file()
+    init = r.pop("init", None)
+    if init is not None and not resume:          # a resumed run has its weights already
+        argv += ["--init", str(ROOT / init)]
+    if r.pop("bf16", True) is False:
+        argv.append("--no-bf16")
+    for key, val in (r.pop("model_options", None) or {}).items():
+        argv += ["--model-option", f"{key}={json.dumps(val)}"]
+    if "augment" in r:
+        argv.append("--augment" if r.pop("augment") else "--no-augment")
+    for key in ("zoom_range", "loss_weights"):
+        if isinstance(r.get(key), (list, tuple)):
+            r[key] = ",".join(str(v) for v in r[key])
+    for key, val in r.items():
+        flag = "--" + key.replace("_", "-")
+        if isinstance(val, bool):
+            if val:
+                argv.append(flag)
+        elif val is not None:
+            argv += [flag, str(val)]
+    argv += ["--out", str(out)]
+    if resume:
+        argv.append("--resume")
+    return argv
+
+
+def recipe_run(argv: List[str]) -> List[str]:
+    """``--recipe FILE [--data-root DIR] [--out DIR]`` -> the training command line, the recipe
+    recorded in the run folder (``recipe.yaml``) and checked against it on a resume."""
+    import yaml
+
+    from twin.paths import ROOT
+
+    ap = argparse.ArgumentParser(prog="python -m twin.train --recipe")
+    ap.add_argument("--recipe", required=True)
+    ap.add_argument("--data-root", default=os.environ.get("DATA_ROOT") or str(ROOT / "data"))
+    ap.add_argument("--out", default=None, help="run folder (default runs/<recipe name>)")
+    a = ap.parse_args(argv)
+    recipe = load_recipe(a.recipe)
+    out = Path(a.out) if a.out else ROOT / "runs" / Path(a.recipe).stem
+    saved = out / "recipe.yaml"
+    run = {k: v for k, v in recipe.items() if k not in _RECIPE_DOCS}
+    if saved.is_file():
+        before = {k: v for k, v in (yaml.safe_load(saved.read_text()) or {}).items() if k not in _RECIPE_DOCS}
+        if before != run:
+            changed = sorted(k for k in set(before) | set(run) if before.get(k) != run.get(k))
+            raise UsageError(f"{out} is a run of another recipe ({', '.join(changed)} differ from {a.recipe}); "
+                             "continue it with the recipe it started from, or choose another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    saved.write_text(yaml.safe_dump(recipe, sort_keys=False))
+    cmd = recipe_argv(recipe, Path(a.data_root), out)
+    print("twin.train: recipe " + a.recipe + ": python -m twin.train " + " ".join(shlex.quote(c) for c in cmd))
+    return cmd
+
+
 def main(argv: Optional[List[str]] = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    if "--recipe" in argv or any(a.startswith("--recipe=") for a in argv):
+        try:
+            argv = recipe_run(argv)
+        except UsageError as e:
+            print(f"twin.train: error: {e}", file=sys.stderr)
+            return 2
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
