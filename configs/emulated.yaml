@@ -28,7 +28,11 @@ driver:
   gripper_timeout: 5.0
   gripper_velocity: 50.0
   gripper_dead_zone: 5.0
-  moving_force: 100.0
+  moving_force: 40.0           # baxter_interface's defaults, as configs/real.yaml
+  holding_force: 30.0
+  holding_force_max: 50.0
+  collision_clear: 0.5
+  collision_wait: 3.0
   tcp_warning: 0.005
   preview: true
   preview_options:

@@ -23,8 +23,11 @@ driver:
   gripper_timeout: 5.0         # s, wait for gripper calibrate / open / close (and each command's acknowledgement)
   gripper_velocity: 50.0       # percent of the gripper's speed (configure)
   gripper_dead_zone: 5.0       # percent of the stroke: a go is done this close to its target (configure)
-  moving_force: 100.0          # percent of the gripper's force while closing (configure); a close's force in N overrides it
-  # holding_force: 30.0        # percent, force kept on a held object (default: the moving force)
+  moving_force: 40.0           # percent of the gripper's force while closing (configure; baxter_interface's default); a close's force in N overrides it
+  holding_force: 30.0          # percent, force kept on a held object (baxter_interface's default; at most the moving force)
+  holding_force_max: 50.0      # percent, the cap: a holding force above it is refused (nothing sent), not clamped
+  collision_clear: 0.5         # s collision_state must stay false before the next motion (Baxter pauses ~2 s after a collision)
+  collision_wait: 3.0          # s, wait at most this long for it; a flag raised before the motion does not count
   tcp_warning: 0.005           # m, warn at connect when the twin's TCP and Baxter's endpoint_state differ by more
   wrench: on_arm               # endpoint_state's wrench is the force on the arm (on_arm) or the one it exerts (by_arm): docs/real_robot.md
   preview: true                # run every trajectory in the twin first; refuse collisions

@@ -652,7 +652,7 @@ def test_full_executive_attempt_behind_the_preview(rig):
     keys = rig.log.keys()
     assert keys.index("link.set_super_enable") < keys.index("link.gripper_command") < keys.index("link.command_joints")
     gripper = [c.args[1] for c in rig.log.find("link.gripper_command")]
-    assert gripper[:1] == ["calibrate"] and "configure" in gripper
+    assert gripper[:3] == ["clear_calibration", "reset", "calibrate"] and "configure" in gripper   # gripper.py's calibrate
     assert rig.log.find("link.set_super_enable")[-1].args == (False,)
 
 
@@ -794,20 +794,21 @@ with d:                                  # reconnect: the fault is cleared, the 
     t = np.array([c[0] for c in cmds[:int(0.8 * out["planned"])]])
     assert np.median(np.diff(t)) == pytest.approx(0.01, abs=0.003)          # streamed at 100 Hz
     assert rec["command_timeout"] == {"right": 0.5, "left": 0.5}              # latched, as configured
-    assert rec["speed_ratio"]["right"] == pytest.approx(0.45)               # 1.5 x speed_scale 0.3
+    assert rec["speed_ratio"]["right"] == pytest.approx(0.3)                # 0.45 while connected; Baxter's own at the end
     assert rec["stop"] == 0                          # the gripper fault held the arms; nothing stopped the robot
     assert rec["enable"][0] is True and rec["enable"][-1] is False          # found disabled: left disabled
     right = rec["gripper"]["right"]
-    assert [c[0] for c in right] == ["calibrate", "go", "configure", "go"]
-    assert right[1][1] == {"position": 100.0} and right[3][1] == {"position": 0.0}
-    assert right[2][1] == {"velocity": 50.0, "moving_force": 50.0, "holding_force": 50.0, "dead_zone": 5.0}
+    # gripper.py's calibrate: clear the calibration and reset first
+    assert [c[0] for c in right] == ["clear_calibration", "reset", "calibrate", "go", "configure", "go"]
+    assert right[3][1] == {"position": 100.0} and right[5][1] == {"position": 0.0}
+    assert right[4][1] == {"velocity": 50.0, "moving_force": 50.0, "holding_force": 30.0, "dead_zone": 5.0}
     every = right + rec["gripper"]["left"]
     seqs = sorted(c[3] for c in every)
     assert seqs == list(range(1, len(every) + 1))                           # one increasing sequence per node
     assert len({c[2] for c in every}) == 1 and every[0][2].startswith("/baxter_grasp_twin")
     assert all(c[4] == 65664 for c in every)                                 # the state's gripper id
     left = [c[0] for c in rec["gripper"]["left"]]
-    assert left == ["calibrate", "go", "configure", "go"]                    # no go before the calibration
+    assert left == ["clear_calibration", "reset", "calibrate", "go", "configure", "go"]   # no go before the calibration
 
 
 @requires_ros
@@ -866,7 +867,7 @@ out["connected"] = d.is_connected
 
 @requires_ros
 def test_a_gripper_error_is_a_fault(ros_master, tmp_path):
-    cfg = setup_file(tmp_path, topic_timeout=15, **WIRE)
+    cfg = setup_file(tmp_path, topic_timeout=15, gripper_timeout=1.0, **WIRE)
     body = """
 d = BaxterDriver.from_setup(setup)
 with d:
@@ -876,11 +877,12 @@ with d:
         out["error"] = str(e)
     out["enabled"] = d.enabled
 """
-    with fake_baxter(ros_master, tmp_path, "--gripper-error") as robot:
+    # An error a reset does not clear (calibrate resets first, as gripper.py's does).
+    with fake_baxter(ros_master, tmp_path, "--gripper-error", "--sticky-gripper-error") as robot:
         out = run_driver(ros_master, cfg, body)
         rec = robot.record()
     # A fault holds: the robot stays enabled and is never stopped by the driver.
-    assert "the right gripper reports an error" in out["error"] and out["enabled"]
+    assert "the right gripper's error did not clear" in out["error"] and out["enabled"]
     assert rec["stop"] == 0
 
 

@@ -41,6 +41,10 @@ class FakeBaxterLink:
         self.grippers = {s: {"calibrated": 0, "position": 0.0, "gripping": 0, "missed": 0, "error": 0,
                              "sender": "", "sequence": 0, "object": None, "stuck": False} for s in self.sides}
         self.collision = {s: False for s in self.sides}
+        self.collision_rises = {s: float("-inf") for s in self.sides}   # clock when collision went true
+        self.cuff = {s: 0 for s in self.sides}                           # 1: squeezed (zero-G)
+        self.avoidance = {s: [] for s in self.sides}                     # collision_object
+        self.version: str | None = "1.2.0"                              # /rethink/software_version
         self.shutdown = False
         self.joint_states_age = 0.0     # s, how old /robot/joint_states' last message is
         self.blocked: set[str] = set()  # joints that do not follow commands (held back)
@@ -93,9 +97,22 @@ class FakeBaxterLink:
     def collision_state(self, side):
         return self._stamped(_msg(collision_state=self.collision[side]))
 
+    def collision_rise(self, side):
+        return self.collision_rises[side]
+
+    def cuff_state(self, side):
+        return self._stamped(_msg(state=self.cuff[side], isInputOnly=True))
+
+    def avoidance_state(self, side):
+        return self._stamped(_msg(other_arm=False, collision_object=list(self.avoidance[side])))
+
+    def software_version(self):
+        return self.version
+
     def gripper_state(self, side):
         g = self.grippers[side]
-        return self._stamped(_msg(id=GRIPPER_ID, enabled=1, calibrated=g["calibrated"], ready=1, moving=0,
+        return self._stamped(_msg(id=GRIPPER_ID, enabled=1, calibrated=g["calibrated"],
+                                  ready=int(bool(g["calibrated"]) and not g["error"]), moving=0,
                                   gripping=g["gripping"], missed=g["missed"], error=g["error"], reverse=0,
                                   position=g["position"], force=30.0 if g["gripping"] else 0.0, state="",
                                   command="", command_sender=g["sender"], command_sequence=g["sequence"]))
@@ -128,14 +145,20 @@ class FakeBaxterLink:
         self._record("set_super_stop")
         self.state.update(stopped=True, enabled=False)
 
-    def gripper_command(self, side, gripper_id, command, args=None):
-        self._sequence += 1
-        self._record("gripper_command", side, command, args, sequence=self._sequence)
+    def gripper_command(self, side, gripper_id, command, args=None, sequence=None):
+        if sequence is None:
+            self._sequence += 1
+            sequence = self._sequence
+        self._record("gripper_command", side, command, args, sequence=sequence)
         g = self.grippers[side]
         if g["stuck"]:
-            return self._sequence
-        g["sender"], g["sequence"] = self.sender, self._sequence
-        if command == "calibrate":
+            return sequence
+        g["sender"], g["sequence"] = self.sender, sequence
+        if command == "reset":
+            g["error"] = 0
+        elif command == "clear_calibration":
+            g["calibrated"] = 0
+        elif command == "calibrate":
             g["calibrated"] = 1
         elif command == "go" and g["calibrated"]:
             target = float(args["position"])
@@ -145,4 +168,4 @@ class FakeBaxterLink:
             else:
                 g["position"] = target
                 g["missed"] = int(target <= 0.5)
-        return self._sequence
+        return sequence

@@ -17,7 +17,7 @@ import time
 
 from twin.config import RobotConfig
 from twin.ros import import_ros
-from twin.ros.baxter import arm_topic, gripper_topic
+from twin.ros.baxter import arm_topic, cuff_topic, gripper_topic
 from twin.ros.messages import DEFINITIONS, message_class
 
 GRIPPER_ID = 65664
@@ -32,6 +32,7 @@ def main() -> None:
     p.add_argument("--collide-after", type=int, default=0, help="collision_state after N right-arm commands")
     p.add_argument("--stopped", action="store_true", help="start stopped (needs a reset)")
     p.add_argument("--gripper-error", action="store_true")
+    p.add_argument("--sticky-gripper-error", action="store_true", help="a gripper error that reset does not clear")
     p.add_argument("--object", type=float, default=None, help="percent at which the right fingers meet an object")
     a = p.parse_args()
 
@@ -77,7 +78,11 @@ def main() -> None:
             if msg.id != GRIPPER_ID:
                 return
             g["sender"], g["sequence"], g["command"] = msg.sender, int(msg.sequence), msg.command
-            if msg.command == "calibrate" and not g["error"]:
+            if msg.command == "reset" and not a.sticky_gripper_error:
+                g["error"] = 0
+            elif msg.command == "clear_calibration":
+                g["calibrated"] = 0
+            elif msg.command == "calibrate" and not g["error"]:
                 g["calibrated"] = 1
             elif msg.command == "go" and g["calibrated"] and not g["error"]:
                 g["target"], g["gripping"], g["missed"] = float(args["position"]), 0, 0
@@ -123,6 +128,8 @@ def main() -> None:
     p_end = {s: pub(arm_topic(s, "endpoint_state"), m["EndpointState"]) for s in robot.arms}
     p_coll = {s: pub(arm_topic(s, "collision_detection_state"), m["CollisionDetectionState"]) for s in robot.arms}
     p_gs = {s: pub(gripper_topic(s, "state"), m["EndEffectorState"]) for s in robot.arms}
+    p_cuff = {s: pub(cuff_topic(s), m["DigitalIOState"]) for s in robot.arms}
+    p_avoid = {s: pub(arm_topic(s, "collision_avoidance_state"), m["CollisionAvoidanceState"]) for s in robot.arms}
     for s in robot.arms:
         pp = pub(gripper_topic(s, "properties"), m["EndEffectorProperties"], latch=True)
         if pp is not None:
@@ -151,6 +158,10 @@ def main() -> None:
                         e.pose.orientation.x, e.pose.orientation.w = 1.0, 0.0
                         e.wrench.force.z = -4.5
                         p_end[s].publish(e)
+                    if p_cuff[s]:
+                        p_cuff[s].publish(m["DigitalIOState"](state=0, isInputOnly=True))
+                    if p_avoid[s]:
+                        p_avoid[s].publish(m["CollisionAvoidanceState"]())
                     if p_coll[s]:
                         hit = s == "right" and a.collide_after and right_commands[0] >= a.collide_after
                         p_coll[s].publish(m["CollisionDetectionState"](collision_state=bool(hit)))

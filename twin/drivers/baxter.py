@@ -58,6 +58,25 @@ TRACKING_LAG = 0.15
 BLEND_THRESHOLD = 1e-4
 #: Camera types this driver can run (``camera.type`` of the setup file).
 CAMERA_TYPES = ("realsense", "ros", "none")
+#: rad: an arm whose s1 is at or below this is tucked (as baxter_tools tuck_arms.py tests it).
+TUCKED_S1 = -1.6
+#: What the operator runs to untuck the arms (collision avoidance off while they move).
+UNTUCK_COMMAND = "rosrun baxter_tools tuck_arms.py -u"
+#: Baxter's position-mode speed ratio when nobody set one (baxter_interface limb.py's
+#: ``set_joint_position_speed`` default): what the driver leaves behind at disconnect.
+BAXTER_SPEED_RATIO = 0.3
+#: The major version of Baxter's software this driver speaks (baxter_core_msgs 1.2).
+SUPPORTED_SOFTWARE = "1"
+#: s between re-publications of a gripper command not yet acknowledged (baxter_interface
+#: gripper.py's ``command`` re-publishes while it waits).
+GRIPPER_RESEND = 0.1
+#: DigitalIOState.state of a squeezed cuff.
+CUFF_PRESSED = 1
+
+
+class HandsOnError(DriverError):
+    """A person has the arm (a squeezed cuff, zero-G): the driver stops commanding it, holding
+    nothing, so the arm stays where the person leaves it."""
 
 
 @dataclass
@@ -76,17 +95,21 @@ class RobotStatus:
 
     enabled: bool
     stopped: bool
-    error: bool
+    error: bool                           # a non-fatal error may be true while enabled (robot_enable.py)
     estop_button: int                     # 0 unpressed, 1 pressed, 2 unknown, 3 released
     estop_source: int                     # 0 none, 1 user, 2 unknown, 3 fault, 4 brain
+    ready: bool = True                    # false while the robot homes, just after enable
 
     @property
     def ok(self) -> bool:
-        """Enabled and running: not stopped, no error, e-stop not pressed."""
-        return self.enabled and not self.stopped and not self.error and self.estop_button != ESTOP_PRESSED
+        """Enabled and running: not stopped, e-stop not pressed.  ``error`` does not count: as
+        robot_enable.py has it, a non-fatal error may be true while the robot runs."""
+        return self.enabled and not self.stopped and self.estop_button != ESTOP_PRESSED
 
     def __str__(self) -> str:
         words = ["enabled" if self.enabled else "disabled"]
+        if self.enabled and not self.ready:
+            words.append("homing (not ready)")
         if self.stopped:
             words.append("stopped")
         if self.error:
@@ -120,8 +143,17 @@ class BaxterOptions:
     gripper_timeout: float = 5.0          # s, wait for gripper calibrate / open / close
     gripper_velocity: float = 50.0        # percent of the gripper's speed
     gripper_dead_zone: float = 5.0        # percent of the stroke: a go is done this close to its target
-    moving_force: float = 100.0           # percent of the gripper's force, closing (a close's force in N overrides)
-    holding_force: float | None = None    # percent, force kept on a held object (default: the moving force)
+    # baxter_interface gripper.py's defaults: 40 % closing, 30 % holding.  A configure whose holding
+    # force is above holding_force_max is refused (a DriverError, nothing sent), not clamped: a
+    # squeeze the operator did not set is a program error to look at, not to round off.
+    moving_force: float = 40.0            # percent of the gripper's force, closing (a close's force in N overrides)
+    holding_force: float = 30.0           # percent, force kept on a held object (at most the moving force)
+    holding_force_max: float = 50.0       # percent, the cap: a higher holding force is refused
+    # Baxter pauses ~2 s after its collision detection trips, the flag held, then resumes toward
+    # the latest command: a trajectory waits until collision_state has been false collision_clear s,
+    # at most collision_wait s, and counts only a flag raised after it started.
+    collision_clear: float = 0.5          # s
+    collision_wait: float = 3.0           # s
     tcp_warning: float = 0.005            # m, FK and Baxter's endpoint further apart than this at connect: warn
     wrench: str = "on_arm"                # endpoint_state's wrench: the force on the arm ("on_arm") or the
                                           # force the arm exerts ("by_arm"); reported on_arm either way
@@ -153,10 +185,14 @@ class BaxterOptions:
         if self.wrench not in ("on_arm", "by_arm"):
             raise ConfigError(f"wrench must be 'on_arm' (endpoint_state's wrench is the force on the arm) or "
                               f"'by_arm' (the force the arm exerts), got {self.wrench!r}")
-        for k in ("gripper_velocity", "gripper_dead_zone", "moving_force", "holding_force"):
+        for k in ("gripper_velocity", "gripper_dead_zone", "moving_force", "holding_force", "holding_force_max"):
             v = getattr(self, k)
             if v is not None and v > 100:
                 raise ConfigError(f"{k} is a percentage in (0, 100], got {v}")
+        if self.holding_force > self.holding_force_max:
+            raise ConfigError(f"holding_force {self.holding_force:g} % is above holding_force_max "
+                              f"{self.holding_force_max:g} %: lower it (baxter_interface's default is 30 %) "
+                              "or raise the cap knowingly")
 
     @classmethod
     def from_mapping(cls, d: Mapping[str, Any], where: str = "driver") -> "BaxterOptions":
@@ -230,6 +266,8 @@ class BaxterDriver(Driver):
         self._camera_started = False
         self._link_open = False
         self._enable_requested = False    # set_super_enable(True) was sent since connect
+        self._speed_set = False           # set_speed_ratio was sent since connect (restored at disconnect)
+        self._error_warned = False        # /robot/state's non-fatal error was logged
 
     @classmethod
     def from_setup(cls, setup: SetupConfig, *, read_only: bool = False, kinematics: dict | None = None,
@@ -291,12 +329,15 @@ class BaxterDriver(Driver):
                 self.kinematics = {side: Kinematics(self.robot, side) for side in self.robot.arms}
                 self._own_kinematics = True
             self._check_tcp()
+            self._check_version()
             self._found_enabled = self._status().enabled
             if not self.read_only:
+                self._check_untucked()
                 ratio = self.options.position_speed or min(1.0, 1.5 * self.speed_scale)
                 for side in self.robot.arms:
                     self.link.set_command_timeout(side, self.options.command_timeout)
                     self.link.set_speed_ratio(side, ratio)
+                self._speed_set = True
                 self._enable()
                 self._noise = {side: self._measure_wrench_noise(side) for side in self.robot.arms}
                 if self.camera is not None:
@@ -335,6 +376,41 @@ class BaxterDriver(Driver):
                             "tcp_pose and every workspace check use the twin's", side,
                             self.robot.arm(side).tcp_link, d * 1e3, self.options.tcp_warning * 1e3)
 
+    def _check_version(self):
+        """Baxter's software is 1.x (the ``/rethink/software_version`` rosparam, which
+        robot_enable.py's ``version_check`` reads); a robot that does not say is warned about.
+
+        Raises:
+            DriverError: another major version.
+        """
+        v = self.link.software_version()
+        if v is None:
+            log.warning("Baxter does not report its software version (rosparam /rethink/software_version): "
+                        "this driver speaks the %s.x interface (baxter_core_msgs 1.2); check the robot's",
+                        SUPPORTED_SOFTWARE)
+        elif v.strip().split(".")[0] != SUPPORTED_SOFTWARE:
+            raise DriverError(f"Baxter runs software {v!r} (rosparam /rethink/software_version); this driver "
+                              f"speaks the {SUPPORTED_SOFTWARE}.x interface (baxter_core_msgs 1.2) only")
+        else:
+            log.info("Baxter software %s", v)
+
+    def _check_untucked(self):
+        """Refuse to enable from the tucked pose: Baxter's collision avoidance would jerk the arms
+        out of it (baxter_tools tuck_arms.py disables avoidance before it enables there, and
+        counts s1 <= -1.6 rad as tucked).
+
+        Raises:
+            DriverError: naming the joint, its angle and the untuck command.
+        """
+        js = self.link.joint_states().msg
+        q = dict(zip(js.name, js.position))
+        for side in ("right", "left"):
+            s1 = q.get(f"{side}_s1")
+            if s1 is not None and float(s1) <= TUCKED_S1:
+                raise DriverError(f"the {side} arm is tucked ({side}_s1 = {float(s1):.2f} rad <= {TUCKED_S1} rad on "
+                                  f"/robot/joint_states): enabling there makes Baxter's collision avoidance jerk "
+                                  f"the arms; untuck them first with `{UNTUCK_COMMAND}`, then connect again")
+
     def _disconnect(self):
         self._release(None)
 
@@ -345,6 +421,14 @@ class BaxterDriver(Driver):
             self._hold_all()
         if self._enable_requested and not self._found_enabled:
             self._disable()
+        if self._speed_set and self._link_open:
+            # Later programs run at Baxter's own speed ratio, not this driver's (the robot keeps
+            # the last one it was sent; it cannot be read back).
+            with _logged("restoring Baxter's speed ratio"):
+                for side in self.robot.arms:
+                    self.link.set_speed_ratio(side, BAXTER_SPEED_RATIO)
+                self.sleep(0.1)           # delivered before the publishers go
+            self._speed_set = False
         if fault is not None:
             self.fault = fault
         self.enabled = False
@@ -371,7 +455,7 @@ class BaxterDriver(Driver):
     def _status(self) -> RobotStatus:
         st = self.link.robot_state().msg
         return RobotStatus(bool(st.enabled), bool(st.stopped), bool(st.error), int(st.estop_button),
-                           int(st.estop_source))
+                           int(st.estop_source), bool(getattr(st, "ready", True)))
 
     def _wait_state(self, test: Callable[[RobotStatus], bool], act: Callable[[], None], timeout: float) -> bool:
         """Send ``act`` every 0.1 s until ``test(robot_status)`` holds (as the SDK does); False
@@ -389,7 +473,9 @@ class BaxterDriver(Driver):
         return True
 
     def _enable(self):
-        """Reset a stopped robot, then enable it and wait for ``/robot/state`` to say so.
+        """As robot_enable.py does: reset only a stopped robot (a reset disables it), tolerate a
+        non-fatal ``error``, enable, wait for ``/robot/state`` to say enabled and then ``ready``
+        (false while the robot homes).
 
         Raises:
             DriverError: the e-stop is pressed, or the robot does not follow within enable_timeout.
@@ -398,13 +484,20 @@ class BaxterDriver(Driver):
         if st.estop_button == ESTOP_PRESSED:
             raise DriverError(f"cannot enable Baxter: its e-stop is pressed ({st}); release it and connect again")
         t = self.options.enable_timeout
-        if st.stopped or st.error:
+        if st.stopped:
             log.info("resetting Baxter (%s)", st)
-            if not self._wait_state(lambda s: not s.stopped and not s.error, self.link.set_super_reset, t):
+            if not self._wait_state(lambda s: not s.stopped, self.link.set_super_reset, t):
                 raise DriverError(f"Baxter did not reset within {t:g} s (/robot/state: {self._status()})")
+        elif st.error:
+            log.warning("/robot/state reports a non-fatal error while %s: not reset (a reset would disable "
+                        "the robot), going on", "enabled" if st.enabled else "disabled")
+            self._error_warned = True
         self._enable_requested = True
         if not self._wait_state(lambda s: s.enabled, lambda: self.link.set_super_enable(True), t):
             raise DriverError(f"Baxter did not enable within {t:g} s (/robot/state: {self._status()})")
+        if not self._wait_state(lambda s: s.ready or not s.enabled, lambda: None, t) or not self._status().enabled:
+            raise DriverError(f"Baxter did not become ready within {t:g} s of enabling (/robot/state's ready "
+                              f"stayed false: homing; /robot/state: {self._status()})")
         self.enabled = True
         self.fault = None
 
@@ -427,8 +520,13 @@ class BaxterDriver(Driver):
         if self.read_only:
             raise DriverError("cannot resume: the driver is connected read-only (mirror mode)")
         was = self.fault
+        self._check_untucked()
         self._enable()
         self._hold_all()
+        for side in self.robot.arms:
+            if self.link.gripper_state(side).msg.error == STATE_TRUE:
+                log.warning("resetting the %s gripper's error", side)
+                self._gripper_reset(side)
         log.warning("resumed by the operator (after: %s)", was or "nothing")
 
     def disable(self) -> None:
@@ -453,12 +551,18 @@ class BaxterDriver(Driver):
         for side in self.robot.arms:
             self._hold(side)
 
-    def _fault(self, reason: str) -> None:
-        """Hold both arms at their measured joints and refuse commands until ``resume()``.  Motor
-        power stays as it is and the gripper is not commanded, so a held object stays held."""
-        log.error("Baxter stopped (holding its arms, motor power and gripper as they are): %s", reason)
+    def _fault(self, reason: str, hold: bool = True) -> None:
+        """Hold both arms at their measured joints (``hold``; else send nothing more: a person has
+        the arm in zero-G) and refuse commands until ``resume()``.  Motor power stays as it is and
+        the gripper is not commanded, so a held object stays held."""
+        log.error("Baxter stopped (%s, motor power and gripper as they are): %s",
+                  "holding its arms" if hold else "commanding nothing more", reason)
         self.fault = reason
-        self._hold_all()
+        if hold:
+            self._hold_all()
+        else:
+            for side in self.robot.arms:
+                self._last_command.pop(side, None)
 
     @contextlib.contextmanager
     def _guard(self, what: str):
@@ -467,7 +571,7 @@ class BaxterDriver(Driver):
         try:
             yield
         except BaseException as exc:
-            self._fault(f"{type(exc).__name__} during {what}: {exc}")
+            self._fault(f"{type(exc).__name__} during {what}: {exc}", hold=not isinstance(exc, HandsOnError))
             raise
 
     def _require_enabled(self, what: str):
@@ -495,6 +599,20 @@ class BaxterDriver(Driver):
         st = self._status()
         if not st.ok:
             raise DriverError(f"the robot stopped before {what}: /robot/state says {st}")
+        if st.error and not self._error_warned:
+            log.warning("/robot/state reports a non-fatal error while enabled (%s): going on, as Baxter does", st)
+        self._error_warned = st.error
+        for side in self.robot.arms:
+            # The trajectory server of Baxter's SDK leaves control on a cuff squeeze; a motion
+            # that went on would spring the arm back where the person moved it from.
+            if int(self.link.cuff_state(side).msg.state) == CUFF_PRESSED:
+                raise HandsOnError(f"the {side} cuff is squeezed (/robot/digital_io/{side}_lower_cuff/state: "
+                                   f"pressed, zero-G) before {what}: the driver stops commanding the arms")
+            av = self.link.avoidance_state(side).msg
+            if av.other_arm or len(av.collision_object):
+                objs = list(av.collision_object) or ["the other arm"]
+                raise DriverError(f"Baxter's collision avoidance is pushing the {side} arm off {objs} "
+                                  f"(/robot/limb/{side}/collision_avoidance_state) before {what}")
 
     # ------------------------------------------------------------------ arm
     def _measured(self, side: str, field: str) -> np.ndarray:
@@ -515,11 +633,35 @@ class BaxterDriver(Driver):
         return self._measured(self.robot.arm(arm).side, "velocity")
 
     def _collision(self, side: str, since: float) -> Contact | None:
-        """Baxter's collision detection tripped on ``side`` after ``since`` (s, driver clock)."""
+        """Baxter's collision detection tripped on ``side`` after ``since`` (s, driver clock): a
+        flag raised before then (held through Baxter's pause) does not count."""
         c = self.link.collision_state(side)
-        if c.msg.collision_state and c.stamp >= since:
+        if c.msg.collision_state and self.link.collision_rise(side) >= since:
             return Contact(link=f"{side}_arm", other="unknown", finger=False)
         return None
+
+    def _await_collision_clear(self, side: str) -> None:
+        """After a detected collision Baxter stops the arm for about 2 s, the flag held, then
+        resumes toward the latest command: wait until ``collision_state`` has been false for
+        ``collision_clear`` s, at most ``collision_wait`` s, sending nothing meanwhile."""
+        o = self.options
+        t0 = self.clock()
+        if not self.link.collision_state(side).msg.collision_state and t0 - self.link.collision_rise(side) > o.collision_wait:
+            return
+        clear_since = None
+        while self.clock() - t0 < o.collision_wait:
+            self._check_running(f"waiting for the {side} arm's collision pause to end")
+            now = self.clock()
+            if self.link.collision_state(side).msg.collision_state:
+                clear_since = None
+            elif clear_since is None:
+                clear_since = now
+            elif now - clear_since >= o.collision_clear:
+                log.info("the %s arm's collision_state cleared: going on after %.2f s", side, now - t0)
+                return
+            self.sleep(0.01)
+        log.warning("the %s arm's collision_state did not stay clear for %g s within %g s: going on, counting only "
+                    "a collision raised from now", side, o.collision_clear, o.collision_wait)
 
     def execute_trajectory(self, arm, trajectory, *, stop_force=None):
         """``Driver.execute_trajectory``, refused at once when read-only or stopped by a fault.
@@ -668,6 +810,7 @@ class BaxterDriver(Driver):
             peak = guard.peak
             return contact is not None or pushed
 
+        self._await_collision_clear(side)
         t_start = self.clock()
         with wd:
             due = t_start
@@ -768,6 +911,7 @@ class BaxterDriver(Driver):
             self.sleep(seconds)
             return
         dt = 1.0 / self.rate_hz
+        limits = {side: self.options.tracking_limits(self.robot.arm(side), self.speed_scale) for side in held}
         with self._guard("holding the arms"):
             wd = Watchdog(self.options.watchdog_timeout, lambda e: self._hold_all(), clock=self.clock)
             with wd:
@@ -775,6 +919,7 @@ class BaxterDriver(Driver):
                 k = 0
                 while self.clock() - t0 < seconds:
                     for side, q in held.items():
+                        self._track(side, self._measured(side, "position"), q, limits[side], "holding")
                         self._send(side, wd, self.robot.arm(side).joints, q, "holding")
                     k += 1
                     wait = min(t0 + k * dt, t0 + seconds) - self.clock()
@@ -819,10 +964,13 @@ class BaxterDriver(Driver):
                               f"{st.command!r}); reset or reboot it")
 
     def _gripper_do(self, arm: str, command: str, args: dict | None = None, done=None, abort=None) -> Any:
-        """Send a gripper command and wait until the state acknowledges it (echoes this node as
-        ``command_sender`` and its ``command_sequence``) and ``done(state)`` holds.
+        """Send a gripper command and wait until the state acknowledges it and ``done(state)``
+        holds, as baxter_interface gripper.py's ``command`` does: acknowledged when the state
+        echoes this node as ``command_sender`` and a ``command_sequence`` equal to the command's
+        or 0; the command is re-published every ``GRIPPER_RESEND`` s until then.
 
-        ``abort()`` (when given) is asked at every poll; True ends the wait at once.
+        ``abort()`` (when given) is asked at every poll; True ends the wait at once.  ``reset``
+        and ``clear_calibration`` are sent to a gripper in error (they are what clears it).
 
         Returns:
             the state that satisfied it (or the last one, after an abort), or None after
@@ -833,20 +981,42 @@ class BaxterDriver(Driver):
         """
         side = self.robot.arm(arm).side
         st = self._gstate(arm)
-        self._gripper_fault(arm, st)
-        seq = self.link.gripper_command(side, st.id, command, args)
+        clears = command in ("reset", "clear_calibration")
+        if not clears:
+            self._gripper_fault(arm, st)
+        gid = st.id
+        seq = self.link.gripper_command(side, gid, command, args)
         t0 = self.clock()
+        resend = t0 + GRIPPER_RESEND
+        acked = False
         while True:
             st = self._gstate(arm)
-            if st.command_sender == self.link.sender and st.command_sequence == seq:
-                self._gripper_fault(arm, st)
+            acked = acked or (st.command_sender == self.link.sender and st.command_sequence in (seq, 0))
+            if acked:
+                if not clears:
+                    self._gripper_fault(arm, st)
                 if done is None or done(st):
                     return st
             if abort is not None and abort():
                 return st
-            if self.clock() - t0 > self.options.gripper_timeout:
+            now = self.clock()
+            if now - t0 > self.options.gripper_timeout:
                 return None
+            if not acked and now >= resend:
+                self.link.gripper_command(side, gid, command, args, sequence=seq)
+                resend = now + GRIPPER_RESEND
             self.sleep(0.01)
+
+    def _gripper_reset(self, arm: str) -> None:
+        """``reset`` and wait for the error to clear (baxter_interface gripper.py's ``reset``).
+
+        Raises:
+            DriverError: the error stays after ``gripper_timeout`` s.
+        """
+        if self._gripper_do(arm, "reset", None, lambda s: s.error != STATE_TRUE) is None:
+            raise DriverError(f"the {arm} gripper's error did not clear within {self.options.gripper_timeout} s "
+                              f"of a reset (/robot/end_effector/{self.robot.arm(arm).side}_gripper/state: error); "
+                              "reboot the gripper")
 
     def _go(self, arm: str, position: float, what: str, fault_on_timeout: bool = True, abort=None) -> None:
         """``go`` to ``position`` (percent open); done within the dead zone or when gripping."""
@@ -861,6 +1031,10 @@ class BaxterDriver(Driver):
             log.warning("the %s gripper had not finished (%s) after %s s", arm, what, self.options.gripper_timeout)
 
     def _configure(self, arm: str, moving_force: float, holding_force: float) -> None:
+        cap = self.options.holding_force_max
+        if holding_force > cap:
+            raise DriverError(f"holding force {holding_force:g} % for the {arm} gripper is above holding_force_max "
+                              f"{cap:g} % (the driver options): refused, nothing sent")
         args = {"velocity": self.options.gripper_velocity, "moving_force": float(moving_force),
                 "holding_force": float(holding_force), "dead_zone": self.options.gripper_dead_zone}
         if self._gripper_do(arm, "configure", args) is None:
@@ -868,9 +1042,16 @@ class BaxterDriver(Driver):
                               f"{self.options.gripper_timeout} s")
 
     def gripper_calibrate(self, arm: str) -> None:
+        """As baxter_interface gripper.py's ``calibrate``: clear the calibration and any error
+        (``clear_calibration``, ``reset``), then ``calibrate`` and wait for calibrated and ready."""
+        t = self.options.gripper_timeout
         with self._guard(f"calibrating the {arm} gripper"):
-            if self._gripper_do(arm, "calibrate", None, lambda s: s.calibrated == STATE_TRUE) is None:
-                raise DriverError(f"the {arm} gripper did not calibrate within {self.options.gripper_timeout} s")
+            if self._gripper_do(arm, "clear_calibration", None, lambda s: s.calibrated != STATE_TRUE) is None:
+                raise DriverError(f"the {arm} gripper did not clear its calibration within {t} s")
+            self._gripper_reset(arm)
+            if self._gripper_do(arm, "calibrate", None,
+                                lambda s: s.calibrated == STATE_TRUE and s.ready == STATE_TRUE) is None:
+                raise DriverError(f"the {arm} gripper did not calibrate within {t} s")
 
     def gripper_open(self, arm: str) -> None:
         """Open fully; a gripper that does not open (uncalibrated, timed out) is a fault: the
@@ -882,7 +1063,8 @@ class BaxterDriver(Driver):
         """Close, first configuring the gripper's moving and holding force (percent of its
         maximum): the moving force is ``force`` N per finger as a percentage of the robot file's
         ``force_limit`` (``force_percent``), or the options' ``moving_force`` when no force is
-        given; the holding force is the options' ``holding_force`` (default: the moving force).
+        given; the holding force is the options' ``holding_force`` (baxter_interface's 30 % by
+        default), at most the moving force; one above ``holding_force_max`` is refused.
         Still moving at the timeout (e.g. squeezing something soft) is not a fault:
         ``gripper_is_holding`` says what it holds.
 
@@ -894,7 +1076,7 @@ class BaxterDriver(Driver):
         side = self.robot.arm(arm).side
         pushed = False
         with self._guard(f"closing the {arm} gripper"):
-            self._configure(arm, pct, self.options.holding_force or pct)
+            self._configure(arm, pct, min(self.options.holding_force, pct))
             abort = None
             if stop_force is not None:
                 from twin.fidelity import ForceGuard
@@ -909,7 +1091,7 @@ class BaxterDriver(Driver):
             self._go(arm, 0.0, "close", fault_on_timeout=False, abort=abort)
             if pushed:
                 log.info("the %s gripper stopped: contact force above stop_force %g N", arm, stop_force)
-                self._gripper_do(arm, "stop")
+                self._gripper_do(arm, "stop", None, lambda s: s.moving != STATE_TRUE)
         return pushed
 
     def gripper_command(self, arm: str, opening: float) -> None:
@@ -922,10 +1104,11 @@ class BaxterDriver(Driver):
             self._go(arm, pct, f"move to {opening * 1e3:.1f} mm")
 
     def gripper_stop(self, arm: str) -> None:
-        """Stop the fingers where they are."""
+        """Stop the fingers where they are; done once ``moving`` is false (gripper.py's ``stop``)."""
         with self._guard(f"stopping the {arm} gripper"):
-            if self._gripper_do(arm, "stop") is None:
-                raise DriverError(f"the {arm} gripper did not acknowledge stop within {self.options.gripper_timeout} s")
+            if self._gripper_do(arm, "stop", None, lambda s: s.moving != STATE_TRUE) is None:
+                raise DriverError(f"the {arm} gripper did not stop (moving false) within "
+                                  f"{self.options.gripper_timeout} s")
 
     def gripper_opening(self, arm: str) -> float:
         """Pad gap (m) from Baxter's gripper position (0 closed .. 100 open)."""

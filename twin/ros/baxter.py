@@ -32,6 +32,16 @@ def gripper_topic(side: str, leaf: str) -> str:
     return f"/robot/end_effector/{side}_gripper/{leaf}"
 
 
+def cuff_topic(side: str) -> str:
+    """The arm's lower cuff (squeezed: zero-G), as baxter_interface digital_io.py names it."""
+    return f"/robot/digital_io/{side}_lower_cuff/state"
+
+
+#: The rosparam Baxter's software version is under (baxter_interface settings.py's ``SDK_VERSION``
+#: is checked against it by robot_enable.py's ``version_check``).
+SOFTWARE_VERSION_PARAM = "/rethink/software_version"
+
+
 @dataclass
 class Stamped:
     """A message as received: ``msg`` and the receiving clock's time (s)."""
@@ -65,6 +75,7 @@ class BaxterLink:
         self._subs: list = []
         self._pubs: dict[str, Any] = {}
         self._sequence = 0
+        self._rise: dict[str, float] = {}   # collision topic -> receive stamp of its last false -> true
         self._rospy = None
         self._msgs: dict[str, Any] = {}
 
@@ -81,7 +92,8 @@ class BaxterLink:
         self._rospy = rospy = ros.rospy
         m = self._msgs = {name: message_class(name) for name in
                           ("JointCommand", "AssemblyState", "EndEffectorCommand", "EndEffectorState",
-                           "EndEffectorProperties", "EndpointState", "CollisionDetectionState")}
+                           "EndEffectorProperties", "EndpointState", "CollisionDetectionState",
+                           "CollisionAvoidanceState", "DigitalIOState")}
         m.update(JointState=ros.sensor_msgs.JointState, Float64=ros.std_msgs.Float64, Bool=ros.std_msgs.Bool,
                  Empty=ros.std_msgs.Empty)
         self.sender = init_node(self.node_name, self.master_timeout)
@@ -90,10 +102,12 @@ class BaxterLink:
             for s in self.sides:
                 inputs += [(arm_topic(s, "endpoint_state"), m["EndpointState"]),
                            (arm_topic(s, "collision_detection_state"), m["CollisionDetectionState"]),
+                           (arm_topic(s, "collision_avoidance_state"), m["CollisionAvoidanceState"]),
+                           (cuff_topic(s), m["DigitalIOState"]),
                            (gripper_topic(s, "properties"), m["EndEffectorProperties"]),
                            (gripper_topic(s, "state"), m["EndEffectorState"])]
             for topic, cls in inputs:
-                self._latest[topic] = Stamped(first_message(topic, cls, self.topic_timeout), self.clock())
+                self._keep(first_message(topic, cls, self.topic_timeout), topic)
                 self._subs.append(rospy.Subscriber(topic, cls, self._keep, callback_args=topic,
                                                    queue_size=1, tcp_nodelay=True))
             if read_only:
@@ -133,8 +147,13 @@ class BaxterLink:
         return self._rospy is not None and self._rospy.is_shutdown()
 
     def _keep(self, msg, topic: str) -> None:
+        now = self.clock()
         with self._lock:
-            self._latest[topic] = Stamped(msg, self.clock())
+            if topic.endswith("/collision_detection_state") and msg.collision_state:
+                last = self._latest.get(topic)
+                if last is None or not last.msg.collision_state:
+                    self._rise[topic] = now
+            self._latest[topic] = Stamped(msg, now)
 
     def latest(self, topic: str) -> Stamped:
         """The last message received on ``topic`` (one of the subscribed ones)."""
@@ -157,6 +176,30 @@ class BaxterLink:
     def collision_state(self, side: str) -> Stamped:
         """The arm's CollisionDetectionState (``collision_state`` true on an impact)."""
         return self.latest(arm_topic(side, "collision_detection_state"))
+
+    def collision_rise(self, side: str) -> float:
+        """When (receive clock, s) the arm's ``collision_state`` last turned true (-inf: never):
+        Baxter holds the flag through its pause, so a held flag keeps this stamp."""
+        with self._lock:
+            return self._rise.get(arm_topic(side, "collision_detection_state"), float("-inf"))
+
+    def avoidance_state(self, side: str) -> Stamped:
+        """The arm's CollisionAvoidanceState (``other_arm``, ``collision_object``: what the
+        avoidance pushes the arm away from; empty when it does nothing)."""
+        return self.latest(arm_topic(side, "collision_avoidance_state"))
+
+    def cuff_state(self, side: str) -> Stamped:
+        """The arm's lower cuff (DigitalIOState ``state`` 1: squeezed, the arm in zero-G)."""
+        return self.latest(cuff_topic(side))
+
+    def software_version(self) -> str | None:
+        """Baxter's software version (the ``/rethink/software_version`` rosparam), or None when
+        the robot does not say."""
+        try:
+            v = self._rospy.get_param(SOFTWARE_VERSION_PARAM, None)
+        except Exception:  # noqa: BLE001 - a master that cannot answer says nothing
+            return None
+        return None if v is None else str(v)
 
     def gripper_state(self, side: str) -> Stamped:
         """The gripper's EndEffectorState (flags 0/1/2, position 0-100, force 0-100, the ack)."""
@@ -190,15 +233,18 @@ class BaxterLink:
     def set_super_stop(self) -> None:
         self._pubs["/robot/set_super_stop"].publish(self._msgs["Empty"]())
 
-    def gripper_command(self, side: str, gripper_id: int, command: str, args: dict | None = None) -> int:
+    def gripper_command(self, side: str, gripper_id: int, command: str, args: dict | None = None,
+                        sequence: int | None = None) -> int:
         """Send an EndEffectorCommand (``args`` as JSON) with this node as ``sender`` and the next
-        ``sequence``.
+        ``sequence`` (``sequence``: that one again, a re-publication of a command not yet acknowledged).
 
         Returns:
             the sequence number, to find in the state's ``command_sequence`` (the acknowledgement).
         """
-        self._sequence = self._sequence % 0x7FFFFFFF + 1
+        if sequence is None:
+            self._sequence = self._sequence % 0x7FFFFFFF + 1    # as gripper.py's _inc_cmd_sequence
+            sequence = self._sequence
         self._pubs[gripper_topic(side, "command")].publish(self._msgs["EndEffectorCommand"](
             id=int(gripper_id), command=command, args=json.dumps(args) if args else "", sender=self.sender,
-            sequence=self._sequence))
-        return self._sequence
+            sequence=int(sequence)))
+        return int(sequence)
