@@ -483,6 +483,7 @@ for _ in range(50):
     cmd.publish(JointCommand(mode=1, command=(q0 + 0.2).tolist(), names=RIGHT)); time.sleep(0.01)
 out["moved_disabled"] = float(np.max(np.abs(q(RIGHT) - q0)))
 enable.publish(Bool(True)); out["enabled"] = S(state.wait(lambda m: m.enabled))
+out["homed"] = S(state.wait(lambda m: m.ready))
 estop.publish(Bool(True)); out["pressed"] = S(state.wait(lambda m: m.estop_button == 1))
 enable.publish(Bool(True)); time.sleep(0.3); out["enable_pressed"] = S(state.msg)
 reset.publish(Empty()); time.sleep(0.3); out["reset_pressed"] = S(state.msg)
@@ -492,12 +493,13 @@ reset.publish(Empty()); out["reset"] = S(state.wait(lambda m: not m.stopped))
 enable.publish(Bool(True)); out["again"] = S(state.wait(lambda m: m.enabled))
 stop.publish(Empty()); out["stopped"] = S(state.wait(lambda m: m.stopped))
 reset.publish(Empty()); state.wait(lambda m: not m.stopped)
-enable.publish(Bool(True)); out["final"] = S(state.wait(lambda m: m.enabled))
+enable.publish(Bool(True)); out["final"] = S(state.wait(lambda m: m.enabled and m.ready))
 print(json.dumps(out))
 """)
     assert r["disabled"][:3] == [True, False, False]
     assert r["moved_disabled"] < 0.005
-    assert r["enabled"] == [True, True, False, 0, 0]
+    assert r["enabled"] == [False, True, False, 0, 0], "ready (homing) false just after an enable"
+    assert r["homed"] == [True, True, False, 0, 0]
     assert r["pressed"] == [False, False, True, 1, 1]
     assert r["enable_pressed"][1] is False and r["reset_pressed"][2] is True
     assert r["released"] == [False, False, True, 3, 1]

@@ -18,7 +18,7 @@ import argparse
 import logging
 import sys
 
-from twin.sim.emulator import EMULATOR_TOPICS
+from twin.sim.emulator import EMULATOR_TOPICS, GRIPPER_ACKS
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -39,6 +39,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gripper-calibrated", action="store_true", help="the grippers start calibrated")
     p.add_argument("--gripper-error", action="store_true", help="the grippers start in error")
     p.add_argument("--stall-joint-states", action="store_true", help="start with /robot/joint_states silent")
+    p.add_argument("--homing-time", type=float, default=0.5, help="s /robot/state's ready stays false after an "
+                   "enable (default 0.5)")
+    p.add_argument("--collision-pause", type=float, default=2.0, help="s the arm stops after a detected collision, "
+                   "the flag held (default 2)")
+    p.add_argument("--robot-error", action="store_true", help="start with /robot/state's non-fatal error set")
+    p.add_argument("--gripper-ack", choices=GRIPPER_ACKS, default="echo",
+                   help="gripper acknowledgements: the sequence (echo), 0 (zero), late (delay), the first copy "
+                   "lost (drop)")
+    p.add_argument("--gripper-ack-delay", type=float, default=0.3, help="s, the 'delay' acknowledgement's (default 0.3)")
+    p.add_argument("--stall-endpoint-state", action="store_true", help="start with endpoint_state silent")
+    p.add_argument("--command-latency", type=float, default=0.0, help="s each joint and gripper command takes "
+                   "to take effect (default 0)")
+    p.add_argument("--command-jitter", type=float, default=0.0, help="s, up to this much more latency (default 0)")
+    p.add_argument("--software-version", default="1.2.0", help="rosparam /rethink/software_version (default 1.2.0)")
     p.add_argument("--duration", type=float, default=None, help="quit after this many seconds")
     p.add_argument("--node-name", default="baxter_emulator", help="ROS node name (default baxter_emulator)")
     return p
@@ -65,7 +79,12 @@ def main(argv=None) -> int:
                                   rate_hz=args.rate, camera=not args.no_camera, camera_fps=args.camera_fps,
                                   camera_noise=not args.no_camera_noise, start_disabled=args.start_disabled,
                                   gripper_calibrated=args.gripper_calibrated, gripper_error=args.gripper_error,
-                                  stall_joint_states=args.stall_joint_states)
+                                  stall_joint_states=args.stall_joint_states, homing_time=args.homing_time,
+                                  collision_pause=args.collision_pause, robot_error=args.robot_error,
+                                  gripper_ack=args.gripper_ack, gripper_ack_delay=args.gripper_ack_delay,
+                                  stall_endpoint_state=args.stall_endpoint_state,
+                                  command_latency=args.command_latency, command_jitter=args.command_jitter,
+                                  software_version=args.software_version)
     except (ConfigError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -23,6 +23,7 @@ than the command timeout, or the robot is disabled or stopped, the arm holds whe
 """
 from __future__ import annotations
 
+import collections
 import json
 import logging
 import math
@@ -61,9 +62,27 @@ EMULATOR_TOPICS = {
     "/twin/emulator/ghost_objects": ("std_msgs/Bool", "True lets the robot pass through the objects, "
                                                       "so the gripper misses what the camera sees"),
     "/twin/emulator/place": ("std_msgs/String", "an object of the set: clear the table and place it; "
-                                                "'next': the set's next object; '': clear the table"),
+                                                "'next': the set's next object; '': clear the table; "
+                                                "JSON {object, seed, trial}: at the pose of that attempt of "
+                                                "the twin's trial with that seed"),
     "/twin/emulator/placed": ("std_msgs/String", "out, latched: JSON {object, placement, xy} once it settled"),
     "/twin/emulator/held": ("std_msgs/String", "out, 10 Hz: the object both fingers hold off the table, or ''"),
+    "/twin/emulator/robot_error": ("std_msgs/Bool", "True sets /robot/state's non-fatal error (the robot stays "
+                                                    "enabled); a reset clears it"),
+    "/twin/emulator/collision": ("std_msgs/String", "an arm ('right', 'left'): an impact its collision detection "
+                                                    "trips on (the 2 s pause, the flag held)"),
+    "/twin/emulator/push": ("geometry_msgs/Vector3", "a hand pushing the grasping arm's finger tips: the force "
+                                                     "(N, base frame) added to its wrench; zero lets go "
+                                                     "(python -m twin.wrenchcheck --operator emulator)"),
+    "/twin/emulator/cuff": ("std_msgs/String", "an arm: its lower cuff squeezed (zero-G, a hand moves it); "
+                                               "'': released"),
+    "/twin/emulator/avoidance": ("std_msgs/String", "an arm: collision avoidance deflects it from the other arm "
+                                                    "(collision_avoidance_state); '': off"),
+    "/twin/emulator/stall_endpoint_state": ("std_msgs/Bool", "True stops the arms' endpoint_state (joint states "
+                                                             "go on), False resumes"),
+    "/twin/emulator/gripper_ack": ("std_msgs/String", "how the grippers acknowledge: 'echo' (the sequence), 'zero' "
+                                                      "(sequence 0), 'delay' (gripper_ack_delay s late), 'drop' "
+                                                      "(the first copy of each command lost)"),
 }
 
 #: Keys read from the emulator's standard input (one a line).
@@ -71,6 +90,15 @@ KEYS = {"e": "press the e-stop", "r": "release the e-stop", "p NAME": "place NAM
         "c": "clear the table", "q": "quit"}
 
 FINGER_TABLE_FORCE = 10.0   # N: fingers pressing the table harder than this trip collision detection
+#: rad: an arm whose s1 is at or below this is tucked (baxter_tools tuck_arms.py); enabled there, the
+#: collision avoidance "force field" pushes it out by FORCE_FIELD_JUMP on s1 at once.
+TUCKED_S1 = -1.6
+FORCE_FIELD_JUMP = 0.35
+#: rad and s: a squeezed cuff's zero-G, a person moving s0 this far over this long.
+ZERO_G_MOVE, ZERO_G_TIME = 0.15, 0.5
+#: rad on s0 and e0: the avoidance's deflection of an arm.
+AVOIDANCE_DEFLECTION = 0.04
+GRIPPER_ACKS = ("echo", "zero", "delay", "drop")
 
 
 @dataclass(frozen=True)
@@ -91,6 +119,16 @@ class EmulatorOptions:
     gripper_calibrated: bool = False   # the grippers start calibrated (Baxter's do not)
     gripper_error: bool = False        # the grippers start in error
     stall_joint_states: bool = False   # start with /robot/joint_states silent
+    # Baxter's own behaviours (docs/real_robot.md, "What the driver does as Rethink's SDK does"):
+    homing_time: float = 0.5           # s /robot/state's ready stays false after an enable (homing)
+    collision_pause: float = 2.0       # s the arm stops after its collision detection trips, the flag held
+    robot_error: bool = False          # start with /robot/state's non-fatal error set (enabled all the same)
+    gripper_ack: str = "echo"          # GRIPPER_ACKS: how gripper commands are acknowledged
+    gripper_ack_delay: float = 0.3     # s, the 'delay' acknowledgement's
+    stall_endpoint_state: bool = False  # start with endpoint_state silent (joint states go on)
+    command_latency: float = 0.0       # s every joint and gripper command takes to take effect
+    command_jitter: float = 0.0        # s, up to this much more, uniformly (order kept)
+    software_version: str = "1.2.0"    # the rosparam /rethink/software_version
 
     def __post_init__(self):
         for k in ("real_time_factor", "rate_hz", "camera_fps"):
@@ -98,6 +136,11 @@ class EmulatorOptions:
                 raise ValueError(f"{k} must be positive, got {getattr(self, k)}")
         if self.lag < 0:
             raise ValueError(f"lag must be >= 0 s, got {self.lag}")
+        for k in ("homing_time", "collision_pause", "gripper_ack_delay", "command_latency", "command_jitter"):
+            if getattr(self, k) < 0:
+                raise ValueError(f"{k} must be >= 0 s, got {getattr(self, k)}")
+        if self.gripper_ack not in GRIPPER_ACKS:
+            raise ValueError(f"gripper_ack must be one of {GRIPPER_ACKS}, got {self.gripper_ack!r}")
 
 
 class _Throttle:
@@ -135,7 +178,35 @@ class ArmServo:
         self.q_cmd: np.ndarray | None = None
         self.last_command = -math.inf      # monotonic s
         self.blocked: dict[int, float] = {}  # joint index -> angle (rad) it is held at (fault injection)
+        self.pause_until = -math.inf       # monotonic s: the collision pause lasts until then
+        self.zero_g: float | None = None   # monotonic s the cuff was squeezed, None: not squeezed
+        self.deflected = False             # the collision avoidance pushes the arm off
+        self._stop_at: np.ndarray | None = None   # rad, where a pause or zero-G found the arm
         self.hold()
+
+    def paused(self, now: float) -> bool:
+        return now < self.pause_until
+
+    def pause(self, now: float, seconds: float) -> None:
+        """Baxter's collision pause: the arm stops ``seconds`` where it is, commands are kept (the
+        latest one resumes afterwards, if it is still fresh)."""
+        if not self.paused(now):
+            self._stop_at = self.measured()
+        self.pause_until = now + seconds
+
+    def squeeze(self, on: bool, now: float) -> None:
+        """The cuff squeezed (zero-G: a person moves the arm) or released."""
+        if on and self.zero_g is None:
+            self._stop_at, self.zero_g = self.measured(), now
+        elif not on:
+            self.zero_g = None
+
+    def jump(self, ds1: float) -> None:
+        """The avoidance's force field: hold at once ``ds1`` rad further out on s1."""
+        self.hold()
+        self.q_hold = self.q_hold.copy()
+        self.q_hold[1] += ds1
+        self.ref, self.filt = self.q_hold.copy(), self.q_hold.copy()
 
     def block(self, name: str | None) -> None:
         """Hold joint ``name`` where it is whatever is commanded (None: free every joint)."""
@@ -177,7 +248,22 @@ class ArmServo:
         """Set the joints' targets for the next physics step of ``dt`` s (``now``: monotonic s)."""
         if self.q_cmd is not None and (not enabled or now - self.last_command > self.timeout):
             self.hold()
-        if self.q_cmd is None:
+        if self._stop_at is not None and (self.paused(now) or self.zero_g is not None):
+            # The collision pause or zero-G: commands are taken but not followed.
+            target, velocity = self._stop_at.copy(), np.zeros(len(self.names))
+            if self.zero_g is not None:
+                side = -1.0 if target[0] > 0 else 1.0
+                target[0] += side * ZERO_G_MOVE * min(1.0, (now - self.zero_g) / ZERO_G_TIME)
+            self.ref, self.filt = target.copy(), target.copy()
+        elif self._stop_at is not None:
+            # Over: the arm stays where it was left, or resumes toward the latest (fresh) command.
+            self._stop_at = None
+            q = self.measured()
+            self.ref, self.filt = q.copy(), q.copy()
+            if self.q_cmd is None:
+                self.q_hold = q
+            target, velocity = (q, np.zeros(len(self.names)))
+        elif self.q_cmd is None:
             target, velocity = self.q_hold, np.zeros(len(self.names))
         else:
             step = self.v_max * np.clip(self.speed_ratio, 0.0, 1.0) * dt
@@ -186,6 +272,9 @@ class ArmServo:
             new = self.filt + a * (self.ref - self.filt)
             velocity, self.filt = (new - self.filt) / dt, new
             target = self.filt
+        if self.deflected:
+            target = target.copy()
+            target[[0, 2]] += AVOIDANCE_DEFLECTION
         if self.blocked:
             target, velocity = target.copy(), velocity.copy()
             for k, v in self.blocked.items():
@@ -202,10 +291,13 @@ class Assembly:
     error: bool = False
     estop_button: int = ESTOP_UNPRESSED
     estop_source: int = SOURCE_NONE
+    homing_time: float = 0.0           # s ``ready`` stays false after an enable
+    homed_at: float = -math.inf        # monotonic s the homing ends
 
     @property
     def ready(self) -> bool:
-        return not self.stopped and not self.error
+        """Not stopped and not homing; a non-fatal ``error`` leaves it ready (robot_enable.py)."""
+        return not self.stopped and time.monotonic() >= self.homed_at
 
     def enable(self, on: bool) -> str | None:
         """Power on (or off); why it was refused, or None."""
@@ -213,6 +305,8 @@ class Assembly:
             return "the e-stop is pressed"
         if on and self.stopped:
             return "the robot is stopped: reset it first (/robot/set_super_reset)"
+        if on and not self.enabled:
+            self.homed_at = time.monotonic() + self.homing_time
         self.enabled = on
         return None
 
@@ -268,8 +362,20 @@ class Emulator:
                     self.world.couple_fingers(side, fid.gripper.coupling_force)
         if fid.contact is not None:
             self.world.set_contact_model(fid.contact)
-        self.assembly = Assembly(enabled=not options.start_disabled)
+        self.assembly = Assembly(enabled=not options.start_disabled, error=options.robot_error,
+                                 homing_time=options.homing_time)
         self.stall = options.stall_joint_states
+        self.stall_endpoint = options.stall_endpoint_state
+        self.gripper_ack = options.gripper_ack
+        self.cuffs = {side: False for side in setup.robot.arms}
+        #: a hand's push on the grasping arm's finger tips (N, base frame; /twin/emulator/push)
+        self.push = np.zeros(3)
+        self._in_contact = {side: False for side in setup.robot.arms}
+        self._delayed: collections.deque = collections.deque()     # (due monotonic s, kind, payload)
+        self._dropped: set = set()        # gripper commands whose first copy was lost ('drop')
+        self._last_gripper: dict[str, tuple] = {}                  # side -> (sender, sequence) taken
+        for g in self.grippers.values():
+            g.ack_zero = options.gripper_ack == "zero"
         self.ghost = False
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
         self.throttle = _Throttle()
@@ -314,6 +420,8 @@ class Emulator:
         w = self.world
         arm_links, fingers = self._arm_links[side], self._finger_links[side]
         force, torque = w.contact_wrench(arm_links, w.link_pose(self.setup.robot.arm(side).tcp_link)[:3, 3])
+        if side == self.setup.driver.arm:
+            force = force + self.push
         collision = False
         for cp in w.client.getContactPoints(bodyA=w.robot):
             other, link = cp[2], cp[3]
@@ -336,11 +444,21 @@ class Emulator:
     # ------------------------------------------------------------------ objects
     def place(self, request: str) -> None:
         """Clear the table and place the named object of the set ('next': the set's next one;
-        '': nothing), at the pose the twin's trial draws for that object's next attempt."""
+        '': nothing), at the pose the twin's trial draws for that object's next attempt; or, for
+        a JSON request ``{"object": NAME, "seed": S, "trial": T}`` (``twin.trial --operator
+        emulator``), at the pose the twin's trial with ``--seed S`` draws for attempt T of it."""
         self.world.remove_objects()
         self._tables_set += 1
         self._settling = None
         request = request.strip()
+        seed, trial = self.opts.seed, None
+        if request.startswith("{"):
+            try:
+                doc = json.loads(request)
+                request, seed, trial = str(doc["object"]), int(doc.get("seed", seed)), int(doc["trial"])
+            except (ValueError, KeyError, TypeError) as exc:
+                self.throttle.warn("place", "place %r: not a request {object, seed, trial} (%s)", request, exc)
+                return
         if not request:
             log.info("table cleared")
             self._publish_placed(None)
@@ -356,9 +474,9 @@ class Emulator:
             return
         index = names.index(request)
         self._next_object = index + 1
-        n = self._placements.get(request, 0)
+        n = self._placements.get(request, 0) if trial is None else trial
         self._placements[request] = n + 1
-        rng = attempt_rng(self.opts.seed, index, n)
+        rng = attempt_rng(seed, index, n)
         self.world.rng = rng
         self.world.place_objects([self.objects.objects[index]], rng, settle=False)
         if self.ghost:
@@ -404,7 +522,8 @@ class Emulator:
         self.rospy = rospy
         rospy.init_node(node_name, anonymous=False)
         M = {n: message_class(n) for n in ("JointCommand", "AssemblyState", "EndEffectorCommand", "EndEffectorState",
-                                           "EndEffectorProperties", "EndpointState", "CollisionDetectionState")}
+                                           "EndEffectorProperties", "EndpointState", "CollisionDetectionState",
+                                           "CollisionAvoidanceState", "DigitalIOState")}
         self.M, self.ros = M, ros
         put = self.inbox.put
         self.pub = {"joint_states": rospy.Publisher("/robot/joint_states", sensor.JointState, queue_size=1, tcp_nodelay=True),
@@ -421,7 +540,18 @@ class Emulator:
             rospy.Subscriber("/twin/emulator/ghost_objects", std.Bool, lambda m: put(("ghost", m.data))),
             rospy.Subscriber("/twin/emulator/block_joint", std.String, lambda m: put(("block", m.data))),
             rospy.Subscriber("/twin/emulator/place", std.String, lambda m: put(("place", m.data))),
+            rospy.Subscriber("/twin/emulator/robot_error", std.Bool, lambda m: put(("robot_error", m.data))),
+            rospy.Subscriber("/twin/emulator/collision", std.String, lambda m: put(("collision", m.data))),
+            rospy.Subscriber("/twin/emulator/cuff", std.String, lambda m: put(("cuff", m.data))),
+            rospy.Subscriber("/twin/emulator/push", self.ros.geometry_msgs.Vector3,
+                             lambda m: put(("push", np.array([m.x, m.y, m.z], dtype=float)))),
+            rospy.Subscriber("/twin/emulator/avoidance", std.String, lambda m: put(("avoidance", m.data))),
+            rospy.Subscriber("/twin/emulator/stall_endpoint_state", std.Bool,
+                             lambda m: put(("stall_endpoint", m.data))),
+            rospy.Subscriber("/twin/emulator/gripper_ack", std.String, lambda m: put(("gripper_ack", m.data))),
         ]
+        # What robot_enable.py's version_check reads.
+        rospy.set_param("/rethink/software_version", self.opts.software_version)
         for side in self.setup.robot.arms:
             limb = f"/robot/limb/{side}"
             ee = f"/robot/end_effector/{side}_gripper"
@@ -429,6 +559,10 @@ class Emulator:
             self.pub[f"{side}/collision"] = rospy.Publisher(f"{limb}/collision_detection_state",
                                                             M["CollisionDetectionState"], queue_size=1)
             self.pub[f"{side}/gripper"] = rospy.Publisher(f"{ee}/state", M["EndEffectorState"], queue_size=1)
+            self.pub[f"{side}/avoidance"] = rospy.Publisher(f"{limb}/collision_avoidance_state",
+                                                            M["CollisionAvoidanceState"], queue_size=1)
+            self.pub[f"{side}/cuff"] = rospy.Publisher(f"/robot/digital_io/{side}_lower_cuff/state",
+                                                       M["DigitalIOState"], queue_size=1)
             props = rospy.Publisher(f"{ee}/properties", M["EndEffectorProperties"], queue_size=1, latch=True)
             props.publish(M["EndEffectorProperties"](
                 id=GRIPPER_ID, ui_type=2, manufacturer="Rethink Research Robot", product="Electric Gripper",
@@ -460,6 +594,36 @@ class Emulator:
             log.info("placed %s at (%.3f, %.3f) m", name, *xy)
 
     # ------------------------------------------------------------------ the inbox
+    def _take(self, kind: str, payload) -> None:
+        """An inbox item, handled now or, for commands, after the latency, jitter and the gripper's
+        acknowledgement variant ('delay', 'drop')."""
+        if kind in ("command", "gripper"):
+            now = time.monotonic()
+            o = self.opts
+            late = o.command_latency + (self.world.rng.uniform(0.0, o.command_jitter) if o.command_jitter else 0.0)
+            if kind == "gripper":
+                side, msg = payload
+                key = (side, msg.sender, msg.sequence)
+                if self.gripper_ack == "drop" and key not in self._dropped:
+                    self._dropped.add(key)        # lost on the way: only a re-publication gets through
+                    return
+                if self.gripper_ack == "delay":
+                    late += o.gripper_ack_delay
+            if late > 0:
+                due = max(now + late, self._delayed[-1][0] if self._delayed else now)   # TCP keeps the order
+                self._delayed.append((due, kind, payload))
+                return
+        self._handle(kind, payload)
+
+    def _due(self) -> None:
+        now = time.monotonic()
+        while self._delayed and self._delayed[0][0] <= now:
+            due, kind, payload = self._delayed.popleft()
+            if kind == "command":
+                side, msg, _ = payload
+                payload = (side, msg, due)
+            self._handle(kind, payload)
+
     def _handle(self, kind: str, payload) -> None:
         a = self.assembly
         if kind == "command":
@@ -470,11 +634,15 @@ class Emulator:
             elif not a.enabled:
                 self.throttle.warn(f"off{side}", "%s joint_command ignored: the robot is disabled%s", side,
                                    " (stopped)" if a.stopped else "")
+            elif not a.ready:
+                self.throttle.warn(f"homing{side}", "%s joint_command ignored: the robot is homing (/robot/state "
+                                   "ready false)", side)
             else:
                 why = self.servos[side].command(list(msg.names), list(msg.command), received)
                 if why:
                     self.throttle.warn(f"bad{side}", "%s joint_command ignored: %s", side, why)
         elif kind == "enable":
+            was = a.enabled
             why = a.enable(bool(payload))
             if why:
                 log.warning("enable refused: %s", why)
@@ -484,6 +652,14 @@ class Emulator:
                 self._halt()
             for s in self.servos.values():
                 s.hold()              # nothing resumes on enable: the arm holds where it is
+            if a.enabled and not was:
+                for side, s in self.servos.items():
+                    q1 = float(s.measured()[1])
+                    if q1 <= TUCKED_S1:
+                        # tuck_arms.py suppresses avoidance before enabling tucked; nobody did here.
+                        log.warning("%s arm enabled tucked (s1 = %.2f rad): the collision avoidance force field "
+                                    "jerks it out", side, q1)
+                        s.jump(FORCE_FIELD_JUMP)
         elif kind == "stop":
             a.stop()
             self._halt()
@@ -509,6 +685,41 @@ class Emulator:
                 g.fault(bool(payload))
         elif kind == "ghost":
             self._set_ghost(bool(payload))
+        elif kind == "robot_error":
+            a.error = bool(payload)
+            log.warning("/robot/state error %s (non-fatal: the robot stays %s)", "set" if a.error else "cleared",
+                        "enabled" if a.enabled else "disabled")
+        elif kind == "collision":
+            if payload in self.servos:
+                self._impact(payload, time.monotonic())
+            else:
+                log.warning("collision %r ignored: no such arm", payload)
+        elif kind == "push":
+            if np.linalg.norm(payload) > 0 or np.linalg.norm(self.push) > 0:
+                log.info("a hand pushes the %s finger tips with %s N", self.setup.driver.arm, np.round(payload, 1).tolist())
+            self.push = payload
+        elif kind == "cuff":
+            for side, s in self.servos.items():
+                on = side == payload
+                if on != self.cuffs[side]:
+                    log.warning("%s cuff %s", side, "squeezed (zero-G)" if on else "released")
+                self.cuffs[side] = on
+                s.squeeze(on, time.monotonic())
+        elif kind == "avoidance":
+            for side, s in self.servos.items():
+                s.deflected = side == payload
+            log.warning("collision avoidance %s", f"deflects the {payload} arm" if payload else "off")
+        elif kind == "stall_endpoint":
+            self.stall_endpoint = bool(payload)
+            log.warning("endpoint_state %s", "stalled" if self.stall_endpoint else "resumed")
+        elif kind == "gripper_ack":
+            if payload not in GRIPPER_ACKS:
+                log.warning("gripper_ack %r ignored: one of %s", payload, GRIPPER_ACKS)
+            else:
+                self.gripper_ack = payload
+                for g in self.grippers.values():
+                    g.ack_zero = payload == "zero"
+                log.warning("gripper acknowledgements: %s", payload)
         elif kind == "block":
             servo = next((s for s in self.servos.values() if payload in s.names), None)
             if not payload:
@@ -534,10 +745,19 @@ class Emulator:
             if msg.id != GRIPPER_ID:
                 self.throttle.warn(f"gid{side}", "%s gripper command %r for id %d ignored: this gripper's id is %d",
                                    side, msg.command, msg.id, GRIPPER_ID)
+            elif self._last_gripper.get(side) == (msg.sender, msg.sequence) and msg.sequence:
+                pass                  # a re-publication of the command taken last: acknowledged already
             else:
+                self._last_gripper[side] = (msg.sender, msg.sequence)
                 self.grippers[side].command(msg.command, msg.args, msg.sender, msg.sequence, a.enabled)
         elif kind == "key":
             self._key(payload)
+
+    def _impact(self, side: str, now: float) -> None:
+        """Collision detection tripped on ``side``: Baxter's pause (``collision_pause`` s)."""
+        if not self.servos[side].paused(now):
+            log.warning("%s arm: collision detected, pausing %.1f s", side, self.opts.collision_pause)
+        self.servos[side].pause(now, self.opts.collision_pause)
 
     def _halt(self) -> None:
         for s in self.servos.values():
@@ -591,6 +811,14 @@ class Emulator:
             ls = w.client.getLinkState(w.robot, w.link_index[arm.tcp_link], computeLinkVelocity=1)
             v, om = R_base_world @ np.asarray(ls[6]), R_base_world @ np.asarray(ls[7])
             collision, force, torque = self.contacts_of(side)
+            wall = time.monotonic()
+            servo = self.servos[side]
+            # Baxter's detection trips on an impact (a contact that begins) and holds the flag
+            # through its pause; a contact that goes on trips nothing more.
+            if collision and not self._in_contact[side] and not servo.paused(wall):
+                self._impact(side, wall)
+            self._in_contact[side] = collision
+            collision = servo.paused(wall)
             reading = self.sensors[side].latest if side in self.sensors else None
             if reading is not None:         # the wrench as Baxter estimates and publishes it
                 force, torque = reading.wrench[:3], reading.wrench[3:]
@@ -602,7 +830,14 @@ class Emulator:
             for vec, src in ((ep.twist.linear, v), (ep.twist.angular, om), (ep.wrench.force, force),
                              (ep.wrench.torque, torque)):
                 vec.x, vec.y, vec.z = map(float, src)
-            self.pub[f"{side}/endpoint"].publish(ep)
+            if not self.stall_endpoint:
+                self.pub[f"{side}/endpoint"].publish(ep)
+            av = M["CollisionAvoidanceState"](other_arm=servo.deflected,
+                                              collision_object=[f"{'left' if side == 'right' else 'right'}_arm"]
+                                              if servo.deflected else [])
+            av.header.stamp, av.header.frame_id = now, "base"
+            self.pub[f"{side}/avoidance"].publish(av)
+            self.pub[f"{side}/cuff"].publish(M["DigitalIOState"](state=int(self.cuffs[side]), isInputOnly=True))
             cd = M["CollisionDetectionState"](collision_state=bool(collision))
             cd.header.stamp, cd.header.frame_id = now, "base"
             self.pub[f"{side}/collision"].publish(cd)
@@ -633,7 +868,11 @@ class Emulator:
             if sensor.due(self.sim_time):
                 w, arm = self.world, self.setup.robot.arm(side)
                 force, torque = w.contact_wrench(self._arm_links[side], w.link_pose(arm.tcp_link)[:3, 3])
-                sensor.update(self.sim_time, np.concatenate([force, torque]), w.joint_states(arm.joints)[0])
+                if side == self.setup.driver.arm:
+                    force = force + self.push          # at the TCP: no torque about it
+                R_base_tool = (tf.inv(w.T_world_base) @ w.link_pose(arm.tcp_link))[:3, :3]
+                sensor.update(self.sim_time, np.concatenate([force, torque]), w.joint_states(arm.joints)[0],
+                              R_base_tool)
         self._check_settled()
 
     def run(self, duration: float | None = None) -> None:
@@ -652,9 +891,10 @@ class Emulator:
                 break
             while True:
                 try:
-                    self._handle(*self.inbox.get_nowait())
+                    self._take(*self.inbox.get_nowait())
                 except queue.Empty:
                     break
+            self._due()
             behind = (wall - t0) * rtf - self.sim_time
             if behind > 0.25:
                 # Fell behind (a loaded machine): drop the backlog rather than race through it.

@@ -3,7 +3,8 @@ behind ``/robot/end_effector/<arm>_gripper/{state,command}`` (no ROS here; the e
 publishes ``GripperState`` and hands commands to ``ElectricGripper.command``).
 
 Positions are percent of the stroke (0 closed, 100 open), forces percent of the finger's
-maximal force; every command is acknowledged by echoing its sender and sequence.
+maximal force; every command is acknowledged by echoing its sender and sequence (or 0:
+``ack_zero``).  An error (``fault``) is cleared only by ``reset``.
 """
 from __future__ import annotations
 
@@ -78,6 +79,10 @@ class ElectricGripper:
         error: start in error (cleared by ``reset``).
     """
 
+    #: acknowledge with ``command_sequence`` 0 instead of the command's (a variant the SDK accepts:
+    #: baxter_interface gripper.py's ``command`` takes its sequence or 0)
+    ack_zero = False
+
     def __init__(self, world: World, arm: ArmConfig, calibrated: bool = False, error: bool = False):
         self.world, self.arm, self.g = world, arm, arm.gripper
         self.settings = GripperSettings()
@@ -141,7 +146,7 @@ class ElectricGripper:
     def command(self, name: str, args: str, sender: str, sequence: int, robot_enabled: bool) -> None:
         """Take one ``EndEffectorCommand`` (its ``id`` already checked); acknowledged at once."""
         s = self.s
-        s.command, s.command_sender, s.command_sequence = name, sender, int(sequence)
+        s.command, s.command_sender, s.command_sequence = name, sender, 0 if self.ack_zero else int(sequence)
         try:
             params = json.loads(args) if args.strip() else {}
             if not isinstance(params, dict):
