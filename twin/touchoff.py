@@ -2,9 +2,11 @@
 file's ``scene`` section, so the twin (preview, executive, workspace) uses the measured table
 instead of the pedestal's nominal height.
 
-The operator jogs the gripper (Baxter's cuff: zero-g mode) until the closed finger tips rest on
-the table, then presses Enter; the driver, connected read-only (it never enables or commands the
-robot), reads ``tcp_pose``.  The table top is ``FINGER_TIP_BELOW_TCP`` below the TCP.
+The operator jogs the gripper (Baxter's cuff: zero-g mode) until the finger tips rest on the
+table, then presses Enter; the driver, connected read-only (it never enables or commands the
+robot, so it does not close the gripper either), reads ``tcp_pose``.  The table top is
+``FINGER_TIP_BELOW_TCP`` below the TCP: the parallel fingers' tips are that far below it however
+wide they are open, so the fingers may stay as they are.
 
     python -m twin.touchoff --config configs/real.yaml [--arm right] [--samples 3]
 """
@@ -74,8 +76,8 @@ def touch_off(driver, arm: str, samples: int, ask: Callable[[str], str] = input)
     """Ask the operator for ``samples`` touches and return the table top z (m, base frame)."""
     z = []
     for i in range(samples):
-        ask(f"touch {i + 1} of {samples}: jog the closed fingers onto the table (zero-g: hold the cuff), "
-            "let go, then press Enter ")
+        ask(f"touch {i + 1} of {samples}: jog the finger tips onto the table (zero-g: hold the cuff; open or "
+            "shut, their tips are at the same height), let go, then press Enter ")
         z.append(float(driver.tcp_pose(arm)[2, 3]))
         print(f"  TCP z = {z[-1]:.4f} m (base frame)")
     return table_z_from_touches(z)
