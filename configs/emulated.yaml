@@ -41,7 +41,10 @@ executive:                   # twin.config.ExecutiveSettings: the guards, the re
   guard_force: 15            # N: the descent and the close (until the fingers grip) stop above this
                              # contact force, as on the real robot (null: off)
   touch_retries: 2           # a descent stopped by one finger on the object's top: re-aimed from the
-                             # wrench and tried again this often (0: reported blocked at once)
+                             # wrench and tried again this often (0: reported blocked at once).  The
+                             # emulator publishes Baxter's base frame, on_arm: configs/real.yaml ships
+                             # with 0 until python -m twin.wrenchcheck has checked the robot; rehearse
+                             # it here with --config configs/emulated.yaml --operator emulator
   second_tries: 1            # after both fingers touched, or a push moved the object: another candidate
   recoveries: {touch_reaim: true, centring: true, side_push: true, next_candidate: true, look_again: true}
   shake_amplitude: 0.02       # m: after the lift, sideways moves this far and back, along the gripper's

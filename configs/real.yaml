@@ -36,8 +36,11 @@ driver:
 executive:                   # twin.config.ExecutiveSettings: the guards, the recoveries, the shake
   guard_force: 15            # N: the descent and the close (until the fingers grip) stop above this
                              # endpoint force (null: off)
-  touch_retries: 2           # a descent stopped by one finger on the object's top: re-aimed from the
-                             # endpoint wrench and tried again this often (0: reported blocked at once)
+  touch_retries: 0           # a descent stopped by one finger on the object's top: re-aimed from the
+                             # endpoint wrench and tried again this often (0: reported blocked at once).
+                             # 0 until the wrench's frame and sign are checked by hand: python -m
+                             # twin.wrenchcheck --config configs/real.yaml writes 2 (and driver.wrench)
+                             # when the check passes (docs/real_robot.md, "The first day")
   second_tries: 1            # after both fingers touched, or a push moved the object: another candidate
   recoveries: {touch_reaim: true, centring: true, side_push: true, next_candidate: true, look_again: true}
   shake_amplitude: 0.02       # m: after the lift, sideways moves this far and back, along the gripper's

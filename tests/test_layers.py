@@ -62,7 +62,8 @@ LAYERS = (
     ("simulation", ("twin.sim.*", "twin.datagen.*")),
     ("executive", ("twin.executive.*",)),
     ("commands", ("twin.trial", "twin.mounts", "twin.train", "twin.evaluate", "twin.bench", "twin.scene",
-                  "twin.mirror", "twin.emulate", "twin.faults", "twin.touchoff", "calibration.*", "experiments.*")),
+                  "twin.mirror", "twin.emulate", "twin.faults", "twin.touchoff", "twin.wrenchcheck", "calibration.*",
+                  "experiments.*")),
 )
 RANK = {layer: rank for rank, (layer, _) in enumerate(LAYERS)}
 

@@ -56,6 +56,7 @@ Command lines (rank 6; thin: parse, build, run; ``calibration`` and ``experiment
     emulate         python -m twin.emulate     the twin as a Baxter on a ROS master
     faults          python -m twin.faults      fault-injection report (twin and over ROS)
     touchoff        python -m twin.touchoff    measure the real table's height with the robot
+    wrenchcheck     python -m twin.wrenchcheck check the endpoint wrench's noise, frame and sign by hand
     mounts          python -m twin.mounts      the trial over a spread of camera mounts
 """
 

@@ -36,6 +36,41 @@ def load_yaml(path: str | Path) -> dict:
     return data
 
 
+def write_setting(path: str | Path, section: str, key: str, value_text: str, comment: str = "") -> str:
+    """Set ``section.key`` (two-space indented, as the project's setup files are) to the YAML
+    text ``value_text`` in the file at ``path``, keeping its other lines and comments; the new
+    text.  A key already there is replaced in place (its line, comment included); a missing one is
+    added at the top of its section; an empty ``section: {}`` is opened.
+
+    Raises:
+        ConfigError: the file has no ``section``, or the result is not the YAML it should be.
+    """
+    import re
+
+    path = Path(path)
+    text = path.read_text()
+    line = f"  {key}: {value_text}" + (f"   # {comment}" if comment else "")
+    empty = re.compile(rf"^{re.escape(section)}:\s*\{{\}}\s*$", flags=re.M)
+    header = re.compile(rf"^{re.escape(section)}:[ \t]*(#.*)?$", flags=re.M)
+    if empty.search(text):
+        new = empty.sub(f"{section}:\n" + line.replace("\\", "\\\\"), text, count=1)
+    elif header.search(text):
+        m = header.search(text)
+        head, tail = text[:m.end()], text[m.end():]
+        block = re.match(r"((?:\n(?:[ \t]+.*|[ \t]*))*)", tail).group(1)
+        old = re.compile(rf"^  {re.escape(key)}:.*$", flags=re.M)
+        block = old.sub(lambda _: line, block, count=1) if old.search(block) else "\n" + line + block
+        new = head + block + tail[len(re.match(r"((?:\n(?:[ \t]+.*|[ \t]*))*)", tail).group(1)):]
+    else:
+        raise ConfigError(f"{path}: no '{section}' section to write {key} into")
+    doc = yaml.safe_load(new)
+    if not isinstance(doc, dict) or not isinstance(doc.get(section), dict) or key not in doc[section]:
+        raise ConfigError(f"{path}: writing {section}.{key} did not give valid YAML (is the section "
+                          "indented by two spaces?); the file is left as it was")
+    path.write_text(new)
+    return new
+
+
 # --------------------------------------------------------------------------------------
 # Robot description
 # --------------------------------------------------------------------------------------

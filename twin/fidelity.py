@@ -72,6 +72,8 @@ class WrenchModel:
     rate_hz: float = 100.0           # endpoint_state is published at Baxter's 100 Hz control rate
     delay: float = 0.01              # s, one control cycle between the torques and the message
     sign: str = "on_arm"             # "on_arm": the force the scene exerts on the arm; "by_arm": its opposite
+    frame: str = "base"              # "base": Baxter's base frame; "tool": the TCP's (a robot that does
+                                     # not publish what the driver assumes: python -m twin.wrenchcheck finds it)
     seed: int = 0                    # the robot's own bias shape
 
     def __post_init__(self):
@@ -86,6 +88,8 @@ class WrenchModel:
             raise FidelityError(f"wrench.rate_hz must be in [1, 1000] Hz, got {self.rate_hz!r}")
         if self.sign not in ("on_arm", "by_arm"):
             raise FidelityError(f"wrench.sign must be 'on_arm' or 'by_arm', got {self.sign!r}")
+        if self.frame not in ("base", "tool"):
+            raise FidelityError(f"wrench.frame must be 'base' or 'tool', got {self.frame!r}")
 
     @property
     def period(self) -> float:
@@ -329,8 +333,9 @@ class WrenchSensor:
         """Whether a reading is taken at time ``t`` (s): callers compute the true wrench only then."""
         return self._next is None or t >= self._next - 1e-9
 
-    def update(self, t: float, true_wrench: np.ndarray, q: np.ndarray) -> bool:
-        """Take a reading at ``t`` if one is due (``due``); True when a new one was published."""
+    def update(self, t: float, true_wrench: np.ndarray, q: np.ndarray, R_base_tool: np.ndarray | None = None) -> bool:
+        """Take a reading at ``t`` if one is due (``due``); True when a new one was published.
+        ``R_base_tool``: the TCP's orientation, for a model that publishes in the tool frame."""
         if not self.due(t):
             return False
         m = self.model
@@ -349,6 +354,9 @@ class WrenchSensor:
         w = np.asarray(true_wrench, dtype=float) + self.bias(q) + self._drift + payload + noise
         if m.sign == "by_arm":
             w = -w
+        if m.frame == "tool" and R_base_tool is not None:
+            R = np.asarray(R_base_tool, dtype=float).T
+            w = np.concatenate([R @ w[:3], R @ w[3:]])
         self._queue.append(WrenchReading(round(t, 6), w))
         if len(self._queue) <= self._lag_ticks:
             return False

@@ -21,7 +21,7 @@ from typing import Callable
 
 import numpy as np
 
-from twin.config import ConfigError, SetupConfig
+from twin.config import ConfigError, SetupConfig, write_setting
 
 log = logging.getLogger(__name__)
 
@@ -53,23 +53,8 @@ def write_table_height(path: str | Path, table_height: float) -> str:
     Raises:
         ConfigError: the file has no ``scene`` section.
     """
-    path = Path(path)
-    text = path.read_text()
-    line = f"  table_height: {table_height:.4f}         # m, measured by python -m twin.touchoff"
-    if re.search(r"^scene:\s*\{\}\s*$", text, flags=re.M):
-        text = re.sub(r"^scene:\s*\{\}\s*$", "scene:\n" + line, text, count=1, flags=re.M)
-    elif re.search(r"^scene:\s*$", text, flags=re.M):
-        head, _, tail = text.partition(re.search(r"^scene:\s*$", text, flags=re.M).group(0))
-        block = re.match(r"((?:\n(?:  .*|\s*))*)", tail).group(1)
-        if re.search(r"^  table_height:.*$", block, flags=re.M):
-            block = re.sub(r"^  table_height:.*$", line, block, count=1, flags=re.M)
-        else:
-            block = "\n" + line + block
-        text = head + "scene:" + block + tail[len(block):]
-    else:
-        raise ConfigError(f"{path}: no 'scene' section to write the table height into")
-    path.write_text(text)
-    return text
+    return write_setting(path, "scene", "table_height", f"{table_height:.4f}",
+                         "m, measured by python -m twin.touchoff")
 
 
 def touch_off(driver, arm: str, samples: int, ask: Callable[[str], str] = input) -> float:
