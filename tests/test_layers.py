@@ -323,8 +323,10 @@ def test_no_import_circles():
     assert cycle is None, "import circle: " + " -> ".join(cycle)
 
 
-#: Command lines that name ROS's errors (to say "install ROS" and exit 2) besides the robot side.
-ROS_ERROR_USERS = ("twin.trial", "twin.mirror", "twin.emulate", "twin.faults", "twin.touchoff", "calibration")
+#: Command lines that name ROS's errors (to say "install ROS" and exit 2) besides the robot side,
+#: or speak to the emulator's own topics (``--operator emulator`` of the trial and the wrench check).
+ROS_ERROR_USERS = ("twin.trial", "twin.mirror", "twin.emulate", "twin.faults", "twin.touchoff", "twin.wrenchcheck",
+                   "calibration")
 
 
 def test_ros_is_reached_only_by_the_robot_side():
