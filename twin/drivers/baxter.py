@@ -164,9 +164,9 @@ class BaxterOptions:
     # wrench's noise is measured over noise_window s standing still (0: not measured, and no
     # recovery then trusts the wrench's direction).
     guard_samples: int = 2
-    wrench_max_age: float = 0.2           # s
+    wrench_max_age: float = 0.05          # s: five of Baxter's 100 Hz messages
     wrench_average: int = 25
-    noise_window: float = 0.5             # s
+    noise_window: float = 1.0             # s
 
     def __post_init__(self):
         if not self.node_name:
@@ -750,26 +750,44 @@ class BaxterDriver(Driver):
         t = w[3:] + np.cross(np.array([p.x, p.y, p.z], dtype=float) - p_tcp, w[:3])
         return tuple(float(x) for x in np.concatenate([w[:3], t]))
 
+    def wrench_readings(self, arm: str, seconds: float) -> np.ndarray:
+        """Every fresh endpoint wrench of ``arm`` over ``seconds`` (n x 6: N, and N m about the
+        TCP; base frame; as the scene pushes on the arm, ``BaxterOptions.wrench``), the arm left
+        as it is: what ``python -m twin.wrenchcheck`` reads while the operator pushes."""
+        side = self.robot.arm(arm).side
+        out, last, end = [], None, self.clock() + seconds
+        while self.clock() < end:
+            st = self.link.endpoint_state(side)
+            if st is not last:
+                last = st
+                w = self._on_arm(st.msg)
+                p = st.msg.pose.position
+                p_tcp = self.kinematics[side].fk(self._measured(side, "position"))[:3, 3]
+                w[3:] += np.cross(np.array([p.x, p.y, p.z], dtype=float) - p_tcp, w[:3])
+                out.append(w)
+            self.sleep(0.005)
+        return np.array(out, dtype=float).reshape(-1, 6)
+
     def _measure_wrench_noise(self, side: str):
-        """The endpoint wrench's noise standing still over ``noise_window`` s (None: not measured,
-        or too few messages came), as ``python -m twin.wrenchcheck`` reports it."""
+        """The endpoint wrench standing still over ``noise_window`` s: its noise (None: not
+        measured, or too few messages came), its bias logged, as ``python -m twin.wrenchcheck``
+        reports them."""
         from twin.fidelity import WrenchNoise
 
         window = self.options.noise_window
         if window <= 0:
             return None
-        out, last, end = [], None, self.clock() + window
-        while self.clock() < end:
-            st = self.link.endpoint_state(side)
-            if st is not last:
-                last = st
-                out.append(self._on_arm(st.msg))
-            self.sleep(0.005)
+        out = self.wrench_readings(side, window)
         if len(out) < 10:
             log.warning("only %d endpoint_state messages of the %s arm in %.1f s: its wrench noise is not measured, "
                         "and no recovery will trust the wrench's direction", len(out), side, window)
             return None
-        return WrenchNoise.of(out, averaged=int(self.options.wrench_average))
+        noise = WrenchNoise.of(out, averaged=int(self.options.wrench_average))
+        bias = out.mean(axis=0)
+        log.info("%s arm standing still, %d endpoint wrenches in %.1f s: bias %s N, %s N m (about the TCP); noise "
+                 "%.2f N, %.3f N m (1 sigma, worst axis)", side, len(out), window,
+                 np.round(bias[:3], 2).tolist(), np.round(bias[3:], 3).tolist(), noise.force, noise.torque)
+        return noise
 
     def wrench_noise(self, arm: str):
         """The endpoint wrench's noise measured standing still at connect (None: not measured)."""
