@@ -22,6 +22,9 @@ driver:
   # The emulator shares this machine's CPU with the driver (configs/real.yaml: 0.1 s); Baxter's
   # command_timeout still bounds how long the arm runs on without setpoints.
   watchdog_timeout: 0.2
+  # Likewise a guarded move's endpoint_state may be 0.1 s old here (configs/real.yaml: 0.05 s, five
+  # of Baxter's 100 Hz messages), so a busy machine's late message is no fault.
+  wrench_max_age: 0.1
   raw: false                   # refused when true (as on the real robot); the emulator runs position mode only
   settle_timeout: 1.0
   settle_tolerance: 0.01
