@@ -30,6 +30,8 @@ driver:
   collision_wait: 3.0          # s, wait at most this long for it; a flag raised before the motion does not count
   tcp_warning: 0.005           # m, warn at connect when the twin's TCP and Baxter's endpoint_state differ by more
   wrench: on_arm               # endpoint_state's wrench is the force on the arm (on_arm) or the one it exerts (by_arm): docs/real_robot.md
+  # wrench_max_age: 0.05       # s, a guarded move faults on an older endpoint_state (five of its 100 Hz messages)
+  # noise_window: 1.0          # s standing still at connect: the wrench's bias and noise measured and logged
   preview: true                # run every trajectory in the twin first; refuse collisions
   preview_options:             # twin.sim.preview.TwinPreview
     finger_table_tolerance: 0.001   # m the finger pads may press into the table
