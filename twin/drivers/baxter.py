@@ -1009,7 +1009,9 @@ class BaxterDriver(Driver):
         acked = False
         while True:
             st = self._gstate(arm)
-            acked = acked or (st.command_sender == self.link.sender and st.command_sequence in (seq, 0))
+            # Sequence 0 counts only with this command's name: a 0 left from the last command is no ack.
+            acked = acked or (st.command_sender == self.link.sender and
+                              (st.command_sequence == seq or (st.command_sequence == 0 and st.command == command)))
             if acked:
                 if not clears:
                     self._gripper_fault(arm, st)

@@ -145,6 +145,13 @@ def first_message(topic: str, data_class, timeout: float):
     finally:
         sub.unregister()
     raw = box[0]
+    if not hasattr(raw, "_buff"):
+        # This node subscribed to the topic typed before: rospy shares that connection, whose
+        # md5sum was checked when it connected, and hands over its typed messages.
+        if getattr(raw, "_type", None) == data_class._type and getattr(raw, "_md5sum", None) == data_class._md5sum:
+            return raw
+        raise RosTopicError(f"{topic}: this process already subscribes to it as {getattr(raw, '_type', '?')}, "
+                            f"not {data_class._type}")
     header = getattr(raw, "_connection_header", {}) or {}
     typ, md5 = header.get("type"), header.get("md5sum")
     if typ != data_class._type or md5 != data_class._md5sum:
