@@ -49,3 +49,30 @@ def test_a_silent_emulator_is_an_error_not_a_guess():
     op.HELD_FRESH = 0.0
     with pytest.raises(OperatorError, match="stopped"):
         op._answer("Is the object held? [y/n] ")
+
+
+def test_the_command_line_slows_a_robot_down_and_never_speeds_it_up():
+    from twin.trial import slower
+
+    real = SetupConfig.from_yaml(CONFIGS_DIR / "real.yaml")
+    assert slower(real, None) is real
+    assert slower(real, 0.15).driver.speed_scale == 0.15
+    with pytest.raises(ConfigError, match="only slows the robot down"):
+        slower(real, 0.5)
+    with pytest.raises(ConfigError, match=r"must be in \(0, 1\]"):
+        slower(real, 0.0)
+
+
+@pytest.mark.slow          # two trial runs of one attempt each
+def test_attempts_stops_a_run_after_n_and_resume_goes_on(tmp_path):
+    out = tmp_path / "t"
+    common = ["--objects", "set1", "--trials-per-object", "1", "--out", str(out), "--no-overlays", "--seed", "3"]
+    assert main(common + ["--attempts", "1"]) == 0
+    import json
+    report = json.loads((out / "report.json").read_text())
+    assert [a["object"] for a in report["attempts"]] == ["jenga_block"]
+    assert report["config"]["speed_scale"] == 1.0
+    assert main(common + ["--attempts", "1", "--resume"]) == 0
+    report = json.loads((out / "report.json").read_text())
+    assert [a["object"] for a in report["attempts"]] == ["jenga_block", "lego_brick"]
+    assert main(common + ["--attempts", "0"]) == 2

@@ -136,6 +136,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--friction-scale", type=float, default=None, metavar="S",
                    help="scale the finger pads' friction per material by S (the fidelity profile's contact "
                         "model; a sensitivity run: e.g. 0.6 and 1.4)")
+    p.add_argument("--speed-scale", type=float, default=None, metavar="S",
+                   help="run slower than the setup file's driver.speed_scale (never faster): e.g. 0.15 for "
+                        "the first supervised attempt on the real robot")
+    p.add_argument("--attempts", type=int, default=None, metavar="N",
+                   help="stop after N attempts of this run (isolated trials), e.g. 1 for a supervised first "
+                        "attempt; --resume goes on from there")
     p.add_argument("--operator", choices=("person", "emulator"), default="person",
                    help="a robot driver's config: who places the objects and says whether one is held; "
                         "person (default: asked at the terminal) or emulator (twin.emulate does it over its "
@@ -418,6 +424,23 @@ def print_table(report: dict, stream=sys.stdout):
 
 #: Settings a resumed trial must share with the attempts already in its report.
 RESUME_KEYS = ("objects", "objects_file", "model", "tta", "setup", "driver", "seed", "objects_per_round", "fidelity")
+
+
+def slower(setup: SetupConfig, speed_scale: float | None) -> SetupConfig:
+    """``setup`` with ``driver.speed_scale`` lowered to ``speed_scale`` (``--speed-scale``).
+
+    Raises:
+        ConfigError: a scale outside (0, 1], or above the setup file's (a command line never speeds
+            a robot up past what its file allows).
+    """
+    if speed_scale is None:
+        return setup
+    if not 0.0 < speed_scale <= 1.0:
+        raise ConfigError(f"--speed-scale must be in (0, 1], got {speed_scale}")
+    if speed_scale > setup.driver.speed_scale:
+        raise ConfigError(f"--speed-scale {speed_scale:g} is above {setup.source}'s driver.speed_scale "
+                          f"{setup.driver.speed_scale:g}: the command line only slows the robot down")
+    return dataclasses.replace(setup, driver=dataclasses.replace(setup.driver, speed_scale=speed_scale))
 
 
 def with_fidelity(setup: SetupConfig, profile: str | None, friction_scale: float | None = None) -> SetupConfig:
@@ -788,8 +811,13 @@ def main(argv=None) -> int:
         if args.trials_per_object is not None and args.trials_per_object < 1:
             raise ConfigError(f"--trials-per-object must be at least 1, got {args.trials_per_object}")
         setup = with_fidelity(SetupConfig.from_yaml(args.config), args.fidelity, args.friction_scale)
+        setup = slower(setup, args.speed_scale)
+        if args.attempts is not None and args.attempts < 1:
+            raise ConfigError(f"--attempts must be at least 1, got {args.attempts}")
         objects = load_object_set(args.objects)
         plan = clutter_plan(args, objects, setup.scene)
+        if plan is not None and args.attempts is not None:
+            raise ConfigError(f"--attempts is for isolated trials; a --scene {plan.scene} run goes by --rounds")
         model_path = resolve_model(args.model)
         driver_class(setup.driver.type)           # an unknown driver type, before anything runs
         intr, _ = setup.intrinsics()
@@ -814,7 +842,8 @@ def main(argv=None) -> int:
               {"scene": plan.scene, "objects_per_round": plan.objects_per_round, "rounds": plan.rounds})
     meta = {"objects": objects.name, "objects_file": objects.source, **counts, "model": str(model_path), "model_name": detector.name, "k": detector.k, "bf16": detector.bf16,
             "tta": detector.tta, "sparse_layers": sum(c.chosen == "sparse" for c in detector.sparse_choices),
-            "setup": setup.source, "driver": setup.driver.type, "seed": args.seed,
+            "setup": setup.source, "driver": setup.driver.type, "speed_scale": setup.driver.speed_scale,
+            "seed": args.seed,
             "started": dt.datetime.now().isoformat(timespec="seconds"), "crop_box": [box.x0, box.y0, box.side],
             "object_crop_side": getattr(detector, "object_side", None),
             "kernel_plan": detector.kernel_plan.to_dict(), "fidelity": json.loads(json.dumps(setup.fidelity.summary())),
@@ -839,7 +868,7 @@ def main(argv=None) -> int:
             return 2
         finished = {(a["object"], a["trial"]) for a in done}
         todo = [(i, spec, t) for i, spec in enumerate(objects) for t in range(trials)
-                if (spec.name, t) not in finished]
+                if (spec.name, t) not in finished][:args.attempts]
         drop_at = None if plan is None else drop_off_point(setup)
         with driver:
             executive = GraspExecutive(driver, detector, setup.driver.arm, table_z, setup.workspace,
