@@ -921,7 +921,9 @@ class BaxterDriver(Driver):
     def wait(self, seconds: float) -> None:
         """Hold still for ``seconds``: the last position command of each arm is repeated at
         ``rate_hz``, so the arm keeps holding it actively (with a load in the gripper) instead
-        of dropping to Baxter's command-timeout hold."""
+        of dropping to Baxter's command-timeout hold.  Every cycle checks what a motion's does
+        (``/robot/state``, fresh joint states, the cuff, collision avoidance) and that each arm
+        tracks its held position within its tracking limit; a fault holds and raises."""
         self._require()
         seconds = max(float(seconds), 0.0)
         held = dict(self._last_command)
@@ -935,14 +937,19 @@ class BaxterDriver(Driver):
             with wd:
                 t0 = self.clock()
                 k = 0
-                while self.clock() - t0 < seconds:
+                while True:
                     for side, q in held.items():
                         self._track(side, self._measured(side, "position"), q, limits[side], "holding")
                         self._send(side, wd, self.robot.arm(side).joints, q, "holding")
                     k += 1
-                    wait = min(t0 + k * dt, t0 + seconds) - self.clock()
+                    # The cycle count ends the hold: a clock compared with t0 + seconds may stay a
+                    # rounding error short of it and never end.
+                    last = k * dt >= seconds - 1e-9
+                    wait = (t0 + min(k * dt, seconds)) - self.clock()
                     if wait > 0:
                         self.sleep(wait)
+                    if last:
+                        break
 
     def tcp_pose(self, arm: str) -> np.ndarray:
         """``T_base_tcp``: the twin's forward kinematics (``twin.ik.Kinematics``, the URDF's
