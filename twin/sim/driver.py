@@ -297,18 +297,29 @@ class SimBaxter(Driver):
         a = self.fidelity.arm
         if a is not None and a.lag > 0:
             h = self.world.scene.time_step
+            gain = h / (a.lag + h)
             for side, target in getattr(self, "_target", {}).items():
                 r = self._reference[side]
-                if np.max(np.abs(target - r)) < 1e-7:
+                d = target - r
+                if abs(d).max() < 1e-7:
                     continue
-                cfg = self.robot.arm(side)
-                step = (h / (a.lag + h)) * (target - r)
-                cap = self._ratio() * cfg.max_velocity * h          # Baxter's speed ratio
-                new = r + np.clip(step, -cap, cap)
+                joints, cap, effort = self._lag_limits(side, h)
+                new = r + np.minimum(np.maximum(gain * d, -cap), cap)
                 self._reference[side] = new
-                self.world.hold_joints(cfg.joints, new + self._sag_now.get(side, 0.0), cfg.max_effort,
-                                       velocities=(new - r) / h)
+                self.world.hold_joints(joints, new + self._sag_now.get(side, 0.0), effort, velocities=(new - r) / h)
         self.world.step()
+
+    def _lag_limits(self, side: str, h: float) -> tuple[tuple[str, ...], np.ndarray, np.ndarray]:
+        """An arm's joints, the most its reference moves in one step of ``h`` s (Baxter's speed
+        ratio of the velocity limits) and its efforts: computed once per speed ratio (every
+        physics step reads them)."""
+        ratio = self._ratio()
+        cache = self.__dict__.setdefault("_lag_limits_of", {})
+        key = (side, ratio, h)
+        if key not in cache:
+            cfg = self.robot.arm(side)
+            cache[key] = (tuple(cfg.joints), ratio * cfg.max_velocity * h, cfg.max_effort)
+        return cache[key]
 
     def _at_rest_readings(self, arm: str) -> list[np.ndarray]:
         """The wrench's last few readings (as the force on the arm) if they are fresh, for a
@@ -417,10 +428,13 @@ class SimBaxter(Driver):
     def contact_wrench(self, arm: str) -> np.ndarray:
         """The scene's force (N) and torque about the TCP (N m) on ``arm``'s links and fingers,
         base frame, (6,): what a wrist force-torque sensor would read (twin only)."""
-        w, links = self.world, self._arm_links(arm)
-        if not any(cp[3] in links and cp[2] not in (w.robot, w.floor) for cp in w.client.getContactPoints(bodyA=w.robot)):
+        w = self.world
+        contacts = w.arm_contacts(self._arm_links(arm))
+        if not contacts:
             return np.zeros(6)              # nothing touches the arm (most of the time): no need to sum
-        f, t = w.contact_wrench(links, w.link_pose(self.robot.arm(arm).tcp_link)[:3, 3])
+        # read right after a physics step (the wrench model's readings, a guarded stop)
+        tcp = w.link_position(self.robot.arm(arm).tcp_link)
+        f, t = w.contact_wrench(self._arm_links(arm), tcp, contacts)
         return np.concatenate([f, t])
 
     def _arm_links(self, arm: str) -> frozenset[int]:

@@ -522,10 +522,10 @@ class World:
         idx = [self.joint_index[n] for n in names]
         kwargs = {}
         if velocities is not None:
-            kwargs["targetVelocities"] = [float(v) for v in velocities]
+            kwargs["targetVelocities"] = np.asarray(velocities, dtype=float).tolist()
         self.client.setJointMotorControlArray(
-            self.robot, idx, pb.POSITION_CONTROL, targetPositions=[float(q) for q in positions],
-            forces=[float(f) for f in forces], **kwargs)
+            self.robot, idx, pb.POSITION_CONTROL, targetPositions=np.asarray(positions, dtype=float).tolist(),
+            forces=np.asarray(forces, dtype=float).tolist(), **kwargs)
 
     def gravity_torques(self, names, positions) -> np.ndarray:
         """N m (or N) the named joints need to hold the robot still against gravity with those
@@ -549,6 +549,17 @@ class World:
             return np.eye(4)
         s = self.client.getLinkState(self.robot, self.link_index[link], computeForwardKinematics=True)
         return tf.inv(self.T_world_base) @ tf.from_pos_quat(s[4], s[5])
+
+    def link_position(self, link: str) -> np.ndarray:
+        """The origin of a robot link's frame (3, m, base frame) as the last physics step left it
+        (no forward kinematics: what that step's contacts were found at; after a joint reset, use
+        ``link_pose``).  The cheap read of the wrench model's 100 Hz readings."""
+        s = self.client.getLinkState(self.robot, self.link_index[link])
+        T = self.__dict__.get("_T_base_world")
+        if T is None or self.__dict__.get("_T_base_world_of") is not self.T_world_base:
+            T = self.__dict__["_T_base_world"] = tf.inv(self.T_world_base)
+            self.__dict__["_T_base_world_of"] = self.T_world_base
+        return T[:3, :3] @ np.asarray(s[4], dtype=float) + T[:3, 3]
 
     # ------------------------------------------------------------------ time
     def step(self, n: int = 1):
@@ -708,14 +719,18 @@ class World:
             kwargs["linkIndexA"] = link_a
         return list(self.client.getContactPoints(**kwargs))
 
-    def contact_wrench(self, links, about: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def arm_contacts(self, links) -> list:
+        """The contact points of the robot's ``links`` with the scene (not itself, not the floor)."""
+        return [cp for cp in self.client.getContactPoints(bodyA=self.robot)
+                if cp[3] in links and cp[2] not in (self.robot, self.floor)]
+
+    def contact_wrench(self, links, about: np.ndarray, contacts: list | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The force (N) and the torque about the point ``about`` (N m, base frame) that the
         scene (the table, its objects, the camera) exerts on the robot's ``links`` (link
         indices), base frame: normal and friction forces of every contact, summed.  What a
         wrist force-torque sensor at ``about`` feels (the fingers' squeeze on a held object,
-        equal and opposite, cancels)."""
-        cps = [cp for cp in self.client.getContactPoints(bodyA=self.robot)
-               if cp[3] in links and cp[2] not in (self.robot, self.floor)]
+        equal and opposite, cancels).  ``contacts``: ``arm_contacts(links)``, if read already."""
+        cps = self.arm_contacts(links) if contacts is None else contacts
         if not cps:
             return np.zeros(3), np.zeros(3)
         T_base_world = tf.inv(self.T_world_base)
