@@ -54,6 +54,12 @@ COMMAND_TIMEOUT_REACT_MS = 250.0   # commands stop: the arm is at rest this soon
                                    # joint_command_timeout (the driver sets it at connect): the
                                    # joint controller's lag (50 ms) settles in ~3-4 time constants
 SPICE_JAR_HEIGHT = 0.07            # m, set1's spice jar stands this tall (objects/set1.yaml)
+REST_BLOCK = 5                     # joint-state readings (10 ms apart) averaged to tell rest from noise
+REST_STEP = 1.5e-3                 # rad between two blocks' means: still moving (0.03 rad/s)
+SDK_MOVING_FORCE = 40.0            # percent: baxter_interface gripper.py's default closing force
+COLLISION_PAUSE = 2.0              # s Baxter stops after a detected collision (the emulator's too)
+ZERO_G_MOVED = 0.1                 # rad: the emulated hand moves the squeezed arm 0.15 rad on s0
+STALE_WRENCH_REACT_MS = 100.0      # a guarded move stops this soon after endpoint_state is too old
 
 
 @dataclass
@@ -332,8 +338,12 @@ class RosFaults:
         import rospy
         from std_msgs.msg import Bool, Empty, String
 
+        from sensor_msgs.msg import JointState
+
         self.rospy, self.Bool, self.Empty, self.String = rospy, Bool, Empty, String
         self._pubs: dict = {}
+        self._joints = None
+        rospy.Subscriber("/robot/joint_states", JointState, lambda m: setattr(self, "_joints", m), queue_size=1)
         self.kin = self.driver.kinematics[self.side]
         self.table_z = setup.scene.table_height - setup.robot.base_xyz[2]
         self._placed: dict = {}
@@ -357,7 +367,31 @@ class RosFaults:
         goal[4] += dq
         return plan_joint_motion(self.arm, q, goal, self.setup.driver.speed_scale)
 
+    def _q(self) -> np.ndarray:
+        """The arm's joints from this node's own subscription (also while the driver is not connected)."""
+        m = self._joints
+        return np.array([m.position[m.name.index(n)] for n in self.arm.joints])
+
+    def _stream_to(self, goal: np.ndarray, timeout: float = 15.0) -> None:
+        """Position commands straight to the emulated arm (no driver) until it is at ``goal``."""
+        from twin.ros.messages import message_class
+
+        JointCommand = message_class("JointCommand")
+        cmd = self._pub(f"/robot/limb/{self.side}/joint_command", JointCommand)
+        end = time.monotonic() + timeout
+        while np.max(np.abs(self._q() - goal)) > 0.01 and time.monotonic() < end:
+            cmd.publish(JointCommand(mode=1, command=[float(v) for v in goal], names=list(self.arm.joints)))
+            time.sleep(0.01)
+        time.sleep(0.3)
+
+    def _inject(self, leaf: str, value) -> None:
+        cls = self.Bool if isinstance(value, bool) else self.String
+        self._pub("/twin/emulator/" + leaf, cls).publish(cls(value))
+
     def _recover(self) -> None:
+        for leaf, v in (("cuff", ""), ("avoidance", ""), ("robot_error", False), ("stall_endpoint_state", False),
+                        ("gripper_ack", "echo")):
+            self._inject(leaf, v)
         self._pub("/twin/emulator/estop", self.Bool).publish(self.Bool(False))
         self._pub("/twin/emulator/stall_joint_states", self.Bool).publish(self.Bool(False))
         self._pub("/twin/emulator/block_joint", self.String).publish(self.String(""))
@@ -373,7 +407,8 @@ class RosFaults:
             except Exception:  # noqa: BLE001 - the next check says what fails
                 pass
 
-    def _fault_mid_motion(self, topic: str, cls, msg, after: float = 1.0) -> tuple[str | None, float, float]:
+    def _fault_mid_motion(self, topic: str, cls, msg, after: float = 1.0,
+                          stop_force: float | None = None) -> tuple[str | None, float, float]:
         """Inject ``msg`` on ``topic`` ``after`` s into a motion: (the driver's error or None, s
         from the injection until ``execute_trajectory`` returned, TCP mm moved after it)."""
         from twin.drivers import DriverError
@@ -391,7 +426,7 @@ class RosFaults:
         threading.Thread(target=inject, daemon=True).start()
         error = None
         try:
-            self.driver.execute_trajectory(self.side, self._motion())
+            self.driver.execute_trajectory(self.side, self._motion(), stop_force=stop_force)
         except (DriverError, RuntimeError) as exc:
             error = str(exc)
         returned = time.monotonic()
@@ -568,11 +603,16 @@ class RosFaults:
         d.link.command_joints(self.side, list(self.arm.joints), goal.tolist())
         # Time from the command until the arm is at rest, once it has started to move (ROS and
         # the controller's lag delay the start; a rest before it started is no rest).
-        last, started, last_move, rest_at = q0, False, t0, None
+        # The encoders' noise (twin.fidelity: 0.4 mrad a reading) is averaged out over blocks of
+        # REST_BLOCK readings: the arm moves while a block's mean differs from the last one's.
+        last, started, last_move, rest_at, block = q0, False, t0, None, []
         while time.monotonic() - t0 < 2.0:
             time.sleep(0.01)
-            q = d.joint_positions(self.side)
-            if np.max(np.abs(q - last)) > 2e-4:
+            block.append(d.joint_positions(self.side))
+            if len(block) < REST_BLOCK:
+                continue
+            q, block = np.mean(block, axis=0), []
+            if np.max(np.abs(q - last)) > REST_STEP:
                 started, last_move = True, time.monotonic()
             elif started and time.monotonic() - last_move > 0.1:
                 rest_at = last_move
@@ -592,13 +632,150 @@ class RosFaults:
         return Check("ros", name, verdict(ok), ms, "ms", f"<= {limit_ms:g} ms",
                      f"moved {moved:.3f} of the commanded 0.6 rad (timeout {timeout:g} s)")
 
+    # -------------------------------------------------------------- Baxter's SDK behaviours
+    def gripper_force(self) -> Check:
+        """A close configures baxter_interface's forces: 40 % moving, 30 % holding, under the cap."""
+        d = self.driver
+        name = "gripper force: holding force of a close"
+        cap = d.options.holding_force_max
+        d.gripper_open(self.side)
+        d.gripper_close(self.side)
+        settings = json.loads(d.link.gripper_state(self.side).msg.state or "{}")
+        d.gripper_open(self.side)
+        moving, holding = settings.get("moving_force"), settings.get("holding_force")
+        if holding is None:
+            return Check("ros", name, NOT_MEASURED, None, "", f"<= {cap:g} %", f"the gripper state says {settings}")
+        ok = holding <= cap and moving is not None and moving <= SDK_MOVING_FORCE
+        return Check("ros", name, verdict(ok), holding, "%", f"<= holding_force_max {cap:g} %",
+                     f"moving force {moving:g} % (<= {SDK_MOVING_FORCE:g} %, gripper.py's default)")
+
+    def tucked_enable(self) -> Check:
+        """The arm tucked (s1 below tuck_arms.py's -1.6 rad) and the robot disabled: connect
+        refuses to enable, naming the untuck command, and nothing moves."""
+        from twin.drivers import DriverError
+        from twin.drivers.baxter import TUCKED_S1
+
+        name = "tucked enable: refused, arm moved"
+        d = self.driver
+        q0 = d.joint_positions(self.side)
+        tucked = q0.copy()
+        tucked[1] = TUCKED_S1 - 0.15
+        d.disconnect()
+        refused, moved = None, float("nan")
+        try:
+            self._stream_to(tucked)
+            self._pub("/robot/set_super_enable", self.Bool).publish(self.Bool(False))
+            time.sleep(0.5)
+            before = self._q()
+            try:
+                d.connect()
+            except DriverError as exc:
+                refused = str(exc)
+            time.sleep(0.5)
+            moved = float(np.max(np.abs(self._q() - before)))
+        finally:
+            if d.is_connected:
+                d.disconnect()
+            # Enabled tucked, the emulator's force field jerks the arm: then home and reconnect.
+            self._pub("/robot/set_super_enable", self.Bool).publish(self.Bool(True))
+            time.sleep(1.5)
+            self._stream_to(q0)
+            d.connect()
+            d.gripper_calibrate(self.side)
+        ok = refused is not None and "tuck_arms.py -u" in refused and moved < 0.01
+        return Check("ros", name, verdict(ok), 1e3 * moved, "mrad", "refused, < 10 mrad",
+                     "refused naming the untuck command" if refused else "enabled tucked: the force field jerked it")
+
+    def collision_retreat(self) -> Check:
+        """A collision mid-motion (Baxter's 2 s pause, the flag held), then the retreat: it waits
+        the pause out and completes instead of stopping at its first setpoint."""
+        name = "collision pause and retreat: the retreat waited"
+        d = self.driver
+        q0 = d.joint_positions(self.side)
+        pub = self._pub("/twin/emulator/collision", self.String)
+        timer = threading.Timer(0.5, lambda: pub.publish(self.String(self.side)))
+        timer.start()
+        hit = d.execute_trajectory(self.side, self._motion(0.4))
+        timer.join()
+        t0 = time.monotonic()
+        back = d.execute_trajectory(self.side, plan_joint_motion(self.arm, d.joint_positions(self.side), q0,
+                                                                 self.setup.driver.speed_scale))
+        waited = time.monotonic() - t0 - back.duration
+        err = float(np.max(np.abs(d.joint_positions(self.side) - q0)))
+        ok = bool(hit.collisions) and back.completed and err < 0.02 and waited >= COLLISION_PAUSE
+        return Check("ros", name, verdict(ok), waited, "s", f">= {COLLISION_PAUSE:g} s, then completed",
+                     f"stopped by the collision: {bool(hit.collisions)}; retreat completed: {back.completed}, "
+                     f"{err * 1e3:.0f} mrad from its goal")
+
+    def gripper_acks(self) -> Check:
+        """Calibrate and open with each acknowledgement the emulator can give: the sequence lost
+        once, echoed as 0, late."""
+        from twin.drivers import DriverError
+
+        name = "gripper acknowledgement variants: calibrate and open"
+        d = self.driver
+        failed = []
+        for ack in ("drop", "zero", "delay"):
+            self._inject("gripper_ack", ack)
+            time.sleep(0.2)
+            try:
+                d.gripper_calibrate(self.side)
+                d.gripper_open(self.side)
+            except DriverError as exc:
+                failed.append(f"{ack}: {exc}")
+                self._recover()
+        self._inject("gripper_ack", "echo")
+        time.sleep(0.2)
+        return Check("ros", name, verdict(not failed), 3.0 - len(failed), "of 3", "3 of 3",
+                     "; ".join(failed) or "lost once, sequence 0, 0.3 s late")
+
+    def cuff(self) -> Check:
+        """The cuff squeezed during a hold (zero-G, the hand moves the arm), released: the driver
+        faults and stops commanding, so the arm stays where the hand left it."""
+        from twin.drivers import DriverError
+
+        name = "cuff squeezed during a hold: arm left where released"
+        d = self.driver
+        d.execute_trajectory(self.side, self._motion(0.1))
+        held = d.joint_positions(self.side)
+        pub = self._pub("/twin/emulator/cuff", self.String)
+        threading.Timer(0.3, lambda: pub.publish(self.String(self.side))).start()
+        threading.Timer(1.1, lambda: pub.publish(self.String(""))).start()
+        t0 = time.monotonic()
+        error = None
+        try:
+            d.wait(2.0)
+        except DriverError as exc:
+            error = str(exc)
+        time.sleep(max(0.0, 2.2 - (time.monotonic() - t0)))
+        moved = float(np.max(np.abs(self._q() - held)))
+        self._recover()
+        ok = error is not None and "cuff" in error and moved > ZERO_G_MOVED
+        return Check("ros", name, verdict(ok), 1e3 * moved, "mrad", f"> {1e3 * ZERO_G_MOVED:g} mrad (no spring-back)",
+                     "faulted on the cuff" if error else "the driver held on and sprang the arm back")
+
+    def stale_wrench(self) -> Check:
+        """endpoint_state stops (joint states go on) during a guarded move: it stops on the stale wrench."""
+        name = "stale wrench: guarded move stopped"
+        limit_ms = 1e3 * self.driver.options.wrench_max_age + STALE_WRENCH_REACT_MS
+        guard = self.setup.executive.guard_force or 15.0
+        error, dt, _ = self._fault_mid_motion("/twin/emulator/stall_endpoint_state", self.Bool, self.Bool(True),
+                                              after=0.5, stop_force=guard)
+        self._recover()
+        if error is None or "endpoint_state" not in error:
+            return Check("ros", name, FAIL, None, "", f"<= {limit_ms:g} ms",
+                         f"the guarded move went on without a fresh wrench ({error})")
+        ms = 1e3 * dt
+        return Check("ros", name, verdict(ms <= limit_ms), ms, "ms", f"<= {limit_ms:g} ms", error[:80])
+
     def run(self) -> list[Check]:
         from twin.drivers import DriverError
 
         out = []
         try:
             for check in (self.estop, self.blocked_descent, self.gripper_fault_while_holding, self.stall,
-                          self.command_timeout, self.tracking):
+                          self.command_timeout, self.tracking, self.gripper_force, self.tucked_enable,
+                          self.collision_retreat, self.gripper_acks, self.cuff, self.stale_wrench):
                 # Each check starts from a running robot and a driver without a fault, whatever the
                 # one before left; a check that breaks is not measured, and the next one goes on.
                 try:
