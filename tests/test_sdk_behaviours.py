@@ -244,6 +244,28 @@ def test_wait_checks_that_the_held_arm_tracks(monkeypatch):
             d.wait(0.05)
 
 
+def test_a_collision_flag_raised_before_the_motion_is_waited_out_then_ignored(monkeypatch):
+    import fakes
+    from fakes import shared
+    from twin.drivers.baxter import BaxterDriver
+    from twin.trajectory import plan_joint_motion
+
+    setup = shared.real_setup()
+    hw = fakes.install(monkeypatch, setup.robot, fk=shared.fake_fk)
+    d = BaxterDriver(setup.robot, hw.link, speed_scale=setup.driver.speed_scale, workspace=setup.workspace,
+                     kinematics=shared.kinematics(), clock=hw.clock, sleep=hw.clock.sleep)
+    with d:
+        hw.link.collision["right"] = True                # Baxter holds the flag through its pause
+        hw.link.collision_state("right")
+        q = d.joint_positions("right")
+        goal = q.copy()
+        goal[0] += 0.05
+        t0 = hw.clock()
+        r = d.execute_trajectory("right", plan_joint_motion(d.arm_config("right"), q, goal, d.speed_scale))
+        assert r.completed and not r.collisions, r.message
+        assert hw.clock() - t0 >= d.options.collision_wait          # it waited, at most collision_wait
+
+
 def test_the_touch_off_does_not_ask_a_read_only_driver_for_closed_fingers():
     from twin.touchoff import touch_off
 

@@ -42,6 +42,7 @@ class FakeBaxterLink:
                              "sender": "", "sequence": 0, "object": None, "stuck": False} for s in self.sides}
         self.collision = {s: False for s in self.sides}
         self.collision_rises = {s: float("-inf") for s in self.sides}   # clock when collision went true
+        self._collided = {s: False for s in self.sides}
         self.cuff = {s: 0 for s in self.sides}                           # 1: squeezed (zero-G)
         self.avoidance = {s: [] for s in self.sides}                     # collision_object
         self.version: str | None = "1.2.0"                              # /rethink/software_version
@@ -95,9 +96,17 @@ class FakeBaxterLink:
                                               torque=_msg(x=t[0], y=t[1], z=t[2]))))
 
     def collision_state(self, side):
+        self._rise(side)
         return self._stamped(_msg(collision_state=self.collision[side]))
 
+    def _rise(self, side):
+        """A flag set since it was last read turned true now."""
+        if self.collision[side] and not self._collided[side]:
+            self.collision_rises[side] = self.clock()
+        self._collided[side] = self.collision[side]
+
     def collision_rise(self, side):
+        self._rise(side)
         return self.collision_rises[side]
 
     def cuff_state(self, side):
