@@ -90,6 +90,7 @@ def test_the_check_passes_on_the_emulated_baxter_and_writes_sign_and_retries(ros
 
 
 @requires_ros
+@pytest.mark.slow          # an emulator of its own (~20 s); test_a_tool_frame_... judges the same pushes
 def test_a_robot_that_publishes_its_wrench_in_the_tool_frame_fails_and_nothing_is_written(ros_master, tmp_path):
     from test_emulate import EmulatorProcess
 

@@ -339,7 +339,7 @@ class BaxterDriver(Driver):
                     self.link.set_speed_ratio(side, ratio)
                 self._speed_set = True
                 self._enable()
-                self._noise = {side: self._measure_wrench_noise(side) for side in self.robot.arms}
+                self._noise = self._measure_wrench_noise()
                 if self.camera is not None:
                     self.camera.start()
                     self._camera_started = True
@@ -755,38 +755,49 @@ class BaxterDriver(Driver):
         TCP; base frame; as the scene pushes on the arm, ``BaxterOptions.wrench``), the arm left
         as it is: what ``python -m twin.wrenchcheck`` reads while the operator pushes."""
         side = self.robot.arm(arm).side
-        out, last, end = [], None, self.clock() + seconds
-        while self.clock() < end:
-            st = self.link.endpoint_state(side)
-            if st is not last:
-                last = st
-                w = self._on_arm(st.msg)
-                p = st.msg.pose.position
-                p_tcp = self.kinematics[side].fk(self._measured(side, "position"))[:3, 3]
-                w[3:] += np.cross(np.array([p.x, p.y, p.z], dtype=float) - p_tcp, w[:3])
-                out.append(w)
-            self.sleep(0.005)
-        return np.array(out, dtype=float).reshape(-1, 6)
+        return self._wrench_window([side], seconds)[side]
 
-    def _measure_wrench_noise(self, side: str):
-        """The endpoint wrench standing still over ``noise_window`` s: its noise (None: not
-        measured, or too few messages came), its bias logged, as ``python -m twin.wrenchcheck``
+    def _wrench_window(self, sides, seconds: float) -> dict[str, np.ndarray]:
+        """``wrench_readings`` of several arms over one window."""
+        out = {side: [] for side in sides}
+        last = dict.fromkeys(sides)
+        end = self.clock() + seconds
+        while self.clock() < end:
+            for side in sides:
+                st = self.link.endpoint_state(side)
+                if st is not last[side]:
+                    last[side] = st
+                    w = self._on_arm(st.msg)
+                    p = st.msg.pose.position
+                    p_tcp = self.kinematics[side].fk(self._measured(side, "position"))[:3, 3]
+                    w[3:] += np.cross(np.array([p.x, p.y, p.z], dtype=float) - p_tcp, w[:3])
+                    out[side].append(w)
+            self.sleep(0.005)
+        return {side: np.array(v, dtype=float).reshape(-1, 6) for side, v in out.items()}
+
+    def _measure_wrench_noise(self) -> dict:
+        """Each arm's endpoint wrench standing still over one ``noise_window`` s: its noise (None:
+        not measured, or too few messages came), its bias logged, as ``python -m twin.wrenchcheck``
         reports them."""
         from twin.fidelity import WrenchNoise
 
         window = self.options.noise_window
+        sides = list(self.robot.arms)
         if window <= 0:
-            return None
-        out = self.wrench_readings(side, window)
-        if len(out) < 10:
-            log.warning("only %d endpoint_state messages of the %s arm in %.1f s: its wrench noise is not measured, "
-                        "and no recovery will trust the wrench's direction", len(out), side, window)
-            return None
-        noise = WrenchNoise.of(out, averaged=int(self.options.wrench_average))
-        bias = out.mean(axis=0)
-        log.info("%s arm standing still, %d endpoint wrenches in %.1f s: bias %s N, %s N m (about the TCP); noise "
-                 "%.2f N, %.3f N m (1 sigma, worst axis)", side, len(out), window,
-                 np.round(bias[:3], 2).tolist(), np.round(bias[3:], 3).tolist(), noise.force, noise.torque)
+            return dict.fromkeys(sides)
+        found, noise = self._wrench_window(sides, window), {}
+        for side, out in found.items():
+            if len(out) < 10:
+                log.warning("only %d endpoint_state messages of the %s arm in %.1f s: its wrench noise is not measured, "
+                            "and no recovery will trust the wrench's direction", len(out), side, window)
+                noise[side] = None
+                continue
+            noise[side] = WrenchNoise.of(out, averaged=int(self.options.wrench_average))
+            bias = out.mean(axis=0)
+            log.info("%s arm standing still, %d endpoint wrenches in %.1f s: bias %s N, %s N m (about the TCP); noise "
+                     "%.2f N, %.3f N m (1 sigma, worst axis)", side, len(out), window,
+                     np.round(bias[:3], 2).tolist(), np.round(bias[3:], 3).tolist(), noise[side].force,
+                     noise[side].torque)
         return noise
 
     def wrench_noise(self, arm: str):
