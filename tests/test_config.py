@@ -1,5 +1,6 @@
 """Robot description, calibration and setup files parse into validated objects."""
 import pytest
+import yaml
 
 from twin.config import ConfigError, RobotConfig, SetupConfig, load_extrinsics, load_intrinsics
 from twin.paths import CALIBRATION_DIR, CONFIGS_DIR
@@ -127,3 +128,23 @@ def test_setup_typos_and_wrong_types_are_named(setup_config, tmp_path):
                          ({"table_height": float("nan")}, "'table_height' must be a finite number, got nan")):
         with pytest.raises(ConfigError, match=match):
             SceneConfig.from_dict(scene)
+
+
+def test_write_setting_replaces_adds_and_refuses_keeping_the_comments(tmp_path):
+    from twin.config import write_setting
+
+    f = tmp_path / "s.yaml"
+    f.write_text("# head\ndriver:\n  type: baxter   # the robot\n  arm: right\nexecutive:\n"
+                 "  touch_retries: 0   # until checked\n                    # (a continued comment)\nscene: {}\n")
+    write_setting(f, "executive", "touch_retries", "2", "checked")
+    write_setting(f, "driver", "wrench", "by_arm")
+    write_setting(f, "scene", "table_height", "0.7512")
+    text = f.read_text()
+    doc = yaml.safe_load(text)
+    assert doc["executive"]["touch_retries"] == 2 and doc["driver"]["wrench"] == "by_arm"
+    assert doc["driver"]["type"] == "baxter" and doc["scene"]["table_height"] == 0.7512
+    assert "# head" in text and "# the robot" in text and "# (a continued comment)" in text
+    assert "touch_retries: 2   # checked" in text and "until checked" not in text
+    with pytest.raises(ConfigError, match="no 'workspace' section"):
+        write_setting(f, "workspace", "min", "[0, 0, 0]")
+    assert f.read_text() == text
