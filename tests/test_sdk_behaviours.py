@@ -223,17 +223,23 @@ def test_the_sdks_gripper_forces_are_the_defaults_and_the_holding_force_is_cappe
         BaxterOptions.from_mapping({"holding_force": 80})
 
 
-def test_wait_checks_that_the_held_arm_tracks(monkeypatch):
+def _driver_on_the_fake_link(monkeypatch):
+    """A BaxterDriver of ``configs/real.yaml`` on the in-process fake link and its clock."""
     import fakes
     from fakes import shared
-    from twin.drivers import DriverError
     from twin.drivers.baxter import BaxterDriver
-    from twin.trajectory import plan_joint_motion
 
     setup = shared.real_setup()
     hw = fakes.install(monkeypatch, setup.robot, fk=shared.fake_fk)
-    d = BaxterDriver(setup.robot, hw.link, speed_scale=setup.driver.speed_scale, workspace=setup.workspace,
-                     kinematics=shared.kinematics(), clock=hw.clock, sleep=hw.clock.sleep)
+    return hw, BaxterDriver(setup.robot, hw.link, speed_scale=setup.driver.speed_scale, workspace=setup.workspace,
+                            kinematics=shared.kinematics(), clock=hw.clock, sleep=hw.clock.sleep)
+
+
+def test_wait_checks_that_the_held_arm_tracks(monkeypatch):
+    from twin.drivers import DriverError
+    from twin.trajectory import plan_joint_motion
+
+    hw, d = _driver_on_the_fake_link(monkeypatch)
     with d:
         q = d.joint_positions("right")
         goal = q.copy()
@@ -245,15 +251,9 @@ def test_wait_checks_that_the_held_arm_tracks(monkeypatch):
 
 
 def test_a_collision_flag_raised_before_the_motion_is_waited_out_then_ignored(monkeypatch):
-    import fakes
-    from fakes import shared
-    from twin.drivers.baxter import BaxterDriver
     from twin.trajectory import plan_joint_motion
 
-    setup = shared.real_setup()
-    hw = fakes.install(monkeypatch, setup.robot, fk=shared.fake_fk)
-    d = BaxterDriver(setup.robot, hw.link, speed_scale=setup.driver.speed_scale, workspace=setup.workspace,
-                     kinematics=shared.kinematics(), clock=hw.clock, sleep=hw.clock.sleep)
+    hw, d = _driver_on_the_fake_link(monkeypatch)
     with d:
         hw.link.collision["right"] = True                # Baxter holds the flag through its pause
         hw.link.collision_state("right")

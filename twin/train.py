@@ -1010,17 +1010,15 @@ def load_recipe(path) -> dict:
     Raises:
         UsageError: the file is missing, not a mapping, or holds an unknown or inconsistent key.
     """
-    import yaml
+    from twin.config import ConfigError, load_yaml
 
     path = Path(path)
     if not path.is_file():
         raise UsageError(f"--recipe: no recipe file {path}")
     try:
-        doc = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as e:
-        raise UsageError(f"{path}: not YAML ({e})") from None
-    if not isinstance(doc, dict):
-        raise UsageError(f"{path}: a recipe is a mapping of settings, got {type(doc).__name__}")
+        doc = load_yaml(path)                 # YAML, and a mapping of settings
+    except ConfigError as e:
+        raise UsageError(str(e)) from None
     unknown = sorted(set(doc) - set(RECIPE_KEYS))
     if unknown:
         raise UsageError(f"{path}: unknown recipe key(s) {', '.join(unknown)} (known: {', '.join(RECIPE_KEYS)})")
