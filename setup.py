@@ -63,6 +63,9 @@ setup(
     extras_require={
         "test": ["pytest>=7", "pytest-xdist>=3"],
         "realsense": ["pyrealsense2>=2.54"],
+        # --ray on the data and sweep commands (twin.cluster, docs/cluster.md); "default" brings
+        # the cluster launcher (ray up) and the dashboard.
+        "cluster": ["ray[default]>=2.9"],
         # No "ros" extra: ROS 1 (rospy, genpy, std/sensor/geometry_msgs) is not on PyPI. Install it
         # from Debian/Ubuntu packages, ROS Noetic or RoboStack (docs/real_robot.md); the Baxter
         # driver generates Baxter's own message types at run time.

@@ -3,11 +3,13 @@
     python -m experiments.run TABLE [--dataset KIND] [--path ROOT] [--scale smoke|reduced|paper]
     python -m experiments.run all --dataset twin --path data/twin --scale reduced
     python -m experiments.run --list
+    python -m experiments.run all --dataset jacquard --path /shared/jacquard --scale paper --ray auto --cpus-per-cell 8
 
 TABLE is a config in ``experiments/configs`` or ``all``; the work is done by
 ``experiments.tables`` (configs, cells, runs, outputs). Exit status: 0 done, 1 a cell failed
 (the finished ones are still tabulated), 2 bad input (unknown table, bad config, missing
-dataset path).
+dataset path).  ``--ray ADDRESS`` trains the cells as Ray tasks, each distinct run once, on
+workers of ``--cpus-per-cell`` CPUs (docs/cluster.md).
 """
 from __future__ import annotations
 
@@ -17,8 +19,9 @@ from pathlib import Path
 from typing import List, Optional
 
 from experiments.tables import (BASE_CONFIG, CONFIG_DIR, DATASETS, SCALES, Plan, cell_state,
-                                cells, load_base, load_table, parse_fractions, run_table,
+                                cells, load_base, load_table, parse_fractions, run_plans,
                                 table_names, train_argv)
+from twin.cluster import ClusterError, add_ray_argument, ray_problem
 from twin.validation import ConfigError
 
 DEFAULT_OUT = Path(__file__).resolve().parent / "runs"
@@ -51,6 +54,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--models", default=None,
                     help="run only these models, comma-separated (e.g. grconvnet,sparse-ginnet)")
     ap.add_argument("--list", action="store_true", help="list the tables and exit")
+    ap.add_argument("--cpus-per-cell", type=int, default=1,
+                    help="--ray: CPUs (torch threads) each training run holds (default 1)")
+    add_ray_argument(ap, "the cells (one training run each)")
     ap.add_argument("--dry-run", action="store_true",
                     help="print each cell's folder, state and training command; run nothing")
     return ap
@@ -76,6 +82,11 @@ def main(argv: Optional[List[str]] = None) -> int:
         return _fail(f"unknown table {args.table!r}; tables: {', '.join(names)} or all")
     if args.workers < 0:
         return _fail("--workers must be >= 0")
+    if args.cpus_per_cell < 1:
+        return _fail(f"--cpus-per-cell must be >= 1, got {args.cpus_per_cell}")
+    problem = ray_problem(args.ray)
+    if problem:
+        return _fail(problem)
     try:
         base = load_base(config_dir / BASE_CONFIG)
         tables = [load_table(config_dir / f"{n}.yaml", base)
@@ -128,7 +139,10 @@ def main(argv: Optional[List[str]] = None) -> int:
                       f"python -m twin.train {' '.join(train_argv(plan, cell))}")
         return 0
     # Every plan runs even after one fails: each tabulates what it finished.
-    failed = [run_table(plan)["failed"] for plan in plans]
+    try:
+        failed = [r["failed"] for r in run_plans(plans, ray=args.ray, cpus_per_cell=args.cpus_per_cell)]
+    except ClusterError as e:
+        return _fail(str(e))
     return 1 if any(failed) else 0
 
 

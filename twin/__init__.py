@@ -20,6 +20,7 @@ Core (rank 0; pure: no scene, no robot, no network, no PyBullet):
     watchdog        stops the arm when setpoints stop arriving
     fidelity        Baxter as it is: the wrench, gripper, arm, contact and camera models; the force guard
     shapes          procedural objects made from a number (extrusions, plates, superquadrics, handles, rims)
+    cluster         the parallel work of the data and trial commands: this machine's processes or Ray
 
 Kinematics (rank 1; PyBullet on clients of their own, no scene: they serve the real robot too):
     bullet          PyBullet clients (quiet URDF loads); pybullet's errors turned into the callers' own

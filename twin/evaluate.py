@@ -30,6 +30,7 @@ from typing import Dict, List, Optional, Sequence
 import numpy as np
 import torch
 
+from twin.cluster import ClusterError, add_ray_argument, ray_problem
 from twin.perception.precision import autocast, bf16_available, inference_model
 from twin.nets.tta import TTA_MODES, with_tta
 
@@ -191,41 +192,59 @@ def rectangle_accuracy(model: torch.nn.Module, dataset, top_n: int = 1, batch_si
 
 
 def simulated_grasp_trial(dataset, result: EvalResult, data_dir, seed: int = 0,
-                          progress: bool = False) -> dict:
+                          progress: bool = False, ray: Optional[str] = None, workers: int = 1) -> dict:
     """Try each evaluated image's best grasp in a fresh simulation of its twin scene.
 
     The rectangle metric only credits grasps near a recorded label; this asks the physics instead,
     as Jacquard's simulated grasp trial does: the object at its recorded pose, the Baxter gripper
     placed from the predicted rectangle and the scene's noisy depth (the trial executive's rule),
     then approach, close, lift and shake (``twin.datagen.check.execute_rectangle``). An image
-    without a decoded grasp counts as a failure.
+    without a decoded grasp counts as a failure.  The grasps run in this process, in ``workers``
+    processes, or as Ray tasks (``ray``: a ``--ray`` address), each returning its outcome's name.
 
     Returns:
         ``{"success_fraction", "success", "attempted", "outcomes": {outcome: count}}``.
     """
     import collections
+    import contextlib
 
-    from twin.datagen.check import execute_rectangle
+    from twin import cluster
     from twin.perception.preprocess import T_net_image_for
 
     outcomes = collections.Counter()
-    items = list(zip(result.indices, result.best))
-    if progress:
-        from tqdm import tqdm
-        items = tqdm(items, desc="simulated grasps", unit="grasp", leave=False)
-    for idx, rect in items:
+    root = str(Path(data_dir).resolve())        # absolute: a cluster's workers start elsewhere
+    tasks = []
+    for idx, rect in zip(result.indices, result.best):
         if rect is None:
             outcomes["no_grasp"] += 1
             continue
         T_image_net = np.linalg.inv(T_net_image_for(dataset.crop_box(idx), dataset.out_size))
-        try:
-            outcome = execute_rectangle(Path(data_dir), dataset.name(idx), rect.transformed(T_image_net), seed)
-            outcomes[outcome.value] += 1
-        except ValueError:          # no usable depth under the grasp
-            outcomes["invalid"] += 1
+        tasks.append((root, dataset.name(idx), rect.transformed(T_image_net), seed))
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=len(tasks), desc="simulated grasps", unit="grasp", leave=False)
+    with contextlib.closing(cluster.imap(_sgt_grasp, tasks, workers, ray=ray)) as results:
+        for outcome in results:
+            outcomes[outcome] += 1
+            if bar is not None:
+                bar.update(1)
+    if bar is not None:
+        bar.close()
     n = sum(outcomes.values())
     return {"success_fraction": outcomes["success"] / n if n else 0.0, "success": outcomes["success"],
             "attempted": n, "outcomes": dict(outcomes)}
+
+
+def _sgt_grasp(task) -> str:
+    """One simulated grasp trial: its outcome's name ("invalid": no usable depth under it)."""
+    from twin.datagen.check import execute_rectangle
+
+    data_dir, name, rect, seed = task
+    try:
+        return execute_rectangle(Path(data_dir), name, rect, seed).value
+    except ValueError:          # no usable depth under the grasp
+        return "invalid"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -263,6 +282,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="test-time averaging over rotated / mirrored copies of each image "
                          "(twin.nets.tta; default: what the checkpoint records, else none)")
     ap.add_argument("--json", action="store_true", help="print the result as JSON")
+    ap.add_argument("--sgt-workers", type=int, default=None,
+                    help="--sgt: processes for the simulated grasps (default 1; with --ray one per CPU of the cluster)")
+    add_ray_argument(ap, "--sgt's simulated grasps")
     ap.add_argument("--sgt", action="store_true",
                     help="twin data: also try each image's best grasp in a fresh simulation of its "
                          "scene (Jacquard's simulated grasp trial) and report the success rate")
@@ -292,6 +314,13 @@ def main(argv=None) -> int:
         return _fail(f"--overlays {args.overlays} is a file, not a folder")
     if args.sgt and args.dataset != "twin":
         return _fail("--sgt needs --dataset twin (each scene is rebuilt from its metadata)")
+    if (args.ray is not None or args.sgt_workers is not None) and not args.sgt:
+        return _fail("--ray and --sgt-workers run --sgt's simulated grasps: add --sgt")
+    if args.sgt_workers is not None and args.sgt_workers < 1:
+        return _fail(f"--sgt-workers must be >= 1, got {args.sgt_workers}")
+    problem = ray_problem(args.ray)
+    if problem:
+        return _fail(problem)
     try:
         ck = ckpt_io.read(args.checkpoint)
         model = ckpt_io.model_from(ck, fold=True)
@@ -376,8 +405,9 @@ def main(argv=None) -> int:
         out["tta"] = tta
         out["sparse_layers"] = sum(c.chosen == "sparse" for c in net.sparse_choices)
         if args.sgt:
-            out["sgt"] = simulated_grasp_trial(ds, result, args.path, progress=not args.json)
-    except DatasetError as e:
+            out["sgt"] = simulated_grasp_trial(ds, result, args.path, progress=not args.json, ray=args.ray,
+                                               workers=args.sgt_workers or (0 if args.ray else 1))
+    except (DatasetError, ClusterError) as e:
         return _fail(str(e))
     if args.json:
         print(json.dumps(out))

@@ -3,6 +3,7 @@
     python -m twin.mounts [--objects set1] [--trials-per-object 3] [--seed 7]
                           [--error mount|calibration] [--mounts N] [--config FILE]
                           [--out mounts_out] [--resume] [--no-overlays] [--model ...]
+                          [--workers N] [--ray ADDRESS] [--kernel-plan FILE]
 
 Two kinds of error, each a list of camera poses around the setup's own (``--config``'s
 ``camera.extrinsics``, the design mount by default):
@@ -22,12 +23,16 @@ optical axis, pitch about its x axis: down is positive, yaw about its y axis: le
 
 Each mount is one ``twin.trial`` run in ``--out/mount_<i>/`` with its own setup file there (run it
 again with ``python -m twin.trial --config --out/mount_<i>/setup.yaml``); ``--resume`` finishes
-an interrupted sweep.  Writes ``--out/mounts.json`` (per mount: offsets, successes, attempts,
+an interrupted sweep.  ``--workers N`` runs N mounts at once in processes of this machine,
+``--ray ADDRESS`` as Ray tasks (``local``, ``auto``, ``ray://HOST:PORT``; one worker per CPU of the
+cluster, each mount's folder written by its worker, so ``--out`` must be on a filesystem every node
+mounts at the same path; docs/cluster.md); the report is the same attempt by attempt.  Writes ``--out/mounts.json`` (per mount: offsets, successes, attempts,
 outcomes) as it goes and prints a table.  Exit code 0 when the sweep ran, 2 on bad input.
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 from dataclasses import dataclass
@@ -37,7 +42,7 @@ import numpy as np
 import yaml
 from scipy.spatial.transform import Rotation
 
-from twin import paths
+from twin import cluster, paths
 from twin.config import ConfigError, Extrinsics, SetupConfig, save_extrinsics
 
 #: Moved mounts: (dx, dy, dz) m in the base frame, (roll, pitch, yaw) degrees about the camera's
@@ -140,6 +145,24 @@ def write_setup(setup: SetupConfig, mount: Mount, kind: str, folder: Path) -> Pa
     return path
 
 
+def run_mount(task) -> tuple[int, int, dict | None]:
+    """One mount's trial (a task: in this process, a pool's or a Ray worker's): ``(mount index,
+    the trial's exit code, the mount's summary)``; the trial's folder is written where it runs."""
+    from twin import trial
+
+    m, trial_argv, trial_dir = task
+    print(f"mount {m.index}: offsets {m.to_dict()['translation_mm']} mm, {m.to_dict()['rotation_deg']} deg",
+          flush=True)
+    rc = trial.main(trial_argv)
+    if rc != 0:
+        return m.index, rc, None
+    report = json.loads((Path(trial_dir) / "report.json").read_text())
+    n = report["n_attempts"]
+    ok = sum(a["success"] for a in report["attempts"])
+    return m.index, 0, {**m.to_dict(), "attempts": n, "successes": ok, "success_rate": ok / n if n else None,
+                        "outcomes": {k: v for k, v in report["outcomes"].items() if v}}
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m twin.mounts", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -154,14 +177,23 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("mounts_out"), help="output folder (default mounts_out)")
     p.add_argument("--resume", action="store_true", help="finish an interrupted sweep in --out")
     p.add_argument("--no-overlays", action="store_true", help="no overlay images (as twin.trial's)")
+    p.add_argument("--kernel-plan", type=Path, default=None,
+                   help="as twin.trial's: one kernel plan for every mount (on a cluster of unlike machines, "
+                        "the same numbers on every node)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="mounts run at once (default 1; with --ray, one per CPU of the cluster)")
+    cluster.add_ray_argument(p, "the mounts (one trial each)")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
-    from twin import trial
-
     args = parser().parse_args(argv)
     try:
+        problem = cluster.ray_problem(args.ray)
+        if problem:
+            raise ConfigError(problem)
+        if args.workers is not None and args.workers < 1:
+            raise ConfigError(f"--workers must be >= 1, got {args.workers}")
         setup = SetupConfig.from_yaml(args.config or paths.CONFIGS_DIR / "sim.yaml")
         if setup.driver.type != "sim":
             raise ConfigError(f"{setup.source}: the mount sweep moves the twin's camera: driver.type must be "
@@ -198,27 +230,39 @@ def main(argv: list[str] | None = None) -> int:
                   "; ".join(f"{k} was {a!r}, now {b!r}" for k, (a, b) in differ.items()), file=sys.stderr)
             return 2
         results = {int(k): v for k, v in before.get("mounts", {}).items()}
+    tasks = []
     for m in sweep:
-        folder = args.out / f"mount_{m.index}"
+        folder = (args.out / f"mount_{m.index}").resolve()    # absolute: a cluster's workers start elsewhere
         cfg = write_setup(setup, m, args.error, folder)
         trial_argv = ["--objects", args.objects, "--trials-per-object", str(args.trials_per_object),
                       "--seed", str(args.seed), "--config", str(cfg), "--out", str(folder / "trial"),
-                      "--model", args.model, *(["--no-overlays"] if args.no_overlays else [])]
+                      "--model", args.model, *(["--no-overlays"] if args.no_overlays else []),
+                      *(["--kernel-plan", str(args.kernel_plan.resolve())] if args.kernel_plan else [])]
         if args.resume and (folder / "trial" / "report.json").is_file():
             trial_argv.append("--resume")
-        print(f"mount {m.index}: offsets {m.to_dict()['translation_mm']} mm, {m.to_dict()['rotation_deg']} deg",
-              flush=True)
-        rc = trial.main(trial_argv)
-        if rc != 0:
-            print(f"error: the trial of mount {m.index} exited {rc}", file=sys.stderr)
-            return rc
-        report = json.loads((folder / "trial" / "report.json").read_text())
-        n = report["n_attempts"]
-        ok = sum(a["success"] for a in report["attempts"])
-        results[m.index] = {**m.to_dict(), "attempts": n, "successes": ok, "success_rate": ok / n if n else None,
-                            "outcomes": {k: v for k, v in report["outcomes"].items() if v}}
-        summary_path.write_text(json.dumps({**sweep_id, "mounts": {str(k): v for k, v in sorted(results.items())}},
-                                           indent=2))
+        tasks.append((m, trial_argv, str(folder / "trial")))
+    bar = None
+    if args.ray is not None:
+        from tqdm import tqdm
+        bar = tqdm(total=len(tasks), desc="mounts", unit="mount", dynamic_ncols=True)
+    try:
+        with contextlib.closing(cluster.imap(run_mount, tasks, args.workers or (0 if args.ray else 1),
+                                             ray=args.ray, shared=args.out)) as done:
+            for index, rc, entry in done:
+                if rc != 0:
+                    print(f"error: the trial of mount {index} exited {rc}", file=sys.stderr)
+                    return rc
+                results[index] = entry
+                summary_path.write_text(json.dumps({**sweep_id, "mounts": {str(k): v for k, v in sorted(results.items())}},
+                                                   indent=2))
+                if bar is not None:
+                    bar.update(1)
+    except cluster.ClusterError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        if bar is not None:
+            bar.close()
     print(f"\n{'mount':>5}  {'offset (mm)':>22}  {'rotation (deg)':>20}  success")
     for i, r in sorted(results.items()):
         t = ", ".join(f"{v:+.0f}" for v in r["translation_mm"])

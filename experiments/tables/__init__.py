@@ -28,7 +28,7 @@ from experiments.tables.planner import (Cell, Plan, cells, evaluate_argv, parse_
 from experiments.tables.render import (CSV_FIELDS, collect, render_markdown, render_plots,
                                        write_csv, write_outputs)
 from experiments.tables.runner import (RunError, cell_state, find_finished_twin, run_cell,
-                                       run_table)
+                                       run_plans, run_table)
 from experiments.tables.schema import (BASE_CONFIG, CONFIG_DIR, DATASETS, DISPLAY, LAYOUTS,
                                        METRIC, MODELS, SCALES, Base, ModelSpec, Protocol, Scale,
                                        Table, load_base, load_table, table_names)
@@ -38,6 +38,6 @@ __all__ = [
     "MODELS", "SCALES", "Base", "Cell", "ModelSpec", "Plan", "Protocol", "RunError", "Scale",
     "Table", "cell_state", "cells", "collect", "evaluate_argv", "find_finished_twin",
     "load_base", "load_table", "parse_fractions", "render_markdown", "render_plots",
-    "run_cell", "run_table", "split_label", "table_names", "train_argv", "write_csv",
+    "run_cell", "run_plans", "run_table", "split_label", "table_names", "train_argv", "write_csv",
     "write_outputs",
 ]

@@ -13,7 +13,7 @@ import sys
 import time
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any, Dict, Optional, Tuple
+from typing import Any, Dict, List, Optional, Tuple
 
 from experiments.tables.planner import Cell, Plan, cells, evaluate_argv, train_argv
 from experiments.tables.render import write_outputs
@@ -189,3 +189,63 @@ def run_table(plan: Plan, log=None) -> Dict[str, Any]:
           + f"; {outputs['markdown']}", file=log)
     return {"ran": ran, "skipped": skipped, "failed": failed, "not_selected": not_selected,
             "outputs": outputs}
+
+
+def run_plans(plans, ray: Optional[str] = None, workers: Optional[int] = None, cpus_per_cell: int = 1,
+              log=None) -> List[Dict[str, Any]]:
+    """Run every plan (``run_table`` each, in order), or with ``ray`` (a ``--ray`` address) first
+    train and evaluate their unfinished cells as Ray tasks, each distinct training run once
+    (tables share cells) on a worker holding ``cpus_per_cell`` CPUs, written by that worker into
+    its cell's folder (on a cluster, a filesystem every node mounts at the same path); then each
+    table is tabulated as ``run_table`` does, the reused cells taken from their twins.
+
+    Returns:
+        ``run_table``'s record of each plan; on Ray a plan whose cell failed is tabulated
+        without running anything more, its failures in ``"failed"``.
+    """
+    from twin import cluster
+
+    log = log or sys.stderr
+    if ray is None:
+        return [run_table(plan, log=log) for plan in plans]
+    jobs, specs, owners = [], [], []          # one job per distinct run; the cells it serves
+    for p_i, plan in enumerate(plans):
+        for cell in cells(plan.table):
+            if not plan.selects(cell) or cell_state(plan, cell) == "finished":
+                continue
+            spec = _cell_spec(plan, cell)
+            same = next((j for j, s in enumerate(specs) if _same_run(s, spec)), None)
+            if same is None and find_finished_twin(plan, cell, spec) is None:
+                specs.append(spec)
+                jobs.append((len(jobs), plan, cell))
+                owners.append([(p_i, cell.name)])
+            elif same is not None:
+                owners[same].append((p_i, cell.name))
+    failed: Dict[int, Dict[str, str]] = {}
+    print(f"experiments.run: {len(jobs)} training run(s) as Ray tasks", file=log)
+    root = Path(plans[0].out).resolve() if plans else None
+    with contextlib.closing(cluster.imap(_run_cell_task, jobs, workers or 0, ray=ray, shared=root,
+                                         cpus_per_worker=cpus_per_cell)) as results:
+        for j, error in results:
+            if error is not None:
+                for p_i, name in owners[j]:
+                    failed.setdefault(p_i, {})[name] = error
+                print(f"experiments.run: {jobs[j][2].name}: FAILED: {error}", file=log)
+    out = []
+    for p_i, plan in enumerate(plans):
+        if p_i in failed:
+            outputs = write_outputs(plan)
+            out.append({"ran": [], "skipped": [], "failed": failed[p_i], "not_selected": [], "outputs": outputs})
+        else:
+            out.append(run_table(plan, log=log))
+    return out
+
+
+def _run_cell_task(job) -> Tuple[int, Optional[str]]:
+    """One cell's training and evaluation on a worker: ``(job number, error or None)``."""
+    j, plan, cell = job
+    try:
+        run_cell(plan, cell)
+        return j, None
+    except Exception as e:  # noqa: BLE001 - reported by the caller, the other cells go on
+        return j, f"{type(e).__name__}: {e}"

@@ -2,7 +2,7 @@
 
     python -m twin.datagen --objects POOL --scenes N --out DIR [--workers W] [--seed S] [--distractors]
                            [--camera-jitter M] [--camera-rotation-jitter DEG]
-                           [--scene isolated|packed|pile] [--objects-per-scene N]
+                           [--scene isolated|packed|pile] [--objects-per-scene N] [--ray ADDRESS]
 
 POOL: ``train`` (random_urdfs 000-799 rescaled, and primitives), ``validation`` (800-899),
 ``primitives``, ``random_urdfs:A-B``, or an object-set name / YAML file for your own objects.
@@ -19,6 +19,7 @@ import argparse
 import dataclasses
 import sys
 
+from twin import cluster
 from twin.config import ConfigError
 from twin.datagen.candidates import CandidateConfig
 from twin.datagen.generate import GenerationConfig, run
@@ -35,7 +36,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--objects", required=True, help="object pool (see below)")
     p.add_argument("--scenes", type=int, required=True, help="scenes 0..N-1 (finished ones are skipped)")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--workers", type=int, default=1, help="parallel processes")
+    p.add_argument("--workers", type=int, default=None,
+                   help="parallel processes (default 1); with --ray, Ray workers (default one per CPU of the cluster)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--antipodal", type=int, default=CandidateConfig.antipodal, help="antipodal candidates per scene")
     p.add_argument("--random", type=int, default=CandidateConfig.random, help="random candidates per scene")
@@ -59,6 +61,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "baxter (default: the coupled gripper, rubber pads, the D435's artefacts, as the trial's "
                         "twin has them) or ideal")
     p.add_argument("--no-progress", action="store_true")
+    cluster.add_ray_argument(p, "the scenes")
     return p
 
 
@@ -66,7 +69,7 @@ def usage_error(args) -> str | None:
     """What is wrong with the command line's numbers, or None."""
     if args.scenes < 1:
         return f"--scenes must be >= 1, got {args.scenes}"
-    if args.workers < 1:
+    if args.workers is not None and args.workers < 1:
         return f"--workers must be >= 1, got {args.workers}"
     if args.antipodal < 0 or args.random < 0 or args.antipodal + args.random < 1:
         return (f"--antipodal and --random must be >= 0 with at least one candidate per scene, "
@@ -85,7 +88,7 @@ def usage_error(args) -> str | None:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    bad = usage_error(args)
+    bad = usage_error(args) or cluster.ray_problem(args.ray)
     if bad:
         print(f"error: {bad}", file=sys.stderr)
         return 2
@@ -98,11 +101,13 @@ def main(argv=None) -> int:
                            objects_per_scene=args.objects_per_scene if args.scene != "isolated"
                            else GenerationConfig.objects_per_scene, fidelity=args.fidelity)
     try:
-        s = run(args.out, args.scenes, cfg, workers=args.workers, progress=not args.no_progress)
-    except ConfigError as exc:
+        s = run(args.out, args.scenes, cfg, workers=args.workers or (0 if args.ray else 1),
+                progress=not args.no_progress, ray=args.ray)
+    except (ConfigError, cluster.ClusterError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    print(f"{s['scenes_this_run']} scenes in {s['minutes']:.2f} min with {s['workers']} worker(s): "
+    where = f" on {s['nodes']} Ray node(s)" if s.get("backend") == "ray" else ""
+    print(f"{s['scenes_this_run']} scenes in {s['minutes']:.2f} min with {s['workers']} worker(s){where}: "
           f"{s['scenes_per_minute']:.1f} scenes/minute; {s['grasps_this_run']} successful grasps of "
           f"{s['attempts_this_run']} attempts")
     print(f"{args.out}: {s['total_scenes']} scenes, {s['total_scenes_with_grasps']} with grasps, "

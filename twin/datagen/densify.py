@@ -1,7 +1,7 @@
 """Denser labels for generated scenes: try more candidates on scenes already written.
 
 ``python -m twin.datagen.densify --data DIR [--antipodal N] [--random M] [--seed S] [--workers W]
-[--scenes SPEC]``
+[--scenes SPEC] [--ray ADDRESS]``
 
 A generated scene keeps only the grasps that its ~20 candidates found; a point of the object
 grasped at another angle, or a second good spot, stays unlabelled, and the rectangle metric then
@@ -25,6 +25,10 @@ written twice, so an interrupted pass can be resumed without duplicates. The lab
 ``@FILE`` with one number per line (for example the test side of a split, to score a network on
 dense labels without densifying its training scenes). A scene's new grasps do not depend on which
 other scenes are densified, so the scenes done this way are the same as in a full pass.
+
+``--ray ADDRESS`` runs the scenes as Ray tasks (``twin.cluster``; one worker per CPU of the cluster
+unless ``--workers`` says); each worker rewrites its scenes' grasp files in DIR, which on a
+cluster must be on a filesystem every node mounts at the same path (docs/cluster.md).
 """
 from __future__ import annotations
 
@@ -40,6 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
+from twin import cluster
 from twin.config import ConfigError, Intrinsics
 from twin.datagen.candidates import sample_candidates
 from twin.datagen.check import _attempt_config, run_fidelity
@@ -204,9 +209,10 @@ def _work(record: dict) -> dict:
 
 
 def run(data_dir: str | os.PathLike, config: DensifyConfig, workers: int = 1, progress: bool = True,
-        limit: int | None = None, scenes: list[int] | None = None) -> dict:
+        limit: int | None = None, scenes: list[int] | None = None, ray: str | None = None) -> dict:
     """Densify every written scene of ``data_dir`` not yet done by this pass (at most ``limit``;
-    only those in ``scenes`` if given).
+    only those in ``scenes`` if given), in ``workers`` processes or on Ray (``ray``, a
+    ``--ray`` address; ``workers`` actors there, 0 for one per CPU).
 
     Raises:
         FileNotFoundError: no written scenes.
@@ -215,7 +221,7 @@ def run(data_dir: str | os.PathLike, config: DensifyConfig, workers: int = 1, pr
     Returns:
         A summary: scenes this run, grasps added, attempts, scenes per minute, grasps per scene.
     """
-    data_dir = Path(data_dir)
+    data_dir = Path(data_dir).resolve()     # absolute: a cluster's workers start elsewhere
     gen = _generation_config(data_dir)
     records = [r for _, r in sorted(read_manifest(data_dir).items()) if r.get("grasps", 0) > 0 and "path" in r]
     if not records:
@@ -241,7 +247,8 @@ def run(data_dir: str | os.PathLike, config: DensifyConfig, workers: int = 1, pr
 
         bar = tqdm(total=len(records), initial=len(records) - len(remaining), unit="scene", dynamic_ncols=True)
     with open(data_dir / "densify.jsonl", "a") as log, \
-            contextlib.closing(imap_tasks(_work, todo, workers, _init, (data_dir, config, gen))) as results:
+            contextlib.closing(imap_tasks(_work, todo, workers, _init, (data_dir, config, gen), ray=ray,
+                                          shared=data_dir)) as results:
         try:
             for r in results:
                 if r.get("status") != "error":
@@ -271,16 +278,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--antipodal", type=int, default=DensifyConfig.antipodal, help="antipodal candidates per scene")
     p.add_argument("--random", type=int, default=DensifyConfig.random, help="random candidates per scene")
     p.add_argument("--seed", type=int, default=0, help="the pass's seed (another seed = another pass)")
-    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--workers", type=int, default=None,
+                   help="parallel processes (default 1); with --ray, Ray workers (default one per CPU of the cluster)")
     p.add_argument("--limit", type=int, default=None, help="at most this many scenes this run")
     p.add_argument("--scenes", default=None, metavar="SPEC",
                    help="only these scenes: numbers and ranges (0-99,250) or @FILE, one number per line")
     p.add_argument("--no-progress", action="store_true")
+    cluster.add_ray_argument(p, "the scenes")
     return p
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    problem = cluster.ray_problem(args.ray)
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
+    if args.workers is not None and args.workers < 1:
+        print(f"error: --workers must be >= 1, got {args.workers}", file=sys.stderr)
+        return 2
     if args.antipodal < 0 or args.random < 0 or args.antipodal + args.random == 0:
         print("error: --antipodal and --random must be >= 0 and not both 0", file=sys.stderr)
         return 2
@@ -290,12 +306,12 @@ def main(argv=None) -> int:
     cfg = DensifyConfig(seed=args.seed, antipodal=args.antipodal, random=args.random)
     try:
         scenes = None if args.scenes is None else parse_scenes(args.scenes)
-        s = run(args.data, cfg, workers=args.workers, progress=not args.no_progress, limit=args.limit,
-                scenes=scenes)
+        s = run(args.data, cfg, workers=args.workers or (0 if args.ray else 1), progress=not args.no_progress,
+                limit=args.limit, scenes=scenes, ray=args.ray)
     except KeyError as exc:     # str(KeyError) quotes its message
         print(f"error: {exc.args[0]}", file=sys.stderr)
         return 2
-    except (FileNotFoundError, ConfigError, ValueError, json.JSONDecodeError) as exc:
+    except (FileNotFoundError, ConfigError, ValueError, json.JSONDecodeError, cluster.ClusterError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(f"{s['scenes_this_run']} scenes in {s['minutes']:.2f} min: {s['scenes_per_minute']:.1f} scenes/minute; "

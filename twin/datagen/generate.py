@@ -33,7 +33,6 @@ import contextlib
 import dataclasses
 import json
 import math
-import multiprocessing as mp
 import os
 import shutil
 import time
@@ -43,7 +42,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from twin.config import ConfigError, SceneConfig
+from twin import cluster
+from twin.config import ConfigError, RobotConfig, SceneConfig
 from twin.datagen.candidates import CandidateConfig, sample_candidates
 from twin.datagen.gripper import AttemptConfig, Outcome
 from twin.datagen.objects import ObjectPool, parse_pool
@@ -192,7 +192,7 @@ def _pose_dict(T: np.ndarray) -> dict:
 
 
 def generate_scene(index: int, config: GenerationConfig, out_dir: Path, pool: ObjectPool | None = None,
-                   order: np.ndarray | None = None) -> dict:
+                   order: np.ndarray | None = None, robot: RobotConfig | None = None) -> dict:
     """Generate scene ``index``: place, render, sample candidates, try them, write the files.
 
     Returns:
@@ -204,9 +204,10 @@ def generate_scene(index: int, config: GenerationConfig, out_dir: Path, pool: Ob
         order = object_order(pool, config.seed)
     rng = scene_rng(config.seed, index)
     if config.cluttered:
-        return generate_cluttered_scene(index, config, out_dir, pool, order, rng, t0)
+        return generate_cluttered_scene(index, config, out_dir, pool, order, rng, t0, robot)
     obj = pool.sample(index, rng, order)
-    scene = GenerationScene(obj, rng, scene=config.scene_config(), attempt=config.attempt, fidelity=config.physics)
+    scene = GenerationScene(obj, rng, robot=robot, scene=config.scene_config(), attempt=config.attempt,
+                            fidelity=config.physics)
     record = {"scene": index, "object": obj.name, "grasps": 0, "attempts": 0}
     try:
         if not scene.place():
@@ -248,12 +249,14 @@ MIN_OBJECT_PIXELS = 30
 
 
 def generate_cluttered_scene(index: int, config: GenerationConfig, out_dir: Path, pool: ObjectPool,
-                             order: np.ndarray | None, rng: np.random.Generator, t0: float) -> dict:
+                             order: np.ndarray | None, rng: np.random.Generator, t0: float,
+                             robot: RobotConfig | None = None) -> dict:
     """``generate_scene`` for a cluttered scene: ``config.objects_per_scene`` objects laid out as
     ``config.scene``, candidates sampled on each object's own pixels and tried among the others."""
     objs = pool.sample_many(index, config.objects_per_scene, rng, order)
     name = f"{config.scene}{index:06d}"
-    scene = GenerationScene(objs, rng, scene=config.scene_config(), attempt=config.attempt, fidelity=config.physics)
+    scene = GenerationScene(objs, rng, robot=robot, scene=config.scene_config(), attempt=config.attempt,
+                            fidelity=config.physics)
     record = {"scene": index, "object": name, "grasps": 0, "attempts": 0}
     try:
         try:
@@ -336,37 +339,35 @@ def _write_scene(out_dir: Path, index: int, object_name: str, view, rects, meta)
 def _worker(args):
     index, config, out_dir = args
     try:
-        return generate_scene(index, config, out_dir, _POOL, _ORDER)
+        return generate_scene(index, config, out_dir, _POOL, _ORDER, _ROBOT)
     except Exception as exc:  # a broken object must not stop a long run; it is logged and skipped
         return {"scene": index, "status": "error", "error": f"{type(exc).__name__}: {exc}", "grasps": 0,
                 "attempts": 0}
 
 
+# A worker's own state, set up once per worker process (pool, Ray actor): the object pool, the
+# run's object order and the robot description.  Each scene gets a fresh physics client of its
+# own (about 16 ms of a scene's 3-4 s), so that it depends on its seed alone, whichever worker
+# makes it and whatever that worker made before.
 _POOL: ObjectPool | None = None
 _ORDER: np.ndarray | None = None
+_ROBOT: RobotConfig | None = None
 
 
 def _init_worker(config: GenerationConfig):
-    global _POOL, _ORDER
+    global _POOL, _ORDER, _ROBOT
     _POOL = parse_pool(config.objects, config.primitive_fraction)
     _ORDER = object_order(_POOL, config.seed)
+    _ROBOT = RobotConfig.from_yaml()
 
 
-def imap_tasks(fn, tasks, workers: int, initializer, initargs=()):
-    """``fn`` over ``tasks``, results in completion order: in this process when ``workers <= 1``,
-    else in a pool of that many processes (each set up by ``initializer(*initargs)``, replaced
-    after 200 tasks); the pool is stopped when the generator is closed."""
-    if workers <= 1:
-        initializer(*initargs)
-        yield from map(fn, tasks)
-        return
-    ctx = mp.get_context("spawn" if os.name == "nt" else "fork")
-    pool = ctx.Pool(workers, initializer=initializer, initargs=initargs, maxtasksperchild=200)
-    try:
-        yield from pool.imap_unordered(fn, tasks)
-    finally:
-        pool.terminate()
-        pool.join()
+def imap_tasks(fn, tasks, workers: int, initializer, initargs=(), ray: str | None = None,
+               shared: Path | None = None, on_start=None):
+    """``fn`` over ``tasks``, results in completion order (``twin.cluster.imap``): in this process
+    when ``workers <= 1``, else in a pool of that many processes (each set up by
+    ``initializer(*initargs)``, replaced after 200 tasks), or on Ray (``ray``: a ``--ray``
+    address; ``workers`` actors, 0 for one per CPU).  Stopped when the generator is closed."""
+    yield from cluster.imap(fn, tasks, workers, initializer, initargs, ray=ray, shared=shared, on_start=on_start)
 
 
 def machine_record() -> dict:
@@ -438,13 +439,15 @@ def prepare_run(out_dir: Path, config: GenerationConfig) -> None:
 
 
 def run(out_dir: str | Path, n_scenes: int, config: GenerationConfig, workers: int = 1,
-        progress: bool = True, retry_errors: bool = True) -> dict:
-    """Generate scenes ``0 .. n_scenes-1`` into ``out_dir``, skipping finished ones.
+        progress: bool = True, retry_errors: bool = True, ray: str | None = None) -> dict:
+    """Generate scenes ``0 .. n_scenes-1`` into ``out_dir``, skipping finished ones: in
+    ``workers`` processes, or as Ray tasks (``ray``: a ``--ray`` address; ``workers`` actors,
+    0 for one per CPU of the cluster), each scene written by the worker that made it.
 
     Returns:
         A summary: scenes done this call, totals, scenes per minute.
     """
-    out_dir = Path(out_dir)
+    out_dir = Path(out_dir).resolve()     # absolute: a cluster's workers start elsewhere
     # The pool is parsed here first: a bad --objects fails once, before the folder is set up,
     # rather than in every worker process.
     pool = parse_pool(config.objects, config.primitive_fraction)
@@ -463,8 +466,10 @@ def run(out_dir: str | Path, n_scenes: int, config: GenerationConfig, workers: i
 
         bar = tqdm(total=n_scenes, initial=n_scenes - len(todo), unit="scene", dynamic_ncols=True)
     tasks = [(i, config, out_dir) for i in todo]
+    started = {}
     with open(out_dir / "manifest.jsonl", "a") as manifest, \
-            contextlib.closing(imap_tasks(_worker, tasks, workers, _init_worker, (config,))) as results:
+            contextlib.closing(imap_tasks(_worker, tasks, workers, _init_worker, (config,), ray=ray,
+                                          shared=out_dir, on_start=started.update)) as results:
         try:
             for r in results:
                 manifest.write(json.dumps(r) + "\n")
@@ -472,7 +477,7 @@ def run(out_dir: str | Path, n_scenes: int, config: GenerationConfig, workers: i
                 new.append(r)
                 if bar is not None:
                     g = sum(x["grasps"] for x in new)
-                    bar.set_postfix(grasps_per_scene=f"{g / len(new):.1f}",
+                    bar.set_postfix(workers=started.get("workers"), grasps_per_scene=f"{g / len(new):.1f}",
                                     spm=f"{len(new) / max(time.time() - t0, 1e-9) * 60:.1f}")
                     bar.update(1)
         finally:
@@ -481,7 +486,8 @@ def run(out_dir: str | Path, n_scenes: int, config: GenerationConfig, workers: i
     minutes = (time.time() - t0) / 60
     all_done = read_manifest(out_dir)
     summary = {
-        "time": time.strftime("%Y-%m-%d %H:%M:%S"), "workers": workers, "requested_scenes": n_scenes,
+        "time": time.strftime("%Y-%m-%d %H:%M:%S"), "workers": started.get("workers", workers),
+        "backend": started.get("backend", "processes"), "nodes": started.get("nodes", 1), "requested_scenes": n_scenes,
         "scenes_this_run": len(new), "minutes": minutes,
         "scenes_per_minute": len(new) / minutes if minutes > 0 and new else 0.0,
         "grasps_this_run": sum(r["grasps"] for r in new),
