@@ -82,11 +82,10 @@ def test_the_process_backend_runs_the_initializer_once_per_worker(tmp_path):
 def local_ray():
     if ray is None:
         pytest.skip('Ray is not installed (pip install -e ".[cluster]")')
-    ray.init(address="local", num_cpus=2, include_dashboard=False, logging_level="warning", log_to_driver=False)
-    # This file's task functions travel by value: the workers cannot import a test module.
-    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
-    yield ray
-    ray.shutdown()
+    with cluster.session("local", 2) as rt:      # as the commands start it
+        # This file's task functions travel by value: the workers cannot import a test module.
+        rt.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+        yield rt
 
 
 @pytest.fixture(scope="module")
@@ -256,3 +255,54 @@ def test_the_mount_sweep_on_ray_is_the_same_attempt_by_attempt(local_ray, tmp_pa
         for x, y in zip(a["attempts"], b["attempts"]):
             x, y = ({k: v for k, v in r.items() if k != "timings_ms"} for r in (x, y))
             assert x == y
+
+
+@needs_ray
+def test_the_simulated_grasp_trial_on_ray_gives_the_same_outcomes(local_ray, reference, tmp_path, capsys):
+    from twin import evaluate
+    from twin.paths import ROOT
+
+    ck = ROOT / "checkpoints" / "sparse-grconvnet-k10.pt"      # the default: it proposes grasps
+    argv = ["--checkpoint", str(ck), "--dataset", "twin", "--path", str(reference), "--all", "--dense", "--sgt",
+            "--json"]
+    capsys.readouterr()
+    assert evaluate.main(argv) == 0
+    here = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["sgt"]
+    assert evaluate.main(argv + ["--ray", "local"]) == 0
+    there = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["sgt"]
+    assert here == there
+    assert sum(v for k, v in here["outcomes"].items() if k != "no_grasp") > 0     # grasps were tried
+    assert evaluate.main([a for a in argv if a != "--sgt"] + ["--ray", "local"]) == 2     # --ray is for --sgt
+
+
+@needs_ray
+@pytest.mark.slow       # three smoke-scale training runs (a minute or two): python -m pytest -m slow
+def test_tables_on_ray_train_each_distinct_run_once(local_ray, tmp_path, capsys):
+    import shutil
+
+    from experiments import run as experiments_run
+    from experiments import tables
+
+    d = tmp_path / "configs"
+    d.mkdir()
+    shutil.copy(tables.CONFIG_DIR / "base.yaml", d / "base.yaml")
+    (d / "mini.yaml").write_text('title: "mini"\nlayout: k_by_split\ndataset: synthetic\n'
+                                 "models:\n  - {model: sparse-grconvnet, k: [0.1, 0.9]}\nsplits: [0.9]\n")
+    (d / "minik.yaml").write_text('title: "minik"\nlayout: k_by_model\ndataset: synthetic\n'
+                                  "models:\n  - {model: sparse-grconvnet, k: [0.1]}\nsplits: [0.9]\n")
+    out = tmp_path / "runs"
+    argv = ["all", "--config-dir", str(d), "--dataset", "synthetic", "--scale", "smoke", "--out", str(out),
+            "--ray", "local"]
+    assert experiments_run.main(argv) == 0
+    err = capsys.readouterr().err
+    assert "2 training run(s) as Ray tasks" in err and "(reused)" in err        # the shared cell once
+    for table, cells in (("mini", ("sparse-grconvnet_k10_90-10", "sparse-grconvnet_k90_90-10")),
+                         ("minik", ("sparse-grconvnet_k10_90-10",))):
+        folder = out / table / "synthetic" / "smoke"
+        assert (folder / "results.csv").is_file() and (folder / "table.md").is_file()
+        for c in cells:
+            assert json.loads((folder / c / "eval.json").read_text())["n_images"] >= 1
+    assert not list((out / "minik" / "synthetic" / "smoke" / "sparse-grconvnet_k10_90-10").glob("*.pt"))
+    # Run again: nothing is left to train.
+    assert experiments_run.main(argv) == 0
+    assert "0 training run(s) as Ray tasks" in capsys.readouterr().err

@@ -165,3 +165,32 @@ def test_detector_takes_the_crop_from_the_checkpoint(tmp_path):
     # The map back to the image goes through the object crop: its centre is the net's centre.
     c = det.T_net_image @ np.array([399.5, 314.5, 1.0])
     assert c[:2] == pytest.approx([111.5, 111.5], abs=0.5)
+
+
+def test_a_process_reads_a_checkpoint_once_and_each_detector_gets_its_own_model(tmp_path, monkeypatch):
+    import os
+
+    import torch
+
+    from twin.nets import build, checkpoint
+    from twin.perception import detector as det_mod
+    from twin.perception.detector import GraspDetector
+    from twin.perception.preprocess import CropBox
+
+    p = tmp_path / "net.pt"
+    checkpoint.save(build("grconvnet"), p)
+    reads = []
+    real = checkpoint.read
+    monkeypatch.setattr(checkpoint, "read", lambda path, *a, **k: reads.append(path) or real(path, *a, **k))
+    a = GraspDetector.from_checkpoint(p, CropBox(0, 0, 224), bf16=False, sparse_kernel=False)
+    b = GraspDetector.from_checkpoint(p, CropBox(0, 0, 224), bf16=False, sparse_kernel=False)
+    assert len(reads) == 1                                    # built once in this process
+    assert a.model is not b.model
+    pa, pb = (next(d.model.parameters()) for d in (a, b))
+    assert pa.data_ptr() != pb.data_ptr() and torch.equal(pa, pb)
+    # A file written again is read again.
+    checkpoint.save(build("grconvnet"), p)
+    os.utime(p, ns=(p.stat().st_atime_ns, p.stat().st_mtime_ns + 1_000_000))
+    GraspDetector.from_checkpoint(p, CropBox(0, 0, 224), bf16=False, sparse_kernel=False)
+    assert len(reads) == 2
+    det_mod._LOADED.clear()

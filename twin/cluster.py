@@ -88,7 +88,13 @@ def session(address: str, workers: int | None = None):
     try:
         if address == "local":
             # Ray's workers import the project from the caller's environment: the repository
-            # (an editable install) or site-packages.
+            # (an editable install) or site-packages.  Ray runs its workers at nice 15 (its
+            # worker_niceness), below everything else on the machine: beside any other job they
+            # get a fraction of a core (a scene took 9x its time here beside a training run).  A
+            # local run's workers get the caller's own priority, as a process pool's do (so
+            # ``nice -n 5 python -m twin.datagen --ray local`` lowers them all); a cluster's
+            # nodes keep what ``ray start`` gave them.
+            os.environ.setdefault("RAY_worker_niceness", str(os.nice(0)))
             # address="local": a new instance of its own, even where another runs on this machine.
             ray.init(address="local", num_cpus=workers or os.cpu_count(), **kwargs)
         else:
@@ -228,25 +234,33 @@ def _imap_ray(ray, fn, tasks: list, workers, initializer, initargs, shared, on_s
             nodes = len({n_["NodeID"] for n_ in ray.nodes() if n_.get("Alive")})
             on_start({"workers": n, "nodes": nodes, "backend": "ray"})
         fn_ref = ray.put(fn)
-        todo = iter(tasks)
+        remaining = list(reversed(tasks))          # popped from the end: the tasks' own order
         pending: dict = {}
+        busy = {id(a): 0 for a in actors}
 
-        def submit(actor) -> None:
-            for task in todo:
-                pending[actor.run.remote(fn_ref, task)] = actor
-                return
+        def feed(actor) -> None:
+            # One task running and, while the work lasts, one queued behind it; near the end a
+            # task goes to whichever worker is free, so no worker sits on a queued task while
+            # another is idle.
+            while remaining and (busy[id(actor)] == 0 or
+                                 (busy[id(actor)] <= QUEUED_PER_WORKER and len(remaining) > len(actors))):
+                pending[actor.run.remote(fn_ref, remaining.pop())] = actor
+                busy[id(actor)] += 1
 
-        for _ in range(1 + QUEUED_PER_WORKER):
-            for a in actors:
-                submit(a)
+        for a in actors:
+            feed(a)
         while pending:
             done, _ = ray.wait(list(pending), num_returns=1)
             actor = pending.pop(done[0])
+            busy[id(actor)] -= 1
             try:
                 result = ray.get(done[0])
             except ray.exceptions.RayTaskError as exc:
                 raise ClusterError(f"a task failed on a Ray worker: {exc}") from None
-            submit(actor)
+            feed(actor)
+            for a in actors:            # a worker left idle near the end takes what is left
+                if busy[id(a)] == 0:
+                    feed(a)
             yield result
     finally:
         for a in actors:

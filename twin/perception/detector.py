@@ -6,6 +6,7 @@ camera image.  Timings of each part are measured.
 """
 from __future__ import annotations
 
+import copy
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,6 +40,28 @@ class Detection:
     timings_ms: dict = field(default_factory=dict)   # preprocess, network, decode, total
     object_found: bool | None = None   # object-centred crop: whether an object was found
     rejected: list[str] = field(default_factory=list)  # candidates the support filter refused, and why
+
+
+#: Checkpoints this process has loaded: (file, its mtime and size) -> (checkpoint, model).  A
+#: worker that runs trial after trial (a mount sweep's, a Ray actor's) reads and builds each
+#: model once; each detector gets a copy of its own.
+_LOADED: dict = {}
+
+
+def loaded_model(path: str | Path):
+    """``(checkpoint.read(path), its model folded for inference)``, the model a fresh copy,
+    read from the file only when this process has not read this version of it before."""
+    p = Path(path).resolve()
+    st = p.stat() if p.is_file() else None
+    key = (str(p), st.st_mtime_ns, st.st_size) if st else None
+    if key is None or key not in _LOADED:
+        ck = checkpoint.read(path)                 # CheckpointError naming the file, when it is bad
+        if key is None:
+            return ck, checkpoint.model_from(ck, fold=True)
+        _LOADED.clear()                            # one model at a time: a sweep uses one
+        _LOADED[key] = (ck, checkpoint.model_from(ck, fold=True))
+    ck, model = _LOADED[key]
+    return ck, copy.deepcopy(model)
 
 
 class GraspDetector:
@@ -91,13 +114,13 @@ class GraspDetector:
         "object") gets the same crop here, unless ``object_side`` is given; likewise the
         test-time averaging mode it records (``checkpoint.inference_tta``), unless ``tta`` is
         given (None: the checkpoint's)."""
-        ck = checkpoint.read(path)
+        ck, model = loaded_model(path)
         data = (ck.metadata or {}).get("data", {})
         if "object_side" not in kwargs and data.get("crop_centre") == "object":
             kwargs["object_side"] = int(data["crop_side"])
         if kwargs.get("tta") is None:
             kwargs["tta"] = checkpoint.inference_tta(ck)
-        det = cls(checkpoint.model_from(ck, fold=True), box, **kwargs)
+        det = cls(model, box, **kwargs)
         det.source = str(path)
         return det
 

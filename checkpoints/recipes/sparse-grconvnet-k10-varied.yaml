@@ -1,0 +1,27 @@
+# A candidate for the default (not shipped yet): the default's weights fine-tuned on the isolated
+# scenes of the varied pool (random shapes, primitives and twin.shapes' procedural objects,
+# ids 0-7999; held out: shapes 9000-9999 and random_urdfs 900-999), Baxter fidelity, camera
+# jittered around today's mount.
+#   python -m twin.train --recipe checkpoints/recipes/sparse-grconvnet-k10-varied.yaml --data-root DATA_ROOT
+# Data: experiments/datagen/generate_unseen.sh, DATA_ROOT/unseen/train/isolated (2,000 scenes).
+# Scored one pass (no test-time averaging) on DATA_ROOT/unseen/validation (object-wise: pool
+# varied_validation) and unseen/heldout (image-wise).  Resumable: run the same command again.
+description: Sparse-GRConvNet K = 10 %, fine-tuned on the varied pool's isolated scenes
+model: sparse-grconvnet
+k: 0.1
+init: checkpoints/sparse-grconvnet-k10.pt
+dataset: twin
+data: unseen/train/isolated
+split: 0.95
+seed: 0
+steps: 6000
+batches_per_epoch: 150
+batch_size: 8
+val_batches: 8
+schedule: cosine
+lr: 3.0e-4
+loss_weights: [1, 1, 1, 4]
+augment: true
+train_crop: 112
+cache_samples: true
+threads: 1
