@@ -306,3 +306,17 @@ def test_tables_on_ray_train_each_distinct_run_once(local_ray, tmp_path, capsys)
     # Run again: nothing is left to train.
     assert experiments_run.main(argv) == 0
     assert "0 training run(s) as Ray tasks" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", ["lab", "aws"])
+def test_the_cluster_files_are_ray_launcher_files(name):
+    import yaml
+
+    from twin.paths import ROOT
+
+    doc = yaml.safe_load((ROOT / "experiments" / "cluster" / f"{name}.yaml").read_text())
+    assert {"cluster_name", "provider", "setup_commands", "head_start_ray_commands",
+            "worker_start_ray_commands"} <= set(doc)
+    assert any('[cluster]' in c for c in doc["setup_commands"])          # the project, with Ray, on every node
+    assert any("ray start --head" in c for c in doc["head_start_ray_commands"])
+    assert doc["provider"]["type"] == {"lab": "local", "aws": "aws"}[name]
