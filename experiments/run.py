@@ -128,7 +128,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                 return _fail(f"dataset path not found: {args.path}")
             path = str(Path(args.path).resolve())
         plans.append(Plan(table=t, dataset=dataset, path=path, scale=base.scales[args.scale],
-                          out=Path(args.out) / t.name / dataset / args.scale,
+                          out=Path(args.out).resolve() / t.name / dataset / args.scale,
                           workers=args.workers, bf16=not args.no_bf16, cpu=args.cpu,
                           only_splits=only_splits, only_ks=only_ks,
                           only_models=only_models))

@@ -320,3 +320,25 @@ def test_the_cluster_files_are_ray_launcher_files(name):
     assert any('[cluster]' in c for c in doc["setup_commands"])          # the project, with Ray, on every node
     assert any("ray start --head" in c for c in doc["head_start_ray_commands"])
     assert doc["provider"]["type"] == {"lab": "local", "aws": "aws"}[name]
+
+
+def _dies_on_3(x):
+    if x == 3:
+        os._exit(1)         # the worker process dies, as in a crash of the physics
+    return x
+
+
+@needs_ray
+def test_a_task_that_kills_every_worker_is_reported_not_retried_for_ever(local_ray):
+    out = list(cluster.imap(_dies_on_3, range(6), workers=2, ray="local", lost=lambda t, why: ("lost", t, why)))
+    lost = [r for r in out if isinstance(r, tuple)]
+    assert sorted(r for r in out if not isinstance(r, tuple)) == [0, 1, 2, 4, 5]
+    assert len(lost) == 1 and lost[0][1] == 3 and f"{cluster.TASK_RETRIES + 1} tries" in lost[0][2]
+    with pytest.raises(cluster.ClusterError, match="lost after"):
+        list(cluster.imap(_dies_on_3, range(6), workers=2, ray="local"))
+
+
+@needs_ray
+def test_workers_bigger_than_every_node_are_refused_before_any_work(local_ray):
+    with pytest.raises(cluster.ClusterError, match="no node of the Ray cluster has 64 CPUs"):
+        list(cluster.imap(_pid_task, range(2), ray="local", cpus_per_worker=64))

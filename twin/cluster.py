@@ -14,8 +14,9 @@ result in completion order, while the caller writes its manifest or report as re
 On Ray, the work runs in one actor per worker CPU (``workers``, default the cluster's CPUs): the
 actor runs the task's ``initializer`` once (the object pool, the model, the robot description)
 and then task after task, so nothing is set up again per task.  Actors are restarted when their
-process dies (a node lost, a worker killed) and their unfinished tasks retried there, so a run
-loses no task; a task's result reaches the caller once, when it is done, and the callers write
+process dies (a node lost, a worker killed) and their unfinished tasks retried there (up to
+``TASK_RETRIES`` times: a task that kills every worker it meets is reported, not run for ever),
+so a run loses no task; a task's result reaches the caller once, when it is done, and the callers write
 each task's files by its own seed and under temporary names, so a retried task writes the same
 files again and its manifest line once.  Results are records (a few hundred bytes); images and
 trial folders are written by the workers to the output folder, which on a cluster must be a
@@ -30,6 +31,7 @@ from __future__ import annotations
 import contextlib
 import multiprocessing as mp
 import os
+import sys
 import time
 import uuid
 from pathlib import Path
@@ -44,6 +46,12 @@ RAY_MISSING = 'Ray is not installed: pip install -e ".[cluster]" (or pip install
 #: Tasks kept queued at each actor beyond the one it runs: its next task is there when it
 #: finishes one, so the round trip to the caller is hidden.
 QUEUED_PER_WORKER = 1
+#: How often a task whose worker died is tried again (on the restarted worker) before it counts
+#: as lost: a worker killed once costs nothing, a task that kills every worker it meets (a
+#: crash in the physics, memory) does not run for ever.
+TASK_RETRIES = 3
+#: Seconds to wait for the workers to start (a cluster may be placing them on new nodes).
+START_TIMEOUT = 600.0
 
 
 class ClusterError(RuntimeError):
@@ -75,9 +83,11 @@ def ray_problem(address: str | None) -> str | None:
 
 
 @contextlib.contextmanager
-def session(address: str, workers: int | None = None):
-    """Ray started (``local``) or joined (any other address) for the block; shut down after it
-    if this call started or joined it (a caller already connected keeps its connection)."""
+def session(address: str, workers: int | None = None, cpus_per_worker: int = 1):
+    """Ray started (``local``: with the CPUs of this machine, or ``workers`` x ``cpus_per_worker``
+    where that is more, as a process pool may ask for more processes than cores) or joined (any
+    other address) for the block; shut down after it if this call started or joined it (a
+    caller already connected keeps its connection)."""
     import ray
 
     if ray.is_initialized():
@@ -96,7 +106,8 @@ def session(address: str, workers: int | None = None):
             # nodes keep what ``ray start`` gave them.
             os.environ.setdefault("RAY_worker_niceness", str(os.nice(0)))
             # address="local": a new instance of its own, even where another runs on this machine.
-            ray.init(address="local", num_cpus=workers or os.cpu_count(), **kwargs)
+            cpus = max(os.cpu_count() or 1, (workers or 0) * cpus_per_worker)
+            ray.init(address="local", num_cpus=cpus, **kwargs)
         else:
             ray.init(address=address, **kwargs)
     except (ConnectionError, RuntimeError, ValueError) as exc:
@@ -108,27 +119,25 @@ def session(address: str, workers: int | None = None):
 
 
 def worker_count(ray, workers: int | None, cpus_per_worker: int = 1) -> int:
-    """How many actors to start: ``workers``, else as many as the cluster's CPUs hold."""
-    if workers:
-        return workers
-    return max(1, int(ray.cluster_resources().get("CPU", 1)) // cpus_per_worker)
+    """How many actors to start: ``workers``, else as many as the cluster's CPUs hold now (an
+    autoscaling cluster's nodes still to come are not counted); never more than fit.
 
-
-def ray_local(ray) -> bool:
-    """Whether every node of the Ray session is this machine."""
-    import socket
-
-    here = {socket.gethostname(), "127.0.0.1"}
-    try:
-        here.add(socket.gethostbyname(socket.gethostname()))
-    except OSError:
-        pass
-    return all(n.get("NodeManagerAddress") in here or n.get("NodeManagerHostname") in here
-               for n in ray.nodes() if n.get("Alive"))
+    Raises:
+        ClusterError: no node has ``cpus_per_worker`` CPUs.
+    """
+    nodes = [n.get("Resources", {}).get("CPU", 0) for n in ray.nodes() if n.get("Alive")]
+    if not nodes or max(nodes) < cpus_per_worker:
+        raise ClusterError(f"no node of the Ray cluster has {cpus_per_worker} CPUs for one worker "
+                           f"(nodes' CPUs: {sorted(int(c) for c in nodes)})")
+    fit = int(sum(int(c) // cpus_per_worker for c in nodes))
+    if workers and workers > fit:
+        print(f"twin.cluster: {workers} workers of {cpus_per_worker} CPU(s) asked for, {fit} fit the cluster "
+              f"now: running {fit}", file=sys.stderr)
+    return min(workers, fit) if workers else fit
 
 
 def _actor_class(ray):
-    @ray.remote(num_cpus=1, max_restarts=-1, max_task_retries=-1)
+    @ray.remote(num_cpus=1, max_restarts=-1, max_task_retries=TASK_RETRIES)
     class Worker:
         """One worker process: set up once, then runs task after task."""
 
@@ -163,7 +172,9 @@ def check_shared_folder(ray, actors: Sequence, folder: Path) -> None:
     probe = folder / f".cluster-probe-{token}"
     probe.write_text(token)
     try:
-        seen = ray.get([a.sees.remote(str(probe), token) for a in actors])
+        seen = ray.get([a.sees.remote(str(probe), token) for a in actors], timeout=START_TIMEOUT)
+    except ray.exceptions.RayError as exc:
+        raise ClusterError(f"the Ray workers could not check {folder}: {_first_line(exc)}") from None
     finally:
         probe.unlink(missing_ok=True)
     blind = sum(not s for s in seen)
@@ -174,7 +185,8 @@ def check_shared_folder(ray, actors: Sequence, folder: Path) -> None:
 
 def imap(fn: Callable[[Any], Any], tasks: Iterable, workers: int = 1, initializer: Callable | None = None,
          initargs: tuple = (), ray: str | None = None, shared: Path | None = None,
-         on_start: Callable[[dict], None] | None = None, cpus_per_worker: int = 1) -> Iterator:
+         on_start: Callable[[dict], None] | None = None, cpus_per_worker: int = 1,
+         lost: Callable[[Any, str], Any] | None = None) -> Iterator:
     """``fn(task)`` for every task, results in completion order.
 
     Args:
@@ -187,6 +199,12 @@ def imap(fn: Callable[[Any], Any], tasks: Iterable, workers: int = 1, initialize
         on_start: called once the workers are up with ``{"workers", "nodes", "backend"}``.
         cpus_per_worker: on Ray, the CPUs each worker holds (its torch and OpenMP threads: Ray
             sets ``OMP_NUM_THREADS`` to it); a training run wants several, a scene one.
+        lost: on Ray, ``lost(task, why)`` is yielded for a task whose worker died
+            ``TASK_RETRIES + 1`` times running it (None: raise ``ClusterError``).
+
+    Raises:
+        ClusterError: one line: Ray could not start or join, the workers did not start, a task
+            raised, or (without ``lost``) a task was lost.
     """
     if cpus_per_worker < 1:
         raise ValueError(f"cpus_per_worker must be >= 1, got {cpus_per_worker}")
@@ -196,14 +214,15 @@ def imap(fn: Callable[[Any], Any], tasks: Iterable, workers: int = 1, initialize
     problem = ray_problem(ray)
     if problem:
         raise ClusterError(problem)
-    with session(ray, workers if ray == "local" else None) as rt:
+    with session(ray, workers if ray == "local" else None, cpus_per_worker) as rt:
         yield from _imap_ray(rt, fn, list(tasks), workers, initializer, initargs, shared, on_start,
-                             cpus_per_worker)
+                             cpus_per_worker, lost)
 
 
 def _imap_processes(fn, tasks, workers, initializer, initargs, on_start):
+    workers = workers or 1
     if on_start:
-        on_start({"workers": max(1, workers), "nodes": 1, "backend": "processes"})
+        on_start({"workers": workers, "nodes": 1, "backend": "processes"})
     if workers <= 1:
         if initializer is not None:
             initializer(*initargs)
@@ -218,15 +237,42 @@ def _imap_processes(fn, tasks, workers, initializer, initargs, on_start):
         pool.join()
 
 
-def _imap_ray(ray, fn, tasks: list, workers, initializer, initargs, shared, on_start, cpus_per_worker):
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {text[0] if text else ''}"
+
+
+def _start_workers(ray, n, initializer, initargs, cpus_per_worker) -> list:
+    """``n`` workers, started and set up, or ``ClusterError`` naming why not."""
+    Worker = _actor_class(ray)
+    # The workers start in the caller's folder where they have it (this machine, or a shared
+    # filesystem the caller works on), so that relative paths mean the same; the callers pass
+    # their output folders absolute.
+    cwd = os.getcwd()
+    actors = [Worker.options(num_cpus=cpus_per_worker).remote(initializer, initargs, cwd) for _ in range(n)]
+    try:
+        ray.get([a.pid.remote() for a in actors], timeout=START_TIMEOUT)
+    except ray.exceptions.GetTimeoutError:
+        _kill(ray, actors)
+        raise ClusterError(f"{n} Ray workers of {cpus_per_worker} CPU(s) did not start within {START_TIMEOUT:.0f} s "
+                           f"(the cluster has {int(ray.cluster_resources().get('CPU', 0))} CPUs)") from None
+    except ray.exceptions.RayError as exc:
+        _kill(ray, actors)
+        raise ClusterError(f"a Ray worker could not be set up: {_first_line(exc)}") from None
+    return actors
+
+
+def _kill(ray, actors) -> None:
+    for a in actors:
+        with contextlib.suppress(Exception):
+            ray.kill(a)
+
+
+def _imap_ray(ray, fn, tasks: list, workers, initializer, initargs, shared, on_start, cpus_per_worker, lost):
     if not tasks:
         return
     n = min(worker_count(ray, workers, cpus_per_worker), len(tasks))
-    Worker = _actor_class(ray)
-    # On this machine the workers start in the caller's folder; on a cluster the callers pass
-    # absolute paths (a node's working folder is its own).
-    cwd = os.getcwd() if ray_local(ray) else None
-    actors = [Worker.options(num_cpus=cpus_per_worker).remote(initializer, initargs, cwd) for _ in range(n)]
+    actors = _start_workers(ray, n, initializer, initargs, cpus_per_worker)
     try:
         if shared is not None:
             check_shared_folder(ray, actors, shared)
@@ -235,7 +281,7 @@ def _imap_ray(ray, fn, tasks: list, workers, initializer, initargs, shared, on_s
             on_start({"workers": n, "nodes": nodes, "backend": "ray"})
         fn_ref = ray.put(fn)
         remaining = list(reversed(tasks))          # popped from the end: the tasks' own order
-        pending: dict = {}
+        pending: dict = {}                         # result ref -> (worker, task)
         busy = {id(a): 0 for a in actors}
 
         def feed(actor) -> None:
@@ -244,34 +290,29 @@ def _imap_ray(ray, fn, tasks: list, workers, initializer, initargs, shared, on_s
             # another is idle.
             while remaining and (busy[id(actor)] == 0 or
                                  (busy[id(actor)] <= QUEUED_PER_WORKER and len(remaining) > len(actors))):
-                pending[actor.run.remote(fn_ref, remaining.pop())] = actor
+                task = remaining.pop()
+                pending[actor.run.remote(fn_ref, task)] = (actor, task)
                 busy[id(actor)] += 1
 
         for a in actors:
             feed(a)
         while pending:
             done, _ = ray.wait(list(pending), num_returns=1)
-            actor = pending.pop(done[0])
+            actor, task = pending.pop(done[0])
             busy[id(actor)] -= 1
             try:
                 result = ray.get(done[0])
-            except ray.exceptions.RayTaskError as exc:
-                raise ClusterError(f"a task failed on a Ray worker: {exc}") from None
+            except ray.exceptions.RayTaskError as exc:      # the task raised: a bug, not a fault
+                raise ClusterError(f"a task failed on a Ray worker: {_first_line(getattr(exc, 'cause', None) or exc)}") from None
+            except ray.exceptions.RayError as exc:          # its worker died TASK_RETRIES + 1 times
+                why = f"lost after {TASK_RETRIES + 1} tries, its worker dying each time ({_first_line(exc)})"
+                if lost is None:
+                    raise ClusterError(f"a task was {why}") from None
+                result = lost(task, why)
             feed(actor)
             for a in actors:            # a worker left idle near the end takes what is left
                 if busy[id(a)] == 0:
                     feed(a)
             yield result
     finally:
-        for a in actors:
-            with contextlib.suppress(Exception):
-                ray.kill(a)
-
-
-def actor_pids(ray_address: str | None = None) -> list[int]:
-    """The process ids of this session's live twin workers (Ray's state API; for the fault
-    tests and for operators who want to see them)."""
-    from ray.util.state import list_actors
-
-    return [a.pid for a in list_actors(filters=[("class_name", "=", "Worker"), ("state", "=", "ALIVE")])
-            if getattr(a, "pid", None)]
+        _kill(ray, actors)

@@ -224,13 +224,15 @@ def simulated_grasp_trial(dataset, result: EvalResult, data_dir, seed: int = 0,
     if progress:
         from tqdm import tqdm
         bar = tqdm(total=len(tasks), desc="simulated grasps", unit="grasp", leave=False)
-    with contextlib.closing(cluster.imap(_sgt_grasp, tasks, workers, ray=ray)) as results:
-        for outcome in results:
-            outcomes[outcome] += 1
-            if bar is not None:
-                bar.update(1)
-    if bar is not None:
-        bar.close()
+    try:
+        with contextlib.closing(cluster.imap(_sgt_grasp, tasks, workers, ray=ray, shared=Path(root))) as results:
+            for outcome in results:
+                outcomes[outcome] += 1
+                if bar is not None:
+                    bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
     n = sum(outcomes.values())
     return {"success_fraction": outcomes["success"] / n if n else 0.0, "success": outcomes["success"],
             "attempted": n, "outcomes": dict(outcomes)}

@@ -161,8 +161,9 @@ def run_cell(plan: Plan, cell: Cell, log=None) -> Tuple[dict, bool]:
 
 
 
-def run_table(plan: Plan, log=None) -> Dict[str, Any]:
-    """Run every unfinished cell of the plan, then write its outputs.
+def run_table(plan: Plan, log=None, skip: Optional[Dict[str, str]] = None) -> Dict[str, Any]:
+    """Run every unfinished cell of the plan, then write its outputs.  ``skip``: cells not to
+    run (name -> why: they failed elsewhere), reported as failed.
 
     Returns:
         {"ran": [cell names], "skipped": [...], "failed": {cell name: message}, "outputs": ...}.
@@ -173,6 +174,9 @@ def run_table(plan: Plan, log=None) -> Dict[str, Any]:
     for cell in cells(plan.table):
         if not plan.selects(cell):
             not_selected.append(cell.name)
+            continue
+        if skip and cell.name in skip:
+            failed[cell.name] = skip[cell.name]
             continue
         try:
             _, now = run_cell(plan, cell, log=log)
@@ -200,8 +204,8 @@ def run_plans(plans, ray: Optional[str] = None, workers: Optional[int] = None, c
     table is tabulated as ``run_table`` does, the reused cells taken from their twins.
 
     Returns:
-        ``run_table``'s record of each plan; on Ray a plan whose cell failed is tabulated
-        without running anything more, its failures in ``"failed"``.
+        ``run_table``'s record of each plan; on Ray the cells that failed there are in
+        ``"failed"`` and not run again (the other cells of every table run to the end).
     """
     from twin import cluster
 
@@ -224,21 +228,27 @@ def run_plans(plans, ray: Optional[str] = None, workers: Optional[int] = None, c
     failed: Dict[int, Dict[str, str]] = {}
     print(f"experiments.run: {len(jobs)} training run(s) as Ray tasks", file=log)
     root = Path(plans[0].out).resolve() if plans else None
-    with contextlib.closing(cluster.imap(_run_cell_task, jobs, workers or 0, ray=ray, shared=root,
-                                         cpus_per_worker=cpus_per_cell)) as results:
-        for j, error in results:
-            if error is not None:
-                for p_i, name in owners[j]:
-                    failed.setdefault(p_i, {})[name] = error
-                print(f"experiments.run: {jobs[j][2].name}: FAILED: {error}", file=log)
-    out = []
-    for p_i, plan in enumerate(plans):
-        if p_i in failed:
-            outputs = write_outputs(plan)
-            out.append({"ran": [], "skipped": [], "failed": failed[p_i], "not_selected": [], "outputs": outputs})
-        else:
-            out.append(run_table(plan, log=log))
-    return out
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(jobs), desc="training runs", unit="run", dynamic_ncols=True, file=log)
+    try:
+        with contextlib.closing(cluster.imap(_run_cell_task, jobs, workers or 0, ray=ray, shared=root,
+                                             cpus_per_worker=cpus_per_cell, lost=_lost_cell)) as results:
+            for j, error in results:
+                bar.update(1)
+                if error is not None:
+                    for p_i, name in owners[j]:
+                        failed.setdefault(p_i, {})[name] = error
+                    print(f"experiments.run: {jobs[j][2].name}: FAILED: {error}", file=log)
+    finally:
+        bar.close()
+    # Each table is tabulated as run_table does (cells of other tables' runs taken as theirs),
+    # its failed cells left out rather than run again here.
+    return [run_table(plan, log=log, skip=failed.get(p_i, {})) for p_i, plan in enumerate(plans)]
+
+
+def _lost_cell(job, why: str) -> Tuple[int, Optional[str]]:
+    return job[0], why
 
 
 def _run_cell_task(job) -> Tuple[int, Optional[str]]:

@@ -208,6 +208,11 @@ def _work(record: dict) -> dict:
                 "status": "error", "error": f"{type(exc).__name__}: {exc}", "added": 0}
 
 
+def _lost(record: dict, why: str) -> dict:
+    """A scene whose Ray worker died every time it ran it: an error, done again next run."""
+    return {"scene": int(record["scene"]), "path": record.get("path"), "status": "error", "error": why, "added": 0}
+
+
 def run(data_dir: str | os.PathLike, config: DensifyConfig, workers: int = 1, progress: bool = True,
         limit: int | None = None, scenes: list[int] | None = None, ray: str | None = None) -> dict:
     """Densify every written scene of ``data_dir`` not yet done by this pass (at most ``limit``;
@@ -248,7 +253,7 @@ def run(data_dir: str | os.PathLike, config: DensifyConfig, workers: int = 1, pr
         bar = tqdm(total=len(records), initial=len(records) - len(remaining), unit="scene", dynamic_ncols=True)
     with open(data_dir / "densify.jsonl", "a") as log, \
             contextlib.closing(imap_tasks(_work, todo, workers, _init, (data_dir, config, gen), ray=ray,
-                                          shared=data_dir)) as results:
+                                          shared=data_dir, lost=_lost)) as results:
         try:
             for r in results:
                 if r.get("status") != "error":

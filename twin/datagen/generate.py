@@ -349,6 +349,12 @@ def _worker(args):
 # run's object order and the robot description.  Each scene gets a fresh physics client of its
 # own (about 16 ms of a scene's 3-4 s), so that it depends on its seed alone, whichever worker
 # makes it and whatever that worker made before.
+def _lost(args, why: str) -> dict:
+    """The manifest record of a scene whose Ray worker died every time it ran it: an error,
+    made again by the next run (as a scene that raised is)."""
+    return {"scene": args[0], "status": "error", "error": why, "grasps": 0, "attempts": 0}
+
+
 _POOL: ObjectPool | None = None
 _ORDER: np.ndarray | None = None
 _ROBOT: RobotConfig | None = None
@@ -362,12 +368,13 @@ def _init_worker(config: GenerationConfig):
 
 
 def imap_tasks(fn, tasks, workers: int, initializer, initargs=(), ray: str | None = None,
-               shared: Path | None = None, on_start=None):
+               shared: Path | None = None, on_start=None, lost=None):
     """``fn`` over ``tasks``, results in completion order (``twin.cluster.imap``): in this process
     when ``workers <= 1``, else in a pool of that many processes (each set up by
     ``initializer(*initargs)``, replaced after 200 tasks), or on Ray (``ray``: a ``--ray``
     address; ``workers`` actors, 0 for one per CPU).  Stopped when the generator is closed."""
-    yield from cluster.imap(fn, tasks, workers, initializer, initargs, ray=ray, shared=shared, on_start=on_start)
+    yield from cluster.imap(fn, tasks, workers, initializer, initargs, ray=ray, shared=shared, on_start=on_start,
+                            lost=lost)
 
 
 def machine_record() -> dict:
@@ -469,7 +476,7 @@ def run(out_dir: str | Path, n_scenes: int, config: GenerationConfig, workers: i
     started = {}
     with open(out_dir / "manifest.jsonl", "a") as manifest, \
             contextlib.closing(imap_tasks(_worker, tasks, workers, _init_worker, (config,), ray=ray,
-                                          shared=out_dir, on_start=started.update)) as results:
+                                          shared=out_dir, on_start=started.update, lost=_lost)) as results:
         try:
             for r in results:
                 manifest.write(json.dumps(r) + "\n")
