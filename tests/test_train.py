@@ -485,3 +485,34 @@ def test_every_shipped_recipe_reads_and_names_a_file_that_ships():
         argv = train.recipe_argv(r, Path("/data"), Path("/tmp/unused-run"))
         args = train.build_parser().parse_args(argv)
         assert args.model == r["model"] and args.path == f"/data/{r['data']}"
+
+
+def test_a_teacher_s_maps_are_extra_targets(tmp_path, capsys):
+    from twin import nets
+
+    teacher = tmp_path / "teacher.pt"
+    checkpoint.save(nets.build("grconvnet", in_channels=4, seed=9), teacher)
+    plain, taught, heavy = tmp_path / "plain", tmp_path / "taught", tmp_path / "heavy"
+    assert _run(plain, "--epochs", "1", "--no-bf16", "--schedule", "constant") == 0
+    assert _run(taught, "--epochs", "1", "--no-bf16", "--schedule", "constant", "--teacher", str(teacher)) == 0
+    assert _run(heavy, "--epochs", "1", "--no-bf16", "--schedule", "constant", "--teacher", str(teacher),
+                "--distill-weight", "3") == 0
+    p, t, h = (_log(d)[0] for d in (plain, taught, heavy))
+    assert p["train_distill"] == "" and float(t["train_distill"]) > 0
+    # The same batches: the labels' part is the same, the teacher's is added with its weight.
+    labels = sum(float(p[f"train_{n}"]) * w for n, w in zip(nets.MAP_NAMES, (1, 1, 1, 1)))
+    assert float(p["train_loss"]) == pytest.approx(labels, rel=1e-4)
+    first = float(t["train_loss"]) - float(t["train_distill"])
+    assert first == pytest.approx(sum(float(t[f"train_{n}"]) for n in nets.MAP_NAMES), rel=1e-4)
+    assert float(h["train_loss"]) - 3 * float(h["train_distill"]) == pytest.approx(
+        sum(float(h[f"train_{n}"]) for n in nets.MAP_NAMES), rel=1e-4)
+    # Bad input: a missing teacher, a weight without one, a teacher of other inputs.
+    capsys.readouterr()
+    assert _run(tmp_path / "x", "--teacher", str(tmp_path / "none.pt")) == 2
+    assert "--teacher: checkpoint not found" in capsys.readouterr().err
+    assert _run(tmp_path / "y", "--distill-weight", "2") == 2
+    assert "give --teacher" in capsys.readouterr().err
+    rgb_only = tmp_path / "rgb.pt"
+    checkpoint.save(nets.build("grconvnet", in_channels=3), rgb_only)
+    assert _run(tmp_path / "z", "--teacher", str(rgb_only)) == 2
+    assert "takes 3 input channels, the student 4" in capsys.readouterr().err

@@ -72,7 +72,7 @@ SPARSE_MODEL_DEFAULTS: Dict[str, Any] = {}
 #: that collapses while the loss stays low (a width map near 0 gives "iou" misses) shows here.
 VAL_MISS_FIELDS = [f"val_miss_{reason}" for reason in MISS_REASONS]
 LOG_FIELDS = ["epoch", "step", "train_loss", "train_pos", "train_cos", "train_sin",
-              "train_width", "val_loss", "val_accuracy", "val_correct", "val_images",
+              "train_width", "train_distill", "val_loss", "val_accuracy", "val_correct", "val_images",
               *VAL_MISS_FIELDS, "lr", "epoch_seconds", "elapsed_seconds"]
 
 
@@ -247,6 +247,8 @@ class TrainConfig:
     cache_samples: bool = False
     threads: Optional[int] = None
     cpu: bool = False
+    teacher: Optional[str] = None       # a checkpoint whose maps are extra targets (distillation)
+    distill_weight: float = 1.0         # the weight of the teacher's maps' loss beside the labels'
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -304,6 +306,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--init", default=None, metavar="CHECKPOINT",
                     help="fine-tune: start from this checkpoint's weights (full or compact; same "
                          "--model and --k) with a fresh optimizer and schedule")
+    ap.add_argument("--teacher", default=None, metavar="CHECKPOINT",
+                    help="distillation: a trained network (e.g. a dense GR-ConvNet) whose four maps on "
+                         "each training input are extra targets beside the labels' (same input)")
+    ap.add_argument("--distill-weight", type=float, default=1.0, metavar="W",
+                    help="--teacher: the teacher's maps' loss is weighted W beside the labels' (default 1)")
     aug = ap.add_mutually_exclusive_group()
     aug.add_argument("--augment", dest="augment", action="store_true", default=None,
                      help="random rotation/zoom/shift (default: on for cornell only)")
@@ -440,6 +447,12 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         if args.model_option:
             raise UsageError("--init takes the model's settings from the checkpoint; drop "
                              "--model-option (--loss-weights may change: it is not architecture)")
+    if args.teacher is not None and not Path(args.teacher).is_file():
+        raise UsageError(f"--teacher: checkpoint not found: {args.teacher}")
+    if not args.distill_weight > 0:
+        raise UsageError(f"--distill-weight must be > 0, got {args.distill_weight}")
+    if args.teacher is None and args.distill_weight != 1.0:
+        raise UsageError("--distill-weight weights --teacher's maps: give --teacher")
     out = Path(args.out)
     if args.resume and not (out / "last.pt").is_file():
         raise UsageError(f"--resume: no checkpoint to resume at {out / 'last.pt'}")
@@ -459,7 +472,8 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         synthetic_images=args.synthetic_images, input_size=args.input_size,
         crop_centre=args.crop_centre, crop_side=args.crop_side, train_crop=args.train_crop,
         bn_recalibrate=bn_recalibrate, cache_samples=args.cache_samples, threads=args.threads,
-        cpu=args.cpu)
+        cpu=args.cpu, teacher=None if args.teacher is None else str(Path(args.teacher).resolve()),
+        distill_weight=args.distill_weight)
 
 
 # ------------------------------------------------------------------------------------- data
@@ -690,6 +704,7 @@ class Trainer:
             raise UsageError("the training side of the split is empty")
         self.sparse = cfg.model.startswith("sparse-")
         self.model = self._build_model()
+        self.teacher = self._build_teacher()
         # DDP wraps it in fit(): after restore(), so that rank 0 broadcasts the restored weights.
         self.net: torch.nn.Module = self.model
         self.defaults = default_settings(self.model)
@@ -727,6 +742,28 @@ class Trainer:
             except ValueError as e:
                 raise UsageError(str(e)) from e
         return model.to(self.device).to(memory_format=torch.channels_last)
+
+    def _build_teacher(self) -> Optional[torch.nn.Module]:
+        """``--teacher``'s network, frozen, in eval mode, on the device (None without one).
+
+        Raises:
+            UsageError: the checkpoint cannot be read, or takes other inputs than the student.
+        """
+        from twin.nets import checkpoint as ckpt_io
+
+        if self.cfg.teacher is None:
+            return None
+        try:
+            teacher = ckpt_io.model_from(ckpt_io.read(self.cfg.teacher), fold=True)
+        except ckpt_io.CheckpointError as e:
+            raise UsageError(f"--teacher: {e}") from None
+        mine = getattr(getattr(self.model, "config", None), "in_channels", 4)
+        theirs = getattr(getattr(teacher, "config", None), "in_channels", 4)
+        if mine != theirs:
+            raise UsageError(f"--teacher {self.cfg.teacher} takes {theirs} input channels, the student {mine}")
+        for p in teacher.parameters():
+            p.requires_grad_(False)
+        return teacher.eval().to(self.device).to(memory_format=torch.channels_last)
 
     def _build_loader(self):
         """(sampler, its generator or None under DDP, training DataLoader)."""
@@ -817,7 +854,7 @@ class Trainer:
         n_batches = self.n_batches
         t_epoch = time.perf_counter()
         self.net.train()
-        sums = {"loss": 0.0, **{n: 0.0 for n in nets.MAP_NAMES}}
+        sums = {"loss": 0.0, "distill": 0.0, **{n: 0.0 for n in nets.MAP_NAMES}}
         seen = 0
         it = _batches(self.loader, self.sampler, n_batches, epoch)
         if dist.is_main:
@@ -832,6 +869,15 @@ class Trainer:
                 pred = self.net(x)
             # Outside autocast: compute_loss works in fp32; self.model, as the DDP wrapper has none.
             loss, parts = model.compute_loss(pred, y)
+            if self.teacher is not None:
+                # Distillation: the teacher's maps on the same input are targets too (its Q map
+                # is graded where the labels are 0 or 1, its angle and width are there off the
+                # labelled rectangles).  The teacher's four maps, as its forward returns them.
+                with torch.no_grad(), autocast(device.type, self.use_bf16):
+                    taught = self.teacher(x)
+                distill, _ = model.compute_loss(pred, [t.float() for t in taught])
+                loss = loss + cfg.distill_weight * distill
+                sums["distill"] += float(distill.detach())
             if not torch.isfinite(loss):
                 raise FloatingPointError(f"loss became {float(loss)} at epoch {epoch}, "
                                          f"step {self.step}")
@@ -849,10 +895,11 @@ class Trainer:
                 per_epoch = (time.perf_counter() - t_epoch) / max(seen / n_batches, 1e-9)
                 it.set_postfix(loss=f"{sums['loss'] / seen:.4f}",
                                run_eta=f"{epochs_left * per_epoch / 60:.1f}min")
-        totals = dist.sum([sums["loss"], *[sums[n] for n in nets.MAP_NAMES], float(seen)])
+        totals = dist.sum([sums["loss"], *[sums[n] for n in nets.MAP_NAMES], sums["distill"], float(seen)])
         n_seen = max(totals[-1], 1.0)
         return {"train_loss": totals[0] / n_seen,
-                **{f"train_{n}": totals[1 + i] / n_seen for i, n in enumerate(nets.MAP_NAMES)}}
+                **{f"train_{n}": totals[1 + i] / n_seen for i, n in enumerate(nets.MAP_NAMES)},
+                "train_distill": totals[-2] / n_seen if self.teacher is not None else None}
 
     def validate(self) -> Dict[str, Any]:
         """The rectangle metric on the held-out side (at most ``--val-batches`` batches); each
@@ -1000,7 +1047,8 @@ RECIPE_KEYS = ("model", "k", "dataset", "data", "split", "object_wise", "split_f
                "batch_size", "lr", "optimizer", "weight_decay", "momentum", "schedule", "warmup_steps",
                "batches_per_epoch", "val_batches", "top_n", "bf16", "seed", "init", "augment", "zoom_range",
                "loss_weights", "model_options", "input_size", "crop_centre", "crop_side", "train_crop",
-               "bn_recalibrate", "cache_samples", "threads", "synthetic_images", "ships_as", "description")
+               "bn_recalibrate", "cache_samples", "threads", "synthetic_images", "teacher", "distill_weight",
+               "ships_as", "description")
 _RECIPE_DOCS = ("ships_as", "description")
 
 
@@ -1052,6 +1100,9 @@ def recipe_argv(recipe: dict, data_root: Path, out: Path) -> List[str]:
     init = r.pop("init", None)
     if init is not None and not resume:          # a resumed run has its weights already
         argv += ["--init", str(ROOT / init)]
+    teacher = r.pop("teacher", None)
+    if teacher is not None:                      # a path in the repository, as init's
+        argv += ["--teacher", str(ROOT / teacher)]
     if r.pop("bf16", True) is False:
         argv.append("--no-bf16")
     for key, val in (r.pop("model_options", None) or {}).items():

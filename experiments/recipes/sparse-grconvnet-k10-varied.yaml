@@ -2,7 +2,7 @@
 # scenes of the varied pool (random shapes, primitives and twin.shapes' procedural objects,
 # ids 0-7999; held out: shapes 9000-9999 and random_urdfs 900-999), Baxter fidelity, camera
 # jittered around today's mount.
-#   python -m twin.train --recipe checkpoints/recipes/sparse-grconvnet-k10-varied.yaml --data-root DATA_ROOT
+#   python -m twin.train --recipe experiments/recipes/sparse-grconvnet-k10-varied.yaml --data-root DATA_ROOT
 # Data: experiments/datagen/generate_unseen.sh, DATA_ROOT/unseen/train/isolated (2,000 scenes).
 # Scored one pass (no test-time averaging) on DATA_ROOT/unseen/validation (object-wise: pool
 # varied_validation) and unseen/heldout (image-wise).  Resumable: run the same command again.
