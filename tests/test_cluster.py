@@ -342,3 +342,19 @@ def test_a_task_that_kills_every_worker_is_reported_not_retried_for_ever(local_r
 def test_workers_bigger_than_every_node_are_refused_before_any_work(local_ray):
     with pytest.raises(cluster.ClusterError, match="no node of the Ray cluster has 64 CPUs"):
         list(cluster.imap(_pid_task, range(2), ray="local", cpus_per_worker=64))
+
+
+def test_a_trial_report_gives_its_kernel_plan(tmp_path):
+    from types import SimpleNamespace
+
+    from twin.trial import kernel_plan_for
+
+    plan = {"key": "k|224|cpu|AVX2|2.13.0+cpu|1|sparse", "whole": "dense", "layers": []}
+    for i, doc in enumerate(({"config": {"kernel_plan": plan}}, {"kernel_plan": plan})):
+        f = tmp_path / f"r{i}.json"
+        f.write_text(json.dumps(doc))
+        try:
+            got = kernel_plan_for(SimpleNamespace(kernel_plan=f), {})
+        except Exception as exc:            # the plan's own checks may want more fields
+            pytest.fail(f"{doc}: {exc}")
+        assert got.key == plan["key"]

@@ -147,7 +147,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "person (default: asked at the terminal) or emulator (twin.emulate does it over its "
                         "topics: an unattended trial against the emulated Baxter; isolated trials only)")
     p.add_argument("--kernel-plan", type=Path, default=None,
-                   help="a JSON kernel plan (a report's 'kernel_plan') to run instead of this machine's own; "
+                   help="a JSON kernel plan, or a trial's report.json (its plan), to run instead of this machine's own; "
                         "--resume always reuses the report's")
     return p
 
@@ -165,8 +165,9 @@ def kernel_plan_for(args, previous: dict):
         return "machine"
     try:
         data = json.loads(args.kernel_plan.read_text())
-        return KernelPlan.from_dict(data.get("kernel_plan", data) if isinstance(data, dict) else data,
-                                    str(args.kernel_plan))
+        if isinstance(data, dict):      # a plan, {"kernel_plan": plan}, or a trial's report.json
+            data = data.get("kernel_plan") or (data.get("config") or {}).get("kernel_plan") or data
+        return KernelPlan.from_dict(data, str(args.kernel_plan))
     except OSError as exc:
         raise ConfigError(f"--kernel-plan {args.kernel_plan}: {exc.strerror}") from None
     except (json.JSONDecodeError, ValueError) as exc:
