@@ -182,8 +182,8 @@ def test_a_killed_worker_and_a_killed_caller_lose_no_scene_and_write_none_twice(
         proc.wait(30)
         done = len(read_manifest(out))
         assert done < N_SCENES
-        # Run again with the same arguments: it goes on where it stopped.
-        again = subprocess.run(argv, capture_output=True, text=True, timeout=300)
+        # Run again with --resume: it goes on where it stopped.
+        again = subprocess.run(argv + ["--resume"], capture_output=True, text=True, timeout=300)
         assert again.returncode == 0, again.stderr
         assert f"{N_SCENES - done} scenes in" in again.stdout
     finally:
@@ -358,3 +358,10 @@ def test_a_trial_report_gives_its_kernel_plan(tmp_path):
         except Exception as exc:            # the plan's own checks may want more fields
             pytest.fail(f"{doc}: {exc}")
         assert got.key == plan["key"]
+
+
+def test_resume_needs_a_run_to_continue(tmp_path, capsys):
+    from twin.datagen import cli
+
+    assert cli.main(["--objects", "primitives", "--scenes", "1", "--out", str(tmp_path / "none"), "--resume"]) == 2
+    assert "holds no run to continue" in capsys.readouterr().err and not (tmp_path / "none").exists()

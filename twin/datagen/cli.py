@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
+from pathlib import Path
 
 from twin import cluster
 from twin.config import ConfigError
@@ -61,6 +62,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "baxter (default: the coupled gripper, rubber pads, the D435's artefacts, as the trial's "
                         "twin has them) or ideal")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the run in --out, refused where there is none (without it, a run there "
+                        "is continued too, and a new one started where there is none)")
     cluster.add_ray_argument(p, "the scenes")
     return p
 
@@ -89,6 +93,8 @@ def usage_error(args) -> str | None:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     bad = usage_error(args) or cluster.ray_problem(args.ray)
+    if not bad and args.resume and not (Path(args.out) / "run.json").is_file():
+        bad = f"--resume: {args.out} holds no run to continue (no run.json)"
     if bad:
         print(f"error: {bad}", file=sys.stderr)
         return 2
