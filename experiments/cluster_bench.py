@@ -104,7 +104,12 @@ def main(argv=None) -> int:
         print("error: --scenes-per-worker must be >= 4 and --workers >= 1", file=sys.stderr)
         return 2
     root = Path(tempfile.mkdtemp(prefix="cluster-bench-"))
+    import subprocess
+
+    commit = subprocess.run(["git", "-C", str(Path(__file__).resolve().parent), "describe", "--always", "--dirty"],
+                            capture_output=True, text=True).stdout.strip() or None
     result = {"command": "python -m experiments.cluster_bench " + " ".join(argv if argv is not None else sys.argv[1:]),
+              "commit": commit,
               "time": time.strftime("%Y-%m-%d %H:%M:%S"), "machine": machine_record(), "scenes_per_worker": args.scenes_per_worker,
               "seed": args.seed, "runs": [], "same_data": {}}
     try:

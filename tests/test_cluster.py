@@ -30,7 +30,7 @@ needs_ray = pytest.mark.skipif(ray is None, reason='Ray is not installed (pip in
 #: Small, quick scenes (few candidates) of the varied pool: a few seconds each.
 CONFIG = GenerationConfig(objects="varied", seed=11, candidates=CandidateConfig(antipodal=4, random=1))
 DATAGEN_ARGV = ["--objects", "varied", "--seed", "11", "--antipodal", "4", "--random", "1", "--no-progress"]
-N_SCENES = 6
+N_SCENES = 5
 
 
 # ------------------------------------------------------------------ without Ray
@@ -329,7 +329,8 @@ def _dies_on_3(x):
 
 
 @needs_ray
-def test_a_task_that_kills_every_worker_is_reported_not_retried_for_ever(local_ray):
+def test_a_task_that_kills_every_worker_is_reported_not_retried_for_ever(local_ray, monkeypatch):
+    monkeypatch.setattr(cluster, "TASK_RETRIES", 1)         # two tries: each worker death costs a restart
     out = list(cluster.imap(_dies_on_3, range(6), workers=2, ray="local", lost=lambda t, why: ("lost", t, why)))
     lost = [r for r in out if isinstance(r, tuple)]
     assert sorted(r for r in out if not isinstance(r, tuple)) == [0, 1, 2, 4, 5]

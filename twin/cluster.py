@@ -13,7 +13,7 @@ result in completion order, while the caller writes its manifest or report as re
 
 On Ray, the work runs in one actor per worker CPU (``workers``, default the cluster's CPUs): the
 actor runs the task's ``initializer`` once (the object pool, the model, the robot description)
-and then task after task, so nothing is set up again per task.  Actors are restarted when their
+and then task after task, one at a time, so nothing is set up again per task.  Actors are restarted when their
 process dies (a node lost, a worker killed) and their unfinished tasks retried there (up to
 ``TASK_RETRIES`` times: a task that kills every worker it meets is reported, not run for ever),
 so a run loses no task; a task's result reaches the caller once, when it is done, and the callers write
@@ -43,9 +43,12 @@ __all__ = ["RAY_MISSING", "ClusterError", "add_ray_argument", "ray_problem", "se
 #: The one line a command prints when ``--ray`` is asked for and Ray is not installed.
 RAY_MISSING = 'Ray is not installed: pip install -e ".[cluster]" (or pip install "ray[default]>=2.9")'
 
-#: Tasks kept queued at each actor beyond the one it runs: its next task is there when it
-#: finishes one, so the round trip to the caller is hidden.
-QUEUED_PER_WORKER = 1
+#: Tasks kept queued at each actor beyond the one it runs.  None: a worker that dies takes only
+#: the task it was running with it (Ray counts a death against every task queued at the actor,
+#: so one task that kills its worker each time would use up its queue-mates' retries too, and
+#: they would be lost with it), and the round trip a queued task would hide is 1-2 ms against
+#: tasks of seconds (a scene, a grasp) to minutes (a mount, a training run).
+QUEUED_PER_WORKER = 0
 #: How often a task whose worker died is tried again (on the restarted worker) before it counts
 #: as lost: a worker killed once costs nothing, a task that kills every worker it meets (a
 #: crash in the physics, memory) does not run for ever.
@@ -285,9 +288,8 @@ def _imap_ray(ray, fn, tasks: list, workers, initializer, initargs, shared, on_s
         busy = {id(a): 0 for a in actors}
 
         def feed(actor) -> None:
-            # One task running and, while the work lasts, one queued behind it; near the end a
-            # task goes to whichever worker is free, so no worker sits on a queued task while
-            # another is idle.
+            # One task running (and QUEUED_PER_WORKER queued behind it while the work lasts; near
+            # the end a task goes to whichever worker is free).
             while remaining and (busy[id(actor)] == 0 or
                                  (busy[id(actor)] <= QUEUED_PER_WORKER and len(remaining) > len(actors))):
                 task = remaining.pop()
