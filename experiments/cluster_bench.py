@@ -19,6 +19,7 @@ a plain loop.  Take it on an idle machine: the runs share its cores.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import shutil
 import sys
@@ -59,26 +60,35 @@ def generation_run(backend: str, workers: int, scenes: int, seed: int, root: Pat
     out = root / f"{backend}-{workers}"
     config = GenerationConfig(objects="varied", seed=seed)
     t0 = time.perf_counter()
-    summary = run(out, scenes, config, workers=workers, progress=False, ray="local" if backend == "ray" else None)
+    with _arrivals() as stamps:
+        summary = run(out, scenes, config, workers=workers, progress=False,
+                      ray="local" if backend == "ray" else None)
     wall = time.perf_counter() - t0
-    lines = (out / "manifest.jsonl").read_text().splitlines()
-    stamps = _result_times(root, backend, workers)
+    records = [json.loads(ln) for ln in (out / "manifest.jsonl").read_text().splitlines()]
     steady = (stamps[-1] - stamps[0]) if len(stamps) > 1 else float("nan")
-    return {"backend": backend, "workers": workers, "scenes": len(lines), "wall_seconds": wall,
-            "scenes_per_minute": 60 * len(lines) / wall,
+    return {"backend": backend, "workers": workers, "scenes": len(records), "wall_seconds": wall,
+            "scenes_per_minute": 60 * len(records) / wall,
             "steady_scenes_per_minute": 60 * (len(stamps) - 1) / steady if steady > 0 else None,
-            "mean_scene_seconds": sum(json.loads(ln)["seconds"] for ln in lines if "seconds" in json.loads(ln))
-            / max(1, len(lines)),
+            "mean_scene_seconds": sum(r.get("seconds", 0.0) for r in records) / max(1, len(records)),
             "folder": str(out), "summary_workers": summary["workers"]}
 
 
-def _stamp_file(root: Path, backend: str, workers: int) -> Path:
-    return root / f"{backend}-{workers}.stamps"
+@contextlib.contextmanager
+def _arrivals():
+    """A list that gets the time each result of ``twin.cluster.imap`` reaches its caller."""
+    stamps: list[float] = []
+    real = cluster.imap
 
+    def stamping(*a, **k):
+        for r in real(*a, **k):
+            stamps.append(time.perf_counter())
+            yield r
 
-def _result_times(root: Path, backend: str, workers: int) -> list[float]:
-    """When each result reached the caller (``_stamped``'s records)."""
-    return [float(ln) for ln in _stamp_file(root, backend, workers).read_text().split()]
+    cluster.imap = stamping
+    try:
+        yield stamps
+    finally:
+        cluster.imap = real
 
 
 def main(argv=None) -> int:
@@ -118,7 +128,7 @@ def main(argv=None) -> int:
               f"{result['task_overhead']['start_seconds']:.1f} s to start", flush=True)
         for w in counts:
             for backend in ("pool", "ray"):
-                r = _stamped(generation_run, backend, w, args.scenes_per_worker * w, args.seed, root)
+                r = generation_run(backend, w, args.scenes_per_worker * w, args.seed, root)
                 result["runs"].append(r)
                 print(f"{backend:>4} x {w}: {r['scenes_per_minute']:.1f} scenes/min over the run, "
                       f"{r['steady_scenes_per_minute']:.1f} steady ({r['wall_seconds']:.0f} s)", flush=True)
@@ -136,25 +146,6 @@ def main(argv=None) -> int:
         else:
             shutil.rmtree(root, ignore_errors=True)
     return 0
-
-
-def _stamped(fn, backend, workers, scenes, seed, root):
-    """``fn``'s run with the time each result reached the caller recorded beside its folder."""
-    stamps = open(_stamp_file(root, backend, workers), "w")
-    real = cluster.imap
-
-    def stamping(*a, **k):
-        for r in real(*a, **k):
-            stamps.write(f"{time.perf_counter()}\n")
-            stamps.flush()
-            yield r
-
-    cluster.imap = stamping
-    try:
-        return fn(backend, workers, scenes, seed, root)
-    finally:
-        cluster.imap = real
-        stamps.close()
 
 
 def _compare(runs: list[dict]) -> dict:

@@ -43,12 +43,6 @@ __all__ = ["RAY_MISSING", "ClusterError", "add_ray_argument", "ray_problem", "se
 #: The one line a command prints when ``--ray`` is asked for and Ray is not installed.
 RAY_MISSING = 'Ray is not installed: pip install -e ".[cluster]" (or pip install "ray[default]>=2.9")'
 
-#: Tasks kept queued at each actor beyond the one it runs.  None: a worker that dies takes only
-#: the task it was running with it (Ray counts a death against every task queued at the actor,
-#: so one task that kills its worker each time would use up its queue-mates' retries too, and
-#: they would be lost with it), and the round trip a queued task would hide is 1-2 ms against
-#: tasks of seconds (a scene, a grasp) to minutes (a mount, a training run).
-QUEUED_PER_WORKER = 0
 #: How often a task whose worker died is tried again (on the restarted worker) before it counts
 #: as lost: a worker killed once costs nothing, a task that kills every worker it meets (a
 #: crash in the physics, memory) does not run for ever.
@@ -285,23 +279,21 @@ def _imap_ray(ray, fn, tasks: list, workers, initializer, initargs, shared, on_s
         fn_ref = ray.put(fn)
         remaining = list(reversed(tasks))          # popped from the end: the tasks' own order
         pending: dict = {}                         # result ref -> (worker, task)
-        busy = {id(a): 0 for a in actors}
 
         def feed(actor) -> None:
-            # One task running (and QUEUED_PER_WORKER queued behind it while the work lasts; near
-            # the end a task goes to whichever worker is free).
-            while remaining and (busy[id(actor)] == 0 or
-                                 (busy[id(actor)] <= QUEUED_PER_WORKER and len(remaining) > len(actors))):
+            # One task at a time per worker: a worker that dies takes only the task it was
+            # running with it (Ray counts a death against every task queued at a worker, so one
+            # task that kills its worker each time would use up a queued task's retries too), and
+            # the round trip a queue would hide is about 1 ms against tasks of seconds.
+            if remaining:
                 task = remaining.pop()
                 pending[actor.run.remote(fn_ref, task)] = (actor, task)
-                busy[id(actor)] += 1
 
         for a in actors:
             feed(a)
         while pending:
             done, _ = ray.wait(list(pending), num_returns=1)
             actor, task = pending.pop(done[0])
-            busy[id(actor)] -= 1
             try:
                 result = ray.get(done[0])
             except ray.exceptions.RayTaskError as exc:      # the task raised: a bug, not a fault
@@ -312,9 +304,6 @@ def _imap_ray(ray, fn, tasks: list, workers, initializer, initargs, shared, on_s
                     raise ClusterError(f"a task was {why}") from None
                 result = lost(task, why)
             feed(actor)
-            for a in actors:            # a worker left idle near the end takes what is left
-                if busy[id(a)] == 0:
-                    feed(a)
             yield result
     finally:
         _kill(ray, actors)

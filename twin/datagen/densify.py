@@ -48,8 +48,7 @@ from twin import cluster
 from twin.config import ConfigError, Intrinsics
 from twin.datagen.candidates import sample_candidates
 from twin.datagen.check import _attempt_config, run_fidelity
-from twin.datagen.generate import (MIN_OBJECT_PIXELS, GenerationConfig, imap_tasks, read_manifest,
-                                   try_candidates)
+from twin.datagen.generate import MIN_OBJECT_PIXELS, GenerationConfig, read_manifest, try_candidates
 from twin.datagen.scene import object_labels, rebuild_scene
 from twin.datasets.io import read_depth, read_mask
 
@@ -252,8 +251,8 @@ def run(data_dir: str | os.PathLike, config: DensifyConfig, workers: int = 1, pr
 
         bar = tqdm(total=len(records), initial=len(records) - len(remaining), unit="scene", dynamic_ncols=True)
     with open(data_dir / "densify.jsonl", "a") as log, \
-            contextlib.closing(imap_tasks(_work, todo, workers, _init, (data_dir, config, gen), ray=ray,
-                                          shared=data_dir, lost=_lost)) as results:
+            contextlib.closing(cluster.imap(_work, todo, workers, _init, (data_dir, config, gen), ray=ray,
+                                            shared=data_dir, lost=_lost)) as results:
         try:
             for r in results:
                 if r.get("status") != "error":

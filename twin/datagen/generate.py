@@ -367,16 +367,6 @@ def _init_worker(config: GenerationConfig):
     _ROBOT = RobotConfig.from_yaml()
 
 
-def imap_tasks(fn, tasks, workers: int, initializer, initargs=(), ray: str | None = None,
-               shared: Path | None = None, on_start=None, lost=None):
-    """``fn`` over ``tasks``, results in completion order (``twin.cluster.imap``): in this process
-    when ``workers <= 1``, else in a pool of that many processes (each set up by
-    ``initializer(*initargs)``, replaced after 200 tasks), or on Ray (``ray``: a ``--ray``
-    address; ``workers`` actors, 0 for one per CPU).  Stopped when the generator is closed."""
-    yield from cluster.imap(fn, tasks, workers, initializer, initargs, ray=ray, shared=shared, on_start=on_start,
-                            lost=lost)
-
-
 def machine_record() -> dict:
     """The machine and package versions a run ran with (``runs.jsonl``): a seed reproduces a run
     exactly on one machine, while another CPU's vectorised floating point can end a few physics
@@ -475,8 +465,8 @@ def run(out_dir: str | Path, n_scenes: int, config: GenerationConfig, workers: i
     tasks = [(i, config, out_dir) for i in todo]
     started = {}
     with open(out_dir / "manifest.jsonl", "a") as manifest, \
-            contextlib.closing(imap_tasks(_worker, tasks, workers, _init_worker, (config,), ray=ray,
-                                          shared=out_dir, on_start=started.update, lost=_lost)) as results:
+            contextlib.closing(cluster.imap(_worker, tasks, workers, _init_worker, (config,), ray=ray,
+                                            shared=out_dir, on_start=started.update, lost=_lost)) as results:
         try:
             for r in results:
                 manifest.write(json.dumps(r) + "\n")

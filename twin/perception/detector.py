@@ -56,8 +56,6 @@ def loaded_model(path: str | Path):
     key = (str(p), st.st_mtime_ns, st.st_size) if st else None
     if key is None or key not in _LOADED:
         ck = checkpoint.read(path)                 # CheckpointError naming the file, when it is bad
-        if key is None:
-            return ck, checkpoint.model_from(ck, fold=True)
         _LOADED.clear()                            # one model at a time: a sweep uses one
         _LOADED[key] = (ck, checkpoint.model_from(ck, fold=True))
     ck, model = _LOADED[key]
