@@ -15,7 +15,7 @@ in ``OUT/<profile>/<figure>/seed<S>/``; the table aggregates each figure over it
 
 A profile is a setup file: ``baxter`` is ``configs/sim.yaml`` (its default), ``ideal``
 ``configs/sim_ideal.yaml``; ``--ablation`` adds ``baxter-without-ITEM`` for each item of the
-profile (``twin.trial --fidelity``), on set1; ``--friction`` the pads' friction at 0.6 and 1.4 times the
+profile (``twin.trial --fidelity``), on each figure asked for but the sweeps; ``--friction`` the pads' friction at 0.6 and 1.4 times the
 cited figures (``twin.trial --friction-scale``), on set1.  Seeds 100-104 were never run while the executive's
 thresholds were set (those used seed 0, the mount sweeps seed 7): the figures they give are the
 ones to trust.  ``OUT/README.md`` is the table (generated), ``OUT/summary.json`` the same as data.
@@ -85,8 +85,9 @@ def step(profile: str, fig: str, seed: int) -> Step:
 def plan(profiles, figures, seeds, ablation: bool, friction: bool = False) -> list[Step]:
     out = [step(p, f, s) for f in figures for p in profiles for s in seeds
            if not (KIND[f] == "mounts" and p not in PROFILES)]
-    if ablation:
-        out += [step(f"baxter-without-{item}", "set1", s) for item in ITEMS for s in seeds]
+    if ablation:          # on the figures asked for that a trial makes (a sweep takes a setup file)
+        out += [step(f"baxter-without-{item}", f, s) for f in figures if KIND[f] != "mounts"
+                for item in ITEMS for s in seeds]
     if friction:
         out += [step(f"baxter-friction-x{x}", "set1", s) for x in FRICTION_SCALES for s in seeds]
     return out
@@ -217,7 +218,7 @@ def main(argv: Optional[list[str]] = None) -> int:
     p.add_argument("--profiles", default="baxter,ideal")
     p.add_argument("--seeds", default="100-104")
     p.add_argument("--only", default=",".join(FIGURES), help=f"figures, of {', '.join(FIGURES)}")
-    p.add_argument("--ablation", action="store_true", help="add set1 with each Baxter item off in turn")
+    p.add_argument("--ablation", action="store_true", help="add each figure asked for (but the sweeps) with each Baxter item off in turn")
     p.add_argument("--friction", action="store_true",
                    help=f"add set1 with the pads' friction scaled by {' and '.join(FRICTION_SCALES)} (the sensitivity run)")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT)

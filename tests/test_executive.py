@@ -22,7 +22,8 @@ from scripted import ScriptedDetector, placed_top
 @pytest.mark.parametrize("guard", [DEFAULT_GUARD_FORCE, pytest.param(None, marks=pytest.mark.slow)])
 def test_blocked_descent_is_reported_blocked_not_a_fault(setup_config, guard):
     """A grasp centred 12 mm off the axis of an upright spice jar (made heavy, so that it cannot be
-    pushed aside) puts one finger on its top: the guarded descent stops on contact, at most 10 N
+    pushed aside) puts one finger on its top (the recoveries given no budget: no re-aim, no
+    second try): the guarded descent stops on contact, at most 10 N
     above the guard (25 N at most by default), and the executive retreats and reports the attempt
     blocked.  Unguarded, the descent ends short of the grasp pose, and that is reported blocked too,
     instead of planning the lift from where the arm is not (which the safety layer refuses)."""
@@ -38,7 +39,8 @@ def test_blocked_descent_is_reported_blocked_not_a_fault(setup_config, guard):
             # The finger check would move this grasp clear of the jar's top: off, so that the
             # guard is what is tested.
             ex = GraspExecutive(d, det, setup_config.driver.arm, table_z, setup_config.workspace,
-                                config=ExecutiveConfig(guard_force=guard, finger_check=False, touch_retries=0))
+                                config=ExecutiveConfig(guard_force=guard, finger_check=False, touch_retries=0,
+                                                      second_tries=0))
             d.gripper_calibrate(setup_config.driver.arm)
             with ex:
                 r = ex.attempt(TwinJudge(w, "spice_jar"))
@@ -284,6 +286,36 @@ def test_both_fingers_touched_tries_the_frame_s_next_candidate_within_the_budget
     same.set_contact(a * 1.1)
     history.details.touches = [reading.note, same, between]
     assert not history.both_fingers_touched(ex.fingers)
+
+
+def test_a_touch_not_re_aimed_from_tries_the_next_candidate_then_a_fresh_look(setup_config, jar_twin):
+    """A touch the wrench cannot place (here: the note says the noise is too wide for it, as the
+    Baxter profile's wrench says of a light touch) leaves nothing to re-aim: ``History.stuck``,
+    and the frame's next candidate is tried.  With that switched off, a fresh look, whose
+    candidate at the stuck grasp is not tried as proposed (its next one is), and the failure
+    memory is as it was afterwards."""
+    from twin.config import RecoverySettings
+    from twin.executive import NextCandidate, PassOutcome
+
+    for next_on in (True, False):
+        ex, plan, history, reading = _touched(setup_config, jar_twin,
+                                              recoveries=RecoverySettings(next_candidate=next_on))
+        with ex:
+            reading.note.why_not = "the wrench's noise puts the touch within +-18 mm: not re-aimed from it"
+            out = PassOutcome(Outcome.BLOCKED, "stopped", touch=reading)
+            assert ex.recoveries.re_aim(out, history) is None
+            ex.motions.retreat()
+            assert not history.both_fingers_touched(ex.fingers) and history.stuck(out, ex.fingers)
+            again = ex.recoveries.second_try(out, history)
+            assert again is not None and again.index == 1, history.details.next_candidate
+            assert history.details.next_candidate == NextCandidate(1, looked_again=not next_on)
+            assert ex.memory.failed == []
+    # a touch that was re-aimed from is not stuck; a blocked close without touches is not either
+    reading.note.why_not = None
+    reading.note.set_shift(0.01)
+    assert not history.stuck(PassOutcome(Outcome.BLOCKED, "stopped", touch=reading), ex.fingers)
+    history.touches_before = len(history.details.touches)
+    assert not history.stuck(PassOutcome(Outcome.BLOCKED, "the close stopped on contact"), ex.fingers)
 
 
 def test_a_descent_that_pushed_the_object_away_looks_again(setup_config):

@@ -306,6 +306,38 @@ def test_the_arm_sags_under_its_weight_and_says_so(baxter_twin):
     d.execute_trajectory("right", plan_joint_motion(arm, d.joint_positions("right"), arm.neutral))
 
 
+def test_the_emulator_s_arm_sags_as_the_twin_s_driver_does(setup_config):
+    """``twin.emulate`` follows joint commands with the same arm model (``Sag``): a pose over the
+    table commanded through its servo is reached a millimetre or two low, as the driver's is, and
+    held where it is when the command stops (no creeping lower); without a model it is reached."""
+    from twin.ik import Kinematics, top_down_pose
+    from twin.sim.emulator import ArmServo
+    from twin.sim.world import World
+
+    arm = setup_config.robot.arm("right")
+    kin = Kinematics(setup_config.robot, "right")
+    with World(setup_config.robot, setup_config.scene) as w:
+        goal = kin.ik(top_down_pose(np.array([0.7, -0.25, w.table_top_z + 0.05]), 0.0), rest=np.array(arm.neutral)).q
+        lows = []
+        for model in (setup_config.fidelity.arm, None):
+            servo = ArmServo(w, arm, 0.05, model)
+            servo.speed_ratio = 1.0
+            assert servo.command(arm.joints, goal, 0.0) is None
+            for _ in range(int(3.0 / w.scene.time_step)):
+                servo.update(w.scene.time_step, 0.0, True)
+                w.step()
+            lows.append(kin.fk(goal)[2, 3] - w.link_pose("right_gripper")[2, 3])
+            servo.hold()                                   # the command gone: held where it is
+            z = w.link_pose("right_gripper")[2, 3]
+            for _ in range(int(1.0 / w.scene.time_step)):
+                servo.update(w.scene.time_step, 10.0, True)
+                w.step()
+            assert abs(w.link_pose("right_gripper")[2, 3] - z) < 2e-4
+    sagged, stiff = lows
+    assert 0.0005 < sagged < 0.004 and abs(stiff) < 0.0003, lows
+    kin.close()
+
+
 def test_a_sensor_nobody_read_for_a_while_starts_fresh():
     """Between moves nobody reads the wrench: the first reading after a gap is taken then (not a
     queued one from before), and the drift has moved on as over the whole gap."""

@@ -34,6 +34,9 @@ def test_the_plan_runs_each_profile_on_each_seed_with_its_setup_file():
     assert "configs/sim_ideal.yaml" in cmd["ideal/set1/seed100"].args
     assert ("--fidelity", "baxter-without-gripper") == tuple(cmd["baxter-without-gripper/set1/seed100"].args[2:4])
     assert cmd["baxter/mounts/seed101"].module == "twin.mounts" and "101" in cmd["baxter/mounts/seed101"].args
+    pile = {s.name: s.commands[0] for s in F.plan(["baxter"], ["pile_validation"], (100,), ablation=True)}
+    assert len(pile) == 1 + len(F.ITEMS)
+    assert "validation_pool" in pile["baxter-without-arm/pile_validation/seed100"].args
 
 
 def test_the_table_aggregates_the_seeds_and_says_which_targets_hold(tmp_path):

@@ -30,7 +30,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--objects", default=None, help="object set to place from (e.g. set1)")
     p.add_argument("--seed", type=int, default=0, help="seed of placement and depth noise (as twin.trial's)")
     p.add_argument("--real-time-factor", type=float, default=1.0, help="simulated s per wall-clock s (default 1)")
-    p.add_argument("--lag", type=float, default=0.05, help="s, joint controller time constant (default 0.05)")
+    p.add_argument("--lag", type=float, default=None,
+                   help="s, joint controller time constant (default: the setup's fidelity.arm.lag, 0.05)")
     p.add_argument("--rate", type=float, default=100.0, help="Hz of the robot's state topics (default 100)")
     p.add_argument("--camera-fps", type=float, default=2.0, help="most camera frames rendered a second (default 2)")
     p.add_argument("--no-camera", action="store_true", help="do not publish the torso camera")

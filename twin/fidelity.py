@@ -198,6 +198,29 @@ class ArmModel:
         return -self.gravity_residual * np.asarray(gravity_torque, dtype=float) / np.array(self.stiffness)
 
 
+class Sag:
+    """One arm's sag under its own weight (``ArmModel.sag``) at commanded poses, for the twin's
+    driver and ``twin.emulate`` alike.  ``gravity_torques(q)`` gives the joints' gravity torques
+    (N m) at ``q``; they change slowly with the pose, so a sag computed at one pose serves
+    commands within ``REUSE`` rad of it (its change over that is ~1e-5 rad)."""
+
+    REUSE = 0.005
+
+    def __init__(self, model: ArmModel | None, gravity_torques):
+        self.model, self.gravity_torques = model, gravity_torques
+        self._at: np.ndarray | None = None
+        self._sag: np.ndarray | None = None
+
+    def __call__(self, q) -> np.ndarray:
+        """rad per joint the arm settles away from a command ``q`` (zeros without a model)."""
+        q = np.asarray(q, dtype=float)
+        if self.model is None or self.model.gravity_residual <= 0:
+            return np.zeros(len(q))
+        if self._at is None or np.max(np.abs(self._at - q)) > self.REUSE:
+            self._at, self._sag = q.copy(), self.model.sag(self.gravity_torques(q))
+        return self._sag
+
+
 @dataclass(frozen=True)
 class Fidelity:
     """One profile: each item a model, or None where the twin is ideal in that respect."""

@@ -3,6 +3,7 @@ check, the memory of failed grasps, the quarter turn) and the motion planner (IK
 lines, ruckig timing)."""
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 from dataclasses import dataclass, field
@@ -101,6 +102,16 @@ class FailureMemory:
 
     def forget(self) -> None:
         self.failed.clear()
+
+    @contextlib.contextmanager
+    def for_now(self, *grasps: TableGrasp):
+        """Remember ``grasps`` until the ``with`` block ends."""
+        n = len(self.failed)
+        self.failed += [(float(g.position[0]), float(g.position[1]), float(g.yaw)) for g in grasps]
+        try:
+            yield
+        finally:
+            del self.failed[n:]
 
     def near(self, g: TableGrasp) -> bool:
         for x, y, yaw in self.failed:

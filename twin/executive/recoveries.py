@@ -85,6 +85,24 @@ class History:
         notes = self.candidate_notes()
         return notes[-2] if len(notes) >= 2 else None
 
+    def re_aim_declined(self) -> bool:
+        """The newest touch of this candidate was not re-aimed from (its note says why: a wrench
+        too noisy for the touch, a shift beyond the cap, no plan for the moved grasp, no re-aims
+        left), so a touch recovery has nothing more to offer it."""
+        notes = self.candidate_notes()
+        return bool(notes) and notes[-1].why_not is not None
+
+    def stuck(self, out: PassOutcome, fingers) -> bool:
+        """The pass ended blocked and the touches cannot be made to help this candidate: both
+        fingers' tips have touched (the object does not fit that way) or the last touch was not
+        re-aimed from."""
+        return out.outcome is Outcome.BLOCKED and (self.both_fingers_touched(fingers) or self.re_aim_declined())
+
+    def stuck_grasps(self) -> tuple:
+        """The grasps the stuck candidate was tried at (as first planned, and as last re-aimed):
+        another plan near them would meet the same (``FailureMemory.for_now``)."""
+        return (self.candidate.grasp, self.last_plan.grasp)
+
     def both_fingers_touched(self, fingers) -> bool:
         """Both fingers' tips have touched the object's top in this attempt's descents."""
         sides = {np.sign(t.contact) for t in self.details.touches or []
@@ -199,16 +217,21 @@ class SidePush:
 
 # ------------------------------------------------------------------ after the outcome
 class TryNextCandidate:
-    """Both fingers have touched and the descent is still stopped: the object does not fit
-    between the pads that way, and the frame's next candidate is tried (from neutral)."""
+    """The descent is stopped and the touches cannot help this candidate (``History.stuck``):
+    both fingers have touched, so the object does not fit between the pads that way, or the
+    last touch was not re-aimed from (a wrench too noisy to place it, a shift beyond the cap).
+    The frame's next candidate is tried (from neutral); a candidate near the stuck grasp would
+    meet the same and is not tried as proposed (the planner's failure memory: where no other
+    candidate is left, the stuck one turned a quarter, where the frame shows it clear)."""
 
     name, at_touch = "next_candidate", False
 
     def applies(self, out: PassOutcome, history: History, ex: "GraspExecutive") -> bool:
-        return out.outcome is Outcome.BLOCKED and history.both_fingers_touched(ex.fingers)
+        return history.stuck(out, ex.fingers)
 
     def next_plan(self, out: PassOutcome, history: History, ex: "GraspExecutive") -> GraspPlan | None:
-        again, rejected = ex.plan(history.frame, history.detection, start=history.candidate.index + 1)
+        with ex.memory.for_now(*history.stuck_grasps()):
+            again, rejected = ex.plan(history.frame, history.detection)
         if again is None:
             history.no_other = [str(r) for r in rejected[-NEXT_CANDIDATE_REJECTIONS:]]
             return None
@@ -217,20 +240,23 @@ class TryNextCandidate:
 
 
 class LookAgain:
-    """The scene has changed under the frame: the touches may have pushed the object (both
-    fingers touched and the frame has no other candidate), or a descent pushed something below
-    the guard and the fingers then closed on nothing.  A fresh frame (the arm at neutral) and
-    its best candidate."""
+    """The scene has changed under the frame, or the frame has nothing better: the touches may
+    have pushed the object (the descent stuck, ``History.stuck``, and the frame has no other
+    candidate), or a descent pushed something below the guard and the fingers then closed on
+    nothing.  A fresh frame (the arm at neutral) and its best candidate; after a stuck descent,
+    a candidate within the failure memory's reach of the stuck grasp is not tried as proposed
+    (the fresh frame of an unmoved object would propose it again)."""
 
     name, at_touch = "look_again", False
 
     def applies(self, out: PassOutcome, history: History, ex: "GraspExecutive") -> bool:
-        return ((out.outcome is Outcome.BLOCKED and history.both_fingers_touched(ex.fingers))
+        return (history.stuck(out, ex.fingers)
                 or (out.outcome is Outcome.NO_CONTACT and out.pushed is not None))
 
     def next_plan(self, out: PassOutcome, history: History, ex: "GraspExecutive") -> GraspPlan | None:
         blocked = out.outcome is Outcome.BLOCKED
-        again, rejected = ex.plan(*ex.perceive())
+        with ex.memory.for_now(*(history.stuck_grasps() if blocked else ())):
+            again, rejected = ex.plan(*ex.perceive())
         if again is not None:
             history.details.next_candidate = NextCandidate(again.index, looked_again=True)
             return again

@@ -15,7 +15,7 @@ from twin.camera import RGBDFrame
 from twin.sim.camera import SimCamera
 from twin.config import ConfigError, SetupConfig
 from twin.drivers.base import FORWARDED_VERBS, Driver, DriverError, ExecutionResult
-from twin.fidelity import Fidelity, ForceGuard, GuardSettings, WrenchNoise, WrenchSensor
+from twin.fidelity import Fidelity, ForceGuard, GuardSettings, Sag, WrenchNoise, WrenchSensor
 from twin.ik import Kinematics
 from twin.outcomes import Contact
 from twin.sim.world import World
@@ -273,18 +273,11 @@ class SimBaxter(Driver):
 
     def _sag(self, arm: str, q: np.ndarray) -> np.ndarray:
         """rad the arm settles away from a command ``q`` under its own weight (the arm model)."""
-        a = self.fidelity.arm
-        if a is None or a.gravity_residual <= 0:
-            return np.zeros(len(q))
-        # the gravity torques change slowly with the pose: computed again every few mrad
-        cache = self.__dict__.setdefault("_sag_cache", {})
-        last = cache.get(arm)
-        if last is None or np.max(np.abs(last[0] - q)) > self.SAG_REUSE:
-            last = cache[arm] = (np.array(q, dtype=float), a.sag(self.world.gravity_torques(self.robot.arm(arm).joints, q)))
-        return last[1]
-
-    #: rad: a sag computed at one pose serves commands this close to it (its change is ~1e-5 rad)
-    SAG_REUSE = 0.005
+        sags = self.__dict__.setdefault("_sags", {})
+        if arm not in sags:
+            joints = self.robot.arm(arm).joints
+            sags[arm] = Sag(self.fidelity.arm, lambda q: self.world.gravity_torques(joints, q))
+        return sags[arm](q)
 
     def _ratio(self) -> float:
         """The position-mode speed ratio (the arm model's, or the real driver's default)."""

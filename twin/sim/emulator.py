@@ -40,7 +40,7 @@ from twin.config import ArmConfig, SetupConfig
 from twin.objects import ObjectSet
 from twin.sim.emulator_gripper import GRIPPER_ID, ElectricGripper
 from twin.sim.stage import attempt_rng
-from twin.fidelity import WrenchSensor
+from twin.fidelity import ArmModel, Sag, WrenchSensor
 from twin.sim.world import World
 
 log = logging.getLogger(__name__)
@@ -110,7 +110,8 @@ class EmulatorOptions:
 
     seed: int = 0                      # object placement (as the twin's trial) and depth noise
     real_time_factor: float = 1.0      # simulated seconds per wall-clock second
-    lag: float = 0.05                  # s, time constant of the joint position controller
+    lag: float | None = None           # s, time constant of the joint position controller (None:
+                                       # the setup's arm model's, ``fidelity.arm.lag``; 0.05 without one)
     rate_hz: float = 100.0             # joint states, robot, endpoint, collision and gripper states
     camera: bool = True                # publish the torso camera
     camera_fps: float = 2.0            # most frames rendered per second
@@ -134,7 +135,7 @@ class EmulatorOptions:
         for k in ("real_time_factor", "rate_hz", "camera_fps"):
             if not getattr(self, k) > 0:
                 raise ValueError(f"{k} must be positive, got {getattr(self, k)}")
-        if self.lag < 0:
+        if self.lag is not None and self.lag < 0:
             raise ValueError(f"lag must be >= 0 s, got {self.lag}")
         for k in ("homing_time", "collision_pause", "gripper_ack_delay", "command_latency", "command_jitter"):
             if getattr(self, k) < 0:
@@ -166,11 +167,15 @@ class ArmServo:
         world: the twin (joints are driven through its PyBullet position control).
         arm: the arm's description (joints, velocity limits, efforts).
         lag: s, the first-order filter's time constant.
+        model: Baxter's position mode as the twin's driver has it (``twin.fidelity.ArmModel``):
+            the series-elastic joints sag under the arm's weight away from what is commanded
+            (None: they do not).
     """
 
-    def __init__(self, world: World, arm: ArmConfig, lag: float):
+    def __init__(self, world: World, arm: ArmConfig, lag: float, model: ArmModel | None = None):
         self.world, self.arm, self.lag = world, arm, lag
         self.names = list(arm.joints)
+        self.sag = Sag(model, lambda q: world.gravity_torques(self.names, q))
         self.lower, self.upper = arm.lower, arm.upper
         self.v_max = arm.max_velocity
         self.speed_ratio = 0.3             # Baxter's default position speed ratio
@@ -191,13 +196,13 @@ class ArmServo:
         """Baxter's collision pause: the arm stops ``seconds`` where it is, commands are kept (the
         latest one resumes afterwards, if it is still fresh)."""
         if not self.paused(now):
-            self._stop_at = self.measured()
+            self._stop_at = self.held_here()
         self.pause_until = now + seconds
 
     def squeeze(self, on: bool, now: float) -> None:
         """The cuff squeezed (zero-G: a person moves the arm) or released."""
         if on and self.zero_g is None:
-            self._stop_at, self.zero_g = self.measured(), now
+            self._stop_at, self.zero_g = self.held_here(), now
         elif not on:
             self.zero_g = None
 
@@ -220,9 +225,15 @@ class ArmServo:
     def measured(self) -> np.ndarray:
         return self.world.joint_states(self.names)[0]
 
+    def held_here(self) -> np.ndarray:
+        """The command that holds the arm where it is now (less its sag: commanded there, it
+        would settle lower)."""
+        q = self.measured()
+        return q - self.sag(q)
+
     def hold(self) -> None:
         """Forget the command and hold where the arm is now."""
-        q = self.measured()
+        q = self.held_here()
         self.q_cmd, self.q_hold = None, q
         self.ref, self.filt = q.copy(), q.copy()
 
@@ -258,7 +269,7 @@ class ArmServo:
         elif self._stop_at is not None:
             # Over: the arm stays where it was left, or resumes toward the latest (fresh) command.
             self._stop_at = None
-            q = self.measured()
+            q = self.held_here()
             self.ref, self.filt = q.copy(), q.copy()
             if self.q_cmd is None:
                 self.q_hold = q
@@ -272,6 +283,7 @@ class ArmServo:
             new = self.filt + a * (self.ref - self.filt)
             velocity, self.filt = (new - self.filt) / dt, new
             target = self.filt
+        target = target + self.sag(target)
         if self.deflected:
             target = target.copy()
             target[[0, 2]] += AVOIDANCE_DEFLECTION
@@ -347,7 +359,9 @@ class Emulator:
         self.setup, self.opts, self.objects = setup, options, objects
         self.world = World(setup.robot, setup.scene, rng=np.random.default_rng(options.seed))
         self.dt = setup.scene.time_step
-        self.servos = {side: ArmServo(self.world, arm, options.lag) for side, arm in setup.robot.arms.items()}
+        arm_model = setup.fidelity.arm
+        lag = options.lag if options.lag is not None else arm_model.lag if arm_model is not None else 0.05
+        self.servos = {side: ArmServo(self.world, arm, lag, arm_model) for side, arm in setup.robot.arms.items()}
         self.grippers = {side: ElectricGripper(self.world, arm, options.gripper_calibrated, options.gripper_error)
                          for side, arm in setup.robot.arms.items()}
         # Baxter as it is (``setup.fidelity``): the wrench it publishes, its coupled gripper, the
