@@ -64,3 +64,16 @@ def test_the_table_aggregates_the_seeds_and_says_which_targets_hold(tmp_path):
     text = (tmp_path / "README.md").read_text()
     assert "| set1 | baxter | 100,101 (of 3) | 3/4 (75 %)" in text and "NOT met" in text
     assert json.loads((tmp_path / "summary.json").read_text())
+
+
+def test_the_quickstart_speed_pools_each_side_s_attempts_and_refuses_a_commit_it_cannot_find(capsys):
+    from experiments import quickstart_speed as qs
+
+    runs = [{"side": "base", "walls_ms": [1000.0, 2000.0, 3000.0]}, {"side": "here", "walls_ms": [2100.0]},
+            {"side": "base", "walls_ms": [2000.0]}, {"side": "here", "walls_ms": [2300.0, 2200.0]}]
+    s = qs.summary(runs)
+    assert s["median_wall_ms"] == {"base": 2000.0, "here": 2200.0} and s["ratio"] == 1.1
+    assert s["attempts"] == {"base": 4, "here": 3}
+    assert "ratio" not in qs.summary(runs[:1])
+    assert qs.main(["--base", "no-such-commit-anywhere"]) == 2
+    assert "no-such-commit-anywhere" in capsys.readouterr().err

@@ -338,6 +338,10 @@ class WrenchSensor:
         shape = np.random.default_rng(model.seed).standard_normal((6, 2 * n_joints))
         scale = np.array([model.bias_force] * 3 + [model.bias_torque] * 3) / math.sqrt(n_joints)
         self._B = shape * scale[:, None]
+        # the model's figures as the arrays each reading uses (a reading is taken 100 times a second)
+        self._drift_sd = np.array([model.drift_force] * 3 + [model.drift_torque] * 3)
+        self._noise_sd = np.array([model.noise_force] * 3 + [model.noise_torque] * 3)
+        self._payload = np.array([0.0, 0.0, -model.payload_error * GRAVITY, 0.0, 0.0, 0.0])
         self._drift = np.zeros(6)
         self._next = None                    # s, when the next reading is taken
         self._last = None                    # s, when the last one was
@@ -370,11 +374,9 @@ class WrenchSensor:
         self._last = t
         rng = self._rng()
         a = math.exp(-max(gap, 0.0) / m.drift_time)      # the drift over the time since the last reading
-        sd = np.array([m.drift_force] * 3 + [m.drift_torque] * 3)
-        self._drift = a * self._drift + math.sqrt(1 - a * a) * sd * rng.standard_normal(6)
-        noise = np.array([m.noise_force] * 3 + [m.noise_torque] * 3) * rng.standard_normal(6)
-        payload = np.array([0.0, 0.0, -m.payload_error * GRAVITY, 0.0, 0.0, 0.0])
-        w = np.asarray(true_wrench, dtype=float) + self.bias(q) + self._drift + payload + noise
+        self._drift = a * self._drift + math.sqrt(1 - a * a) * self._drift_sd * rng.standard_normal(6)
+        noise = self._noise_sd * rng.standard_normal(6)
+        w = np.asarray(true_wrench, dtype=float) + self.bias(q) + self._drift + self._payload + noise
         if m.sign == "by_arm":
             w = -w
         if m.frame == "tool" and R_base_tool is not None:

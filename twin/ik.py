@@ -7,6 +7,7 @@ of that client comes out as ``KinematicsError``, not as ``pybullet.error``.
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -94,14 +95,16 @@ class Kinematics:
             self._set(q)
         all_q = [s[0] for s in self.client.getJointStates(self.body, [self.joint_index[n] for n in self.movable])]
         zeros = [0.0] * len(all_q)
-        # calculateJacobian's point is relative to the link's centre of mass: ask for the link
-        # frame's origin expressed there.
-        ls = self.client.getLinkState(self.body, self.tcp)
-        T_link_com = tf.from_pos_quat(ls[2], ls[3])
-        local = tf.inv(T_link_com)[:3, 3]
-        lin, ang = self.client.calculateJacobian(self.body, self.tcp, local.tolist(), all_q, zeros, zeros)
+        lin, ang = self.client.calculateJacobian(self.body, self.tcp, self._tcp_in_com, all_q, zeros, zeros)
         J = np.vstack([np.asarray(lin), np.asarray(ang)])
         return J[:, self._arm_pos]
+
+    @functools.cached_property
+    def _tcp_in_com(self) -> list[float]:
+        """The TCP link frame's origin in the link's centre-of-mass frame (fixed by the
+        description): calculateJacobian's point is relative to the centre of mass."""
+        ls = self.client.getLinkState(self.body, self.tcp)
+        return tf.inv(tf.from_pos_quat(ls[2], ls[3]))[:3, 3].tolist()
 
     @bullet.errors_as(KinematicsError)
     def tcp_position(self, q) -> np.ndarray:

@@ -25,6 +25,9 @@ if TYPE_CHECKING:
 
 #: A trajectory must start this close to the arm's measured joint positions (rad, every joint).
 START_TOLERANCE = 0.05
+#: A motion ends once the arm tracks its last setpoint this closely (rad, every joint): until
+#: then the driver keeps commanding it (Baxter's driver, the twin's with an arm model alike).
+SETTLE_TOLERANCE = 0.01
 
 
 class DriverError(RuntimeError):

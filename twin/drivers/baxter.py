@@ -39,7 +39,7 @@ from twin import safety, validation
 from twin import transforms as tf
 from twin.camera import RGBDFrame
 from twin.config import REAL_ROBOT_SPEED_SCALE, ArmConfig, ConfigError, RobotConfig, SetupConfig
-from twin.drivers.base import START_TOLERANCE, Driver, DriverError, ExecutionResult
+from twin.drivers.base import SETTLE_TOLERANCE, START_TOLERANCE, Driver, DriverError, ExecutionResult
 from twin.outcomes import Contact
 from twin.watchdog import Watchdog
 
@@ -139,7 +139,7 @@ class BaxterOptions:
     raw: bool = False                     # RAW_POSITION_MODE: refused (bypasses Baxter's safety, collision avoidance)
     tracking_tolerance: float | None = None   # rad, |setpoint - measured| that faults (default: tracking_limits)
     settle_timeout: float = 1.0           # s, hold the last setpoint at most this long
-    settle_tolerance: float = 0.01        # rad, final tracking error that ends the hold
+    settle_tolerance: float = SETTLE_TOLERANCE   # rad, final tracking error that ends the hold
     gripper_timeout: float = 5.0          # s, wait for gripper calibrate / open / close
     gripper_velocity: float = 50.0        # percent of the gripper's speed
     gripper_dead_zone: float = 5.0        # percent of the stroke: a go is done this close to its target

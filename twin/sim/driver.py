@@ -14,7 +14,7 @@ from twin import bullet, safety
 from twin.camera import RGBDFrame
 from twin.sim.camera import SimCamera
 from twin.config import ConfigError, SetupConfig
-from twin.drivers.base import FORWARDED_VERBS, Driver, DriverError, ExecutionResult
+from twin.drivers.base import FORWARDED_VERBS, SETTLE_TOLERANCE, Driver, DriverError, ExecutionResult
 from twin.fidelity import Fidelity, ForceGuard, GuardSettings, Sag, WrenchNoise, WrenchSensor
 from twin.ik import Kinematics
 from twin.outcomes import Contact
@@ -204,7 +204,8 @@ class SimBaxter(Driver):
         """``_stream`` with the guard reading the wrench Baxter publishes (``twin.fidelity``):
         its bias taken at the start and again at ``rebias_at``, a stop on ``GuardSettings.samples``
         readings in a row over the limit, the touch's wrench averaged with the arm held still.
-        With an arm model the arm settles onto the last setpoint before the move ends."""
+        With an arm model the last setpoint is held, as Baxter's driver holds it, until the arm
+        tracks it within ``SETTLE_TOLERANCE`` (at most ``_settling``'s three time constants)."""
         n_sub = max(int(round(dt / self.world.scene.time_step)), 1)
         fingers = self._finger_links(arm)
         collisions: set[Contact] = set()
@@ -214,16 +215,22 @@ class SimBaxter(Driver):
         guard.start(self._at_rest_readings(arm))
         q_free = self._true_q(arm) if guarded else None
         todo = list(setpoints) + self._settling(arm, setpoints, dt)
+        n_planned, settled = len(setpoints), False
         for i, sp in enumerate(todo):
+            if i >= n_planned and settled:
+                break
             if i == rebias_at and i > 0:
                 guard.rebias()
             self._command(arm, sp.positions, sp.velocities)
             sent += 1
             for _ in range(n_sub):
                 self._physics_step(arm)
+                q = None                       # the joints after this step, read once where needed
                 if guarded and self.contact_force(arm) == 0.0:
-                    q_free = self._true_q(arm)
-                if not self._sense(arm):
+                    q_free = q = self._true_q(arm)
+                if q is None and sensor.due(self.world.time):
+                    q = self._true_q(arm)
+                if not self._sense(arm, q):
                     continue
                 if guard.feed(sensor.on_arm(sensor.latest)) and guarded:
                     collisions |= self._unexpected_contacts(fingers)
@@ -240,8 +247,10 @@ class SimBaxter(Driver):
                                            f"stopped by contact: {level:.1f} N > {stop_force:g} N ({touched})",
                                            stopped_by_contact=True, peak_force=guard.peak,
                                            contact_wrench=tuple(float(x) for x in wrench))
-            if i < len(setpoints):
-                err = max(err, float(np.max(np.abs(self._true_q(arm) - sp.positions))))
+            q = self._true_q(arm) if q is None else q
+            if i < n_planned:
+                err = max(err, float(np.max(np.abs(q - sp.positions))))
+            settled = i >= n_planned - 1 and float(np.max(np.abs(q - sp.positions))) <= SETTLE_TOLERANCE
             collisions |= self._unexpected_contacts(fingers)
             self._watch_camera(arm)
         return ExecutionResult(True, len(setpoints) * dt, len(setpoints), err, sorted(collisions, key=str),
@@ -268,7 +277,8 @@ class SimBaxter(Driver):
             return
         self._target = getattr(self, "_target", {})
         self._target[arm] = np.asarray(positions, dtype=float)
-        self._reference.setdefault(arm, self._true_q(arm))
+        if arm not in self._reference:
+            self._reference[arm] = self._true_q(arm)
         self._sag_now[arm] = self._sag(arm, self._target[arm])
 
     def _sag(self, arm: str, q: np.ndarray) -> np.ndarray:
@@ -323,12 +333,13 @@ class SimBaxter(Driver):
                  + 5 * s.model.period]
         return [s.on_arm(r) for r in fresh]
 
-    def _sense(self, arm: str) -> bool:
-        """Let the wrench model take a reading if one is due; True when a new one is out."""
+    def _sense(self, arm: str, q: np.ndarray | None = None) -> bool:
+        """Let the wrench model take a reading if one is due (``q``: the arm's joints now, if
+        read already); True when a new one is out."""
         s = self._sensors[arm]
         if not s.due(self.world.time):
             return False
-        return s.update(self.world.time, self.contact_wrench(arm), self._true_q(arm))
+        return s.update(self.world.time, self.contact_wrench(arm), self._true_q(arm) if q is None else q)
 
     def _still_wrench(self, arm: str, guard: ForceGuard) -> np.ndarray:
         """The contact's wrench with the arm held still: the mean of ``average_samples`` readings
@@ -351,7 +362,10 @@ class SimBaxter(Driver):
         if w.camera_body is None:
             return
         links = self._arm_links(arm)
-        for p in w.client.getClosestPoints(w.robot, w.camera_body, self.CAMERA_WATCH_DISTANCE):
+        # only points nearer than the smallest clearance so far can change it: asked for those
+        # alone, PyBullet tests fewer of the arm's links
+        near = min(self.CAMERA_WATCH_DISTANCE, self.camera_clearance)
+        for p in w.client.getClosestPoints(w.robot, w.camera_body, near):
             if p[3] in links:
                 self.camera_clearance = min(self.camera_clearance, float(p[8]))
 

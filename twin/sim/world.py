@@ -550,15 +550,20 @@ class World:
         s = self.client.getLinkState(self.robot, self.link_index[link], computeForwardKinematics=True)
         return tf.inv(self.T_world_base) @ tf.from_pos_quat(s[4], s[5])
 
+    def _base_from_world(self) -> np.ndarray:
+        """The inverse of ``T_world_base``, computed again only where that was replaced."""
+        T = self.__dict__.get("_T_base_world")
+        if T is None or self.__dict__.get("_T_base_world_of") is not self.T_world_base:
+            T = self.__dict__["_T_base_world"] = tf.inv(self.T_world_base)
+            self.__dict__["_T_base_world_of"] = self.T_world_base
+        return T
+
     def link_position(self, link: str) -> np.ndarray:
         """The origin of a robot link's frame (3, m, base frame) as the last physics step left it
         (no forward kinematics: what that step's contacts were found at; after a joint reset, use
         ``link_pose``).  The cheap read of the wrench model's 100 Hz readings."""
         s = self.client.getLinkState(self.robot, self.link_index[link])
-        T = self.__dict__.get("_T_base_world")
-        if T is None or self.__dict__.get("_T_base_world_of") is not self.T_world_base:
-            T = self.__dict__["_T_base_world"] = tf.inv(self.T_world_base)
-            self.__dict__["_T_base_world_of"] = self.T_world_base
+        T = self._base_from_world()
         return T[:3, :3] @ np.asarray(s[4], dtype=float) + T[:3, 3]
 
     # ------------------------------------------------------------------ time
@@ -733,14 +738,16 @@ class World:
         cps = self.arm_contacts(links) if contacts is None else contacts
         if not cps:
             return np.zeros(3), np.zeros(3)
-        T_base_world = tf.inv(self.T_world_base)
+        T_base_world = self._base_from_world()
         R, t = T_base_world[:3, :3], T_base_world[:3, 3]
-        # every contact's normal and two friction forces (world frame), then into the base frame
-        mags = np.array([(cp[9], cp[10], cp[12]) for cp in cps])
-        dirs = np.array([(cp[7], cp[11], cp[13]) for cp in cps])           # (n, 3 directions, 3)
-        f = np.einsum("nk,nkj->nj", mags, dirs) @ R.T
-        r = np.array([cp[5] for cp in cps]) @ R.T + t - about
-        return f.sum(axis=0), np.cross(r, f).sum(axis=0)
+        # every contact's normal and two friction forces (world frame), then into the base frame;
+        # read in one pass (the wrench model reads it 100 times a second)
+        rows = np.array([(cp[9], cp[10], cp[12], *cp[7], *cp[11], *cp[13], *cp[5]) for cp in cps])
+        f = (rows[:, 0:1] * rows[:, 3:6] + rows[:, 1:2] * rows[:, 6:9] + rows[:, 2:3] * rows[:, 9:12]) @ R.T
+        r = rows[:, 12:15] @ R.T + t - about
+        torque = np.stack([r[:, 1] * f[:, 2] - r[:, 2] * f[:, 1], r[:, 2] * f[:, 0] - r[:, 0] * f[:, 2],
+                           r[:, 0] * f[:, 1] - r[:, 1] * f[:, 0]], axis=1)     # r x f, as np.cross
+        return f.sum(axis=0), torque.sum(axis=0)
 
     # ------------------------------------------------------------------ state
     def save(self) -> SceneState:

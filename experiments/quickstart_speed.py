@@ -1,0 +1,112 @@
+"""The quickstart's attempt wall time at an earlier commit and at this checkout, measured in turn.
+
+    python -m experiments.quickstart_speed --base REV [--rounds 2] [--out FILE]
+
+Checks ``--base`` out into a git worktree beside the repository (its sparse kernel, when its C
+source is this checkout's, copied from this checkout's build, so both run the same kernel), then
+runs the quickstart, ``python -m twin.trial --objects set1`` with its defaults, at the base and
+here in turn, ``--rounds`` times each, one run at a time.  Each run's median timings, the median
+wall time of all attempts of each side, and their ratio go into ``--out`` (JSON) after every run,
+with the machine and both commits.  The machine's noise is of the order of 10 % between runs a
+few minutes apart: take it on an idle machine, and read the ratio of the pooled medians.
+Exit code 0 when every run finished, 1 when one failed, 2 on bad input.
+"""
+from __future__ import annotations
+
+import argparse
+import filecmp
+import json
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+from typing import Optional
+
+from experiments import headline as hl
+
+KERNEL = Path("twin") / "nets" / "_kernels"
+QUICKSTART = ("-m", "twin.trial", "--objects", "set1")
+
+
+def worktree(base: str, where: Path) -> Path:
+    """A worktree of ``base`` in ``where``, with this checkout's built sparse kernel where the
+    kernel's source is the same (an editable install builds it into the source tree)."""
+    subprocess.run(["git", "worktree", "add", "--detach", str(where), base], cwd=hl.ROOT, check=True,
+                   capture_output=True, text=True)
+    here, there = hl.ROOT / KERNEL, where / KERNEL
+    if (there / "spconv.c").exists() and filecmp.cmp(here / "spconv.c", there / "spconv.c", shallow=False):
+        for built in here.glob("_spconv*.so"):
+            shutil.copy2(built, there / built.name)
+    return where
+
+
+def run_quickstart(cwd: Path, out: Path, log: Path) -> Optional[dict]:
+    """The quickstart run in ``cwd`` (its ``twin`` package first on the path) into ``out``; its
+    report, or None where it failed (its output in ``log``)."""
+    with open(log, "w") as f:
+        rc = subprocess.run([sys.executable, *QUICKSTART, "--out", str(out)], cwd=cwd, stdout=f,
+                            stderr=subprocess.STDOUT).returncode
+    report = out / "report.json"
+    return json.loads(report.read_text()) if rc == 0 and report.exists() else None
+
+
+def summary(runs: list[dict]) -> dict:
+    """The pooled median wall time (ms) of each side's attempts and their ratio (here / base)."""
+    walls: dict[str, list[float]] = {"base": [], "here": []}
+    for r in runs:
+        walls[r["side"]] += r["walls_ms"]
+    med = {k: round(statistics.median(v), 1) for k, v in walls.items() if v}
+    out = {"median_wall_ms": med, "attempts": {k: len(v) for k, v in walls.items()}}
+    if len(med) == 2:
+        out["ratio"] = round(med["here"] / med["base"], 3)
+    return out
+
+
+def main(argv: Optional[list[str]] = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m experiments.quickstart_speed", description=__doc__.split("\n\n")[0])
+    p.add_argument("--base", required=True, help="the commit to compare with (e.g. the one before a change)")
+    p.add_argument("--rounds", type=int, default=2, help="runs of each side, alternating (default 2)")
+    p.add_argument("--out", type=Path, default=hl.ROOT / "experiments" / "results" / "quickstart_speed.json")
+    args = p.parse_args(argv)
+    if args.rounds < 1:
+        print(f"error: --rounds must be at least 1, got {args.rounds}", file=sys.stderr)
+        return 2
+    rev = subprocess.run(["git", "rev-parse", "--short", args.base], cwd=hl.ROOT, capture_output=True, text=True)
+    if rev.returncode != 0:
+        print(f"error: --base {args.base!r} is not a commit of {hl.ROOT}", file=sys.stderr)
+        return 2
+    record = {"command": "python -m experiments.quickstart_speed " + " ".join(argv if argv is not None else sys.argv[1:]),
+              "quickstart": "python " + " ".join(QUICKSTART), "machine": hl.machine(),
+              "base": rev.stdout.strip(), "here": hl.commit(args.out), "started": hl.now(), "runs": []}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    failed = 0
+    with tempfile.TemporaryDirectory(prefix="quickstart_speed_") as tmp:
+        tmp = Path(tmp)
+        base = worktree(args.base, tmp / "base")
+        try:
+            for k in range(1, args.rounds + 1):
+                for side, cwd in (("base", base), ("here", hl.ROOT)):
+                    rep = run_quickstart(cwd, tmp / f"{side}{k}", tmp / f"{side}{k}.log")
+                    if rep is None:
+                        failed += 1
+                        print(f"{side} run {k} failed: {(tmp / f'{side}{k}.log').read_text()[-2000:]}", file=sys.stderr)
+                        continue
+                    walls = [a["timings_ms"]["wall"] for a in rep["attempts"]]
+                    record["runs"].append({"side": side, "round": k, "success_rate": rep["success_rate"],
+                                           "median_timings_ms": rep["median_timings_ms"], "walls_ms": walls})
+                    print(f"{side} run {k}: median wall {statistics.median(walls):.0f} ms, "
+                          f"success {rep['success_rate']:.1%}", flush=True)
+                    record.update(summary(record["runs"]), finished=hl.now())
+                    args.out.write_text(json.dumps(record, indent=1) + "\n")
+        finally:
+            subprocess.run(["git", "worktree", "remove", "--force", str(base)], cwd=hl.ROOT, capture_output=True)
+    s = summary(record["runs"])
+    print(f"median attempt wall time: base {s['median_wall_ms'].get('base', '-')} ms, here "
+          f"{s['median_wall_ms'].get('here', '-')} ms, ratio {s.get('ratio', '-')}; {args.out}")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
