@@ -34,6 +34,13 @@ class IKResult:
     iterations: int
 
 
+#: A seed whose pose is this near the target (m, degrees), e.g. a straight line's previous
+#: waypoint, is refined by damped least squares alone, at most ``LOCAL_ROUNDS`` rounds, before
+#: PyBullet's IK is asked; where that does not converge, the full solve runs.
+LOCAL_REACH = (0.02, 5.0)
+LOCAL_ROUNDS = 10
+
+
 class Kinematics:
     """FK / IK for ``arm`` of the robot described by ``robot``.
 
@@ -124,9 +131,16 @@ class Kinematics:
         (7, rad; default neutral) pulls the null space (elbow, wrist roll) towards a
         comfortable posture.  If that does not converge, it restarts from ``restarts``
         perturbed rest postures (a fixed sequence, so answers are repeatable).  The answer always
-        lies within the joint limits.
+        lies within the joint limits.  A ``seed`` within ``LOCAL_REACH`` of the target (a
+        straight line's previous waypoint) is first refined alone, which is most often enough.
         """
         rest = np.asarray(self.arm.neutral if rest is None else rest, dtype=float)
+        if seed is not None:
+            # a seed next to the answer (a straight line's next waypoint): refined alone
+            local = self._refine(T_base_tcp, rest, np.asarray(seed, dtype=float).copy(), position_tolerance,
+                                 orientation_tolerance_deg, LOCAL_ROUNDS, reach=LOCAL_REACH)
+            if local is not None and local.success:
+                return local
         best = self._solve(T_base_tcp, rest, seed, position_tolerance, orientation_tolerance_deg, max_rounds)
         perturb = None          # made only where a restart needs it (the same fixed sequence)
         for _ in range(restarts):
@@ -156,6 +170,14 @@ class Kinematics:
             jointRanges=ranges.tolist(), restPoses=rest_all.tolist(),
             maxNumIterations=100, residualThreshold=1e-5)
         q = np.clip(np.asarray(sol)[self._arm_pos], self.arm.lower, self.arm.upper)
+        return self._refine(T_base_tcp, rest, q, position_tolerance, orientation_tolerance_deg, max_rounds)
+
+    def _refine(self, T_base_tcp, rest, q, position_tolerance, orientation_tolerance_deg, max_rounds,
+                reach: tuple[float, float] | None = None) -> IKResult | None:
+        """Damped least squares on the 7 arm joints from ``q`` (Jacobian from PyBullet) down to the
+        tolerances; None where ``reach`` (m, degrees) is given and ``q``'s pose is farther than
+        that from the target."""
+        pos = np.asarray(T_base_tcp[:3, 3], dtype=float)
         best = None
         for r in range(1, max_rounds + 1):
             T = self.fk(q)
@@ -163,6 +185,8 @@ class Kinematics:
             dR = T_base_tcp[:3, :3] @ T[:3, :3].T
             dw = _rotvec(dR)
             pe, oe = float(np.linalg.norm(dp)), float(np.degrees(np.linalg.norm(dw)))
+            if reach is not None and best is None and (pe > reach[0] or oe > reach[1]):
+                return None
             if best is None or pe + oe * 1e-3 < best.position_error + best.orientation_error * 1e-3:
                 best = IKResult(q.copy(), pe, oe, False, r)
             if pe <= position_tolerance and oe <= orientation_tolerance_deg:
