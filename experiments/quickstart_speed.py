@@ -1,11 +1,13 @@
 """The quickstart's attempt wall time at an earlier commit and at this checkout, measured in turn.
 
-    python -m experiments.quickstart_speed --base REV [--rounds 2] [--out FILE]
+    python -m experiments.quickstart_speed --base REV [--rounds 6] [--trials-per-object 1] [--out FILE]
 
 Checks ``--base`` out into a git worktree beside the repository (its sparse kernel, when its C
 source is this checkout's, copied from this checkout's build, so both run the same kernel), then
-runs the quickstart, ``python -m twin.trial --objects set1`` with its defaults, at the base and
-here in turn, ``--rounds`` times each, one run at a time.  Each run's median timings, the median
+runs the quickstart, ``python -m twin.trial --objects set1`` with its defaults but
+``--trials-per-object`` (the first attempts on each object, 1 by default), at the base and here in
+turn, ``--rounds`` times each, one run at a time: short runs in turn, so that the machine's slow
+spells fall on both sides alike.  Each run's median timings, the median
 wall time of all attempts of each side, and their ratio go into ``--out`` (JSON) after every run,
 with the machine and both commits.  The machine's noise is of the order of 10 % between runs a
 few minutes apart: take it on an idle machine, and read the ratio of the pooled medians.
@@ -42,11 +44,12 @@ def worktree(base: str, where: Path) -> Path:
     return where
 
 
-def run_quickstart(cwd: Path, out: Path, log: Path) -> Optional[dict]:
+def run_quickstart(cwd: Path, out: Path, log: Path, trials_per_object: int) -> Optional[dict]:
     """The quickstart run in ``cwd`` (its ``twin`` package first on the path) into ``out``; its
     report, or None where it failed (its output in ``log``)."""
     with open(log, "w") as f:
-        rc = subprocess.run([sys.executable, *QUICKSTART, "--out", str(out)], cwd=cwd, stdout=f,
+        rc = subprocess.run([sys.executable, *QUICKSTART, "--trials-per-object", str(trials_per_object),
+                             "--out", str(out)], cwd=cwd, stdout=f,
                             stderr=subprocess.STDOUT).returncode
     report = out / "report.json"
     return json.loads(report.read_text()) if rc == 0 and report.exists() else None
@@ -67,18 +70,22 @@ def summary(runs: list[dict]) -> dict:
 def main(argv: Optional[list[str]] = None) -> int:
     p = argparse.ArgumentParser(prog="python -m experiments.quickstart_speed", description=__doc__.split("\n\n")[0])
     p.add_argument("--base", required=True, help="the commit to compare with (e.g. the one before a change)")
-    p.add_argument("--rounds", type=int, default=2, help="runs of each side, alternating (default 2)")
+    p.add_argument("--rounds", type=int, default=6, help="runs of each side, alternating (default 6)")
+    p.add_argument("--trials-per-object", type=int, default=1, help="attempts per object in each run (default 1; "
+                   "the quickstart's own is 5)")
     p.add_argument("--out", type=Path, default=hl.ROOT / "experiments" / "results" / "quickstart_speed.json")
     args = p.parse_args(argv)
-    if args.rounds < 1:
-        print(f"error: --rounds must be at least 1, got {args.rounds}", file=sys.stderr)
+    if args.rounds < 1 or args.trials_per_object < 1:
+        print(f"error: --rounds and --trials-per-object must be at least 1, got {args.rounds} and "
+              f"{args.trials_per_object}", file=sys.stderr)
         return 2
     rev = subprocess.run(["git", "rev-parse", "--short", args.base], cwd=hl.ROOT, capture_output=True, text=True)
     if rev.returncode != 0:
         print(f"error: --base {args.base!r} is not a commit of {hl.ROOT}", file=sys.stderr)
         return 2
     record = {"command": "python -m experiments.quickstart_speed " + " ".join(argv if argv is not None else sys.argv[1:]),
-              "quickstart": "python " + " ".join(QUICKSTART), "machine": hl.machine(),
+              "quickstart": "python " + " ".join(QUICKSTART) + f" --trials-per-object {args.trials_per_object}",
+              "machine": hl.machine(),
               "base": rev.stdout.strip(), "here": hl.commit(args.out), "started": hl.now(), "runs": []}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     failed = 0
@@ -88,7 +95,7 @@ def main(argv: Optional[list[str]] = None) -> int:
         try:
             for k in range(1, args.rounds + 1):
                 for side, cwd in (("base", base), ("here", hl.ROOT)):
-                    rep = run_quickstart(cwd, tmp / f"{side}{k}", tmp / f"{side}{k}.log")
+                    rep = run_quickstart(cwd, tmp / f"{side}{k}", tmp / f"{side}{k}.log", args.trials_per_object)
                     if rep is None:
                         failed += 1
                         print(f"{side} run {k} failed: {(tmp / f'{side}{k}.log').read_text()[-2000:]}", file=sys.stderr)
