@@ -55,7 +55,7 @@ def test_out_of_limit_commands_rejected_before_moving(rig):
     q0 = d.joint_positions("right")
     P = np.linspace(q0, q0 + np.array([0, 0, 0, 0, 0, 1.0, 0]), 100)   # w1 above 2.094
     bad = JointTrajectory(arm.joints, 0.01, P, np.zeros_like(P), np.zeros_like(P))
-    with pytest.raises(SafetyError, match="right_w1 = 2.09"):
+    with pytest.raises(SafetyError, match=r"right_w1 = 2\.\d+ rad is outside its limits"):
         d.execute_trajectory("right", bad)
     assert np.allclose(d.joint_positions("right"), q0, atol=1e-3)
     fast = JointTrajectory(arm.joints, 0.01, np.linspace(q0, q0 + 0.5, 3), np.zeros((3, 7)), np.zeros((3, 7)))
