@@ -248,9 +248,10 @@ class SimBaxter(Driver):
                                            stopped_by_contact=True, peak_force=guard.peak,
                                            contact_wrench=tuple(float(x) for x in wrench))
             q = self._true_q(arm) if q is None else q
+            off = float(np.max(np.abs(q - sp.positions)))
             if i < n_planned:
-                err = max(err, float(np.max(np.abs(q - sp.positions))))
-            settled = i >= n_planned - 1 and float(np.max(np.abs(q - sp.positions))) <= SETTLE_TOLERANCE
+                err = max(err, off)
+            settled = i >= n_planned - 1 and off <= SETTLE_TOLERANCE
             collisions |= self._unexpected_contacts(fingers)
             self._watch_camera(arm)
         return ExecutionResult(True, len(setpoints) * dt, len(setpoints), err, sorted(collisions, key=str),
