@@ -49,6 +49,34 @@ def test_joint_reaches_target(rig):
     d.execute_trajectory("right", back)
 
 
+def test_the_e_stop_stops_a_motion_where_it_is_and_refuses_commands_until_released(rig):
+    """``press_estop`` halfway through a motion: the motion ends there, not completed, with the arm
+    short of its goal and held; a trajectory meanwhile is refused; released, the arm takes
+    commands again."""
+    w, d = rig
+    arm = d.arm_config("right")
+    start = d.joint_positions("right")
+    goal = np.array(arm.neutral)
+    goal[0] += 0.3
+    traj = plan_joint_motion(arm, start, goal)
+    t0 = w.time
+    d.press_estop(after=traj.duration / 2)
+    r = d.execute_trajectory("right", traj)
+    assert not r.completed and "e-stop" in r.message, r
+    assert abs(w.time - t0 - traj.duration / 2) < 0.02 and r.setpoints < len(traj.positions)
+    q_press = d.joint_positions("right")
+    assert 0.05 < abs(q_press[0] - start[0]) < 0.25, (q_press, start)
+    with pytest.raises(DriverError, match="e-stop is pressed"):
+        d.execute_trajectory("right", plan_joint_motion(arm, q_press, goal))
+    w.step(240)
+    assert np.max(np.abs(d.joint_positions("right") - q_press)) < 0.05     # held, not moving on
+    d.release_estop()
+    r = d.execute_trajectory("right", plan_joint_motion(arm, d.joint_positions("right"), arm.neutral))
+    assert r.completed and np.max(np.abs(d.joint_positions("right") - np.array(arm.neutral))) < 0.02
+    with pytest.raises(ValueError, match="after must be"):
+        d.press_estop(after=-1.0)
+
+
 def test_out_of_limit_commands_rejected_before_moving(rig):
     w, d = rig
     arm = d.arm_config("right")

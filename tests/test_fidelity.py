@@ -167,6 +167,20 @@ def test_the_guard_reads_against_its_bias_and_rebiases():
     assert np.allclose(g.contact(np.array([0, 0, 35.0, 0, 0, 0]))[:3], [0, 0, 16.0])
 
 
+def test_a_rebias_is_given_up_where_a_contact_begins_during_it():
+    """A re-bias that meets a rising force (a tip lands within the bias's readings) keeps the
+    bias it had, instead of hiding part of the contact in the new one."""
+    g = ForceGuard(15.0, GuardSettings(samples=2, bias_samples=6))
+    g.start([np.zeros(6)] * 2)
+    g.rebias()
+    for f in (0.5, 0.0, 0.4, 3.0, 6.0, 9.0):           # a contact builds up within the window
+        g.feed(np.array([0, 0, f, 0, 0, 0]))
+    assert np.allclose(g.bias, 0.0)
+    for _ in range(2):
+        g.feed(np.array([0, 0, 16.0, 0, 0, 0]))
+    assert g.tripped                                     # against the old bias: 16 N > 15 N
+
+
 def test_guard_settings_are_validated():
     with pytest.raises(FidelityError, match="guard.samples must be a whole number"):
         GuardSettings(samples=0)
@@ -189,6 +203,47 @@ def test_a_touch_is_read_only_where_the_noise_leaves_it_inside_the_tip():
     assert "not measured" in unreadable_touch(touch, None, fingers)
     assert unreadable_push(3.0, baxter) is None
     assert "within 3 sigma" in unreadable_push(1.2, baxter)
+    # the bias subtracted from a stop's mean has noise of its own: five readings of it would
+    # leave Baxter's noise too wide for a touch, the guard's twenty do not
+    assert unreadable_touch(touch, WrenchNoise(1.5, 0.2, 50, averaged=25, bias_averaged=20), fingers) is None
+    assert "less a bias of 5" in unreadable_touch(touch, WrenchNoise(1.5, 0.2, 50, averaged=25, bias_averaged=5),
+                                                  fingers)
+
+
+def test_a_touch_s_stated_uncertainty_is_what_the_guard_s_readings_give():
+    """The contact point a guarded stop's wrench gives (``touch_point``: a bias of
+    ``bias_samples`` readings before the touch, a mean of ``average_samples`` at it, from
+    Baxter's wrench model) scatters as ``touch_uncertainty`` says, about the true point: what the
+    recoveries' noise tests and ``TouchNote.spread`` rely on."""
+    from twin.finger_clearance import touch_point
+
+    model, settings = WrenchModel(), GuardSettings()
+    fingers = FingerGeometry.of(SetupConfig.from_yaml().robot.arm().gripper)
+    r = np.array([0.025, 0.0, -fingers.tip_below_tcp])           # a tip 25 mm out along +x
+    f = np.array([0.0, 0.0, 18.0])
+    true = np.concatenate([f, np.cross(r, f)])
+    q = np.linspace(-0.5, 0.5, 7)
+    points = []
+    for k in range(300):
+        sensor, guard = WrenchSensor(model, np.random.default_rng(k)), ForceGuard(20.0, settings)
+        t = 0.0
+        guard.rebias()
+        while guard._collecting:
+            t += model.period
+            if sensor.update(t, np.zeros(6), q):
+                guard.feed(sensor.on_arm(sensor.latest))
+        at = []
+        while len(at) < settings.average_samples:
+            t += model.period
+            if sensor.update(t, true, q):
+                at.append(sensor.on_arm(sensor.latest))
+        points.append(touch_point(guard.contact(np.mean(at, axis=0)), 0.0, fingers))
+    points = np.array(points)
+    noise = WrenchNoise(model.noise_force, model.noise_torque, 300, averaged=settings.average_samples,
+                        bias_averaged=settings.bias_samples)
+    sigma = touch_uncertainty(noise, 18.0, fingers)
+    assert abs(points.mean() - 0.025) < 0.3 * sigma
+    assert 0.6 * sigma < points.std() < 1.15 * sigma, (points.std(), sigma)
 
 
 # ---------------------------------------------------------------------- the twin's driver
@@ -210,6 +265,7 @@ def test_the_driver_measures_the_wrench_noise_at_connect(baxter_twin):
     n = d.wrench_noise("right")
     m = d.fidelity.wrench
     assert n.samples >= 40 and n.averaged == d.guard_settings.average_samples
+    assert n.bias_averaged == d.guard_settings.bias_samples
     assert n.force == pytest.approx(m.noise_force, rel=0.35)
     assert n.torque == pytest.approx(m.noise_torque, rel=0.35)
 

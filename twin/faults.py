@@ -32,6 +32,7 @@ import numpy as np
 
 from twin import paths
 from twin.config import ConfigError, SetupConfig
+from twin.drivers.base import DriverError
 from twin.ik import top_down_pose
 from twin.objects import load_object_set
 from twin.trajectory import plan_joint_motion, plan_path
@@ -135,18 +136,21 @@ class TwinFaults:
         return ik_line(self.kin, start, end, yaw, q_seed, n)
 
     def estop(self) -> Check:
-        """The twin has no e-stop input: the press is ``stop()`` halfway through a motion."""
+        """The twin's e-stop input (``SimBaxter.press_estop``) pressed halfway through a motion,
+        at full speed."""
         d, w = self.driver, self.world
         goal = np.array(self.arm.neutral)
         goal[0] += 0.4
         goal[4] += 0.4
         traj = plan_joint_motion(self.arm, d.joint_positions(self.side), goal)
-        half = dataclasses.replace(traj, positions=traj.positions[: len(traj.positions) // 2],
-                                   velocities=traj.velocities[: len(traj.positions) // 2],
-                                   accelerations=traj.accelerations[: len(traj.positions) // 2])
-        d.execute_trajectory(self.side, half)
+        d.press_estop(after=traj.duration / 2)
+        result = d.execute_trajectory(self.side, traj)
         p0, t0 = d.tcp_pose(self.side)[:3, 3], w.time
-        d.stop(self.side)
+        refused = None
+        try:
+            d.execute_trajectory(self.side, plan_joint_motion(self.arm, d.joint_positions(self.side), goal))
+        except DriverError as exc:
+            refused = str(exc)
         # At rest: the TCP moves less than STOPPED_SPEED over a 50 ms window (the held arm
         # jitters by hundredths of a mm from one physics step to the next).
         window = max(int(round(0.05 / w.scene.time_step)), 1)
@@ -159,15 +163,20 @@ class TwinFaults:
                 if np.linalg.norm(pb - pa) / (tb - ta) < STOPPED_SPEED:
                     stopped_at = ta
         moved = 1e3 * max(float(np.linalg.norm(p - p0)) for _, p in track)    # the overshoot, not the net
+        d.release_estop()
         self._to_neutral()
+        if result.completed or refused is None:
+            return Check("twin", "e-stop mid-trajectory: time to rest", FAIL, None, "", f"<= {ESTOP_REST_MS:g} ms",
+                         "the motion ran on through the press" if result.completed
+                         else "a trajectory was taken while the e-stop was pressed")
         if stopped_at is None:
             return Check("twin", "e-stop mid-trajectory: time to rest", FAIL, None, "", f"<= {ESTOP_REST_MS:g} ms",
                          "the arm did not come to rest within 1 s")
         ms = 1e3 * (stopped_at - t0)
         ok = ms <= ESTOP_REST_MS and moved <= ESTOP_DISTANCE_MM
         return Check("twin", "e-stop mid-trajectory: time to rest", verdict(ok), ms, "ms", f"<= {ESTOP_REST_MS:g} ms",
-                     f"moved {moved:.1f} mm after the press (<= {ESTOP_DISTANCE_MM:g} mm); the twin's press is "
-                     "stop() at full speed")
+                     f"moved {moved:.1f} mm after the press (<= {ESTOP_DISTANCE_MM:g} mm); the twin's e-stop input "
+                     "pressed halfway through a motion at full speed")
 
     def blocked_descent(self) -> Check:
         """Closed fingers lowered onto the spice jar's top, guarded as the executive guards."""
@@ -194,8 +203,13 @@ class TwinFaults:
         w.remove_objects()
         note = ("stopped on contact" if r.stopped_by_contact else
                 "guards off (executive.guard_force: null): pushed on" if guard is None else "did not stop")
-        return Check("twin", "blocked descent: peak contact force", verdict(r.peak_force <= limit),
-                     r.peak_force, "N", f"<= {limit:g} N", f"spice jar top; {note}")
+        # the peak as the robot reads it: through the wrench's noise (3 sigma of it on top; none
+        # in the ideal twin)
+        slack = 3 * d.wrench_noise(self.side).force
+        if slack:
+            note += f"; as read, {slack:.1f} N (3 sigma of the wrench's noise) allowed on top"
+        return Check("twin", "blocked descent: peak contact force", verdict(r.peak_force <= limit + slack),
+                     r.peak_force, "N", f"<= {limit + slack:.4g} N", f"spice jar top; {note}")
 
     def camera_clearance(self) -> Check:
         """The closest the arm comes to the camera's housing over grasp motions across the

@@ -402,10 +402,15 @@ class GuardSettings:
     ``bias_samples`` readings after a re-bias (the start of the move and of its slow stretch);
     a reading older than ``max_age`` s is stale (the move faults on a stale wrench rather than
     pressing on blind); at a stop the contact's wrench is the mean of ``average_samples``
-    readings with the arm held still."""
+    readings with the arm held still.
+
+    The bias is subtracted from that mean, so its own noise enters the touch's estimate too: with
+    Baxter's 0.2 N m a reading, five readings' bias alone would move a 20 N touch's contact point
+    by 4.5 mm (1 sigma), twenty by 2.2 mm.  Twenty readings are 0.2 s of the slow stretch (2.6 mm
+    of its 15 mm at 13 mm/s), before a tip can land where the frame showed the top."""
 
     samples: int = 2
-    bias_samples: int = 5
+    bias_samples: int = 20
     max_age: float = 0.05
     average_samples: int = 25
 
@@ -460,6 +465,11 @@ class ForceGuard:
         """One new reading (6,); True once the guard has tripped."""
         self.readings += 1
         w = np.asarray(wrench_on_arm, dtype=float)
+        if self._collecting and self._pressing(w):
+            # a contact began before the new bias was taken: no free readings left to take it
+            # from, and a bias taken now would hide part of the contact's force (the guard would
+            # stop late); the bias it had stays
+            self._collecting, self._collect = False, []
         if self._collecting:
             self._collect.append(w)
             previous = self.bias
@@ -477,6 +487,17 @@ class ForceGuard:
                 self.tripped = True
         return self.tripped
 
+    #: a re-bias is given up where a reading rises this part of the limit above its first readings
+    #: (a contact begins; a bias that changed since the last one is a constant offset, and is taken)
+    REBIAS_ABANDON = 0.5
+    REBIAS_FIRST = 3
+
+    def _pressing(self, w: np.ndarray) -> bool:
+        if self.limit is None or len(self._collect) < self.REBIAS_FIRST:
+            return False
+        first = np.mean(self._collect[:self.REBIAS_FIRST], axis=0)
+        return float(np.linalg.norm(w[:3] - first[:3])) > self.REBIAS_ABANDON * self.limit
+
     def contact(self, wrench_on_arm: np.ndarray) -> np.ndarray:
         """A reading (or a mean of readings) less the bias: the contact's wrench (6,)."""
         return np.asarray(wrench_on_arm, dtype=float) - (self.bias if self.bias is not None else 0.0)
@@ -491,15 +512,23 @@ class WrenchNoise:
     torque: float
     samples: int
     averaged: int = 1          # a guarded stop's contact wrench is the mean of this many readings
+    bias_averaged: int = 0     # ... less a bias that is the mean of this many (0: a bias without noise)
+
+    @property
+    def averaging(self) -> float:
+        """The factor (<= 1) by which a guarded stop's contact wrench has less noise than one
+        reading: its mean's noise and its bias's together."""
+        var = 1.0 / max(self.averaged, 1) + (1.0 / self.bias_averaged if self.bias_averaged > 0 else 0.0)
+        return math.sqrt(var)
 
     @property
     def exact(self) -> bool:
         return self.force == 0.0 and self.torque == 0.0
 
     @classmethod
-    def of(cls, readings, averaged: int = 1) -> "WrenchNoise":
+    def of(cls, readings, averaged: int = 1, bias_averaged: int = 0) -> "WrenchNoise":
         w = np.asarray(readings, dtype=float)
         if w.ndim != 2 or w.shape[1] != 6 or len(w) < 3:
             raise ValueError(f"need at least 3 wrench readings of 6 values, got shape {w.shape}")
         sd = w.std(axis=0, ddof=1)
-        return cls(float(sd[:3].max()), float(sd[3:].max()), len(w), averaged)
+        return cls(float(sd[:3].max()), float(sd[3:].max()), len(w), averaged, bias_averaged)

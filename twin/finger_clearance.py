@@ -45,12 +45,14 @@ class FingerGeometry:
     palm_above_tcp: float = FingerDimensions.palm_above_tcp # the palm's lowest point above the TCP
     margin: float = FingerDimensions.margin                 # added around every footprint (position error)
 
-    def touched(self, contact: float) -> str:
+    def touched(self, contact: float, spread: float = 0.0) -> str:
         """Where a touch ``contact`` m along the closing direction from the TCP was:
         "between" the pads (the palm, or an object higher than seen), on a "tip", or
-        "outside" the tip's outer face (a neighbour under the finger behind it)."""
+        "outside" the tip's outer face (a neighbour under the finger behind it).  ``spread`` (m):
+        how far the wrench's noise may have moved the contact; a touch that may have been on
+        the tip's inner edge (a rim under it) is taken as the tip's, not the palm's."""
         half = self.gap_open / 2
-        if abs(contact) < half - self.margin - 0.002:
+        if abs(contact) + spread < half - self.margin - 0.002:
             return "between"
         return "tip" if abs(contact) <= half + self.tip_size else "outside"
 
@@ -429,11 +431,11 @@ PUSH_SIGMAS = 3.0
 def touch_uncertainty(noise, force_z: float, fingers: FingerGeometry) -> float:
     """1 sigma (m) of ``touch_point``'s contact point along the closing direction, from the
     wrench's noise (``twin.fidelity.WrenchNoise``: per reading, and how many readings a stop's
-    wrench averages) and the touch's upward force ``force_z`` (N): the torque's noise and the
+    wrench and the bias subtracted from it average) and the touch's upward force ``force_z`` (N): the torque's noise and the
     force's (acting at the tips' height) over the force."""
     if force_z <= 0:
         return math.inf
-    per = math.hypot(noise.torque, fingers.tip_below_tcp * noise.force) / math.sqrt(max(noise.averaged, 1))
+    per = math.hypot(noise.torque, fingers.tip_below_tcp * noise.force) * noise.averaging
     return per / force_z
 
 
@@ -449,7 +451,8 @@ def unreadable_touch(wrench, noise, fingers: FingerGeometry) -> str | None:
     spread = TOUCH_SIGMAS * touch_uncertainty(noise, fz, fingers)
     if spread > fingers.tip_size / 2:
         return (f"the wrench's noise ({noise.torque:.2f} N m, {noise.force:.1f} N per reading, {noise.averaged} "
-                f"averaged) over the touch's {fz:.1f} N puts the touch within +-{spread * 1e3:.0f} mm, wider than "
+                f"averaged less a bias of {noise.bias_averaged}) over the touch's {fz:.1f} N puts the touch "
+                f"within +-{spread * 1e3:.0f} mm, wider than "
                 f"half the {fingers.tip_size * 1e3:.0f} mm tip: not re-aimed from it")
     return None
 
@@ -459,7 +462,7 @@ def unreadable_push(push: float, noise) -> str | None:
     wrench's measured ``noise`` (None: it is not)."""
     if noise is None:
         return "the robot's wrench noise was not measured at connect: the push is not read"
-    sigma = noise.force / math.sqrt(max(noise.averaged, 1))
+    sigma = noise.force * noise.averaging
     if abs(push) < PUSH_SIGMAS * sigma:
         return (f"the push from the side ({push:+.1f} N) is within {PUSH_SIGMAS:g} sigma of the wrench's noise "
                 f"({sigma:.2f} N averaged): not re-aimed from it")
@@ -492,7 +495,7 @@ class TouchShift:
 
 
 def touch_shift(frame: RGBDFrame, grasp: TableGrasp, fingers: FingerGeometry, table_z: float,
-                contact: float, max_shift: float = MAX_TOUCH_SHIFT) -> TouchShift:
+                contact: float, max_shift: float = MAX_TOUCH_SHIFT, spread: float = 0.0) -> TouchShift:
     """Re-aim ``grasp`` (in the frame's terms, as the finger check saw it) after its descent
     stopped on one finger's touch at ``contact`` (``touch_point``).
 
@@ -504,11 +507,12 @@ def touch_shift(frame: RGBDFrame, grasp: TableGrasp, fingers: FingerGeometry, ta
     tip's middle, where the contact is its lowest point.  The frame put that edge ``room``
     inside the pad's inner face; the difference is how far the object really is from where the
     frame (through ``T_base_camera``) shows it.  The grasp moves by that, and onto the middle
-    of the object as the frame saw it between the pads, at most ``max_shift``.
+    of the object as the frame saw it between the pads, at most ``max_shift``.  ``spread`` (m):
+    the contact's uncertainty (``FingerGeometry.touched``).
     """
     half = fingers.gap_open / 2
     side = 1.0 if contact > 0 else -1.0
-    where = fingers.touched(contact)
+    where = fingers.touched(contact, spread)
     if where == "between":
         return TouchShift(None, contact, f"the touch was between the pads ({contact * 1e3:+.1f} mm), "
                                          "not on a finger")

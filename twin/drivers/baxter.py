@@ -792,7 +792,8 @@ class BaxterDriver(Driver):
                             "and no recovery will trust the wrench's direction", len(out), side, window)
                 noise[side] = None
                 continue
-            noise[side] = WrenchNoise.of(out, averaged=int(self.options.wrench_average))
+            noise[side] = WrenchNoise.of(out, averaged=int(self.options.wrench_average),
+                                          bias_averaged=self._guard_settings().bias_samples)
             bias = out.mean(axis=0)
             log.info("%s arm standing still, %d endpoint wrenches in %.1f s: bias %s N, %s N m (about the TCP); noise "
                      "%.2f N, %.3f N m (1 sigma, worst axis)", side, len(out), window,

@@ -84,7 +84,8 @@ class TouchNote:
     wrench says a finger's tip pressed, or ``side_push`` (N along the closing direction) where it
     was a push from the side; ``axis`` the closing direction (rad, base frame); ``error`` how far
     (m) the object's edge was from where the frame showed it; ``shift`` the move made (m);
-    ``why_not`` why the grasp was not re-aimed.  Lengths and forces are kept at the report's
+    ``why_not`` why the grasp was not re-aimed; ``spread`` (m) how far the wrench's noise may have
+    moved the contact (``TOUCH_SIGMAS`` sigma, 0 for an exact wrench).  Lengths and forces are kept at the report's
     resolution (0.1 mm, 0.1 N), so later re-aims computed from a note are the ones the report
     shows.
     """
@@ -98,6 +99,7 @@ class TouchNote:
     between_touches: bool = False       # centred between the two fingers' touches
     between_pushes: bool = False        # half way back after pushes from both sides
     why_not: str | None = None
+    spread: float = 0.0                 # m
 
     @property
     def re_aimed(self) -> bool:
@@ -109,6 +111,9 @@ class TouchNote:
 
     def set_error(self, error: float) -> None:
         self.error = _mm(error)
+
+    def set_spread(self, spread: float) -> None:
+        self.spread = _mm(spread)
 
     def set_shift(self, shift: float) -> None:
         self.shift = _mm(shift)
@@ -131,6 +136,8 @@ class TouchNote:
             d["shift_mm"] = round(self.shift * 1e3, 1)
         if self.why_not is not None:
             d["why_not"] = self.why_not
+        if self.spread:
+            d["spread_mm"] = round(self.spread * 1e3, 1)
         return d
 
     @classmethod
@@ -140,7 +147,8 @@ class TouchNote:
             return None if key not in d else 1e-3 * float(d[key])
         return cls(float(d["peak_n"]), m("contact_mm"), d.get("side_push_n"),
                    None if "axis_deg" not in d else math.radians(d["axis_deg"]), m("error_mm"), m("shift_mm"),
-                   bool(d.get("between_touches")), bool(d.get("between_pushes")), d.get("why_not"))
+                   bool(d.get("between_touches")), bool(d.get("between_pushes")), d.get("why_not"),
+                   m("spread_mm") or 0.0)
 
 
 @dataclass(frozen=True)

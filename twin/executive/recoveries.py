@@ -106,7 +106,7 @@ class History:
     def both_fingers_touched(self, fingers) -> bool:
         """Both fingers' tips have touched the object's top in this attempt's descents."""
         sides = {np.sign(t.contact) for t in self.details.touches or []
-                 if t.contact is not None and fingers.touched(t.contact) == "tip"}
+                 if t.contact is not None and fingers.touched(t.contact, t.spread) == "tip"}
         return len(sides) == 2
 
 
@@ -159,12 +159,12 @@ class CentreBetweenTouches:
 
     def applies(self, out: PassOutcome, history: History, ex: "GraspExecutive") -> bool:
         a, last = out.touch.contact, history.previous_note()
-        return (a is not None and ex.fingers.touched(a) == "tip" and last is not None and last.error is not None
+        return (a is not None and ex.fingers.touched(a, out.touch.note.spread) == "tip" and last is not None and last.error is not None
                 and last.re_aimed and last.contact is not None and last.contact * a < 0)
 
     def next_plan(self, out: PassOutcome, history: History, ex: "GraspExecutive") -> GraspPlan | None:
         plan, note, a = history.last_plan, out.touch.note, out.touch.contact
-        t = touch_shift(plan.frame, plan.seen, ex.fingers, plan.table_here, a)
+        t = touch_shift(plan.frame, plan.seen, ex.fingers, plan.table_here, a, spread=note.spread)
         if t.error is not None:
             note.set_error(t.error)
         last = history.previous_note()
@@ -183,7 +183,7 @@ class TouchReAim:
 
     def next_plan(self, out: PassOutcome, history: History, ex: "GraspExecutive") -> GraspPlan | None:
         plan, note = history.last_plan, out.touch.note
-        t = touch_shift(plan.frame, plan.seen, ex.fingers, plan.table_here, out.touch.contact)
+        t = touch_shift(plan.frame, plan.seen, ex.fingers, plan.table_here, out.touch.contact, spread=note.spread)
         if t.error is not None:
             note.set_error(t.error)
         if t.shift is None:

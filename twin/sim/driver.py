@@ -8,6 +8,8 @@ from __future__ import annotations
 import dataclasses
 import functools
 
+import math
+
 import numpy as np
 
 from twin import bullet, safety
@@ -123,11 +125,43 @@ class SimBaxter(Driver):
             self.world.step()
             if self._sense(arm):
                 readings.append(self._sensors[arm].on_arm(self._sensors[arm].latest))
-        return WrenchNoise.of(readings, averaged=self.guard_settings.average_samples)
+        return WrenchNoise.of(readings, averaged=self.guard_settings.average_samples,
+                              bias_averaged=self.guard_settings.bias_samples)
 
     def wrench_noise(self, arm: str) -> WrenchNoise:
         """Measured at connect with a wrench model; exactly zero in the ideal twin."""
         return self._noise.get(arm) or WrenchNoise(0.0, 0.0, 0)
+
+    # ------------------------------------------------------------------ the e-stop input
+    _estop_at: float | None = None       # s of the world's clock: when the e-stop is pressed
+    estopped = False                     # pressed: the arms held where they were, commands refused
+
+    def press_estop(self, after: float = 0.0) -> None:
+        """The twin's e-stop button, pressed ``after`` s of physics from now (0: at once; a
+        motion under way is stopped where it is, as Baxter's e-stop stops it).  Until
+        ``release_estop``, every arm is held and a trajectory is refused (``DriverError``)."""
+        if not (math.isfinite(after) and after >= 0):
+            raise ValueError(f"press_estop: after must be a finite number of seconds >= 0, got {after!r}")
+        self._estop_at = self.world.time + after
+        if after == 0:
+            self._check_estop()
+
+    def release_estop(self) -> None:
+        """Release the e-stop: the arms take commands again from where they stand."""
+        self._estop_at, self.estopped = None, False
+
+    def _check_estop(self) -> bool:
+        """Whether the e-stop is pressed now (pressing it, holding the arms, when its time came)."""
+        if not self.estopped and self._estop_at is not None and self.world.time >= self._estop_at - 1e-9:
+            self.estopped = True
+            for side in self.robot.arms:
+                self._hold_still(side, self._true_q(side))
+        return self.estopped
+
+    def _refuse_when_estopped(self) -> None:
+        if self._check_estop():
+            raise DriverError("the e-stop is pressed: the arm takes no commands until it is released "
+                              "(release_estop)")
 
     def _disconnect(self):
         for side in self.robot.arms:
@@ -162,7 +196,13 @@ class SimBaxter(Driver):
         return fingers | {w.link_index[n] for n in w.link_index
                           if n.startswith(cfg.gripper.joints[0][:2]) and n.endswith("_tip")}
 
+    def _estopped_result(self, sent: int, dt: float, err: float, collisions, peak: float) -> ExecutionResult:
+        return ExecutionResult(False, sent * dt, sent, err, sorted(collisions, key=str),
+                               f"e-stop pressed after {sent} setpoints: the arm is held where it was",
+                               peak_force=peak)
+
     def _stream(self, arm, setpoints, dt, stop_force=None, rebias_at=0) -> ExecutionResult:
+        self._refuse_when_estopped()
         if arm in self._sensors:
             return self._stream_read(arm, setpoints, dt, stop_force, rebias_at)
         n_sub = max(int(round(dt / self.world.scene.time_step)), 1)
@@ -178,6 +218,8 @@ class SimBaxter(Driver):
             sent += 1
             for _ in range(n_sub):
                 self._physics_step(arm)
+                if self._check_estop():
+                    return self._estopped_result(sent, dt, err, collisions, peak)
                 q_now = None                   # the joints read after this physics step
                 f = self.contact_force(arm)
                 peak = max(peak, f)
@@ -225,6 +267,8 @@ class SimBaxter(Driver):
             sent += 1
             for _ in range(n_sub):
                 self._physics_step(arm)
+                if self._check_estop():
+                    return self._estopped_result(min(sent, len(setpoints)), dt, err, collisions, guard.peak)
                 q = None                       # the joints after this step, read once where needed
                 if guarded and self.contact_force(arm) == 0.0:
                     q_free = q = self._true_q(arm)
@@ -502,6 +546,7 @@ class SimBaxter(Driver):
             return
         for _ in range(steps):          # the sensors and the lagging arms go on meanwhile
             self._physics_step()
+            self._check_estop()
             for side in self._sensors:
                 self._sense(side)
 
@@ -611,7 +656,7 @@ class SimBaxter(Driver):
 #: The verbs whose ``pybullet.error`` comes out as ``DriverError``: the whole driver interface
 #: (those inherited from ``Driver`` too: ``execute_trajectory`` streams on the world) and the
 #: twin's own sensing verbs.  (The arm's kinematics raise their own ``twin.ik.KinematicsError``.)
-SIM_VERBS = FORWARDED_VERBS + ("held_object", "contact_force", "contact_wrench")
+SIM_VERBS = FORWARDED_VERBS + ("held_object", "contact_force", "contact_wrench", "press_estop", "release_estop")
 for _name in SIM_VERBS:
     setattr(SimBaxter, _name, bullet.errors_as(DriverError)(getattr(SimBaxter, _name)))
 del _name
