@@ -1055,8 +1055,12 @@ def test_touch_off_writes_the_measured_table_height(ros_master, emulator, tmp_pa
     setup = SetupConfig.from_yaml(cfg)
     arm = setup.robot.arm("right")
     kin = Kinematics(setup.robot, "right")
+    # the emulated arm waits at neutral, sagging under its weight (twin.fidelity.Sag): where its
+    # joint states say it stands, as the touch-off reads them
+    r = run(ros_master, 'print(json.dumps({"q": q(RIGHT).tolist()}))')
+    assert np.max(np.abs(np.array(r["q"]) - np.array(arm.neutral))) < 0.02, r
     try:
-        tcp_z = kin.fk(np.array(arm.neutral))[2, 3]          # the emulated arm waits at neutral
+        tcp_z = kin.fk(np.array(r["q"]))[2, 3]
     finally:
         kin.close()
     expect = tcp_z - FINGER_TIP_BELOW_TCP + setup.robot.base_xyz[2]
