@@ -155,7 +155,11 @@ def gripper(side, command, args=None):
 def arm_error():
     return max(float(np.max(np.abs(q(s) - HOME[s]))) for s in ARMS)
 
-def reset(start_disabled=False, gripper_error=False, tolerance=3e-3):
+# rad: home, as the arm reaches it (its joints sag a few mrad under their load, as Baxter's do in
+# position mode: twin.fidelity.Sag)
+HOME_TOLERANCE = 8e-3
+
+def reset(start_disabled=False, gripper_error=False, tolerance=HOME_TOLERANCE):
     t0 = time.monotonic()
     for t, m in (("stall_joint_states", Bool(False)), ("block_joint", String("")), ("ghost_objects", Bool(False)),
                  ("place", String("")), ("gripper_error", Bool(False))):
