@@ -431,12 +431,21 @@ PUSH_SIGMAS = 3.0
 def touch_uncertainty(noise, force_z: float, fingers: FingerGeometry) -> float:
     """1 sigma (m) of ``touch_point``'s contact point along the closing direction, from the
     wrench's noise (``twin.fidelity.WrenchNoise``: per reading, and how many readings a stop's
-    wrench and the bias subtracted from it average) and the touch's upward force ``force_z`` (N): the torque's noise and the
-    force's (acting at the tips' height) over the force."""
+    wrench and the bias subtracted from it average) and the touch's upward force ``force_z`` (N):
+    the torque's noise and the force's (acting at the tips' height) over the force."""
     if force_z <= 0:
         return math.inf
     per = math.hypot(noise.torque, fingers.tip_below_tcp * noise.force) * noise.averaging
     return per / force_z
+
+
+def touch_spread(wrench, noise, fingers: FingerGeometry) -> float:
+    """How far (m, ``TOUCH_SIGMAS`` sigma) the wrench's measured ``noise`` may have moved the
+    contact point a guarded stop's ``wrench`` gives: 0 for an exact wrench or none measured."""
+    if noise is None or noise.exact:
+        return 0.0
+    fz = abs(float(np.asarray(wrench, dtype=float)[2]))
+    return TOUCH_SIGMAS * touch_uncertainty(noise, fz, fingers)
 
 
 def unreadable_touch(wrench, noise, fingers: FingerGeometry) -> str | None:
@@ -445,11 +454,9 @@ def unreadable_touch(wrench, noise, fingers: FingerGeometry) -> str | None:
     point's estimate (``TOUCH_SIGMAS`` sigma) wider than half a tip."""
     if noise is None:
         return "the robot's wrench noise was not measured at connect: the touch is not read"
-    if noise.exact:
-        return None
-    fz = abs(float(np.asarray(wrench, dtype=float)[2]))
-    spread = TOUCH_SIGMAS * touch_uncertainty(noise, fz, fingers)
+    spread = touch_spread(wrench, noise, fingers)
     if spread > fingers.tip_size / 2:
+        fz = abs(float(np.asarray(wrench, dtype=float)[2]))
         return (f"the wrench's noise ({noise.torque:.2f} N m, {noise.force:.1f} N per reading, {noise.averaged} "
                 f"averaged less a bias of {noise.bias_averaged}) over the touch's {fz:.1f} N puts the touch "
                 f"within +-{spread * 1e3:.0f} mm, wider than "

@@ -8,8 +8,8 @@ import numpy as np
 
 from twin.camera import RGBDFrame
 from twin.drivers.base import START_TOLERANCE, Driver, DriverError, ExecutionResult
-from twin.finger_clearance import (PUSH_SIGMAS, TOUCH_SIGMAS, FingerGeometry, side_push, touch_point,
-                                   touch_uncertainty, unreadable_push, unreadable_touch)
+from twin.finger_clearance import (PUSH_SIGMAS, FingerGeometry, side_push, touch_point, touch_spread,
+                                   unreadable_push, unreadable_touch)
 from twin.ik import Kinematics
 from twin.outcomes import Contact, Outcome
 from twin.perception.detector import Detection, GraspDetector
@@ -376,9 +376,7 @@ class GraspExecutive:
             return reading
         if reading.contact is not None:
             note.set_contact(reading.contact)
-            if noise is not None and not noise.exact:
-                fz = abs(float(stopped.contact_wrench[2]))
-                note.set_spread(TOUCH_SIGMAS * touch_uncertainty(noise, fz, self.fingers))
+            note.set_spread(touch_spread(stopped.contact_wrench, noise, self.fingers))
         else:
             note.side_push = round(reading.push, 1)
         note.axis = plan.seen.yaw

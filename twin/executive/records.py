@@ -85,9 +85,9 @@ class TouchNote:
     was a push from the side; ``axis`` the closing direction (rad, base frame); ``error`` how far
     (m) the object's edge was from where the frame showed it; ``shift`` the move made (m);
     ``why_not`` why the grasp was not re-aimed; ``spread`` (m) how far the wrench's noise may have
-    moved the contact (``TOUCH_SIGMAS`` sigma, 0 for an exact wrench).  Lengths and forces are kept at the report's
-    resolution (0.1 mm, 0.1 N), so later re-aims computed from a note are the ones the report
-    shows.
+    moved the contact (``finger_clearance.touch_spread``, 0 for an exact wrench).  Lengths and
+    forces are kept at the report's resolution (0.1 mm, 0.1 N), so later re-aims computed from a
+    note are the ones the report shows.
     """
 
     peak: float                         # N

@@ -159,8 +159,8 @@ class CentreBetweenTouches:
 
     def applies(self, out: PassOutcome, history: History, ex: "GraspExecutive") -> bool:
         a, last = out.touch.contact, history.previous_note()
-        return (a is not None and ex.fingers.touched(a, out.touch.note.spread) == "tip" and last is not None and last.error is not None
-                and last.re_aimed and last.contact is not None and last.contact * a < 0)
+        return (a is not None and ex.fingers.touched(a, out.touch.note.spread) == "tip" and last is not None
+                and last.error is not None and last.re_aimed and last.contact is not None and last.contact * a < 0)
 
     def next_plan(self, out: PassOutcome, history: History, ex: "GraspExecutive") -> GraspPlan | None:
         plan, note, a = history.last_plan, out.touch.note, out.touch.contact

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-
 import math
 
 import numpy as np
@@ -218,7 +217,7 @@ class SimBaxter(Driver):
             sent += 1
             for _ in range(n_sub):
                 self._physics_step(arm)
-                if self._check_estop():
+                if self.estopped:
                     return self._estopped_result(sent, dt, err, collisions, peak)
                 q_now = None                   # the joints read after this physics step
                 f = self.contact_force(arm)
@@ -267,7 +266,7 @@ class SimBaxter(Driver):
             sent += 1
             for _ in range(n_sub):
                 self._physics_step(arm)
-                if self._check_estop():
+                if self.estopped:
                     return self._estopped_result(min(sent, len(setpoints)), dt, err, collisions, guard.peak)
                 q = None                       # the joints after this step, read once where needed
                 if guarded and self.contact_force(arm) == 0.0:
@@ -341,7 +340,8 @@ class SimBaxter(Driver):
 
     def _physics_step(self, arm: str | None = None) -> None:
         """One physics step; with an arm model each arm's reference first moves toward its
-        command (first order, time constant ``ArmModel.lag``)."""
+        command (first order, time constant ``ArmModel.lag``); an e-stop pressed for this moment
+        takes effect (``press_estop``)."""
         a = self.fidelity.arm
         if a is not None and a.lag > 0:
             h = self.world.scene.time_step
@@ -356,6 +356,8 @@ class SimBaxter(Driver):
                 self._reference[side] = new
                 self.world.hold_joints(joints, new + self._sag_now.get(side, 0.0), effort, velocities=(new - r) / h)
         self.world.step()
+        if self._estop_at is not None:
+            self._check_estop()                # the e-stop's press, when its time has come
 
     def _lag_limits(self, side: str, h: float) -> tuple[tuple[str, ...], np.ndarray, np.ndarray]:
         """An arm's joints, the most its reference moves in one step of ``h`` s (Baxter's speed
@@ -546,7 +548,6 @@ class SimBaxter(Driver):
             return
         for _ in range(steps):          # the sensors and the lagging arms go on meanwhile
             self._physics_step()
-            self._check_estop()
             for side in self._sensors:
                 self._sense(side)
 
