@@ -60,6 +60,17 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def _die_with_parent() -> None:
+    """In a child before it runs (``preexec_fn``): SIGTERM it when the process that started it
+    dies, killed or not (Linux's ``PR_SET_PDEATHSIG``), so a test run that is killed (a CI
+    timeout, an interrupted run) leaves no roscore or ROS node behind.  Elsewhere: nothing."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        PR_SET_PDEATHSIG = 1
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
 def end_process(proc: subprocess.Popen, grace: float = 5.0) -> None:
     """End ``proc`` and its process group (it must have been started with
     ``start_new_session=True``): SIGINT, then SIGKILL after ``grace`` seconds."""
@@ -107,7 +118,8 @@ class RosMaster:
         """
         log = open(self.log_path, "wb")
         self.proc = subprocess.Popen(["roscore", "-p", str(self.port)], env=self.env, stdout=log,
-                                     stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
+                                     stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True,
+                                     preexec_fn=_die_with_parent)
         log.close()
         deadline = time.monotonic() + self.start_timeout
         while time.monotonic() < deadline:
@@ -149,7 +161,7 @@ class RosMaster:
         """Start a child on this master, in its own process group (end it with ``end_process``)."""
         kwargs.setdefault("stdin", subprocess.DEVNULL)
         return subprocess.Popen(argv, env={**self.env, **kwargs.pop("env", {})}, cwd=kwargs.pop("cwd", REPO),
-                                start_new_session=True, **kwargs)
+                                start_new_session=True, preexec_fn=_die_with_parent, **kwargs)
 
     def python(self, code: str, timeout: float = 60.0, check: bool = True) -> subprocess.CompletedProcess:
         """Run Python ``code`` (dedented) in a child on this master; its completed process.
