@@ -210,40 +210,76 @@ def test_a_touch_is_read_only_where_the_noise_leaves_it_inside_the_tip():
                                                   fingers)
 
 
-def test_a_touch_s_stated_uncertainty_is_what_the_guard_s_readings_give():
-    """The contact point a guarded stop's wrench gives (``touch_point``: a bias of
-    ``bias_samples`` readings before the touch, a mean of ``average_samples`` at it, from
-    Baxter's wrench model) scatters as ``touch_uncertainty`` says, about the true point: what the
-    recoveries' noise tests and ``TouchNote.spread`` rely on."""
+@pytest.mark.parametrize("held", [18.0, 5.0], ids=["held-at-the-stop-force", "relaxed-when-held"])
+def test_a_touch_s_stated_uncertainty_is_what_the_guard_s_readings_give(held):
+    """The contact point a guarded stop's wrench gives (``touch_point`` of ``ForceGuard.touch``:
+    a bias of ``bias_samples`` readings before the touch, the readings that pressed up to the
+    stop, ``average_samples`` with the arm held, from Baxter's wrench model) scatters as
+    ``touch_uncertainty`` says for the touch's effective count of readings, about the true
+    point: what the recoveries' noise tests and ``TouchNote.spread`` rely on.  Where the held
+    arm relaxes the press (to 5 N here) the pressing readings carry the estimate, and its
+    stated spread is narrower than the held readings' alone would give."""
     from twin.finger_clearance import touch_point
 
     model, settings = WrenchModel(), GuardSettings()
     fingers = FingerGeometry.of(SetupConfig.from_yaml().robot.arm().gripper)
     r = np.array([0.025, 0.0, -fingers.tip_below_tcp])           # a tip 25 mm out along +x
-    f = np.array([0.0, 0.0, 18.0])
-    true = np.concatenate([f, np.cross(r, f)])
+
+    def at(force: float) -> np.ndarray:
+        f = np.array([0.0, 0.0, force])
+        return np.concatenate([f, np.cross(r, f)])
+
     q = np.linspace(-0.5, 0.5, 7)
-    points = []
+    points, stated = [], []
     for k in range(300):
-        sensor, guard = WrenchSensor(model, np.random.default_rng(k)), ForceGuard(20.0, settings)
+        sensor, guard = WrenchSensor(model, np.random.default_rng(k)), ForceGuard(15.0, settings)
         t = 0.0
         guard.rebias()
         while guard._collecting:
             t += model.period
             if sensor.update(t, np.zeros(6), q):
                 guard.feed(sensor.on_arm(sensor.latest))
-        at = []
-        while len(at) < settings.average_samples:
+        force = 0.0
+        while not guard.tripped:                 # the press builds up 3 N a reading to the stop
             t += model.period
-            if sensor.update(t, true, q):
-                at.append(sensor.on_arm(sensor.latest))
-        points.append(touch_point(guard.contact(np.mean(at, axis=0)), 0.0, fingers))
-    points = np.array(points)
-    noise = WrenchNoise(model.noise_force, model.noise_torque, 300, averaged=settings.average_samples,
-                        bias_averaged=settings.bias_samples)
-    sigma = touch_uncertainty(noise, 18.0, fingers)
+            force = min(force + 3.0, 18.0)
+            if sensor.update(t, at(force), q):
+                guard.feed(sensor.on_arm(sensor.latest))
+        still = []
+        while len(still) < settings.average_samples:
+            t += model.period
+            if sensor.update(t, at(held), q):
+                still.append(sensor.on_arm(sensor.latest))
+        touch = guard.touch(still)
+        points.append(touch_point(touch.wrench, 0.0, fingers))
+        noise = WrenchNoise(model.noise_force, model.noise_torque, 300, averaged=settings.average_samples,
+                            bias_averaged=settings.bias_samples).at(touch.readings)
+        stated.append(touch_uncertainty(noise, touch.wrench[2], fingers))
+    points, sigma = np.array(points), float(np.mean(stated))
     assert abs(points.mean() - 0.025) < 0.3 * sigma
     assert 0.6 * sigma < points.std() < 1.15 * sigma, (points.std(), sigma)
+    held_alone = WrenchNoise(model.noise_force, model.noise_torque, 300, averaged=settings.average_samples,
+                             bias_averaged=settings.bias_samples)
+    if held < 15.0:
+        assert sigma < 0.8 * touch_uncertainty(held_alone, held, fingers)
+
+
+def test_a_touch_s_wrench_weighs_each_reading_by_its_force():
+    """``ForceGuard.touch``: the readings that pressed and the held ones, weighed by their force,
+    so that torque over force is the least-squares contact point; the effective count is the
+    weights'."""
+    g = ForceGuard(10.0, GuardSettings(samples=2, bias_samples=2))
+    g.start([np.array([0, 0, 1.0, 0, 0, 0])] * 2)
+    for f in (2.0, 4.0, 13.0, 17.0, 17.0):       # 3 N (less the bias) does not press; 12 and 16 N do
+        g.feed(np.array([0, 0, f, 0.02 * (f - 1.0), 0, 0]))
+    assert g.tripped and len(g.pressed) == 3
+    touch = g.touch([np.array([0, 0, 5.0, 0.08, 0, 0])] * 4)     # held: relaxed to 4 N less the bias
+    f = np.array([12.0, 16.0, 16.0, 4.0, 4.0, 4.0, 4.0])
+    assert touch.wrench[3] / touch.wrench[2] == pytest.approx(0.02)
+    assert touch.wrench[2] == pytest.approx((f * f).sum() / f.sum())
+    assert touch.readings == pytest.approx(f.sum() ** 2 / (f * f).sum())
+    g.rebias()
+    assert len(g.pressed) == 0
 
 
 # ---------------------------------------------------------------------- the twin's driver

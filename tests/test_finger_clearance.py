@@ -240,6 +240,31 @@ def test_a_touch_re_aims_by_what_the_frame_had_the_object_off(error):
         assert 0.005 < t.shift * np.sign(error) < abs(error)
 
 
+def test_a_tilted_tip_s_inner_edge_touch_steps_the_guess_out_a_quarter_tip_each_time():
+    """A tip the arm tilts meets a flat top with its inner edge, wherever the block's edge lies
+    under it: the touch reads at (or, through the noise, inside) the tip's inner face.  The first
+    such touch takes the edge at the inner face (never inside it: the tip stood on the block);
+    each later one of the same tip, re-aimed from, steps the guess out a quarter tip, to the
+    tip's middle at most.  A touch clearly beyond the inner face is read where it is."""
+    from twin.finger_clearance import at_inner_edge, touched_edge
+
+    half, tip, spread = FINGERS.gap_open / 2, FINGERS.tip_size, 0.004
+    inner = half - 0.003                                   # read 3 mm inside the inner face
+    assert at_inner_edge(inner, spread, FINGERS) and at_inner_edge(-(half + 0.003), spread, FINGERS)
+    assert not at_inner_edge(half + 0.006, spread, FINGERS)
+    steps = [touched_edge(inner, spread, FINGERS, k) for k in range(4)]
+    assert steps == pytest.approx([half, half + tip / 4, half + tip / 2, half + tip / 2])
+    assert touched_edge(-inner, spread, FINGERS, 1) == pytest.approx(half + tip / 4)
+    assert touched_edge(half + 0.006, spread, FINGERS, 2) == pytest.approx(half + 0.006)
+    # through touch_shift: the frame shows the block centred; the grasp moves toward the touched
+    # tip by the guessed edge less where the frame put it (its room), each time further
+    frame, g = frame_of([BLOCK]), grasp(0.0, 0.0, 0.0)
+    shifts = [touch_shift(frame, g, FINGERS, TABLE_Z, inner, max_shift=0.03, spread=spread, inner_before=k).shift
+              for k in range(3)]
+    assert 0 < shifts[0] < shifts[1] < shifts[2]
+    assert shifts[1] - shifts[0] == pytest.approx(tip / 4, abs=1e-4)
+
+
 def test_a_neighbour_under_the_outside_of_a_finger_moves_the_grasp_away_from_it():
     """A touch 42 mm out, beyond the tip's outer face (41 mm), is a neighbour's edge under the
     finger behind the tip (43.3 mm): away from it by the overlap and a little, when the block

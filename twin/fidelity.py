@@ -401,16 +401,19 @@ class GuardSettings:
     the limit for ``samples`` consecutive fresh readings; the bias is the mean of the first
     ``bias_samples`` readings after a re-bias (the start of the move and of its slow stretch);
     a reading older than ``max_age`` s is stale (the move faults on a stale wrench rather than
-    pressing on blind); at a stop the contact's wrench is the mean of ``average_samples``
-    readings with the arm held still.
+    pressing on blind); at a stop the contact's wrench is read from ``average_samples`` readings
+    with the arm held still together with the readings that pressed before it stopped
+    (``ForceGuard.touch``).
 
-    The bias is subtracted from that mean, so its own noise enters the touch's estimate too: with
-    Baxter's 0.2 N m a reading, five readings' bias alone would move a 20 N touch's contact point
-    by 4.5 mm (1 sigma), twenty by 2.2 mm.  Twenty readings are 0.2 s of the slow stretch (2.6 mm
-    of its 15 mm at 13 mm/s), before a tip can land where the frame showed the top."""
+    The bias is subtracted from the touch's wrench, so its own noise enters the touch's estimate
+    too: with Baxter's 0.2 N m a reading, five readings' bias alone would move a 12 N touch's
+    contact point by 7.5 mm (1 sigma), twenty by 3.7 mm, forty by 2.6 mm (against the 9 mm of
+    half a tip that a re-aim needs two sigma inside).  Forty readings are 0.4 s of the slow
+    stretch (5.2 mm of its 15 mm at 13 mm/s); a tip that lands within them gives the re-bias
+    up (``ForceGuard.REBIAS_ABANDON``)."""
 
     samples: int = 2
-    bias_samples: int = 20
+    bias_samples: int = 40
     max_age: float = 0.05
     average_samples: int = 25
 
@@ -441,12 +444,15 @@ class ForceGuard:
         self.peak = 0.0
         self.tripped = False
         self.readings = 0
+        #: the readings (less the bias) that pressed since the last re-bias, newest last
+        self.pressed: collections.deque = collections.deque(maxlen=self.PRESSED_KEPT)
 
     def rebias(self) -> None:
         """Take the bias afresh from the next ``bias_samples`` readings (the guard meanwhile
         reads against the bias it had).  ``peak`` starts again: it is the stretch's from here."""
         self._collect = []
         self._recent.clear()
+        self.pressed.clear()
         self._collecting = True
         if not self.tripped:
             self.peak = 0.0
@@ -479,7 +485,10 @@ class ForceGuard:
                 self._collecting = False
             if previous is None:
                 return self.tripped
-        self._recent.append(float(np.linalg.norm(w[:3] - self.bias[:3])))
+        force = float(np.linalg.norm(w[:3] - self.bias[:3]))
+        self._recent.append(force)
+        if self.limit is not None and force > self.PRESSING * self.limit:
+            self.pressed.append(w - self.bias)
         if len(self._recent) == self._recent.maxlen:
             level = min(self._recent)
             self.peak = max(self.peak, level)
@@ -502,6 +511,40 @@ class ForceGuard:
         """A reading (or a mean of readings) less the bias: the contact's wrench (6,)."""
         return np.asarray(wrench_on_arm, dtype=float) - (self.bias if self.bias is not None else 0.0)
 
+    #: a reading whose force (less the bias) is over this part of the limit pressed on the contact
+    #: and counts toward the touch's wrench (``touch``); the last ``PRESSED_KEPT`` are kept
+    PRESSING = 0.5
+    PRESSED_KEPT = 50
+
+    def touch(self, still) -> "TouchWrench":
+        """The contact's wrench at a stop from ``still``, readings taken with the arm held (as the
+        force on the arm, (k, 6)), and the readings that pressed before it stopped (``pressed``).
+
+        A held arm gives way: where the stop's command is the joints as measured, the press
+        relaxes (Baxter's series-elastic joints unwind toward the command), on the twin from the
+        guard's 15-17 N to 4-13 N.  The contact point is torque over force, so what counts is the
+        force a reading carries: the wrench is the force-weighted mean of all of them, whose
+        torque over force is the least-squares contact point (sum F_i t_i / sum F_i^2), and its
+        ``readings`` the weights' effective count, (sum F_i)^2 / sum F_i^2, for the noise."""
+        still = [self.contact(w) for w in still]
+        every = list(self.pressed) + still
+        if not every:
+            raise ValueError("a touch's wrench needs at least one reading")
+        w = np.asarray(every, dtype=float)
+        f = np.linalg.norm(w[:, :3], axis=1)
+        if f.sum() <= 0:
+            return TouchWrench(w.mean(axis=0), float(len(w)))
+        return TouchWrench((f[:, None] * w).sum(axis=0) / f.sum(), float(f.sum() ** 2 / (f * f).sum()))
+
+
+@dataclass(frozen=True)
+class TouchWrench:
+    """A guarded stop's contact wrench (6,: N, N m, as the force on the arm, less the bias) and
+    how many readings' worth of noise averaging it carries (``WrenchNoise.averaged``)."""
+
+    wrench: np.ndarray
+    readings: float
+
 
 @dataclass(frozen=True)
 class WrenchNoise:
@@ -511,7 +554,8 @@ class WrenchNoise:
     force: float
     torque: float
     samples: int
-    averaged: int = 1          # a guarded stop's contact wrench is the mean of this many readings
+    averaged: float = 1        # a guarded stop's contact wrench is the mean of this many readings
+                               # (``ForceGuard.touch``: their effective count)
     bias_averaged: int = 0     # ... less a bias that is the mean of this many (0: a bias without noise)
 
     @property
@@ -524,6 +568,13 @@ class WrenchNoise:
     @property
     def exact(self) -> bool:
         return self.force == 0.0 and self.torque == 0.0
+
+    def at(self, readings: float | None) -> "WrenchNoise":
+        """This noise for a stop whose wrench averaged ``readings`` readings (its effective
+        count, ``ExecutionResult.contact_readings``; None: the ``averaged`` stated at connect)."""
+        if readings is None:
+            return self
+        return dataclasses.replace(self, averaged=float(readings))
 
     @classmethod
     def of(cls, readings, averaged: int = 1, bias_averaged: int = 0) -> "WrenchNoise":

@@ -457,7 +457,7 @@ def unreadable_touch(wrench, noise, fingers: FingerGeometry) -> str | None:
     spread = touch_spread(wrench, noise, fingers)
     if spread > fingers.tip_size / 2:
         fz = abs(float(np.asarray(wrench, dtype=float)[2]))
-        return (f"the wrench's noise ({noise.torque:.2f} N m, {noise.force:.1f} N per reading, {noise.averaged} "
+        return (f"the wrench's noise ({noise.torque:.2f} N m, {noise.force:.1f} N per reading, {noise.averaged:.0f} "
                 f"averaged less a bias of {noise.bias_averaged}) over the touch's {fz:.1f} N puts the touch "
                 f"within +-{spread * 1e3:.0f} mm, wider than "
                 f"half the {fingers.tip_size * 1e3:.0f} mm tip: not re-aimed from it")
@@ -501,21 +501,50 @@ class TouchShift:
                                         # really is from where the frame showed it
 
 
+def at_inner_edge(contact: float, spread: float, fingers: FingerGeometry) -> bool:
+    """Whether a tip's touch at ``contact`` (m, ``spread`` m uncertain) may have been its inner
+    edge: a tip the arm tilts (an arm that sags under load, as Baxter's does) meets a flat top
+    there first, wherever the object's edge lies under the tip."""
+    return abs(contact) - spread <= fingers.gap_open / 2
+
+
+def touched_edge(contact: float, spread: float, fingers: FingerGeometry, inner_before: int = 0) -> float:
+    """How far from the TCP (m, along the closing direction) the object's edge under the tip
+    that touched at ``contact`` (m, ``spread`` m uncertain) lies.
+
+    A rounded tip meets an edge under its inner half at the edge, and an edge beyond its middle
+    at its lowest point (the middle): the edge is taken at the contact, at most the middle, and
+    at least the tip's inner face (the tip stood on the object; a contact read inside it is the
+    noise's).  A touch at the tip's inner edge (``at_inner_edge``) says only that the edge lies
+    somewhere under the tip; after ``inner_before`` such touches of this tip that the grasp was
+    re-aimed from (each guess fell short: the tip met the top again), the guess steps out a
+    quarter tip each time, to the middle at most (never more than half a tip wrong)."""
+    half = fingers.gap_open / 2
+    middle = half + fingers.tip_size / 2
+    edge = min(max(abs(contact), half), middle)
+    if inner_before > 0 and at_inner_edge(contact, spread, fingers):
+        edge = max(edge, half + min(inner_before * fingers.tip_size / 4, fingers.tip_size / 2))
+    return edge
+
+
 def touch_shift(frame: RGBDFrame, grasp: TableGrasp, fingers: FingerGeometry, table_z: float,
-                contact: float, max_shift: float = MAX_TOUCH_SHIFT, spread: float = 0.0) -> TouchShift:
+                contact: float, max_shift: float = MAX_TOUCH_SHIFT, spread: float = 0.0,
+                inner_before: int = 0) -> TouchShift:
     """Re-aim ``grasp`` (in the frame's terms, as the finger check saw it) after its descent
     stopped on one finger's touch at ``contact`` (``touch_point``).
 
     A touch beyond the tip's outer face is a neighbour under the outside of the finger: the
     grasp moves away from it by the overlap, where the object leaves that much room inside the
     finger that touched.
-    Otherwise the touch tells where the object's edge on that side really is: at the contact, where the
-    edge lies under the tip's inner half (the rounded tip meets it there first), or beyond the
-    tip's middle, where the contact is its lowest point.  The frame put that edge ``room``
+    Otherwise the touch tells where the object's edge on that side really is (``touched_edge``):
+    at the contact, where the edge lies under the tip's inner half (the rounded tip meets it there
+    first), or the tip's middle, where the contact is its lowest point; further out where the
+    tip's inner edge has met the top again after ``inner_before`` re-aims.  The frame put that edge ``room``
     inside the pad's inner face; the difference is how far the object really is from where the
     frame (through ``T_base_camera``) shows it.  The grasp moves by that, and onto the middle
     of the object as the frame saw it between the pads, at most ``max_shift``.  ``spread`` (m):
-    the contact's uncertainty (``FingerGeometry.touched``).
+    the contact's uncertainty (``FingerGeometry.touched``).  ``inner_before``: this tip's touches
+    at its inner edge before, re-aimed from (``touched_edge``).
     """
     half = fingers.gap_open / 2
     side = 1.0 if contact > 0 else -1.0
@@ -537,7 +566,7 @@ def touch_shift(frame: RGBDFrame, grasp: TableGrasp, fingers: FingerGeometry, ta
         return TouchShift(float(-side * away), contact)
     if not math.isfinite(r_t):
         return TouchShift(None, contact, "the frame shows nothing under the finger that touched")
-    edge = min(abs(contact), half + fingers.tip_size / 2)
+    edge = touched_edge(contact, spread, fingers, inner_before)
     error = side * (edge - (half - r_t))                      # real edge - edge as seen
     centre = side * (r_o - r_t) / 2 if math.isfinite(r_o) else side * fingers.margin
     shift = error + centre

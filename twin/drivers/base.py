@@ -50,6 +50,9 @@ class ExecutionResult:
                                           # its torque about the TCP (N m), base frame, as the stop
                                           # fired (fx, fy, fz, tx, ty, tz), as the scene pushes on
                                           # the arm; None where not known
+    contact_readings: float | None = None # how many readings' worth of noise averaging that
+                                          # wrench carries (``twin.fidelity.ForceGuard.touch``);
+                                          # None: what the driver's ``wrench_noise`` states
 
 
 class Driver(abc.ABC):

@@ -732,10 +732,13 @@ class BaxterDriver(Driver):
             return guard.tripped
         return read
 
-    def _still_wrench(self, side: str, guard) -> tuple[float, ...]:
+    def _still_wrench(self, side: str, guard):
         """The touch's force (N) and torque about the TCP (N m), base frame, as the scene pushes
-        on the arm: the mean of ``wrench_average`` fresh endpoint wrenches with the arm held,
-        less the guard's bias; the torque moved from Baxter's endpoint to the TCP."""
+        on the arm (``twin.fidelity.TouchWrench``): ``wrench_average`` fresh endpoint wrenches
+        with the arm held and the ones that pressed before the stop, less the guard's bias
+        (``ForceGuard.touch``); the torque moved from Baxter's endpoint to the TCP."""
+        from twin.fidelity import TouchWrench
+
         n, out, last = int(self.options.wrench_average), [], None
         deadline = self.clock() + max(0.5, 4 * n / 100.0)
         while len(out) < n and self.clock() < deadline:
@@ -744,11 +747,12 @@ class BaxterDriver(Driver):
                 last = st
                 out.append(self._on_arm(st.msg))
             self.sleep(0.005)
-        w = guard.contact(np.mean(out, axis=0))
+        touch = guard.touch(out)
+        w = touch.wrench
         p = last.msg.pose.position
         p_tcp = self.kinematics[side].fk(self._measured(side, "position"))[:3, 3]
         t = w[3:] + np.cross(np.array([p.x, p.y, p.z], dtype=float) - p_tcp, w[:3])
-        return tuple(float(x) for x in np.concatenate([w[:3], t]))
+        return TouchWrench(np.concatenate([w[:3], t]), touch.readings)
 
     def wrench_readings(self, arm: str, seconds: float) -> np.ndarray:
         """Every fresh endpoint wrench of ``arm`` over ``seconds`` (n x 6: N, and N m about the
@@ -906,7 +910,10 @@ class BaxterDriver(Driver):
             log.info(msg)
         return BaxterExecutionResult(not stopped, sent_at[-1] - sent_at[0] if sent_at else 0.0, len(sent_at),
                                      max(err, e), [contact] if contact else [], msg, stopped_by_contact=pushed,
-                                     peak_force=peak, contact_wrench=wrench, achieved_rate_hz=rate,
+                                     peak_force=peak,
+                                     contact_wrench=None if wrench is None else tuple(float(x) for x in wrench.wrench),
+                                     contact_readings=None if wrench is None else wrench.readings,
+                                     achieved_rate_hz=rate,
                                      max_interval=max_iv,
                                      late_setpoints=late, settle_time=settle)
 

@@ -359,6 +359,7 @@ class GraspExecutive:
             note.why_not = "the robot did not say where the touch was"
             return reading
         noise = self.driver.wrench_noise(self.arm)
+        noise = noise.at(stopped.contact_readings) if noise is not None else None
         reading.contact = touch_point(stopped.contact_wrench, plan.seen.yaw, self.fingers)
         if reading.contact is not None:
             why = unreadable_touch(stopped.contact_wrench, noise, self.fingers)

@@ -27,7 +27,7 @@ import numpy as np
 
 from twin.camera import RGBDFrame
 from twin.drivers.base import ExecutionResult
-from twin.finger_clearance import centre_between_touches, half_way_back, side_shift, touch_shift
+from twin.finger_clearance import at_inner_edge, centre_between_touches, half_way_back, side_shift, touch_shift
 from twin.outcomes import Outcome
 from twin.perception.detector import Detection
 from twin.trajectory import TrajectoryError
@@ -102,6 +102,13 @@ class History:
         """The grasps the stuck candidate was tried at (as first planned, and as last re-aimed):
         another plan near them would meet the same (``FailureMemory.for_now``)."""
         return (self.candidate.grasp, self.last_plan.grasp)
+
+    def inner_edge_touches(self, contact: float, fingers) -> int:
+        """How many touches before the newest one of this candidate met the same tip as
+        ``contact`` at its inner edge (``finger_clearance.at_inner_edge``) and were re-aimed from."""
+        return sum(1 for t in self.candidate_notes()[:-1]
+                   if t.re_aimed and t.contact is not None and t.contact * contact > 0
+                   and at_inner_edge(t.contact, t.spread, fingers))
 
     def both_fingers_touched(self, fingers) -> bool:
         """Both fingers' tips have touched the object's top in this attempt's descents."""
@@ -183,7 +190,8 @@ class TouchReAim:
 
     def next_plan(self, out: PassOutcome, history: History, ex: "GraspExecutive") -> GraspPlan | None:
         plan, note = history.last_plan, out.touch.note
-        t = touch_shift(plan.frame, plan.seen, ex.fingers, plan.table_here, out.touch.contact, spread=note.spread)
+        t = touch_shift(plan.frame, plan.seen, ex.fingers, plan.table_here, out.touch.contact, spread=note.spread,
+                        inner_before=history.inner_edge_touches(out.touch.contact, ex.fingers))
         if t.error is not None:
             note.set_error(t.error)
         if t.shift is None:

@@ -16,7 +16,7 @@ from twin.camera import RGBDFrame
 from twin.sim.camera import SimCamera
 from twin.config import ConfigError, SetupConfig
 from twin.drivers.base import FORWARDED_VERBS, SETTLE_TOLERANCE, Driver, DriverError, ExecutionResult
-from twin.fidelity import Fidelity, ForceGuard, GuardSettings, Sag, WrenchNoise, WrenchSensor
+from twin.fidelity import Fidelity, ForceGuard, GuardSettings, Sag, TouchWrench, WrenchNoise, WrenchSensor
 from twin.ik import Kinematics
 from twin.outcomes import Contact
 from twin.sim.world import World
@@ -283,13 +283,14 @@ class SimBaxter(Driver):
                     # touch (pressing at about the guard's force), then (the twin's stand-in for a
                     # compliant arm that gives way) off the contact to the last pose without it.
                     self._hold_still(arm, self._true_q(arm))
-                    wrench = self._still_wrench(arm, guard)
+                    touch = self._still_wrench(arm, guard)
                     self._halt(arm, q_free, guard)
                     n = min(sent, len(setpoints))
                     return ExecutionResult(False, n * dt, n, err, sorted(collisions, key=str),
                                            f"stopped by contact: {level:.1f} N > {stop_force:g} N ({touched})",
                                            stopped_by_contact=True, peak_force=guard.peak,
-                                           contact_wrench=tuple(float(x) for x in wrench))
+                                           contact_wrench=tuple(float(x) for x in touch.wrench),
+                                           contact_readings=touch.readings)
             q = self._true_q(arm) if q is None else q
             off = float(np.max(np.abs(q - sp.positions)))
             if i < n_planned:
@@ -388,9 +389,9 @@ class SimBaxter(Driver):
             return False
         return s.update(self.world.time, self.contact_wrench(arm), self._true_q(arm) if q is None else q)
 
-    def _still_wrench(self, arm: str, guard: ForceGuard) -> np.ndarray:
-        """The contact's wrench with the arm held still: the mean of ``average_samples`` readings
-        less the guard's bias."""
+    def _still_wrench(self, arm: str, guard: ForceGuard) -> TouchWrench:
+        """The contact's wrench: ``average_samples`` readings with the arm held still and the
+        ones that pressed before the stop, less the guard's bias (``ForceGuard.touch``)."""
         sensor, readings = self._sensors[arm], []
         limit = 4 * self.guard_settings.average_samples * int(round(1 / (sensor.model.rate_hz * self.world.scene.time_step)) or 1)
         for _ in range(limit):
@@ -399,7 +400,7 @@ class SimBaxter(Driver):
                 readings.append(sensor.on_arm(sensor.latest))
                 if len(readings) >= self.guard_settings.average_samples:
                     break
-        return guard.contact(np.mean(readings, axis=0))
+        return guard.touch(readings)
 
     #: m, clearances to the camera's housing up to this are tracked (``camera_clearance``).
     CAMERA_WATCH_DISTANCE = 0.5
