@@ -40,6 +40,7 @@ from twin import transforms as tf
 from twin.camera import RGBDFrame
 from twin.config import REAL_ROBOT_SPEED_SCALE, ArmConfig, ConfigError, RobotConfig, SetupConfig
 from twin.drivers.base import SETTLE_TOLERANCE, START_TOLERANCE, Driver, DriverError, ExecutionResult
+from twin.fidelity import ForceGuard, GuardSettings, TouchWrench, WrenchNoise
 from twin.outcomes import Contact
 from twin.watchdog import Watchdog
 
@@ -707,8 +708,6 @@ class BaxterDriver(Driver):
         return -v if self.options.wrench == "by_arm" else v
 
     def _guard_settings(self):
-        from twin.fidelity import GuardSettings
-
         o = self.options
         return GuardSettings(samples=int(o.guard_samples), max_age=o.wrench_max_age,
                              average_samples=int(o.wrench_average))
@@ -732,13 +731,11 @@ class BaxterDriver(Driver):
             return guard.tripped
         return read
 
-    def _still_wrench(self, side: str, guard):
+    def _still_wrench(self, side: str, guard: ForceGuard) -> TouchWrench:
         """The touch's force (N) and torque about the TCP (N m), base frame, as the scene pushes
         on the arm (``twin.fidelity.TouchWrench``): ``wrench_average`` fresh endpoint wrenches
         with the arm held and the ones that pressed before the stop, less the guard's bias
         (``ForceGuard.touch``); the torque moved from Baxter's endpoint to the TCP."""
-        from twin.fidelity import TouchWrench
-
         n, out, last = int(self.options.wrench_average), [], None
         deadline = self.clock() + max(0.5, 4 * n / 100.0)
         while len(out) < n and self.clock() < deadline:
@@ -783,8 +780,6 @@ class BaxterDriver(Driver):
         """Each arm's endpoint wrench standing still over one ``noise_window`` s: its noise (None:
         not measured, or too few messages came), its bias logged, as ``python -m twin.wrenchcheck``
         reports them."""
-        from twin.fidelity import WrenchNoise
-
         window = self.options.noise_window
         sides = list(self.robot.arms)
         if window <= 0:
@@ -820,8 +815,6 @@ class BaxterDriver(Driver):
                               "or held back")
 
     def _stream_guarded(self, side, setpoints, dt, stop_force=None, rebias_at=0) -> BaxterExecutionResult:
-        from twin.fidelity import ForceGuard
-
         names = self.robot.arm(side).joints
         o = self.options
         limits = o.tracking_limits(self.robot.arm(side), self.speed_scale)
@@ -1125,8 +1118,6 @@ class BaxterDriver(Driver):
             self._configure(arm, pct, min(self.options.holding_force, pct))
             abort = None
             if stop_force is not None:
-                from twin.fidelity import ForceGuard
-
                 guard = ForceGuard(stop_force, self._guard_settings())
                 read = self._wrench_reader(side, guard, check_age=True)
 
