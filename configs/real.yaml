@@ -44,7 +44,8 @@ executive:                   # twin.config.ExecutiveSettings: the guards, the re
                              # twin.wrenchcheck --config configs/real.yaml writes 2 (and driver.wrench)
                              # when the check passes (docs/real_robot.md, "The first day")
   second_tries: 1            # after both fingers touched, or a push moved the object: another candidate
-  recoveries: {touch_reaim: true, centring: true, side_push: true, next_candidate: true, look_again: true}
+  recoveries: {touch_reaim: true, centring: true, side_push: true, next_candidate: true, look_again: true,
+               turn_after_empty_close: true}
   shake_amplitude: 0.02       # m: after the lift, sideways moves this far and back, along the gripper's
   shake_moves: 4              # y then x axis, before the hold and the judge (0 moves: no shake)
 camera:

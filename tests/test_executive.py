@@ -331,7 +331,7 @@ def test_a_touch_not_re_aimed_from_tries_the_next_candidate_then_a_fresh_look(se
 
 
 def test_a_descent_that_pushed_the_object_away_looks_again(setup_config):
-    """``LookAgain``: a light cube under the outside of one finger is pushed along the table below
+    """``LookAgain`` (``TurnAfterEmptyClose``, asked first, switched off): a light cube under the outside of one finger is pushed along the table below
     the guard and the fingers close on nothing; the object has moved, so a fresh frame is taken
     and its best candidate (where the cube is now) tried, once: two closes, so whatever the
     second one did, no success on the first close.  Switched off, the attempt ends as it was,
@@ -348,7 +348,8 @@ def test_a_descent_that_pushed_the_object_away_looks_again(setup_config):
                 w.remove_objects()
                 start = placed_top(w, cube, (0.65, -0.20), 0.0)
                 det = PoseDetector(w, "toy_cube", [(0.035, 0.0, 0.0, 0.046)], [(0.0, 0.0, 0.0, 0.046)])
-                config = ExecutiveConfig(finger_check=False, recoveries=RecoverySettings(look_again=look))
+                config = ExecutiveConfig(finger_check=False,
+                                         recoveries=RecoverySettings(look_again=look, turn_after_empty_close=False))
                 with GraspExecutive(d, det, setup_config.driver.arm, w.table_top_z, setup_config.workspace,
                                     config=config) as ex:
                     r = ex.attempt(TwinJudge(w, "toy_cube"))
@@ -367,6 +368,47 @@ def test_a_descent_that_pushed_the_object_away_looks_again(setup_config):
                     assert det.calls == 1 and len(descents) == 1 and r.details.next_candidate is None
                     assert r.outcome == "no_contact", r.message
                     assert r.details.closes == 1 and not r.first_close_success
+
+
+@pytest.mark.parametrize("turn", [True, False])
+def test_an_empty_close_with_no_touch_looks_again_with_the_grasp_turned_a_quarter(setup_config, tmp_path, turn):
+    """``TurnAfterEmptyClose`` as a calibration error makes it: the camera pose 28 mm off in base
+    x, every frame's grasp closing along base y, so the error lies across the closing direction:
+    the pads come down beside the jar, no tip on its top, and close on nothing.  A fresh frame;
+    its candidate, at the failed grasp and its yaw (within ``EMPTY_CLOSE_RADIUS`` and
+    ``avoid_turn``), is not tried as proposed but turned a quarter (closing along base x: the
+    error now along the closing direction, where a tip lands on the jar's top and the touch
+    re-aims).  Switched off, every close is along base y and fails."""
+    from scripted import PoseDetector
+    from twin.config import RecoverySettings
+
+    setup = _calibrated_off(setup_config, tmp_path, 0.028)
+    jar = load_object_set("set1").get("spice_jar")
+    with World(setup.robot, setup.scene) as w:
+        d = create_driver(setup, world=w)
+        with d:
+            d.gripper_calibrate(setup.driver.arm)
+            placed_top(w, jar, (0.65, -0.20), 0.0)
+            det = PoseDetector(w, "spice_jar", [(0.0, 0.0, math.pi / 2, 0.046)], T_true=setup.true_extrinsics().matrix)
+            config = ExecutiveConfig.from_settings(setup.executive)
+            config = dataclasses.replace(config, recoveries=RecoverySettings(turn_after_empty_close=turn))
+            with GraspExecutive(d, det, setup.driver.arm, w.table_top_z, setup.workspace, config=config) as ex:
+                r = ex.attempt(TwinJudge(w, "spice_jar"))
+    descents = [m for m in r.details.motions if m.motion == "descent"]
+    assert not descents[0].stopped_by_contact, r.details.motions        # no touch on the first way down
+    if not turn:
+        # (the pads may graze the jar's flank: ``LookAgain`` then retries a fresh frame as proposed)
+        assert r.outcome == "no_contact", r.message
+        again = r.details.next_candidate
+        assert again is None or "turned" not in again.to_dict(), again
+        assert abs(math.cos(math.radians(r.grasp_base.yaw_deg))) < math.sin(math.radians(20)), r.grasp_base
+        return
+    assert det.calls == 2 and r.details.closes == 2, r.message           # a fresh frame, a second close
+    assert r.details.next_candidate.to_dict() == {"index": 0, "looked_again": True, "turned": True}
+    # the grasp carried out last closes along base x, a quarter from the proposed base y
+    assert abs(math.cos(math.radians(r.grasp_base.yaw_deg))) > math.cos(math.radians(20)), r.grasp_base
+    assert any(t.re_aimed for t in r.details.touches or []), r.details.touches
+    assert not r.first_close_success
 
 
 @pytest.mark.parametrize("offset, expected", [(0.012, "moved"), pytest.param(0.0, "as is", marks=pytest.mark.slow)])

@@ -584,6 +584,8 @@ class RecoverySettings:
     side_push: bool = True             # a push from the side: moved along the push
     next_candidate: bool = True        # both fingers touched: the frame's next candidate
     look_again: bool = True            # the touches or the descent moved the object: a fresh frame
+    turn_after_empty_close: bool = True   # the fingers closed on nothing, no tip touched: a fresh
+                                       # frame, the grasp there turned a quarter
 
 
 @dataclass(frozen=True)

@@ -137,10 +137,11 @@ class GraspExecutive:
             det.timings_ms["total"] += mask_ms
         return seen, det
 
-    def plan(self, frame: RGBDFrame, detection: Detection, start: int = 0) -> tuple[GraspPlan | None, list[Rejection]]:
+    def plan(self, frame: RGBDFrame, detection: Detection, start: int = 0,
+             turn_failed: bool = False) -> tuple[GraspPlan | None, list[Rejection]]:
         """The first candidate from ``start`` on that can be carried out from where the arm is
-        (``Planner.plan``), and the candidates rejected before it."""
-        return self.planner.plan(frame, detection, self.driver.joint_positions(self.arm), start)
+        (``Planner.plan``, ``turn_failed`` as there), and the candidates rejected before it."""
+        return self.planner.plan(frame, detection, self.driver.joint_positions(self.arm), start, turn_failed)
 
     # ------------------------------------------------------------------ one attempt
     def attempt(self, judge: SuccessJudge) -> AttemptResult:

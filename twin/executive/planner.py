@@ -96,6 +96,7 @@ class FailureMemory:
     def __init__(self, radius: float, turn: float):
         self.radius, self.turn = radius, turn
         self.failed: list[tuple[float, float, float]] = []     # (x, y, yaw rad), base frame
+        self._for_now: list[tuple[float, float, float, float]] = []   # (x, y, yaw, radius m)
 
     def remember(self, x: float, y: float, yaw: float) -> None:
         self.failed.append((x, y, yaw))
@@ -104,19 +105,23 @@ class FailureMemory:
         self.failed.clear()
 
     @contextlib.contextmanager
-    def for_now(self, *grasps: TableGrasp):
-        """Remember ``grasps`` until the ``with`` block ends."""
-        n = len(self.failed)
-        self.failed += [(float(g.position[0]), float(g.position[1]), float(g.yaw)) for g in grasps]
+    def for_now(self, *grasps: TableGrasp, radius: float | None = None):
+        """Remember ``grasps`` until the ``with`` block ends, each for candidates within
+        ``radius`` (default ``avoid_radius``) of it."""
+        n, r = len(self._for_now), self.radius if radius is None else radius
+        self._for_now += [(float(g.position[0]), float(g.position[1]), float(g.yaw), r) for g in grasps]
         try:
             yield
         finally:
-            del self.failed[n:]
+            del self._for_now[n:]
+
+    def __bool__(self) -> bool:
+        return bool(self.failed or self._for_now)
 
     def near(self, g: TableGrasp) -> bool:
-        for x, y, yaw in self.failed:
+        for x, y, yaw, radius in [(*f, self.radius) for f in self.failed] + self._for_now:
             turn = abs((g.yaw - yaw + math.pi / 2) % math.pi - math.pi / 2)
-            if math.hypot(g.position[0] - x, g.position[1] - y) <= self.radius and turn <= self.turn:
+            if math.hypot(g.position[0] - x, g.position[1] - y) <= radius and turn <= self.turn:
                 return True
         return False
 
@@ -150,11 +155,13 @@ class Planner:
         self.kin, self.arm_cfg, self.config, self.fingers = kin, arm_cfg, config, fingers
         self.table_z, self.workspace, self.speed_scale, self.memory = table_z, workspace, speed_scale, memory
 
-    def plan(self, frame: RGBDFrame, detection: Detection, q_now: np.ndarray,
-             start: int = 0) -> tuple[GraspPlan | None, list[Rejection]]:
+    def plan(self, frame: RGBDFrame, detection: Detection, q_now: np.ndarray, start: int = 0,
+             turn_failed: bool = False) -> tuple[GraspPlan | None, list[Rejection]]:
         """The first candidate (best quality first, from ``start`` on) that passes the filters
         and can be planned; only where none can, the first of those refused for their fingers
-        or a failure, turned a quarter where that is clear.
+        or a failure, turned a quarter where that is clear.  ``turn_failed``: a candidate
+        refused for a failure near it is tried turned a quarter at once, before the candidates
+        after it (the failure says that way does not hold it, not that the place is wrong).
 
         Returns:
             (the plan or None, the rejected candidates).
@@ -168,6 +175,10 @@ class Planner:
             if cand is None:
                 continue
             g, moved = self._filtered(cand, frame, rejected, turned_ones)
+            if g is None and turn_failed and turned_ones and turned_ones[-1][0] is cand \
+                    and turned_ones[-1][1] == "failed_before":
+                turned_ones.pop()
+                g, moved = self._turned(frame, cand, "failed_before") or (None, None)
             if g is None:
                 continue
             plan = self.plan_motions(cand, g, moved, q_now, frame, rejected)
@@ -221,7 +232,7 @@ class Planner:
                 return None, None
             if ref.shift or ref.turn or ref.across:
                 moved, g = finger_move(ref), ref.grasp
-        if self.memory.failed and self.memory.near(g):
+        if self.memory and self.memory.near(g):
             rejected.append(Rejection(cand.index, RejectReason.FAILED_BEFORE,
                                       f"{FAILED_BEFORE} (within {c.avoid_radius * 1e3:.0f} mm and "
                                       f"{math.degrees(c.avoid_turn):.0f} deg)"))

@@ -154,16 +154,23 @@ class TouchNote:
 @dataclass(frozen=True)
 class NextCandidate:
     """The attempt tried another candidate: the frame's next one (``index``), a fresh frame's
-    best (``looked_again``), or none, and why not."""
+    best (``looked_again``; ``turned``: turned a quarter from the grasp that closed on nothing),
+    or none, and why not."""
 
     index: int | None = None
     looked_again: bool = False
     why_not: str | None = None
+    turned: bool = False
 
     def to_dict(self) -> dict:
         if self.index is None:
             return {"why_not": self.why_not}
-        return {"index": self.index, "looked_again": True} if self.looked_again else {"index": self.index}
+        d = {"index": self.index}
+        if self.looked_again:
+            d["looked_again"] = True
+        if self.turned:
+            d["turned"] = True
+        return d
 
 
 @dataclass(frozen=True)

@@ -13,8 +13,10 @@ Two kinds, by where the arm is when they run:
   ``SidePush``.  Each moves the arm straight up and re-plans the same candidate moved along its
   closing direction.
 * after the outcome (the arm back at neutral; budget ``second_tries`` per attempt):
-  ``TryNextCandidate`` (both fingers touched: the object does not fit that way) and ``LookAgain``
-  (the touches or a descent moved the object: a fresh frame).
+  ``TryNextCandidate`` (both fingers touched: the object does not fit that way),
+  ``TurnAfterEmptyClose`` (the fingers closed on nothing though no tip touched: the frame was
+  off across the closing direction; a fresh frame, the grasp there turned a quarter) and
+  ``LookAgain`` (the touches or a descent moved the object: a fresh frame).
 """
 from __future__ import annotations
 
@@ -34,7 +36,7 @@ from twin.trajectory import TrajectoryError
 
 from .planner import Candidate, GraspPlan
 from .records import AttemptDetails, NextCandidate, TouchNote
-from .settings import NEXT_CANDIDATE_REJECTIONS
+from .settings import EMPTY_CLOSE_RADIUS, NEXT_CANDIDATE_REJECTIONS
 
 if TYPE_CHECKING:
     from .executive import GraspExecutive
@@ -274,9 +276,41 @@ class LookAgain:
         return None
 
 
+class TurnAfterEmptyClose:
+    """The fingers closed on nothing and no tip touched the object's top on the way down.  An
+    object off the grasp along the closing direction by more than the open pads' room would
+    have met a tip (a touch, re-aimed from), so the frame was most likely off *across* it, where
+    no touch can tell: the pads came down beside the object, or on a chord of a round one,
+    which the close squeezed out sideways (a calibration error does this).  A descent that
+    pushed something on the way down (``PassOutcome.pushed``) may have grazed the object's flank
+    the same way.  A fresh frame (the object may have moved), and its candidates within
+    ``EMPTY_CLOSE_RADIUS`` and ``avoid_turn`` of the failed grasp turned a quarter
+    (``Planner.plan``'s ``turn_failed``): the error then lies along the closing direction,
+    where the touch finds it.  One the frame shows would not fit turned is skipped; candidates
+    elsewhere are tried as proposed.  Asked before ``LookAgain``, which (where this one is
+    switched off) retries a pushed empty close's fresh frame as proposed."""
+
+    name, at_touch = "turn_after_empty_close", False
+
+    def applies(self, out: PassOutcome, history: History, ex: "GraspExecutive") -> bool:
+        return out.outcome is Outcome.NO_CONTACT
+
+    def next_plan(self, out: PassOutcome, history: History, ex: "GraspExecutive") -> GraspPlan | None:
+        frame, det = ex.perceive()
+        with ex.memory.for_now(history.last_plan.grasp, radius=EMPTY_CLOSE_RADIUS):
+            again, rejected = ex.plan(frame, det, turn_failed=True)
+        if again is None:
+            history.details.next_candidate = NextCandidate(
+                why_not="; ".join(str(r) for r in rejected[-NEXT_CANDIDATE_REJECTIONS:]) or "no candidate in a fresh look")
+            return None
+        turned = again.moved is not None and again.moved.quarter_because is not None
+        history.details.next_candidate = NextCandidate(again.index, looked_again=True, turned=turned)
+        return again
+
 
 #: The recoveries in the order they are asked: the more particular first.
-RECOVERIES: tuple[Recovery, ...] = (CentreBetweenTouches(), TouchReAim(), SidePush(), TryNextCandidate(), LookAgain())
+RECOVERIES: tuple[Recovery, ...] = (CentreBetweenTouches(), TouchReAim(), SidePush(), TryNextCandidate(),
+                                    TurnAfterEmptyClose(), LookAgain())
 
 
 class RecoveryLoop:

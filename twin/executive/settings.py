@@ -12,6 +12,10 @@ TURNED_MAX_TURN = math.radians(20.0)
 #: Surface points of the object a candidate turned a quarter must hold between its pads (``refine``'s
 #: ``min_between``, asked of the turned pose as it is too).
 TURNED_MIN_BETWEEN = 5
+#: m: after the fingers closed on nothing with no touch on the way down, a fresh frame's candidate
+#: this near the grasp (and within ``avoid_turn`` of its yaw) is tried turned a quarter: the close
+#: may have pushed the object this far across (``recoveries.TurnAfterEmptyClose``).
+EMPTY_CLOSE_RADIUS = 0.03
 #: m: a table seen in the frame within this of the configured height is taken as the configured one.
 TABLE_SEEN_TOLERANCE = 1e-3
 #: m: a descent whose slow stretch starts less than this below the pre-grasp is one slow line.
