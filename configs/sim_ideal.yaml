@@ -12,7 +12,7 @@ driver:
 executive:                   # twin.config.ExecutiveSettings: the guards, the recoveries, the shake
   guard_force: 15            # N: the descent and the close (until the fingers grip) stop above this
                              # contact force, as on the real robot (null: off)
-  touch_retries: 2           # a descent stopped by one finger on the object's top: re-aimed from the
+  touch_retries: 3           # a descent stopped by one finger on the object's top: re-aimed from the
                              # wrench and tried again this often (0: reported blocked at once)
   second_tries: 1            # after both fingers touched, or a push moved the object: another candidate
   recoveries: {touch_reaim: true, centring: true, side_push: true, next_candidate: true, look_again: true,

@@ -79,12 +79,12 @@ def test_setup_file(setup_config, tmp_path):
     bad.write_text(text.replace("calibration/d435.yaml", "calibration/missing.yaml"))
     with pytest.raises(ConfigError, match="missing.yaml not found"):
         SetupConfig.from_yaml(bad)
-    assert s.executive.touch_retries == 2 and s.executive.guard_force == 15.0
+    assert s.executive.touch_retries == 3 and s.executive.guard_force == 15.0
     for retries in ("-1", "1.5", "yes", "9"):
-        bad.write_text(text.replace("touch_retries: 2", f"touch_retries: {retries}"))
+        bad.write_text(text.replace("touch_retries: 3", f"touch_retries: {retries}"))
         with pytest.raises(ConfigError, match=r"s\.yaml: executive: touch_retries must be a whole number from 0 to 5"):
             SetupConfig.from_yaml(bad)
-    bad.write_text(text.replace("touch_retries: 2", "touch_retries: 0"))
+    bad.write_text(text.replace("touch_retries: 3", "touch_retries: 0"))
     assert SetupConfig.from_yaml(bad).executive.touch_retries == 0
     bad.write_text(text.replace("recoveries: {touch_reaim: true", "recoveries: {touch_reaim: false"))
     assert SetupConfig.from_yaml(bad).executive.recoveries.touch_reaim is False

@@ -76,7 +76,7 @@ def test_the_check_passes_on_the_emulated_baxter_and_writes_sign_and_retries(ros
     try:
         config = tmp_path / "real.yaml"
         config.write_text((REPO / "configs" / "emulated.yaml").read_text().replace("../", f"{REPO}/")
-                          .replace("touch_retries: 2 ", "touch_retries: 0 "))
+                          .replace("touch_retries: 3 ", "touch_retries: 0 "))
         assert yaml.safe_load(config.read_text())["executive"]["touch_retries"] == 0
         rc, out = _check(ros_master, config)
     finally:
@@ -85,7 +85,7 @@ def test_the_check_passes_on_the_emulated_baxter_and_writes_sign_and_retries(ros
     assert "the wrench check passed" in out and "sign: on_arm" in out
     assert out.count("ok   push") == 3
     doc = yaml.safe_load(config.read_text())
-    assert doc["driver"]["wrench"] == "on_arm" and doc["executive"]["touch_retries"] == 2
+    assert doc["driver"]["wrench"] == "on_arm" and doc["executive"]["touch_retries"] == 3
     assert "# wrench and tried again this often" in config.read_text()      # the file's comments stay
 
 

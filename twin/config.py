@@ -556,7 +556,7 @@ REAL_ROBOT_SPEED_SCALE = 0.3
 #: soon as the contact force on the arm and gripper exceeds it.
 DEFAULT_GUARD_FORCE = 15.0
 #: ``executive.touch_retries`` when a setup file leaves it out.
-DEFAULT_TOUCH_RETRIES = 2
+DEFAULT_TOUCH_RETRIES = 3
 #: ``executive.touch_force`` when a setup file leaves it out (N).
 DEFAULT_TOUCH_FORCE = 4.0
 #: The most ``touch_retries`` and ``second_tries`` a setup file may ask for.

@@ -17,7 +17,7 @@ connects read-only: it never moves the arm; enable the robot first):
    ``MAX_LEVER``): only then does the re-aim's contact point mean anything.
 
 When all of it holds, the setup file gets ``driver.wrench`` (the sign found) and
-``executive.touch_retries: 2`` (``configs/real.yaml`` ships with 0: a descent stopped on an
+``executive.touch_retries: 3`` (``configs/real.yaml`` ships with 0: a descent stopped on an
 object's top is reported blocked until this check has passed); otherwise nothing is written and
 the check says what it saw.  ``--operator emulator`` lets the twin emulating Baxter push
 (``/twin/emulator/push``), for rehearsing and for the tests.
@@ -36,7 +36,7 @@ from typing import Callable
 
 import numpy as np
 
-from twin.config import ConfigError, SetupConfig, write_setting
+from twin.config import DEFAULT_TOUCH_RETRIES, ConfigError, SetupConfig, write_setting
 
 log = logging.getLogger(__name__)
 
@@ -50,8 +50,8 @@ MIN_PUSH = 3.0
 MIN_ALIGNMENT = 0.85
 #: m: the torque about the TCP over the force, at most this: the push was at the finger tips.
 MAX_LEVER = 0.04
-#: ``executive.touch_retries`` written once the check has passed.
-TOUCH_RETRIES_CHECKED = 2
+#: ``executive.touch_retries`` written once the check has passed (the simulated twin's default).
+TOUCH_RETRIES_CHECKED = DEFAULT_TOUCH_RETRIES
 
 
 @dataclass
