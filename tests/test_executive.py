@@ -370,7 +370,7 @@ def test_a_descent_that_pushed_the_object_away_looks_again(setup_config):
                     assert r.details.closes == 1 and not r.first_close_success
 
 
-@pytest.mark.parametrize("turn", [True, False])
+@pytest.mark.parametrize("turn", [True, pytest.param(False, marks=pytest.mark.slow)])
 def test_an_empty_close_with_no_touch_looks_again_with_the_grasp_turned_a_quarter(setup_config, tmp_path, turn):
     """``TurnAfterEmptyClose`` as a calibration error makes it: the camera pose 28 mm off in base
     x, every frame's grasp closing along base y, so the error lies across the closing direction:
