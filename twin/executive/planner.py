@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import itertools
 import math
 from dataclasses import dataclass, field
 
@@ -115,11 +116,9 @@ class FailureMemory:
         finally:
             del self._for_now[n:]
 
-    def __bool__(self) -> bool:
-        return bool(self.failed or self._for_now)
-
     def near(self, g: TableGrasp) -> bool:
-        for x, y, yaw, radius in [(*f, self.radius) for f in self.failed] + self._for_now:
+        remembered = ((x, y, yaw, self.radius) for x, y, yaw in self.failed)
+        for x, y, yaw, radius in itertools.chain(remembered, self._for_now):
             turn = abs((g.yaw - yaw + math.pi / 2) % math.pi - math.pi / 2)
             if math.hypot(g.position[0] - x, g.position[1] - y) <= radius and turn <= self.turn:
                 return True
@@ -232,7 +231,7 @@ class Planner:
                 return None, None
             if ref.shift or ref.turn or ref.across:
                 moved, g = finger_move(ref), ref.grasp
-        if self.memory and self.memory.near(g):
+        if self.memory.near(g):
             rejected.append(Rejection(cand.index, RejectReason.FAILED_BEFORE,
                                       f"{FAILED_BEFORE} (within {c.avoid_radius * 1e3:.0f} mm and "
                                       f"{math.degrees(c.avoid_turn):.0f} deg)"))
