@@ -164,6 +164,9 @@ def _wait_for_lines(manifest: Path, n: int, proc, timeout: float = 120.0) -> Non
     pytest.fail(f"no {n} scenes in {timeout} s")
 
 
+# Slow (half a minute: two datagen runs in their own processes, one killed): the default run keeps
+# the in-process guarantees (a task that kills every worker is reported, workers set up once).
+@pytest.mark.slow
 @needs_ray
 @pytest.mark.skipif(not Path("/proc").is_dir(), reason="finds Ray's workers in /proc")
 def test_a_killed_worker_and_a_killed_caller_lose_no_scene_and_write_none_twice(reference, tmp_path):
@@ -257,6 +260,9 @@ def test_the_mount_sweep_on_ray_is_the_same_attempt_by_attempt(local_ray, tmp_pa
             assert x == y
 
 
+# Slow (a quarter of a minute: a trial on Ray and one here); datagen and densify on Ray stay in
+# the default run.
+@pytest.mark.slow
 @needs_ray
 def test_the_simulated_grasp_trial_on_ray_gives_the_same_outcomes(local_ray, reference, tmp_path, capsys):
     from twin import evaluate

@@ -118,6 +118,9 @@ def _calibrated_off(setup_config, tmp_path, dx):
     return SetupConfig.from_yaml(tmp_path / "off_setup.yaml")
 
 
+# Slow (the default run re-aims from a touch in the test above, and drives a calibration error
+# through the touch in the quarter-turn test below): TouchReAim with the error where it arises.
+@pytest.mark.slow
 def test_a_calibration_error_is_felt_by_the_touch_and_re_aimed(setup_config, tmp_path):
     """``TouchReAim`` as the robot meets it: the camera pose 12 mm off, the frame shows the jar
     12 mm from where it is; the finger check finds the grasp clear in the frame, a tip lands on the

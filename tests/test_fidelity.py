@@ -306,10 +306,11 @@ def test_the_driver_measures_the_wrench_noise_at_connect(baxter_twin):
     assert n.torque == pytest.approx(m.noise_torque, rel=0.35)
 
 
-def test_fifty_guarded_descents_in_free_space_never_stop(baxter_twin):
+@pytest.mark.parametrize("n", [12, pytest.param(50, marks=pytest.mark.slow)])
+def test_guarded_descents_in_free_space_never_stop(baxter_twin, n):
     """The descent as the executive plans it (a fast stretch, then the slow guarded one with the
-    bias taken afresh), 50 times over the empty table with the model's noise, bias and drift:
-    not one stops on the wrench alone."""
+    bias taken afresh), ``n`` times over the empty table with the model's noise, bias and drift:
+    not one stops on the wrench alone (12 in the default run, 50 among the slow tests)."""
     from twin.executive.planner import plan_guarded, straight_line
     from twin.executive.settings import ExecutiveConfig
     from twin.ik import top_down_pose
@@ -321,7 +322,7 @@ def test_fifty_guarded_descents_in_free_space_never_stop(baxter_twin):
     rng = np.random.default_rng(5)
     stops = []
     top = w.table_top_z + 0.10
-    for k in range(50):
+    for k in range(n):
         xy = np.array([rng.uniform(0.62, 0.72), rng.uniform(-0.30, -0.15)])
         pre, split, low = (np.r_[xy, top + 0.08], np.r_[xy, top + 0.015], np.r_[xy, top - 0.005])
         yaw = 0.0 if k % 2 == 0 else math.pi / 2

@@ -37,6 +37,7 @@ twin's driver and preview (simulation) through the ``"module:Class"`` strings of
 imported when a setup selects them; no import statement of it may reach the simulation.
 """
 import ast
+import functools
 import re
 import subprocess
 import sys
@@ -176,16 +177,27 @@ def _imports(name: str, path: Path, tree: ast.AST, known) -> list[tuple[str, str
     return out
 
 
-def import_edges() -> list[Edge]:
-    """Every import edge between the project's modules (self-imports left out)."""
+@functools.lru_cache(maxsize=None)
+def _tree(path: Path) -> ast.AST:
+    """``path`` parsed, once per test process (the tests below all read every source)."""
+    return ast.parse(path.read_text(), str(path))
+
+
+@functools.lru_cache(maxsize=None)
+def _import_edges() -> tuple[Edge, ...]:
     modules = _modules()
     edges = set()
     for name, path in modules.items():
-        tree = ast.parse(path.read_text(), str(path))
+        tree = _tree(path)
         for target, kind, line in _imports(name, path, tree, lambda t: t in modules):
             if target != name:
                 edges.add(Edge(name, target, kind, line))
-    return sorted(edges, key=lambda e: (e.source, e.target, e.line, e.kind))
+    return tuple(sorted(edges, key=lambda e: (e.source, e.target, e.line, e.kind)))
+
+
+def import_edges() -> list[Edge]:
+    """Every import edge between the project's modules (self-imports left out)."""
+    return list(_import_edges())
 
 
 def import_graph() -> dict[str, set[str]]:
@@ -294,7 +306,7 @@ def pybullet_imports() -> list[tuple[str, str, int]]:
 
     out = []
     for name, path in _modules().items():
-        tree = ast.parse(path.read_text(), str(path))
+        tree = _tree(path)
         skip = _type_checking_lines(tree)
         for node in ast.walk(tree):
             if getattr(node, "lineno", None) in skip:

@@ -81,17 +81,33 @@ def test_batch_norms_fold_into_the_convolutions_exactly():
             assert float((a - b).abs().max()) < 1e-4
 
 
+def _timings_favour(monkeypatch, sparse_wins: bool):
+    """Every layer's sparse version times 1 ms and its dense one 2 ms (``sparsify`` times
+    ``lambda: s(x)`` against ``lambda: m(x)``), and the whole model wins or loses as asked: the
+    plan that a machine's timings would give, without the seconds of timing."""
+    sk._MEASURED.clear()
+    monkeypatch.setattr(sk, "_median_ms", lambda fn, runs, warmup=2: 1.0 if "s" in fn.__code__.co_freevars else 2.0)
+    monkeypatch.setattr(sk, "faster_whole", lambda *a, **k: sparse_wins)
+
+
 @needs_kernel
 @pytest.mark.parametrize("name,k", [pytest.param("sparse-grconvnet", 0.1, marks=pytest.mark.slow),   # the same path,
                                      ("sparse-ginnet", 0.5)])                                       # the other net
-def test_the_sparse_path_gives_the_folded_models_maps_and_grasp(name, k):
+def test_the_sparse_path_gives_the_folded_models_maps_and_grasp(monkeypatch, name, k):
+    """Every layer the kernel can run put on it (the timings made to say so: the real timing is
+    ``test_this_machine_measures_a_plan_once_and_reuses_it``'s), the maps and the best grasp are
+    the folded dense model's."""
     torch.manual_seed(0)
     model = nets.build(name, k=k, seed=3)
     dense = inference_model(model, sparse_kernel=False)
+    _timings_favour(monkeypatch, sparse_wins=True)
     fast = inference_model(model)
+    assert fast.kernel_plan.whole == "sparse"
     assert len(fast.sparse_choices) == sum(isinstance(m, (nn.Conv2d, nn.ConvTranspose2d))
                                            for m in dense.modules())
-    assert all(c.chosen in ("sparse", "dense") and c.dense_ms > 0 for c in fast.sparse_choices)
+    assert all(c.chosen in ("sparse", "dense") for c in fast.sparse_choices)
+    assert sum(c.chosen == "sparse" for c in fast.sparse_choices) > len(fast.sparse_choices) // 2
+    assert any(isinstance(m, sk.SparseConv2d) for m in fast.modules())
     x = torch.rand(1, 4, 224, 224)
     with torch.inference_mode():
         a = torch.cat(dense(x.contiguous(memory_format=torch.channels_last)), 1)[0]
@@ -180,11 +196,7 @@ def test_a_kernel_plan_gives_the_same_numbers_whatever_the_timings_say(monkeypat
     x = torch.rand(1, 4, 224, 224)
 
     def timed(sparse_wins):
-        sk._MEASURED.clear()
-        # each layer's sparse version times 1 ms, its dense one 2 ms (``sparsify`` times
-        # ``lambda: s(x)`` against ``lambda: m(x)``); the whole model wins or loses as asked
-        monkeypatch.setattr(sk, "_median_ms", lambda fn, runs, warmup=2: 1.0 if "s" in fn.__code__.co_freevars else 2.0)
-        monkeypatch.setattr(sk, "faster_whole", lambda *a, **k: sparse_wins)
+        _timings_favour(monkeypatch, sparse_wins)
         return inference_model(model)
 
     sparse_first = timed(True)

@@ -47,16 +47,20 @@ class Kinematics:
     Args:
         robot: the robot description.
         arm: which arm ("right" / "left"; default the grasping arm).
+        visuals: load the URDF's visual meshes too, for a copy that renders (the self-mask).  FK,
+            IK and the Jacobian never read them, and parsing them is most of a load (about 2 s of
+            Baxter's 2.1 s on a 2-core EPYC, against 0.05 s without), so a kinematic copy skips them.
     """
 
-    def __init__(self, robot: RobotConfig, arm: str | None = None):
+    def __init__(self, robot: RobotConfig, arm: str | None = None, visuals: bool = False):
         self.robot_config = robot
         self.arm: ArmConfig = robot.arm(arm)
         self.client = bullet.connect()
         c = self.client
         c.setAdditionalSearchPath(str(robot.mesh_search_path()))
         # Loaded at the identity: IK then works directly in the base frame.
-        self.body = c.loadURDF(str(robot.urdf_file()), [0, 0, 0], [0, 0, 0, 1], useFixedBase=True)
+        self.body = c.loadURDF(str(robot.urdf_file()), [0, 0, 0], [0, 0, 0, 1], useFixedBase=True,
+                               flags=0 if visuals else pb.URDF_IGNORE_VISUAL_SHAPES)
         self.joint_index, self.link_index = {}, {}
         movable = []
         for j in range(c.getNumJoints(self.body)):

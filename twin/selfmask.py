@@ -146,7 +146,7 @@ def link_visual_bounds(robot: RobotConfig) -> dict[int, np.ndarray]:
     shared with every ``RobotMask``."""
     key = str(robot.urdf_file())
     if key not in _VISUAL_BOUNDS:
-        kin = Kinematics(robot)
+        kin = Kinematics(robot, visuals=True)
         try:
             c, body = kin.client, kin.body
             _VISUAL_BOUNDS[key] = _measure_visual_bounds(c, body, sorted({v[1] for v in c.getVisualShapeData(body)}))
@@ -187,7 +187,7 @@ class RobotMask:
         self.near_clip = near_clip
         self.dilate_px = int(dilate_px)
         self.scale = float(scale)
-        self._kinematics = Kinematics(robot)     # the robot alone, base link at the identity
+        self._kinematics = Kinematics(robot, visuals=True)     # the robot alone, base link at the identity
         c, body = self._kinematics.client, self._kinematics.body
         self._movable = {n: j for n, j in self._kinematics.joint_index.items()
                          if c.getJointInfo(body, j)[2] != pb.JOINT_FIXED}
