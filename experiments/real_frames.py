@@ -37,8 +37,10 @@ import numpy as np
 
 from twin.camera import RGBDFrame
 from twin.config import Intrinsics
+from twin.datasets.errors import DatasetFormatError
 from twin.datasets.io import read_depth, read_rgb
 from twin.nets.checkpoint import CheckpointError
+from twin.nets.tta import TTA_MODES
 from twin.paths import CHECKPOINTS_DIR
 from twin.perception.detector import GraspDetector
 from twin.perception.preprocess import CropBox
@@ -78,16 +80,17 @@ class Table:
     depth: float              # m, the table's depth at the crop's centre
     residual: float           # m, RMS of the last refit's inliers about the table
     invalid: float            # fraction of the crop's pixels without depth
-    inliers: float            # fraction of the crop's valid pixels on the plane
+    inliers: float            # fraction of the crop's valid pixels within SURFACE_BAND of the table
 
 
 def find_frames(folder: Path) -> list[tuple[str, Path, Path]]:
-    """(name, rgb, depth) of every Cornell frame with depth under ``folder``, sorted."""
+    """(name, rgb, depth) of every Cornell frame with depth under ``folder``, sorted; the name is
+    the frame's path under ``folder`` without its suffix ("01/pcd0100")."""
     out = []
     for rgb in sorted(folder.rglob("pcd*r.png")):
         depth = rgb.with_name(rgb.name[:-len("r.png")] + "d.tiff")
         if depth.is_file():
-            out.append((rgb.name[:-len("r.png")], rgb, depth))
+            out.append((str(depth.relative_to(folder))[:-len("d.tiff")], rgb, depth))
     return out
 
 
@@ -128,6 +131,8 @@ def fit_table(depth: np.ndarray, box: CropBox, seed: int = 0) -> Table:
             n = int(np.sum(np.abs(1.0 / (A @ coef) - zz) < PLANE_BAND))
             if n > best_n:
                 best, best_n = coef, n
+        if best is None:
+            raise UsageError("the crop's depth fits no plane (every sample of three pixels was degenerate)")
         inl = np.abs(1.0 / (A @ best) - zz) < PLANE_BAND
         Q = _surface_terms(uu, vv, quadratic=True)
         for _ in range(REFITS):
@@ -153,22 +158,25 @@ def fit_table(depth: np.ndarray, box: CropBox, seed: int = 0) -> Table:
                  inliers=float(inl.mean()))
 
 
+def _window(shape, x: float, y: float) -> tuple[slice, slice]:
+    """The rows and columns within ``CENTRE_WINDOW`` of pixel (x, y), clipped to the image
+    (empty where the pixel lies further than that outside it)."""
+    h, w = shape
+    xi, yi = int(round(x)), int(round(y))
+    return (slice(min(h, max(0, yi - CENTRE_WINDOW)), min(h, max(0, yi + CENTRE_WINDOW + 1))),
+            slice(min(w, max(0, xi - CENTRE_WINDOW)), min(w, max(0, xi + CENTRE_WINDOW + 1))))
+
+
 def height_at(table: Table, x: float, y: float) -> float:
     """Median height above the table (m) in the window at pixel (x, y); NaN without depth there."""
-    h, w = table.height.shape
-    xi, yi = int(round(x)), int(round(y))
-    win = table.height[max(0, yi - CENTRE_WINDOW):min(h, yi + CENTRE_WINDOW + 1),
-                       max(0, xi - CENTRE_WINDOW):min(w, xi + CENTRE_WINDOW + 1)]
+    win = table.height[_window(table.height.shape, x, y)]
     win = win[np.isfinite(win)]
     return float(np.median(win)) if win.size else float("nan")
 
 
 def on_object(table: Table, x: float, y: float) -> bool:
     """Whether pixel (x, y) is within ``CENTRE_WINDOW`` pixels of the object mask."""
-    h, w = table.objects.shape
-    xi, yi = int(round(x)), int(round(y))
-    return bool(table.objects[max(0, yi - CENTRE_WINDOW):min(h, yi + CENTRE_WINDOW + 1),
-                              max(0, xi - CENTRE_WINDOW):min(w, xi + CENTRE_WINDOW + 1)].any())
+    return bool(table.objects[_window(table.objects.shape, x, y)].any())
 
 
 def best_grasps(detector: GraspDetector, rgb: np.ndarray, depth: np.ndarray):
@@ -193,49 +201,76 @@ def draw(rgb: np.ndarray, table: Table, det, path: Path) -> None:
     cv2.imwrite(str(path), img)
 
 
+def _frame(name: str, rgb_path: Path, depth_path: Path, box: CropBox):
+    """(rgb, depth, table) of one frame; ``UsageError`` naming the file when it cannot be used."""
+    try:
+        rgb, depth = read_rgb(rgb_path), read_depth(depth_path)
+    except DatasetFormatError as exc:
+        raise UsageError(str(exc)) from exc
+    size = (CORNELL_INTRINSICS.height, CORNELL_INTRINSICS.width)
+    for path, img in ((rgb_path, rgb), (depth_path, depth)):
+        if img.shape[:2] != size:
+            raise UsageError(f"{path}: {img.shape[1]} x {img.shape[0]} pixels, not Cornell's {size[1]} x {size[0]}")
+    try:
+        return rgb, depth, fit_table(depth, box)
+    except UsageError as exc:
+        raise UsageError(f"{depth_path}: {exc}") from exc
+
+
+def _best(det: GraspDetector, rgb, depth, table: Table):
+    """(the report's entry for one checkpoint on one frame, the detection)."""
+    grasps, detection = best_grasps(det, rgb, depth)
+    if not grasps:
+        return {"tta": det.tta, "best": None, "height_above_table_mm": None, "on_object": False,
+                "on_object_of_top5": 0}, detection
+    g = grasps[0]
+    z = height_at(table, g.x, g.y)
+    return {
+        "tta": det.tta,
+        "best": {"x": round(g.x, 1), "y": round(g.y, 1), "angle_deg": round(float(np.degrees(g.angle)), 1),
+                 "opening_px": round(g.opening, 1), "quality": round(float(g.quality), 3)},
+        "height_above_table_mm": None if np.isnan(z) else round(1e3 * z, 1),
+        "on_object": on_object(table, g.x, g.y),
+        "on_object_of_top5": sum(on_object(table, h.x, h.y) for h in grasps[:5]),
+    }, detection
+
+
 def run(frames_dir: Path, checkpoints, crop_side: int = TWIN_CROP_SIDE, tta: str | None = None,
-        out: Path | None = None) -> dict:
-    """The report (see the module docstring); overlays written when ``out`` is given."""
+        out: Path | None = None, kernel_plan="machine", command: str | None = None) -> dict:
+    """The report (see the module docstring); overlays written when ``out`` is given.
+    ``kernel_plan`` as ``GraspDetector``'s (None: timed now, "machine": this machine's)."""
     frames = find_frames(frames_dir)
     if not frames:
         raise UsageError(f"{frames_dir}: no Cornell frame with depth (pcdNNNNr.png beside pcdNNNNd.tiff)")
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-    report = {"frames_dir": str(frames_dir), "crop_side": crop_side, "on_object_height_m": ON_OBJECT_HEIGHT,
-              "frames": {}}
+    if tta is not None and tta not in TTA_MODES:
+        raise UsageError(f"--tta {tta!r}: one of {', '.join(TTA_MODES)}")
+    box = CropBox.centred(CORNELL_INTRINSICS.height, CORNELL_INTRINSICS.width, crop_side)
     detectors = {}
     for path in checkpoints:
-        box = CropBox.centred(CORNELL_INTRINSICS.height, CORNELL_INTRINSICS.width, crop_side)
+        name = Path(path).stem
+        if name in detectors:
+            raise UsageError(f"--checkpoint {path}: a second checkpoint named {name}")
         try:
-            detectors[Path(path).stem] = GraspDetector.from_checkpoint(path, box, tta=tta, kernel_plan="machine")
-        except (CheckpointError, FileNotFoundError, OSError) as exc:
+            detectors[name] = GraspDetector.from_checkpoint(path, box, tta=tta, kernel_plan=kernel_plan)
+        except OSError as exc:
             raise UsageError(f"--checkpoint {path}: {exc}") from exc
-    box = CropBox.centred(CORNELL_INTRINSICS.height, CORNELL_INTRINSICS.width, crop_side)
+        except CheckpointError as exc:           # it names the file
+            raise UsageError(str(exc)) from exc
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    # the folder's own name only: a report records no path of the machine it ran on
+    report = {"command": command, "frames_dir": frames_dir.resolve().name, "crop_side": crop_side,
+              "on_object_height_m": ON_OBJECT_HEIGHT, "frames": {}}
     for name, rgb_path, depth_path in frames:
-        rgb, depth = read_rgb(rgb_path), read_depth(depth_path)
-        table = fit_table(depth, box)
+        rgb, depth, table = _frame(name, rgb_path, depth_path, box)
         entry = {"rgb": rgb_path.name, "depth": depth_path.name, "invalid_depth": round(table.invalid, 4),
                  "table_depth_m": round(table.depth, 4), "table_residual_mm": round(1e3 * table.residual, 2),
-                 "table_inliers": round(table.inliers, 3),
-                 "object_pixels": int(table.objects.sum()),
+                 "table_inliers": round(table.inliers, 3), "object_pixels": int(table.objects.sum()),
                  "checkpoints": {}}
         for ck, det in detectors.items():
-            grasps, detection = best_grasps(det, rgb, depth)
-            if not grasps:
-                entry["checkpoints"][ck] = {"tta": det.tta, "best": None, "on_object": False}
-                continue
-            g = grasps[0]
-            z = height_at(table, g.x, g.y)
-            entry["checkpoints"][ck] = {
-                "tta": det.tta,
-                "best": {"x": round(g.x, 1), "y": round(g.y, 1), "angle_deg": round(float(np.degrees(g.angle)), 1),
-                         "opening_px": round(g.opening, 1), "quality": round(float(g.quality), 3)},
-                "height_above_table_mm": None if np.isnan(z) else round(1e3 * z, 1),
-                "on_object": on_object(table, g.x, g.y),
-                "on_object_of_top5": sum(on_object(table, h.x, h.y) for h in grasps[:5]),
-            }
+            entry["checkpoints"][ck], detection = _best(det, rgb, depth, table)
             if out is not None:
-                draw(rgb, table, detection, out / f"{name}_{ck}.png")
+                draw(rgb, table, detection, out / f"{name.replace('/', '_')}_{ck}.png")
         report["frames"][name] = entry
     if out is not None:
         (out / "report.json").write_text(json.dumps(report, indent=1) + "\n")
@@ -248,7 +283,8 @@ def main(argv=None) -> int:
     ap.add_argument("--checkpoint", action="append", type=Path, default=None,
                     help="a checkpoint (repeatable; default the two shipped defaults)")
     ap.add_argument("--crop-side", type=int, default=TWIN_CROP_SIDE, help="crop side, image pixels (default 320)")
-    ap.add_argument("--tta", default=None, help="test-time averaging (default: each checkpoint's own)")
+    ap.add_argument("--tta", default=None, choices=list(TTA_MODES),
+                    help="test-time averaging (default: each checkpoint's own)")
     ap.add_argument("--out", type=Path, default=Path("experiments/results/real_frames"))
     args = ap.parse_args(argv)
     try:
@@ -256,15 +292,23 @@ def main(argv=None) -> int:
             raise UsageError(f"--frames {args.frames}: no such folder")
         if not 32 <= args.crop_side <= 480:
             raise UsageError(f"--crop-side {args.crop_side}: must be within 32-480 pixels (the frames are 640 x 480)")
-        report = run(args.frames, args.checkpoint or DEFAULT_CHECKPOINTS, args.crop_side, args.tta, args.out)
+        # the frames' folder as DIR: a report records no path of the machine it ran on
+        command = " ".join(["python -m experiments.real_frames --frames DIR", f"--crop-side {args.crop_side}"]
+                           + [f"--checkpoint {c}" for c in args.checkpoint or ()]
+                           + ([f"--tta {args.tta}"] if args.tta else []))
+        report = run(args.frames, args.checkpoint or DEFAULT_CHECKPOINTS, args.crop_side, args.tta, args.out,
+                     command=command)
     except UsageError as exc:
         print(f"real_frames: {exc}", file=sys.stderr)
         return 2
     for name, e in report["frames"].items():
         for ck, r in e["checkpoints"].items():
+            if r["best"] is None:
+                print(f"{name} {ck} ({r['tta']}): no grasp above the threshold")
+                continue
             where = "on the object" if r["on_object"] else "OFF the object"
             print(f"{name} {ck} ({r['tta']}): best grasp {where}, {r['height_above_table_mm']} mm above the table; "
-                  f"{r.get('on_object_of_top5', 0)} of the top 5 on the object")
+                  f"{r['on_object_of_top5']} of the top 5 on the object")
     print(f"report: {args.out / 'report.json'}")
     return 0
 

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import torch
 
+from conftest import SHARED_DATASETS
 from twin.datasets import (
     AugmentConfig,
     CropBox,
@@ -42,7 +43,7 @@ from twin.perception.decode import NET_SIZE, decode_maps, rectangle_mask
 from twin.grasp import angle_difference, iou, is_correct
 
 REPO = Path(__file__).resolve().parents[1]
-SAMPLES = REPO / ".." / "shared" / "datasets"
+SAMPLES = SHARED_DATASETS
 CORNELL = SAMPLES / "cornell"
 JACQUARD_HASH = "1a1ec1cfe633adcdebbf11b1629fc16a"
 JACQUARD = SAMPLES / "jacquard" / JACQUARD_HASH

@@ -6,6 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import SHARED_DATASETS
 from twin.perception.preprocess import CropBox, object_crop
 
 
@@ -82,10 +83,10 @@ def test_dataset_object_crop_keeps_labels_consistent():
         make_dataset("synthetic", split=None, n_images=2, crop_centre="object")
 
 
-JACQUARD = Path(__file__).resolve().parents[2] / "shared" / "datasets" / "jacquard"
+JACQUARD = SHARED_DATASETS / "jacquard"
 
 
-@pytest.mark.skipif(not JACQUARD.is_dir(), reason="no Jacquard samples in ../shared/datasets")
+@pytest.mark.skipif(not JACQUARD.is_dir(), reason="the Jacquard sample images are not present")
 def test_finds_the_object_in_real_jacquard_images():
     from twin.datasets.io import read_depth, read_mask
 

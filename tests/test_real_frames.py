@@ -1,5 +1,7 @@
 """The shipped networks on real sensor frames: where their best grasp lands on Cornell RGB-D
 images (``experiments.real_frames``), and the depth-only judge of "on the object" it uses."""
+import json
+
 import numpy as np
 import pytest
 
@@ -42,17 +44,57 @@ def test_a_frame_without_depth_in_the_crop_is_refused_by_name():
         rf.fit_table(np.zeros((480, 640), np.float32), CropBox.centred(480, 640, 320))
 
 
-def test_bad_input_exits_2(tmp_path, capsys):
+def test_bad_input_exits_2_and_names_it(tmp_path, capsys):
     assert rf.main(["--frames", str(tmp_path / "none")]) == 2
     assert "no such folder" in capsys.readouterr().err
     assert rf.main(["--frames", str(tmp_path)]) == 2
     assert "no Cornell frame with depth" in capsys.readouterr().err
+    assert rf.main(["--frames", str(tmp_path), "--crop-side", "600"]) == 2
+    assert "--crop-side 600" in capsys.readouterr().err
+    (tmp_path / "01").mkdir()
+    (tmp_path / "01" / "pcd0000r.png").write_bytes(b"")
+    (tmp_path / "01" / "pcd0000d.tiff").write_bytes(b"")
+    assert rf.main(["--frames", str(tmp_path), "--checkpoint", str(tmp_path / "none.pt")]) == 2
+    assert "none.pt" in capsys.readouterr().err
+    # a frame OpenCV cannot read, and one of the wrong size, are named
+    assert rf.main(["--frames", str(tmp_path), "--checkpoint", str(CHECKPOINTS_DIR / "sparse-grconvnet-k10.pt"),
+                    "--out", str(tmp_path / "out")]) == 2
+    assert "pcd0000r.png" in capsys.readouterr().err
+    import cv2
+    cv2.imwrite(str(tmp_path / "01" / "pcd0000r.png"), np.zeros((240, 320, 3), np.uint8))
+    cv2.imwrite(str(tmp_path / "01" / "pcd0000d.tiff"), np.ones((240, 320), np.float32))
+    assert rf.main(["--frames", str(tmp_path), "--checkpoint", str(CHECKPOINTS_DIR / "sparse-grconvnet-k10.pt"),
+                    "--out", str(tmp_path / "out")]) == 2
+    assert "pcd0000r.png: 320 x 240 pixels, not Cornell's 640 x 480" in capsys.readouterr().err
+
+
+def test_a_network_without_a_grasp_is_reported_as_such(tmp_path, monkeypatch, capsys):
+    import cv2
+    (tmp_path / "01").mkdir()
+    cv2.imwrite(str(tmp_path / "01" / "pcd0000r.png"), np.full((480, 640, 3), 255, np.uint8))
+    cv2.imwrite(str(tmp_path / "01" / "pcd0000d.tiff"), _oblique_scene())
+    monkeypatch.setattr(rf, "best_grasps", lambda det, rgb, depth: ([], _NoDetection()))
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    assert rf.main(["--frames", str(tmp_path), "--checkpoint", str(CHECKPOINTS_DIR / "sparse-grconvnet-k10.pt"),
+                    "--out", str(tmp_path / "out")]) == 0
+    assert "01/pcd0000 sparse-grconvnet-k10 (rot4): no grasp above the threshold" in capsys.readouterr().out
+    r = json.loads((tmp_path / "out" / "report.json").read_text())["frames"]["01/pcd0000"]
+    assert r["checkpoints"]["sparse-grconvnet-k10"] == {"tta": "rot4", "best": None, "height_above_table_mm": None,
+                                                         "on_object": False, "on_object_of_top5": 0}
+
+
+class _NoDetection:
+    """A detection that proposed nothing (for ``draw``)."""
+    grasps: list = []
+    box = CropBox.centred(480, 640, rf.TWIN_CROP_SIDE)
 
 
 @needs_frames
 def test_the_sample_frames_table_and_object_are_found():
     box = CropBox.centred(480, 640, rf.TWIN_CROP_SIDE)
-    for name, rgb, depth in rf.find_frames(FRAMES):
+    frames = rf.find_frames(FRAMES)
+    assert [name for name, _, _ in frames] == ["01/pcd0100", "01/pcd0101"]
+    for name, rgb, depth in frames:
         t = rf.fit_table(rf.read_depth(depth), box)
         # one object on the board, a remote or a block: a blob of 2,000-6,000 pixels
         assert t.inliers > 0.6 and 2000 < t.objects.sum() < 6000, (name, t.inliers, t.objects.sum())
@@ -62,13 +104,14 @@ def test_the_sample_frames_table_and_object_are_found():
 @pytest.mark.parametrize("checkpoint", [
     "sparse-grconvnet-k10.pt",
     pytest.param("sparse-ginnet-k50.pt", marks=pytest.mark.xfail(
-        strict=True, reason="Sparse-GINNet's best grasp on these frames lies on the bare board or at "
+        strict=True, raises=AssertionError, reason="Sparse-GINNet's best grasp on these frames lies on the bare board or at "
                             "its far edge, not on the object")),
 ])
-def test_the_best_grasp_of_each_sample_frame_lies_on_the_object(checkpoint, tmp_path):
+def test_the_best_grasp_of_each_sample_frame_lies_on_the_object(checkpoint, tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))       # this machine's kernel plan, not kept
     report = rf.run(FRAMES, [CHECKPOINTS_DIR / checkpoint], out=tmp_path)
     assert len(report["frames"]) == 2
     for name, entry in report["frames"].items():
         r = entry["checkpoints"][checkpoint[:-3]]
         assert r["on_object"], (name, r)
-    assert (tmp_path / "report.json").is_file() and len(list(tmp_path.glob("*.png"))) == 2
+    assert (tmp_path / "report.json").is_file() and len(list(tmp_path.glob("01_pcd010*.png"))) == 2

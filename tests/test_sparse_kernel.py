@@ -85,7 +85,7 @@ def _timings_favour(monkeypatch, sparse_wins: bool):
     """Every layer's sparse version times 1 ms and its dense one 2 ms (``sparsify`` times
     ``lambda: s(x)`` against ``lambda: m(x)``), and the whole model wins or loses as asked: the
     plan that a machine's timings would give, without the seconds of timing."""
-    sk._MEASURED.clear()
+    monkeypatch.setattr(sk, "_MEASURED", {})        # the faked choices are kept from no other test
     monkeypatch.setattr(sk, "_median_ms", lambda fn, runs, warmup=2: 1.0 if "s" in fn.__code__.co_freevars else 2.0)
     monkeypatch.setattr(sk, "faster_whole", lambda *a, **k: sparse_wins)
 
@@ -94,9 +94,9 @@ def _timings_favour(monkeypatch, sparse_wins: bool):
 @pytest.mark.parametrize("name,k", [pytest.param("sparse-grconvnet", 0.1, marks=pytest.mark.slow),   # the same path,
                                      ("sparse-ginnet", 0.5)])                                       # the other net
 def test_the_sparse_path_gives_the_folded_models_maps_and_grasp(monkeypatch, name, k):
-    """Every layer the kernel can run put on it (the timings made to say so: the real timing is
-    ``test_this_machine_measures_a_plan_once_and_reuses_it``'s), the maps and the best grasp are
-    the folded dense model's."""
+    """The timings made to favour the kernel (the real timing is
+    ``test_this_machine_measures_a_plan_once_and_reuses_it``'s): the whole model runs sparse, most
+    layers on the kernel, and its maps and best grasp are the folded dense model's."""
     torch.manual_seed(0)
     model = nets.build(name, k=k, seed=3)
     dense = inference_model(model, sparse_kernel=False)
