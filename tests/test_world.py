@@ -104,3 +104,93 @@ def test_the_camera_housing_is_bolted_to_the_torso_only_the_arms_hit_it():
         w.step(10)
         assert w.client.getContactPoints(bodyA=w.robot, bodyB=w.camera_body) == ()
         assert w.client.getClosestPoints(w.robot, w.camera_body, 0.0, linkIndexA=w.link_index["torso"])
+
+
+# ---------------------------------------------------------------------- the parked arm, frozen
+def _swing_grasping_arm(w: World, steps: int = 400) -> np.ndarray:
+    """The grasping arm driven along a swing; its joint positions after each step."""
+    arm = w.robot_config.arm()
+    q0 = w.joint_states(arm.joints)[0]
+    out = []
+    for k in range(steps):
+        w.hold_joints(arm.joints, q0 + 0.3 * np.sin(k / 60.0), arm.max_effort)
+        w.step()
+        out.append(w.joint_states(arm.joints)[0])
+    return np.array(out)
+
+
+def test_the_parked_arm_and_the_head_stand_still_without_motors(robot_config):
+    import dataclasses
+
+    from twin.config import SceneConfig
+
+    parked = robot_config.arm("left")
+    with World(robot_config) as w:
+        assert set(w.frozen_joints()) == set(parked.joints + parked.gripper.joints) | {"head_pan"}
+        assert [w.frozen_joints()[n] for n in parked.joints] == pytest.approx(list(parked.parked), abs=1e-12)
+        _swing_grasping_arm(w, 200)
+        q, v = w.joint_states(parked.joints)
+        assert np.array_equal(q, [w.frozen_joints()[n] for n in parked.joints]) and not np.any(v)
+        # Its motors are off (no torque applied); the effort reported is the one holding it.
+        applied = [s[3] for s in w.client.getJointStates(w.robot, [w.joint_index[n] for n in parked.joints])]
+        assert not np.any(applied)
+        efforts = w.joint_efforts(parked.joints)
+        assert efforts == pytest.approx(w.gravity_torques(parked.joints, q))
+        assert abs(efforts[parked.joints.index("left_s1")]) > 10.0
+    with World(robot_config, dataclasses.replace(SceneConfig(), freeze_parked=False)) as w:
+        assert w.frozen_joints() == {}
+        _swing_grasping_arm(w, 200)
+        q, _ = w.joint_states(parked.joints)
+        assert not np.array_equal(q, parked.parked)         # held by motors: it sags a little
+        assert np.abs(q - parked.parked).max() < 0.01
+
+
+def test_the_grasping_arm_moves_as_beside_a_motor_held_arm(robot_config):
+    """With the base fixed the arms do not act on each other: the grasping arm's motion is the
+    same to the last bit whether the parked arm is frozen or motor-held, where the solver runs
+    all its iterations; with its early stop (the default residual threshold) the last digits."""
+    import dataclasses
+
+    from twin.config import SceneConfig
+
+    runs = {}
+    for threshold in (0.0, None):
+        for freeze in (True, False):
+            with World(robot_config, dataclasses.replace(SceneConfig(), freeze_parked=freeze)) as w:
+                if threshold is not None:
+                    w.client.setPhysicsEngineParameter(solverResidualThreshold=threshold)
+                runs[threshold, freeze] = _swing_grasping_arm(w)
+    assert np.array_equal(runs[0.0, True], runs[0.0, False])
+    assert np.ptp(runs[0.0, True], axis=0).max() > 0.3                  # it did swing
+    assert np.abs(runs[None, True] - runs[None, False]).max() < 1e-3
+
+
+def test_a_command_thaws_a_frozen_joint_a_reset_keeps_it_frozen(robot_config):
+    parked = robot_config.arm("left")
+    with World(robot_config) as w:
+        q = np.array([w.frozen_joints()[n] for n in parked.joints])
+        w.hold_joints(parked.joints, q, parked.max_effort, velocities=[0.0] * 7)     # holding still
+        assert set(parked.joints) <= set(w.frozen_joints())
+        moved = q.copy()
+        moved[parked.joints.index("left_e1")] += 0.2
+        w.reset_joints(parked.joints, moved)
+        w.step(50)
+        assert np.array_equal(w.joint_states(parked.joints)[0], moved)
+        state = w.save()
+        w.hold_joints(parked.joints, q, parked.max_effort)                           # a move
+        assert not set(parked.joints) & set(w.frozen_joints())
+        assert set(parked.gripper.joints) <= set(w.frozen_joints())
+        w.step(400)
+        assert np.abs(w.joint_states(parked.joints)[0] - q).max() < 0.02              # its motors took it there
+        w.restore(state)                                                              # frozen again, at the snapshot
+        assert [w.frozen_joints()[n] for n in parked.joints] == pytest.approx(list(moved), abs=1e-9)
+        w.step(20)
+        assert w.joint_states(parked.joints)[0] == pytest.approx(moved, abs=1e-9)
+
+
+def test_freeze_parked_must_be_true_or_false():
+    from twin.config import SceneConfig
+
+    assert SceneConfig.from_dict({"freeze_parked": False}).freeze_parked is False
+    with pytest.raises(ConfigError, match="freeze_parked"):
+        SceneConfig.from_dict({"freeze_parked": "no"})

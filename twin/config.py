@@ -511,6 +511,11 @@ class SceneConfig:
     # With distractors on: the chance per placement that the table's near or right edge is moved
     # to 4-10 cm from the object region, so that it shows in the workspace crop (the floor beyond).
     table_edge_chance: float = 0.25
+    # The arm that is not grasping (parked) and the head stand exactly still until something
+    # commands them (``twin.sim.world.World.freeze_joints``): no motors of theirs in the solver,
+    # which those ten joints otherwise make 40 % of a physics step.  False: their motors hold them,
+    # sagging a little under their weight, as the grasping arm is held.
+    freeze_parked: bool = True
 
     @classmethod
     def from_dict(cls, d: dict, where: str = "scene") -> "SceneConfig":
@@ -532,7 +537,7 @@ class SceneConfig:
                 kwargs[k] = value(d, k, where, int)
                 if kwargs[k] < 1:
                     raise ConfigError(f"{where}: solver_iterations must be >= 1, got {v!r}")
-            elif k == "distractors":
+            elif k in ("distractors", "freeze_parked"):
                 kwargs[k] = value(d, k, where, bool)
             elif k == "max_distractors":
                 kwargs[k] = value(d, k, where, int, lo=0, hi=10)

@@ -812,7 +812,8 @@ class Emulator:
             if arm_model is not None and arm_model.joint_noise > 0:     # the encoders' noise
                 positions = positions + w.rng.normal(0.0, arm_model.joint_noise, positions.shape)
             js = self.ros.sensor_msgs.JointState(name=list(w.movable_joints), position=positions.tolist(),
-                                                 velocity=[s[1] for s in states], effort=[s[3] for s in states])
+                                                 velocity=[s[1] for s in states],
+                                                 effort=w.joint_efforts(w.movable_joints).tolist())
             js.header.stamp = now
             self.pub["joint_states"].publish(js)
         a = self.assembly

@@ -37,11 +37,13 @@ class PlacedObject:
 
 @dataclass
 class SceneState:
-    """A saved physics state (``World.save``), the objects it holds and its table body."""
+    """A saved physics state (``World.save``), the objects it holds, its table body and the
+    joints frozen then (``World.freeze_joints``)."""
 
     state_id: int
     objects: dict = field(default_factory=dict)
     table_version: int = 0
+    frozen: tuple = ()
 
 
 #: The camera's housing on its torso mount (half sizes, m, in the camera's optical frame: x right,
@@ -311,6 +313,9 @@ class World:
         c.setPhysicsEngineParameter(numSolverIterations=self.scene.solver_iterations)
         c.setAdditionalSearchPath(str(paths.pybullet_data_dir()))
         self.time = 0.0
+        self._frozen: dict[str, float] = {}        # ``freeze_joints``: joint -> position held
+        self._frozen_rows: tuple = ([], [], [])
+        self._holding_torques: dict[str, float] | None = None
         self.objects: dict[str, PlacedObject] = {}
         #: The table's distractors, light and texture of this placement (``lay_out_distractors``);
         #: None: the plain table under the camera's fixed light.
@@ -443,6 +448,10 @@ class World:
         if "head_pan" in self.joint_index:
             self.reset_joints(["head_pan"], [0.0])
             self.hold_joints(["head_pan"], [0.0], [10.0])
+        if self.scene.freeze_parked:
+            self.freeze_joints([n for side, arm in rc.arms.items() if side != rc.default_arm
+                                for n in arm.joints + arm.gripper.joints]
+                               + (["head_pan"] if "head_pan" in self.joint_index else []))
 
     def couple_fingers(self, side: str, force: float) -> None:
         """Couple ``side``'s two fingers as Baxter's linkage does (a gear constraint of up to
@@ -513,12 +522,82 @@ class World:
 
     # ------------------------------------------------------------------ joints
     def reset_joints(self, names, positions):
-        """Teleport joints (no dynamics); for set-up only."""
+        """Teleport joints (no dynamics); for set-up only.  A frozen joint stays frozen, there."""
         for n, q in zip(names, positions):
             self.client.resetJointState(self.robot, self.joint_index[n], float(q), 0.0)
+            if n in self._frozen:
+                self._frozen[n] = float(q)
+        if self._frozen and any(n in self._frozen for n in names):
+            self._frozen_changed()
+
+    # ------------------------------------------------------------------ frozen joints
+    def freeze_joints(self, names) -> None:
+        """Hold the named joints exactly where they are, kinematically, until a command moves them.
+
+        Their motors leave the solver (each held joint's motor is a constraint row that the
+        solver's 50 iterations go over; the parked arm's and the head's ten are 40 % of a physics
+        step) and after every step their positions are put back and their velocities zeroed.
+        The rest of the robot moves as it would beside motor-held joints: with the base fixed,
+        one arm's joints do not act on the other's (only where the solver stops early, below
+        its residual threshold, do the last digits differ).  ``hold_joints`` at the frozen
+        positions keeps them frozen; any other command on a frozen joint thaws it first, its
+        motor taking over from there; ``reset_joints`` moves a frozen joint and keeps it frozen.
+        ``joint_efforts`` reports, for a frozen joint, the torque that holds it against gravity."""
+        names = [n for n in names if n not in self._frozen]
+        if not names:
+            return
+        idx = [self.joint_index[n] for n in names]
+        for n, st in zip(names, self.client.getJointStates(self.robot, idx)):
+            self._frozen[n] = float(st[0])
+        self.client.setJointMotorControlArray(self.robot, idx, pb.POSITION_CONTROL, forces=[0.0] * len(idx))
+        self._frozen_changed()
+
+    def frozen_joints(self) -> dict[str, float]:
+        """The frozen joints (``freeze_joints``) and the positions (rad or m) they are held at."""
+        return dict(self._frozen)
+
+    def _thaw(self, names) -> None:
+        for n in names:
+            self._frozen.pop(n, None)
+        self._frozen_changed()
+
+    def _frozen_changed(self) -> None:
+        names = list(self._frozen)
+        self._frozen_rows = ([self.joint_index[n] for n in names], [[self._frozen[n]] for n in names],
+                             [[0.0] for _ in names])
+        self._holding_torques = None
+
+    def _keep_frozen(self) -> None:
+        idx, q, v = self._frozen_rows
+        if idx:
+            self.client.resetJointStatesMultiDof(self.robot, idx, q, v)
+
+    def joint_efforts(self, names) -> np.ndarray:
+        """N m (or N) on the named joints: their motors' last torque, or for a frozen joint the
+        torque that holds it where it is against gravity (what its motor would apply)."""
+        idx = [self.joint_index[n] for n in names]
+        efforts = np.array([s[3] for s in self.client.getJointStates(self.robot, idx)], dtype=float)
+        if self._frozen and any(n in self._frozen for n in names):
+            if self._holding_torques is None:
+                frozen = list(self._frozen)
+                self._holding_torques = dict(zip(frozen, self.gravity_torques(frozen, [self._frozen[n] for n in frozen])))
+            for i, n in enumerate(names):
+                if n in self._frozen:
+                    efforts[i] = self._holding_torques[n]
+        return efforts
 
     def hold_joints(self, names, positions, forces, velocities=None):
-        """Command position control on joints (rad or m) with maximal forces (N m or N)."""
+        """Command position control on joints (rad or m) with maximal forces (N m or N).  A
+        frozen joint held at its frozen position stays frozen; one commanded elsewhere thaws."""
+        if self._frozen:
+            frozen = [n for n in names if n in self._frozen]
+            if frozen:
+                still = (len(frozen) == len(names)
+                         and all(float(q) == self._frozen[n] for n, q in zip(names, positions))
+                         and (velocities is None or not np.any(np.asarray(velocities, dtype=float))))
+                if still:
+                    return
+                self._thaw(frozen)
         idx = [self.joint_index[n] for n in names]
         kwargs = {}
         if velocities is not None:
@@ -569,8 +648,11 @@ class World:
     # ------------------------------------------------------------------ time
     def step(self, n: int = 1):
         """Advance the physics by ``n`` fixed time steps."""
+        c, frozen = self.client, bool(self._frozen)
         for _ in range(n):
-            self.client.stepSimulation()
+            c.stepSimulation()
+            if frozen:
+                self._keep_frozen()
         self.time += n * self.scene.time_step
 
     def settle(self, max_time: float | None = None) -> bool:
@@ -752,10 +834,12 @@ class World:
     # ------------------------------------------------------------------ state
     def save(self) -> SceneState:
         """Snapshot the physics state (positions, velocities, contacts) in memory."""
-        return SceneState(self.client.saveState(), dict(self.objects), self._table_version)
+        return SceneState(self.client.saveState(), dict(self.objects), self._table_version, tuple(self._frozen))
 
     def restore(self, state: SceneState):
         """Return to a snapshot taken by ``save`` in this world, with the same objects loaded.
+        The joints frozen then are frozen again, and every frozen joint is held where the
+        snapshot has it.
 
         Raises:
             ValueError: objects were added or removed, or the table rebuilt (distractors laid out
@@ -768,6 +852,13 @@ class World:
             raise ValueError("restore: the table was rebuilt since the snapshot (distractors laid out "
                              "or cleared)")
         self.client.restoreState(stateId=state.state_id)
+        again = [n for n in state.frozen if n not in self._frozen]
+        if self._frozen:
+            idx = [self.joint_index[n] for n in self._frozen]
+            for n, st in zip(list(self._frozen), self.client.getJointStates(self.robot, idx)):
+                self._frozen[n] = float(st[0])
+            self._frozen_changed()
+        self.freeze_joints(again)
 
     def close(self):
         """Disconnect the physics client."""
