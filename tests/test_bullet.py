@@ -138,3 +138,22 @@ def test_quiet_in_process_under_fd_capture(capfd):
     os.write(2, b"also kept\n")
     out, err = capfd.readouterr()
     assert got.text == "dropped\n" and out == "kept\n" and err == "also kept\n"
+
+
+def test_a_client_keeps_its_bound_functions_until_it_disconnects():
+    a, b = connect(), connect()
+    try:
+        a.createMultiBody(baseMass=1.0)
+        assert "createMultiBody" in vars(a) and "createMultiBody" not in vars(b)
+        assert (a.getNumBodies(), b.getNumBodies()) == (1, 0)      # each bound to its own client
+        a.disconnect()
+        assert a._client == -1 and "getNumBodies" not in vars(a)
+        c = connect()                                             # may take the freed id
+        try:
+            with pytest.raises(pb.error, match="Not connected"):
+                a.getNumBodies()
+            assert c.getNumBodies() == 0
+        finally:
+            c.disconnect()
+    finally:
+        b.disconnect()

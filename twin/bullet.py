@@ -166,8 +166,23 @@ def load_urdf(client, file_name, *args, **kwargs) -> int:
 class QuietClient(BulletClient):
     """A ``BulletClient`` whose ``loadURDF`` keeps pybullet's warnings off the output.
 
-    It behaves as :func:`load_urdf` does; every other call goes to pybullet unchanged.
+    It behaves as :func:`load_urdf` does; every other call goes to pybullet unchanged.  Each
+    pybullet function, bound to this client, is looked up once and kept (``BulletClient`` builds
+    it anew on every call, a tenth of the twin's per-step Python work); ``disconnect`` drops them.
     """
+
+    def __getattr__(self, name):
+        attribute = super().__getattr__(name)
+        if isinstance(attribute, functools.partial):
+            self.__dict__[name] = attribute         # found without ``__getattr__`` from now on
+        return attribute
+
+    def disconnect(self, *args, **kwargs):
+        """pybullet's ``disconnect`` of this client; the functions bound to it are dropped."""
+        for name in [k for k, v in self.__dict__.items() if isinstance(v, functools.partial)]:
+            del self.__dict__[name]
+        client, self._client = self._client, -1
+        return pb.disconnect(*args, physicsClientId=client, **kwargs)
 
     def loadURDF(self, fileName, *args, **kwargs) -> int:
         """pybullet's ``loadURDF`` on this client, quietly; see :func:`load_urdf`."""
