@@ -68,7 +68,7 @@ OUT = "{out}"
 #: does not depend on them either).
 DATAGEN_WORKERS = "2"
 #: The stage timings of a trial's attempts (``timings_ms``) whose medians the table shows.
-STAGES = ("perception", "self_mask", "planning", "execution", "wall")
+STAGES = ("capture", "perception", "self_mask", "planning", "execution", "wall")
 
 
 # ------------------------------------------------------------------------------------ the steps
@@ -738,8 +738,8 @@ def render(rows: list[dict], title: str, command: str, quick: bool = False) -> s
     timed = [r for r in rows if r.get("timings_ms")]
     if timed:
         lines += ["", "Median per attempt, ms (`timings_ms` of the attempts in the step's report(s)):", "",
-                  "| step | perception | of which self-mask | planning | execution | attempt wall time |",
-                  "|---|---|---|---|---|---|"]
+                  "| step | capture | perception | of which self-mask | planning | execution | attempt wall time |",
+                  "|---|---|---|---|---|---|---|"]
         for r in timed:
             t = r["timings_ms"]
             lines.append("| " + " | ".join([r["step"]] + [f"{t[k]:,.0f}" if k in t else "-" for k in STAGES]) + " |")

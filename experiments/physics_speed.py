@@ -77,7 +77,7 @@ def main(argv: Optional[list[str]] = None) -> int:
         for w in worlds.values():
             w.close()
     med = {side: statistics.median(v) for side, v in times.items()}
-    result = {"command": "python -m experiments.physics_speed " + " ".join(argv if argv is not None else sys.argv[1:]),
+    result = {"command": " ".join(["python -m experiments.physics_speed", *(argv if argv is not None else sys.argv[1:])]),
               "machine": hl.machine(), "commit": hl.commit(args.out), "blocks": args.blocks, "steps": args.steps,
               "ms_per_step": {side: round(v, 4) for side, v in med.items()},
               "ratio_frozen_to_motors": round(med["frozen"] / med["motors"], 3),

@@ -18,7 +18,7 @@ def _arg(argv, flag):
 
 def _attempt(success, round_=None, held=()):
     a = {"object": "jenga_block", "trial": 0, "success": success, "outcome": "success" if success else "slipped",
-         "timings_ms": {"perception": 100.0, "self_mask": 20.0, "planning": 50.0, "execution": 400.0,
+         "timings_ms": {"capture": 300.0, "perception": 100.0, "self_mask": 20.0, "planning": 50.0, "execution": 400.0,
                         "wall": 1000.0 if success else 1200.0}}
     if round_ is not None:
         a.update(round=round_, held=list(held), removed=list(held))
@@ -123,8 +123,8 @@ def test_the_table_holds_each_figure_with_machine_commit_and_command(tmp_path, n
     assert "configs/sim_distractors.yaml" in rows["mounts_distractors"]
     assert "checkpoints/sparse-ginnet-k50.pt" in rows["accuracy_sgi"]
     # The trials' stage medians, and the data commands of the accuracy steps.
-    assert "| set1 | 100 | 20 | 50 | 400 | 1,000 |" in table
-    assert "| packed | 100 | 20 | 50 | 400 | 1,000 |" in table
+    assert "| set1 | 300 | 100 | 20 | 50 | 400 | 1,000 |" in table
+    assert "| packed | 300 | 100 | 20 | 50 | 400 | 1,000 |" in table
     assert "python -m twin.datagen --objects validation --scenes 200 --seed 1 --out data/twin_val" in table
     fig = {f["step"]: f for f in summary["figures"]}
     assert fig["set1"]["machine"] == MACHINE and fig["set1"]["commit"] == COMMIT

@@ -65,8 +65,8 @@ from twin.perception.preprocess import CropBox
 from twin.perception.detector import GraspDetector
 from twin.drivers import DriverError, create_driver, driver_class
 from twin.ros import RosError
-from twin.executive import (AttemptResult, ExecutiveConfig, GraspExecutive, GripperJudge, SuccessJudge,
-                             TouchNote, csv_columns, csv_row)
+from twin.executive import (REPORTED_TIMINGS, AttemptResult, ExecutiveConfig, GraspExecutive, GripperJudge,
+                             SuccessJudge, TouchNote, csv_columns, csv_row)
 from twin.outcomes import OUTCOMES
 from twin.nets.checkpoint import CheckpointError
 from twin.nets.sparse_kernel import KernelPlan
@@ -234,7 +234,7 @@ def summarise(attempts: list[dict]) -> dict:
     n = len(attempts)
     rate = sum(int(a["success"]) for a in attempts) / n if n else 0.0
     med = {}
-    for k in ("perception", "self_mask", "planning", "execution", "wall"):
+    for k in REPORTED_TIMINGS:
         vals = [a["timings_ms"][k] for a in attempts if a["timings_ms"].get(k) is not None]
         if vals:
             med[k] = round(statistics.median(vals), 1)

@@ -25,8 +25,8 @@ from .executive import ATTEMPT_ERRORS, GraspExecutive  # noqa: F401
 from .judges import GripperJudge, SuccessJudge  # noqa: F401
 from .motions import Motions  # noqa: F401
 from .planner import FAILED_BEFORE, FINGERS_BLOCKED, FailureMemory, GraspPlan, Planner  # noqa: F401
-from .records import (TIMED_STAGES, AttemptDetails, AttemptResult, BaseGrasp, FingerMove, ImageGrasp,  # noqa: F401
-                      Motion, NextCandidate, RejectReason, Rejection, TouchNote, csv_columns, csv_row)
+from .records import (REPORTED_TIMINGS, TIMED_STAGES, AttemptDetails, AttemptResult, BaseGrasp,  # noqa: F401
+                      FingerMove, ImageGrasp, Motion, NextCandidate, RejectReason, Rejection, TouchNote, csv_columns, csv_row)
 from .recoveries import (RECOVERIES, CentreBetweenTouches, History, LookAgain, PassOutcome, Recovery,  # noqa: F401
                          RecoveryLoop, SidePush, TouchReAim, TouchReading, TryNextCandidate)
 from .settings import (LIFT_REPLAN_TOLERANCE, TURNED_MIN_BETWEEN, ExecutiveConfig)  # noqa: F401

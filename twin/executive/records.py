@@ -282,8 +282,12 @@ class AttemptDetails:
         return d
 
 
-#: The timings of an attempt (``AttemptResult.timings_ms``) that the CSV has a column for.
-TIMED_STAGES = ("perception", "planning", "execution", "wall")
+#: The timings of an attempt (``AttemptResult.timings_ms``) that the CSV has a column for:
+#: the frame's capture, perception (the network, the self-mask within it), planning and
+#: execution, which add up to the attempt's wall time.
+TIMED_STAGES = ("capture", "perception", "planning", "execution", "wall")
+#: Those and the self-mask (part of perception): the medians a trial's summary reports.
+REPORTED_TIMINGS = ("capture", "perception", "self_mask", "planning", "execution", "wall")
 #: The records whose fields name CSV columns, and their keys in an attempt's report entry.
 CSV_RECORDS = ((ImageGrasp, "grasp_image"), (BaseGrasp, "grasp_base"), (AttemptDetails, "details"))
 
