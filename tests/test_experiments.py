@@ -259,3 +259,32 @@ def test_bn_reestimate_recomputes_the_statistics_without_moving_the_mask():
     assert all(not torch.equal(a, m.running_var) for a, m in zip(before, bns))
     after = [p for n, p in model.named_parameters() if n.endswith("_scores")]
     assert all(torch.equal(a, b) for a, b in zip(scores, after))
+
+
+def test_compare_trials_counts_what_is_alike_and_names_what_is_not(tmp_path, capsys):
+    from experiments import compare_trials
+
+    def attempt(obj, outcome, motions, x=100.0, ms=1000.0):
+        return {"object": obj, "outcome": outcome, "success": outcome == "success", "grasp_image": {"x": x},
+                "timings_ms": {"wall": ms}, "details": {"motions": [{"motion": m} for m in motions]}}
+
+    before = [attempt("cube", "success", ["approach", "descent", "lift"]),
+              attempt("duck", "success", ["approach", "descent", "lift"]),
+              attempt("jar", "slipped", ["approach", "descent", "lift"])]
+    after = [attempt("cube", "success", ["approach", "descent", "lift"], ms=700.0),      # timings aside: alike
+             attempt("duck", "success", ["approach", "descent", "approach", "descent", "lift"], x=100.5),
+             attempt("jar", "success", ["approach", "descent", "lift"])]
+    for name, attempts in (("before", before), ("after", after)):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "report.json").write_text(json.dumps({"attempts": attempts}))
+    out = tmp_path / "cmp.json"
+    rc = compare_trials.main([str(tmp_path / "before" / "report.json"), str(tmp_path / "after" / "report.json"),
+                              "--out", str(out)])
+    assert rc == 1                                                     # an outcome differs
+    c = json.loads(out.read_text())
+    assert (c["same_object"], c["same_outcome"], c["same_grasp"], c["same_motions"], c["identical"]) == (3, 2, 2, 2, 1)
+    assert c["successes"] == [2, 3] and [d["attempt"] for d in c["differing"]] == [1, 2]
+    assert "attempt 2: jar, slipped / success" in capsys.readouterr().out
+    assert compare_trials.main([str(tmp_path / "before" / "report.json")] * 2) == 0
+    (tmp_path / "bad.json").write_text("{}")
+    assert compare_trials.main([str(tmp_path / "bad.json"), str(out)]) == 2
