@@ -35,6 +35,8 @@ workspace:
 scene:                       # overrides of twin.sim.world.SceneConfig (table, object region, time step)
   finger_stiffness: 30000.0   # N/m: compliant finger pads (a real pad gives ~0.7 mm under 20 N), so the
                               # guard reads a contact force, not a rigid-contact spike
+  freeze_parked: true         # the other arm and the head stand exactly still until commanded (no motors
+                              # in the solver: faster); false: their motors hold them, sagging a little
 # How much of Baxter as it is the twin plays (twin.fidelity): "baxter" models the endpoint wrench
 # Baxter estimates from its joint torques (bias, noise, drift, payload, 100 Hz, a cycle late), the
 # gripper's coupled fingers, the arm's lag and joint noise, the pads' friction per material, the

@@ -62,6 +62,14 @@ def test_kernel_takes_channels_last_and_bf16_input():
         assert torch.allclose(got, ref, atol=1e-5)
         low = sk.SparseConv2d(layer)(x.bfloat16())
         assert low.dtype == torch.float32 and torch.allclose(low, layer(x.bfloat16().float()), atol=1e-4)
+        # With the ReLU before it folded in (``relu_input``), as ``fuse_sparse`` makes it.
+        fused = sk.SparseConv2d(layer)
+        fused.relu_input = True
+        for stride_layer in (fused, sk.SparseConv2d(_masked(nn.Conv2d(8, 8, 4, 2, 1), 0.2, gen))):
+            stride_layer.relu_input = True
+            low = stride_layer(x.bfloat16())
+            assert low.dtype == torch.float32
+            assert torch.equal(low, stride_layer(torch.relu(x.bfloat16()).float()))
 
 
 def test_batch_norms_fold_into_the_convolutions_exactly():

@@ -125,24 +125,26 @@ def test_the_parked_arm_and_the_head_stand_still_without_motors(robot_config):
     from twin.config import SceneConfig
 
     parked = robot_config.arm("left")
+    still = parked.joints + parked.gripper.joints + ("head_pan",)
     with World(robot_config) as w:
-        assert set(w.frozen_joints()) == set(parked.joints + parked.gripper.joints) | {"head_pan"}
+        assert set(w.frozen_joints()) == set(still)
         assert [w.frozen_joints()[n] for n in parked.joints] == pytest.approx(list(parked.parked), abs=1e-12)
         _swing_grasping_arm(w, 200)
-        q, v = w.joint_states(parked.joints)
-        assert np.array_equal(q, [w.frozen_joints()[n] for n in parked.joints]) and not np.any(v)
-        # Its motors are off (no torque applied); the effort reported is the one holding it.
-        applied = [s[3] for s in w.client.getJointStates(w.robot, [w.joint_index[n] for n in parked.joints])]
+        q, v = w.joint_states(still)
+        assert np.array_equal(q, [w.frozen_joints()[n] for n in still]) and not np.any(v)
+        # Their motors are off (no torque applied); the effort reported is the one holding them.
+        applied = [s[3] for s in w.client.getJointStates(w.robot, [w.joint_index[n] for n in still])]
         assert not np.any(applied)
-        efforts = w.joint_efforts(parked.joints)
-        assert efforts == pytest.approx(w.gravity_torques(parked.joints, q))
-        assert abs(efforts[parked.joints.index("left_s1")]) > 10.0
+        frozen_efforts = w.joint_efforts(parked.joints)
     with World(robot_config, dataclasses.replace(SceneConfig(), freeze_parked=False)) as w:
         assert w.frozen_joints() == {}
         _swing_grasping_arm(w, 200)
         q, _ = w.joint_states(parked.joints)
         assert not np.array_equal(q, parked.parked)         # held by motors: it sags a little
         assert np.abs(q - parked.parked).max() < 0.01
+        motor_efforts = w.joint_efforts(parked.joints)      # what its motors apply, holding it
+    assert abs(motor_efforts[parked.joints.index("left_s1")]) > 10.0
+    assert frozen_efforts == pytest.approx(motor_efforts, abs=0.05)
 
 
 def test_the_grasping_arm_moves_as_beside_a_motor_held_arm(robot_config):
@@ -186,6 +188,49 @@ def test_a_command_thaws_a_frozen_joint_a_reset_keeps_it_frozen(robot_config):
         assert [w.frozen_joints()[n] for n in parked.joints] == pytest.approx(list(moved), abs=1e-9)
         w.step(20)
         assert w.joint_states(parked.joints)[0] == pytest.approx(moved, abs=1e-9)
+
+
+def test_holding_still_keeps_a_joint_frozen_anything_else_thaws_it(robot_config):
+    parked = robot_config.arm("left")
+    with World(robot_config) as w:
+        q = [w.frozen_joints()[n] for n in parked.joints]
+        w.hold_joints(parked.joints, np.array(q), parked.max_effort)             # no velocities: still
+        assert set(parked.joints) <= set(w.frozen_joints())
+        w.hold_joints(parked.joints, q, np.zeros(7))                             # let go limp: thaws
+        assert not set(parked.joints) & set(w.frozen_joints())
+        w.step(100)
+        assert w.joint_states(["left_s1"])[0][0] > q[parked.joints.index("left_s1")] + 0.05   # it fell
+    with World(robot_config) as w:
+        right = robot_config.arm("right").joints
+        both = list(right[:1]) + ["head_pan"]
+        w.hold_joints(both, [w.joint_states(right[:1])[0][0], 0.0], [50.0, 10.0])  # one frozen among others
+        assert "head_pan" not in w.frozen_joints()
+
+
+def test_a_scratch_pose_comes_back_frozen_where_it_was(robot_config):
+    parked = robot_config.arm("left")
+    with World(robot_config) as w:
+        before = w.frozen_joints()
+        with w.scratch():
+            w.reset_joints(parked.joints, robot_config.arm("left").neutral)
+            assert w.frozen_joints() != before
+            w.hold_joints(["head_pan"], [0.3], [10.0])                            # thawed inside
+        assert w.frozen_joints() == before
+        w.step(20)
+        assert w.joint_states(list(before))[0] == pytest.approx(list(before.values()), abs=0)
+
+
+def test_the_driver_thaws_the_parked_gripper_and_arm_it_commands(setup_config):
+    from twin.drivers import create_driver
+
+    parked = setup_config.robot.arm("left")
+    with World(setup_config.robot, setup_config.scene) as w:
+        with create_driver(setup_config, world=w) as d:
+            assert set(parked.joints + parked.gripper.joints) <= set(w.frozen_joints())    # connect: still frozen
+            open_gap = d.gripper_opening("left")
+            d.gripper_close("left")
+            assert not set(parked.gripper.joints) & set(w.frozen_joints())
+            assert d.gripper_opening("left") < open_gap - 0.01
 
 
 def test_freeze_parked_must_be_true_or_false():

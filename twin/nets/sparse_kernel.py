@@ -281,10 +281,13 @@ class SparseConv2d(nn.Module):
         left, _, top, _ = pad
 
         def put(dst, src):
-            if self.relu_input:
-                torch.clamp_min(src, 0, out=dst)        # what F.relu computes
-            else:
+            if not self.relu_input:
                 dst.copy_(src)
+            elif src.dtype == dst.dtype:
+                torch.clamp_min(src, 0, out=dst)        # what F.relu computes
+            else:                                       # bf16 (autocast): widened exactly, then the ReLU
+                dst.copy_(src)
+                dst.clamp_min_(0)
 
         if kind == "conv" and sw > 1:
             # Phase q holds the padded columns q, q + sw, ...: input columns q - left + j * sw.

@@ -209,8 +209,7 @@ class TwinPreview:
     def _resting_contacts(self) -> set[frozenset[int]]:
         w, c = self.world, self.world.client
         out = set()
-        state = c.saveState()
-        try:
+        with w.scratch():
             for pose in ("neutral", "parked"):
                 for side, cfg in w.robot_config.arms.items():
                     w.reset_joints(cfg.joints, getattr(cfg, pose))
@@ -219,9 +218,6 @@ class TwinPreview:
                         for p in c.getClosestPoints(w.robot, w.robot, 0.0, linkIndexA=a):
                             if p[3] != p[4] and p[8] < 0:
                                 out.add(frozenset((p[3], p[4])))
-        finally:
-            c.restoreState(stateId=state)
-            c.removeState(state)
         return out
 
     def name(self, link: int) -> str:
@@ -258,8 +254,7 @@ class TwinPreview:
         self._min = {"table": np.inf, "finger": np.inf, "self": np.inf, "camera": np.inf}
         self._closest = ""
         self_checks, q_self, path = 0, None, None
-        state = c.saveState()
-        try:
+        with w.scratch():
             for side, q in (others or {}).items():
                 if side != cfg.side:
                     w.reset_joints(w.robot_config.arm(side).joints, q)
@@ -295,9 +290,6 @@ class TwinPreview:
                 raise PreviewError(f"twin preview refused the {arm}-arm trajectory: the arm starts outside the "
                                    f"workspace {list(self.workspace.min)}..{list(self.workspace.max)} and the "
                                    "trajectory does not bring it back inside")
-        finally:
-            c.restoreState(stateId=state)
-            c.removeState(state)
         m = self._min
         return PreviewReport(arm, n, self_checks, trajectory.duration, float(m["table"]), float(m["finger"]),
                              float(m["self"]), time.perf_counter() - t_start, self._closest, float(m["camera"]))

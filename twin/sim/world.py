@@ -9,6 +9,7 @@ a texture, an edge in view) under a varying light: ``World.lay_out_distractors``
 """
 from __future__ import annotations
 
+import contextlib
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -315,7 +316,6 @@ class World:
         self.time = 0.0
         self._frozen: dict[str, float] = {}        # ``freeze_joints``: joint -> position held
         self._frozen_rows: tuple = ([], [], [])
-        self._holding_torques: dict[str, float] | None = None
         self.objects: dict[str, PlacedObject] = {}
         #: The table's distractors, light and texture of this placement (``lay_out_distractors``);
         #: None: the plain table under the camera's fixed light.
@@ -565,7 +565,6 @@ class World:
         names = list(self._frozen)
         self._frozen_rows = ([self.joint_index[n] for n in names], [[self._frozen[n]] for n in names],
                              [[0.0] for _ in names])
-        self._holding_torques = None
 
     def _keep_frozen(self) -> None:
         idx, q, v = self._frozen_rows
@@ -577,24 +576,26 @@ class World:
         torque that holds it where it is against gravity (what its motor would apply)."""
         idx = [self.joint_index[n] for n in names]
         efforts = np.array([s[3] for s in self.client.getJointStates(self.robot, idx)], dtype=float)
-        if self._frozen and any(n in self._frozen for n in names):
-            if self._holding_torques is None:
-                frozen = list(self._frozen)
-                self._holding_torques = dict(zip(frozen, self.gravity_torques(frozen, [self._frozen[n] for n in frozen])))
+        frozen = [n for n in names if n in self._frozen]
+        if frozen:                  # at the whole robot's pose now (a thawed arm beside may move)
+            holding = dict(zip(frozen, self.gravity_torques(frozen, [self._frozen[n] for n in frozen])))
             for i, n in enumerate(names):
-                if n in self._frozen:
-                    efforts[i] = self._holding_torques[n]
+                if n in holding:
+                    efforts[i] = holding[n]
         return efforts
 
     def hold_joints(self, names, positions, forces, velocities=None):
         """Command position control on joints (rad or m) with maximal forces (N m or N).  A
-        frozen joint held at its frozen position stays frozen; one commanded elsewhere thaws."""
+        frozen joint held at its frozen position (zero velocity, not every force 0) stays frozen;
+        one commanded elsewhere, or let go, thaws."""
         if self._frozen:
             frozen = [n for n in names if n in self._frozen]
             if frozen:
                 still = (len(frozen) == len(names)
                          and all(float(q) == self._frozen[n] for n, q in zip(names, positions))
-                         and (velocities is None or not np.any(np.asarray(velocities, dtype=float))))
+                         and (velocities is None or not np.any(np.asarray(velocities, dtype=float)))
+                         and bool(np.any(np.asarray(forces, dtype=float) > 0)))     # not let go limp
+                # (a coupled gripper's mimic finger has no motor of its own: force 0 beside the driven one)
                 if still:
                     return
                 self._thaw(frozen)
@@ -836,10 +837,30 @@ class World:
         """Snapshot the physics state (positions, velocities, contacts) in memory."""
         return SceneState(self.client.saveState(), dict(self.objects), self._table_version, tuple(self._frozen))
 
+    @contextlib.contextmanager
+    def scratch(self):
+        """Try poses out and come back: inside, ``reset_joints`` and queries as wanted; at the end
+        the physics state and the frozen joints' positions are as they were (a joint thawed
+        inside is frozen again).  For kinematic checks on the live twin (``twin.sim.preview``)."""
+        c, frozen = self.client, dict(self._frozen)
+        state = c.saveState()
+        try:
+            yield self
+        finally:
+            c.restoreState(stateId=state)
+            c.removeState(state)
+            if self._frozen != frozen:
+                thawed = [self.joint_index[n] for n in frozen if n not in self._frozen]
+                self._frozen.update(frozen)
+                if thawed:
+                    c.setJointMotorControlArray(self.robot, thawed, pb.POSITION_CONTROL, forces=[0.0] * len(thawed))
+                self._frozen_changed()
+
     def restore(self, state: SceneState):
         """Return to a snapshot taken by ``save`` in this world, with the same objects loaded.
         The joints frozen then are frozen again, and every frozen joint is held where the
-        snapshot has it.
+        snapshot has it; one frozen now that was not then stays frozen (its motor is off: the
+        snapshot holds no motor commands).
 
         Raises:
             ValueError: objects were added or removed, or the table rebuilt (distractors laid out
