@@ -67,7 +67,9 @@ OUT = "{out}"
 #: The data generator's workers (fixed, so the settings do not depend on the machine; the data
 #: does not depend on them either).
 DATAGEN_WORKERS = "2"
-#: The stage timings of a trial's attempts (``timings_ms``) whose medians the table shows.
+#: The stage timings of a trial's attempts (``timings_ms``) whose medians the table shows: the
+#: trial summary's (``twin.executive.REPORTED_TIMINGS``, not imported: it would load torch and
+#: pybullet with this module).
 STAGES = ("capture", "perception", "self_mask", "planning", "execution", "wall")
 
 

@@ -33,7 +33,7 @@ from twin.sim.world import World
 OBJECT = "toy_cube"
 
 
-def twin(setup: SetupConfig, freeze: bool) -> World:
+def make_twin(setup: SetupConfig, freeze: bool) -> World:
     """A twin of ``setup``'s scene with the parked arm frozen or motor-held, an object placed."""
     w = World(setup.robot, dataclasses.replace(setup.scene, freeze_parked=freeze))
     w.add_object(load_object_set("set1").get(OBJECT), (0.68, -0.22), 0.0)
@@ -63,7 +63,7 @@ def main(argv: Optional[list[str]] = None) -> int:
     if args.blocks < 1 or args.steps < 2:
         p.error(f"--blocks must be >= 1 and --steps >= 2, got {args.blocks} and {args.steps}")
     setup = SetupConfig.from_yaml(None)
-    worlds = {"frozen": twin(setup, True), "motors": twin(setup, False)}
+    worlds = {"frozen": make_twin(setup, True), "motors": make_twin(setup, False)}
     times = {side: [] for side in worlds}
     largest = 0.0
     try:

@@ -252,3 +252,9 @@ def test_quick_steps_run_for_real(tmp_path):
     # Run again: both are skipped.
     assert headline.main(["--quick", "--only", "set1,faults", "--out", str(tmp_path)]) == 0
     assert json.loads((tmp_path / "set1" / "step.json").read_text())["started"] == fig["set1"]["started"]
+
+
+def test_the_table_shows_the_stages_the_trial_reports():
+    from twin.executive import REPORTED_TIMINGS
+
+    assert headline.STAGES == REPORTED_TIMINGS

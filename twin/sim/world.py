@@ -850,11 +850,7 @@ class World:
             c.restoreState(stateId=state)
             c.removeState(state)
             if self._frozen != frozen:
-                thawed = [self.joint_index[n] for n in frozen if n not in self._frozen]
-                self._frozen.update(frozen)
-                if thawed:
-                    c.setJointMotorControlArray(self.robot, thawed, pb.POSITION_CONTROL, forces=[0.0] * len(thawed))
-                self._frozen_changed()
+                self._freeze_again([*frozen, *self._frozen])
 
     def restore(self, state: SceneState):
         """Return to a snapshot taken by ``save`` in this world, with the same objects loaded.
@@ -873,13 +869,12 @@ class World:
             raise ValueError("restore: the table was rebuilt since the snapshot (distractors laid out "
                              "or cleared)")
         self.client.restoreState(stateId=state.state_id)
-        again = [n for n in state.frozen if n not in self._frozen]
-        if self._frozen:
-            idx = [self.joint_index[n] for n in self._frozen]
-            for n, st in zip(list(self._frozen), self.client.getJointStates(self.robot, idx)):
-                self._frozen[n] = float(st[0])
-            self._frozen_changed()
-        self.freeze_joints(again)
+        self._freeze_again([*self._frozen, *state.frozen])
+
+    def _freeze_again(self, names) -> None:
+        """After a physics state was put back: ``names`` frozen where that state has them."""
+        self._frozen.clear()
+        self.freeze_joints(list(dict.fromkeys(names)))
 
     def close(self):
         """Disconnect the physics client."""
