@@ -1,12 +1,13 @@
 """The quickstart's attempt wall time at an earlier commit and at this checkout, measured in turn.
 
-    python -m experiments.quickstart_speed --base REV [--rounds 6] [--trials-per-object 1] [--out FILE]
+    python -m experiments.quickstart_speed --base REV [--rounds 6] [--trials-per-object 1] [--no-bf16]
+                                           [--out FILE]
 
 Checks ``--base`` out into a git worktree beside the repository (its sparse kernel, when its C
 source is this checkout's, copied from this checkout's build, so both run the same kernel), then
 runs the quickstart, ``python -m twin.trial --objects set1`` with its defaults but
-``--trials-per-object`` (the first attempts on each object, 1 by default), at the base and here in
-turn, ``--rounds`` times each, one run at a time: short runs in turn, so that the machine's slow
+``--trials-per-object`` (the first attempts on each object, 1 by default; ``--no-bf16``: the
+network in fp32 where the machine would pick bf16), at the base and here in turn, ``--rounds`` times each, one run at a time: short runs in turn, so that the machine's slow
 spells fall on both sides alike.  Each run's median timings, the median
 wall time of all attempts of each side, and their ratio go into ``--out`` (JSON) after every run,
 with the machine and both commits.  The machine's noise is of the order of 10 % between runs a
@@ -18,6 +19,7 @@ from __future__ import annotations
 import argparse
 import filecmp
 import json
+import os
 import shutil
 import statistics
 import subprocess
@@ -44,12 +46,12 @@ def worktree(base: str, where: Path) -> Path:
     return where
 
 
-def run_quickstart(cwd: Path, out: Path, log: Path, trials_per_object: int) -> Optional[dict]:
-    """The quickstart run in ``cwd`` (its ``twin`` package first on the path) into ``out``; its
-    report, or None where it failed (its output in ``log``)."""
+def run_quickstart(cwd: Path, out: Path, log: Path, trials_per_object: int, extra: tuple = ()) -> Optional[dict]:
+    """The quickstart run in ``cwd`` (its ``twin`` package first on the path) into ``out``, with
+    ``extra`` arguments; its report, or None where it failed (its output in ``log``)."""
     with open(log, "w") as f:
         rc = subprocess.run([sys.executable, *QUICKSTART, "--trials-per-object", str(trials_per_object),
-                             "--out", str(out)], cwd=cwd, stdout=f,
+                             *extra, "--out", str(out)], cwd=cwd, stdout=f,
                             stderr=subprocess.STDOUT).returncode
     report = out / "report.json"
     return json.loads(report.read_text()) if rc == 0 and report.exists() else None
@@ -73,6 +75,8 @@ def main(argv: Optional[list[str]] = None) -> int:
     p.add_argument("--rounds", type=int, default=6, help="runs of each side, alternating (default 6)")
     p.add_argument("--trials-per-object", type=int, default=1, help="attempts per object in each run (default 1; "
                    "the quickstart's own is 5)")
+    p.add_argument("--no-bf16", action="store_true", help="run the network in fp32 on both sides (the trial's "
+                   "--no-bf16), where the machine would pick bf16")
     p.add_argument("--out", type=Path, default=hl.ROOT / "experiments" / "results" / "quickstart_speed.json")
     args = p.parse_args(argv)
     if args.rounds < 1 or args.trials_per_object < 1:
@@ -84,8 +88,10 @@ def main(argv: Optional[list[str]] = None) -> int:
         print(f"error: --base {args.base!r} is not a commit of {hl.ROOT}", file=sys.stderr)
         return 2
     record = {"command": "python -m experiments.quickstart_speed " + " ".join(argv if argv is not None else sys.argv[1:]),
-              "quickstart": "python " + " ".join(QUICKSTART) + f" --trials-per-object {args.trials_per_object}",
+              "quickstart": "python " + " ".join(QUICKSTART) + f" --trials-per-object {args.trials_per_object}"
+                            + (" --no-bf16" if args.no_bf16 else ""),
               "machine": hl.machine(),
+              "environment": {k: os.environ[k] for k in ("ATEN_CPU_CAPABILITY", "OMP_NUM_THREADS") if k in os.environ},
               "base": rev.stdout.strip(), "here": hl.commit(args.out), "started": hl.now(), "runs": []}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     failed = 0
@@ -95,7 +101,8 @@ def main(argv: Optional[list[str]] = None) -> int:
         try:
             for k in range(1, args.rounds + 1):
                 for side, cwd in (("base", base), ("here", hl.ROOT)):
-                    rep = run_quickstart(cwd, tmp / f"{side}{k}", tmp / f"{side}{k}.log", args.trials_per_object)
+                    rep = run_quickstart(cwd, tmp / f"{side}{k}", tmp / f"{side}{k}.log", args.trials_per_object,
+                                         ("--no-bf16",) if args.no_bf16 else ())
                     if rep is None:
                         failed += 1
                         print(f"{side} run {k} failed: {(tmp / f'{side}{k}.log').read_text()[-2000:]}", file=sys.stderr)

@@ -103,7 +103,7 @@ def test_the_camera_housing_is_bolted_to_the_torso_only_the_arms_hit_it():
         w.add_camera_body(tf.look_at([0.05, 0.0, 0.45], [0.68, -0.22, -0.18]), collide=True)
         w.step(10)
         assert w.client.getContactPoints(bodyA=w.robot, bodyB=w.camera_body) == ()
-        assert w.client.getClosestPoints(w.robot, w.camera_body, 0.0, linkIndexA=w.link_index["torso"])
+        assert w.client.getClosestPoints(w.robot, w.camera_body, 0.0, linkIndexA=w.carrier_index("torso"))
 
 
 # ---------------------------------------------------------------------- the parked arm, frozen

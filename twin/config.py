@@ -516,6 +516,11 @@ class SceneConfig:
     # which those ten joints otherwise make 40 % of a physics step.  False: their motors hold them,
     # sagging a little under their weight, as the grasping arm is held.
     freeze_parked: bool = True
+    # The robot's links on fixed joints (torso, pedestal, covers, sensor mounts) folded into the
+    # link they hang from (``twin.sim.merged_urdf``), the same masses and shapes: 56 links become
+    # 29, a fifth less solver work per physics step.  Kept apart: each hand from the wrist to the
+    # TCP and the finger tips.  False: Baxter's URDF as it is.
+    merge_fixed_links: bool = True
 
     @classmethod
     def from_dict(cls, d: dict, where: str = "scene") -> "SceneConfig":
@@ -537,7 +542,7 @@ class SceneConfig:
                 kwargs[k] = value(d, k, where, int)
                 if kwargs[k] < 1:
                     raise ConfigError(f"{where}: solver_iterations must be >= 1, got {v!r}")
-            elif k in ("distractors", "freeze_parked"):
+            elif k in ("distractors", "freeze_parked", "merge_fixed_links"):
                 kwargs[k] = value(d, k, where, bool)
             elif k == "max_distractors":
                 kwargs[k] = value(d, k, where, int, lo=0, hi=10)

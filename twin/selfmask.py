@@ -78,6 +78,8 @@ def _view(T_base_camera: np.ndarray) -> list:
 #: Each URDF's links' visual bounding boxes (``_measure_visual_bounds``), by URDF file: measured
 #: once per process, they depend on the meshes only.
 _VISUAL_BOUNDS: dict[str, dict[int, np.ndarray]] = {}
+#: Their links' names by index, by URDF file (``link_visual_bounds(by_name=True)``).
+_LINK_NAMES: dict[str, dict[int, str]] = {}
 #: Growth of each measured visual bounding box, m: covers the measuring views' pixel size (~1 cm)
 #: and thin parts narrower than a pixel.
 BOUNDS_MARGIN = 0.03
@@ -140,19 +142,24 @@ def _measure_visual_bounds(c, body: int, links: list[int], reach: float = 1.2, d
     return bounds
 
 
-def link_visual_bounds(robot: RobotConfig) -> dict[int, np.ndarray]:
+def link_visual_bounds(robot: RobotConfig, by_name: bool = False) -> dict:
     """Each link's visual bounding box (8, 3 corners, m, in its own frame; ``_measure_visual_bounds``)
-    of ``robot``'s URDF, by link index: measured once per process (on a kinematic copy of its own),
-    shared with every ``RobotMask``."""
+    of ``robot``'s URDF, by link index (``by_name``: by link name, the base link ``"base"``):
+    measured once per process (on a kinematic copy of its own), shared with every ``RobotMask``."""
     key = str(robot.urdf_file())
-    if key not in _VISUAL_BOUNDS:
+    if key not in _VISUAL_BOUNDS or (by_name and key not in _LINK_NAMES):
         kin = Kinematics(robot, visuals=True)
         try:
             c, body = kin.client, kin.body
-            _VISUAL_BOUNDS[key] = _measure_visual_bounds(c, body, sorted({v[1] for v in c.getVisualShapeData(body)}))
+            if key not in _VISUAL_BOUNDS:
+                _VISUAL_BOUNDS[key] = _measure_visual_bounds(c, body, sorted({v[1] for v in c.getVisualShapeData(body)}))
+            _LINK_NAMES[key] = {-1: c.getBodyInfo(body)[0].decode(), **{i: n for n, i in kin.link_index.items()}}
         finally:
             kin.close()
-    return _VISUAL_BOUNDS[key]
+    bounds = _VISUAL_BOUNDS[key]
+    if not by_name:
+        return bounds
+    return {_LINK_NAMES[key][i]: corners for i, corners in bounds.items()}
 
 
 class RobotMask:

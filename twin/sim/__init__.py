@@ -2,6 +2,7 @@
 clients come from ``twin.bullet``, which the kinematics use as well).
 
     world     the scene: floor, table, Baxter, objects
+    merged_urdf  the robot's fixed-joint links folded into their parents (a faster physics step)
     camera    the D435 rendered by PyBullet
     driver    the simulated Baxter behind the driver interface
     stage     trial attempts staged and judged in the twin

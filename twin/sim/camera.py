@@ -162,9 +162,9 @@ class SimCamera:
     def hide_unseen(self, body: int, bounds) -> None:
         """Skip drawing, in every render, the links of ``body`` that lie wholly outside the view.
 
-        ``bounds``: link index -> (8, 3) corners of its visual bounding box in its own frame
-        (``twin.selfmask.link_visual_bounds``), or a function returning that, called at the first
-        render; links without one are always drawn.  A link is left out when what of its box,
+        ``bounds``: link index (-1: the base) -> (n, 3) points in its own frame whose bounding
+        box holds its visual shapes (``twin.sim.world.World.visual_bounds``), or a function
+        returning that, called at the first render; links without one are always drawn.  A link is left out when what of its box,
         grown by ``HIDE_MARGIN``, lies beyond the near plane (nothing nearer is drawn) lies wholly
         beyond one image edge (``HIDE_MARGIN_PX`` outside it), or nothing does: such a link puts
         no pixel in the image.  It is left out of TinyRenderer's colour pass only (made fully
@@ -182,10 +182,13 @@ class SimCamera:
         body, bounds, _ = self._unseen
         if callable(bounds):
             bounds = bounds()
-        colours = {v[1]: list(v[7]) for v in self.client.getVisualShapeData(body)}
+        # Each link's shapes' colours, in their order (a link folded with others has several).
+        colours: dict[int, list] = {}
+        for v in self.client.getVisualShapeData(body):
+            colours.setdefault(v[1], []).append(list(v[7]))
         grown = {}
         for link, corners in bounds.items():
-            if link in colours and link >= 0:
+            if link in colours:
                 lo, hi = corners.min(axis=0) - self.HIDE_MARGIN, corners.max(axis=0) + self.HIDE_MARGIN
                 grown[link] = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
                                         for z in (lo[2], hi[2])])
@@ -202,9 +205,10 @@ class SimCamera:
         if not links:
             return []
         intr = self.intrinsics
-        states = self.client.getLinkStates(body, links)
-        pos = np.array([s[4] for s in states])
-        R = Rotation.from_quat(np.array([s[5] for s in states])).as_matrix()        # (L, 3, 3)
+        states = [self._base_frame(body)] if links[0] == -1 else []
+        states += [(s[4], s[5]) for s in self.client.getLinkStates(body, [l for l in links if l >= 0])]
+        pos = np.array([s[0] for s in states])
+        R = Rotation.from_quat(np.array([s[1] for s in states])).as_matrix()        # (L, 3, 3)
         T_camera_world = tf.inv(self.T_world_camera)
         corners = np.stack([bounds[l] for l in links])                                # (L, 8, 3)
         world = np.einsum("lij,lkj->lki", R, corners) + pos[:, None, :]
@@ -231,6 +235,23 @@ class SimCamera:
                 out |= np.all(beyond | ~ahead, axis=1)
         return [l for l, o in zip(links, out) if o]
 
+    def _base_frame(self, body: int) -> tuple:
+        """Position and quaternion of ``body``'s base link frame in the world (PyBullet gives
+        the base's centre of mass frame; the link frame lies at the inverse of its inertial offset)."""
+        pos, orn = self.client.getBasePositionAndOrientation(body)
+        local_pos, local_orn = self.client.getDynamicsInfo(body, -1)[3:5]
+        inv_pos, inv_orn = self.client.invertTransform(local_pos, local_orn)
+        return self.client.multiplyTransforms(pos, orn, inv_pos, inv_orn)
+
+    def _recolour(self, body: int, link: int, colours: list) -> None:
+        """Give ``link``'s shapes ``colours`` (one per shape, in their order): one call where they
+        are all alike, else shape by shape."""
+        if all(c == colours[0] for c in colours):
+            self.client.changeVisualShape(body, link, rgbaColor=colours[0])
+        else:
+            for k, c in enumerate(colours):
+                self.client.changeVisualShape(body, link, shapeIndex=k, rgbaColor=c)
+
     @property
     def T_world_camera(self) -> np.ndarray:
         return self.T_world_base @ self.T_base_camera
@@ -256,14 +277,14 @@ class SimCamera:
         if hidden:
             body, _, colours = self._unseen
             for link in hidden:
-                self.client.changeVisualShape(body, link, rgbaColor=colours[link][:3] + [0.0])
+                self._recolour(body, link, [c[:3] + [0.0] for c in colours[link]])
         try:
             _, _, rgba, zbuf, seg = self.client.getCameraImage(
                 intr.width, intr.height, viewMatrix=view_matrix(self.T_world_camera),
                 projectionMatrix=self._proj, renderer=self.renderer, **light)
         finally:
             for link in hidden:
-                self.client.changeVisualShape(body, link, rgbaColor=colours[link])
+                self._recolour(body, link, colours[link])
         rgb = np.asarray(rgba, dtype=np.uint8).reshape(intr.height, intr.width, 4)[..., :3].copy()
         zbuf = np.asarray(zbuf, dtype=np.float64).reshape(intr.height, intr.width)
         depth = linearise_depth(zbuf, intr.depth_min, intr.depth_max).astype(np.float32)

@@ -91,9 +91,7 @@ class SimBaxter(Driver):
         T_base_camera_true = setup.true_extrinsics().matrix
         cam = SimCamera(world.client, intr, world.T_world_base, T_base_camera_true, noise)
         if not world.gui:       # the frames as with every link drawn, only cheaper (a GUI would flicker)
-            from twin.selfmask import link_visual_bounds
-
-            cam.hide_unseen(world.robot, lambda: link_visual_bounds(world.robot_config))
+            cam.hide_unseen(world.robot, world.visual_bounds)
         if world.camera_body is None:           # the camera's housing: in the arm's way, or measured only
             world.add_camera_body(T_base_camera_true, collide=setup.camera.housing)
         if setup.fidelity.camera_artefacts and setup.camera.noise:

@@ -20,6 +20,7 @@ from scipy.spatial.transform import Rotation
 
 from twin import bullet
 from twin.sim.camera import Lighting, set_scene_lighting
+from twin.sim.merged_urdf import fixed_ancestors, merge_fixed_links
 from twin import paths
 from twin import transforms as tf
 from twin.config import ConfigError, RobotConfig, SceneConfig
@@ -410,7 +411,14 @@ class World:
         rc, c = self.robot_config, self.client
         c.setAdditionalSearchPath(str(rc.mesh_search_path()))
         pos, quat = tf.to_pos_quat(self.T_world_base)
-        self.robot = c.loadURDF(str(rc.urdf_file()), pos.tolist(), quat.tolist(), useFixedBase=True,
+        urdf = rc.urdf_file()
+        #: link name -> (the link of the loaded robot that carries it, ``T_carrier_link``) for the
+        #: links folded into another (``SceneConfig.merge_fixed_links``); empty when none was.
+        self.link_frames: dict[str, tuple[str, np.ndarray]] = {}
+        if self.scene.merge_fixed_links:
+            merged = merge_fixed_links(urdf, self._links_kept(urdf))
+            urdf, self.link_frames = merged.path, merged.frames
+        self.robot = c.loadURDF(str(urdf), pos.tolist(), quat.tolist(), useFixedBase=True,
                                 flags=pb.URDF_USE_INERTIA_FROM_FILE)
         self.joint_index: dict[str, int] = {}
         self.link_index: dict[str, int] = {"base": -1}
@@ -452,6 +460,54 @@ class World:
             self.freeze_joints([n for side, arm in rc.arms.items() if side != rc.default_arm
                                 for n in arm.joints + arm.gripper.joints]
                                + (["head_pan"] if "head_pan" in self.joint_index else []))
+
+    def _links_kept(self, urdf) -> set[str]:
+        """The fixed-joint links ``merge_fixed_links`` leaves links of their own: each arm's hand
+        from the wrist to the TCP (frames the executive and the wrench model read), the finger
+        tips (contact surfaces told apart from the fingers) and, off the arms, every link with a
+        collision shape (the torso, the pedestal, the head's covers: the surfaces a refusal
+        names).  An arm's other fixed links (covers, sensor mounts) join the link that moves them."""
+        import xml.etree.ElementTree as ET
+
+        root = ET.parse(urdf).getroot()
+        links = {l.get("name"): l for l in root.findall("link")}
+        joints = {j.get("name"): j for j in root.findall("joint")}
+        children: dict[str, list[str]] = {}
+        for j in joints.values():
+            children.setdefault(j.find("parent").get("link"), []).append(j.find("child").get("link"))
+        on_arm: set[str] = set()
+        keep: set[str] = set()
+        for arm in self.robot_config.arms.values():
+            todo = [joints[arm.joints[0]].find("child").get("link")] if arm.joints[0] in joints else []
+            while todo:
+                n = todo.pop()
+                on_arm.add(n)
+                todo += children.get(n, [])
+            if arm.tcp_link in links:
+                keep.update(fixed_ancestors(urdf, arm.tcp_link))
+            # a finger's tip is the link named after the finger's link with ``_tip`` (as ``_load_robot``)
+            keep.update(joints[j].find("child").get("link") + "_tip" for j in arm.gripper.joints
+                        if j in joints and joints[j].find("child").get("link") + "_tip" in links)
+        keep.update(n for n, l in links.items() if n not in on_arm and l.find("collision") is not None)
+        return keep
+
+    def carrier_index(self, link: str) -> int:
+        """The index of the loaded robot's link that is ``link`` or carries it (``link_frames``)."""
+        return self.link_index[self.link_frames[link][0] if link in self.link_frames else link]
+
+    def visual_bounds(self) -> dict[int, np.ndarray]:
+        """Corners (n, 3, m) bounding each link's visual shapes in its own frame, by link index of
+        the loaded robot (``twin.selfmask.link_visual_bounds`` of the URDF, a folded link's boxes
+        carried into the link that holds it): for ``SimCamera.hide_unseen``."""
+        from twin.selfmask import link_visual_bounds
+
+        out: dict[int, np.ndarray] = {}
+        for name, corners in link_visual_bounds(self.robot_config, by_name=True).items():
+            T = self.link_frames[name][1] if name in self.link_frames else np.eye(4)
+            idx = self.carrier_index(name)
+            pts = corners @ T[:3, :3].T + T[:3, 3]
+            out[idx] = pts if idx not in out else np.vstack([out[idx], pts])
+        return out
 
     def couple_fingers(self, side: str, force: float) -> None:
         """Couple ``side``'s two fingers as Baxter's linkage does (a gear constraint of up to
@@ -624,7 +680,11 @@ class World:
         return np.array([s[0] for s in states]), np.array([s[1] for s in states])
 
     def link_pose(self, link: str) -> np.ndarray:
-        """``T_base_link`` of a robot link (4x4, m)."""
+        """``T_base_link`` of a robot link (4x4, m); a link folded into another
+        (``link_frames``) at its place on that one."""
+        if link in self.link_frames:
+            carrier, T = self.link_frames[link]
+            return self.link_pose(carrier) @ T
         if link == "base":
             return np.eye(4)
         s = self.client.getLinkState(self.robot, self.link_index[link], computeForwardKinematics=True)
@@ -642,6 +702,8 @@ class World:
         """The origin of a robot link's frame (3, m, base frame) as the last physics step left it
         (no forward kinematics: what that step's contacts were found at; after a joint reset, use
         ``link_pose``).  The cheap read of the wrench model's 100 Hz readings."""
+        if link in self.link_frames:
+            return self.link_pose(link)[:3, 3]
         s = self.client.getLinkState(self.robot, self.link_index[link])
         T = self._base_from_world()
         return T[:3, :3] @ np.asarray(s[4], dtype=float) + T[:3, 3]
