@@ -7,7 +7,8 @@ Checks ``--base`` out into a git worktree beside the repository (its sparse kern
 source is this checkout's, copied from this checkout's build, so both run the same kernel), then
 runs the quickstart, ``python -m twin.trial --objects set1`` with its defaults but
 ``--trials-per-object`` (the first attempts on each object, 1 by default; ``--no-bf16``: the
-network in fp32 where the machine would pick bf16), at the base and here in turn, ``--rounds`` times each, one run at a time: short runs in turn, so that the machine's slow
+network in fp32 where the machine would pick bf16), at the base and here in turn (the base first in
+odd rounds, this checkout first in even ones), ``--rounds`` times each, one run at a time: short runs in turn, so that the machine's slow
 spells fall on both sides alike.  Each run's median timings, the median
 wall time of all attempts of each side, and their ratio go into ``--out`` (JSON) after every run,
 with the machine and both commits.  The machine's noise is of the order of 10 % between runs a
@@ -57,8 +58,15 @@ def run_quickstart(cwd: Path, out: Path, log: Path, trials_per_object: int, extr
     return json.loads(report.read_text()) if rc == 0 and report.exists() else None
 
 
+#: The stages whose per-round ratios ``summary`` gives (``timings_ms`` keys of an attempt).
+STAGES = ("capture", "perception", "planning", "execution", "wall")
+
+
 def summary(runs: list[dict]) -> dict:
-    """The pooled median wall time (ms) of each side's attempts and their ratio (here / base)."""
+    """The pooled median wall time (ms) of each side's attempts and their ratio (here / base);
+    and, per stage, the median over the rounds of each round's ratio of the two sides' medians
+    (``paired_ratio``: a run and its partner run minutes apart, so a slow spell of the machine
+    that lasts a round falls on both and cancels)."""
     walls: dict[str, list[float]] = {"base": [], "here": []}
     for r in runs:
         walls[r["side"]] += r["walls_ms"]
@@ -66,6 +74,14 @@ def summary(runs: list[dict]) -> dict:
     out = {"median_wall_ms": med, "attempts": {k: len(v) for k, v in walls.items()}}
     if len(med) == 2:
         out["ratio"] = round(med["here"] / med["base"], 3)
+    by_round: dict[int, dict[str, dict]] = {}
+    for r in runs:
+        by_round.setdefault(r["round"], {})[r["side"]] = r["median_timings_ms"]
+    pairs = [p for p in by_round.values() if len(p) == 2]
+    if pairs:
+        out["paired_ratio"] = {s: round(statistics.median(p["here"][s] / p["base"][s] for p in pairs), 3)
+                               for s in STAGES if all(s in p["here"] and s in p["base"] and p["base"][s] > 0 for p in pairs)}
+        out["rounds_paired"] = len(pairs)
     return out
 
 
@@ -100,7 +116,8 @@ def main(argv: Optional[list[str]] = None) -> int:
         base = worktree(args.base, tmp / "base")
         try:
             for k in range(1, args.rounds + 1):
-                for side, cwd in (("base", base), ("here", hl.ROOT)):
+                sides = (("base", base), ("here", hl.ROOT))
+                for side, cwd in (sides if k % 2 else sides[::-1]):      # base first, then here first
                     rep = run_quickstart(cwd, tmp / f"{side}{k}", tmp / f"{side}{k}.log", args.trials_per_object,
                                          ("--no-bf16",) if args.no_bf16 else ())
                     if rep is None:
@@ -118,7 +135,8 @@ def main(argv: Optional[list[str]] = None) -> int:
             subprocess.run(["git", "worktree", "remove", "--force", str(base)], cwd=hl.ROOT, capture_output=True)
     s = summary(record["runs"])
     print(f"median attempt wall time: base {s['median_wall_ms'].get('base', '-')} ms, here "
-          f"{s['median_wall_ms'].get('here', '-')} ms, ratio {s.get('ratio', '-')}; {args.out}")
+          f"{s['median_wall_ms'].get('here', '-')} ms, ratio {s.get('ratio', '-')}; per-round ratios "
+          f"(median over {s.get('rounds_paired', 0)} rounds): {s.get('paired_ratio', '-')}; {args.out}")
     return 1 if failed else 0
 
 

@@ -288,3 +288,26 @@ def test_compare_trials_counts_what_is_alike_and_names_what_is_not(tmp_path, cap
     assert compare_trials.main([str(tmp_path / "before" / "report.json")] * 2) == 0
     (tmp_path / "bad.json").write_text("{}")
     assert compare_trials.main([str(tmp_path / "bad.json"), str(out)]) == 2
+
+
+def test_quickstart_speed_pairs_each_round_s_two_runs():
+    """The per-round ratio cancels a slow spell that the pooled medians keep."""
+    from experiments.quickstart_speed import summary
+
+    def run(side, k, scale):
+        t = {"capture": 300.0 * scale, "perception": 200.0 * scale, "planning": 50.0 * scale,
+             "execution": (800.0 if side == "base" else 600.0) * scale}
+        t["wall"] = sum(t.values())
+        return {"side": side, "round": k, "median_timings_ms": t, "walls_ms": [t["wall"]] * 3}
+
+    # round 2 ran on a machine twice as slow: both of its runs alike
+    runs = [run("base", 1, 1.0), run("here", 1, 1.0), run("here", 2, 2.0), run("base", 2, 2.0),
+            run("base", 3, 1.0), run("here", 3, 1.0)]
+    s = summary(runs)
+    assert s["rounds_paired"] == 3
+    assert s["paired_ratio"]["execution"] == 0.75
+    assert s["paired_ratio"]["capture"] == 1.0
+    assert s["paired_ratio"]["wall"] == round(1150 / 1350, 3)
+    assert s["median_wall_ms"] == {"base": 1350.0, "here": 1150.0}
+    # a round with one side only is not paired
+    assert summary(runs[:3])["rounds_paired"] == 1
