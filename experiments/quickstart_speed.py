@@ -76,7 +76,8 @@ def summary(runs: list[dict]) -> dict:
         out["ratio"] = round(med["here"] / med["base"], 3)
     by_round: dict[int, dict[str, dict]] = {}
     for r in runs:
-        by_round.setdefault(r["round"], {})[r["side"]] = r["median_timings_ms"]
+        if "round" in r and "median_timings_ms" in r:
+            by_round.setdefault(r["round"], {})[r["side"]] = r["median_timings_ms"]
     pairs = [p for p in by_round.values() if len(p) == 2]
     if pairs:
         out["paired_ratio"] = {s: round(statistics.median(p["here"][s] / p["base"][s] for p in pairs), 3)

@@ -128,3 +128,30 @@ def test_merge_fixed_links_must_be_true_or_false():
     assert SceneConfig.from_dict({"merge_fixed_links": False}).merge_fixed_links is False
     with pytest.raises(ConfigError, match="merge_fixed_links"):
         SceneConfig.from_dict({"merge_fixed_links": "yes"})
+
+
+def test_hiding_links_out_of_view_leaves_every_shape_its_colour():
+    """A carrier whose shapes differ in colour (the hand with its camera and range finder folded
+    in) is always drawn, so no render changes the colours PyBullet keeps; links drawn without a
+    measured box, and what carries them, are always drawn."""
+    from twin.config import SetupConfig
+    from twin.sim.driver import SimBaxter
+
+    setup = SetupConfig.from_yaml()
+    with World(setup.robot, setup.scene) as w:
+        drv = SimBaxter.from_setup(setup, world=w)
+        before = [tuple(v[7]) for v in w.client.getVisualShapeData(w.robot)]
+        drv.camera.render(noise=False)
+        hidden = set(drv.camera._unseen_links())
+        drv.camera.render(noise=False)
+        assert [tuple(v[7]) for v in w.client.getVisualShapeData(w.robot)] == before
+        hand = w.carrier_index("right_hand_camera_link")
+        assert hand == w.link_index["right_hand_link"] and hand not in hidden
+        shades = {}
+        for v in w.client.getVisualShapeData(w.robot):
+            shades.setdefault(v[1], set()).add(tuple(v[7]))
+        assert len(shades[hand]) > 1
+        assert all(len(shades[link]) == 1 for link in hidden)
+        assert len(hidden) > 15                                   # the parked arm, out of view
+        bounds = w.visual_bounds()
+        assert w.carrier_index("right_hand_range_link") not in bounds   # drawn without a box

@@ -516,10 +516,11 @@ class SceneConfig:
     # which those ten joints otherwise make 40 % of a physics step.  False: their motors hold them,
     # sagging a little under their weight, as the grasping arm is held.
     freeze_parked: bool = True
-    # The robot's links on fixed joints (torso, pedestal, covers, sensor mounts) folded into the
-    # link they hang from (``twin.sim.merged_urdf``), the same masses and shapes: 56 links become
-    # 29, a fifth less solver work per physics step.  Kept apart: each hand from the wrist to the
-    # TCP and the finger tips.  False: Baxter's URDF as it is.
+    # The robot's links on fixed joints (covers, sensor mounts, the hands' camera and range
+    # finder) folded into the link they hang from (``twin.sim.merged_urdf``), the same masses,
+    # inertias, shapes and frames: 56 links become 35, a physics step three quarters as long.
+    # Kept apart: each hand from the wrist to the TCP, the finger tips, and the surfaces a refusal
+    # names off the arms (torso, pedestal, the head's covers).  False: Baxter's URDF link by link.
     merge_fixed_links: bool = True
 
     @classmethod

@@ -164,7 +164,8 @@ class SimCamera:
 
         ``bounds``: link index (-1: the base) -> (n, 3) points in its own frame whose bounding
         box holds its visual shapes (``twin.sim.world.World.visual_bounds``), or a function
-        returning that, called at the first render; links without one are always drawn.  A link is left out when what of its box,
+        returning that, called at the first render; links without one, and links whose shapes
+        differ in colour, are always drawn.  A link is left out when what of its box,
         grown by ``HIDE_MARGIN``, lies beyond the near plane (nothing nearer is drawn) lies wholly
         beyond one image edge (``HIDE_MARGIN_PX`` outside it), or nothing does: such a link puts
         no pixel in the image.  It is left out of TinyRenderer's colour pass only (made fully
@@ -182,10 +183,13 @@ class SimCamera:
         body, bounds, _ = self._unseen
         if callable(bounds):
             bounds = bounds()
-        # Each link's shapes' colours, in their order (a link folded with others has several).
-        colours: dict[int, list] = {}
+        # Each link's colour.  A link whose shapes differ in colour (one folded with others,
+        # ``twin.sim.merged_urdf``) is always drawn: PyBullet recolours one shape of a link in the
+        # picture but records the colour for all of them, so it could not be put back as it was.
+        shades: dict[int, list] = {}
         for v in self.client.getVisualShapeData(body):
-            colours.setdefault(v[1], []).append(list(v[7]))
+            shades.setdefault(v[1], []).append(list(v[7]))
+        colours = {link: c[0] for link, c in shades.items() if all(x == c[0] for x in c)}
         grown = {}
         for link, corners in bounds.items():
             if link in colours:
@@ -243,15 +247,6 @@ class SimCamera:
         inv_pos, inv_orn = self.client.invertTransform(local_pos, local_orn)
         return self.client.multiplyTransforms(pos, orn, inv_pos, inv_orn)
 
-    def _recolour(self, body: int, link: int, colours: list) -> None:
-        """Give ``link``'s shapes ``colours`` (one per shape, in their order): one call where they
-        are all alike, else shape by shape."""
-        if all(c == colours[0] for c in colours):
-            self.client.changeVisualShape(body, link, rgbaColor=colours[0])
-        else:
-            for k, c in enumerate(colours):
-                self.client.changeVisualShape(body, link, shapeIndex=k, rgbaColor=c)
-
     @property
     def T_world_camera(self) -> np.ndarray:
         return self.T_world_base @ self.T_base_camera
@@ -277,14 +272,14 @@ class SimCamera:
         if hidden:
             body, _, colours = self._unseen
             for link in hidden:
-                self._recolour(body, link, [c[:3] + [0.0] for c in colours[link]])
+                self.client.changeVisualShape(body, link, rgbaColor=colours[link][:3] + [0.0])
         try:
             _, _, rgba, zbuf, seg = self.client.getCameraImage(
                 intr.width, intr.height, viewMatrix=view_matrix(self.T_world_camera),
                 projectionMatrix=self._proj, renderer=self.renderer, **light)
         finally:
             for link in hidden:
-                self._recolour(body, link, colours[link])
+                self.client.changeVisualShape(body, link, rgbaColor=colours[link])
         rgb = np.asarray(rgba, dtype=np.uint8).reshape(intr.height, intr.width, 4)[..., :3].copy()
         zbuf = np.asarray(zbuf, dtype=np.float64).reshape(intr.height, intr.width)
         depth = linearise_depth(zbuf, intr.depth_min, intr.depth_max).astype(np.float32)

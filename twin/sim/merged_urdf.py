@@ -18,6 +18,7 @@ link, the link that now carries it and its pose there.
 from __future__ import annotations
 
 import hashlib
+import os
 import tempfile
 import warnings
 import xml.etree.ElementTree as ET
@@ -157,12 +158,14 @@ def _resolve_mesh(ref: str, source: Path) -> str:
 
 def merge_fixed_links(source: str | Path, keep=(), out_dir: str | Path | None = None) -> MergedURDF:
     """Fold every link on a fixed joint into its parent, except those named in ``keep`` (and
-    the root).  Written once per source, ``keep`` and content under ``out_dir`` (default: the
-    system's temporary folder), and reused."""
+    the root).  Written once per source (its place and content) and ``keep`` under ``out_dir``
+    (default: a folder of this user's in the system's temporary folder), and reused."""
     source = Path(source)
     text = source.read_bytes()
     keep = frozenset(keep)
-    digest = hashlib.sha1(b"%d\0" % _FORMAT + text + b"\0" + "\0".join(sorted(keep)).encode()).hexdigest()[:16]
+    # The file names the source's meshes by absolute path: its place is part of what it is.
+    digest = hashlib.sha1(b"%d\0" % _FORMAT + str(source.resolve()).encode() + b"\0" + text + b"\0"
+                          + "\0".join(sorted(keep)).encode()).hexdigest()[:16]
     root = ET.fromstring(text)
     links = {l.get("name"): l for l in root.findall("link")}
     joints = root.findall("joint")
@@ -227,11 +230,21 @@ def merge_fixed_links(source: str | Path, keep=(), out_dir: str | Path | None = 
         if el.tag in ("gazebo", "transmission"):
             root.remove(el)
 
-    out_dir = Path(out_dir) if out_dir is not None else Path(tempfile.gettempdir()) / "twin_merged_urdf"
+    if out_dir is None:             # one folder per user: another's is not ours to write
+        uid = os.getuid() if hasattr(os, "getuid") else 0
+        out_dir = Path(tempfile.gettempdir()) / f"twin_merged_urdf-{uid}"
+    out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / f"{source.stem}.merged-{digest}.urdf"
     if not path.is_file():
-        tmp = path.with_suffix(".tmp")
-        ET.ElementTree(root).write(tmp, encoding="utf-8", xml_declaration=True)
-        tmp.replace(path)
+        # Written whole under a name of this writer's own, then renamed into place: processes
+        # building worlds at once (pytest's workers) never read a half-written file.
+        fd, tmp = tempfile.mkstemp(dir=out_dir, prefix=path.stem + ".", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                ET.ElementTree(root).write(f, encoding="utf-8", xml_declaration=True)
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
     return MergedURDF(path=path, source=source, frames={n: (c, T.copy()) for n, (c, T) in folded.items()})

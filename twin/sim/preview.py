@@ -134,7 +134,8 @@ class TwinPreview:
         self.ignored_pairs |= self._resting_contacts()
         for a, b in ignore_pairs:
             try:
-                self.ignored_pairs.add(frozenset((world.link_index[a], world.link_index[b])))
+                # a link folded into another (``World.link_frames``) is checked as that one
+                self.ignored_pairs.add(frozenset((world.carrier_index(a), world.carrier_index(b))))
             except KeyError as exc:
                 raise ValueError(f"ignore_pairs: the robot has no link {exc.args[0]!r}") from None
         for side, al in self._arms.items():

@@ -499,14 +499,23 @@ class World:
         """Corners (n, 3, m) bounding each link's visual shapes in its own frame, by link index of
         the loaded robot (``twin.selfmask.link_visual_bounds`` of the URDF, a folded link's boxes
         carried into the link that holds it): for ``SimCamera.hide_unseen``."""
+        import xml.etree.ElementTree as ET
+
         from twin.selfmask import link_visual_bounds
 
+        bounds = link_visual_bounds(self.robot_config, by_name=True)
         out: dict[int, np.ndarray] = {}
-        for name, corners in link_visual_bounds(self.robot_config, by_name=True).items():
+        for name, corners in bounds.items():
             T = self.link_frames[name][1] if name in self.link_frames else np.eye(4)
             idx = self.carrier_index(name)
             pts = corners @ T[:3, :3].T + T[:3, 3]
             out[idx] = pts if idx not in out else np.vstack([out[idx], pts])
+        # A link drawn with no measured box is always drawn, and so is whatever carries it.
+        root = ET.parse(self.robot_config.urdf_file()).getroot()
+        for link in root.findall("link"):
+            name = link.get("name")
+            if link.find("visual") is not None and name not in bounds and name in self.link_frames:
+                out.pop(self.carrier_index(name), None)
         return out
 
     def couple_fingers(self, side: str, force: float) -> None:
@@ -701,7 +710,8 @@ class World:
     def link_position(self, link: str) -> np.ndarray:
         """The origin of a robot link's frame (3, m, base frame) as the last physics step left it
         (no forward kinematics: what that step's contacts were found at; after a joint reset, use
-        ``link_pose``).  The cheap read of the wrench model's 100 Hz readings."""
+        ``link_pose``).  The cheap read of the wrench model's 100 Hz readings (a link folded into
+        another, ``link_frames``, is found by ``link_pose``: forward kinematics of now)."""
         if link in self.link_frames:
             return self.link_pose(link)[:3, 3]
         s = self.client.getLinkState(self.robot, self.link_index[link])
