@@ -518,7 +518,7 @@ class SceneConfig:
     freeze_parked: bool = True
     # The robot's links on fixed joints (covers, sensor mounts, the hands' camera and range
     # finder) folded into the link they hang from (``twin.sim.merged_urdf``), the same masses,
-    # inertias, shapes and frames: 56 links become 35, a physics step three quarters as long.
+    # inertias, shapes and frames: 56 links become 35, a physics step about 0.86 as long.
     # Kept apart: each hand from the wrist to the TCP, the finger tips, and the surfaces a refusal
     # names off the arms (torso, pedestal, the head's covers).  False: Baxter's URDF link by link.
     merge_fixed_links: bool = True
