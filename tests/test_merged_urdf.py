@@ -36,7 +36,12 @@ def test_unknown_links_to_keep_are_refused(tmp_path):
     urdf = RobotConfig.from_yaml().urdf_file()
     with pytest.raises(ValueError, match="no link named.*elbow_of_nothing"):
         merge_fixed_links(urdf, keep=["elbow_of_nothing"], out_dir=tmp_path)
-    assert fixed_ancestors(urdf, "right_gripper") == ["right_gripper", "right_gripper_base_link", "right_hand_link"]
+    import xml.etree.ElementTree as ET
+
+    root = ET.parse(urdf).getroot()
+    assert fixed_ancestors(root, "right_gripper") == ["right_gripper", "right_gripper_base_link", "right_hand_link"]
+    with pytest.raises(ValueError, match="no link named 'elbow_of_nothing'"):
+        fixed_ancestors(root, "elbow_of_nothing")
 
 
 def _load(c, path):

@@ -162,10 +162,10 @@ class SimCamera:
     def hide_unseen(self, body: int, bounds) -> None:
         """Skip drawing, in every render, the links of ``body`` that lie wholly outside the view.
 
-        ``bounds``: link index (-1: the base) -> (n, 3) points in its own frame whose bounding
-        box holds its visual shapes (``twin.sim.world.World.visual_bounds``), or a function
-        returning that, called at the first render; links without one, and links whose shapes
-        differ in colour, are always drawn.  A link is left out when what of its box,
+        ``bounds``: link index -> (n, 3) points in its own frame whose bounding box holds its
+        visual shapes (``twin.sim.world.World.visual_bounds``), or a function
+        returning that, called at the first render; links without one, the base link, and links
+        whose shapes differ in colour, are always drawn.  A link is left out when what of its box,
         grown by ``HIDE_MARGIN``, lies beyond the near plane (nothing nearer is drawn) lies wholly
         beyond one image edge (``HIDE_MARGIN_PX`` outside it), or nothing does: such a link puts
         no pixel in the image.  It is left out of TinyRenderer's colour pass only (made fully
@@ -192,7 +192,7 @@ class SimCamera:
         colours = {link: c[0] for link, c in shades.items() if all(x == c[0] for x in c)}
         grown = {}
         for link, corners in bounds.items():
-            if link in colours:
+            if link in colours and link >= 0:
                 lo, hi = corners.min(axis=0) - self.HIDE_MARGIN, corners.max(axis=0) + self.HIDE_MARGIN
                 grown[link] = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
                                         for z in (lo[2], hi[2])])
@@ -209,10 +209,9 @@ class SimCamera:
         if not links:
             return []
         intr = self.intrinsics
-        states = [self._base_frame(body)] if links[0] == -1 else []
-        states += [(s[4], s[5]) for s in self.client.getLinkStates(body, [l for l in links if l >= 0])]
-        pos = np.array([s[0] for s in states])
-        R = Rotation.from_quat(np.array([s[1] for s in states])).as_matrix()        # (L, 3, 3)
+        states = self.client.getLinkStates(body, links)
+        pos = np.array([s[4] for s in states])
+        R = Rotation.from_quat(np.array([s[5] for s in states])).as_matrix()        # (L, 3, 3)
         T_camera_world = tf.inv(self.T_world_camera)
         corners = np.stack([bounds[l] for l in links])                                # (L, 8, 3)
         world = np.einsum("lij,lkj->lki", R, corners) + pos[:, None, :]
@@ -238,14 +237,6 @@ class SimCamera:
             for beyond in (x < x_lo * z, x > x_hi * z, y < y_lo * z, y > y_hi * z):
                 out |= np.all(beyond | ~ahead, axis=1)
         return [l for l, o in zip(links, out) if o]
-
-    def _base_frame(self, body: int) -> tuple:
-        """Position and quaternion of ``body``'s base link frame in the world (PyBullet gives
-        the base's centre of mass frame; the link frame lies at the inverse of its inertial offset)."""
-        pos, orn = self.client.getBasePositionAndOrientation(body)
-        local_pos, local_orn = self.client.getDynamicsInfo(body, -1)[3:5]
-        inv_pos, inv_orn = self.client.invertTransform(local_pos, local_orn)
-        return self.client.multiplyTransforms(pos, orn, inv_pos, inv_orn)
 
     @property
     def T_world_camera(self) -> np.ndarray:

@@ -36,15 +36,16 @@ class MergedURDF:
     """A merged URDF written to ``path``.
 
     Attributes:
-        path: the merged file (beside nothing: its mesh references are the source's, so it is
-            loaded with the source's search path).
+        path: the merged file (its meshes named by absolute path: it loads from anywhere).
         source: the URDF it was made from.
         frames: folded link name -> (the link that carries it, ``T_carrier_link`` 4x4).
+        drawn: the folded links that have a visual shape.
     """
 
     path: Path
     source: Path
     frames: dict[str, tuple[str, np.ndarray]]
+    drawn: frozenset = frozenset()
 
     def carrier(self, link: str) -> str:
         """The link of the merged robot that carries ``link`` (``link`` itself if it was kept)."""
@@ -71,8 +72,7 @@ def _origin(el) -> np.ndarray:
 def _set_origin(el, T: np.ndarray) -> None:
     o = el.find("origin")
     if o is None:
-        o = ET.SubElement(el, "origin")
-        el.remove(o)
+        o = ET.Element("origin")
         el.insert(0, o)
     with warnings.catch_warnings():     # gimbal lock: still the same rotation, checked below
         warnings.simplefilter("ignore", UserWarning)
@@ -124,13 +124,13 @@ def _write_inertial(link, mass: float, com: np.ndarray, I: np.ndarray) -> None:
     link.insert(0, el)
 
 
-def fixed_ancestors(source: str | Path, link: str) -> list[str]:
+def fixed_ancestors(root: ET.Element, link: str) -> list[str]:
     """``link`` and the links above it up to (not including) the first one on a movable joint or
-    the root, nearest first: the links a fixed chain holds rigidly to ``link``'s moving body."""
-    root = ET.parse(source).getroot()
+    the root, nearest first, in a parsed URDF (``root``, its ``<robot>`` element): the links a
+    fixed chain holds rigidly to ``link``'s moving body."""
     parent_joint = {j.find("child").get("link"): j for j in root.findall("joint")}
     if link not in {l.get("name") for l in root.findall("link")}:
-        raise ValueError(f"{source}: no link named {link!r}")
+        raise ValueError(f"URDF {root.get('name')!r}: no link named {link!r}")
     out = [link]
     j = parent_joint.get(link)
     while j is not None and j.get("type") == "fixed":
@@ -247,4 +247,5 @@ def merge_fixed_links(source: str | Path, keep=(), out_dir: str | Path | None = 
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
             raise
-    return MergedURDF(path=path, source=source, frames={n: (c, T.copy()) for n, (c, T) in folded.items()})
+    return MergedURDF(path=path, source=source, frames={n: (c, T.copy()) for n, (c, T) in folded.items()},
+                      drawn=frozenset(n for n in folded if links[n].find("visual") is not None))

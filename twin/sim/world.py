@@ -10,6 +10,7 @@ a texture, an edge in view) under a varying light: ``World.lay_out_distractors``
 from __future__ import annotations
 
 import contextlib
+import xml.etree.ElementTree as ET
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -415,9 +416,10 @@ class World:
         #: link name -> (the link of the loaded robot that carries it, ``T_carrier_link``) for the
         #: links folded into another (``SceneConfig.merge_fixed_links``); empty when none was.
         self.link_frames: dict[str, tuple[str, np.ndarray]] = {}
+        self._folded_drawn: frozenset = frozenset()      # folded links with a visual shape
         if self.scene.merge_fixed_links:
-            merged = merge_fixed_links(urdf, self._links_kept(urdf))
-            urdf, self.link_frames = merged.path, merged.frames
+            merged = merge_fixed_links(urdf, self._links_kept(ET.parse(urdf).getroot()))
+            urdf, self.link_frames, self._folded_drawn = merged.path, merged.frames, merged.drawn
         self.robot = c.loadURDF(str(urdf), pos.tolist(), quat.tolist(), useFixedBase=True,
                                 flags=pb.URDF_USE_INERTIA_FROM_FILE)
         self.joint_index: dict[str, int] = {}
@@ -461,15 +463,13 @@ class World:
                                 for n in arm.joints + arm.gripper.joints]
                                + (["head_pan"] if "head_pan" in self.joint_index else []))
 
-    def _links_kept(self, urdf) -> set[str]:
+    def _links_kept(self, root: ET.Element) -> set[str]:
         """The fixed-joint links ``merge_fixed_links`` leaves links of their own: each arm's hand
         from the wrist to the TCP (frames the executive and the wrench model read), the finger
         tips (contact surfaces told apart from the fingers) and, off the arms, every link with a
         collision shape (the torso, the pedestal, the head's covers: the surfaces a refusal
-        names).  An arm's other fixed links (covers, sensor mounts) join the link that moves them."""
-        import xml.etree.ElementTree as ET
-
-        root = ET.parse(urdf).getroot()
+        names).  An arm's other fixed links (covers, sensor mounts) join the link that moves them.
+        ``root``: the parsed URDF."""
         links = {l.get("name"): l for l in root.findall("link")}
         joints = {j.get("name"): j for j in root.findall("joint")}
         children: dict[str, list[str]] = {}
@@ -484,7 +484,7 @@ class World:
                 on_arm.add(n)
                 todo += children.get(n, [])
             if arm.tcp_link in links:
-                keep.update(fixed_ancestors(urdf, arm.tcp_link))
+                keep.update(fixed_ancestors(root, arm.tcp_link))
             # a finger's tip is the link named after the finger's link with ``_tip`` (as ``_load_robot``)
             keep.update(joints[j].find("child").get("link") + "_tip" for j in arm.gripper.joints
                         if j in joints and joints[j].find("child").get("link") + "_tip" in links)
@@ -499,8 +499,6 @@ class World:
         """Corners (n, 3, m) bounding each link's visual shapes in its own frame, by link index of
         the loaded robot (``twin.selfmask.link_visual_bounds`` of the URDF, a folded link's boxes
         carried into the link that holds it): for ``SimCamera.hide_unseen``."""
-        import xml.etree.ElementTree as ET
-
         from twin.selfmask import link_visual_bounds
 
         bounds = link_visual_bounds(self.robot_config, by_name=True)
@@ -511,11 +509,8 @@ class World:
             pts = corners @ T[:3, :3].T + T[:3, 3]
             out[idx] = pts if idx not in out else np.vstack([out[idx], pts])
         # A link drawn with no measured box is always drawn, and so is whatever carries it.
-        root = ET.parse(self.robot_config.urdf_file()).getroot()
-        for link in root.findall("link"):
-            name = link.get("name")
-            if link.find("visual") is not None and name not in bounds and name in self.link_frames:
-                out.pop(self.carrier_index(name), None)
+        for name in self._folded_drawn - set(bounds):
+            out.pop(self.carrier_index(name), None)
         return out
 
     def couple_fingers(self, side: str, force: float) -> None:
