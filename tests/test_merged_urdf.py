@@ -160,3 +160,32 @@ def test_hiding_links_out_of_view_leaves_every_shape_its_colour():
         assert len(hidden) > 15                                   # the parked arm, out of view
         bounds = w.visual_bounds()
         assert w.carrier_index("right_hand_range_link") not in bounds   # drawn without a box
+
+
+def test_pybullets_own_merge_would_not_do(tmp_path):
+    """Why the project folds the links itself: PyBullet's ``URDF_MERGE_FIXED_LINKS`` misplaces
+    the merged masses (with gravity, every joint at 0.3 rad, the torque at ``right_s1`` is
+    44.7 N m against the URDF's 49.7), the merge here does not."""
+    from twin import bullet
+
+    rc = RobotConfig.from_yaml()
+    merged = merge_fixed_links(rc.urdf_file(), out_dir=tmp_path)
+    c = bullet.connect(False)
+    try:
+        c.setGravity(0, 0, -9.81)
+        c.setAdditionalSearchPath(str(rc.mesh_search_path()))
+        tau = {}
+        for name, path, flags in (("urdf", rc.urdf_file(), 0), ("pybullet", rc.urdf_file(), pb.URDF_MERGE_FIXED_LINKS),
+                                  ("ours", merged.path, 0)):
+            body = c.loadURDF(str(path), useFixedBase=True, flags=pb.URDF_USE_INERTIA_FROM_FILE | flags)
+            joints = {c.getJointInfo(body, j)[1].decode(): j for j in range(c.getNumJoints(body))
+                      if c.getJointInfo(body, j)[2] != pb.JOINT_FIXED}
+            q = [0.3] * len(joints)
+            for j in joints.values():
+                c.resetJointState(body, j, 0.3)
+            tau[name] = dict(zip(joints, c.calculateInverseDynamics(body, q, [0.0] * len(q), [0.0] * len(q))))
+        assert tau["urdf"]["right_s1"] == pytest.approx(-49.7, abs=0.05)
+        assert tau["pybullet"]["right_s1"] == pytest.approx(-44.7, abs=0.05)
+        assert tau["ours"]["right_s1"] == pytest.approx(tau["urdf"]["right_s1"], abs=1e-9)
+    finally:
+        c.disconnect()

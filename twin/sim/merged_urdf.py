@@ -9,7 +9,8 @@ parent's frame, their masses and inertias added to the parent's (about the combi
 mass, by the parallel axis theorem), the joints below them attached to the parent at the
 composed origin.  The robot's dynamics are those of the original (a rigid body is a rigid body
 whichever link holds it); PyBullet's own ``URDF_MERGE_FIXED_LINKS`` is not used: it misplaces
-the merged centres of mass (the gravity torque at ``right_s1`` 49.7 against 55.3 N m at one pose).
+the merged masses (``tests/test_merged_urdf.py``: the gravity torque at ``right_s1`` 44.7 against
+the URDF's 49.7 N m with every joint at 0.3 rad).
 
 Links named in ``keep`` stay links of their own (a frame the code reads, a contact surface it
 tells apart), as do the links below a movable joint.  ``MergedURDF.frames`` says, for each folded
