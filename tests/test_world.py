@@ -239,3 +239,43 @@ def test_freeze_parked_must_be_true_or_false():
     assert SceneConfig.from_dict({"freeze_parked": False}).freeze_parked is False
     with pytest.raises(ConfigError, match="freeze_parked"):
         SceneConfig.from_dict({"freeze_parked": "no"})
+
+
+
+
+class _FloorFirst(World):
+    """The world as it was built before: the floor loaded first, so drawn first."""
+
+    def _build_table(self):
+        if not hasattr(self, "floor"):
+            World._load_floor(self)
+        super()._build_table()
+
+    def _load_floor(self):
+        pass
+
+
+def test_the_floor_loaded_last_draws_the_same_frame(setup_config):
+    """The floor is loaded after the table and the robot (TinyRenderer then shades only the
+    floor pixels they leave): the camera's frame is that of a floor loaded first to the bit and
+    the segmentation names the same bodies; a dropped object comes to rest alike (PyBullet pairs
+    the bodies in another order: the last digits of the physics may differ)."""
+    from twin.sim.driver import SimBaxter
+
+    out = {}
+    for cls in (World, _FloorFirst):
+        with cls(setup_config.robot, setup_config.scene) as w:
+            order = sorted((w.floor, w.table, w.robot))
+            w.add_object(load_object_set("set1").get("lego_brick"), (0.68, -0.22), 0.3)
+            w.step(100)
+            frame = SimBaxter.from_setup(setup_config, world=w).camera.render(noise=False)
+            role = {w.floor: "floor", w.table: "table", w.robot: "robot", w.objects["lego_brick"].body: "brick", -1: "-"}
+            out[cls] = (order.index(w.floor), frame, np.vectorize(role.__getitem__)(frame.segmentation),
+                        w.object_pose("lego_brick"))
+    (last, f_new, s_new, p_new), (first, f_old, s_old, p_old) = out[World], out[_FloorFirst]
+    assert (last, first) == (2, 0)
+    np.testing.assert_array_equal(f_new.rgb, f_old.rgb)
+    np.testing.assert_array_equal(f_new.depth, f_old.depth)
+    np.testing.assert_array_equal(s_new, s_old)
+    assert {"floor", "table", "brick"} <= set(np.unique(s_new))
+    np.testing.assert_allclose(p_new, p_old, atol=1e-6)

@@ -326,19 +326,28 @@ class World:
         self._textures: dict[int, int] = {}      # texture pattern -> PyBullet texture id
         self._table_version = 0                  # counts table rebuilds (``restore`` checks it)
         self.T_world_base = tf.from_xyz_rpy(self.robot_config.base_xyz, self.robot_config.base_rpy)
-        self.floor = c.loadURDF("plane.urdf")
         self.camera_body: int | None = None     # the camera's housing (``add_camera_body``)
         self.camera_body_collides = False
         #: the finger pads' friction per material (``set_contact_model``); None: each object's own
         self.contact = None
         self._build_table()
         self._load_robot()
+        self._load_floor()
 
     # ------------------------------------------------------------------ construction
     @property
     def table_top_z(self) -> float:
         """Height of the table top in the base frame (m)."""
         return self.scene.table_height - self.T_world_base[2, 3]
+
+    def _load_floor(self) -> None:
+        """The floor (pybullet's ``plane.urdf``, 200 m across), loaded after the table and the
+        robot.  TinyRenderer draws bodies in the order they were loaded and shades every pixel
+        nearer than what was drawn before: a floor loaded first was shaded across the whole
+        frame and then hidden under the table, one loaded after them only where it shows.  The
+        same frame to the bit for about a sixth less of its time; PyBullet pairs the bodies for
+        its collision checks in another order, so the physics' last digits differ."""
+        self.floor = self.client.loadURDF(str(paths.pybullet_data_dir() / "plane.urdf"))
 
     def _build_table(self):
         s, c = self.scene, self.client
