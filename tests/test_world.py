@@ -247,7 +247,7 @@ class _FloorFirst(World):
     """The world as it was built before: the floor loaded first, so drawn first."""
 
     def _build_table(self):
-        if not hasattr(self, "floor"):
+        if self.floor is None:
             World._load_floor(self)
         super()._build_table()
 
@@ -279,3 +279,26 @@ def test_the_floor_loaded_last_draws_the_same_frame(setup_config):
     np.testing.assert_array_equal(s_new, s_old)
     assert {"floor", "table", "brick"} <= set(np.unique(s_new))
     np.testing.assert_allclose(p_new, p_old, atol=1e-6)
+
+
+def test_a_rebuilt_table_is_loaded_before_the_floor_again(setup_config, monkeypatch):
+    """Laying out the table (distractors) rebuilds its body, and clearing it again: each time the
+    floor is loaded again after it, so that it stays the last drawn; the floor keeps its id and
+    the frame its floor."""
+    import dataclasses
+
+    from twin.sim.driver import SimBaxter
+
+    calls = []
+    for name in ("_build_table", "_build_table_with", "_load_floor"):
+        original = getattr(World, name)
+        monkeypatch.setattr(World, name, lambda self, *a, _f=original, _n=name: (calls.append(_n), _f(self, *a))[1])
+    scene = dataclasses.replace(setup_config.scene, distractors=True)
+    with World(setup_config.robot, scene) as w:
+        floor, camera = w.floor, SimBaxter.from_setup(setup_config, world=w).camera
+        w.lay_out_distractors(np.random.default_rng(3))
+        laid_out = camera.render(noise=False)
+        w.clear_distractors()
+        assert w.floor == floor
+        assert calls == ["_build_table", "_load_floor", "_build_table_with", "_load_floor", "_build_table", "_load_floor"]
+        assert np.any(laid_out.segmentation == w.floor)

@@ -327,6 +327,7 @@ class World:
         self._table_version = 0                  # counts table rebuilds (``restore`` checks it)
         self.T_world_base = tf.from_xyz_rpy(self.robot_config.base_xyz, self.robot_config.base_rpy)
         self.camera_body: int | None = None     # the camera's housing (``add_camera_body``)
+        self.floor: int | None = None           # loaded after the table and the robot (``_load_floor``)
         self.camera_body_collides = False
         #: the finger pads' friction per material (``set_contact_model``); None: each object's own
         self.contact = None
@@ -341,13 +342,18 @@ class World:
         return self.scene.table_height - self.T_world_base[2, 3]
 
     def _load_floor(self) -> None:
-        """The floor (pybullet's ``plane.urdf``, 200 m across), loaded after the table and the
-        robot.  TinyRenderer draws bodies in the order they were loaded and shades every pixel
-        nearer than what was drawn before: a floor loaded first was shaded across the whole
-        frame and then hidden under the table, one loaded after them only where it shows.  The
-        same frame to the bit for about a sixth less of its time; PyBullet pairs the bodies for
-        its collision checks in another order, so the physics' last digits differ."""
-        self.floor = self.client.loadURDF(str(paths.pybullet_data_dir() / "plane.urdf"))
+        """(Re)load the floor (pybullet's ``plane.urdf``, 200 m across) after the table and the
+        robot: at the start and after each table rebuild (``lay_out_table``,
+        ``clear_distractors``).  TinyRenderer draws bodies in the order they were loaded and
+        shades every pixel nearer than what was drawn before: a floor drawn first was shaded
+        across the whole frame and then hidden under the table, one drawn last only where it
+        shows.  The same frame to the bit, for less of its time; PyBullet pairs the bodies for
+        its collision checks in their load order, so the physics' last digits differ from a
+        floor loaded first."""
+        c = self.client
+        if self.floor is not None:
+            c.removeBody(self.floor)
+        self.floor = c.loadURDF(str(paths.pybullet_data_dir() / "plane.urdf"))
 
     def _build_table(self):
         s, c = self.scene, self.client
@@ -842,6 +848,7 @@ class World:
                 raise ValueError(f"a {sh.kind} sheet's top is {sh.top * 1000:.2f} mm above the table, above "
                                  f"MAX_SHEET_STACK = {MAX_SHEET_STACK * 1000:.1f} mm: it would pass for an object")
         self._build_table_with(layout)
+        self._load_floor()
         self._table_version += 1
         self.layout = layout
         set_scene_lighting(self.client, layout.lighting)
@@ -853,6 +860,7 @@ class World:
             return
         self.client.removeBody(self.table)
         self._build_table()
+        self._load_floor()
         self._table_version += 1
         self.layout = None
         set_scene_lighting(self.client, None)
