@@ -326,8 +326,8 @@ class World:
         self._textures: dict[int, int] = {}      # texture pattern -> PyBullet texture id
         self._table_version = 0                  # counts table rebuilds (``restore`` checks it)
         self.T_world_base = tf.from_xyz_rpy(self.robot_config.base_xyz, self.robot_config.base_rpy)
-        self.camera_body: int | None = None     # the camera's housing (``add_camera_body``)
         self.floor: int | None = None           # loaded after the table and the robot (``_load_floor``)
+        self.camera_body: int | None = None     # the camera's housing (``add_camera_body``)
         self.camera_body_collides = False
         #: the finger pads' friction per material (``set_contact_model``); None: each object's own
         self.contact = None
