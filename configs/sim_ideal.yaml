@@ -39,6 +39,8 @@ scene:                       # overrides of twin.sim.world.SceneConfig (table, o
                               # in the solver: faster); false: their motors hold them, sagging a little
   merge_fixed_links: true     # the robot's fixed-joint links folded into their parents, same masses and
                               # shapes (a faster physics step); false: Baxter's URDF link by link
+  robotless_picture: true     # frames the robot cannot change (none of it in view, no shadow of it seen)
+                              # rendered without it: the same frames, faster; false: always with it
 # How much of Baxter as it is the twin plays (twin.fidelity): "baxter" models the endpoint wrench
 # Baxter estimates from its joint torques (bias, noise, drift, payload, 100 Hz, a cycle late), the
 # gripper's coupled fingers, the arm's lag and joint noise, the pads' friction per material, the

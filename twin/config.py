@@ -522,6 +522,11 @@ class SceneConfig:
     # Kept apart: each hand from the wrist to the TCP, the finger tips, and the surfaces a refusal
     # names off the arms (torso, pedestal, the head's covers).  False: Baxter's URDF link by link.
     merge_fixed_links: bool = True
+    # The driver's camera renders each frame the robot can change no pixel of (no pixel of it
+    # in view, no shadow of it that the camera sees) in a copy of the scene without the robot
+    # (``twin.sim.picture``): the same frame to the bit, in about half the time (Baxter's
+    # triangles are half of one).  False: every frame rendered with the robot in the scene.
+    robotless_picture: bool = True
 
     @classmethod
     def from_dict(cls, d: dict, where: str = "scene") -> "SceneConfig":
@@ -543,7 +548,7 @@ class SceneConfig:
                 kwargs[k] = value(d, k, where, int)
                 if kwargs[k] < 1:
                     raise ConfigError(f"{where}: solver_iterations must be >= 1, got {v!r}")
-            elif k in ("distractors", "freeze_parked", "merge_fixed_links"):
+            elif k in ("distractors", "freeze_parked", "merge_fixed_links", "robotless_picture"):
                 kwargs[k] = value(d, k, where, bool)
             elif k == "max_distractors":
                 kwargs[k] = value(d, k, where, int, lo=0, hi=10)

@@ -28,7 +28,7 @@ from twin.datagen.objects import SceneObject
 from twin.grasp_geometry import crop_intrinsics
 from twin.perception.crop import workspace_crop
 from twin.config import SceneConfig
-from twin.sim.world import World
+from twin.sim.world import RobotlessWorld, World
 
 DEFAULT_LIGHT = (0.5, -0.3, 1.0)       # twin.sim.camera.SimCamera's light direction
 
@@ -46,12 +46,8 @@ class Randomisation:
     table_color_jitter: float = 0.04
 
 
-class GenerationWorld(World):
+class GenerationWorld(RobotlessWorld):
     """``World`` with the table and objects but without the robot (see the module docstring)."""
-
-    def _load_robot(self):
-        self.robot = None
-        self.joint_index, self.link_index, self.movable_joints = {}, {"base": -1}, []
 
 
 @dataclass

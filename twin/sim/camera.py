@@ -117,6 +117,55 @@ def scene_lighting(client) -> Lighting | None:
 _BOX_EDGES = np.array([(i, i | bit) for i in range(8) for bit in (1, 2, 4) if not i & bit])
 
 
+def grown_boxes(bounds: dict, margin: float) -> dict[int, np.ndarray]:
+    """Each link's box (8, 3), corners ordered as ``_BOX_EDGES`` has them, in its own frame: the
+    bounding box of its points ``bounds[link]`` (n, 3, m) grown by ``margin`` (m)."""
+    out = {}
+    for link, pts in bounds.items():
+        lo, hi = pts.min(axis=0) - margin, pts.max(axis=0) + margin
+        out[link] = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    return out
+
+
+def link_boxes_world(client, body: int, boxes: dict[int, np.ndarray], links: list[int]) -> np.ndarray:
+    """(L, 8, 3) the boxes of ``links`` (``grown_boxes``) where the last physics step (or joint
+    reset) left the links, world frame, m."""
+    from scipy.spatial.transform import Rotation
+
+    states = client.getLinkStates(body, links)
+    pos = np.array([s[4] for s in states])
+    R = Rotation.from_quat(np.array([s[5] for s in states])).as_matrix()        # (L, 3, 3)
+    corners = np.stack([boxes[l] for l in links])                                # (L, 8, 3)
+    return np.einsum("lij,lkj->lki", R, corners) + pos[:, None, :]
+
+
+def boxes_out_of_view(p: np.ndarray, intr: Intrinsics, margin_px: float) -> np.ndarray:
+    """(L,) bool: which of the boxes ``p`` (L, 8, 3: corners as ``_BOX_EDGES`` orders them, in the
+    camera's optical frame, m) put no pixel in the image.  A box is out when what of it lies
+    beyond the near plane (nothing nearer is drawn) lies wholly beyond one image edge
+    (``margin_px`` outside it), or nothing does."""
+    # The part of each box beyond the near plane (convex): its corners there and where its
+    # edges cross that plane.  (The far plane is not used: TinyRenderer draws beyond it what
+    # crosses behind the lens.)
+    near = intr.depth_min
+    a, b = p[:, _BOX_EDGES[:, 0]], p[:, _BOX_EDGES[:, 1]]                            # (L, 12, 3)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (near - a[..., 2]) / (b[..., 2] - a[..., 2])
+        crossing = (t >= 0) & (t <= 1)
+        cut = np.where(crossing[..., None], a + np.clip(np.nan_to_num(t), 0, 1)[..., None] * (b - a), np.nan)
+    q = np.concatenate([p, cut], axis=1)                                               # (L, 20, 3)
+    x, y, z = q[..., 0], q[..., 1], q[..., 2]
+    m = margin_px
+    x_lo, x_hi = (-m - intr.cx) / intr.fx, (intr.width - 1 + m - intr.cx) / intr.fx
+    y_lo, y_hi = (-m - intr.cy) / intr.fy, (intr.height - 1 + m - intr.cy) / intr.fy
+    with np.errstate(invalid="ignore"):
+        ahead = z >= near - 1e-6                   # NaN (no crossing) is not
+        out = ~ahead.any(axis=1)
+        for beyond in (x < x_lo * z, x > x_hi * z, y < y_lo * z, y > y_hi * z):
+            out |= np.all(beyond | ~ahead, axis=1)
+    return out
+
+
 class SimCamera:
     """A D435 rendered by PyBullet (TinyRenderer, works headless).
 
@@ -153,6 +202,7 @@ class SimCamera:
         self._proj = projection_matrix(intrinsics, raster_offset=(0.0, 0.0) if self.renderer == pb.ER_TINY_RENDERER
                                        else (0.5, 0.5))
         self._unseen: tuple | None = None       # ``hide_unseen``: (body, {link: bound corners}, colours)
+        self.picture = None                     # ``use_picture``
 
     #: m, the margin beyond a link's visual bounds, and px beyond the image's edges, within which
     #: ``hide_unseen`` still draws it.
@@ -190,53 +240,51 @@ class SimCamera:
         for v in self.client.getVisualShapeData(body):
             shades.setdefault(v[1], []).append(list(v[7]))
         colours = {link: c[0] for link, c in shades.items() if all(x == c[0] for x in c)}
-        grown = {}
-        for link, corners in bounds.items():
-            if link in colours and link >= 0:
-                lo, hi = corners.min(axis=0) - self.HIDE_MARGIN, corners.max(axis=0) + self.HIDE_MARGIN
-                grown[link] = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
-                                        for z in (lo[2], hi[2])])
+        grown = grown_boxes({l: b for l, b in bounds.items() if l in colours and l >= 0}, self.HIDE_MARGIN)
         self._unseen = (body, grown, colours)
 
     def _unseen_links(self) -> list[int]:
         """The links ``hide_unseen`` leaves out of this render (see there)."""
-        from scipy.spatial.transform import Rotation
-
         if self._unseen[2] is None:
             self._unseen_setup()
-        body, bounds, _ = self._unseen
-        links = sorted(bounds)
+        body, boxes, _ = self._unseen
+        links = sorted(boxes)
         if not links:
             return []
-        intr = self.intrinsics
-        states = self.client.getLinkStates(body, links)
-        pos = np.array([s[4] for s in states])
-        R = Rotation.from_quat(np.array([s[5] for s in states])).as_matrix()        # (L, 3, 3)
-        T_camera_world = tf.inv(self.T_world_camera)
-        corners = np.stack([bounds[l] for l in links])                                # (L, 8, 3)
-        world = np.einsum("lij,lkj->lki", R, corners) + pos[:, None, :]
-        p = world @ T_camera_world[:3, :3].T + T_camera_world[:3, 3]                   # (L, 8, 3)
-        # The part of each box beyond the near plane (convex): its corners there and where its
-        # edges cross that plane.  Where nothing of a box lies there, or all of that lies beyond
-        # one edge of the image, nothing of the link is drawn.  (The far plane is not used:
-        # TinyRenderer draws beyond it what crosses behind the lens.)
-        near = intr.depth_min
-        a, b = p[:, _BOX_EDGES[:, 0]], p[:, _BOX_EDGES[:, 1]]                            # (L, 12, 3)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = (near - a[..., 2]) / (b[..., 2] - a[..., 2])
-            crossing = (t >= 0) & (t <= 1)
-            cut = np.where(crossing[..., None], a + np.clip(np.nan_to_num(t), 0, 1)[..., None] * (b - a), np.nan)
-        q = np.concatenate([p, cut], axis=1)                                               # (L, 20, 3)
-        x, y, z = q[..., 0], q[..., 1], q[..., 2]
-        m = self.HIDE_MARGIN_PX
-        x_lo, x_hi = (-m - intr.cx) / intr.fx, (intr.width - 1 + m - intr.cx) / intr.fx
-        y_lo, y_hi = (-m - intr.cy) / intr.fy, (intr.height - 1 + m - intr.cy) / intr.fy
-        with np.errstate(invalid="ignore"):
-            ahead = z >= near - 1e-6                   # NaN (no crossing) is not
-            out = ~ahead.any(axis=1)
-            for beyond in (x < x_lo * z, x > x_hi * z, y < y_lo * z, y > y_hi * z):
-                out |= np.all(beyond | ~ahead, axis=1)
+        out = boxes_out_of_view(tf.apply(tf.inv(self.T_world_camera), link_boxes_world(self.client, body, boxes, links)),
+                                self.intrinsics, self.HIDE_MARGIN_PX)
         return [l for l, o in zip(links, out) if o]
+
+    def _render_here(self, light: dict) -> tuple:
+        """``getCameraImage``'s rgba, z-buffer and segmentation of the world's own scene (the
+        links ``hide_unseen`` leaves out made transparent for it)."""
+        intr = self.intrinsics
+        hidden = self._unseen_links() if self._unseen is not None else []
+        if hidden:
+            body, _, colours = self._unseen
+            for link in hidden:
+                self.client.changeVisualShape(body, link, rgbaColor=colours[link][:3] + [0.0])
+        try:
+            _, _, rgba, zbuf, seg = self.client.getCameraImage(
+                intr.width, intr.height, viewMatrix=view_matrix(self.T_world_camera),
+                projectionMatrix=self._proj, renderer=self.renderer, **light)
+        finally:
+            for link in hidden:
+                self.client.changeVisualShape(body, link, rgbaColor=colours[link])
+        return rgba, zbuf, seg
+
+    def use_picture(self, picture) -> None:
+        """Render in ``picture`` (``twin.sim.picture.RobotlessPicture``: the scene without the
+        robot) whenever it takes the frame, the same frame to the bit; None: always here."""
+        self.picture = picture
+
+    def light(self) -> Lighting:
+        """The light of the next render: the scene's (``set_scene_lighting``), else this
+        camera's ``light_direction`` with TinyRenderer's defaults.  Every setting is passed to
+        each render: PyBullet keeps in a client the settings a render did not pass from the
+        last one that did (a frame after a distractor layout's light would keep its colour and
+        coefficients)."""
+        return self.lighting or Lighting(direction=tuple(self.light_direction))
 
     @property
     def T_world_camera(self) -> np.ndarray:
@@ -256,21 +304,11 @@ class SimCamera:
         shadow and the speckle are found in the noiseless render and invalidate the noisy depth,
         which is then quantised; the speckle is drawn from the same generator as the noise."""
         intr = self.intrinsics
-        lighting = self.lighting
-        light = (lighting.render_kwargs() if lighting is not None
-                 else {"lightDirection": list(self.light_direction), "shadow": 1})
-        hidden = self._unseen_links() if self._unseen is not None else []
-        if hidden:
-            body, _, colours = self._unseen
-            for link in hidden:
-                self.client.changeVisualShape(body, link, rgbaColor=colours[link][:3] + [0.0])
-        try:
-            _, _, rgba, zbuf, seg = self.client.getCameraImage(
-                intr.width, intr.height, viewMatrix=view_matrix(self.T_world_camera),
-                projectionMatrix=self._proj, renderer=self.renderer, **light)
-        finally:
-            for link in hidden:
-                self.client.changeVisualShape(body, link, rgbaColor=colours[link])
+        light = self.light().render_kwargs()
+        image = self.picture.render(self, light) if self.picture is not None else None
+        if image is None:
+            image = self._render_here(light)
+        rgba, zbuf, seg = image
         rgb = np.asarray(rgba, dtype=np.uint8).reshape(intr.height, intr.width, 4)[..., :3].copy()
         zbuf = np.asarray(zbuf, dtype=np.float64).reshape(intr.height, intr.width)
         depth = linearise_depth(zbuf, intr.depth_min, intr.depth_max).astype(np.float32)

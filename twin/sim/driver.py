@@ -92,6 +92,10 @@ class SimBaxter(Driver):
         cam = SimCamera(world.client, intr, world.T_world_base, T_base_camera_true, noise)
         if not world.gui:       # the frames as with every link drawn, only cheaper (a GUI would flicker)
             cam.hide_unseen(world.robot, world.visual_bounds)
+            if world.scene.robotless_picture:
+                from twin.sim.picture import RobotlessPicture
+
+                cam.use_picture(RobotlessPicture(world))
         if world.camera_body is None:           # the camera's housing: in the arm's way, or measured only
             world.add_camera_body(T_base_camera_true, collide=setup.camera.housing)
         if setup.fidelity.camera_artefacts and setup.camera.noise:

@@ -328,6 +328,7 @@ class World:
         self.T_world_base = tf.from_xyz_rpy(self.robot_config.base_xyz, self.robot_config.base_rpy)
         self.floor: int | None = None           # loaded after the table and the robot (``_load_floor``)
         self.camera_body: int | None = None     # the camera's housing (``add_camera_body``)
+        self.camera_mount: np.ndarray | None = None     # the ``T_base_camera`` it was put at
         self.camera_body_collides = False
         #: the finger pads' friction per material (``set_contact_model``); None: each object's own
         self.contact = None
@@ -425,8 +426,6 @@ class World:
 
     def _load_robot(self):
         rc, c = self.robot_config, self.client
-        c.setAdditionalSearchPath(str(rc.mesh_search_path()))
-        pos, quat = tf.to_pos_quat(self.T_world_base)
         urdf = rc.urdf_file()
         #: link name -> (the link of the loaded robot that carries it, ``T_carrier_link``) for the
         #: links folded into another (``SceneConfig.merge_fixed_links``); empty when none was.
@@ -435,8 +434,8 @@ class World:
         if self.scene.merge_fixed_links:
             merged = merge_fixed_links(urdf, self._links_kept(ET.parse(urdf).getroot()))
             urdf, self.link_frames, self._folded_drawn = merged.path, merged.frames, merged.drawn
-        self.robot = c.loadURDF(str(urdf), pos.tolist(), quat.tolist(), useFixedBase=True,
-                                flags=pb.URDF_USE_INERTIA_FROM_FILE)
+        self.robot_urdf = str(urdf)             # the file loaded (the folded one, if folded)
+        self.robot = self.load_robot_into(c)
         self.joint_index: dict[str, int] = {}
         self.link_index: dict[str, int] = {"base": -1}
         self.movable_joints: list[str] = []
@@ -477,6 +476,15 @@ class World:
             self.freeze_joints([n for side, arm in rc.arms.items() if side != rc.default_arm
                                 for n in arm.joints + arm.gripper.joints]
                                + (["head_pan"] if "head_pan" in self.joint_index else []))
+
+    def load_robot_into(self, client) -> int:
+        """Load this world's robot (``robot_urdf``, at ``T_world_base``, as the world loads it)
+        into ``client``; returns its body id.  Also for a robot-only copy of it
+        (``twin.sim.picture``): the same links, shapes and frames."""
+        client.setAdditionalSearchPath(str(self.robot_config.mesh_search_path()))
+        pos, quat = tf.to_pos_quat(self.T_world_base)
+        return client.loadURDF(self.robot_urdf, pos.tolist(), quat.tolist(), useFixedBase=True,
+                               flags=pb.URDF_USE_INERTIA_FROM_FILE)
 
     def _links_kept(self, root: ET.Element) -> set[str]:
         """The fixed-joint links ``merge_fixed_links`` leaves links of their own: each arm's hand
@@ -565,12 +573,8 @@ class World:
         if self.camera_body is not None:
             raise ValueError("the world already has its camera body")
         c = self.client
-        half = list(CAMERA_BODY_HALF_EXTENTS)
-        col = c.createCollisionShape(pb.GEOM_BOX, halfExtents=half)
-        vis = c.createVisualShape(pb.GEOM_BOX, halfExtents=half, rgbaColor=[0.15, 0.15, 0.15, 1])
-        T_camera_housing = tf.make(np.eye(3), [0.0, 0.0, -half[2]])
-        pos, quat = tf.to_pos_quat(self.T_world_base @ np.asarray(T_base_camera, dtype=float) @ T_camera_housing)
-        self.camera_body = c.createMultiBody(0, col, vis, basePosition=pos.tolist(), baseOrientation=quat.tolist())
+        self.camera_mount = np.asarray(T_base_camera, dtype=float).copy()
+        self.camera_body = self._make_camera_housing(self.camera_mount)
         self.camera_body_collides = bool(collide)
         # It is bolted to the torso: only the arms can run into it (a mount moved back into the
         # torso's outline must not read as the torso hitting the camera).
@@ -579,6 +583,17 @@ class World:
             if not collide or link not in arms:
                 c.setCollisionFilterPair(self.robot, self.camera_body, link, -1, 0)
         return self.camera_body
+
+    def _make_camera_housing(self, T_base_camera: np.ndarray) -> int:
+        """The housing's body at ``T_base_camera`` (``add_camera_body``; a robotless copy of the
+        scene makes its own with it)."""
+        c = self.client
+        half = list(CAMERA_BODY_HALF_EXTENTS)
+        col = c.createCollisionShape(pb.GEOM_BOX, halfExtents=half)
+        vis = c.createVisualShape(pb.GEOM_BOX, halfExtents=half, rgbaColor=[0.15, 0.15, 0.15, 1])
+        T_camera_housing = tf.make(np.eye(3), [0.0, 0.0, -half[2]])
+        pos, quat = tf.to_pos_quat(self.T_world_base @ T_base_camera @ T_camera_housing)
+        return c.createMultiBody(0, col, vis, basePosition=pos.tolist(), baseOrientation=quat.tolist())
 
     def arm_links(self) -> frozenset[int]:
         """The robot's links that its arms' joints move (every arm, from its first joint down to
@@ -980,3 +995,13 @@ class World:
             self.close()
         except Exception:
             pass
+
+
+class RobotlessWorld(World):
+    """``World`` with the table, the floor and the objects but without the robot: the data
+    generator's world (``twin.datagen.scene``) and the scene the twin's camera renders when the
+    robot puts nothing into the frame (``twin.sim.picture``)."""
+
+    def _load_robot(self):
+        self.robot = None
+        self.joint_index, self.link_index, self.movable_joints = {}, {"base": -1}, []

@@ -1,0 +1,497 @@
+"""The twin camera's frame rendered without the robot, whenever the robot can change no pixel of
+it: the same frame to the bit, for about half its time.
+
+TinyRenderer's cost is in triangles, and Baxter has about 410,000.  The colour pass can leave a
+link out (``SimCamera.hide_unseen``), but the shadow pass draws every shape of every body
+whatever its colour, and PyBullet cannot leave a body out of it.  At the twin's mount the robot
+shows in no pixel of the frame and casts no shadow the camera sees, yet it is about half of the
+frame's time.  A :class:`RobotlessPicture` keeps a copy of the world's scene without the robot
+(``twin.sim.world.RobotlessWorld``, in a client of its own: the table as laid out, the floor, the
+camera's housing, the objects where the world has them, the scene's light) and renders the frame
+there when two conservative tests say that the robot can change none of it.
+
+**No pixel of the robot.**  A link whose visual box (``World.visual_bounds``, grown by
+``SimCamera.HIDE_MARGIN``) lies wholly out of view puts no pixel in the image
+(``twin.sim.camera.boxes_out_of_view``).  The others are drawn alone, without shadows, in a
+robot-only copy (the same URDF at the same joint positions, a client of its own) over an image
+``VIEW_MARGIN_PX`` wider on each side: they must draw nothing there, and what draws nothing
+alone draws nothing beside the rest of the scene.  Links fixed to the base (the torso, the
+pedestal: the camera is on the torso) are drawn so once per camera pose.
+
+**No shadow of the robot that the camera sees.**  TinyRenderer's shadow map is the scene drawn
+from the light (at ``direction`` made unit times ``distance``, looking at the world origin, z up)
+through the camera's projection matrix, each pixel keeping the largest ``-z`` of the light's clip
+space that any shape puts there (the nearest); a drawn point is lit where the map at its point
+holds less than ``SHADOW_BIAS - (z + w) / 2`` of the point's own clip coordinates.  The robot can
+change a point's shading only where its own largest value at that pixel reaches the point's
+threshold.  So every point of the robotless frame (the robot draws none of its pixels) is looked
+up against a conservative map of the robot's values, grown by ``SHADOW_MARGIN_PX``:
+
+- a moving link's box, projected into the map, is given the largest value of its corners (the
+  value is affine in the point); a link whose box clears every threshold in its footprint cannot
+  shade anything;
+- the other moving links, and the links fixed to the base (once per light), are drawn
+  themselves from the light, from both sides (the colour pass culls faces turned away; a copy
+  mirrored through a plane, seen through the mirrored view, shows exactly those), their shapes
+  one body each in a client of their own, and their map is the largest value drawn.
+
+Otherwise, or where the copy cannot follow the world (a body the world does not track, an
+object with joints, a robot link without a visual box), the world renders the frame, robot
+and all.  ``taken`` and ``declined`` count what the frames did; ``last`` says why.
+"""
+from __future__ import annotations
+
+from collections import Counter
+
+import cv2
+import numpy as np
+import pybullet as pb
+
+from twin import bullet
+from twin import transforms as tf
+from twin.config import Intrinsics
+from twin.sim.camera import (SimCamera, boxes_out_of_view, grown_boxes, link_boxes_world,
+                             projection_matrix, scene_lighting, set_scene_lighting, view_matrix)
+from twin.sim.world import PlacedObject, RobotlessWorld, World
+
+__all__ = ["RobotlessPicture"]
+
+#: px: the robot-only check draws the links in view over an image this much wider on each side.
+VIEW_MARGIN_PX = 2
+#: px: the robot's values in the shadow map are grown by this much (the map's rasterising, the
+#: light's view matrix computed here in double precision and there in single).
+SHADOW_MARGIN_PX = 2
+#: TinyRenderer's shadow test: lit where the map holds less than ``SHADOW_BIAS - (z + w) / 2``.
+SHADOW_BIAS = 0.05
+#: Of that test's units: the single-precision rounding of the map and of the points' depth.
+SHADOW_SLACK = 1e-3
+#: The mirror through the plane x = 0 (world): the back faces' view (see the module docstring).
+_MIRROR = np.diag([-1.0, 1.0, 1.0, 1.0])
+
+
+#: m: each link's hull (``_link_hulls``) is pushed out this much at every vertex.
+HULL_MARGIN = 0.005
+#: Each robot URDF's links' hulls (``_link_hulls``), measured once per process.
+_HULLS: dict[str, dict[int, np.ndarray]] = {}
+
+
+def _link_hulls(urdf: str, shapes: dict[int, list]) -> dict[int, np.ndarray]:
+    """Each link's convex hull (its vertices, link frame, m) holding its visual shapes
+    (``getVisualShapeData`` rows by link), pushed out by ``HULL_MARGIN`` at every vertex.  A
+    mesh's vertices are those PyBullet loads from its file, as the collision mesh of a one-link
+    URDF (PyBullet gives no visual mesh's vertices; it reads both from the same loader); a
+    primitive's are those of ``_primitive_bounds``.  Once per URDF per process."""
+    import tempfile
+    from pathlib import Path
+
+    from scipy.spatial import ConvexHull
+
+    if urdf not in _HULLS:
+        c = bullet.connect(False)
+        hulls = {}
+        try:
+            with tempfile.TemporaryDirectory(prefix="twin_hulls_") as tmp:
+                for link, rows in shapes.items():
+                    pts = []
+                    for k, v in enumerate(rows):
+                        if v[2] != pb.GEOM_MESH:
+                            pts.append(_primitive_bounds([v]))
+                            continue
+                        # one file per shape: PyBullet keeps what it loaded by the URDF's name
+                        path = Path(tmp) / f"shape_{link}_{k}.urdf"
+                        sx, sy, sz = v[3]
+                        path.write_text(f'<robot name="shape"><link name="shape"><collision><geometry><mesh '
+                                        f'filename="{v[4].decode()}" scale="{sx} {sy} {sz}"/></geometry></collision>'
+                                        '</link></robot>')
+                        _, vertices = c.getMeshData(c.loadURDF(str(path)), -1)
+                        pts.append(tf.apply(tf.from_pos_quat(v[5], v[6]), np.asarray(vertices, dtype=float)))
+                    p = np.concatenate(pts)
+                    p = p[ConvexHull(p).vertices]
+                    out = p - p.mean(axis=0)
+                    hulls[link] = p + HULL_MARGIN * out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-12)
+        finally:
+            c.disconnect()
+        _HULLS[urdf] = hulls
+    return _HULLS[urdf]
+
+
+def _primitive_bounds(shapes) -> np.ndarray:
+    """Points (8 per shape, link frame, m) whose box holds a link's primitive visual shapes
+    (``getVisualShapeData`` rows: a sphere, box, cylinder or capsule): each shape within the
+    sum of its dimensions (radius, extents, length) of its origin, a loose bound."""
+    signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=float)
+    return np.concatenate([np.asarray(v[5], dtype=float) + signs * float(sum(v[3])) for v in shapes])
+
+
+def _light_view(direction, distance: float) -> np.ndarray:
+    """TinyRenderer's view matrix of the light (4x4): from ``direction`` made unit times
+    ``distance``, looking at the world origin, z up (gluLookAt's, as its ``lookat`` makes it)."""
+    eye = np.asarray(direction, dtype=float)
+    eye = eye / np.linalg.norm(eye) * float(distance)
+    f = -eye / np.linalg.norm(eye)
+    s = np.cross(f, [0.0, 0.0, 1.0])
+    s /= np.linalg.norm(s)
+    u = np.cross(s, f)
+    M = np.eye(4)
+    M[0, :3], M[1, :3], M[2, :3] = s, u, -f
+    M[:3, 3] = [-s @ eye, -u @ eye, f @ eye]
+    return M
+
+
+def _gl(M: np.ndarray) -> list:
+    """A 4x4 matrix as PyBullet takes it (column-major, 16)."""
+    return np.asarray(M, dtype=float).T.reshape(-1).tolist()
+
+
+class _RobotCopies:
+    """What the checks need of one robot (its URDF, at one ``T_world_base``), shared by every
+    picture of a process: the robot alone in a client of its own (every shape transparent but
+    for a check), its links' visual shapes, boxes, hulls and the movable joints each hangs from,
+    the shapes one body each (and mirrored) in another client, and the checks' results that
+    depend on nothing else (``_RobotCopies.of``)."""
+
+    _made: dict[tuple, "_RobotCopies"] = {}
+
+    @classmethod
+    def of(cls, world: World) -> "_RobotCopies":
+        key = (world.robot_urdf, world.T_world_base.tobytes())
+        if key not in cls._made:
+            cls._made[key] = cls(world)
+        return cls._made[key]
+
+    def __init__(self, world: World):
+        c = self.client = bullet.connect(False)
+        self.body = world.load_robot_into(c)
+        self.shapes: dict[int, list] = {}                       # link -> its visual shapes' rows
+        for v in c.getVisualShapeData(self.body):
+            self.shapes.setdefault(v[1], []).append(v)
+        self.paint(list(self.shapes), 0.0)
+        bounds = world.visual_bounds()
+        for link, rows in self.shapes.items():
+            if link not in bounds and all(r[2] != pb.GEOM_MESH for r in rows):
+                bounds[link] = _primitive_bounds(rows)
+        self.boxes = grown_boxes(bounds, SimCamera.HIDE_MARGIN)  # link -> grown box (8, 3), own frame
+        self.hulls = _link_hulls(world.robot_urdf, self.shapes)
+        joint = {j: c.getJointInfo(self.body, j) for j in range(c.getNumJoints(self.body))}
+        self.chain: dict[int, tuple[str, ...]] = {}             # link -> the movable joints it hangs from
+        for link in joint:
+            chain, j = [], link
+            while j != -1:
+                if joint[j][2] != pb.JOINT_FIXED:
+                    chain.append(joint[j][1].decode())
+                j = joint[j][16]
+            self.chain[link] = tuple(chain)
+        self.fixed = frozenset(j for j in joint if not self.chain[j])     # fixed to the base
+        self.search_path = str(world.robot_config.mesh_search_path())
+        self.fixed_seen: dict[tuple, bool] = {}                 # (camera, links) -> drew a pixel
+        self.still_reach: dict[tuple, np.ndarray] = {}          # ``still_map``'s, by light and pose
+        self._casters_client = None
+        self._casters: dict[int, list[tuple[int, int, np.ndarray]]] = {}  # link -> (body, mirrored, T_link_shape)
+        self._shown: dict[int, bool] = {}                       # caster body -> drawn now
+
+    # ------------------------------------------------------------------ from the camera
+    def paint(self, links, alpha: float) -> None:
+        """Every shape of ``links`` in the robot-only copy opaque (1) or transparent (0): a link's
+        shapes one by one (a colour given to a whole link reaches only one of them there)."""
+        for link in links:
+            for k in range(len(self.shapes[link])):
+                self.client.changeVisualShape(self.body, link, shapeIndex=k, rgbaColor=[1.0, 1.0, 1.0, alpha])
+
+    def draws_a_pixel(self, camera: SimCamera, links: list[int], joints: tuple | None = None) -> bool:
+        """Whether ``links`` alone, in the robot-only copy (at ``joints``: (indices, positions),
+        where given), draw any pixel of ``camera``'s image grown by ``VIEW_MARGIN_PX`` on each
+        side."""
+        if joints is not None:
+            idx, q = joints
+            self.client.resetJointStatesMultiDof(self.body, idx, [[x] for x in q], [[0.0]] * len(idx))
+        intr, m = camera.intrinsics, VIEW_MARGIN_PX
+        wide = Intrinsics(width=intr.width + 2 * m, height=intr.height + 2 * m, fx=intr.fx, fy=intr.fy,
+                          cx=intr.cx + m, cy=intr.cy + m, depth_min=intr.depth_min, depth_max=intr.depth_max)
+        self.paint(links, 1.0)
+        try:
+            _, _, _, _, seg = self.client.getCameraImage(
+                wide.width, wide.height, viewMatrix=view_matrix(camera.T_world_camera),
+                projectionMatrix=projection_matrix(wide, raster_offset=(0.0, 0.0)), renderer=camera.renderer,
+                shadow=0)
+        finally:
+            self.paint(links, 0.0)
+        return bool(np.any(np.asarray(seg) == self.body))
+
+    # ------------------------------------------------------------------ from the light
+    def still_map(self, camera: SimCamera, V: np.ndarray, still: list[int], frozen: dict, poses: dict) -> np.ndarray:
+        """``draw_from_light`` of the links that cannot move now (fixed to the base, or hanging
+        from frozen joints alone: the parked arm, the head; ``World.freeze_joints``): once per
+        light, projection and frozen pose."""
+        held = tuple(sorted({(j, frozen[j]) for l in still for j in self.chain[l]}))
+        key = (V.tobytes(), tuple(camera._proj), camera.intrinsics, tuple(still), held)
+        if key not in self.still_reach:
+            if len(self.still_reach) >= 8:                            # a few lights and poses kept
+                self.still_reach.pop(next(iter(self.still_reach)))
+            self.still_reach[key] = self.draw_from_light(camera, V, still, poses)
+        return self.still_reach[key]
+
+    def draw_from_light(self, camera: SimCamera, V: np.ndarray, links: list[int], poses: dict) -> np.ndarray:
+        """(H, W) float32, indexed as TinyRenderer's shadow map: the largest value (``-z`` of
+        the light's clip space) that ``links``' shapes, at ``poses`` (link -> ``T_world_link``),
+        put in each pixel; -inf where none.  Drawn from both sides: the shapes seen from the
+        light (the faces turned to it), and their mirror images through the mirrored view (the
+        faces turned away)."""
+        intr = camera.intrinsics
+        W, H, n, f = intr.width, intr.height, intr.depth_min, intr.depth_max
+        c = self._casting(links)
+        for l in links:
+            for body, mirrored, T_link_shape in self._casters[l]:
+                T = poses[l] @ T_link_shape
+                for b, T_b in ((body, T), (mirrored, _MIRROR @ T @ _MIRROR)):    # mirrored mesh, mirrored place
+                    pos, quat = tf.to_pos_quat(T_b)
+                    c.resetBasePositionAndOrientation(b, pos.tolist(), quat.tolist())
+        out = np.full((H, W), -np.inf, dtype=np.float32)
+        for side, view in enumerate((V, V @ _MIRROR)):
+            for l, shapes in self._casters.items():
+                for shape in shapes:
+                    for k in (0, 1):
+                        self._show(shape[k], l in links and k == side)
+            _, _, _, zb, _ = c.getCameraImage(W, H, viewMatrix=_gl(view), projectionMatrix=camera._proj,
+                                              renderer=camera.renderer, shadow=0, flags=pb.ER_NO_SEGMENTATION_MASK)
+            zb = np.asarray(zb, dtype=np.float64).reshape(H, W)[::-1]     # the image's rows run the other way
+            d = f * n / (f - (f - n) * zb)
+            value = -((f + n) * d - 2 * f * n) / (f - n)                   # -z of the clip space at depth d
+            out = np.maximum(out, np.where(zb < 1.0, value, -np.inf).astype(np.float32))
+        return out
+
+    def _casting(self, links: list[int]):
+        """The client of the robot's shapes, each a body of its own twice (as it is and mirrored
+        in x), made on first use; a primitive shape is its box (``_primitive_bounds``)."""
+        if self._casters_client is None:
+            self._casters_client = bullet.connect(False)
+            self._casters_client.setAdditionalSearchPath(self.search_path)
+        c = self._casters_client
+        for l in links:
+            if l in self._casters:
+                continue
+            self._casters[l] = []
+            for v in self.shapes[l]:
+                if v[2] == pb.GEOM_MESH:
+                    scale = np.asarray(v[3], dtype=float)
+                    vis, mir = (c.createVisualShape(pb.GEOM_MESH, fileName=v[4].decode(), meshScale=(scale * s).tolist())
+                                for s in ([1, 1, 1], [-1, 1, 1]))
+                else:
+                    half = [float(sum(v[3]))] * 3
+                    vis, mir = (c.createVisualShape(pb.GEOM_BOX, halfExtents=half) for _ in range(2))
+                self._casters[l].append((c.createMultiBody(0, -1, vis), c.createMultiBody(0, -1, mir),
+                                         tf.from_pos_quat(v[5], v[6])))
+        return c
+
+    def _show(self, body: int, shown: bool) -> None:
+        """A caster body drawn (opaque) or not (transparent: the colour pass skips it)."""
+        if self._shown.get(body) != shown:
+            self._casters_client.changeVisualShape(body, -1, rgbaColor=[1.0, 1.0, 1.0, 1.0 if shown else 0.0])
+            self._shown[body] = shown
+
+
+class RobotlessPicture:
+    """The scene of ``world`` without its robot, where ``SimCamera``\\ s render each frame that
+    the robot could change no pixel of (see the module docstring).  ``close`` ends its copy's
+    client."""
+
+    def __init__(self, world: World):
+        self.world = world
+        self._copy: RobotlessWorld | None = None                # made at the first frame (``copy``)
+        self._source: dict[str, tuple[int, object]] = {}       # copy's object -> (world body, spec)
+        self._table_version = 0
+        self._robot: _RobotCopies | None = None                 # made at the first frame
+        self._link_pose: dict[int, np.ndarray] = {}             # link -> T_world_link now
+        self._corners: dict[int, np.ndarray] = {}               # link -> its box's corners now, world
+        self._rays_key: tuple | None = None                     # ``_seen_points``' pixel rays
+        self._rays: tuple = ()
+        self.taken = 0
+        self.declined: Counter = Counter()
+        self.last = ""
+
+    @property
+    def copy(self) -> RobotlessWorld:
+        """The scene without the robot (made on first use)."""
+        if self._copy is None:
+            self._copy = RobotlessWorld(self.world.robot_config, self.world.scene)
+        return self._copy
+
+    # ------------------------------------------------------------------ the frame
+    def render(self, camera: SimCamera, light: dict) -> tuple | None:
+        """``getCameraImage``'s rgba, z-buffer and segmentation (the world's body ids) of the
+        frame ``camera`` renders with ``light`` (``Lighting.render_kwargs``), drawn without the
+        robot; None where the robot might change it or the copy cannot follow the world
+        (``last`` says which)."""
+        why = self._sync()
+        image = None
+        if why is None:
+            why = self._robot_in_view(camera)
+        if why is None:
+            image = self._render_copy(camera, light)
+            why = self._robot_shadow_seen(camera, light, image[1])
+        self.last = why or "taken"
+        if why is not None:
+            self.declined[why] += 1
+            return None
+        self.taken += 1
+        return image
+
+    def _render_copy(self, camera: SimCamera, light: dict) -> tuple:
+        intr, c = camera.intrinsics, self.copy.client
+        _, _, rgba, zbuf, seg = c.getCameraImage(
+            intr.width, intr.height, viewMatrix=view_matrix(camera.T_world_camera),
+            projectionMatrix=camera._proj, renderer=camera.renderer, **light)
+        ids = {self.copy.table: self.world.table, self.copy.floor: self.world.floor}
+        if self.copy.camera_body is not None:
+            ids[self.copy.camera_body] = self.world.camera_body
+        for name, o in self.copy.objects.items():
+            ids[o.body] = self.world.objects[name].body
+        lookup = np.full(max(ids) + 2, -1, dtype=np.int32)        # the last entry: nothing drawn (-1)
+        for mine, theirs in ids.items():
+            lookup[mine] = theirs
+        return rgba, zbuf, lookup[np.asarray(seg, dtype=np.int32)]
+
+    # ------------------------------------------------------------------ the copy
+    def _sync(self) -> str | None:
+        """The copy made the world's scene now (its table, housing, objects and their poses, the
+        light); why it cannot be, or None."""
+        w, cp = self.world, self.copy
+        known = {w.table, w.robot, w.floor} | {o.body for o in w.objects.values()}
+        if w.camera_body is not None:
+            known.add(w.camera_body)
+        if w.client.getNumBodies() != len(known):
+            return "a body the world does not track is in the scene"
+        if any(w.client.getNumJoints(o.body) for o in w.objects.values()):
+            return "an object with joints"
+        if self._table_version != w._table_version:
+            for name in list(cp.objects):
+                self._remove(name)
+            if w.layout is not None:
+                cp.lay_out_table(w.layout)
+            else:
+                cp.clear_distractors()
+            self._table_version = w._table_version
+        if w.camera_body is not None and cp.camera_body is None:
+            cp.camera_body = cp._make_camera_housing(w.camera_mount)
+        for name in list(cp.objects):
+            o = w.objects.get(name)
+            if o is None or self._source[name] != (o.body, o.spec):
+                self._remove(name)
+        for name, o in w.objects.items():
+            if name not in cp.objects:
+                body = o.spec.create(cp.client, [0, 0, 2.0], [0, 0, 0, 1])
+                cp.objects[name] = PlacedObject(name=name, body=body, spec=o.spec)
+                self._source[name] = (o.body, o.spec)
+            pos, quat = w.client.getBasePositionAndOrientation(o.body)
+            cp.client.resetBasePositionAndOrientation(cp.objects[name].body, pos, quat)
+        set_scene_lighting(cp.client, scene_lighting(w.client))
+        return None
+
+    def _remove(self, name: str) -> None:
+        self.copy.client.removeBody(self.copy.objects.pop(name).body)
+        self._source.pop(name, None)
+
+    # ------------------------------------------------------------------ the robot's pixels
+    def _robot_in_view(self, camera: SimCamera) -> str | None:
+        """Why the robot might show in ``camera``'s frame now, or None: it cannot."""
+        w = self.world
+        if self._robot is None:
+            self._robot = _RobotCopies.of(w)
+        r = self._robot
+        if set(r.shapes) - set(r.boxes) or -1 in r.shapes:
+            return "a link of the robot has no visual box"
+        links = sorted(r.shapes)
+        states = w.client.getLinkStates(w.robot, links)
+        self._link_pose = {l: tf.from_pos_quat(s[4], s[5]) for l, s in zip(links, states)}
+        self._corners = dict(zip(links, link_boxes_world(w.client, w.robot, r.boxes, links)))
+        out = boxes_out_of_view(tf.apply(tf.inv(camera.T_world_camera), np.stack([self._corners[l] for l in links])),
+                                camera.intrinsics, SimCamera.HIDE_MARGIN_PX)
+        near = [l for l, o in zip(links, out) if not o]
+        fixed = frozenset(l for l in near if l in r.fixed)
+        key = (camera.T_world_camera.tobytes(), camera.intrinsics, fixed)
+        if fixed and key not in r.fixed_seen:
+            r.fixed_seen[key] = r.draws_a_pixel(camera, sorted(fixed))
+        if fixed and r.fixed_seen[key]:
+            return "the robot's torso or pedestal is in view"
+        moving = [l for l in near if l not in fixed]
+        if moving:
+            idx = [w.joint_index[n] for n in w.movable_joints]
+            if r.draws_a_pixel(camera, moving, (idx, [s[0] for s in w.client.getJointStates(w.robot, idx)])):
+                return "an arm or the head is in view"
+        return None
+
+    # ------------------------------------------------------------------ the robot's shadow
+    def _robot_shadow_seen(self, camera: SimCamera, light: dict, zbuf) -> str | None:
+        """Why the robot might shade a point of the robotless frame (its z-buffer ``zbuf``), or
+        None: it cannot (see the module docstring)."""
+        if not light.get("shadow"):
+            return None
+        intr = camera.intrinsics
+        W, H = intr.width, intr.height
+        V = _light_view(light["lightDirection"], light["lightDistance"])
+        clip_of = np.asarray(camera._proj, dtype=float).reshape(4, 4).T @ V    # world -> the light's clip space
+        ix, iy, threshold = self._seen_points(camera, clip_of, zbuf)
+        if not len(ix):
+            return None
+        # Each light pixel's lowest threshold, lowered over the margin: a value below it there
+        # shades no point.
+        lowest = np.full(H * W, np.inf, dtype=np.float32)
+        np.minimum.at(lowest, iy * W + ix, threshold.astype(np.float32))
+        k = np.ones((2 * SHADOW_MARGIN_PX + 1,) * 2, np.uint8)
+        lowest = cv2.erode(lowest.reshape(H, W), k) - SHADOW_SLACK
+        r, frozen = self._robot, self.world.frozen_joints()
+        still = [l for l in sorted(r.shapes) if all(j in frozen for j in r.chain[l])]
+        drawn = [l for l in sorted(r.shapes) if l not in still and not self._hull_clears(l, clip_of, lowest)]
+        reach = r.still_map(camera, V, still, frozen, self._link_pose)
+        if drawn:
+            reach = np.maximum(reach, r.draw_from_light(camera, V, drawn, self._link_pose))
+        if np.any(cv2.dilate(reach, k)[iy, ix] >= threshold - SHADOW_SLACK):
+            return "the robot may cast a shadow the camera sees"
+        return None
+
+    def _seen_points(self, camera: SimCamera, clip_of: np.ndarray, zbuf) -> tuple:
+        """The frame's drawn points (z-buffer ``zbuf`` below 1): the shadow map's pixel each
+        looks up (column, row, as TinyRenderer clamps them) and its threshold there."""
+        intr = camera.intrinsics
+        W, H, n, f = intr.width, intr.height, intr.depth_min, intr.depth_max
+        key = (camera.T_world_camera.tobytes(), clip_of.tobytes(), intr)
+        if self._rays_key != key:
+            # each pixel's ray (depth 1) in the light's clip space, and the camera's origin there
+            v, u = np.mgrid[0:H, 0:W]
+            ray = np.stack([(u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy, np.ones((H, W))], axis=-1).reshape(-1, 3)
+            M = clip_of @ camera.T_world_camera
+            self._rays = (ray @ M[:, :3].T).astype(np.float32), M[:, 3].astype(np.float32)
+            self._rays_key = key
+        zbuf = np.asarray(zbuf, dtype=np.float32).reshape(-1)
+        drawn = np.flatnonzero(zbuf < 1.0)
+        z = (f * n) / (f - (f - n) * zbuf[drawn])
+        pc = self._rays[0][drawn] * z[:, None] + self._rays[1]
+        w = pc[:, 3]
+        ix = np.clip(W / 2 * pc[:, 0] / w + W / 2, 0, W - 1).astype(np.int64)
+        iy = np.clip(H / 2 * pc[:, 1] / w + H / 2, 0, H - 1).astype(np.int64)
+        return ix, iy, SHADOW_BIAS - (pc[:, 2] + w) / 2
+
+    def _hull_clears(self, link: int, clip_of: np.ndarray, lowest: np.ndarray) -> bool:
+        """Whether ``link``'s hull (``_link_hulls``), wholly before the light, stays below
+        ``lowest`` wherever it falls in the shadow map (given the largest value of its vertices:
+        the value is affine in the point)."""
+        H, W = lowest.shape
+        pts = tf.apply(self._link_pose[link], self._robot.hulls[link])
+        cc = np.concatenate([pts, np.ones((len(pts), 1))], axis=1) @ clip_of.T
+        if np.any(cc[:, 3] <= 1e-6):
+            return False
+        xy = np.stack([W / 2 * cc[:, 0] / cc[:, 3] + W / 2, H / 2 * cc[:, 1] / cc[:, 3] + H / 2], axis=1)
+        if np.any(np.abs(xy) > 1e5):
+            return False
+        x0, y0 = np.maximum(np.floor(xy.min(axis=0)).astype(int) - 1, 0)
+        x1, y1 = np.minimum(np.ceil(xy.max(axis=0)).astype(int) + 2, [W, H])
+        if x0 >= x1 or y0 >= y1:
+            return True                                             # wholly off the map
+        mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
+        cv2.fillConvexPoly(mask, cv2.convexHull(np.round(xy - [x0, y0]).astype(np.int32)), 1)
+        return not np.any(lowest[y0:y1, x0:x1][mask > 0] <= -cc[:, 2].min())
+
+    # ------------------------------------------------------------------ end
+    def close(self) -> None:
+        """End the copy's client (the robot's copies stay for the process's other pictures)."""
+        if self._copy is not None:
+            self._copy.close()
