@@ -292,7 +292,7 @@ def test_a_rebuilt_table_is_loaded_before_the_floor_again(setup_config, monkeypa
     calls = []
     for name in ("_build_table", "_build_table_with", "_load_floor"):
         original = getattr(World, name)
-        monkeypatch.setattr(World, name, lambda self, *a, _f=original, _n=name: (calls.append(_n), _f(self, *a))[1])
+        monkeypatch.setattr(World, name, lambda self, *a, _f=original, _n=name: (calls.append((self, _n)), _f(self, *a))[1])
     scene = dataclasses.replace(setup_config.scene, distractors=True)
     with World(setup_config.robot, scene) as w:
         floor, camera = w.floor, SimBaxter.from_setup(setup_config, world=w).camera
@@ -300,5 +300,7 @@ def test_a_rebuilt_table_is_loaded_before_the_floor_again(setup_config, monkeypa
         laid_out = camera.render(noise=False)
         w.clear_distractors()
         assert w.floor == floor
-        assert calls == ["_build_table", "_load_floor", "_build_table_with", "_load_floor", "_build_table", "_load_floor"]
+        # (the camera's robotless copy of the scene, ``twin.sim.picture``, builds its own)
+        assert [n for world, n in calls if world is w] == ["_build_table", "_load_floor", "_build_table_with",
+                                                            "_load_floor", "_build_table", "_load_floor"]
         assert np.any(laid_out.segmentation == w.floor)

@@ -51,7 +51,7 @@ from twin import bullet
 from twin import transforms as tf
 from twin.config import Intrinsics
 from twin.sim.camera import (SimCamera, boxes_out_of_view, grown_boxes, link_boxes_world,
-                             projection_matrix, scene_lighting, set_scene_lighting, view_matrix)
+                             projection_matrix, view_matrix)
 from twin.sim.world import PlacedObject, RobotlessWorld, World
 
 __all__ = ["RobotlessPicture"]
@@ -233,11 +233,9 @@ class _RobotCopies:
     def draw_from_light(self, camera: SimCamera, V: np.ndarray, links: list[int], poses: dict) -> np.ndarray:
         """(H, W) float32, indexed as TinyRenderer's shadow map: the largest value (``-z`` of
         the light's clip space) that ``links``' shapes, at ``poses`` (link -> ``T_world_link``),
-        put in each pixel; -inf where none.  Drawn from both sides: the shapes seen from the
+        put in each pixel (that of the far plane where none).  Drawn from both sides: the shapes seen from the
         light (the faces turned to it), and their mirror images through the mirrored view (the
         faces turned away)."""
-        intr = camera.intrinsics
-        W, H, n, f = intr.width, intr.height, intr.depth_min, intr.depth_max
         c = self._casting(links)
         for l in links:
             for body, mirrored, T_link_shape in self._casters[l]:
@@ -245,19 +243,27 @@ class _RobotCopies:
                 for b, T_b in ((body, T), (mirrored, _MIRROR @ T @ _MIRROR)):    # mirrored mesh, mirrored place
                     pos, quat = tf.to_pos_quat(T_b)
                     c.resetBasePositionAndOrientation(b, pos.tolist(), quat.tolist())
-        out = np.full((H, W), -np.inf, dtype=np.float32)
-        for side, view in enumerate((V, V @ _MIRROR)):
-            for l, shapes in self._casters.items():
-                for shape in shapes:
-                    for k in (0, 1):
-                        self._show(shape[k], l in links and k == side)
-            _, _, _, zb, _ = c.getCameraImage(W, H, viewMatrix=_gl(view), projectionMatrix=camera._proj,
-                                              renderer=camera.renderer, shadow=0, flags=pb.ER_NO_SEGMENTATION_MASK)
-            zb = np.asarray(zb, dtype=np.float64).reshape(H, W)[::-1]     # the image's rows run the other way
-            d = f * n / (f - (f - n) * zb)
-            value = -((f + n) * d - 2 * f * n) / (f - n)                   # -z of the clip space at depth d
-            out = np.maximum(out, np.where(zb < 1.0, value, -np.inf).astype(np.float32))
-        return out
+        return np.maximum(self.draw_side(camera, V, links, 0), self.draw_side(camera, V, links, 1))
+
+    def draw_side(self, camera: SimCamera, V: np.ndarray, links: list[int], side: int) -> np.ndarray:
+        """One side of ``draw_from_light`` (the shapes placed already): 0 the faces turned to
+        the light, 1 those turned away (the mirror images through the mirrored view)."""
+        intr = camera.intrinsics
+        W, H, n, f = intr.width, intr.height, intr.depth_min, intr.depth_max
+        shown = set(links)
+        for l, shapes in self._casters.items():
+            for shape in shapes:
+                for k in (0, 1):
+                    self._show(shape[k], l in shown and k == side)
+        view = V if side == 0 else V @ _MIRROR
+        _, _, _, zb, _ = self._casters_client.getCameraImage(
+            W, H, viewMatrix=_gl(view), projectionMatrix=camera._proj, renderer=camera.renderer, shadow=0,
+            flags=pb.ER_NO_SEGMENTATION_MASK)
+        zb = np.asarray(zb, dtype=np.float64).reshape(H, W)[::-1]         # the image's rows run the other way
+        d = f * n / (f - (f - n) * zb)
+        # -z of the clip space at depth d; where nothing is drawn (the z-buffer at 1) that of the
+        # far plane, the largest anything not drawn could have (beyond it nothing is)
+        return (-((f + n) * d - 2 * f * n) / (f - n)).astype(np.float32)
 
     def _casting(self, links: list[int]):
         """The client of the robot's shapes, each a body of its own twice (as it is and mirrored
@@ -352,8 +358,8 @@ class RobotlessPicture:
 
     # ------------------------------------------------------------------ the copy
     def _sync(self) -> str | None:
-        """The copy made the world's scene now (its table, housing, objects and their poses, the
-        light); why it cannot be, or None."""
+        """The copy made the world's scene now (its table, housing, objects and their poses; the
+        light is each render's own); why it cannot be, or None."""
         w, cp = self.world, self.copy
         known = {w.table, w.robot, w.floor} | {o.body for o in w.objects.values()}
         if w.camera_body is not None:
@@ -383,7 +389,6 @@ class RobotlessPicture:
                 self._source[name] = (o.body, o.spec)
             pos, quat = w.client.getBasePositionAndOrientation(o.body)
             cp.client.resetBasePositionAndOrientation(cp.objects[name].body, pos, quat)
-        set_scene_lighting(cp.client, scene_lighting(w.client))
         return None
 
     def _remove(self, name: str) -> None:

@@ -1,0 +1,244 @@
+"""The camera's frames rendered without the robot (``twin.sim.picture``): the same frames as with
+the robot in the scene, and every frame the robot shows in, or shades, rendered with it."""
+import dataclasses
+
+import numpy as np
+import pytest
+
+from twin.config import ConfigError, SceneConfig
+from twin.objects import load_object_set
+from twin.sim.world import World
+
+#: The grasping arm's joints (rad) where it is out of the camera's view but shades part of it,
+#: and where it is in view (from a sweep of random poses: the frame without it differs there).
+SHADOW_POSE = (0.28, -0.58, -0.29, 0.95, 0.41, 0.44, -0.13)
+IN_VIEW_POSE = (0.95, -0.31, -0.79, 1.62, 0.17, 0.79, 0.45)
+
+
+def _scene(setup_config, scene=None):
+    from twin.sim.driver import SimBaxter
+
+    w = World(setup_config.robot, scene or setup_config.scene)
+    return w, SimBaxter.from_setup(setup_config, world=w).camera
+
+
+@pytest.fixture(scope="module")
+def scene(setup_config):
+    w, cam = _scene(setup_config)
+    w.add_object(load_object_set("set1").get("lego_brick"), (0.68, -0.22), 0.3)
+    w.step(100)
+    yield w, cam
+    w.close()
+
+
+@pytest.fixture
+def arm_at(scene, setup_config):
+    """Put the grasping arm at a pose (and back to where it was afterwards)."""
+    w, _ = scene
+    arm = setup_config.robot.arm(setup_config.robot.default_arm)
+    before = w.joint_states(arm.joints)[0]
+    yield lambda q: w.reset_joints(arm.joints, q)
+    w.reset_joints(arm.joints, before)
+
+
+def _frames(cam):
+    """The frame as the camera renders it (with its picture), why the picture took it or not,
+    and the frame with the robot in the scene."""
+    pic = cam.picture
+    taken = cam.render(noise=False)
+    why = pic.last
+    cam.use_picture(None)
+    try:
+        with_robot = cam.render(noise=False)
+    finally:
+        cam.use_picture(pic)
+    return taken, why, with_robot
+
+
+def _robotless_rgb(cam) -> np.ndarray:
+    """The copy's picture whatever the checks say (what the picture would give without them)."""
+    rgba, _, _ = cam.picture._render_copy(cam, cam.light().render_kwargs())
+    return np.asarray(rgba, dtype=np.uint8).reshape(cam.intrinsics.height, cam.intrinsics.width, 4)[..., :3]
+
+
+def _assert_same(a, b):
+    np.testing.assert_array_equal(a.rgb, b.rgb)
+    np.testing.assert_array_equal(a.depth, b.depth)
+    np.testing.assert_array_equal(a.segmentation, b.segmentation)
+
+
+def test_the_frame_without_the_robot_is_the_frame_with_it(scene):
+    """At the twin's mount, the arm at neutral: the frame is drawn without the robot, and it is
+    the frame with the robot to the bit, the segmentation naming the world's own bodies."""
+    w, cam = scene
+    taken, why, with_robot = _frames(cam)
+    assert why == "taken"
+    _assert_same(taken, with_robot)
+    assert {w.table, w.objects["lego_brick"].body} <= set(np.unique(taken.segmentation))
+    assert w.robot not in np.unique(taken.segmentation)
+
+
+def test_an_arm_in_view_is_drawn_with_the_robot(scene, arm_at):
+    w, cam = scene
+    arm_at(IN_VIEW_POSE)
+    taken, why, with_robot = _frames(cam)
+    assert why == "an arm or the head is in view"
+    _assert_same(taken, with_robot)
+    assert w.robot in np.unique(with_robot.segmentation)
+    assert not np.array_equal(_robotless_rgb(cam), with_robot.rgb)
+
+
+def test_an_arm_out_of_view_whose_shadow_is_seen_is_drawn_with_the_robot(scene, arm_at):
+    """Out of view, the arm shades some of what the camera sees: the shadow check (not the view
+    check) sends the frame back to the world, and the frame without the robot would differ."""
+    w, cam = scene
+    arm_at(SHADOW_POSE)
+    taken, why, with_robot = _frames(cam)
+    assert why == "the robot may cast a shadow the camera sees"
+    _assert_same(taken, with_robot)
+    assert w.robot not in np.unique(with_robot.segmentation)
+    robotless = _robotless_rgb(cam)
+    darker = robotless.astype(int) - with_robot.rgb.astype(int)
+    assert (darker > 0).any() and not (darker < 0).any()        # a shadow only darkens
+
+
+def test_every_frame_taken_over_random_arm_poses_is_the_frame_with_the_robot(scene, arm_at, setup_config):
+    arm = setup_config.robot.arm(setup_config.robot.default_arm)
+    lo, hi = np.array([l.lower for l in arm.limits]), np.array([l.upper for l in arm.limits])
+    rng, w, cam = np.random.default_rng(11), *scene
+    why = []
+    for _ in range(8):
+        arm_at(np.clip(np.array(arm.neutral) + rng.normal(0.0, 0.6, len(lo)), lo, hi))
+        taken, reason, with_robot = _frames(cam)
+        _assert_same(taken, with_robot)
+        why.append(reason)
+    assert "taken" in why and set(why) - {"taken"}, why      # both kinds of frame were tried
+
+
+def test_a_body_the_world_does_not_track_sends_the_frame_back(scene):
+    import pybullet as pb
+
+    w, cam = scene
+    c = w.client
+    box = c.createMultiBody(0, -1, c.createVisualShape(pb.GEOM_BOX, halfExtents=[0.03] * 3, rgbaColor=[1, 0, 0, 1]),
+                            basePosition=(w.T_world_base @ [0.7, -0.1, w.table_top_z + 0.03, 1.0])[:3].tolist())
+    try:
+        taken, why, with_robot = _frames(cam)
+        assert why == "a body the world does not track is in the scene"
+        _assert_same(taken, with_robot)
+        assert box in np.unique(taken.segmentation)
+    finally:
+        c.removeBody(box)
+
+
+def test_the_copy_follows_layouts_objects_and_their_removal(setup_config):
+    """Distractors (a table rebuilt, a texture, a light of their own), objects placed and
+    removed, the table cleared again: each frame the same as with the robot in the scene."""
+    scene = dataclasses.replace(setup_config.scene, distractors=True)
+    w, cam = _scene(setup_config, scene)
+    try:
+        objects = load_object_set("set1")
+        w.place_objects([objects.get("lego_brick"), objects.get("rubber_duck")], np.random.default_rng(4))
+        taken, _, with_robot = _frames(cam)
+        _assert_same(taken, with_robot)
+        assert w.layout is not None and set(cam.picture.copy.objects) == set(w.objects)
+        w.remove_objects()                       # the distractors go with them
+        w.add_object(objects.get("rubber_duck"), (0.66, -0.2), 0.0)
+        w.step(50)
+        taken, why, with_robot = _frames(cam)
+        _assert_same(taken, with_robot)
+        assert why == "taken" and set(cam.picture.copy.objects) == {"rubber_duck"}
+    finally:
+        w.close()
+
+
+def test_a_frame_after_a_layouts_light_has_the_cameras_own_light(setup_config):
+    """PyBullet keeps a client's light settings that a render does not pass: every setting is
+    passed each time, so a frame after a distractor layout's light was cleared is lit as in a
+    world that never had one (the object put down alike, without physics between)."""
+    scene = dataclasses.replace(setup_config.scene, robotless_picture=False)
+    frames = []
+    for layout in (True, False):
+        w, cam = _scene(setup_config, scene)
+        try:
+            if layout:
+                w.lay_out_distractors(np.random.default_rng(2))
+                cam.render(noise=False)
+                w.clear_distractors()
+            w.add_object(load_object_set("set1").get("lego_brick"), (0.68, -0.22), 0.3)
+            frames.append(cam.render(noise=False).rgb)
+        finally:
+            w.close()
+    np.testing.assert_array_equal(*frames)
+
+
+def test_the_mirrored_shapes_draw_the_faces_turned_away(scene):
+    """The links drawn from the light from both sides: the mirrored pass draws the pedestal
+    where the direct one does (a mirror placed wrong would draw it elsewhere), its values almost
+    everywhere no nearer (the far faces), and the map is the larger of the two: where a face
+    turned away from the light is the nearest (the pedestal's and the torso's meshes have a few),
+    only the mirrored pass has it."""
+    from twin.sim.picture import _light_view
+
+    w, cam = scene
+    cam.render(noise=False)
+    pic = cam.picture
+    light = cam.light().render_kwargs()
+    V = _light_view(light["lightDirection"], light["lightDistance"])
+    pedestal = w.link_index["pedestal"]
+    r = pic._robot
+    both_sides = r.draw_from_light(cam, V, [pedestal], pic._link_pose)
+    near, far = r.draw_side(cam, V, [pedestal], 0), r.draw_side(cam, V, [pedestal], 1)
+    nothing = -cam.intrinsics.depth_max + 1e-3                   # below: the far plane's, nothing drawn
+    a, b = near > nothing, far > nothing
+    assert a.sum() > 1000 and (a & b).sum() > 0.97 * max(a.sum(), b.sum())
+    assert (near[a & b] < far[a & b] - 1e-4).mean() < 0.01
+    np.testing.assert_array_equal(both_sides, np.maximum(near, far))
+
+
+def test_the_shapes_drawn_from_the_light_stand_where_the_robots_links_do(scene, arm_at):
+    """The shapes, one body each, put where the world's links are, draw what the robot-only
+    copy of the URDF draws from the same view: the same pixels and depths (their shapes' files,
+    scales and frames read back right), for a link fixed to the base and for the arm's."""
+    import pybullet as pb
+
+    from twin.sim.camera import view_matrix
+
+    w, cam = scene
+    arm_at(SHADOW_POSE)
+    cam.render(noise=False)
+    pic, r = cam.picture, cam.picture._robot
+    intr = cam.intrinsics
+    from twin import transforms as tf
+
+    # a view of the whole robot from in front of it (the camera's own sees none of it)
+    eye, target = (tf.apply(w.T_world_base, p) for p in ([2.2, -0.9, 0.4], [0.0, -0.2, 0.0]))
+    V = np.asarray(view_matrix(tf.look_at(eye, target))).reshape(4, 4).T
+    idx = [w.joint_index[n] for n in w.movable_joints]
+    r.client.resetJointStatesMultiDof(r.body, idx, [[s[0]] for s in w.client.getJointStates(w.robot, idx)],
+                                      [[0.0]] * len(idx))
+    for name in ("torso", "right_lower_forearm"):
+        link = w.link_index[name]
+        r.draw_from_light(cam, V, [link], pic._link_pose)
+        cast = r.draw_side(cam, V, [link], 0)
+        r.paint([link], 1.0)
+        try:
+            zb = r.client.getCameraImage(intr.width, intr.height, viewMatrix=V.T.reshape(-1).tolist(),
+                                         projectionMatrix=cam._proj, renderer=pb.ER_TINY_RENDERER, shadow=0)[3]
+        finally:
+            r.paint([link], 0.0)
+        zb = np.asarray(zb, dtype=np.float64).reshape(intr.height, intr.width)[::-1]
+        n, f = intr.depth_min, intr.depth_max
+        d = f * n / (f - (f - n) * zb)
+        urdf = (-((f + n) * d - 2 * f * n) / (f - n)).astype(np.float32)
+        drawn = (urdf > -f + 1e-3) | (cast > -f + 1e-3)
+        assert drawn.sum() > 500, name
+        agree = np.abs(cast - urdf)[drawn] < 1e-3
+        assert agree.mean() > 0.995, (name, agree.mean())
+
+
+def test_robotless_picture_must_be_true_or_false():
+    assert SceneConfig().robotless_picture is True
+    assert SceneConfig.from_dict({"robotless_picture": False}).robotless_picture is False
+    with pytest.raises(ConfigError, match="robotless_picture"):
+        SceneConfig.from_dict({"robotless_picture": "no"})
