@@ -237,6 +237,36 @@ def test_the_shapes_drawn_from_the_light_stand_where_the_robots_links_do(scene, 
         assert agree.mean() > 0.995, (name, agree.mean())
 
 
+def test_the_links_hulls_span_their_measured_visual_boxes(scene):
+    """Each link's hull spans the visual box measured from renders (``twin.selfmask``, less its
+    3 cm margin) to within a centimetre, and where the link is meshes alone (a primitive's
+    bound is loose) reaches no more than 1.5 cm beyond it (its own 5 mm margin, and thin parts the
+    measuring renders' 1 cm pixels miss): the vertices read as a collision mesh are the drawn
+    meshes', placed and scaled as drawn."""
+    import pybullet as pb
+
+    from twin.selfmask import BOUNDS_MARGIN
+
+    w, cam = scene
+    cam.render(noise=False)
+    r = cam.picture._robot
+    measured = w.visual_bounds()
+    # (a link carrying folded ones has their measured boxes too, drawn or not in the folded robot)
+    carriers = {w.link_index[carrier] for carrier, _ in w.link_frames.values()}
+    meshes_alone = 0
+    for link, hull in r.hulls.items():
+        if link not in measured or link in carriers:
+            continue
+        box = measured[link]
+        lo, hi = box.min(axis=0) + BOUNDS_MARGIN, box.max(axis=0) - BOUNDS_MARGIN
+        assert np.all(hull.min(axis=0) <= lo + 0.01) and np.all(hull.max(axis=0) >= hi - 0.01), link
+        if all(v[2] == pb.GEOM_MESH for v in r.shapes[link]):
+            np.testing.assert_allclose(hull.min(axis=0), lo, atol=0.015, err_msg=str(link))
+            np.testing.assert_allclose(hull.max(axis=0), hi, atol=0.015, err_msg=str(link))
+            meshes_alone += 1
+    assert meshes_alone >= 20
+
+
 def test_robotless_picture_must_be_true_or_false():
     assert SceneConfig().robotless_picture is True
     assert SceneConfig.from_dict({"robotless_picture": False}).robotless_picture is False

@@ -1,5 +1,5 @@
 """The twin camera's frame rendered without the robot, whenever the robot can change no pixel of
-it: the same frame to the bit, for about half its time.
+it: the same frame to the bit, for about 0.6 of the time.
 
 TinyRenderer's cost is in triangles, and Baxter has about 410,000.  The colour pass can leave a
 link out (``SimCamera.hide_unseen``), but the shadow pass draws every shape of every body
@@ -7,8 +7,8 @@ whatever its colour, and PyBullet cannot leave a body out of it.  At the twin's 
 shows in no pixel of the frame and casts no shadow the camera sees, yet it is about half of the
 frame's time.  A :class:`RobotlessPicture` keeps a copy of the world's scene without the robot
 (``twin.sim.world.RobotlessWorld``, in a client of its own: the table as laid out, the floor, the
-camera's housing, the objects where the world has them, the scene's light) and renders the frame
-there when two conservative tests say that the robot can change none of it.
+camera's housing, the objects where the world has them) and renders the frame there, with the
+same light, when two conservative checks say that the robot can change none of it.
 
 **No pixel of the robot.**  A link whose visual box (``World.visual_bounds``, grown by
 ``SimCamera.HIDE_MARGIN``) lies wholly out of view puts no pixel in the image
@@ -27,13 +27,15 @@ change a point's shading only where its own largest value at that pixel reaches 
 threshold.  So every point of the robotless frame (the robot draws none of its pixels) is looked
 up against a conservative map of the robot's values, grown by ``SHADOW_MARGIN_PX``:
 
-- a moving link's box, projected into the map, is given the largest value of its corners (the
-  value is affine in the point); a link whose box clears every threshold in its footprint cannot
-  shade anything;
-- the other moving links, and the links fixed to the base (once per light), are drawn
-  themselves from the light, from both sides (the colour pass culls faces turned away; a copy
-  mirrored through a plane, seen through the mirrored view, shows exactly those), their shapes
-  one body each in a client of their own, and their map is the largest value drawn.
+- a moving link's convex hull (its meshes' vertices as PyBullet loads them, ``_link_hulls``),
+  projected into the map, is given the largest value of its vertices (the value is affine in the
+  point); a link whose hull clears every threshold in its footprint cannot shade anything;
+- the other moving links, and those that cannot move now (fixed to the base, or hanging from
+  frozen joints alone: the parked arm, the head; once per light and frozen pose), are drawn
+  themselves from the light, from both sides (the colour pass culls faces turned away, the
+  shadow pass does not; a copy mirrored through a plane, seen through the mirrored view, shows
+  exactly those faces), their shapes one body each in a client of their own, and their map is
+  the largest value drawn.
 
 Otherwise, or where the copy cannot follow the world (a body the world does not track, an
 object with joints, a robot link without a visual box), the world renders the frame, robot
@@ -79,8 +81,9 @@ def _link_hulls(urdf: str, shapes: dict[int, list]) -> dict[int, np.ndarray]:
     """Each link's convex hull (its vertices, link frame, m) holding its visual shapes
     (``getVisualShapeData`` rows by link), pushed out by ``HULL_MARGIN`` at every vertex.  A
     mesh's vertices are those PyBullet loads from its file, as the collision mesh of a one-link
-    URDF (PyBullet gives no visual mesh's vertices; it reads both from the same loader); a
-    primitive's are those of ``_primitive_bounds``.  Once per URDF per process."""
+    URDF (PyBullet gives no visual mesh's vertices; the hulls' extents agree with the visual
+    boxes measured from renders, ``tests/test_picture.py``); a primitive's are those of
+    ``_primitive_bounds``.  Once per URDF per process."""
     import tempfile
     from pathlib import Path
 
@@ -165,6 +168,9 @@ class _RobotCopies:
         self.shapes: dict[int, list] = {}                       # link -> its visual shapes' rows
         for v in c.getVisualShapeData(self.body):
             self.shapes.setdefault(v[1], []).append(v)
+        # A link with no visual shape is drawn by its collision shapes: none is known here.
+        self.unknown = [j for j in range(-1, c.getNumJoints(self.body))
+                        if j not in self.shapes and c.getCollisionShapeData(self.body, j)]
         self.paint(list(self.shapes), 0.0)
         bounds = world.visual_bounds()
         for link, rows in self.shapes.items():
@@ -402,7 +408,7 @@ class RobotlessPicture:
         if self._robot is None:
             self._robot = _RobotCopies.of(w)
         r = self._robot
-        if set(r.shapes) - set(r.boxes) or -1 in r.shapes:
+        if set(r.shapes) - set(r.boxes) or -1 in r.shapes or r.unknown:
             return "a link of the robot has no visual box"
         links = sorted(r.shapes)
         states = w.client.getLinkStates(w.robot, links)
