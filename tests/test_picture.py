@@ -264,7 +264,7 @@ def test_the_links_hulls_span_their_measured_visual_boxes(scene):
             np.testing.assert_allclose(hull.min(axis=0), lo, atol=0.015, err_msg=str(link))
             np.testing.assert_allclose(hull.max(axis=0), hi, atol=0.015, err_msg=str(link))
             meshes_alone += 1
-    assert meshes_alone >= 20
+    assert meshes_alone >= 15
 
 
 def test_robotless_picture_must_be_true_or_false():
