@@ -38,8 +38,8 @@ up against a conservative map of the robot's values, grown by ``SHADOW_MARGIN_PX
   the largest value drawn.
 
 Otherwise, or where the copy cannot follow the world (a body the world does not track, an
-object with joints, a robot link without a visual box), the world renders the frame, robot
-and all.  ``taken`` and ``declined`` count what the frames did; ``last`` says why.
+object with joints, a robot link without a visual box, the robot within ``FAR_CLEARANCE`` of
+the light's far plane), the world renders the frame, robot and all.  ``taken`` and ``declined`` count what the frames did; ``last`` says why.
 """
 from __future__ import annotations
 
@@ -67,6 +67,9 @@ SHADOW_MARGIN_PX = 2
 SHADOW_BIAS = 0.05
 #: Of that test's units: the single-precision rounding of the map and of the points' depth.
 SHADOW_SLACK = 1e-3
+#: m: how far within the light's far plane the robot must stay (where its drawing from the light
+#: tells a shape at the far plane from nothing drawn).
+FAR_CLEARANCE = 0.01
 #: The mirror through the plane x = 0 (world): the back faces' view (see the module docstring).
 _MIRROR = np.diag([-1.0, 1.0, 1.0, 1.0])
 
@@ -124,6 +127,17 @@ def _primitive_bounds(shapes) -> np.ndarray:
     sum of its dimensions (radius, extents, length) of its origin, a loose bound."""
     signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=float)
     return np.concatenate([np.asarray(v[5], dtype=float) + signs * float(sum(v[3])) for v in shapes])
+
+
+def _wholly_in_view(p: np.ndarray, intr: Intrinsics) -> np.ndarray:
+    """(L,) bool: which of the boxes ``p`` (L, 8, 3 corners, the camera's optical frame, m) lie
+    wholly in view, beyond the near plane and within the image: a link there is all but sure
+    to show (and a frame sent back to the world on a wrong guess is still right)."""
+    z = p[..., 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u, v = intr.fx * p[..., 0] / z + intr.cx, intr.fy * p[..., 1] / z + intr.cy
+        inside = (z > intr.depth_min) & (u >= 0) & (u <= intr.width - 1) & (v >= 0) & (v <= intr.height - 1)
+    return inside.all(axis=1)
 
 
 def _light_view(direction, distance: float) -> np.ndarray:
@@ -239,7 +253,7 @@ class _RobotCopies:
     def draw_from_light(self, camera: SimCamera, V: np.ndarray, links: list[int], poses: dict) -> np.ndarray:
         """(H, W) float32, indexed as TinyRenderer's shadow map: the largest value (``-z`` of
         the light's clip space) that ``links``' shapes, at ``poses`` (link -> ``T_world_link``),
-        put in each pixel (that of the far plane where none).  Drawn from both sides: the shapes seen from the
+        put in each pixel; -inf where none.  Drawn from both sides: the shapes seen from the
         light (the faces turned to it), and their mirror images through the mirrored view (the
         faces turned away)."""
         c = self._casting(links)
@@ -267,9 +281,10 @@ class _RobotCopies:
             flags=pb.ER_NO_SEGMENTATION_MASK)
         zb = np.asarray(zb, dtype=np.float64).reshape(H, W)[::-1]         # the image's rows run the other way
         d = f * n / (f - (f - n) * zb)
-        # -z of the clip space at depth d; where nothing is drawn (the z-buffer at 1) that of the
-        # far plane, the largest anything not drawn could have (beyond it nothing is)
-        return (-((f + n) * d - 2 * f * n) / (f - n)).astype(np.float32)
+        value = -((f + n) * d - 2 * f * n) / (f - n)                       # -z of the clip space at depth d
+        # nothing drawn: the z-buffer within 1e-6 of 1 (the robot is kept 1 cm within the far
+        # plane, ``_robot_shadow_seen``, far nearer than that)
+        return np.where(zb < 1.0 - 1e-6, value, -np.inf).astype(np.float32)
 
     def _casting(self, links: list[int]):
         """The client of the robot's shapes, each a body of its own twice (as it is and mirrored
@@ -414,8 +429,10 @@ class RobotlessPicture:
         states = w.client.getLinkStates(w.robot, links)
         self._link_pose = {l: tf.from_pos_quat(s[4], s[5]) for l, s in zip(links, states)}
         self._corners = dict(zip(links, link_boxes_world(w.client, w.robot, r.boxes, links)))
-        out = boxes_out_of_view(tf.apply(tf.inv(camera.T_world_camera), np.stack([self._corners[l] for l in links])),
-                                camera.intrinsics, SimCamera.HIDE_MARGIN_PX)
+        p = tf.apply(tf.inv(camera.T_world_camera), np.stack([self._corners[l] for l in links]))
+        out = boxes_out_of_view(p, camera.intrinsics, SimCamera.HIDE_MARGIN_PX)
+        if np.any(_wholly_in_view(p, camera.intrinsics)):       # no need to draw it to know
+            return "an arm or the head is in view"
         near = [l for l, o in zip(links, out) if not o]
         fixed = frozenset(l for l in near if l in r.fixed)
         key = (camera.T_world_camera.tobytes(), camera.intrinsics, fixed)
@@ -450,6 +467,10 @@ class RobotlessPicture:
         k = np.ones((2 * SHADOW_MARGIN_PX + 1,) * 2, np.uint8)
         lowest = cv2.erode(lowest.reshape(H, W), k) - SHADOW_SLACK
         r, frozen = self._robot, self.world.frozen_joints()
+        reach_w = max(float((tf.apply(self._link_pose[l], r.hulls[l]) @ clip_of[3, :3] + clip_of[3, 3]).max())
+                      for l in r.shapes)
+        if reach_w > intr.depth_max - FAR_CLEARANCE:
+            return "the robot reaches the light's far plane"
         still = [l for l in sorted(r.shapes) if all(j in frozen for j in r.chain[l])]
         drawn = [l for l in sorted(r.shapes) if l not in still and not self._hull_clears(l, clip_of, lowest)]
         reach = r.still_map(camera, V, still, frozen, self._link_pose)
