@@ -196,12 +196,15 @@ def test_the_mirrored_shapes_draw_the_faces_turned_away(scene):
     np.testing.assert_array_equal(both_sides, np.maximum(near, far))
 
 
-def test_the_shapes_drawn_from_the_light_stand_where_the_robots_links_do(scene, arm_at):
-    """The shapes, one body each, put where the world's links are, draw what the robot-only
-    copy of the URDF draws from the same view: the same pixels and depths (their shapes' files,
-    scales and frames read back right), for a link fixed to the base and for the arm's."""
+def test_the_shapes_drawn_alone_stand_where_the_robots_links_do(scene, arm_at):
+    """The shapes, one body each, put where the world's links are, draw what a copy of the
+    robot's URDF at the world's joints draws from the same view: the same pixels and depths
+    (their shapes' files, scales and frames read back right), for a link fixed to the base and
+    for the arm's."""
     import pybullet as pb
 
+    from twin import bullet
+    from twin import transforms as tf
     from twin.sim.camera import view_matrix
 
     w, cam = scene
@@ -209,32 +212,37 @@ def test_the_shapes_drawn_from_the_light_stand_where_the_robots_links_do(scene, 
     cam.render(noise=False)
     pic, r = cam.picture, cam.picture._robot
     intr = cam.intrinsics
-    from twin import transforms as tf
-
     # a view of the whole robot from in front of it (the camera's own sees none of it)
     eye, target = (tf.apply(w.T_world_base, p) for p in ([2.2, -0.9, 0.4], [0.0, -0.2, 0.0]))
     V = np.asarray(view_matrix(tf.look_at(eye, target))).reshape(4, 4).T
-    idx = [w.joint_index[n] for n in w.movable_joints]
-    r.client.resetJointStatesMultiDof(r.body, idx, [[s[0]] for s in w.client.getJointStates(w.robot, idx)],
-                                      [[0.0]] * len(idx))
-    for name in ("torso", "right_lower_forearm"):
-        link = w.link_index[name]
-        r.draw_from_light(cam, V, [link], pic._link_pose)
-        cast = r.draw_side(cam, V, [link], 0)
-        r.paint([link], 1.0)
-        try:
-            zb = r.client.getCameraImage(intr.width, intr.height, viewMatrix=V.T.reshape(-1).tolist(),
-                                         projectionMatrix=cam._proj, renderer=pb.ER_TINY_RENDERER, shadow=0)[3]
-        finally:
-            r.paint([link], 0.0)
-        zb = np.asarray(zb, dtype=np.float64).reshape(intr.height, intr.width)[::-1]
-        n, f = intr.depth_min, intr.depth_max
-        d = f * n / (f - (f - n) * zb)
-        urdf = (-((f + n) * d - 2 * f * n) / (f - n)).astype(np.float32)
-        drawn = (urdf > -f + 1e-3) | (cast > -f + 1e-3)
-        assert drawn.sum() > 500, name
-        agree = np.abs(cast - urdf)[drawn] < 1e-3
-        assert agree.mean() > 0.995, (name, agree.mean())
+    c = bullet.connect(False)
+    try:
+        body = w.load_robot_into(c)
+        idx = [w.joint_index[n] for n in w.movable_joints]
+        c.resetJointStatesMultiDof(body, idx, [[s[0]] for s in w.client.getJointStates(w.robot, idx)],
+                                   [[0.0]] * len(idx))
+        rows = {}
+        for v in c.getVisualShapeData(body):
+            rows[v[1]] = rows.get(v[1], 0) + 1
+        for name in ("torso", "right_lower_forearm"):
+            link = w.link_index[name]
+            for l, k in rows.items():                 # that link alone, shape by shape
+                for i in range(k):
+                    c.changeVisualShape(body, l, shapeIndex=i, rgbaColor=[1, 1, 1, 1.0 if l == link else 0.0])
+            r.draw_from_light(cam, V, [link], pic._link_pose)
+            cast = r.draw_side(cam, V, [link], 0)
+            zb = c.getCameraImage(intr.width, intr.height, viewMatrix=V.T.reshape(-1).tolist(),
+                                  projectionMatrix=cam._proj, renderer=pb.ER_TINY_RENDERER, shadow=0)[3]
+            zb = np.asarray(zb, dtype=np.float64).reshape(intr.height, intr.width)[::-1]
+            n, f = intr.depth_min, intr.depth_max
+            d = f * n / (f - (f - n) * zb)
+            urdf = np.where(zb < 1.0 - 1e-6, -((f + n) * d - 2 * f * n) / (f - n), -np.inf).astype(np.float32)
+            drawn = np.isfinite(urdf) | np.isfinite(cast)
+            assert drawn.sum() > 500, name
+            agree = np.abs(cast[drawn] - urdf[drawn]) < 1e-3
+            assert agree.mean() > 0.995, (name, agree.mean())
+    finally:
+        c.disconnect()
 
 
 def test_the_links_hulls_span_their_measured_visual_boxes(scene):

@@ -86,39 +86,73 @@ def _link_hulls(urdf: str, shapes: dict[int, list]) -> dict[int, np.ndarray]:
     mesh's vertices are those PyBullet loads from its file, as the collision mesh of a one-link
     URDF (PyBullet gives no visual mesh's vertices; the hulls' extents agree with the visual
     boxes measured from renders, ``tests/test_picture.py``); a primitive's are those of
-    ``_primitive_bounds``.  Once per URDF per process."""
+    ``_primitive_bounds``.  Once per URDF per process, and kept on disk (the system's temporary
+    folder, by a digest of the shapes and their files) for the next process."""
+    import hashlib
+    import os
+    import tempfile
+    from pathlib import Path
+
+    if urdf in _HULLS:
+        return _HULLS[urdf]
+    digest = hashlib.sha256(repr(sorted((l, [(v[2], v[3], v[4], v[5], v[6]) for v in rows])
+                                        for l, rows in shapes.items())).encode())
+    for rows in shapes.values():
+        for v in rows:
+            if v[2] == pb.GEOM_MESH and os.path.isfile(v[4].decode()):
+                st = os.stat(v[4].decode())
+                digest.update(f"{st.st_size}:{st.st_mtime_ns}".encode())
+    uid = os.getuid() if hasattr(os, "getuid") else 0
+    cache = Path(tempfile.gettempdir()) / f"twin_hulls-{uid}" / f"{digest.hexdigest()[:24]}.npz"
+    if cache.is_file():
+        with np.load(cache) as z:
+            _HULLS[urdf] = {int(k): z[k] for k in z.files}
+        return _HULLS[urdf]
+    _HULLS[urdf] = hulls = _measure_hulls(shapes)
+    cache.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=cache.parent, suffix=".npz")        # whole, then renamed into place
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez(f, **{str(k): v for k, v in hulls.items()})
+        os.replace(tmp, cache)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return hulls
+
+
+def _measure_hulls(shapes: dict[int, list]) -> dict[int, np.ndarray]:
+    """``_link_hulls``' hulls, measured: the meshes loaded, one URDF each, in a client of their own."""
     import tempfile
     from pathlib import Path
 
     from scipy.spatial import ConvexHull
 
-    if urdf not in _HULLS:
-        c = bullet.connect(False)
-        hulls = {}
-        try:
-            with tempfile.TemporaryDirectory(prefix="twin_hulls_") as tmp:
-                for link, rows in shapes.items():
-                    pts = []
-                    for k, v in enumerate(rows):
-                        if v[2] != pb.GEOM_MESH:
-                            pts.append(_primitive_bounds([v]))
-                            continue
-                        # one file per shape: PyBullet keeps what it loaded by the URDF's name
-                        path = Path(tmp) / f"shape_{link}_{k}.urdf"
-                        sx, sy, sz = v[3]
-                        path.write_text(f'<robot name="shape"><link name="shape"><collision><geometry><mesh '
-                                        f'filename="{v[4].decode()}" scale="{sx} {sy} {sz}"/></geometry></collision>'
-                                        '</link></robot>')
-                        _, vertices = c.getMeshData(c.loadURDF(str(path)), -1)
-                        pts.append(tf.apply(tf.from_pos_quat(v[5], v[6]), np.asarray(vertices, dtype=float)))
-                    p = np.concatenate(pts)
-                    p = p[ConvexHull(p).vertices]
-                    out = p - p.mean(axis=0)
-                    hulls[link] = p + HULL_MARGIN * out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-12)
-        finally:
-            c.disconnect()
-        _HULLS[urdf] = hulls
-    return _HULLS[urdf]
+    c = bullet.connect(False)
+    hulls = {}
+    try:
+        with tempfile.TemporaryDirectory(prefix="twin_hulls_") as tmp:
+            for link, rows in shapes.items():
+                pts = []
+                for k, v in enumerate(rows):
+                    if v[2] != pb.GEOM_MESH:
+                        pts.append(_primitive_bounds([v]))
+                        continue
+                    # one file per shape: PyBullet keeps what it loaded by the URDF's name
+                    path = Path(tmp) / f"shape_{link}_{k}.urdf"
+                    sx, sy, sz = v[3]
+                    path.write_text(f'<robot name="shape"><link name="shape"><collision><geometry><mesh '
+                                    f'filename="{v[4].decode()}" scale="{sx} {sy} {sz}"/></geometry></collision>'
+                                    '</link></robot>')
+                    _, vertices = c.getMeshData(c.loadURDF(str(path)), -1)
+                    pts.append(tf.apply(tf.from_pos_quat(v[5], v[6]), np.asarray(vertices, dtype=float)))
+                p = np.concatenate(pts)
+                p = p[ConvexHull(p).vertices]
+                out = p - p.mean(axis=0)
+                hulls[link] = p + HULL_MARGIN * out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-12)
+    finally:
+        c.disconnect()
+    return hulls
 
 
 def _primitive_bounds(shapes) -> np.ndarray:
@@ -162,10 +196,9 @@ def _gl(M: np.ndarray) -> list:
 
 class _RobotCopies:
     """What the checks need of one robot (its URDF, at one ``T_world_base``), shared by every
-    picture of a process: the robot alone in a client of its own (every shape transparent but
-    for a check), its links' visual shapes, boxes, hulls and the movable joints each hangs from,
-    the shapes one body each (and mirrored) in another client, and the checks' results that
-    depend on nothing else (``_RobotCopies.of``)."""
+    picture of a process: its links' visual shapes, boxes, hulls and the movable joints each
+    hangs from, the shapes one body each (and mirrored) in a client of their own, and the
+    checks' results that depend on nothing else (``_RobotCopies.of``)."""
 
     _made: dict[tuple, "_RobotCopies"] = {}
 
@@ -177,22 +210,20 @@ class _RobotCopies:
         return cls._made[key]
 
     def __init__(self, world: World):
-        c = self.client = bullet.connect(False)
-        self.body = world.load_robot_into(c)
+        c, body = world.client, world.robot
         self.shapes: dict[int, list] = {}                       # link -> its visual shapes' rows
-        for v in c.getVisualShapeData(self.body):
+        for v in c.getVisualShapeData(body):
             self.shapes.setdefault(v[1], []).append(v)
         # A link with no visual shape is drawn by its collision shapes: none is known here.
-        self.unknown = [j for j in range(-1, c.getNumJoints(self.body))
-                        if j not in self.shapes and c.getCollisionShapeData(self.body, j)]
-        self.paint(list(self.shapes), 0.0)
+        self.unknown = [j for j in range(-1, c.getNumJoints(body))
+                        if j not in self.shapes and c.getCollisionShapeData(body, j)]
         bounds = world.visual_bounds()
         for link, rows in self.shapes.items():
             if link not in bounds and all(r[2] != pb.GEOM_MESH for r in rows):
                 bounds[link] = _primitive_bounds(rows)
         self.boxes = grown_boxes(bounds, SimCamera.HIDE_MARGIN)  # link -> grown box (8, 3), own frame
         self.hulls = _link_hulls(world.robot_urdf, self.shapes)
-        joint = {j: c.getJointInfo(self.body, j) for j in range(c.getNumJoints(self.body))}
+        joint = {j: c.getJointInfo(body, j) for j in range(c.getNumJoints(body))}
         self.chain: dict[int, tuple[str, ...]] = {}             # link -> the movable joints it hangs from
         for link in joint:
             chain, j = [], link
@@ -210,32 +241,19 @@ class _RobotCopies:
         self._shown: dict[int, bool] = {}                       # caster body -> drawn now
 
     # ------------------------------------------------------------------ from the camera
-    def paint(self, links, alpha: float) -> None:
-        """Every shape of ``links`` in the robot-only copy opaque (1) or transparent (0): a link's
-        shapes one by one (a colour given to a whole link reaches only one of them there)."""
-        for link in links:
-            for k in range(len(self.shapes[link])):
-                self.client.changeVisualShape(self.body, link, shapeIndex=k, rgbaColor=[1.0, 1.0, 1.0, alpha])
-
-    def draws_a_pixel(self, camera: SimCamera, links: list[int], joints: tuple | None = None) -> bool:
-        """Whether ``links`` alone, in the robot-only copy (at ``joints``: (indices, positions),
-        where given), draw any pixel of ``camera``'s image grown by ``VIEW_MARGIN_PX`` on each
-        side."""
-        if joints is not None:
-            idx, q = joints
-            self.client.resetJointStatesMultiDof(self.body, idx, [[x] for x in q], [[0.0]] * len(idx))
+    def draws_a_pixel(self, camera: SimCamera, links: list[int], poses: dict) -> bool:
+        """Whether ``links``' shapes alone, at ``poses`` (link -> ``T_world_link``), draw any
+        pixel of ``camera``'s image grown by ``VIEW_MARGIN_PX`` on each side (the colour pass,
+        no shadows: what the world's render draws of them)."""
+        c = self._place(links, poses)
         intr, m = camera.intrinsics, VIEW_MARGIN_PX
         wide = Intrinsics(width=intr.width + 2 * m, height=intr.height + 2 * m, fx=intr.fx, fy=intr.fy,
                           cx=intr.cx + m, cy=intr.cy + m, depth_min=intr.depth_min, depth_max=intr.depth_max)
-        self.paint(links, 1.0)
-        try:
-            _, _, _, _, seg = self.client.getCameraImage(
-                wide.width, wide.height, viewMatrix=view_matrix(camera.T_world_camera),
-                projectionMatrix=projection_matrix(wide, raster_offset=(0.0, 0.0)), renderer=camera.renderer,
-                shadow=0)
-        finally:
-            self.paint(links, 0.0)
-        return bool(np.any(np.asarray(seg) == self.body))
+        self._show_only(links, 0)
+        _, _, _, _, seg = c.getCameraImage(
+            wide.width, wide.height, viewMatrix=view_matrix(camera.T_world_camera),
+            projectionMatrix=projection_matrix(wide, raster_offset=(0.0, 0.0)), renderer=camera.renderer, shadow=0)
+        return bool(np.any(np.asarray(seg) >= 0))
 
     # ------------------------------------------------------------------ from the light
     def still_map(self, camera: SimCamera, V: np.ndarray, still: list[int], frozen: dict, poses: dict) -> np.ndarray:
@@ -256,13 +274,7 @@ class _RobotCopies:
         put in each pixel; -inf where none.  Drawn from both sides: the shapes seen from the
         light (the faces turned to it), and their mirror images through the mirrored view (the
         faces turned away)."""
-        c = self._casting(links)
-        for l in links:
-            for body, mirrored, T_link_shape in self._casters[l]:
-                T = poses[l] @ T_link_shape
-                for b, T_b in ((body, T), (mirrored, _MIRROR @ T @ _MIRROR)):    # mirrored mesh, mirrored place
-                    pos, quat = tf.to_pos_quat(T_b)
-                    c.resetBasePositionAndOrientation(b, pos.tolist(), quat.tolist())
+        self._place(links, poses)
         return np.maximum(self.draw_side(camera, V, links, 0), self.draw_side(camera, V, links, 1))
 
     def draw_side(self, camera: SimCamera, V: np.ndarray, links: list[int], side: int) -> np.ndarray:
@@ -270,11 +282,7 @@ class _RobotCopies:
         the light, 1 those turned away (the mirror images through the mirrored view)."""
         intr = camera.intrinsics
         W, H, n, f = intr.width, intr.height, intr.depth_min, intr.depth_max
-        shown = set(links)
-        for l, shapes in self._casters.items():
-            for shape in shapes:
-                for k in (0, 1):
-                    self._show(shape[k], l in shown and k == side)
+        self._show_only(links, side)
         view = V if side == 0 else V @ _MIRROR
         _, _, _, zb, _ = self._casters_client.getCameraImage(
             W, H, viewMatrix=_gl(view), projectionMatrix=camera._proj, renderer=camera.renderer, shadow=0,
@@ -308,6 +316,26 @@ class _RobotCopies:
                 self._casters[l].append((c.createMultiBody(0, -1, vis), c.createMultiBody(0, -1, mir),
                                          tf.from_pos_quat(v[5], v[6])))
         return c
+
+    def _place(self, links: list[int], poses: dict):
+        """``links``' shapes (and their mirror images: mirrored meshes, mirrored places) put at
+        ``poses`` (link -> ``T_world_link``); the casters' client."""
+        c = self._casting(links)
+        for l in links:
+            for body, mirrored, T_link_shape in self._casters[l]:
+                T = poses[l] @ T_link_shape
+                for b, T_b in ((body, T), (mirrored, _MIRROR @ T @ _MIRROR)):
+                    pos, quat = tf.to_pos_quat(T_b)
+                    c.resetBasePositionAndOrientation(b, pos.tolist(), quat.tolist())
+        return c
+
+    def _show_only(self, links: list[int], side: int) -> None:
+        """Only ``links``' shapes drawn, as they are (``side`` 0) or their mirror images (1)."""
+        shown = set(links)
+        for l, shapes in self._casters.items():
+            for shape in shapes:
+                for k in (0, 1):
+                    self._show(shape[k], l in shown and k == side)
 
     def _show(self, body: int, shown: bool) -> None:
         """A caster body drawn (opaque) or not (transparent: the colour pass skips it)."""
@@ -437,14 +465,12 @@ class RobotlessPicture:
         fixed = frozenset(l for l in near if l in r.fixed)
         key = (camera.T_world_camera.tobytes(), camera.intrinsics, fixed)
         if fixed and key not in r.fixed_seen:
-            r.fixed_seen[key] = r.draws_a_pixel(camera, sorted(fixed))
+            r.fixed_seen[key] = r.draws_a_pixel(camera, sorted(fixed), self._link_pose)
         if fixed and r.fixed_seen[key]:
             return "the robot's torso or pedestal is in view"
         moving = [l for l in near if l not in fixed]
-        if moving:
-            idx = [w.joint_index[n] for n in w.movable_joints]
-            if r.draws_a_pixel(camera, moving, (idx, [s[0] for s in w.client.getJointStates(w.robot, idx)])):
-                return "an arm or the head is in view"
+        if moving and r.draws_a_pixel(camera, moving, self._link_pose):
+            return "an arm or the head is in view"
         return None
 
     # ------------------------------------------------------------------ the robot's shadow
