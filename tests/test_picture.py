@@ -189,7 +189,7 @@ def test_the_mirrored_shapes_draw_the_faces_turned_away(scene):
     r = pic._robot
     both_sides = r.draw_from_light(cam, V, [pedestal], pic._link_pose)
     near, far = r.draw_side(cam, V, [pedestal], 0), r.draw_side(cam, V, [pedestal], 1)
-    nothing = -cam.intrinsics.depth_max + 1e-3                   # below: the far plane's, nothing drawn
+    nothing = -cam.intrinsics.depth_max + 1e-3                   # below: nothing drawn (-inf)
     a, b = near > nothing, far > nothing
     assert a.sum() > 1000 and (a & b).sum() > 0.97 * max(a.sum(), b.sum())
     assert (near[a & b] < far[a & b] - 1e-4).mean() < 0.01

@@ -12,10 +12,10 @@ same light, when two conservative checks say that the robot can change none of i
 
 **No pixel of the robot.**  A link whose visual box (``World.visual_bounds``, grown by
 ``SimCamera.HIDE_MARGIN``) lies wholly out of view puts no pixel in the image
-(``twin.sim.camera.boxes_out_of_view``).  The others are drawn alone, without shadows, in a
-robot-only copy (the same URDF at the same joint positions, a client of its own) over an image
-``VIEW_MARGIN_PX`` wider on each side: they must draw nothing there, and what draws nothing
-alone draws nothing beside the rest of the scene.  Links fixed to the base (the torso, the
+(``twin.sim.camera.boxes_out_of_view``).  The others' shapes are drawn alone, without shadows,
+where the links are (the shapes one body each in a client of their own, the casters below) over
+an image ``VIEW_MARGIN_PX`` wider on each side: they must draw nothing there, and what draws
+nothing alone draws nothing beside the rest of the scene.  Links fixed to the base (the torso, the
 pedestal: the camera is on the torso) are drawn so once per camera pose.
 
 **No shadow of the robot that the camera sees.**  TinyRenderer's shadow map is the scene drawn
@@ -39,7 +39,8 @@ up against a conservative map of the robot's values, grown by ``SHADOW_MARGIN_PX
 
 Otherwise, or where the copy cannot follow the world (a body the world does not track, an
 object with joints, a robot link without a visual box, the robot within ``FAR_CLEARANCE`` of
-the light's far plane), the world renders the frame, robot and all.  ``taken`` and ``declined`` count what the frames did; ``last`` says why.
+the light's far plane, a renderer other than TinyRenderer), the world renders the frame, robot
+and all.  ``taken`` and ``declined`` count what the frames did; ``last`` says why.
 """
 from __future__ import annotations
 
@@ -52,13 +53,13 @@ import pybullet as pb
 from twin import bullet
 from twin import transforms as tf
 from twin.config import Intrinsics
-from twin.sim.camera import (SimCamera, boxes_out_of_view, grown_boxes, link_boxes_world,
-                             projection_matrix, view_matrix)
+from twin.sim.camera import (SimCamera, boxes_out_of_view, grown_boxes, linearise_depth, projection_matrix,
+                             view_matrix)
 from twin.sim.world import PlacedObject, RobotlessWorld, World
 
 __all__ = ["RobotlessPicture"]
 
-#: px: the robot-only check draws the links in view over an image this much wider on each side.
+#: px: the view check draws the links in view over an image this much wider on each side.
 VIEW_MARGIN_PX = 2
 #: px: the robot's values in the shadow map are grown by this much (the map's rasterising, the
 #: light's view matrix computed here in double precision and there in single).
@@ -76,6 +77,9 @@ _MIRROR = np.diag([-1.0, 1.0, 1.0, 1.0])
 
 #: m: each link's hull (``_link_hulls``) is pushed out this much at every vertex.
 HULL_MARGIN = 0.005
+#: The measuring of the hulls (``_measure_hulls``, ``_primitive_bounds``): change it with them,
+#: and the hulls kept on disk are measured again.
+HULLS_VERSION = 1
 #: Each robot URDF's links' hulls (``_link_hulls``), measured once per process.
 _HULLS: dict[str, dict[int, np.ndarray]] = {}
 
@@ -95,8 +99,8 @@ def _link_hulls(urdf: str, shapes: dict[int, list]) -> dict[int, np.ndarray]:
 
     if urdf in _HULLS:
         return _HULLS[urdf]
-    digest = hashlib.sha256(repr(sorted((l, [(v[2], v[3], v[4], v[5], v[6]) for v in rows])
-                                        for l, rows in shapes.items())).encode())
+    digest = hashlib.sha256(repr((HULLS_VERSION, HULL_MARGIN, sorted((l, [(v[2], v[3], v[4], v[5], v[6]) for v in rows])
+                                                                    for l, rows in shapes.items()))).encode())
     for rows in shapes.values():
         for v in rows:
             if v[2] == pb.GEOM_MESH and os.path.isfile(v[4].decode()):
@@ -288,7 +292,7 @@ class _RobotCopies:
             W, H, viewMatrix=_gl(view), projectionMatrix=camera._proj, renderer=camera.renderer, shadow=0,
             flags=pb.ER_NO_SEGMENTATION_MASK)
         zb = np.asarray(zb, dtype=np.float64).reshape(H, W)[::-1]         # the image's rows run the other way
-        d = f * n / (f - (f - n) * zb)
+        d = linearise_depth(zb, n, f)
         value = -((f + n) * d - 2 * f * n) / (f - n)                       # -z of the clip space at depth d
         # nothing drawn: the z-buffer within 1e-6 of 1 (the robot is kept 1 cm within the far
         # plane, ``_robot_shadow_seen``, far nearer than that)
@@ -296,7 +300,8 @@ class _RobotCopies:
 
     def _casting(self, links: list[int]):
         """The client of the robot's shapes, each a body of its own twice (as it is and mirrored
-        in x), made on first use; a primitive shape is its box (``_primitive_bounds``)."""
+        in x), made on first use; a primitive shape is drawn as a cube about its origin, the
+        dimensions' sum its half-side (``_primitive_bounds``' bound, turned with the shape)."""
         if self._casters_client is None:
             self._casters_client = bullet.connect(False)
             self._casters_client.setAdditionalSearchPath(self.search_path)
@@ -307,8 +312,8 @@ class _RobotCopies:
             self._casters[l] = []
             for v in self.shapes[l]:
                 if v[2] == pb.GEOM_MESH:
-                    scale = np.asarray(v[3], dtype=float)
-                    vis, mir = (c.createVisualShape(pb.GEOM_MESH, fileName=v[4].decode(), meshScale=(scale * s).tolist())
+                    scale, mesh = np.asarray(v[3], dtype=float), v[4].decode()
+                    vis, mir = (c.createVisualShape(pb.GEOM_MESH, fileName=mesh, meshScale=(scale * s).tolist())
                                 for s in ([1, 1, 1], [-1, 1, 1]))
                 else:
                     half = [float(sum(v[3]))] * 3
@@ -356,7 +361,6 @@ class RobotlessPicture:
         self._table_version = 0
         self._robot: _RobotCopies | None = None                 # made at the first frame
         self._link_pose: dict[int, np.ndarray] = {}             # link -> T_world_link now
-        self._corners: dict[int, np.ndarray] = {}               # link -> its box's corners now, world
         self._rays_key: tuple | None = None                     # ``_seen_points``' pixel rays
         self._rays: tuple = ()
         self.taken = 0
@@ -376,7 +380,8 @@ class RobotlessPicture:
         frame ``camera`` renders with ``light`` (``Lighting.render_kwargs``), drawn without the
         robot; None where the robot might change it or the copy cannot follow the world
         (``last`` says which)."""
-        why = self._sync()
+        why = None if camera.renderer == pb.ER_TINY_RENDERER else "a renderer other than TinyRenderer"
+        why = why or self._sync()
         image = None
         if why is None:
             why = self._robot_in_view(camera)
@@ -413,7 +418,7 @@ class RobotlessPicture:
         known = {w.table, w.robot, w.floor} | {o.body for o in w.objects.values()}
         if w.camera_body is not None:
             known.add(w.camera_body)
-        if w.client.getNumBodies() != len(known):
+        if {w.client.getBodyUniqueId(i) for i in range(w.client.getNumBodies())} != known:
             return "a body the world does not track is in the scene"
         if any(w.client.getNumJoints(o.body) for o in w.objects.values()):
             return "an object with joints"
@@ -456,8 +461,8 @@ class RobotlessPicture:
         links = sorted(r.shapes)
         states = w.client.getLinkStates(w.robot, links)
         self._link_pose = {l: tf.from_pos_quat(s[4], s[5]) for l, s in zip(links, states)}
-        self._corners = dict(zip(links, link_boxes_world(w.client, w.robot, r.boxes, links)))
-        p = tf.apply(tf.inv(camera.T_world_camera), np.stack([self._corners[l] for l in links]))
+        T_camera_world = tf.inv(camera.T_world_camera)
+        p = np.stack([tf.apply(T_camera_world @ self._link_pose[l], r.boxes[l]) for l in links])
         out = boxes_out_of_view(p, camera.intrinsics, SimCamera.HIDE_MARGIN_PX)
         if np.any(_wholly_in_view(p, camera.intrinsics)):       # no need to draw it to know
             return "an arm or the head is in view"
@@ -521,7 +526,7 @@ class RobotlessPicture:
             self._rays_key = key
         zbuf = np.asarray(zbuf, dtype=np.float32).reshape(-1)
         drawn = np.flatnonzero(zbuf < 1.0)
-        z = (f * n) / (f - (f - n) * zbuf[drawn])
+        z = linearise_depth(zbuf[drawn], n, f)
         pc = self._rays[0][drawn] * z[:, None] + self._rays[1]
         w = pc[:, 3]
         ix = np.clip(W / 2 * pc[:, 0] / w + W / 2, 0, W - 1).astype(np.int64)

@@ -479,8 +479,8 @@ class World:
 
     def load_robot_into(self, client) -> int:
         """Load this world's robot (``robot_urdf``, at ``T_world_base``, as the world loads it)
-        into ``client``; returns its body id.  Also for a robot-only copy of it
-        (``twin.sim.picture``): the same links, shapes and frames."""
+        into ``client``; returns its body id.  Also for a copy of it elsewhere (a test compares
+        ``twin.sim.picture``'s shapes with one): the same links, shapes and frames."""
         client.setAdditionalSearchPath(str(self.robot_config.mesh_search_path()))
         pos, quat = tf.to_pos_quat(self.T_world_base)
         return client.loadURDF(self.robot_urdf, pos.tolist(), quat.tolist(), useFixedBase=True,
