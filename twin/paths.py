@@ -2,8 +2,11 @@
 from __future__ import annotations
 
 import importlib.util
+import os
 import sys
+import tempfile
 from pathlib import Path
+from typing import BinaryIO, Callable
 
 #: The repository root (the folder holding ``setup.py``, ``robots/``, ``objects/`` ...).
 ROOT = Path(__file__).resolve().parents[1]
@@ -51,3 +54,26 @@ def pybullet_data_dir() -> Path:
     import pybullet_data
 
     return Path(pybullet_data.getDataPath())
+
+
+def user_temp_dir(name: str) -> Path:
+    """``twin_<name>-<uid>`` in the system's temporary folder (made): files made once and kept
+    for the next process.  One folder per user: another's is not ours to write."""
+    uid = os.getuid() if hasattr(os, "getuid") else 0
+    folder = Path(tempfile.gettempdir()) / f"twin_{name}-{uid}"
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder
+
+
+def write_whole(path: Path, write: Callable[[BinaryIO], None]) -> None:
+    """Write ``path`` with ``write`` (given the open binary file) under a name of this writer's
+    own beside it, then rename it into place: processes at once (pytest's workers) never read a
+    half-written file."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.stem + ".", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise

@@ -19,8 +19,6 @@ link, the link that now carries it and its pose there.
 from __future__ import annotations
 
 import hashlib
-import os
-import tempfile
 import warnings
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
@@ -29,6 +27,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from twin import paths
 from twin import transforms as tf
 
 
@@ -231,22 +230,10 @@ def merge_fixed_links(source: str | Path, keep=(), out_dir: str | Path | None = 
         if el.tag in ("gazebo", "transmission"):
             root.remove(el)
 
-    if out_dir is None:             # one folder per user: another's is not ours to write
-        uid = os.getuid() if hasattr(os, "getuid") else 0
-        out_dir = Path(tempfile.gettempdir()) / f"twin_merged_urdf-{uid}"
-    out_dir = Path(out_dir)
+    out_dir = paths.user_temp_dir("merged_urdf") if out_dir is None else Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / f"{source.stem}.merged-{digest}.urdf"
     if not path.is_file():
-        # Written whole under a name of this writer's own, then renamed into place: processes
-        # building worlds at once (pytest's workers) never read a half-written file.
-        fd, tmp = tempfile.mkstemp(dir=out_dir, prefix=path.stem + ".", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                ET.ElementTree(root).write(f, encoding="utf-8", xml_declaration=True)
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        paths.write_whole(path, lambda f: ET.ElementTree(root).write(f, encoding="utf-8", xml_declaration=True))
     return MergedURDF(path=path, source=source, frames={n: (c, T.copy()) for n, (c, T) in folded.items()},
                       drawn=frozenset(n for n in folded if links[n].find("visual") is not None))

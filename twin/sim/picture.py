@@ -44,13 +44,18 @@ and all.  ``taken`` and ``declined`` count what the frames did; ``last`` says wh
 """
 from __future__ import annotations
 
+import hashlib
+import os
+import tempfile
 from collections import Counter
+from pathlib import Path
 
 import cv2
 import numpy as np
 import pybullet as pb
+from scipy.spatial import ConvexHull
 
-from twin import bullet
+from twin import bullet, paths
 from twin import transforms as tf
 from twin.config import Intrinsics
 from twin.sim.camera import (SimCamera, boxes_out_of_view, grown_boxes, linearise_depth, projection_matrix,
@@ -92,11 +97,6 @@ def _link_hulls(urdf: str, shapes: dict[int, list]) -> dict[int, np.ndarray]:
     boxes measured from renders, ``tests/test_picture.py``); a primitive's are those of
     ``_primitive_bounds``.  Once per URDF per process, and kept on disk (the system's temporary
     folder, by a digest of the shapes and their files) for the next process."""
-    import hashlib
-    import os
-    import tempfile
-    from pathlib import Path
-
     if urdf in _HULLS:
         return _HULLS[urdf]
     digest = hashlib.sha256(repr((HULLS_VERSION, HULL_MARGIN, sorted((l, [(v[2], v[3], v[4], v[5], v[6]) for v in rows])
@@ -106,32 +106,18 @@ def _link_hulls(urdf: str, shapes: dict[int, list]) -> dict[int, np.ndarray]:
             if v[2] == pb.GEOM_MESH and os.path.isfile(v[4].decode()):
                 st = os.stat(v[4].decode())
                 digest.update(f"{st.st_size}:{st.st_mtime_ns}".encode())
-    uid = os.getuid() if hasattr(os, "getuid") else 0
-    cache = Path(tempfile.gettempdir()) / f"twin_hulls-{uid}" / f"{digest.hexdigest()[:24]}.npz"
+    cache = paths.user_temp_dir("hulls") / f"{digest.hexdigest()[:24]}.npz"
     if cache.is_file():
         with np.load(cache) as z:
             _HULLS[urdf] = {int(k): z[k] for k in z.files}
         return _HULLS[urdf]
     _HULLS[urdf] = hulls = _measure_hulls(shapes)
-    cache.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=cache.parent, suffix=".npz")        # whole, then renamed into place
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **{str(k): v for k, v in hulls.items()})
-        os.replace(tmp, cache)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    paths.write_whole(cache, lambda f: np.savez(f, **{str(k): v for k, v in hulls.items()}))
     return hulls
 
 
 def _measure_hulls(shapes: dict[int, list]) -> dict[int, np.ndarray]:
     """``_link_hulls``' hulls, measured: the meshes loaded, one URDF each, in a client of their own."""
-    import tempfile
-    from pathlib import Path
-
-    from scipy.spatial import ConvexHull
-
     c = bullet.connect(False)
     hulls = {}
     try:
