@@ -525,7 +525,7 @@ class SceneConfig:
     # The driver's camera renders each frame the robot can change no pixel of (no pixel of it
     # in view, no shadow of it that the camera sees) in a copy of the scene without the robot
     # (``twin.sim.picture``): the same frame to the bit, in about 0.6 of the time (Baxter's
-    # triangles were half of one).  False: every frame rendered with the robot in the scene.
+    # triangles were over a third of one).  False: every frame rendered with the robot in the scene.
     robotless_picture: bool = True
 
     @classmethod

@@ -4,7 +4,7 @@ it: the same frame to the bit, for about 0.6 of the time.
 TinyRenderer's cost is in triangles, and Baxter has about 410,000.  The colour pass can leave a
 link out (``SimCamera.hide_unseen``), but the shadow pass draws every shape of every body
 whatever its colour, and PyBullet cannot leave a body out of it.  At the twin's mount the robot
-shows in no pixel of the frame and casts no shadow the camera sees, yet it is about half of the
+shows in no pixel of the frame and casts no shadow the camera sees, yet it is over a third of the
 frame's time.  A :class:`RobotlessPicture` keeps a copy of the world's scene without the robot
 (``twin.sim.world.RobotlessWorld``, in a client of its own: the table as laid out, the floor, the
 camera's housing, the objects where the world has them) and renders the frame there, with the
