@@ -131,6 +131,22 @@ def test_a_body_the_world_does_not_track_sends_the_frame_back(scene):
         c.removeBody(box)
 
 
+def test_a_picture_that_fails_is_dropped_and_the_frame_drawn_with_the_robot(setup_config, caplog):
+    """The picture only saves time: an error in it costs a warning, not the frame."""
+    w, cam = _scene(setup_config)
+    try:
+        expected = cam.render(noise=False)
+        assert cam.picture.last == "taken"
+        cam.picture.copy.client.disconnect()             # its client gone: every call fails
+        with caplog.at_level("WARNING", logger="twin.sim.camera"):
+            frame = cam.render(noise=False)
+        assert cam.picture is None
+        assert "robotless picture failed" in caplog.text
+        _assert_same(frame, expected)
+    finally:
+        w.close()
+
+
 def test_the_copy_follows_layouts_objects_and_their_removal(setup_config):
     """Distractors (a table rebuilt, a texture, a light of their own), objects placed and
     removed, the table cleared again: each frame the same as with the robot in the scene."""

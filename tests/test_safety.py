@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from twin.safety import SafetyError, Workspace, WorkspacePath, check_command
+from twin.safety import SafetyError, Workspace, WorkspacePath, check_command, check_setpoints
 
 
 @pytest.fixture
@@ -46,6 +46,66 @@ def test_velocity_and_jump_limits(arm):
     prev[0] -= 0.1                       # 0.1 rad in 10 ms = 10 rad/s
     with pytest.raises(SafetyError, match="right_s0 jumps"):
         check_command(arm, q, previous=prev, dt=0.01)
+
+
+def _one_by_one(arm, Q, QD, start, dt, speed_scale):
+    """check_command on each setpoint in turn: (the commands before the first refusal, its
+    index and message)."""
+    out, prev = [], start
+    for i, (q, qd) in enumerate(zip(Q, QD)):
+        try:
+            out.append(check_command(arm, q, qd, previous=prev, dt=dt, speed_scale=speed_scale))
+        except SafetyError as e:
+            return out, i, str(e)
+        prev = q
+    return out, None, None
+
+
+@pytest.mark.parametrize("fault", ["none", "nan", "limit", "clipped", "velocity", "jump", "nan_velocity"])
+def test_setpoints_at_once_are_check_command_one_by_one(arm, fault):
+    rng = np.random.default_rng(3)
+    dt, n = 0.01, 40
+    start = np.array(arm.neutral)
+    if fault == "clipped":                          # within the tolerance past a limit: clipped, sent
+        start[1] = arm.upper[1] - 0.002
+    Q = start + np.cumsum(rng.uniform(-0.004, 0.004, (n, 7)), axis=0)
+    if fault == "clipped":
+        Q[:, 1] = arm.upper[1] + 5e-4
+    QD = np.diff(np.vstack([start, Q]), axis=0) / dt
+    k = 17
+    if fault == "nan":
+        Q[k, 3] = np.nan
+    elif fault == "limit":
+        Q[k:, 1] = arm.upper[1] + 0.01
+    elif fault == "velocity":
+        QD[k, 6] = 9.0
+    elif fault == "jump":
+        Q[k:, 0] += 0.1
+    elif fault == "nan_velocity":
+        QD[k, 2] = np.nan
+    for scale in (1.0, 0.5):
+        expected, at, message = _one_by_one(arm, Q, QD, start, dt, scale)
+        got, refused = check_setpoints(arm, Q, QD, start=start, dt=dt, speed_scale=scale)
+        assert refused == at
+        assert (at is None) == (fault in ("none", "clipped")) or scale < 1
+        assert [c.names for c in got] == [c.names for c in expected]
+        for a, b in zip(got, expected):             # the same numbers, to the bit
+            assert np.array_equal(a.positions, b.positions) and np.array_equal(a.velocities, b.velocities)
+        if at is not None:
+            prev = start if at == 0 else Q[at - 1]
+            with pytest.raises(SafetyError) as e:
+                check_command(arm, Q[at], QD[at], previous=prev, dt=dt, speed_scale=scale)
+            assert str(e.value) == message
+    if fault == "clipped":
+        assert all(c.positions[1] == arm.upper[1] for c in got)
+
+
+def test_setpoints_refuse_a_bad_scale_or_shape(arm):
+    Q = np.tile(np.array(arm.neutral), (3, 1))
+    with pytest.raises(SafetyError, match="speed scale"):
+        check_setpoints(arm, Q, np.zeros_like(Q), start=Q[0], dt=0.01, speed_scale=0.0)
+    with pytest.raises(SafetyError, match=r"\(3, 7\) joint positions"):
+        check_setpoints(arm, Q[:, :6], np.zeros((3, 6)), start=Q[0], dt=0.01)
 
 
 def test_workspace(arm):

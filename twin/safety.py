@@ -6,6 +6,7 @@ that velocity, and TCP positions outside the workspace box; ``WorkspacePath`` ap
 workspace rule along a whole trajectory (an arm outside the box may come back into it).
 ``check_command`` returns the command that will actually be sent: positions clipped into the
 limits by at most ``tolerance`` (numerical noise from trajectory generation), never more.
+``check_setpoints`` is ``check_command`` over a trajectory's setpoints at once.
 """
 from __future__ import annotations
 
@@ -145,3 +146,40 @@ def check_command(arm: ArmConfig, positions, velocities=None, *, previous=None, 
             raise SafetyError(f"TCP {np.round(p, 3).tolist()} m would leave the workspace "
                               f"{list(workspace.min)}..{list(workspace.max)}")
     return SafeCommand(names=tuple(names), positions=q, velocities=qd)
+
+
+def check_setpoints(arm: ArmConfig, positions, velocities, *, start, dt: float, speed_scale: float = 1.0,
+                    tolerance: float = 1e-3, velocity_tolerance: float = 1.05) -> tuple[list[SafeCommand], int | None]:
+    """``check_command`` on each of a trajectory's setpoints in turn (each one's ``previous`` the
+    setpoint before it, the first one's ``start``), in one pass over the arrays.
+
+    Args:
+        positions, velocities: (N, 7) rad and rad/s, in ``arm.joints`` order.
+        start: where the arm is (7, rad): the first setpoint's previous.
+
+    Returns:
+        The commands of the setpoints up to the first refused one, and that one's index (None:
+        none refused).  ``check_command`` on it raises the refusal, word for word: the caller
+        runs its other checks (the workspace's) on the ones before it first, in order.
+
+    Raises:
+        SafetyError: a speed scale outside (0, 1], or arrays of the wrong shape.
+    """
+    if not 0 < speed_scale <= 1:
+        raise SafetyError(f"speed scale must be in (0, 1], got {speed_scale}")
+    Q = np.asarray(positions, dtype=float)
+    QD = np.asarray(velocities, dtype=float)
+    n = len(arm.joints)
+    if Q.ndim != 2 or Q.shape[1] != n or QD.shape != Q.shape:
+        raise SafetyError(f"expected ({len(Q)}, {n}) joint positions and velocities for the {arm.side} arm, "
+                          f"got {Q.shape} and {QD.shape}")
+    lo, hi = np.asarray(arm.lower, dtype=float), np.asarray(arm.upper, dtype=float)
+    vmax = np.asarray(arm.max_velocity, dtype=float) * speed_scale * velocity_tolerance
+    previous = np.vstack([np.asarray(start, dtype=float).reshape(1, n), Q[:-1]])[:len(Q)]
+    # the comparisons check_command makes, element by element (a NaN is caught as not finite)
+    bad = (~np.isfinite(Q) | (Q < lo - tolerance) | (Q > hi + tolerance) | ~np.isfinite(QD)
+           | (np.abs(QD) > vmax) | (np.abs(Q - previous) > vmax * dt + tolerance)).any(axis=1)
+    refused = int(np.argmax(bad)) if bad.any() else None
+    clipped = np.clip(Q[:refused], lo, hi)
+    names = tuple(arm.joints)
+    return [SafeCommand(names, clipped[i], QD[i].copy()) for i in range(len(clipped))], refused

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import enum
 import functools
+import hashlib
 import math
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -64,12 +64,15 @@ def resolved_urdf() -> Path:
     """A copy of the gripper URDF with ``package://`` mesh paths made absolute.
 
     PyBullet resolves meshes relative to the URDF's own folders only, and the meshes live in the
-    ``example-robot-data`` package; the copy is written once per process to a temporary folder.
+    ``example-robot-data`` package; the copy is kept in the user's temporary folder under a name
+    keyed by its text, so processes share it and none leaves a folder behind.
     """
     share = RobotConfig.from_yaml().mesh_search_path()
     text = GRIPPER_URDF.read_text().replace("package://", f"{share.as_posix()}/")
-    out = Path(tempfile.mkdtemp(prefix="baxter_gripper_")) / GRIPPER_URDF.name
-    out.write_text(text)
+    digest = hashlib.sha1(text.encode()).hexdigest()[:16]
+    out = paths.user_temp_dir("gripper_urdf") / f"{GRIPPER_URDF.stem}-{digest}.urdf"
+    if not out.is_file():
+        paths.write_whole(out, lambda f: f.write(text.encode()))
     return out
 
 

@@ -192,17 +192,20 @@ class Driver(abc.ABC):
             k = int(np.argmax(gap))
             raise safety.SafetyError(f"trajectory starts {gap[k]:.3f} rad away from {trajectory.names[k]}'s "
                                      "current position")
-        cfg, kin = self.robot.arm(arm), self._kinematics(arm)
-        checked, prev, path = [], here, None
-        for i, (q, qd) in enumerate(zip(trajectory.positions, trajectory.velocities)):
-            sp = safety.check_command(cfg, q, qd, previous=prev, dt=trajectory.dt, speed_scale=self.speed_scale)
-            if kin is not None:
-                p = kin.tcp_position(sp.positions)
-                if path is None:      # the first setpoint: where the arm is (START_TOLERANCE)
-                    path = safety.WorkspacePath(self.workspace, p)
-                path.check(p, f"setpoint {i} of {len(trajectory.positions)}")
-            checked.append(sp)
-            prev = q
+        cfg, kin, n = self.robot.arm(arm), self._kinematics(arm), len(trajectory.positions)
+        checked, refused = safety.check_setpoints(cfg, trajectory.positions, trajectory.velocities, start=here,
+                                                  dt=trajectory.dt, speed_scale=self.speed_scale)
+        path = None
+        for i, sp in enumerate(checked if kin is not None else ()):
+            p = kin.tcp_position(sp.positions)
+            if path is None:      # the first setpoint: where the arm is (START_TOLERANCE)
+                path = safety.WorkspacePath(self.workspace, p)
+            path.check(p, f"setpoint {i} of {n}")
+        if refused is not None:   # the first refused setpoint, after the workspace of those before it
+            previous = here if refused == 0 else trajectory.positions[refused - 1]
+            safety.check_command(cfg, trajectory.positions[refused], trajectory.velocities[refused],
+                                 previous=previous, dt=trajectory.dt, speed_scale=self.speed_scale)
+            raise AssertionError(f"check_setpoints refused setpoint {refused} and check_command did not")
         if path is not None:
             path.finish()
         return self._stream(arm, checked, trajectory.dt, stop_force=stop_force, rebias_at=trajectory.rebias_at)

@@ -2,6 +2,7 @@
 ``twin.camera`` exactly, and the simulated camera."""
 from __future__ import annotations
 
+import logging
 import weakref
 from dataclasses import dataclass
 
@@ -10,6 +11,8 @@ import numpy as np
 from twin import transforms as tf
 from twin.camera import DepthArtefacts, DepthNoiseModel, RGBDFrame
 from twin.config import DepthNoise, Intrinsics
+
+log = logging.getLogger(__name__)
 
 
 # --------------------------------------------------------------------------------------
@@ -273,6 +276,18 @@ class SimCamera:
                 self.client.changeVisualShape(body, link, rgbaColor=colours[link])
         return rgba, zbuf, seg
 
+    def _render_in_picture(self, light: dict):
+        """The frame drawn by ``picture``, or None where it declines it.  The picture only saves
+        time: if it fails, it is dropped (a warning says why) and every frame from then on is
+        drawn here, with the robot."""
+        try:
+            return self.picture.render(self, light)
+        except Exception as e:                  # noqa: BLE001 (any failure of it: draw the frame here)
+            log.warning("the robotless picture failed (%s: %s); frames are drawn with the robot from now on",
+                        type(e).__name__, e)
+            self.picture = None
+            return None
+
     def use_picture(self, picture) -> None:
         """Render in ``picture`` (``twin.sim.picture.RobotlessPicture``: the scene without the
         robot) whenever it takes the frame, the same frame to the bit; None: always here."""
@@ -305,7 +320,7 @@ class SimCamera:
         which is then quantised; the speckle is drawn from the same generator as the noise."""
         intr = self.intrinsics
         light = self.light().render_kwargs()
-        image = self.picture.render(self, light) if self.picture is not None else None
+        image = self._render_in_picture(light) if self.picture is not None else None
         if image is None:
             image = self._render_here(light)
         rgba, zbuf, seg = image

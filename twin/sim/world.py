@@ -678,18 +678,17 @@ class World:
         """Command position control on joints (rad or m) with maximal forces (N m or N).  A
         frozen joint held at its frozen position (zero velocity, not every force 0) stays frozen;
         one commanded elsewhere, or let go, thaws."""
-        if self._frozen:
+        if self._frozen and not self._frozen.keys().isdisjoint(names):
             frozen = [n for n in names if n in self._frozen]
-            if frozen:
-                still = (len(frozen) == len(names)
-                         and all(float(q) == self._frozen[n] for n, q in zip(names, positions))
-                         and (velocities is None or not np.any(np.asarray(velocities, dtype=float)))
-                         and bool(np.any(np.asarray(forces, dtype=float) > 0)))     # not let go limp
-                # (a coupled gripper's mimic finger has no motor of its own: force 0 beside the driven one)
-                if still:
-                    return
-                self._thaw(frozen)
-        idx = [self.joint_index[n] for n in names]
+            still = (len(frozen) == len(names)
+                     and all(float(q) == self._frozen[n] for n, q in zip(names, positions))
+                     and (velocities is None or not np.any(np.asarray(velocities, dtype=float)))
+                     and bool(np.any(np.asarray(forces, dtype=float) > 0)))     # not let go limp
+            # (a coupled gripper's mimic finger has no motor of its own: force 0 beside the driven one)
+            if still:
+                return
+            self._thaw(frozen)
+        idx = self._indices(names)
         kwargs = {}
         if velocities is not None:
             kwargs["targetVelocities"] = np.asarray(velocities, dtype=float).tolist()
@@ -701,16 +700,26 @@ class World:
         """N m (or N) the named joints need to hold the robot still against gravity with those
         joints at ``positions`` and every other joint where it is (PyBullet's inverse dynamics)."""
         idx = {n: i for i, n in enumerate(self.movable_joints)}
-        q = [s[0] for s in self.client.getJointStates(self.robot, [self.joint_index[n] for n in self.movable_joints])]
+        q = [s[0] for s in self.client.getJointStates(self.robot, self._indices(self.movable_joints))]
         for n, v in zip(names, positions):
             q[idx[n]] = float(v)
         zero = [0.0] * len(q)
         tau = self.client.calculateInverseDynamics(self.robot, q, zero, zero)
         return np.array([tau[idx[n]] for n in names])
 
+    def _indices(self, names) -> list[int]:
+        """The joint indices of ``names``, looked up once per tuple of names (the physics loop
+        reads and commands the same arm's joints at every step)."""
+        cache = self.__dict__.setdefault("_indices_of", {})
+        key = names if isinstance(names, tuple) else tuple(names)
+        idx = cache.get(key)
+        if idx is None:
+            idx = cache[key] = [self.joint_index[n] for n in key]
+        return idx
+
     def joint_states(self, names) -> tuple[np.ndarray, np.ndarray]:
         """Positions and velocities of the named joints."""
-        states = self.client.getJointStates(self.robot, [self.joint_index[n] for n in names])
+        states = self.client.getJointStates(self.robot, self._indices(names))
         return np.array([s[0] for s in states]), np.array([s[1] for s in states])
 
     def link_pose(self, link: str) -> np.ndarray:
