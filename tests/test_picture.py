@@ -147,6 +147,34 @@ def test_a_picture_that_fails_is_dropped_and_the_frame_drawn_with_the_robot(setu
         w.close()
 
 
+def test_the_emulators_camera_and_the_viewer_see_the_drivers_frame(setup_config):
+    """One camera for the driver, the emulator's camera process (a world of its own, posed from
+    the emulator's snapshots) and the scene viewer: the same frame, the housing included."""
+    from twin.sim.driver import camera_for_setup
+    from twin.sim.emulator_camera import _apply, snapshot_of
+    from twin.sim.viewer import make_camera
+
+    w, cam = _scene(setup_config)
+    other = World(setup_config.robot, setup_config.scene)
+    try:
+        w.add_object(load_object_set("set1").get("lego_brick"), (0.66, -0.18), 0.4)
+        w.step(50)
+        expected = cam.render(noise=False)
+        emulated = camera_for_setup(setup_config, other, noise=False)
+        _apply(other, snapshot_of(w, 0.0))
+        assert other.camera_body is not None and emulated.picture is not None and emulated.artefacts is None
+        frame = emulated.render(noise=False)
+        assert emulated.picture.last == "taken"
+        np.testing.assert_array_equal(frame.rgb, expected.rgb)
+        np.testing.assert_array_equal(frame.depth, expected.depth)
+        viewer = make_camera(w, setup_config, np.random.default_rng(0))
+        _assert_same(viewer.render(noise=False), expected)
+        assert camera_for_setup(setup_config, other).artefacts is not None     # noisy: the D435's artefacts too
+    finally:
+        other.close()
+        w.close()
+
+
 def test_the_copy_follows_layouts_objects_and_their_removal(setup_config):
     """Distractors (a table rebuilt, a texture, a light of their own), objects placed and
     removed, the table cleared again: each frame the same as with the robot in the scene."""

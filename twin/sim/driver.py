@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from twin import bullet, safety
-from twin.camera import RGBDFrame
+from twin.camera import DepthArtefacts, RGBDFrame
 from twin.sim.camera import SimCamera
 from twin.config import ConfigError, SetupConfig
 from twin.drivers.base import FORWARDED_VERBS, SETTLE_TOLERANCE, Driver, DriverError, ExecutionResult
@@ -20,6 +20,41 @@ from twin.fidelity import Fidelity, ForceGuard, GuardSettings, Sag, TouchWrench,
 from twin.ik import Kinematics
 from twin.outcomes import Contact
 from twin.sim.world import World
+
+
+def camera_for_setup(setup: SetupConfig, world: World, *, noise: bool | None = None,
+                     rng: np.random.Generator | None = None) -> SimCamera:
+    """The setup's D435 in ``world`` (``twin.sim.world.World``), as the twin's driver renders it:
+    at the true mount (``SetupConfig.true_extrinsics``) with its housing (added to the world if
+    it has none), the robot's links out of view left out and the frames drawn without the robot
+    where it cannot change them (not in a GUI world: it would flicker), and the D435's invalid
+    pixels and depth steps where the fidelity has them.  The driver, the emulator's camera and
+    the scene viewer all see through it.
+
+    Args:
+        setup: a ``twin.config.SetupConfig``.
+        noise: whether frames are noisy (the artefacts come with the noise); default the setup's
+            ``camera: noise``.  Pass it on to ``SimCamera.render``.
+        rng: the generator of the noise (default seeded 0; the driver passes its world's at capture).
+    """
+    noise = setup.camera.noise if noise is None else noise
+    intr, depth_noise = setup.intrinsics()
+    if setup.fidelity.camera_artefacts:
+        # the D435's invalid pixels and depth steps come from its artefact model instead
+        depth_noise = dataclasses.replace(depth_noise, edge_dropout=0.0, quantisation=0.0)
+    T_base_camera = setup.true_extrinsics().matrix
+    cam = SimCamera(world.client, intr, world.T_world_base, T_base_camera, depth_noise, rng=rng)
+    if not world.gui:
+        cam.hide_unseen(world.robot, world.visual_bounds)
+        if world.scene.robotless_picture:
+            from twin.sim.picture import RobotlessPicture
+
+            cam.use_picture(RobotlessPicture(world))
+    if world.camera_body is None:           # the camera's housing: in the arm's way, or measured only
+        world.add_camera_body(T_base_camera, collide=setup.camera.housing)
+    if setup.fidelity.camera_artefacts and noise:
+        cam.artefacts = DepthArtefacts.d435()
+    return cam
 
 
 class SimBaxter(Driver):
@@ -83,25 +118,7 @@ class SimBaxter(Driver):
         if setup.camera.options:
             raise ConfigError(f"{setup.source}: camera: unknown keys {sorted(setup.camera.options)} for the sim "
                               "camera; it reads type, intrinsics, extrinsics, true_extrinsics, noise and housing")
-        intr, noise = setup.intrinsics()
-        if setup.fidelity.camera_artefacts:
-            # The D435's invalid pixels and depth steps come from its artefact model instead.
-            noise = dataclasses.replace(noise, edge_dropout=0.0, quantisation=0.0)
-        # The camera renders from the true mount; frames report the calibration in use.
-        T_base_camera_true = setup.true_extrinsics().matrix
-        cam = SimCamera(world.client, intr, world.T_world_base, T_base_camera_true, noise)
-        if not world.gui:       # the frames as with every link drawn, only cheaper (a GUI would flicker)
-            cam.hide_unseen(world.robot, world.visual_bounds)
-            if world.scene.robotless_picture:
-                from twin.sim.picture import RobotlessPicture
-
-                cam.use_picture(RobotlessPicture(world))
-        if world.camera_body is None:           # the camera's housing: in the arm's way, or measured only
-            world.add_camera_body(T_base_camera_true, collide=setup.camera.housing)
-        if setup.fidelity.camera_artefacts and setup.camera.noise:
-            from twin.camera import DepthArtefacts
-
-            cam.artefacts = DepthArtefacts.d435()
+        cam = camera_for_setup(setup, world)      # renders from the true mount; frames report the calibration
         return cls(world, cam, speed_scale=setup.driver.speed_scale, workspace=setup.workspace,
                    noise=setup.camera.noise, T_base_camera=setup.extrinsics().matrix,
                    fidelity=setup.fidelity)

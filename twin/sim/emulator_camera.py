@@ -13,7 +13,6 @@ colour intrinsics.
 """
 from __future__ import annotations
 
-import dataclasses
 import logging
 import multiprocessing as mp
 import os
@@ -119,7 +118,7 @@ class CameraProcess:
 
 def _camera_main(conn, setup_path: str, fps: float, noise: bool, seed: int) -> None:  # pragma: no cover - child
     from twin.ros import import_ros
-    from twin.sim.camera import SimCamera
+    from twin.sim.driver import camera_for_setup
     from twin.sim.world import World
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)    # the emulator ends this process when it ends
@@ -129,17 +128,10 @@ def _camera_main(conn, setup_path: str, fps: float, noise: bool, seed: int) -> N
     rospy, Image, CameraInfo = ros.rospy, ros.sensor_msgs.Image, ros.sensor_msgs.CameraInfo
     setup = SetupConfig.from_yaml(setup_path)
     world = World(setup.robot, setup.scene)
-    intr, depth_noise = setup.intrinsics()
-    if not noise:
-        depth_noise = dataclasses.replace(depth_noise, enabled=False)
-    elif setup.fidelity.camera_artefacts:        # invalid pixels and depth steps: the artefact model's
-        depth_noise = dataclasses.replace(depth_noise, edge_dropout=0.0, quantisation=0.0)
-    cam = SimCamera(world.client, intr, world.T_world_base, setup.true_extrinsics().matrix, depth_noise,
-                    rng=np.random.default_rng(seed))
-    if setup.fidelity.camera_artefacts and noise:        # the D435's invalid pixels and 1 mm steps
-        from twin.camera import DepthArtefacts
-
-        cam.artefacts = DepthArtefacts.d435()
+    # the twin's camera as its driver has it (housing, links out of view, the robotless picture)
+    cam = camera_for_setup(setup, world, noise=noise, rng=np.random.default_rng(seed))
+    intr = cam.intrinsics
+    noisy = noise and cam.noise.params.enabled
     rospy.init_node("realsense2_camera", anonymous=True, disable_signals=True)
     pubs = {t: rospy.Publisher(t, Image, queue_size=1) for t in (COLOR_TOPIC, DEPTH_TOPIC)}
     infos = {t: rospy.Publisher(t, CameraInfo, queue_size=1, latch=True) for t in (COLOR_INFO_TOPIC, DEPTH_INFO_TOPIC)}
@@ -167,7 +159,7 @@ def _camera_main(conn, setup_path: str, fps: float, noise: bool, seed: int) -> N
                 break
             if _moved(last, snap):
                 _apply(world, snap)
-                rendered = cam.render(noise=depth_noise.enabled)
+                rendered = cam.render(noise=noisy)
                 fresh = snapshot()
                 if fresh is None:
                     break

@@ -8,6 +8,7 @@ import cv2
 import numpy as np
 
 from twin.sim.camera import SimCamera
+from twin.sim.driver import camera_for_setup
 from twin.config import SetupConfig
 from twin.sim.world import World
 
@@ -34,8 +35,8 @@ def colour_segmentation(seg: np.ndarray) -> np.ndarray:
 
 
 def make_camera(world: World, setup: SetupConfig, rng: np.random.Generator) -> SimCamera:
-    intr, noise = setup.intrinsics()
-    return SimCamera(world.client, intr, world.T_world_base, setup.extrinsics().matrix, noise, rng=rng)
+    """The twin's camera as its driver has it (``twin.sim.camera.camera_for_setup``)."""
+    return camera_for_setup(setup, world, rng=rng)
 
 
 def contact_sheet(world: World, camera: SimCamera, objects, columns: int = 4, tile: int = 240) -> np.ndarray:
