@@ -175,6 +175,36 @@ def test_the_emulators_camera_and_the_viewer_see_the_drivers_frame(setup_config)
         w.close()
 
 
+def test_the_floor_from_its_layer_is_the_floor_drawn_with_the_rest(setup_config):
+    """Objects in the middle of the table, by its edges (their shadows on the floor) and off
+    it on the floor: every frame is the frame with the robot, the floor from the layer in most
+    and drawn with the rest where an object might shade it."""
+    w, cam = _scene(setup_config)
+    pic, s, rng = cam.picture, setup_config.scene, np.random.default_rng(7)
+    objects = list(load_object_set("set1"))
+    spots = [lambda: (rng.uniform(0.55, 0.85), rng.uniform(-0.4, 0.2)),         # the middle
+             lambda: (rng.uniform(0.6, 0.9), -s.table_y_half + 0.03),           # by an edge
+             lambda: (s.table_x_max - 0.03, rng.uniform(-0.4, 0.4)),            # by the far edge
+             lambda: (s.table_x_max + 0.15, rng.uniform(-0.3, 0.3))]            # off it
+    try:
+        cam.render(noise=False)                 # the layer is drawn when a frame of it comes back
+        layered = []
+        for where in spots:
+            for _ in range(3):
+                w.remove_objects()
+                w.add_object(objects[rng.integers(len(objects))], where(), rng.uniform(0.0, 6.28))
+                w.settle()
+                taken, why, with_robot = _frames(cam)
+                assert why == "taken"
+                _assert_same(taken, with_robot)
+                layered.append(pic._from_layer)
+        assert pic.layered == sum(layered)
+        assert layered[:3] == [True] * 3 and 0 < sum(layered) < len(layered)
+        assert np.any(np.isin(with_robot.segmentation, [w.floor]))
+    finally:
+        w.close()
+
+
 def test_the_copy_follows_layouts_objects_and_their_removal(setup_config):
     """Distractors (a table rebuilt, a texture, a light of their own), objects placed and
     removed, the table cleared again: each frame the same as with the robot in the scene."""

@@ -37,10 +37,22 @@ up against a conservative map of the robot's values, grown by ``SHADOW_MARGIN_PX
   exactly those faces), their shapes one body each in a client of their own, and their map is
   the largest value drawn.
 
+**The floor from a layer.**  The floor (a plane 200 m across) fills the light's whole view and
+every pixel of the camera's that the table leaves, and it is about a quarter of the copy's
+render.  It lies below everything and shades nothing, and it is drawn last (``World._load_floor``),
+so a pixel it loses keeps what the rest drew there.  The copy draws the frame without it and takes
+its pixels from a layer (``_FloorLayer``): the table, the floor and the housing alone, drawn once
+per camera pose, light and table when a frame of them comes back.  Where the layer shows the
+floor and no object is nearer there (the z-test the floor, drawn last, would have won), the
+floor is the frame's, as long as no object shades it: each object's hull (as the links') must
+clear every floor point's threshold wherever it falls in the shadow map.  Otherwise, and where
+an object and the floor tie in depth, the copy draws the floor with the rest.
+
 Otherwise, or where the copy cannot follow the world (a body the world does not track, an
 object with joints, a robot link without a visual box, the robot within ``FAR_CLEARANCE`` of
 the light's far plane, a renderer other than TinyRenderer), the world renders the frame, robot
-and all.  ``taken`` and ``declined`` count what the frames did; ``last`` says why.
+and all.  ``taken`` and ``declined`` count what the frames did (``layered``: of the taken, those
+whose floor came from the layer); ``last`` says why.
 """
 from __future__ import annotations
 
@@ -48,6 +60,7 @@ import hashlib
 import os
 import tempfile
 from collections import Counter
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -153,6 +166,26 @@ def _primitive_bounds(shapes) -> np.ndarray:
     return np.concatenate([np.asarray(v[5], dtype=float) + signs * float(sum(v[3])) for v in shapes])
 
 
+def _hull_clears(pts: np.ndarray, clip_of: np.ndarray, lowest: np.ndarray) -> bool:
+    """Whether a hull (its vertices ``pts``, world, m), wholly before the light, stays below
+    ``lowest`` wherever it falls in the shadow map (given the largest value of its vertices:
+    the value is affine in the point)."""
+    H, W = lowest.shape
+    cc = np.concatenate([pts, np.ones((len(pts), 1))], axis=1) @ clip_of.T
+    if np.any(cc[:, 3] <= 1e-6):
+        return False
+    xy = np.stack([W / 2 * cc[:, 0] / cc[:, 3] + W / 2, H / 2 * cc[:, 1] / cc[:, 3] + H / 2], axis=1)
+    if np.any(np.abs(xy) > 1e5):
+        return False
+    x0, y0 = np.maximum(np.floor(xy.min(axis=0)).astype(int) - 1, 0)
+    x1, y1 = np.minimum(np.ceil(xy.max(axis=0)).astype(int) + 2, [W, H])
+    if x0 >= x1 or y0 >= y1:
+        return True                                             # wholly off the map
+    mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
+    cv2.fillConvexPoly(mask, cv2.convexHull(np.round(xy - [x0, y0]).astype(np.int32)), 1)
+    return not np.any(lowest[y0:y1, x0:x1][mask > 0] <= -cc[:, 2].min())
+
+
 def _wholly_in_view(p: np.ndarray, intr: Intrinsics) -> np.ndarray:
     """(L,) bool: which of the boxes ``p`` (L, 8, 3 corners, the camera's optical frame, m) lie
     wholly in view, beyond the near plane and within the image: a link there is all but sure
@@ -182,6 +215,22 @@ def _light_view(direction, distance: float) -> np.ndarray:
 def _gl(M: np.ndarray) -> list:
     """A 4x4 matrix as PyBullet takes it (column-major, 16)."""
     return np.asarray(M, dtype=float).T.reshape(-1).tolist()
+
+
+@dataclass
+class _FloorLayer:
+    """The copy's frame of the table, the floor and the housing without the objects, for one
+    camera pose, light and table (``RobotlessPicture._floor_layer``).  ``floor``: its pixels
+    that show the floor; ``lowest``: each shadow map pixel's lowest threshold over those floor
+    points, lowered over the margin (None without shadows), against which the objects' hulls
+    are held."""
+
+    key: tuple
+    rgba: np.ndarray            # (H, W, 4) uint8
+    zbuf: np.ndarray            # (H, W) float32
+    seg: np.ndarray             # (H, W) int32, the copy's body ids
+    floor: np.ndarray           # (H, W) bool
+    lowest: np.ndarray | None   # (H, W) float32
 
 
 class _RobotCopies:
@@ -349,7 +398,13 @@ class RobotlessPicture:
         self._link_pose: dict[int, np.ndarray] = {}             # link -> T_world_link now
         self._rays_key: tuple | None = None                     # ``_seen_points``' pixel rays
         self._rays: tuple = ()
+        self._layer: _FloorLayer | None = None                  # ``_floor_layer``'s, for its key
+        self._layer_asked: tuple | None = None                  # the key of the last frame without one
+        self._floor_shown: tuple = (None, True)                 # (the copy's floor body, drawn)
+        self._object_hulls: dict[str, np.ndarray] = {}          # copy's object -> hull (link frame)
         self.taken = 0
+        self.layered = 0                                        # of those, the floor from the layer
+        self._from_layer = False                                # the last copy's frame's floor was
         self.declined: Counter = Counter()
         self.last = ""
 
@@ -379,22 +434,123 @@ class RobotlessPicture:
             self.declined[why] += 1
             return None
         self.taken += 1
+        self.layered += self._from_layer
         return image
 
     def _render_copy(self, camera: SimCamera, light: dict) -> tuple:
-        intr, c = camera.intrinsics, self.copy.client
-        _, _, rgba, zbuf, seg = c.getCameraImage(
-            intr.width, intr.height, viewMatrix=view_matrix(camera.T_world_camera),
-            projectionMatrix=camera._proj, renderer=camera.renderer, **light)
-        ids = {self.copy.table: self.world.table, self.copy.floor: self.world.floor}
-        if self.copy.camera_body is not None:
-            ids[self.copy.camera_body] = self.world.camera_body
-        for name, o in self.copy.objects.items():
+        """The copy's frame (rgba, z-buffer, segmentation in the world's ids): drawn without the
+        floor and its floor pixels taken from the layer where that gives the same frame (see the
+        module docstring), else drawn whole."""
+        cp = self.copy
+        layer, use = self._floor_layer(camera, light), None
+        if layer is not None and self._objects_clear_floor(camera, light, layer):
+            rgba, zbuf, seg = self._draw(camera, light, floor=False)
+            # the floor's pixels, but where an object is nearer (the z-test the floor, drawn
+            # last, would have lost); a tie is left to the renderer (drawn whole)
+            on = layer.floor & np.isin(seg, [o.body for o in cp.objects.values()])
+            if np.any(zbuf[on] == layer.zbuf[on]):
+                use = None
+            else:
+                use = layer.floor & ~(on & (zbuf < layer.zbuf))
+                rgba = np.where(use[..., None], layer.rgba, rgba)
+                zbuf, seg = np.where(use, layer.zbuf, zbuf), np.where(use, layer.seg, seg)
+        if use is None:
+            rgba, zbuf, seg = self._draw(camera, light, floor=True)
+        self._from_layer = use is not None
+        ids = {cp.table: self.world.table, cp.floor: self.world.floor}
+        if cp.camera_body is not None:
+            ids[cp.camera_body] = self.world.camera_body
+        for name, o in cp.objects.items():
             ids[o.body] = self.world.objects[name].body
         lookup = np.full(max(ids) + 2, -1, dtype=np.int32)        # the last entry: nothing drawn (-1)
         for mine, theirs in ids.items():
             lookup[mine] = theirs
-        return rgba, zbuf, lookup[np.asarray(seg, dtype=np.int32)]
+        return rgba, zbuf, lookup[seg]
+
+    def _draw(self, camera: SimCamera, light: dict, floor: bool = True) -> tuple:
+        """The copy's frame as ``getCameraImage`` draws it, with the floor or without it:
+        (rgba (H, W, 4) uint8, z-buffer (H, W) float32, segmentation (H, W) int32, the copy's ids)."""
+        intr, c, body = camera.intrinsics, self.copy.client, self.copy.floor
+        if self._floor_shown != (body, floor):
+            rgba = [float(x) for x in c.getVisualShapeData(body)[0][7][:3]] + [1.0 if floor else 0.0]
+            c.changeVisualShape(body, -1, rgbaColor=rgba)        # transparent: neither pass draws it
+            self._floor_shown = (body, floor)
+        _, _, rgba, zbuf, seg = c.getCameraImage(
+            intr.width, intr.height, viewMatrix=view_matrix(camera.T_world_camera),
+            projectionMatrix=camera._proj, renderer=camera.renderer, **light)
+        H, W = intr.height, intr.width
+        return (np.asarray(rgba, dtype=np.uint8).reshape(H, W, 4), np.asarray(zbuf, dtype=np.float32).reshape(H, W),
+                np.asarray(seg, dtype=np.int32).reshape(H, W))
+
+    # ------------------------------------------------------------------ the floor
+    def _floor_layer(self, camera: SimCamera, light: dict) -> _FloorLayer | None:
+        """The layer for this camera pose, light and table: drawn the second time a frame of
+        them is asked for (a layout's light that lasts one frame costs no extra render); None
+        till then."""
+        cp = self.copy
+        key = (camera.T_world_camera.tobytes(), camera.intrinsics, tuple(camera._proj), self._table_version,
+               cp.floor, cp.camera_body, tuple((k, tuple(v) if isinstance(v, (list, tuple)) else v)
+                                               for k, v in sorted(light.items())))
+        if self._layer is not None and self._layer.key == key:
+            return self._layer
+        if self._layer_asked != key:
+            self._layer_asked = key
+            return None
+        c, hidden = cp.client, []
+        for o in cp.objects.values():
+            for v in c.getVisualShapeData(o.body):
+                hidden.append((o.body, v[1], list(v[7])))
+                c.changeVisualShape(o.body, v[1], rgbaColor=[1.0, 1.0, 1.0, 0.0])
+        try:
+            rgba, zbuf, seg = self._draw(camera, light, floor=True)
+        finally:
+            for body, link, colour in hidden:
+                c.changeVisualShape(body, link, rgbaColor=colour)
+        floor = seg == cp.floor
+        lowest = None
+        if light.get("shadow"):
+            clip_of = self._light_clip(camera, light)
+            ix, iy, threshold = self._seen_points(camera, clip_of, np.where(floor, zbuf, 1.0))
+            lowest = self._lowest_thresholds(camera, ix, iy, threshold)
+        self._layer = _FloorLayer(key, rgba, zbuf, seg, floor, lowest)
+        return self._layer
+
+    def _objects_clear_floor(self, camera: SimCamera, light: dict, layer: _FloorLayer) -> bool:
+        """Whether no object can shade a floor point of ``layer`` (its hull clears them all);
+        always without shadows."""
+        if layer.lowest is None or not layer.floor.any():
+            return True
+        clip_of = self._light_clip(camera, light)
+        c = self.copy.client
+        for name, o in self.copy.objects.items():
+            if name not in self._object_hulls:
+                rows = list(c.getVisualShapeData(o.body))
+                key = "object " + repr([(v[2], v[3], v[4], v[5], v[6]) for v in rows])
+                self._object_hulls[name] = _link_hulls(key, {-1: rows})[-1]
+            # the visual shapes' frames are the URDF link's; the base's pose is its inertia's
+            pos, quat = c.getBasePositionAndOrientation(o.body)
+            inertial = c.getDynamicsInfo(o.body, -1)
+            T = tf.from_pos_quat(pos, quat) @ tf.inv(tf.from_pos_quat(inertial[3], inertial[4]))
+            if not _hull_clears(tf.apply(T, self._object_hulls[name]), clip_of, layer.lowest):
+                return False
+        return True
+
+    def _light_clip(self, camera: SimCamera, light: dict) -> np.ndarray:
+        """World -> the light's clip space (TinyRenderer's shadow map: the camera's projection
+        from the light's view)."""
+        V = _light_view(light["lightDirection"], light["lightDistance"])
+        return np.asarray(camera._proj, dtype=float).reshape(4, 4).T @ V
+
+    @staticmethod
+    def _lowest_thresholds(camera: SimCamera, ix, iy, threshold) -> np.ndarray:
+        """Each shadow map pixel's lowest threshold of the points (``_seen_points``) that look
+        it up, lowered over ``SHADOW_MARGIN_PX`` and ``SHADOW_SLACK``: a value below it there
+        shades none of them."""
+        H, W = camera.intrinsics.height, camera.intrinsics.width
+        lowest = np.full(H * W, np.inf, dtype=np.float32)
+        np.minimum.at(lowest, iy * W + ix, threshold.astype(np.float32))
+        k = np.ones((2 * SHADOW_MARGIN_PX + 1,) * 2, np.uint8)
+        return cv2.erode(lowest.reshape(H, W), k) - SHADOW_SLACK
 
     # ------------------------------------------------------------------ the copy
     def _sync(self) -> str | None:
@@ -416,6 +572,7 @@ class RobotlessPicture:
             else:
                 cp.clear_distractors()
             self._table_version = w._table_version
+            self._floor_shown = (None, True)            # the copy's floor loaded anew, drawn
         if w.camera_body is not None and cp.camera_body is None:
             cp.camera_body = cp._make_camera_housing(w.camera_mount)
         for name in list(cp.objects):
@@ -434,6 +591,7 @@ class RobotlessPicture:
     def _remove(self, name: str) -> None:
         self.copy.client.removeBody(self.copy.objects.pop(name).body)
         self._source.pop(name, None)
+        self._object_hulls.pop(name, None)
 
     # ------------------------------------------------------------------ the robot's pixels
     def _robot_in_view(self, camera: SimCamera) -> str | None:
@@ -471,25 +629,21 @@ class RobotlessPicture:
         if not light.get("shadow"):
             return None
         intr = camera.intrinsics
-        W, H = intr.width, intr.height
         V = _light_view(light["lightDirection"], light["lightDistance"])
-        clip_of = np.asarray(camera._proj, dtype=float).reshape(4, 4).T @ V    # world -> the light's clip space
+        clip_of = self._light_clip(camera, light)
         ix, iy, threshold = self._seen_points(camera, clip_of, zbuf)
         if not len(ix):
             return None
-        # Each light pixel's lowest threshold, lowered over the margin: a value below it there
-        # shades no point.
-        lowest = np.full(H * W, np.inf, dtype=np.float32)
-        np.minimum.at(lowest, iy * W + ix, threshold.astype(np.float32))
+        lowest = self._lowest_thresholds(camera, ix, iy, threshold)
         k = np.ones((2 * SHADOW_MARGIN_PX + 1,) * 2, np.uint8)
-        lowest = cv2.erode(lowest.reshape(H, W), k) - SHADOW_SLACK
         r, frozen = self._robot, self.world.frozen_joints()
         reach_w = max(float((tf.apply(self._link_pose[l], r.hulls[l]) @ clip_of[3, :3] + clip_of[3, 3]).max())
                       for l in r.shapes)
         if reach_w > intr.depth_max - FAR_CLEARANCE:
             return "the robot reaches the light's far plane"
         still = [l for l in sorted(r.shapes) if all(j in frozen for j in r.chain[l])]
-        drawn = [l for l in sorted(r.shapes) if l not in still and not self._hull_clears(l, clip_of, lowest)]
+        drawn = [l for l in sorted(r.shapes) if l not in still
+                 and not _hull_clears(tf.apply(self._link_pose[l], r.hulls[l]), clip_of, lowest)]
         reach = r.still_map(camera, V, still, frozen, self._link_pose)
         if drawn:
             reach = np.maximum(reach, r.draw_from_light(camera, V, drawn, self._link_pose))
@@ -518,26 +672,6 @@ class RobotlessPicture:
         ix = np.clip(W / 2 * pc[:, 0] / w + W / 2, 0, W - 1).astype(np.int64)
         iy = np.clip(H / 2 * pc[:, 1] / w + H / 2, 0, H - 1).astype(np.int64)
         return ix, iy, SHADOW_BIAS - (pc[:, 2] + w) / 2
-
-    def _hull_clears(self, link: int, clip_of: np.ndarray, lowest: np.ndarray) -> bool:
-        """Whether ``link``'s hull (``_link_hulls``), wholly before the light, stays below
-        ``lowest`` wherever it falls in the shadow map (given the largest value of its vertices:
-        the value is affine in the point)."""
-        H, W = lowest.shape
-        pts = tf.apply(self._link_pose[link], self._robot.hulls[link])
-        cc = np.concatenate([pts, np.ones((len(pts), 1))], axis=1) @ clip_of.T
-        if np.any(cc[:, 3] <= 1e-6):
-            return False
-        xy = np.stack([W / 2 * cc[:, 0] / cc[:, 3] + W / 2, H / 2 * cc[:, 1] / cc[:, 3] + H / 2], axis=1)
-        if np.any(np.abs(xy) > 1e5):
-            return False
-        x0, y0 = np.maximum(np.floor(xy.min(axis=0)).astype(int) - 1, 0)
-        x1, y1 = np.minimum(np.ceil(xy.max(axis=0)).astype(int) + 2, [W, H])
-        if x0 >= x1 or y0 >= y1:
-            return True                                             # wholly off the map
-        mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
-        cv2.fillConvexPoly(mask, cv2.convexHull(np.round(xy - [x0, y0]).astype(np.int32)), 1)
-        return not np.any(lowest[y0:y1, x0:x1][mask > 0] <= -cc[:, 2].min())
 
     # ------------------------------------------------------------------ end
     def close(self) -> None:
