@@ -176,9 +176,9 @@ def test_the_emulators_camera_and_the_viewer_see_the_drivers_frame(setup_config)
 
 
 def test_the_floor_from_its_layer_is_the_floor_drawn_with_the_rest(setup_config):
-    """Objects in the middle of the table, by its edges (their shadows on the floor) and off
-    it on the floor: every frame is the frame with the robot, the floor from the layer in most
-    and drawn with the rest where an object might shade it."""
+    """Objects in the middle of the table, by its edges and off it on the floor: every frame is
+    the frame with the robot, the floor from the layer, and drawn with the rest where an object
+    shades the floor the camera sees."""
     w, cam = _scene(setup_config)
     pic, s, rng = cam.picture, setup_config.scene, np.random.default_rng(7)
     objects = list(load_object_set("set1"))
@@ -198,9 +198,63 @@ def test_the_floor_from_its_layer_is_the_floor_drawn_with_the_rest(setup_config)
                 assert why == "taken"
                 _assert_same(taken, with_robot)
                 layered.append(pic._from_layer)
-        assert pic.layered == sum(layered)
-        assert layered[:3] == [True] * 3 and 0 < sum(layered) < len(layered)
+        assert pic.layered == sum(layered) and layered[:3] == [True] * 3
         assert np.any(np.isin(with_robot.segmentation, [w.floor]))
+        w.remove_objects()
+        w.add_object(load_object_set("set1").get("spice_jar"), (0.3, -0.85), 0.3)     # its shadow on the floor
+        w.settle()
+        taken, why, with_robot = _frames(cam)
+        assert why == "taken" and not pic._from_layer
+        _assert_same(taken, with_robot)
+    finally:
+        w.close()
+
+
+TWO_COLOURS = """<?xml version="1.0"?>
+<robot name="two_colours"><link name="base">
+  <inertial><mass value="0.05"/><inertia ixx="1e-5" ixy="0" ixz="0" iyy="1e-5" iyz="0" izz="1e-5"/></inertial>
+  <visual><origin xyz="-0.015 0 0"/><geometry><box size="0.03 0.03 0.03"/></geometry>
+    <material name="red"><color rgba="0.9 0.1 0.1 1"/></material></visual>
+  <visual><origin xyz="0.015 0 0"/><geometry><box size="0.03 0.03 0.03"/></geometry>
+    <material name="blue"><color rgba="0.1 0.1 0.9 1"/></material></visual>
+  <collision><geometry><box size="0.06 0.03 0.03"/></geometry></collision>
+</link></robot>"""
+
+
+def test_a_layer_drawn_beside_a_shading_object_or_a_two_coloured_one_keeps_neither(setup_config, tmp_path):
+    """The layer is drawn without the objects: an object on the floor whose shadow the camera
+    sees there when it is drawn leaves no shadow in it, and an object of two colours keeps both."""
+    w, cam = _scene(setup_config)
+    pic = cam.picture
+    urdf = tmp_path / "two_colours.urdf"
+    urdf.write_text(TWO_COLOURS)
+
+    class TwoColours:
+        name = "two_colours"
+
+        def create(self, client, position, quat):
+            return client.loadURDF(str(urdf), list(position), list(quat))
+
+    def same():
+        taken, why, with_robot = _frames(cam)
+        assert why == "taken"
+        _assert_same(taken, with_robot)
+        return pic._from_layer
+
+    try:
+        w.add_object(load_object_set("set1").get("spice_jar"), (0.3, -0.85), 0.3)   # beside the table
+        w.settle()
+        assert not same() and not same()            # the layer drawn now; the jar shades the floor
+        w.remove_objects()
+        assert same()                               # the floor without the jar's shadow
+        w.add_object(TwoColours(), (0.7, -0.1), 0.3)
+        w.settle()
+        assert same() and same()                    # both colours, frame after frame
+        w.remove_objects()
+        w.lay_out_distractors(np.random.default_rng(3))     # a layout and its light: a layer of its own
+        w.add_object(load_object_set("set1").get("eraser"), (0.7, -0.1), 0.3)
+        w.settle()
+        assert not same() and same()
     finally:
         w.close()
 
@@ -317,6 +371,34 @@ def test_the_shapes_drawn_alone_stand_where_the_robots_links_do(scene, arm_at):
             assert agree.mean() > 0.995, (name, agree.mean())
     finally:
         c.disconnect()
+
+
+def test_every_objects_hull_holds_the_pixels_it_draws(setup_config):
+    """The objects' hulls (meshes and primitives alike, turned, scaled, their inertia off their
+    frame): every pixel an object draws lies in its hull's projection."""
+    import cv2
+
+    from twin import transforms as tf
+
+    w, cam = _scene(setup_config)
+    rng = np.random.default_rng(11)
+    try:
+        for spec in load_object_set("set1"):
+            w.remove_objects()
+            w.add_object(spec, (rng.uniform(0.6, 0.8), rng.uniform(-0.3, 0.1)), rng.uniform(0.0, 6.28))
+            w.settle()
+            f = cam.render(noise=False)
+            assert cam.picture.last == "taken"
+            p = tf.apply(tf.inv(cam.T_world_camera), cam.picture._object_hull(spec.name))
+            intr = cam.intrinsics
+            uv = np.stack([intr.fx * p[:, 0] / p[:, 2] + intr.cx, intr.fy * p[:, 1] / p[:, 2] + intr.cy], axis=1)
+            mask = np.zeros((intr.height, intr.width), np.uint8)
+            cv2.fillConvexPoly(mask, cv2.convexHull(np.round(uv).astype(np.int32)), 1)
+            drawn = f.segmentation == w.objects[spec.name].body
+            assert drawn.sum() > 100
+            assert not np.any(drawn & (cv2.dilate(mask, np.ones((3, 3), np.uint8)) == 0)), spec.name
+    finally:
+        w.close()
 
 
 def test_the_links_hulls_span_their_measured_visual_boxes(scene):

@@ -1,4 +1,6 @@
 """The one safety function: NaN, joint limits, velocity limits, jumps, workspace (one command and a path)."""
+import warnings
+
 import numpy as np
 import pytest
 
@@ -100,12 +102,33 @@ def test_setpoints_at_once_are_check_command_one_by_one(arm, fault):
         assert all(c.positions[1] == arm.upper[1] for c in got)
 
 
-def test_setpoints_refuse_a_bad_scale_or_shape(arm):
+def test_a_step_onto_a_position_clipped_into_its_limit_is_measured_to_where_it_is_sent(arm):
+    """check_command measures the jump to the clipped position: a step just under the limit's
+    jump that way, onto a position within the tolerance past the limit, is sent."""
+    dt, hi = 0.01, arm.upper
+    jump = arm.max_velocity * 1.05 * dt + 1e-3
+    q0, q1 = np.array(arm.neutral), np.array(arm.neutral)
+    q0[1], q1[1] = hi[1] - jump[1] + 2e-4, hi[1] + 5e-4
+    Q = np.array([q0, q1])
+    got, refused = check_setpoints(arm, Q, np.zeros_like(Q), start=q0, dt=dt)
+    assert refused is None and got[1].positions[1] == hi[1]
+    check_command(arm, q1, np.zeros(7), previous=q0, dt=dt)       # as one by one
+
+
+def test_setpoints_of_the_wrong_shape_are_checked_one_by_one(arm):
+    """Anything but (N, 7) arrays goes through check_command itself: its refusal, word for word."""
     Q = np.tile(np.array(arm.neutral), (3, 1))
     with pytest.raises(SafetyError, match="speed scale"):
         check_setpoints(arm, Q, np.zeros_like(Q), start=Q[0], dt=0.01, speed_scale=0.0)
-    with pytest.raises(SafetyError, match=r"\(3, 7\) joint positions"):
-        check_setpoints(arm, Q[:, :6], np.zeros((3, 6)), start=Q[0], dt=0.01)
+    for positions, velocities in ((Q[:, :6], np.zeros((3, 6))), (Q, np.zeros((3, 6))), (1.0, 0.0)):
+        got, refused = check_setpoints(arm, np.atleast_1d(positions), np.atleast_1d(velocities), start=Q[0], dt=0.01)
+        assert got == [] and refused == 0
+    got, refused = check_setpoints(arm, [list(q) for q in Q], [[0.0] * 7] * 3, start=Q[0], dt=0.01)
+    assert refused is None and len(got) == 3                        # lists are arrays too
+    Q[1:, 0] = np.inf                                               # inf twice: refused at the first
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert check_setpoints(arm, Q, np.zeros_like(Q), start=Q[0], dt=0.01)[1] == 1
 
 
 def test_workspace(arm):

@@ -154,7 +154,8 @@ def check_setpoints(arm: ArmConfig, positions, velocities, *, start, dt: float, 
     setpoint before it, the first one's ``start``), in one pass over the arrays.
 
     Args:
-        positions, velocities: (N, 7) rad and rad/s, in ``arm.joints`` order.
+        positions, velocities: (N, 7) rad and rad/s, in ``arm.joints`` order (anything else is
+            checked setpoint by setpoint, by ``check_command`` itself).
         start: where the arm is (7, rad): the first setpoint's previous.
 
     Returns:
@@ -163,23 +164,42 @@ def check_setpoints(arm: ArmConfig, positions, velocities, *, start, dt: float, 
         runs its other checks (the workspace's) on the ones before it first, in order.
 
     Raises:
-        SafetyError: a speed scale outside (0, 1], or arrays of the wrong shape.
+        SafetyError: a speed scale outside (0, 1].
     """
     if not 0 < speed_scale <= 1:
         raise SafetyError(f"speed scale must be in (0, 1], got {speed_scale}")
-    Q = np.asarray(positions, dtype=float)
-    QD = np.asarray(velocities, dtype=float)
-    n = len(arm.joints)
-    if Q.ndim != 2 or Q.shape[1] != n or QD.shape != Q.shape:
-        raise SafetyError(f"expected ({len(Q)}, {n}) joint positions and velocities for the {arm.side} arm, "
-                          f"got {Q.shape} and {QD.shape}")
+    joints = len(arm.joints)
+    try:
+        Q, QD = np.asarray(positions, dtype=float), np.asarray(velocities, dtype=float)
+        start = np.asarray(start, dtype=float).reshape(1, joints)
+    except ValueError:                       # ragged or the wrong size: one setpoint at a time
+        Q = QD = None
+    if Q is None or Q.ndim != 2 or Q.shape[1] != joints or QD.shape != Q.shape:
+        return _check_one_by_one(arm, positions, velocities, start, dt, speed_scale, tolerance,
+                                 velocity_tolerance)
     lo, hi = np.asarray(arm.lower, dtype=float), np.asarray(arm.upper, dtype=float)
     vmax = np.asarray(arm.max_velocity, dtype=float) * speed_scale * velocity_tolerance
-    previous = np.vstack([np.asarray(start, dtype=float).reshape(1, n), Q[:-1]])[:len(Q)]
-    # the comparisons check_command makes, element by element (a NaN is caught as not finite)
-    bad = (~np.isfinite(Q) | (Q < lo - tolerance) | (Q > hi + tolerance) | ~np.isfinite(QD)
-           | (np.abs(QD) > vmax) | (np.abs(Q - previous) > vmax * dt + tolerance)).any(axis=1)
+    clipped = np.clip(Q, lo, hi)
+    previous = np.concatenate([start, Q[:-1]])
+    # the comparisons check_command makes, element by element (the jump from the previous
+    # setpoint as given to this one as sent; a NaN or an inf is caught as not finite)
+    with np.errstate(invalid="ignore"):
+        bad = (~np.isfinite(Q) | (Q < lo - tolerance) | (Q > hi + tolerance) | ~np.isfinite(QD)
+               | (np.abs(QD) > vmax) | (np.abs(clipped - previous) > vmax * dt + tolerance)).any(axis=1)
     refused = int(np.argmax(bad)) if bad.any() else None
-    clipped = np.clip(Q[:refused], lo, hi)
     names = tuple(arm.joints)
-    return [SafeCommand(names, clipped[i], QD[i].copy()) for i in range(len(clipped))], refused
+    return [SafeCommand(names, clipped[i], QD[i]) for i in range(len(Q) if refused is None else refused)], refused
+
+
+def _check_one_by_one(arm, positions, velocities, start, dt, speed_scale, tolerance, velocity_tolerance):
+    """``check_setpoints`` for input that is not a pair of (N, 7) arrays: ``check_command`` on
+    each setpoint, up to the first it refuses."""
+    out, previous = [], start
+    for i, (q, qd) in enumerate(zip(positions, velocities)):
+        try:
+            out.append(check_command(arm, q, qd, previous=previous, dt=dt, speed_scale=speed_scale,
+                                     tolerance=tolerance, velocity_tolerance=velocity_tolerance))
+        except SafetyError:
+            return out, i
+        previous = q
+    return out, None

@@ -192,15 +192,16 @@ class Driver(abc.ABC):
             k = int(np.argmax(gap))
             raise safety.SafetyError(f"trajectory starts {gap[k]:.3f} rad away from {trajectory.names[k]}'s "
                                      "current position")
-        cfg, kin, n = self.robot.arm(arm), self._kinematics(arm), len(trajectory.positions)
+        cfg, kin, count = self.robot.arm(arm), self._kinematics(arm), len(trajectory.positions)
         checked, refused = safety.check_setpoints(cfg, trajectory.positions, trajectory.velocities, start=here,
                                                   dt=trajectory.dt, speed_scale=self.speed_scale)
         path = None
-        for i, sp in enumerate(checked if kin is not None else ()):
-            p = kin.tcp_position(sp.positions)
-            if path is None:      # the first setpoint: where the arm is (START_TOLERANCE)
-                path = safety.WorkspacePath(self.workspace, p)
-            path.check(p, f"setpoint {i} of {n}")
+        if kin is not None:
+            for i, sp in enumerate(checked):
+                p = kin.tcp_position(sp.positions)
+                if path is None:      # the first setpoint: where the arm is (START_TOLERANCE)
+                    path = safety.WorkspacePath(self.workspace, p)
+                path.check(p, f"setpoint {i} of {count}")
         if refused is not None:   # the first refused setpoint, after the workspace of those before it
             previous = here if refused == 0 else trajectory.positions[refused - 1]
             safety.check_command(cfg, trajectory.positions[refused], trajectory.velocities[refused],

@@ -37,16 +37,17 @@ up against a conservative map of the robot's values, grown by ``SHADOW_MARGIN_PX
   exactly those faces), their shapes one body each in a client of their own, and their map is
   the largest value drawn.
 
-**The floor from a layer.**  The floor (a plane 200 m across) fills the light's whole view and
-every pixel of the camera's that the table leaves, and it is about a quarter of the copy's
-render.  It lies below everything and shades nothing, and it is drawn last (``World._load_floor``),
-so a pixel it loses keeps what the rest drew there.  The copy draws the frame without it and takes
-its pixels from a layer (``_FloorLayer``): the table, the floor and the housing alone, drawn once
-per camera pose, light and table when a frame of them comes back.  Where the layer shows the
-floor and no object is nearer there (the z-test the floor, drawn last, would have won), the
-floor is the frame's, as long as no object shades it: each object's hull (as the links') must
-clear every floor point's threshold wherever it falls in the shadow map.  Otherwise, and where
-an object and the floor tie in depth, the copy draws the floor with the rest.
+**The floor from a layer.**  The floor (a plane 200 m across) fills every pixel of the camera's
+that the table leaves, and drawing it is about a quarter of the copy's render.  It lies below
+everything and shades nothing.  The copy draws the frame with the floor transparent (the colour
+pass skips it; the shadow pass, which draws every shape whatever its alpha, still has it, as in
+the frame) and takes the floor's pixels from a layer (``_FloorLayer``): the copy's table, floor
+and housing drawn without the objects (they are taken out of the copy for it and put back), once
+per camera pose, light and table, the second time a frame of them is asked for.  Where the layer
+shows the floor and no object is nearer there, the floor is the frame's, as long as no object
+shades it: each object's hull (as the links') must clear every floor point's threshold wherever
+it falls in the shadow map.  Otherwise, and where an object and the floor tie in depth (which of
+the two wins a tie depends on the order they are drawn in), the copy draws the floor with the rest.
 
 Otherwise, or where the copy cannot follow the world (a body the world does not track, an
 object with joints, a robot link without a visual box, the robot within ``FAR_CLEARANCE`` of
@@ -97,7 +98,7 @@ _MIRROR = np.diag([-1.0, 1.0, 1.0, 1.0])
 HULL_MARGIN = 0.005
 #: The measuring of the hulls (``_measure_hulls``, ``_primitive_bounds``): change it with them,
 #: and the hulls kept on disk are measured again.
-HULLS_VERSION = 1
+HULLS_VERSION = 2
 #: Each robot URDF's links' hulls (``_link_hulls``), measured once per process.
 _HULLS: dict[str, dict[int, np.ndarray]] = {}
 
@@ -159,11 +160,28 @@ def _measure_hulls(shapes: dict[int, list]) -> dict[int, np.ndarray]:
 
 
 def _primitive_bounds(shapes) -> np.ndarray:
-    """Points (8 per shape, link frame, m) whose box holds a link's primitive visual shapes
-    (``getVisualShapeData`` rows: a sphere, box, cylinder or capsule): each shape within the
-    sum of its dimensions (radius, extents, length) of its origin, a loose bound."""
+    """Points (8 per shape, link frame, m) whose hull holds a link's primitive visual shapes
+    (``getVisualShapeData`` rows): each shape's box, turned and placed as the shape is.  A box's
+    dimensions are its extents, a sphere's its radius, a cylinder's and a capsule's their length
+    and radius (about the shape's z); any other shape a cube about its origin, its dimensions'
+    sum its half-side."""
     signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=float)
-    return np.concatenate([np.asarray(v[5], dtype=float) + signs * float(sum(v[3])) for v in shapes])
+    out = []
+    for v in shapes:
+        d = [float(x) for x in v[3]]
+        if v[2] == pb.GEOM_BOX:
+            half = np.array(d[:3]) / 2
+        elif v[2] == pb.GEOM_SPHERE:
+            half = np.full(3, d[0])
+        elif v[2] == pb.GEOM_CYLINDER:
+            half = np.array([d[1], d[1], d[0] / 2])
+        elif v[2] == pb.GEOM_CAPSULE:
+            half = np.array([d[1], d[1], d[0] / 2 + d[1]])
+        else:
+            out.append(np.asarray(v[5], dtype=float) + signs * sum(d))
+            continue
+        out.append(tf.apply(tf.from_pos_quat(v[5], v[6]), signs * half))
+    return np.concatenate(out)
 
 
 def _hull_clears(pts: np.ndarray, clip_of: np.ndarray, lowest: np.ndarray) -> bool:
@@ -228,7 +246,6 @@ class _FloorLayer:
     key: tuple
     rgba: np.ndarray            # (H, W, 4) uint8
     zbuf: np.ndarray            # (H, W) float32
-    seg: np.ndarray             # (H, W) int32, the copy's body ids
     floor: np.ndarray           # (H, W) bool
     lowest: np.ndarray | None   # (H, W) float32
 
@@ -336,7 +353,7 @@ class _RobotCopies:
     def _casting(self, links: list[int]):
         """The client of the robot's shapes, each a body of its own twice (as it is and mirrored
         in x), made on first use; a primitive shape is drawn as a cube about its origin, the
-        dimensions' sum its half-side (``_primitive_bounds``' bound, turned with the shape)."""
+        dimensions' sum its half-side (a loose bound of the shape, turned with it)."""
         if self._casters_client is None:
             self._casters_client = bullet.connect(False)
             self._casters_client.setAdditionalSearchPath(self.search_path)
@@ -401,10 +418,11 @@ class RobotlessPicture:
         self._layer: _FloorLayer | None = None                  # ``_floor_layer``'s, for its key
         self._layer_asked: tuple | None = None                  # the key of the last frame without one
         self._floor_shown: tuple = (None, True)                 # (the copy's floor body, drawn)
+        self._floor_rgb: tuple = (None, [])                     # (the copy's floor body, its colour)
         self._object_hulls: dict[str, np.ndarray] = {}          # copy's object -> hull (link frame)
         self.taken = 0
         self.layered = 0                                        # of those, the floor from the layer
-        self._from_layer = False                                # the last copy's frame's floor was
+        self._from_layer = False                                # the last copy's frame's floor came from it
         self.declined: Counter = Counter()
         self.last = ""
 
@@ -442,21 +460,19 @@ class RobotlessPicture:
         floor and its floor pixels taken from the layer where that gives the same frame (see the
         module docstring), else drawn whole."""
         cp = self.copy
-        layer, use = self._floor_layer(camera, light), None
+        layer, from_layer = self._floor_layer(camera, light), False
         if layer is not None and self._objects_clear_floor(camera, light, layer):
             rgba, zbuf, seg = self._draw(camera, light, floor=False)
-            # the floor's pixels, but where an object is nearer (the z-test the floor, drawn
-            # last, would have lost); a tie is left to the renderer (drawn whole)
+            # the floor's pixels, but where an object is nearer; a tie is left to the renderer
             on = layer.floor & np.isin(seg, [o.body for o in cp.objects.values()])
-            if np.any(zbuf[on] == layer.zbuf[on]):
-                use = None
-            else:
+            from_layer = not np.any(zbuf[on] == layer.zbuf[on])
+            if from_layer:
                 use = layer.floor & ~(on & (zbuf < layer.zbuf))
                 rgba = np.where(use[..., None], layer.rgba, rgba)
-                zbuf, seg = np.where(use, layer.zbuf, zbuf), np.where(use, layer.seg, seg)
-        if use is None:
+                zbuf, seg = np.where(use, layer.zbuf, zbuf), np.where(use, cp.floor, seg)
+        if not from_layer:
             rgba, zbuf, seg = self._draw(camera, light, floor=True)
-        self._from_layer = use is not None
+        self._from_layer = from_layer
         ids = {cp.table: self.world.table, cp.floor: self.world.floor}
         if cp.camera_body is not None:
             ids[cp.camera_body] = self.world.camera_body
@@ -472,8 +488,10 @@ class RobotlessPicture:
         (rgba (H, W, 4) uint8, z-buffer (H, W) float32, segmentation (H, W) int32, the copy's ids)."""
         intr, c, body = camera.intrinsics, self.copy.client, self.copy.floor
         if self._floor_shown != (body, floor):
-            rgba = [float(x) for x in c.getVisualShapeData(body)[0][7][:3]] + [1.0 if floor else 0.0]
-            c.changeVisualShape(body, -1, rgbaColor=rgba)        # transparent: neither pass draws it
+            if self._floor_rgb[0] != body:
+                self._floor_rgb = (body, [float(x) for x in c.getVisualShapeData(body)[0][7][:3]])
+            # transparent: the colour pass skips it (the shadow pass draws it all the same)
+            c.changeVisualShape(body, -1, rgbaColor=self._floor_rgb[1] + [1.0 if floor else 0.0])
             self._floor_shown = (body, floor)
         _, _, rgba, zbuf, seg = c.getCameraImage(
             intr.width, intr.height, viewMatrix=view_matrix(camera.T_world_camera),
@@ -489,30 +507,28 @@ class RobotlessPicture:
         till then."""
         cp = self.copy
         key = (camera.T_world_camera.tobytes(), camera.intrinsics, tuple(camera._proj), self._table_version,
-               cp.floor, cp.camera_body, tuple((k, tuple(v) if isinstance(v, (list, tuple)) else v)
-                                               for k, v in sorted(light.items())))
+               cp.camera_body, tuple((k, tuple(v) if isinstance(v, (list, tuple)) else v)
+                                     for k, v in sorted(light.items())))
         if self._layer is not None and self._layer.key == key:
             return self._layer
         if self._layer_asked != key:
             self._layer_asked = key
             return None
-        c, hidden = cp.client, []
-        for o in cp.objects.values():
-            for v in c.getVisualShapeData(o.body):
-                hidden.append((o.body, v[1], list(v[7])))
-                c.changeVisualShape(o.body, v[1], rgbaColor=[1.0, 1.0, 1.0, 0.0])
+        # The objects out of the copy (last first: they are the last bodies it draws, and the
+        # others keep their order), the layer drawn, the objects put back as the world has them.
+        for name in reversed(list(cp.objects)):
+            self._remove(name)
         try:
             rgba, zbuf, seg = self._draw(camera, light, floor=True)
         finally:
-            for body, link, colour in hidden:
-                c.changeVisualShape(body, link, rgbaColor=colour)
+            self._sync()
         floor = seg == cp.floor
         lowest = None
         if light.get("shadow"):
             clip_of = self._light_clip(camera, light)
             ix, iy, threshold = self._seen_points(camera, clip_of, np.where(floor, zbuf, 1.0))
             lowest = self._lowest_thresholds(camera, ix, iy, threshold)
-        self._layer = _FloorLayer(key, rgba, zbuf, seg, floor, lowest)
+        self._layer = _FloorLayer(key, rgba, zbuf, floor, lowest)
         return self._layer
 
     def _objects_clear_floor(self, camera: SimCamera, light: dict, layer: _FloorLayer) -> bool:
@@ -521,19 +537,21 @@ class RobotlessPicture:
         if layer.lowest is None or not layer.floor.any():
             return True
         clip_of = self._light_clip(camera, light)
-        c = self.copy.client
-        for name, o in self.copy.objects.items():
-            if name not in self._object_hulls:
-                rows = list(c.getVisualShapeData(o.body))
-                key = "object " + repr([(v[2], v[3], v[4], v[5], v[6]) for v in rows])
-                self._object_hulls[name] = _link_hulls(key, {-1: rows})[-1]
-            # the visual shapes' frames are the URDF link's; the base's pose is its inertia's
-            pos, quat = c.getBasePositionAndOrientation(o.body)
-            inertial = c.getDynamicsInfo(o.body, -1)
-            T = tf.from_pos_quat(pos, quat) @ tf.inv(tf.from_pos_quat(inertial[3], inertial[4]))
-            if not _hull_clears(tf.apply(T, self._object_hulls[name]), clip_of, layer.lowest):
-                return False
-        return True
+        return all(_hull_clears(self._object_hull(name), clip_of, layer.lowest) for name in self.copy.objects)
+
+    def _object_hull(self, name: str) -> np.ndarray:
+        """The copy's object ``name``'s hull where it is now (vertices, world, m): its visual
+        shapes' (``_link_hulls``, measured once per object)."""
+        c, body = self.copy.client, self.copy.objects[name].body
+        if name not in self._object_hulls:
+            rows = list(c.getVisualShapeData(body))
+            key = "object " + repr([(v[2], v[3], v[4], v[5], v[6]) for v in rows])
+            self._object_hulls[name] = _link_hulls(key, {-1: rows})[-1]
+        # the visual shapes' frames are the URDF link's; the base's pose is its inertia's
+        pos, quat = c.getBasePositionAndOrientation(body)
+        inertial = c.getDynamicsInfo(body, -1)
+        T = tf.from_pos_quat(pos, quat) @ tf.inv(tf.from_pos_quat(inertial[3], inertial[4]))
+        return tf.apply(T, self._object_hulls[name])
 
     def _light_clip(self, camera: SimCamera, light: dict) -> np.ndarray:
         """World -> the light's clip space (TinyRenderer's shadow map: the camera's projection
