@@ -74,7 +74,10 @@ def test_the_process_backend_runs_the_initializer_once_per_worker(tmp_path):
     out = list(cluster.imap(_pid_task, range(12), workers=2, initializer=_mark_start, initargs=(str(marks),)))
     assert sorted(v for v, _ in out) == [v * v for v in range(12)]
     starts = _starts(marks)
-    assert len(starts) == 2 and set(starts.values()) == {1} and {p for _, p in out} <= set(starts)
+    # Every process that ran a task ran the initializer first, each once.  (Two are started; on a
+    # busy machine the first can run all twelve tasks before the second has set up, and the pool
+    # ends it at the end before its initializer has run.)
+    assert 1 <= len(starts) <= 2 and set(starts.values()) == {1} and {p for _, p in out} <= set(starts)
 
 
 # ------------------------------------------------------------------ on a local Ray instance
