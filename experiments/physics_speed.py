@@ -1,12 +1,14 @@
 """The twin's physics step with one of its speed options on (the default) and off, in turn.
 
-    python -m experiments.physics_speed [--option merge_fixed_links|freeze_parked] [--blocks 40]
+    python -m experiments.physics_speed [--option merge_fixed_links|freeze_parked|weld_parked] [--blocks 40]
                                         [--steps 250] [--out FILE]
 
 Two twins of ``configs/sim.yaml``'s scene, alike but for ``--option``: ``merge_fixed_links``
 (the robot's fixed-joint links folded into their parents, ``twin.sim.merged_urdf``) or
 ``freeze_parked`` (the arm that is not grasping and the head stand still kinematically,
-``twin.sim.world.World.freeze_joints``; off, their motors hold them), true on one and false on
+``twin.sim.world.World.freeze_joints``; off, their motors hold them) or ``weld_parked`` (in a
+twin that commands one arm, ``World``'s ``one_arm``, those joints are fixed joints; off, they are
+frozen), true on one and false on
 the other, each with a set1 object on the table and the grasping arm swinging over it and back
 (the same commands on both).  ``--blocks`` blocks of ``--steps`` physics steps (``World.step``,
 the kinematic hold included) run on each in turn, so that the machine's slow spells fall on both
@@ -37,12 +39,14 @@ OBJECT = "toy_cube"
 
 
 #: The scene options it compares (``twin.config.SceneConfig``).
-OPTIONS = ("merge_fixed_links", "freeze_parked")
+OPTIONS = ("merge_fixed_links", "freeze_parked", "weld_parked")
 
 
 def make_twin(setup: SetupConfig, option: str, on: bool) -> World:
-    """A twin of ``setup``'s scene with ``option`` on or off, an object placed."""
-    w = World(setup.robot, dataclasses.replace(setup.scene, **{option: on}))
+    """A twin of ``setup``'s scene with ``option`` on or off, an object placed.  Only the
+    welding's twins are the trial's (``one_arm``): the other options' are compared unwelded."""
+    one_arm = setup.driver.arm if option == "weld_parked" else None
+    w = World(setup.robot, dataclasses.replace(setup.scene, **{option: on}), one_arm=one_arm)
     w.add_object(load_object_set("set1").get(OBJECT), (0.68, -0.22), 0.0)
     w.settle()
     return w

@@ -189,3 +189,45 @@ def test_pybullets_own_merge_would_not_do(tmp_path):
         assert tau["ours"]["right_s1"] == pytest.approx(tau["urdf"]["right_s1"], abs=1e-9)
     finally:
         c.disconnect()
+
+
+def test_welded_joints_hold_their_links_where_the_joints_put_them(tmp_path):
+    """Each welded joint's links at the frames the movable joint gave them at that position, the
+    other joints still movable, link and joint indices unchanged."""
+    from twin import bullet
+    from twin import transforms as tf
+    from twin.sim.merged_urdf import weld_joints
+
+    rc = RobotConfig.from_yaml()
+    left = rc.arm("left")
+    weld = {**dict(zip(left.joints, left.parked)), left.gripper.joints[0]: 0.015, left.gripper.joints[1]: -0.015,
+            "head_pan": 0.4}
+    path = weld_joints(rc.urdf_file(), weld, out_dir=tmp_path)
+    assert weld_joints(rc.urdf_file(), weld, out_dir=tmp_path) == path          # written once, reused
+    c = bullet.connect(False)
+    try:
+        c.setAdditionalSearchPath(str(rc.mesh_search_path()))
+        a, a_joints, a_links, a_movable = _load(c, rc.urdf_file())
+        b, b_joints, b_links, b_movable = _load(c, path)
+        assert a_joints == b_joints and a_links == b_links
+        assert b_movable == [n for n in a_movable if n not in weld]
+        for n, q in weld.items():
+            c.resetJointState(a, a_joints[n], q)
+        for name in ("left_gripper", "l_gripper_l_finger_tip", "l_gripper_r_finger", "head", "left_lower_elbow"):
+            sa = c.getLinkState(a, a_links[name], computeForwardKinematics=True)
+            sb = c.getLinkState(b, b_links[name], computeForwardKinematics=True)
+            np.testing.assert_allclose(tf.from_pos_quat(sb[4], sb[5]), tf.from_pos_quat(sa[4], sa[5]), atol=1e-9)
+    finally:
+        c.disconnect()
+
+
+def test_welding_refuses_what_it_cannot_weld(tmp_path):
+    from twin.sim.merged_urdf import weld_joints
+
+    urdf = RobotConfig.from_yaml().urdf_file()
+    with pytest.raises(ValueError, match="no joint named \\['left_knee'\\]"):
+        weld_joints(urdf, {"left_knee": 0.1}, out_dir=tmp_path)
+    with pytest.raises(ValueError, match="'torso_t0' is fixed"):
+        weld_joints(urdf, {"torso_t0": 0.0}, out_dir=tmp_path)
+    with pytest.raises(ValueError, match="'l_gripper_r_finger_joint' mimics the welded 'l_gripper_l_finger_joint'"):
+        weld_joints(urdf, {"l_gripper_l_finger_joint": 0.01}, out_dir=tmp_path)

@@ -233,6 +233,107 @@ def test_the_driver_thaws_the_parked_gripper_and_arm_it_commands(setup_config):
             assert d.gripper_opening("left") < open_gap - 0.01
 
 
+def _welded_world(setup_config, **scene) -> World:
+    import dataclasses
+
+    return World(setup_config.robot, dataclasses.replace(setup_config.scene, **scene),
+                 one_arm=setup_config.driver.arm)
+
+
+def test_a_one_arm_twin_welds_the_parked_arm_gripper_and_head_where_they_are_parked(setup_config):
+    """The same links at the same frames and the same holding torques as frozen (in a world
+    that moves both arms); the welded joints neither movable nor frozen."""
+    rc = setup_config.robot
+    parked = rc.arm("left")
+    welded_names = [*parked.joints, *parked.gripper.joints, "head_pan"]
+    with World(rc, setup_config.scene) as frozen, _welded_world(setup_config) as w:
+        assert sorted(w.welded) == sorted(welded_names) and w.frozen_joints() == {}
+        assert set(frozen.movable_joints) - set(w.movable_joints) == set(w.welded)
+        assert not set(w.welded) & set(w.movable_joints)
+        assert w.link_index == frozen.link_index and w.joint_index == frozen.joint_index
+        q, v = w.joint_states(welded_names)
+        assert np.array_equal(q, frozen.joint_states(welded_names)[0]) and not np.any(v)
+        for link in ("left_gripper", "l_gripper_r_finger_tip", "head", "left_upper_forearm"):
+            np.testing.assert_allclose(w.link_pose(link), frozen.link_pose(link), atol=1e-12)
+        np.testing.assert_allclose(w.joint_efforts(welded_names), frozen.joint_efforts(welded_names), atol=1e-9)
+        assert abs(w.joint_efforts(["left_s1"])[0]) > 10.0
+    with _welded_world(setup_config, weld_parked=False) as w:
+        assert w.welded == {} and set(welded_names) <= set(w.frozen_joints())
+
+
+def test_a_welded_joint_held_or_put_where_it_is_stays_anything_else_is_refused(setup_config):
+    from twin.sim.world import WeldedJointError
+
+    parked = setup_config.robot.arm("left")
+    right = setup_config.robot.arm("right")
+    with _welded_world(setup_config) as w:
+        q = [w.welded[n] for n in parked.joints]
+        w.hold_joints(parked.joints, q, parked.max_effort)                           # where it is: fine
+        w.reset_joints(parked.joints, q)
+        w.hold_joints([*right.joints, "left_s0"], [*w.joint_states(right.joints)[0], q[0]], [*right.max_effort, 50.0])
+        moved = list(q)
+        moved[parked.joints.index("left_e1")] += 0.2
+        for command in (lambda: w.reset_joints(parked.joints, moved),
+                        lambda: w.hold_joints(parked.joints, moved, parked.max_effort),
+                        lambda: w.hold_joints(parked.joints, q, np.zeros(7)),                # let go
+                        lambda: w.hold_joints(parked.joints, q, parked.max_effort, velocities=[0.1] * 7)):
+            with pytest.raises(WeldedJointError, match="'left_.*' is welded at .*scene.weld_parked: false"):
+                command()
+        with w.scratch():                       # a trial pose elsewhere: refused there too
+            with pytest.raises(WeldedJointError, match="'head_pan' is welded"):
+                w.reset_joints(["head_pan"], [0.3])
+        w.step(20)
+        assert w.joint_states(parked.joints)[0] == pytest.approx(q, abs=0)
+
+
+def test_the_grasping_arm_moves_beside_a_welded_arm_as_beside_a_frozen_one(setup_config):
+    """The arms do not act on each other with the base fixed: the same swing, and an object on
+    the table at rest the same, but for the last digits (the solver's early stop, below its
+    residual threshold over every row it solves, comes at another iteration)."""
+    from twin.objects import load_object_set
+
+    runs = []
+    for w in (World(setup_config.robot, setup_config.scene), _welded_world(setup_config)):
+        with w:
+            w.add_object(load_object_set("set1").get("rubber_duck"), (0.68, -0.22), 0.3)
+            runs.append((_swing_grasping_arm(w), w.object_pose("rubber_duck")))
+    (a, pa), (b, pb_) = runs
+    assert np.ptp(a, axis=0).max() > 0.3                     # it did swing
+    assert np.abs(a - b).max() < 1e-3 and np.abs(pa - pb_).max() < 1e-4
+
+
+def test_the_sim_driver_refuses_to_move_a_welded_arm_naming_the_setting(setup_config):
+    from twin.drivers import DriverError, create_driver
+    from twin.trajectory import plan_joint_motion
+
+    with _welded_world(setup_config) as w, create_driver(setup_config, world=w) as d:
+        q = d.joint_positions("left")
+        assert q == pytest.approx([w.welded[n] for n in setup_config.robot.arm("left").joints], abs=2e-3)  # joint noise
+        step = plan_joint_motion(setup_config.robot.arm("left"), q, setup_config.robot.arm("left").neutral)
+        with pytest.raises(DriverError, match="left arm is welded .*scene.weld_parked: false"):
+            d.execute_trajectory("left", step)
+        with pytest.raises(DriverError, match="left arm is welded"):
+            d.gripper_close("left")
+        d.stop()                                            # holding both where they are: fine
+
+
+def test_the_preview_checks_the_same_pairs_on_a_welded_twin(setup_config):
+    from twin.sim.preview import TwinPreview
+
+    with World(setup_config.robot, setup_config.scene) as frozen, _welded_world(setup_config) as w:
+        a, b = TwinPreview(frozen), TwinPreview(w)
+        assert a._arms["right"].self_queries == b._arms["right"].self_queries
+
+
+def test_weld_parked_must_be_true_or_false():
+    from twin.config import SceneConfig
+
+    assert SceneConfig().weld_parked is True
+    assert SceneConfig.from_dict({"weld_parked": False}).weld_parked is False
+    with pytest.raises(ConfigError, match="weld_parked"):
+        SceneConfig.from_dict({"weld_parked": 1})
+
+
 def test_freeze_parked_must_be_true_or_false():
     from twin.config import SceneConfig
 

@@ -516,6 +516,13 @@ class SceneConfig:
     # which those ten joints otherwise make 40 % of a physics step.  False: their motors hold them,
     # sagging a little under their weight, as the grasping arm is held.
     freeze_parked: bool = True
+    # In a twin that commands one arm (the trial's and the clutter rounds' stage: ``World``'s
+    # ``one_arm``), the parked arm, its open gripper and the head welded where they are parked:
+    # fixed joints in the loaded robot, so not degrees of freedom the solver goes over (a physics
+    # step about 0.76 as long as with them frozen).  A command that would move them is refused,
+    # naming this key.  The emulator, the mirror and the real robot's preview move both arms and
+    # never weld.  False: they are frozen (``freeze_parked``) or held.
+    weld_parked: bool = True
     # The robot's links on fixed joints (covers, sensor mounts, the hands' camera and range
     # finder) folded into the link they hang from (``twin.sim.merged_urdf``), the same masses,
     # inertias, shapes and frames: 56 links become 35, a physics step about 0.86 as long.
@@ -548,7 +555,7 @@ class SceneConfig:
                 kwargs[k] = value(d, k, where, int)
                 if kwargs[k] < 1:
                     raise ConfigError(f"{where}: solver_iterations must be >= 1, got {v!r}")
-            elif k in ("distractors", "freeze_parked", "merge_fixed_links", "robotless_picture"):
+            elif k in ("distractors", "freeze_parked", "weld_parked", "merge_fixed_links", "robotless_picture"):
                 kwargs[k] = value(d, k, where, bool)
             elif k == "max_distractors":
                 kwargs[k] = value(d, k, where, int, lo=0, hi=10)

@@ -181,6 +181,16 @@ class SimBaxter(Driver):
             raise DriverError("the e-stop is pressed: the arm takes no commands until it is released "
                               "(release_estop)")
 
+    def _refuse_welded(self, arm: str) -> None:
+        """Refuse to move an arm, or its gripper, that the twin welded where it is parked
+        (``World.welded``)."""
+        cfg = self.robot.arm(arm)
+        if self.world.welded and not self.world.welded.keys().isdisjoint(cfg.joints + cfg.gripper.joints):
+            raise DriverError(
+                f"the twin's {arm} arm is welded where it is parked: this twin commands the "
+                f"{self.robot.default_arm} arm alone (scene.weld_parked); set scene.weld_parked: false in "
+                "the setup file to command both arms")
+
     def _disconnect(self):
         for side in self.robot.arms:
             self.stop(side)
@@ -221,6 +231,7 @@ class SimBaxter(Driver):
 
     def _stream(self, arm, setpoints, dt, stop_force=None, rebias_at=0) -> ExecutionResult:
         self._refuse_when_estopped()
+        self._refuse_welded(arm)
         if arm in self._sensors:
             return self._stream_read(arm, setpoints, dt, stop_force, rebias_at)
         n_sub = max(int(round(dt / self.world.scene.time_step)), 1)
@@ -592,6 +603,7 @@ class SimBaxter(Driver):
         own squeeze, which on a rounded object wedges the wrist with up to twice the grip force
         (set1's rubber duck: ~25-30 N) without pushing the scene anywhere."""
         g = self.robot.arm(arm).gripper
+        self._refuse_welded(arm)
         forces = self._finger_forces(force)
         self.world.hold_joints(g.joints, [travel, g.mimic.multiplier * travel], forces)
         steps = int(max_time / self.world.scene.time_step)

@@ -237,3 +237,61 @@ def merge_fixed_links(source: str | Path, keep=(), out_dir: str | Path | None = 
         paths.write_whole(path, lambda f: ET.ElementTree(root).write(f, encoding="utf-8", xml_declaration=True))
     return MergedURDF(path=path, source=source, frames={n: (c, T.copy()) for n, (c, T) in folded.items()},
                       drawn=frozenset(n for n in folded if links[n].find("visual") is not None))
+
+
+_WELD_FORMAT = 1
+
+
+def weld_joints(source: str | Path, positions: dict[str, float], out_dir: str | Path | None = None) -> Path:
+    """The URDF ``source`` with the named movable joints made fixed at ``positions`` (joint name
+    -> rad, or m for a prismatic joint): each joint's origin composed with its motion there, its
+    limits, axis and dynamics dropped.  The links keep their names, shapes and order: the loaded
+    robot's link and joint indices are the source's, and the welded joints are no degrees of
+    freedom in the solver.  Written once per source (place and content) and positions under
+    ``out_dir`` (default: a folder of this user's in the system's temporary folder), and reused.
+
+    Raises:
+        ValueError: a named joint is not in the file, or is not revolute, continuous or prismatic.
+    """
+    source = Path(source)
+    text = source.read_bytes()
+    weld = {n: float(q) for n, q in positions.items()}
+    digest = hashlib.sha1(b"%d\0" % _WELD_FORMAT + str(source.resolve()).encode() + b"\0" + text + b"\0"
+                          + repr(sorted(weld.items())).encode()).hexdigest()[:16]
+    root = ET.fromstring(text)
+    joints = {j.get("name"): j for j in root.findall("joint")}
+    missing = sorted(set(weld) - set(joints))
+    if missing:
+        raise ValueError(f"{source}: weld_joints: no joint named {missing}")
+    for name, q in weld.items():
+        j = joints[name]
+        kind = j.get("type")
+        if kind not in ("revolute", "continuous", "prismatic"):
+            raise ValueError(f"{source}: weld_joints: joint {name!r} is {kind}, not revolute, continuous or prismatic")
+        a = j.find("axis")
+        axis = np.array([float(v) for v in (a.get("xyz") if a is not None else "1 0 0").split()])
+        axis = axis / np.linalg.norm(axis)
+        motion = np.eye(4)
+        if kind == "prismatic":
+            motion[:3, 3] = axis * q
+        else:
+            motion[:3, :3] = Rotation.from_rotvec(axis * q).as_matrix()
+        _set_origin(j, _origin(j) @ motion)
+        j.set("type", "fixed")
+        for tag in ("axis", "limit", "dynamics", "mimic", "safety_controller", "calibration"):
+            for el in j.findall(tag):
+                j.remove(el)
+    # A joint that mimics a welded one would follow nothing.
+    for j in joints.values():
+        m = j.find("mimic")
+        if m is not None and m.get("joint") in weld:
+            raise ValueError(f"{source}: weld_joints: joint {j.get('name')!r} mimics the welded "
+                             f"{m.get('joint')!r}; weld it too")
+    for m in root.iter("mesh"):
+        m.set("filename", _resolve_mesh(m.get("filename", ""), source))
+    out_dir = paths.user_temp_dir("welded_urdf") if out_dir is None else Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / f"{source.stem}.welded-{digest}.urdf"
+    if not path.is_file():
+        paths.write_whole(path, lambda f: ET.ElementTree(root).write(f, encoding="utf-8", xml_declaration=True))
+    return path

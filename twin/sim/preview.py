@@ -127,7 +127,9 @@ class TwinPreview:
         for j in range(c.getNumJoints(body)):
             info = c.getJointInfo(body, j)
             parent[j] = info[16]
-            fixed[j] = info[2] == 4   # pybullet.JOINT_FIXED
+            # pybullet.JOINT_FIXED; a welded joint (``World.welded``) counts as the joint it was,
+            # so that the pairs checked are those of the same robot unwelded
+            fixed[j] = info[2] == 4 and info[1].decode() not in world.welded
         self._has_shape = {i for i in [-1, *parent] if c.getCollisionShapeData(body, i)}
         self._arms = {side: self._arm_links(side, parent) for side in world.robot_config.arms}
         self.ignored_pairs: set[frozenset[int]] = self._structural_pairs(parent, fixed)
@@ -213,7 +215,8 @@ class TwinPreview:
         with w.scratch():
             for pose in ("neutral", "parked"):
                 for side, cfg in w.robot_config.arms.items():
-                    w.reset_joints(cfg.joints, getattr(cfg, pose))
+                    if not any(j in w.welded for j in cfg.joints):       # a welded arm stays parked
+                        w.reset_joints(cfg.joints, getattr(cfg, pose))
                 for side, links in self._arms.items():
                     for a in links.moving:
                         for p in c.getClosestPoints(w.robot, w.robot, 0.0, linkIndexA=a):

@@ -52,7 +52,7 @@ class TwinStage:
 
     def __init__(self, setup: SetupConfig, seed: int, gui: bool = False):
         self.seed = seed
-        self.world = World(setup.robot, setup.scene, gui=gui, rng=np.random.default_rng(seed))
+        self.world = World(setup.robot, setup.scene, gui=gui, rng=np.random.default_rng(seed), one_arm=setup.driver.arm)
 
     def prepare(self, spec: ObjectSpec, object_index: int, trial: int) -> TwinJudge:
         """Place ``spec`` for attempt ``trial`` of object number ``object_index``; its judge."""
@@ -146,7 +146,7 @@ class ClutterStage:
 
     def __init__(self, setup: SetupConfig, scene: str, gui: bool = False):
         self.build = clutter.BUILDERS[scene]
-        self.world = World(setup.robot, setup.scene, gui=gui)
+        self.world = World(setup.robot, setup.scene, gui=gui, one_arm=setup.driver.arm)
 
     def prepare_round(self, specs: list[ObjectSpec], rng: np.random.Generator) -> list[str]:
         """Clear the table and lay out ``specs`` from ``rng`` (which the camera's noise then draws

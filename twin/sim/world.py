@@ -21,7 +21,7 @@ from scipy.spatial.transform import Rotation
 
 from twin import bullet
 from twin.sim.camera import Lighting, set_scene_lighting
-from twin.sim.merged_urdf import fixed_ancestors, merge_fixed_links
+from twin.sim.merged_urdf import fixed_ancestors, merge_fixed_links, weld_joints
 from twin import paths
 from twin import transforms as tf
 from twin.config import ConfigError, RobotConfig, SceneConfig
@@ -53,6 +53,16 @@ class SceneState:
 #: y down, z forward): a D435, 90 x 25 x 25 mm, its front face at the optical centre (the
 #: rendered view starts there, so the housing never shows in the camera's own frames).
 CAMERA_BODY_HALF_EXTENTS = (0.045, 0.0125, 0.0125)
+
+#: rad (or m): a welded joint (``World.welded``) asked to be this near where it is welded is
+#: where it is; farther, the command is refused (``WeldedJointError``).
+WELD_TOLERANCE = 1e-9
+
+
+class WeldedJointError(RuntimeError):
+    """A command asked a welded joint (``World.welded``: the parked arm and the head of a twin
+    that commands one arm, ``SceneConfig.weld_parked``) to move."""
+
 
 #: The plain table's colour (RGBA).
 TABLE_RGBA = (0.72, 0.6, 0.45, 1.0)
@@ -299,12 +309,18 @@ class World:
         gui: open the PyBullet GUI instead of the headless DIRECT mode.
         rng: the scene's generator, which the simulated sensors draw their noise from (default
             seeded 0); whoever stages the scene may replace it (``rng`` attribute) per attempt.
+        one_arm: the one arm whoever uses the world commands (the trial's stage: the setup's
+            ``driver.arm``).  Where it is the robot's default arm (the one at neutral) and the
+            scene asks (``SceneConfig.weld_parked``), the other arm, its gripper and the head are
+            welded where they are parked (``welded``).  None (the emulator, the mirror, the real
+            robot's preview: they move both arms): every joint can move.
     """
 
     def __init__(self, robot: RobotConfig | None = None, scene: SceneConfig | None = None,
-                 gui: bool = False, rng: np.random.Generator | None = None):
+                 gui: bool = False, rng: np.random.Generator | None = None, one_arm: str | None = None):
         self.robot_config = robot or RobotConfig.from_yaml()
         self.scene = scene or SceneConfig()
+        self.one_arm = one_arm
         self.gui = gui
         self.rng = rng if rng is not None else np.random.default_rng(0)
         self.client = bullet.connect(gui)
@@ -317,6 +333,9 @@ class World:
         c.setAdditionalSearchPath(str(paths.pybullet_data_dir()))
         self.time = 0.0
         self._frozen: dict[str, float] = {}        # ``freeze_joints``: joint -> position held
+        #: joint -> the position (rad or m) it is welded at (``one_arm``, ``SceneConfig.weld_parked``)
+        self.welded: dict[str, float] = {}
+        self._unwelded = None           # (client, body, joint -> index) of the robot unwelded, once asked
         self._frozen_rows: tuple = ([], [], [])
         self.objects: dict[str, PlacedObject] = {}
         #: The table's distractors, light and texture of this placement (``lay_out_distractors``);
@@ -431,10 +450,15 @@ class World:
         #: links folded into another (``SceneConfig.merge_fixed_links``); empty when none was.
         self.link_frames: dict[str, tuple[str, np.ndarray]] = {}
         self._folded_drawn: frozenset = frozenset()      # folded links with a visual shape
+        root = ET.parse(urdf).getroot()
         if self.scene.merge_fixed_links:
-            merged = merge_fixed_links(urdf, self._links_kept(ET.parse(urdf).getroot()))
+            merged = merge_fixed_links(urdf, self._links_kept(root))
             urdf, self.link_frames, self._folded_drawn = merged.path, merged.frames, merged.drawn
-        self.robot_urdf = str(urdf)             # the file loaded (the folded one, if folded)
+        if self.one_arm == rc.default_arm and self.scene.weld_parked:
+            self.welded = self._parked_pose({j.get("name") for j in root.findall("joint")})
+            self._unwelded_urdf = str(urdf)
+            urdf = weld_joints(urdf, self.welded)
+        self.robot_urdf = str(urdf)             # the file loaded (folded, welded, where they are)
         self.robot = self.load_robot_into(c)
         self.joint_index: dict[str, int] = {}
         self.link_index: dict[str, int] = {"base": -1}
@@ -476,6 +500,30 @@ class World:
             self.freeze_joints([n for side, arm in rc.arms.items() if side != rc.default_arm
                                 for n in arm.joints + arm.gripper.joints]
                                + (["head_pan"] if "head_pan" in self.joint_index else []))
+
+    def _parked_pose(self, joints: set[str]) -> dict[str, float]:
+        """What ``one_arm`` welds, where ``_load_robot`` puts it: the joints of the arm that is
+        not grasping (parked), of its gripper (open) and the head's (ahead); joint -> rad or m.
+        ``joints``: the URDF's joint names."""
+        rc, out = self.robot_config, {}
+        for side, arm in rc.arms.items():
+            if side != rc.default_arm:
+                travel = arm.gripper.finger_travel
+                out.update(zip(arm.joints, arm.parked))
+                out.update(zip(arm.gripper.joints, (travel, -travel)))
+        if "head_pan" in joints:
+            out["head_pan"] = 0.0
+        return {n: float(q) for n, q in out.items()}
+
+    def _refuse_welded(self, names, positions) -> None:
+        """Raise ``WeldedJointError`` if any welded joint of ``names`` is asked to be elsewhere."""
+        for n, q in zip(names, positions):
+            if n in self.welded and abs(float(q) - self.welded[n]) > WELD_TOLERANCE:
+                raise WeldedJointError(
+                    f"joint {n!r} is welded at {self.welded[n]:.4f} (the parked arm and the head of a twin "
+                    f"that commands the {self.robot_config.default_arm} arm alone, scene.weld_parked): "
+                    f"it cannot go to {float(q):.4f}; set scene.weld_parked: false in the setup file to "
+                    "command it")
 
     def load_robot_into(self, client) -> int:
         """Load this world's robot (``robot_urdf``, at ``T_world_base``, as the world loads it)
@@ -539,8 +587,11 @@ class World:
     def couple_fingers(self, side: str, force: float) -> None:
         """Couple ``side``'s two fingers as Baxter's linkage does (a gear constraint of up to
         ``force`` N, the mimic finger at ``mimic.multiplier`` times the driven one), with the
-        mimic finger's own motor off: one motor and one force limit for the pair."""
+        mimic finger's own motor off: one motor and one force limit for the pair.  A welded
+        gripper (``welded``) has nothing to couple."""
         g = self.robot_config.arm(side).gripper
+        if all(j in self.welded for j in g.joints):
+            return
         driven, mimic = (self.joint_index[j] for j in g.joints)
         c = self.client
         if getattr(self, "_couplings", {}).get(side) is not None:
@@ -612,7 +663,17 @@ class World:
 
     # ------------------------------------------------------------------ joints
     def reset_joints(self, names, positions):
-        """Teleport joints (no dynamics); for set-up only.  A frozen joint stays frozen, there."""
+        """Teleport joints (no dynamics); for set-up only.  A frozen joint stays frozen, there; a
+        welded one (``welded``) may only be put where it is welded.
+
+        Raises:
+            WeldedJointError: a welded joint asked to go elsewhere (nothing moved).
+        """
+        if self.welded and not self.welded.keys().isdisjoint(names):
+            names, positions = list(names), list(positions)
+            self._refuse_welded(names, positions)
+            kept = [(n, q) for n, q in zip(names, positions) if n not in self.welded]
+            names, positions = [n for n, _ in kept], [q for _, q in kept]
         for n, q in zip(names, positions):
             self.client.resetJointState(self.robot, self.joint_index[n], float(q), 0.0)
             if n in self._frozen:
@@ -632,8 +693,9 @@ class World:
         its residual threshold, do the last digits differ).  ``hold_joints`` at the frozen
         positions keeps them frozen; any other command on a frozen joint thaws it first, its
         motor taking over from there; ``reset_joints`` moves a frozen joint and keeps it frozen.
-        ``joint_efforts`` reports, for a frozen joint, the torque that holds it against gravity."""
-        names = [n for n in names if n not in self._frozen]
+        ``joint_efforts`` reports, for a frozen joint, the torque that holds it against gravity.
+        A welded joint (``welded``) stands still as it is and is not frozen."""
+        names = [n for n in names if n not in self._frozen and n not in self.welded]
         if not names:
             return
         idx = [self.joint_index[n] for n in names]
@@ -662,10 +724,14 @@ class World:
             self.client.resetJointStatesMultiDof(self.robot, idx, q, v)
 
     def joint_efforts(self, names) -> np.ndarray:
-        """N m (or N) on the named joints: their motors' last torque, or for a frozen joint the
-        torque that holds it where it is against gravity (what its motor would apply)."""
+        """N m (or N) on the named joints: their motors' last torque, or for a frozen or welded
+        joint the torque that holds it where it is against gravity (what its motor would apply)."""
         idx = [self.joint_index[n] for n in names]
         efforts = np.array([s[3] for s in self.client.getJointStates(self.robot, idx)], dtype=float)
+        welded = [n for n in names if n in self.welded]
+        if welded:
+            holding = dict(zip(welded, self.gravity_torques(welded, [self.welded[n] for n in welded])))
+            efforts = np.array([holding.get(n, e) for n, e in zip(names, efforts)])
         frozen = [n for n in names if n in self._frozen]
         if frozen:                  # at the whole robot's pose now (a thawed arm beside may move)
             holding = dict(zip(frozen, self.gravity_torques(frozen, [self._frozen[n] for n in frozen])))
@@ -677,7 +743,17 @@ class World:
     def hold_joints(self, names, positions, forces, velocities=None):
         """Command position control on joints (rad or m) with maximal forces (N m or N).  A
         frozen joint held at its frozen position (zero velocity, not every force 0) stays frozen;
-        one commanded elsewhere, or let go, thaws."""
+        one commanded elsewhere, or let go, thaws.  A welded joint (``welded``) held where it is
+        welded is left as it is.
+
+        Raises:
+            WeldedJointError: a welded joint commanded elsewhere, given a velocity or let go
+                (nothing commanded).
+        """
+        if self.welded and not self.welded.keys().isdisjoint(names):
+            names, positions, forces, velocities = self._without_welded(names, positions, forces, velocities)
+            if not names:
+                return
         if self._frozen and not self._frozen.keys().isdisjoint(names):
             frozen = [n for n in names if n in self._frozen]
             still = (len(frozen) == len(names)
@@ -696,9 +772,28 @@ class World:
             self.robot, idx, pb.POSITION_CONTROL, targetPositions=np.asarray(positions, dtype=float).tolist(),
             forces=np.asarray(forces, dtype=float).tolist(), **kwargs)
 
+    def _without_welded(self, names, positions, forces, velocities) -> tuple:
+        """``hold_joints``' arguments with the welded joints taken out, once they are found to
+        be held where they are welded, still and not let go."""
+        names, positions = list(names), np.asarray(positions, dtype=float).tolist()
+        forces = np.broadcast_to(np.asarray(forces, dtype=float), (len(names),)).tolist()
+        v = [0.0] * len(names) if velocities is None else np.asarray(velocities, dtype=float).tolist()
+        self._refuse_welded(names, positions)
+        for n, f, vel in zip(names, forces, v):
+            if n in self.welded and (vel != 0.0 or f <= 0.0):
+                raise WeldedJointError(f"joint {n!r} is welded at {self.welded[n]:.4f} (scene.weld_parked): it "
+                                       "cannot be given a velocity or let go; set scene.weld_parked: false "
+                                       "in the setup file to command it")
+        keep = [i for i, n in enumerate(names) if n not in self.welded]
+        return ([names[i] for i in keep], [positions[i] for i in keep], [forces[i] for i in keep],
+                None if velocities is None else [v[i] for i in keep])
+
     def gravity_torques(self, names, positions) -> np.ndarray:
         """N m (or N) the named joints need to hold the robot still against gravity with those
-        joints at ``positions`` and every other joint where it is (PyBullet's inverse dynamics)."""
+        joints at ``positions`` and every other joint where it is (PyBullet's inverse dynamics).
+        A welded joint's (``welded``) is the torque that would hold it where it is welded."""
+        if self.welded and not self.welded.keys().isdisjoint(names):
+            return self._gravity_torques_welded(list(names), list(positions))
         idx = {n: i for i, n in enumerate(self.movable_joints)}
         q = [s[0] for s in self.client.getJointStates(self.robot, self._indices(self.movable_joints))]
         for n, v in zip(names, positions):
@@ -706,6 +801,33 @@ class World:
         zero = [0.0] * len(q)
         tau = self.client.calculateInverseDynamics(self.robot, q, zero, zero)
         return np.array([tau[idx[n]] for n in names])
+
+    def _gravity_torques_welded(self, names: list, positions: list) -> np.ndarray:
+        # A welded joint has no degree of freedom to ask PyBullet about: its torque comes from a
+        # copy of the robot without the welds, in a client of its own (made on first use), at
+        # the pose here.  With the base fixed, the torque at a joint depends on the links below
+        # it alone: the welded arm's and head's do not depend on where the other arm is.
+        if self._unwelded is None:
+            client = bullet.connect(False)
+            pos, quat = tf.to_pos_quat(self.T_world_base)
+            client.setAdditionalSearchPath(str(self.robot_config.mesh_search_path()))
+            body = client.loadURDF(self._unwelded_urdf, pos.tolist(), quat.tolist(), useFixedBase=True,
+                                   flags=pb.URDF_USE_INERTIA_FROM_FILE)
+            infos = [client.getJointInfo(body, j) for j in range(client.getNumJoints(body))]
+            client.setGravity(0, 0, -9.81)
+            order = {i[1].decode(): k for k, i in enumerate(i for i in infos if i[2] != pb.JOINT_FIXED)}
+            self._unwelded = (client, body, order)
+        client, body, order = self._unwelded
+        q = [0.0] * len(order)
+        here = dict(zip(self.movable_joints, (s[0] for s in self.client.getJointStates(
+            self.robot, self._indices(self.movable_joints)))))
+        for n, k in order.items():
+            q[k] = here.get(n, self.welded.get(n, 0.0))
+        for n, v in zip(names, positions):
+            q[order[n]] = float(v)
+        zero = [0.0] * len(q)
+        tau = client.calculateInverseDynamics(body, q, zero, zero)
+        return np.array([tau[order[n]] for n in names])
 
     def _indices(self, names) -> list[int]:
         """The joint indices of ``names``, looked up once per tuple of names (the physics loop
@@ -718,9 +840,15 @@ class World:
         return idx
 
     def joint_states(self, names) -> tuple[np.ndarray, np.ndarray]:
-        """Positions and velocities of the named joints."""
+        """Positions and velocities of the named joints (a welded one's, ``welded``: where it is
+        welded, and 0)."""
         states = self.client.getJointStates(self.robot, self._indices(names))
-        return np.array([s[0] for s in states]), np.array([s[1] for s in states])
+        q, v = np.array([s[0] for s in states]), np.array([s[1] for s in states])
+        if self.welded and not self.welded.keys().isdisjoint(names):
+            for i, n in enumerate(names):
+                if n in self.welded:
+                    q[i], v[i] = self.welded[n], 0.0
+        return q, v
 
     def link_pose(self, link: str) -> np.ndarray:
         """``T_base_link`` of a robot link (4x4, m); a link folded into another
@@ -986,6 +1114,12 @@ class World:
 
     def close(self):
         """Disconnect the physics client."""
+        if getattr(self, "_unwelded", None) is not None:       # (``__del__`` after a failed ``__init__``)
+            try:
+                self._unwelded[0].disconnect()
+            except pb.error:
+                pass
+            self._unwelded = None
         if getattr(self, "client", None) is not None:
             try:
                 self.client.disconnect()
