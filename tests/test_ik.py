@@ -42,3 +42,32 @@ def test_ik_fk_round_trip_over_the_workspace(kin):
 def test_unreachable_pose_is_reported(kin):
     r = kin.ik(top_down_pose(np.array([2.0, -0.2, 0.0]), 0.0))
     assert not r.success and r.position_error > 0.5
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_the_batched_tcp_positions_are_pybullets(robot_config, side):
+    """``tcp_positions`` of 300 random poses within the limits against ``tcp_position`` of each."""
+    k = Kinematics(robot_config, side)
+    try:
+        Q = np.random.default_rng(1).uniform(k.arm.lower, k.arm.upper, (300, 7))
+        P = k.tcp_positions(Q)
+        assert P.shape == (300, 3)
+        np.testing.assert_allclose(P, [k.tcp_position(q) for q in Q], rtol=0, atol=1e-7)
+        np.testing.assert_allclose(k.tcp_positions(Q[3]), [k.tcp_position(Q[3])], rtol=0, atol=1e-7)
+    finally:
+        k.close()
+
+
+def test_a_setpoint_at_a_threshold_of_the_workspace_is_checked_with_pybullets_fk(kin):
+    """Where the batched FK puts a TCP next to a face of the box, the check uses PyBullet's
+    position, bit for bit, so that it decides as PyBullet's FK would."""
+    from twin.config import Workspace
+    from twin.drivers.base import FK_AGREEMENT, setpoint_tcp_positions
+
+    Q = np.array(kin.arm.neutral) + np.linspace(0.0, 0.3, 20)[:, None]
+    exact = np.array([kin.tcp_position(q) for q in Q])
+    ws = Workspace(min=(exact[7, 0], -2.0, -2.0), max=(2.0, 2.0, 2.0))    # a face through setpoint 7's TCP
+    P = setpoint_tcp_positions(kin, Q, ws)
+    assert np.array_equal(P[[0, 7]], exact[[0, 7]])              # the start, and the one on the face
+    far = [i for i in range(20) if i not in (0, 7) and np.all(np.abs(exact[i] - exact[7, 0]) > FK_AGREEMENT)]
+    np.testing.assert_allclose(P[far], exact[far], rtol=0, atol=1e-7)

@@ -41,6 +41,17 @@ LOCAL_REACH = (0.02, 5.0)
 LOCAL_ROUNDS = 10
 
 
+def _joint_motion(axis: np.ndarray, q: np.ndarray, prismatic: bool) -> np.ndarray:
+    """(N, 4, 4): a joint's motion by each of ``q`` (N, rad or m) along its unit ``axis``."""
+    M = np.broadcast_to(np.eye(4), (len(q), 4, 4)).copy()
+    if prismatic:
+        M[:, :3, 3] = q[:, None] * axis
+        return M
+    K = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    M[:, :3, :3] += np.sin(q)[:, None, None] * K + (1.0 - np.cos(q))[:, None, None] * (K @ K)   # Rodrigues
+    return M
+
+
 class Kinematics:
     """FK / IK for ``arm`` of the robot described by ``robot``.
 
@@ -123,6 +134,48 @@ class Kinematics:
         # ``fk(q)[:3, 3]`` without the orientation (the same numbers).
         self._set(q)
         return np.array(self.client.getLinkState(self.body, self.tcp, computeForwardKinematics=True)[4], dtype=float)
+
+    def tcp_positions(self, Q) -> np.ndarray:
+        """TCP positions (N, 3, m, base frame) for N rows of arm joint positions (N, 7, rad):
+        ``tcp_position`` of each row at once, composed from the URDF's joint origins and axes
+        (the same to about 1e-15 m), for a trajectory's workspace check."""
+        Q = np.asarray(Q, dtype=float).reshape(-1, len(self.arm.joints))
+        T = np.broadcast_to(np.eye(4), (len(Q), 4, 4))
+        for T_origin, axis, k, prismatic in self._tcp_chain:
+            T = T @ T_origin
+            if k is not None:
+                T = T @ _joint_motion(axis, Q[:, k], prismatic)
+        return T[:, :3, 3].copy()
+
+    @functools.cached_property
+    def _tcp_chain(self) -> list[tuple[np.ndarray, np.ndarray, int | None, bool]]:
+        """The joints from the URDF's root to the TCP link: (origin, unit axis, index in the
+        arm's joints or None, prismatic).  A movable joint of the chain that is not the arm's
+        (none on Baxter) is folded into its origin where this copy holds it."""
+        import xml.etree.ElementTree as ET
+
+        root = ET.parse(str(self.robot_config.urdf_file())).getroot()
+        by_child = {j.find("child").get("link"): j for j in root.findall("joint")}
+        chain, link = [], self.arm.tcp_link
+        while link in by_child:
+            chain.append(by_child[link])
+            link = by_child[link].find("parent").get("link")
+        out = []
+        for j in reversed(chain):
+            o, a = j.find("origin"), j.find("axis")
+            xyz = [float(v) for v in (o.get("xyz", "0 0 0") if o is not None else "0 0 0").split()]
+            rpy = [float(v) for v in (o.get("rpy", "0 0 0") if o is not None else "0 0 0").split()]
+            axis = np.array([float(v) for v in (a.get("xyz") if a is not None else "1 0 0").split()])
+            axis = axis / np.linalg.norm(axis)
+            name, kind, T_origin = j.get("name"), j.get("type"), tf.from_xyz_rpy(xyz, rpy)
+            if kind == "fixed":
+                out.append((T_origin, axis, None, False))
+            elif name in self.arm.joints:
+                out.append((T_origin, axis, self.arm.joints.index(name), kind == "prismatic"))
+            else:
+                q = self.client.getJointState(self.body, self.joint_index[name])[0]
+                out.append((T_origin @ _joint_motion(axis, np.array([q]), kind == "prismatic")[0], axis, None, False))
+        return out
 
     @bullet.errors_as(KinematicsError)
     def ik(self, T_base_tcp: np.ndarray, rest: np.ndarray | None = None, seed: np.ndarray | None = None,

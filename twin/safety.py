@@ -38,6 +38,9 @@ class WorkspacePath:
         start: TCP position (3, m, base frame) where the arm is now.
     """
 
+    #: m the way back may dip below its floor (rounding)
+    FLOOR_SLACK = 1e-6
+
     def __init__(self, workspace: "Workspace", start):
         self.workspace = workspace
         self.start = np.asarray(start, dtype=float).reshape(3)
@@ -59,7 +62,7 @@ class WorkspacePath:
             return
         if self.inside:
             raise SafetyError(f"TCP {np.round(p, 3).tolist()} m at {where} would leave the workspace {self._box()}")
-        if p[2] < self.floor - 1e-6:
+        if p[2] < self.floor - self.FLOOR_SLACK:
             raise SafetyError(f"the arm starts outside the workspace {self._box()} (TCP "
                               f"{np.round(self.start, 3).tolist()} m); on the way back the TCP may not go below "
                               f"z = {self.floor:.3f} m, but at {where} it would be at {np.round(p, 3).tolist()} m")

@@ -29,6 +29,27 @@ START_TOLERANCE = 0.05
 #: then the driver keeps commanding it (Baxter's driver, the twin's with an arm model alike).
 SETTLE_TOLERANCE = 0.01
 
+#: m: the batched forward kinematics (``Kinematics.tcp_positions``) agrees with PyBullet's own
+#: (``tcp_position``) to far better than this (about 6e-8 m on Baxter).  A setpoint whose TCP it
+#: puts this near a face of the workspace, or the height the way back into it may not go below,
+#: is checked with PyBullet's, so that every decision is the one PyBullet's FK would make.
+FK_AGREEMENT = 1e-6
+
+
+def setpoint_tcp_positions(kin, positions, workspace: safety.Workspace) -> np.ndarray:
+    """The TCP positions (N, 3, m) of a trajectory's setpoints ``positions`` (N, 7, rad) for its
+    workspace check: ``kin.tcp_positions`` at once, PyBullet's ``kin.tcp_position`` for the first
+    (the path's start) and for any within ``FK_AGREEMENT`` of a threshold the check compares with."""
+    Q = np.asarray(positions, dtype=float)
+    P = kin.tcp_positions(Q)
+    P[0] = kin.tcp_position(Q[0])
+    lo, hi = np.asarray(workspace.min, dtype=float), np.asarray(workspace.max, dtype=float)
+    near = (np.abs(P - lo) < FK_AGREEMENT).any(axis=1) | (np.abs(P - hi) < FK_AGREEMENT).any(axis=1)
+    near |= np.abs(P[:, 2] - (P[0, 2] - safety.WorkspacePath.FLOOR_SLACK)) < FK_AGREEMENT   # the way back's floor
+    for i in np.flatnonzero(near):
+        P[i] = kin.tcp_position(Q[i])
+    return P
+
 
 class DriverError(RuntimeError):
     """The robot could not do what was asked (not connected, fault, timeout)."""
@@ -197,8 +218,7 @@ class Driver(abc.ABC):
                                                   dt=trajectory.dt, speed_scale=self.speed_scale)
         path = None
         if kin is not None:
-            for i, sp in enumerate(checked):
-                p = kin.tcp_position(sp.positions)
+            for i, p in enumerate(setpoint_tcp_positions(kin, [sp.positions for sp in checked], self.workspace)):
                 if path is None:      # the first setpoint: where the arm is (START_TOLERANCE)
                     path = safety.WorkspacePath(self.workspace, p)
                 path.check(p, f"setpoint {i} of {count}")
