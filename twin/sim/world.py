@@ -525,13 +525,13 @@ class World:
                     f"it cannot go to {float(q):.4f}; set scene.weld_parked: false in the setup file to "
                     "command it")
 
-    def load_robot_into(self, client) -> int:
-        """Load this world's robot (``robot_urdf``, at ``T_world_base``, as the world loads it)
-        into ``client``; returns its body id.  Also for a copy of it elsewhere (a test compares
-        ``twin.sim.picture``'s shapes with one): the same links, shapes and frames."""
+    def load_robot_into(self, client, urdf: str | None = None) -> int:
+        """Load this world's robot (``robot_urdf``, or ``urdf``, at ``T_world_base``, as the world
+        loads it) into ``client``; returns its body id.  Also for a copy of it elsewhere (a test
+        compares ``twin.sim.picture``'s shapes with one): the same links, shapes and frames."""
         client.setAdditionalSearchPath(str(self.robot_config.mesh_search_path()))
         pos, quat = tf.to_pos_quat(self.T_world_base)
-        return client.loadURDF(self.robot_urdf, pos.tolist(), quat.tolist(), useFixedBase=True,
+        return client.loadURDF(urdf or self.robot_urdf, pos.tolist(), quat.tolist(), useFixedBase=True,
                                flags=pb.URDF_USE_INERTIA_FROM_FILE)
 
     def _links_kept(self, root: ET.Element) -> set[str]:
@@ -809,10 +809,7 @@ class World:
         # it alone: the welded arm's and head's do not depend on where the other arm is.
         if self._unwelded is None:
             client = bullet.connect(False)
-            pos, quat = tf.to_pos_quat(self.T_world_base)
-            client.setAdditionalSearchPath(str(self.robot_config.mesh_search_path()))
-            body = client.loadURDF(self._unwelded_urdf, pos.tolist(), quat.tolist(), useFixedBase=True,
-                                   flags=pb.URDF_USE_INERTIA_FROM_FILE)
+            body = self.load_robot_into(client, self._unwelded_urdf)
             infos = [client.getJointInfo(body, j) for j in range(client.getNumJoints(body))]
             client.setGravity(0, 0, -9.81)
             order = {i[1].decode(): k for k, i in enumerate(i for i in infos if i[2] != pb.JOINT_FIXED)}
