@@ -37,6 +37,9 @@ scene:                       # overrides of twin.sim.world.SceneConfig (table, o
                               # guard reads a contact force, not a rigid-contact spike
   freeze_parked: true         # the other arm and the head stand exactly still until commanded (no motors
                               # in the solver: faster); false: their motors hold them, sagging a little
+  weld_parked: true           # in the trial's twin, which commands the grasping arm alone, they are fixed
+                              # joints instead (fewer in the solver: faster still); a command to move them
+                              # is refused; false: frozen (or held) as above
   merge_fixed_links: true     # the robot's fixed-joint links folded into their parents, same masses and
                               # shapes (a faster physics step); false: Baxter's URDF link by link
   robotless_picture: true     # frames the robot cannot change (none of it in view, no shadow of it seen)

@@ -71,3 +71,4 @@ def test_a_setpoint_at_a_threshold_of_the_workspace_is_checked_with_pybullets_fk
     assert np.array_equal(P[[0, 7]], exact[[0, 7]])              # the start, and the one on the face
     far = [i for i in range(20) if i not in (0, 7) and np.all(np.abs(exact[i] - exact[7, 0]) > FK_AGREEMENT)]
     np.testing.assert_allclose(P[far], exact[far], rtol=0, atol=1e-7)
+    assert setpoint_tcp_positions(kin, [], ws).shape == (0, 3)       # every setpoint refused: none

@@ -40,6 +40,8 @@ def setpoint_tcp_positions(kin, positions, workspace: safety.Workspace) -> np.nd
     """The TCP positions (N, 3, m) of a trajectory's setpoints ``positions`` (N, 7, rad) for its
     workspace check: ``kin.tcp_positions`` at once, PyBullet's ``kin.tcp_position`` for the first
     (the path's start) and for any within ``FK_AGREEMENT`` of a threshold the check compares with."""
+    if not len(positions):             # every setpoint refused (``check_setpoints``): none to place
+        return np.zeros((0, 3))
     Q = np.asarray(positions, dtype=float)
     P = kin.tcp_positions(Q)
     P[0] = kin.tcp_position(Q[0])
