@@ -59,16 +59,24 @@ def test_the_batched_tcp_positions_are_pybullets(robot_config, side):
 
 
 def test_a_setpoint_at_a_threshold_of_the_workspace_is_checked_with_pybullets_fk(kin):
-    """Where the batched FK puts a TCP next to a face of the box, the check uses PyBullet's
-    position, bit for bit, so that it decides as PyBullet's FK would."""
+    """Where the batched FK puts a TCP next to a threshold the workspace check compares with (a
+    face of the box, or the height the way back into it may not go below), the check uses
+    PyBullet's position, bit for bit, so that it decides as PyBullet's FK would."""
     from twin.config import Workspace
-    from twin.drivers.base import FK_AGREEMENT, setpoint_tcp_positions
+    from twin.drivers.base import setpoint_tcp_positions
+    from twin.safety import WorkspacePath
 
     Q = np.array(kin.arm.neutral) + np.linspace(0.0, 0.3, 20)[:, None]
     exact = np.array([kin.tcp_position(q) for q in Q])
-    ws = Workspace(min=(exact[7, 0], -2.0, -2.0), max=(2.0, 2.0, 2.0))    # a face through setpoint 7's TCP
-    P = setpoint_tcp_positions(kin, Q, ws)
-    assert np.array_equal(P[[0, 7]], exact[[0, 7]])              # the start, and the one on the face
-    far = [i for i in range(20) if i not in (0, 7) and np.all(np.abs(exact[i] - exact[7, 0]) > FK_AGREEMENT)]
-    np.testing.assert_allclose(P[far], exact[far], rtol=0, atol=1e-7)
-    assert setpoint_tcp_positions(kin, [], ws).shape == (0, 3)       # every setpoint refused: none
+    big = 2.0
+    for ws, on in ((Workspace(min=(exact[7, 0], -big, -big), max=(big, big, big)), 7),       # a min face
+                   (Workspace(min=(-big, -big, -big), max=(big, exact[5, 1], big)), 5),       # a max face
+                   # the start outside the box (x), above its floor: the way back's floor is the
+                   # box's, less the slack; setpoint 9 half a micrometre above it (out of reach of
+                   # the face's own margin)
+                   (Workspace(min=(exact[0, 0] + 0.5, -big, exact[9, 2] + 0.5e-6 + WorkspacePath.FLOOR_SLACK),
+                              max=(big, big, big)), 9)):
+        P = setpoint_tcp_positions(kin, Q, ws)
+        assert np.array_equal(P[[0, on]], exact[[0, on]])          # the start, and the one at the threshold
+        np.testing.assert_allclose(P, exact, rtol=0, atol=1e-7)
+    assert setpoint_tcp_positions(kin, [], ws).shape == (0, 3)     # every setpoint refused: none

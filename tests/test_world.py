@@ -251,8 +251,7 @@ def test_a_one_arm_twin_welds_the_parked_arm_gripper_and_head_where_they_are_par
         assert set(frozen.movable_joints) - set(w.movable_joints) == set(w.welded)
         assert not set(w.welded) & set(w.movable_joints)
         assert w.link_index == frozen.link_index and w.joint_index == frozen.joint_index
-        q, v = w.joint_states(welded_names)
-        assert np.array_equal(q, frozen.joint_states(welded_names)[0]) and not np.any(v)
+        assert np.array_equal(w.joint_states(welded_names)[0], frozen.joint_states(welded_names)[0])
         for link in ("left_gripper", "l_gripper_r_finger_tip", "head", "left_upper_forearm"):
             np.testing.assert_allclose(w.link_pose(link), frozen.link_pose(link), atol=1e-12)
         np.testing.assert_allclose(w.joint_efforts(welded_names), frozen.joint_efforts(welded_names), atol=1e-9)
@@ -282,8 +281,10 @@ def test_a_welded_joint_held_or_put_where_it_is_stays_anything_else_is_refused(s
         with w.scratch():                       # a trial pose elsewhere: refused there too
             with pytest.raises(WeldedJointError, match="'head_pan' is welded"):
                 w.reset_joints(["head_pan"], [0.3])
+        before = {link: w.link_pose(link) for link in ("left_gripper", "l_gripper_l_finger_tip", "head")}
         w.step(20)
-        assert w.joint_states(parked.joints)[0] == pytest.approx(q, abs=0)
+        for link, T in before.items():                                       # nothing of it moved
+            assert np.array_equal(w.link_pose(link), T), link
 
 
 def test_the_grasping_arm_moves_beside_a_welded_arm_as_beside_a_frozen_one(setup_config):
@@ -309,9 +310,12 @@ def test_the_sim_driver_refuses_to_move_a_welded_arm_naming_the_setting(setup_co
     with _welded_world(setup_config) as w, create_driver(setup_config, world=w) as d:
         q = d.joint_positions("left")
         assert q == pytest.approx([w.welded[n] for n in setup_config.robot.arm("left").joints], abs=2e-3)  # joint noise
-        step = plan_joint_motion(setup_config.robot.arm("left"), q, setup_config.robot.arm("left").neutral)
-        with pytest.raises(DriverError, match="left arm is welded .*scene.weld_parked: false"):
-            d.execute_trajectory("left", step)
+        left = setup_config.robot.arm("left")
+        nudge = q.copy()
+        nudge[left.joints.index("left_e1")] += 0.1           # stays outside the workspace, as parked
+        for goal in (left.neutral, nudge):                   # refused as welded, not by the checks
+            with pytest.raises(DriverError, match="left arm is welded .*scene.weld_parked: false"):
+                d.execute_trajectory("left", plan_joint_motion(left, q, goal))
         with pytest.raises(DriverError, match="left arm is welded"):
             d.gripper_close("left")
         d.stop()                                            # holding both where they are: fine
@@ -320,9 +324,16 @@ def test_the_sim_driver_refuses_to_move_a_welded_arm_naming_the_setting(setup_co
 def test_the_preview_checks_the_same_pairs_on_a_welded_twin(setup_config):
     from twin.sim.preview import TwinPreview
 
+    from twin.sim.preview import PreviewError
+    from twin.trajectory import plan_joint_motion
+
+    left = setup_config.robot.arm("left")
     with World(setup_config.robot, setup_config.scene) as frozen, _welded_world(setup_config) as w:
         a, b = TwinPreview(frozen), TwinPreview(w)
         assert a._arms["right"].self_queries == b._arms["right"].self_queries
+        swing = plan_joint_motion(left, np.array(left.parked), left.neutral)
+        with pytest.raises(PreviewError, match="left arm is welded"):      # not passed unchecked
+            b.check("left", swing)
 
 
 def test_weld_parked_must_be_true_or_false():

@@ -42,7 +42,8 @@ LOCAL_ROUNDS = 10
 
 
 def _joint_motion(axis: np.ndarray, q: np.ndarray, prismatic: bool) -> np.ndarray:
-    """(N, 4, 4): a joint's motion by each of ``q`` (N, rad or m) along its unit ``axis``."""
+    """(N, 4, 4): a joint's motion by each of ``q`` (N, rad or m): a turn about the unit ``axis``
+    or a slide of ``q`` times ``axis``."""
     M = np.broadcast_to(np.eye(4), (len(q), 4, 4)).copy()
     if prismatic:
         M[:, :3, 3] = q[:, None] * axis
@@ -138,7 +139,8 @@ class Kinematics:
     def tcp_positions(self, Q) -> np.ndarray:
         """TCP positions (N, 3, m, base frame) for N rows of arm joint positions (N, 7, rad):
         ``tcp_position`` of each row at once, composed from the URDF's joint origins and axes
-        (the same to about 1e-15 m), for a trajectory's workspace check."""
+        (the same to about 6e-8 m: PyBullet's link frames carry single-precision rounding), for
+        a trajectory's workspace check (``twin.drivers.base.setpoint_tcp_positions``)."""
         Q = np.asarray(Q, dtype=float).reshape(-1, len(self.arm.joints))
         T = np.broadcast_to(np.eye(4), (len(Q), 4, 4))
         for T_origin, axis, k, prismatic in self._tcp_chain:
@@ -149,8 +151,8 @@ class Kinematics:
 
     @functools.cached_property
     def _tcp_chain(self) -> list[tuple[np.ndarray, np.ndarray, int | None, bool]]:
-        """The joints from the URDF's root to the TCP link: (origin, unit axis, index in the
-        arm's joints or None, prismatic).  A movable joint of the chain that is not the arm's
+        """The joints from the URDF's root to the TCP link: (origin, axis, index in the arm's
+        joints or None, prismatic).  A movable joint of the chain that is not the arm's
         (none on Baxter) is folded into its origin where this copy holds it."""
         import xml.etree.ElementTree as ET
 
@@ -166,8 +168,9 @@ class Kinematics:
             xyz = [float(v) for v in (o.get("xyz", "0 0 0") if o is not None else "0 0 0").split()]
             rpy = [float(v) for v in (o.get("rpy", "0 0 0") if o is not None else "0 0 0").split()]
             axis = np.array([float(v) for v in (a.get("xyz") if a is not None else "1 0 0").split()])
-            axis = axis / np.linalg.norm(axis)
             name, kind, T_origin = j.get("name"), j.get("type"), tf.from_xyz_rpy(xyz, rpy)
+            if kind in ("revolute", "continuous"):      # PyBullet turns about the unit axis; a
+                axis = axis / np.linalg.norm(axis)      # prismatic joint slides by q times the axis
             if kind == "fixed":
                 out.append((T_origin, axis, None, False))
             elif name in self.arm.joints:

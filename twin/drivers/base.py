@@ -47,7 +47,8 @@ def setpoint_tcp_positions(kin, positions, workspace: safety.Workspace) -> np.nd
     P[0] = kin.tcp_position(Q[0])
     lo, hi = np.asarray(workspace.min, dtype=float), np.asarray(workspace.max, dtype=float)
     near = (np.abs(P - lo) < FK_AGREEMENT).any(axis=1) | (np.abs(P - hi) < FK_AGREEMENT).any(axis=1)
-    near |= np.abs(P[:, 2] - (P[0, 2] - safety.WorkspacePath.FLOOR_SLACK)) < FK_AGREEMENT   # the way back's floor
+    floor = safety.WorkspacePath(workspace, P[0]).floor - safety.WorkspacePath.FLOOR_SLACK   # the way back's
+    near |= np.abs(P[:, 2] - floor) < FK_AGREEMENT
     for i in np.flatnonzero(near):
         P[i] = kin.tcp_position(Q[i])
     return P

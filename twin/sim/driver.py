@@ -20,6 +20,7 @@ from twin.fidelity import Fidelity, ForceGuard, GuardSettings, Sag, TouchWrench,
 from twin.ik import Kinematics
 from twin.outcomes import Contact
 from twin.sim.world import World
+from twin.trajectory import JointTrajectory
 
 
 def camera_for_setup(setup: SetupConfig, world: World, *, noise: bool | None = None,
@@ -229,9 +230,16 @@ class SimBaxter(Driver):
                                f"e-stop pressed after {sent} setpoints: the arm is held where it was",
                                peak_force=peak)
 
+    def execute_trajectory(self, arm: str, trajectory: JointTrajectory, *,
+                           stop_force: float | None = None) -> ExecutionResult:
+        """``Driver.execute_trajectory``; an arm welded where it is parked (``World.welded``) is
+        refused first, before the checks, whose refusals (the parked arm is outside the
+        workspace) would not say why."""
+        self._refuse_welded(arm)
+        return super().execute_trajectory(arm, trajectory, stop_force=stop_force)
+
     def _stream(self, arm, setpoints, dt, stop_force=None, rebias_at=0) -> ExecutionResult:
         self._refuse_when_estopped()
-        self._refuse_welded(arm)
         if arm in self._sensors:
             return self._stream_read(arm, setpoints, dt, stop_force, rebias_at)
         n_sub = max(int(round(dt / self.world.scene.time_step)), 1)

@@ -15,6 +15,10 @@ the URDF's 49.7 N m with every joint at 0.3 rad).
 Links named in ``keep`` stay links of their own (a frame the code reads, a contact surface it
 tells apart), as do the links below a movable joint.  ``MergedURDF.frames`` says, for each folded
 link, the link that now carries it and its pose there.
+
+``weld_joints`` writes the same robot with some movable joints made fixed where they stand (the
+trial's parked arm and head, ``twin.sim.world.World.welded``): the same links, in the same
+order, at the same frames, and fewer degrees of freedom for the solver.
 """
 from __future__ import annotations
 
@@ -79,7 +83,7 @@ def _set_origin(el, T: np.ndarray) -> None:
         rpy = Rotation.from_matrix(T[:3, :3]).as_euler("xyz")
     xyz = T[:3, 3]
     if not np.allclose(tf.from_xyz_rpy(xyz, rpy)[:3, :3], T[:3, :3], atol=1e-9):
-        raise ValueError(f"merge_fixed_links: a composed origin has no roll-pitch-yaw: {T[:3, :3]}")
+        raise ValueError(f"a composed joint origin has no roll-pitch-yaw: {T[:3, :3]}")
     o.set("xyz", " ".join(repr(float(v)) for v in xyz))
     o.set("rpy", " ".join(repr(float(v)) for v in rpy))
 
@@ -270,12 +274,11 @@ def weld_joints(source: str | Path, positions: dict[str, float], out_dir: str | 
             raise ValueError(f"{source}: weld_joints: joint {name!r} is {kind}, not revolute, continuous or prismatic")
         a = j.find("axis")
         axis = np.array([float(v) for v in (a.get("xyz") if a is not None else "1 0 0").split()])
-        axis = axis / np.linalg.norm(axis)
         motion = np.eye(4)
-        if kind == "prismatic":
+        if kind == "prismatic":                 # as PyBullet slides it: q times the axis
             motion[:3, 3] = axis * q
-        else:
-            motion[:3, :3] = Rotation.from_rotvec(axis * q).as_matrix()
+        else:                                   # and turns it: about the unit axis
+            motion[:3, :3] = Rotation.from_rotvec(axis / np.linalg.norm(axis) * q).as_matrix()
         _set_origin(j, _origin(j) @ motion)
         j.set("type", "fixed")
         for tag in ("axis", "limit", "dynamics", "mimic", "safety_controller", "calibration"):

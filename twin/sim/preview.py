@@ -252,6 +252,9 @@ class TwinPreview:
         cfg = w.robot_config.arm(arm)
         if tuple(trajectory.names) != tuple(cfg.joints):
             raise PreviewError(f"trajectory joints {trajectory.names} do not match the {arm} arm")
+        if not w.welded.keys().isdisjoint(cfg.joints):
+            raise PreviewError(f"twin preview: the {arm} arm is welded where it is parked in this twin "
+                               "(scene.weld_parked): it cannot run a trajectory")
         links = self._arms[cfg.side]
         T_base_world = np.linalg.inv(w.T_world_base)
         n = len(trajectory.positions)
