@@ -85,3 +85,38 @@ def test_noise_edges_quantisation_seed_and_switch():
     assert np.allclose(a[a > 0] / 0.001, np.round(a[a > 0] / 0.001), atol=1e-3)
     off = DepthNoiseModel(dataclasses.replace(model.params, enabled=False)).apply(depth, np.random.default_rng(1))
     assert np.array_equal(off, depth)
+
+
+def test_a_hull_out_of_view_draws_no_pixel(setup_config):
+    """``hull_out_of_view`` against TinyRenderer: boxes placed around the camera, many across
+    its plane (partly behind the lens), are drawn alone; every one the test calls out of view
+    puts no pixel in the frame, and the test calls some of those across the plane out."""
+    from scipy.spatial.transform import Rotation
+
+    from twin import bullet
+    from twin.sim.camera import hull_out_of_view, projection_matrix, view_matrix
+
+    intr, _ = setup_config.intrinsics()
+    c = bullet.connect(False)
+    try:
+        half = np.array([0.06, 0.03, 0.04])
+        body = c.createMultiBody(0, -1, c.createVisualShape(pb.GEOM_BOX, halfExtents=half.tolist()))
+        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half
+        rng = np.random.default_rng(4)
+        out_across, drawn = 0, 0
+        for _ in range(60):
+            T = tf.make(Rotation.from_rotvec(rng.normal(0, 1.0, 3)).as_matrix(),
+                        [rng.uniform(-0.5, 0.5), rng.uniform(-0.4, 0.4), rng.uniform(-0.1, 0.4)])
+            pos, quat = tf.to_pos_quat(T)                 # the camera at the world's origin
+            c.resetBasePositionAndOrientation(body, pos.tolist(), quat.tolist())
+            seg = np.asarray(c.getCameraImage(intr.width, intr.height, viewMatrix=view_matrix(np.eye(4)),
+                                              projectionMatrix=projection_matrix(intr), shadow=0,
+                                              renderer=pb.ER_TINY_RENDERER)[4])
+            pts = tf.apply(T, corners)
+            if hull_out_of_view(pts, intr, 4.0):
+                assert not np.any(seg == body), f"called out of view, yet drawn: box at {np.round(pos, 3)}"
+                out_across += bool(pts[:, 2].min() < intr.depth_min < pts[:, 2].max())
+            drawn += bool(np.any(seg == body))
+        assert out_across >= 3 and drawn >= 5
+    finally:
+        c.disconnect()

@@ -72,8 +72,8 @@ from scipy.spatial import ConvexHull
 from twin import bullet, paths
 from twin import transforms as tf
 from twin.config import Intrinsics
-from twin.sim.camera import (SimCamera, boxes_out_of_view, grown_boxes, linearise_depth, projection_matrix,
-                             view_matrix)
+from twin.sim.camera import (SimCamera, boxes_out_of_view, grown_boxes, hull_out_of_view, linearise_depth,
+                             projection_matrix, view_matrix)
 from twin.sim.world import PlacedObject, RobotlessWorld, World
 
 __all__ = ["RobotlessPicture"]
@@ -635,7 +635,10 @@ class RobotlessPicture:
             r.fixed_seen[key] = r.draws_a_pixel(camera, sorted(fixed), self._link_pose)
         if fixed and r.fixed_seen[key]:
             return "the robot's torso or pedestal is in view"
-        moving = [l for l in near if l not in fixed]
+        # a moving link whose box is near the view but whose hull is not (a shoulder beside
+        # the camera): nothing to draw
+        moving = [l for l in near if l not in fixed and not hull_out_of_view(
+            tf.apply(T_camera_world @ self._link_pose[l], r.hulls[l]), camera.intrinsics, SimCamera.HIDE_MARGIN_PX)]
         if moving and r.draws_a_pixel(camera, moving, self._link_pose):
             return "an arm or the head is in view"
         return None
