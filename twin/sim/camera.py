@@ -161,26 +161,25 @@ def boxes_out_of_view(p: np.ndarray, intr: Intrinsics, margin_px: float) -> np.n
 
 def hull_out_of_view(p: np.ndarray, intr: Intrinsics, margin_px: float) -> bool:
     """Whether a convex hull, its vertices ``p`` (n, 3, camera optical frame, m), puts no pixel
-    in the image: ``boxes_out_of_view``'s rule for a hull, whose part beyond the near plane is
-    bounded by its vertices there and by where the segments between its vertices on either
-    side cross that plane."""
-    near = intr.depth_min
-    a, b = p[p[:, 2] < near], p[p[:, 2] >= near]
-    t = ((near - a[:, None, 2]) / (b[None, :, 2] - a[:, None, 2]))[..., None]       # (n_a, n_b, 1)
-    cut = (a[:, None] + t * (b[None] - a[:, None])).reshape(-1, 3)
-    return bool(_beyond_the_image(np.concatenate([p, cut])[None], intr, margin_px)[0])
+    in the image because all of it lies beyond one image edge (``margin_px`` outside it): beyond
+    the plane through the lens and that edge, which holds its part beyond the near plane too
+    (``boxes_out_of_view``'s rule, without clipping it; a hull on both sides of every edge's
+    plane is not called out)."""
+    return bool(_beyond_the_image(p[None], intr, margin_px, ahead=np.ones((1, len(p)), bool))[0])
 
 
-def _beyond_the_image(q: np.ndarray, intr: Intrinsics, margin_px: float) -> np.ndarray:
+def _beyond_the_image(q: np.ndarray, intr: Intrinsics, margin_px: float, ahead: np.ndarray | None = None) -> np.ndarray:
     """(L,) bool: for each set of points ``q`` (L, n, 3; NaN rows ignored) bounding a convex
     shape's part beyond the near plane, whether none is beyond it, or all those that are lie
-    beyond one image edge (``margin_px`` outside it)."""
+    beyond one image edge (``margin_px`` outside it).  ``ahead`` (L, n): the points to test
+    (default: those beyond the near plane)."""
     x, y, z = q[..., 0], q[..., 1], q[..., 2]
     m = margin_px
     x_lo, x_hi = (-m - intr.cx) / intr.fx, (intr.width - 1 + m - intr.cx) / intr.fx
     y_lo, y_hi = (-m - intr.cy) / intr.fy, (intr.height - 1 + m - intr.cy) / intr.fy
     with np.errstate(invalid="ignore"):
-        ahead = z >= intr.depth_min - 1e-6             # NaN (no crossing) is not
+        if ahead is None:
+            ahead = z >= intr.depth_min - 1e-6         # NaN (no crossing) is not
         out = ~ahead.any(axis=1)
         for beyond in (x < x_lo * z, x > x_hi * z, y < y_lo * z, y > y_hi * z):
             out |= np.all(beyond | ~ahead, axis=1)
