@@ -354,4 +354,3 @@ class SimCamera:
                 depth = self.artefacts.apply(depth, intr, rng, geometry=clean)
         return RGBDFrame(rgb=rgb, depth=depth, intrinsics=intr, T_base_camera=self.T_base_camera.copy(),
                          timestamp=timestamp, segmentation=seg)
-

@@ -496,15 +496,14 @@ class World:
         if "head_pan" in self.joint_index:
             self.reset_joints(["head_pan"], [0.0])
             self.hold_joints(["head_pan"], [0.0], [10.0])
-        if self.scene.freeze_parked:
-            self.freeze_joints([n for side, arm in rc.arms.items() if side != rc.default_arm
-                                for n in arm.joints + arm.gripper.joints]
-                               + (["head_pan"] if "head_pan" in self.joint_index else []))
+        if self.scene.freeze_parked:            # (welded ones are not frozen: ``freeze_joints``)
+            self.freeze_joints(list(self._parked_pose(self.joint_index)))
 
-    def _parked_pose(self, joints: set[str]) -> dict[str, float]:
-        """What ``one_arm`` welds, where ``_load_robot`` puts it: the joints of the arm that is
-        not grasping (parked), of its gripper (open) and the head's (ahead); joint -> rad or m.
-        ``joints``: the URDF's joint names."""
+    def _parked_pose(self, joints) -> dict[str, float]:
+        """What stands still where ``_load_robot`` puts it (what ``one_arm`` welds, else what
+        ``freeze_parked`` freezes): the joints of the arm that is not grasping (parked), of its
+        gripper (open) and the head's (ahead); joint -> rad or m.  ``joints``: the URDF's joint
+        names."""
         rc, out = self.robot_config, {}
         for side, arm in rc.arms.items():
             if side != rc.default_arm:
