@@ -57,7 +57,7 @@ LAYERS = (
     ("core", ("twin", "twin.config", "twin.validation", "twin.paths", "twin.transforms", "twin.camera",
               "twin.grasp", "twin.grasp_geometry", "twin.finger_clearance", "twin.safety", "twin.watchdog",
               "twin.trajectory", "twin.outcomes", "twin.objects", "twin.fidelity", "twin.shapes", "twin.cluster")),
-    ("kinematics", ("twin.bullet", "twin.ik", "twin.selfmask")),
+    ("kinematics", ("twin.bullet", "twin.ik", "twin.hulls", "twin.selfmask")),
     ("perception & learning", ("twin.perception.*", "twin.nets.*", "twin.datasets.*")),
     ("robot", ("twin.drivers.*", "twin.ros.*")),
     ("simulation", ("twin.sim.*", "twin.datagen.*")),

@@ -131,6 +131,32 @@ def test_a_mask_is_one_render_at_its_scale_on_its_own_client(twin, setup_config,
         assert not in_view & hidden, hidden
 
 
+def test_the_links_fixed_to_the_base_are_rendered_once_per_camera_pose(twin, setup_config, monkeypatch):
+    """At the design mount with both arms at neutral, out of view, only the torso is left shown
+    (its hull reaches into the view, its pixels do not): it is rendered at the first frame and
+    then known to draw nothing from that camera pose, so the next mask is empty without a render,
+    as a render makes it; a camera moved is rendered again."""
+    w, kin, intr, exact, default = twin
+    m = RobotMask(setup_config.robot)
+    try:
+        for arm in w.robot_config.arms.values():
+            w.reset_joints(arm.joints, arm.neutral)
+        joints = dict(zip(w.movable_joints, w.joint_states(w.movable_joints)[0]))
+        T = setup_config.extrinsics().matrix
+        c = m._kinematics.client
+        real, calls = c.getCameraImage, []
+        monkeypatch.setattr(c, "getCameraImage", lambda *a, **k: (calls.append(1), real(*a, **k))[1])
+        first, second = m.render(joints, T, intr), m.render(joints, T, intr)
+        shown = {l for l, s in m._shown.items() if s}
+        assert shown and shown <= m._fixed and len(calls) == 1
+        assert not first.any() and np.array_equal(first, second) and second.shape == (intr.height, intr.width)
+        assert not default.render(joints, T, intr).any() and not robot_pixels(w, intr, T).any()
+        m.render(joints, moved(T), intr)
+        assert len(calls) == 2
+    finally:
+        m.close()
+
+
 def test_joints_are_checked(twin, setup_config):
     _, _, intr, _, default = twin
     T = setup_config.extrinsics().matrix

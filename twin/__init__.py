@@ -25,6 +25,7 @@ Core (rank 0; pure: no scene, no robot, no network, no PyBullet):
 Kinematics (rank 1; PyBullet on clients of their own, no scene: they serve the real robot too):
     bullet          PyBullet clients (quiet URDF loads); pybullet's errors turned into the callers' own
     ik              forward kinematics and iterated PyBullet IK at Cartesian waypoints
+    hulls           convex hulls of a body's links' visual shapes (a link that draws no pixel)
     selfmask        the robot's own pixels in a frame, rendered from its joints and the camera pose
 
 Perception and learning (rank 2):

@@ -24,6 +24,7 @@ import pybullet as pb
 from twin import bullet
 from twin import transforms as tf
 from twin.config import Intrinsics, RobotConfig
+from twin.hulls import link_hulls
 from twin.ik import Kinematics, KinematicsError
 
 __all__ = ["RobotMask", "link_visual_bounds", "render_intrinsics"]
@@ -205,6 +206,24 @@ class RobotMask:
         if key not in _VISUAL_BOUNDS:
             _VISUAL_BOUNDS[key] = _measure_visual_bounds(c, body, self._links)
         self._bounds = _VISUAL_BOUNDS[key]
+        shapes: dict[int, list] = {}
+        for v in c.getVisualShapeData(body):
+            shapes.setdefault(v[1], []).append(v)
+        self._hulls = link_hulls(key, shapes)
+        # the links on no movable joint (the pedestal, the torso): still in the camera's view
+        # wherever the camera is fixed to the base
+        parent = {j: c.getJointInfo(body, j)[16] for j in range(c.getNumJoints(body))}
+        moved = {j for j in parent if c.getJointInfo(body, j)[2] != pb.JOINT_FIXED}
+
+        def fixed(link: int) -> bool:
+            while link != -1:
+                if link in moved:
+                    return False
+                link = parent[link]
+            return True
+
+        self._fixed = frozenset(l for l in self._links if fixed(l))
+        self._fixed_drawn: dict[tuple, bool] = {}     # (camera, render, links) -> they drew a pixel
         self._shown = dict.fromkeys(self._links, True)
 
     @bullet.errors_as(KinematicsError)
@@ -254,12 +273,21 @@ class RobotMask:
         self.set_joints(joints)
         small = render_intrinsics(intrinsics, self.scale)
         near, far = self.near(intrinsics), intrinsics.depth_max
-        self._cull(T, small, near, far)
+        shown = self._cull(T, small, near, far)
+        # Links fixed to the base alone left in view draw the same pixels whatever the joints:
+        # rendered once per camera pose, and not again where they drew none.
+        key = (T.tobytes(), small, near, far, shown) if shown <= self._fixed else None
+        if key is not None and self._fixed_drawn.get(key) is False:
+            return np.zeros((intrinsics.height, intrinsics.width), dtype=bool)
         c = self._kinematics.client
         _, _, _, _, seg = c.getCameraImage(
             small.width, small.height, viewMatrix=_view(T), projectionMatrix=_tiny_projection(small, near, far),
             renderer=pb.ER_TINY_RENDERER, shadow=0)
         mask = (np.asarray(seg).reshape(small.height, small.width) == self._kinematics.body).astype(np.uint8)
+        if key is not None:
+            if len(self._fixed_drawn) >= 8:                    # a few camera poses kept
+                self._fixed_drawn.pop(next(iter(self._fixed_drawn)))
+            self._fixed_drawn[key] = bool(mask.any())
         if (small.width, small.height) != (intrinsics.width, intrinsics.height):
             mask = cv2.resize(mask, (intrinsics.width, intrinsics.height), interpolation=cv2.INTER_NEAREST)
         if self._kernel is not None:
@@ -270,30 +298,36 @@ class RobotMask:
         """Near clipping distance of the render, m: ``near_clip``, default the camera's minimum depth."""
         return intrinsics.depth_min if self.near_clip is None else self.near_clip
 
-    def _cull(self, T_base_camera: np.ndarray, intr: Intrinsics, near: float, far: float) -> None:
+    def _cull(self, T_base_camera: np.ndarray, intr: Intrinsics, near: float, far: float) -> frozenset[int]:
         """Hide the links that lie wholly outside the view (TinyRenderer skips fully transparent
         shapes): the pedestal, the parked arm and the head cost most of a render's time, and a
         link right in front of the lens (nearer than ``near``) costs the most per triangle.
+        Returns the links left shown.
 
-        A link is hidden when its visual bounding box (``_measure_visual_bounds``) lies outside
-        one plane of the view frustum: conservative, it never hides a link that reaches into the
-        view."""
+        A link is hidden when its visual bounding box (``_measure_visual_bounds``) or its convex
+        hull (``twin.hulls.link_hulls``: tighter, where the box's margin reaches into the view)
+        lies outside one plane of the view frustum: conservative, it never hides a link that
+        reaches into the view."""
         kin = self._kinematics
         c, body = kin.client, kin.body
         T_camera_base = tf.inv(T_base_camera)
         # Image edges as slopes x / z and y / z of the rays through the outer pixel borders.
         x_lo, x_hi = (-0.5 - intr.cx) / intr.fx, (intr.width - 0.5 - intr.cx) / intr.fx
         y_lo, y_hi = (-0.5 - intr.cy) / intr.fy, (intr.height - 0.5 - intr.cy) / intr.fy
+
+        def outside(p: np.ndarray) -> bool:
+            x, y, z = p[:, 0], p[:, 1], p[:, 2]
+            return bool(np.all(z < near) or np.all(z > far) or np.all(x < x_lo * z) or np.all(x > x_hi * z)
+                        or np.all(y < y_lo * z) or np.all(y > y_hi * z))
+
         for link in self._links:
-            show = True
-            if link in self._bounds:
-                p = tf.apply(T_camera_base @ _link_pose(c, body, link), self._bounds[link])
-                x, y, z = p[:, 0], p[:, 1], p[:, 2]
-                show = not (np.all(z < near) or np.all(z > far) or np.all(x < x_lo * z) or np.all(x > x_hi * z)
-                            or np.all(y < y_lo * z) or np.all(y > y_hi * z))
+            T = T_camera_base @ _link_pose(c, body, link)
+            show = not ((link in self._bounds and outside(tf.apply(T, self._bounds[link])))
+                        or (link in self._hulls and outside(tf.apply(T, self._hulls[link]))))
             if show != self._shown[link]:
                 c.changeVisualShape(body, link, rgbaColor=[1.0, 1.0, 1.0, 1.0 if show else 0.0])
                 self._shown[link] = show
+        return frozenset(l for l, s in self._shown.items() if s)
 
     def close(self) -> None:
         """Disconnect the mask's physics client (idempotent)."""

@@ -27,9 +27,10 @@ change a point's shading only where its own largest value at that pixel reaches 
 threshold.  So every point of the robotless frame (the robot draws none of its pixels) is looked
 up against a conservative map of the robot's values, grown by ``SHADOW_MARGIN_PX``:
 
-- a moving link's convex hull (its meshes' vertices as PyBullet loads them, ``_link_hulls``),
-  projected into the map, is given the largest value of its vertices (the value is affine in the
-  point); a link whose hull clears every threshold in its footprint cannot shade anything;
+- a moving link's convex hull (its meshes' vertices as PyBullet loads them,
+  ``twin.hulls.link_hulls``), projected into the map, is given the largest value of its vertices
+  (the value is affine in the point); a link whose hull clears every threshold in its footprint
+  cannot shade anything;
 - the other moving links, and those that cannot move now (fixed to the base, or hanging from
   frozen joints alone: the parked arm, the head; once per light and frozen pose), are drawn
   themselves from the light, from both sides (the colour pass culls faces turned away, the
@@ -59,21 +60,17 @@ whose floor came from the layer); ``last`` says why.
 """
 from __future__ import annotations
 
-import hashlib
-import os
-import tempfile
 from collections import Counter
 from dataclasses import dataclass
-from pathlib import Path
 
 import cv2
 import numpy as np
 import pybullet as pb
-from scipy.spatial import ConvexHull
 
-from twin import bullet, paths
+from twin import bullet
 from twin import transforms as tf
 from twin.config import Intrinsics
+from twin.hulls import link_hulls, primitive_bounds
 from twin.sim.camera import (SimCamera, boxes_out_of_view, grown_boxes, hull_out_of_view, linearise_depth,
                              projection_matrix, view_matrix)
 from twin.sim.world import PlacedObject, RobotlessWorld, World
@@ -94,96 +91,6 @@ SHADOW_SLACK = 1e-3
 FAR_CLEARANCE = 0.01
 #: The mirror through the plane x = 0 (world): the back faces' view (see the module docstring).
 _MIRROR = np.diag([-1.0, 1.0, 1.0, 1.0])
-
-
-#: m: each link's hull (``_link_hulls``) is pushed out this much at every vertex.
-HULL_MARGIN = 0.005
-#: The measuring of the hulls (``_measure_hulls``, ``_primitive_bounds``): change it with them,
-#: and the hulls kept on disk are measured again.
-HULLS_VERSION = 2
-#: Each robot URDF's links' hulls (``_link_hulls``), measured once per process.
-_HULLS: dict[str, dict[int, np.ndarray]] = {}
-
-
-def _link_hulls(urdf: str, shapes: dict[int, list]) -> dict[int, np.ndarray]:
-    """Each link's convex hull (its vertices, link frame, m) holding its visual shapes
-    (``getVisualShapeData`` rows by link), pushed out by ``HULL_MARGIN`` at every vertex.  A
-    mesh's vertices are those PyBullet loads from its file, as the collision mesh of a one-link
-    URDF (PyBullet gives no visual mesh's vertices; the hulls' extents agree with the visual
-    boxes measured from renders, ``tests/test_picture.py``); a primitive's are those of
-    ``_primitive_bounds``.  Once per URDF per process, and kept on disk (the system's temporary
-    folder, by a digest of the shapes and their files) for the next process."""
-    if urdf in _HULLS:
-        return _HULLS[urdf]
-    digest = hashlib.sha256(repr((HULLS_VERSION, HULL_MARGIN, sorted((l, [(v[2], v[3], v[4], v[5], v[6]) for v in rows])
-                                                                    for l, rows in shapes.items()))).encode())
-    for rows in shapes.values():
-        for v in rows:
-            if v[2] == pb.GEOM_MESH and os.path.isfile(v[4].decode()):
-                st = os.stat(v[4].decode())
-                digest.update(f"{st.st_size}:{st.st_mtime_ns}".encode())
-    cache = paths.user_temp_dir("hulls") / f"{digest.hexdigest()[:24]}.npz"
-    if cache.is_file():
-        with np.load(cache) as z:
-            _HULLS[urdf] = {int(k): z[k] for k in z.files}
-        return _HULLS[urdf]
-    _HULLS[urdf] = hulls = _measure_hulls(shapes)
-    paths.write_whole(cache, lambda f: np.savez(f, **{str(k): v for k, v in hulls.items()}))
-    return hulls
-
-
-def _measure_hulls(shapes: dict[int, list]) -> dict[int, np.ndarray]:
-    """``_link_hulls``' hulls, measured: the meshes loaded, one URDF each, in a client of their own."""
-    c = bullet.connect(False)
-    hulls = {}
-    try:
-        with tempfile.TemporaryDirectory(prefix="twin_hulls_") as tmp:
-            for link, rows in shapes.items():
-                pts = []
-                for k, v in enumerate(rows):
-                    if v[2] != pb.GEOM_MESH:
-                        pts.append(_primitive_bounds([v]))
-                        continue
-                    # one file per shape: PyBullet keeps what it loaded by the URDF's name
-                    path = Path(tmp) / f"shape_{link}_{k}.urdf"
-                    sx, sy, sz = v[3]
-                    path.write_text(f'<robot name="shape"><link name="shape"><collision><geometry><mesh '
-                                    f'filename="{v[4].decode()}" scale="{sx} {sy} {sz}"/></geometry></collision>'
-                                    '</link></robot>')
-                    _, vertices = c.getMeshData(c.loadURDF(str(path)), -1)
-                    pts.append(tf.apply(tf.from_pos_quat(v[5], v[6]), np.asarray(vertices, dtype=float)))
-                p = np.concatenate(pts)
-                p = p[ConvexHull(p).vertices]
-                out = p - p.mean(axis=0)
-                hulls[link] = p + HULL_MARGIN * out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-12)
-    finally:
-        c.disconnect()
-    return hulls
-
-
-def _primitive_bounds(shapes) -> np.ndarray:
-    """Points (8 per shape, link frame, m) whose hull holds a link's primitive visual shapes
-    (``getVisualShapeData`` rows): each shape's box, turned and placed as the shape is.  A box's
-    dimensions are its extents, a sphere's its radius, a cylinder's and a capsule's their length
-    and radius (about the shape's z); any other shape a cube about its origin, its dimensions'
-    sum its half-side."""
-    signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=float)
-    out = []
-    for v in shapes:
-        d = [float(x) for x in v[3]]
-        if v[2] == pb.GEOM_BOX:
-            half = np.array(d[:3]) / 2
-        elif v[2] == pb.GEOM_SPHERE:
-            half = np.full(3, d[0])
-        elif v[2] == pb.GEOM_CYLINDER:
-            half = np.array([d[1], d[1], d[0] / 2])
-        elif v[2] == pb.GEOM_CAPSULE:
-            half = np.array([d[1], d[1], d[0] / 2 + d[1]])
-        else:
-            out.append(np.asarray(v[5], dtype=float) + signs * sum(d))
-            continue
-        out.append(tf.apply(tf.from_pos_quat(v[5], v[6]), signs * half))
-    return np.concatenate(out)
 
 
 def _hull_clears(pts: np.ndarray, clip_of: np.ndarray, lowest: np.ndarray) -> bool:
@@ -278,9 +185,9 @@ class _RobotCopies:
         bounds = world.visual_bounds()
         for link, rows in self.shapes.items():
             if link not in bounds and all(r[2] != pb.GEOM_MESH for r in rows):
-                bounds[link] = _primitive_bounds(rows)
+                bounds[link] = primitive_bounds(rows)
         self.boxes = grown_boxes(bounds, SimCamera.HIDE_MARGIN)  # link -> grown box (8, 3), own frame
-        self.hulls = _link_hulls(world.robot_urdf, self.shapes)
+        self.hulls = link_hulls(world.robot_urdf, self.shapes)
         joint = {j: c.getJointInfo(body, j) for j in range(c.getNumJoints(body))}
         self.chain: dict[int, tuple[str, ...]] = {}             # link -> the movable joints it hangs from
         for link in joint:
@@ -558,12 +465,12 @@ class RobotlessPicture:
 
     def _object_hull(self, name: str) -> np.ndarray:
         """The copy's object ``name``'s hull where it is now (vertices, world, m): its visual
-        shapes' (``_link_hulls``, measured once per object)."""
+        shapes' (``link_hulls``, measured once per object)."""
         c, body = self.copy.client, self.copy.objects[name].body
         if name not in self._object_hulls:
             rows = list(c.getVisualShapeData(body))
             key = "object " + repr([(v[2], v[3], v[4], v[5], v[6]) for v in rows])
-            self._object_hulls[name] = _link_hulls(key, {-1: rows})[-1]
+            self._object_hulls[name] = link_hulls(key, {-1: rows})[-1]
         # the visual shapes' frames are the URDF link's; the base's pose is its inertia's
         pos, quat = c.getBasePositionAndOrientation(body)
         inertial = c.getDynamicsInfo(body, -1)
