@@ -306,6 +306,29 @@ def test_a_frame_after_a_layouts_light_has_the_cameras_own_light(setup_config):
     np.testing.assert_array_equal(*frames)
 
 
+def test_the_lookups_kept_from_frame_to_frame_are_those_worked_out_afresh(scene):
+    """``_seen_points`` keeps each pixel's shadow-map lookup from the frames before and works out
+    again only the pixels whose depth changed: over frames whose depths change here and there,
+    and pixels that stop and start being drawn, its lookups are those of a picture that never
+    saw a frame before."""
+    w, cam = scene
+    pic, light = cam.picture, cam.light().render_kwargs()
+    clip_of = pic._light_clip(cam, light)
+    _, zbuf, _ = pic._render_copy(cam, light)
+    rng = np.random.default_rng(11)
+    for _ in range(4):
+        z = np.asarray(zbuf, dtype=np.float32).reshape(-1).copy()
+        some = rng.choice(z.size, 5000, replace=False)
+        z[some[:4000]] = np.clip(z[some[:4000]] + rng.normal(0, 1e-4, 4000).astype(np.float32), 0, 0.999)
+        z[some[4000:]] = 1.0                                    # nothing drawn there now
+        kept = pic._seen_points(cam, clip_of, z)
+        pic._rays_key = None                                    # afresh
+        fresh = pic._seen_points(cam, clip_of, z)
+        for a, b in zip(kept, fresh):
+            assert a.dtype == b.dtype and np.array_equal(a, b)
+        assert len(kept[0]) == int((z < 1.0).sum())
+
+
 def test_the_mirrored_shapes_draw_the_faces_turned_away(scene):
     """The links drawn from the light from both sides: the mirrored pass draws the pedestal
     where the direct one does (a mirror placed wrong would draw it elsewhere), its values almost

@@ -324,6 +324,7 @@ class RobotlessPicture:
         self._link_pose: dict[int, np.ndarray] = {}             # link -> T_world_link now
         self._rays_key: tuple | None = None                     # ``_seen_points``' pixel rays
         self._rays: tuple = ()
+        self._seen: tuple = ()                                  # ``_seen_points``' lookups, per pixel
         self._layer: _FloorLayer | None = None                  # ``_floor_layer``'s, for its key
         self._layer_asked: tuple | None = None                  # the key of the last frame without one
         self._object_hulls: dict[str, np.ndarray] = {}          # copy's object -> hull (link frame)
@@ -597,7 +598,10 @@ class RobotlessPicture:
 
     def _seen_points(self, camera: SimCamera, clip_of: np.ndarray, zbuf) -> tuple:
         """The frame's drawn points (z-buffer ``zbuf`` below 1): the shadow map's pixel each
-        looks up (column, row, as TinyRenderer clamps them) and its threshold there."""
+        looks up (column, row, as TinyRenderer clamps them) and its threshold there.  For one
+        camera pose and light a pixel's lookup depends on its depth alone: each pixel's is kept
+        from the frames before (``_seen``) and worked out again only where its depth changed
+        (the objects' pixels, mostly)."""
         intr = camera.intrinsics
         W, H, n, f = intr.width, intr.height, intr.depth_min, intr.depth_max
         key = (camera.T_world_camera.tobytes(), clip_of.tobytes(), intr)
@@ -608,14 +612,21 @@ class RobotlessPicture:
             M = clip_of @ camera.T_world_camera
             self._rays = (ray @ M[:, :3].T).astype(np.float32), M[:, 3].astype(np.float32)
             self._rays_key = key
+            # per pixel: the depth its lookup is for (NaN: none yet), the lookup's column, row and threshold
+            self._seen = (np.full(H * W, np.nan, np.float32), np.zeros(H * W, np.int64), np.zeros(H * W, np.int64),
+                          np.zeros(H * W, np.float32))
         zbuf = np.asarray(zbuf, dtype=np.float32).reshape(-1)
-        drawn = np.flatnonzero(zbuf < 1.0)
-        z = linearise_depth(zbuf[drawn], n, f)
-        pc = self._rays[0][drawn] * z[:, None] + self._rays[1]
+        depth, IX, IY, TH = self._seen
+        todo = np.flatnonzero((zbuf != depth) & (zbuf < 1.0))
+        z = linearise_depth(zbuf[todo], n, f)
+        pc = self._rays[0][todo] * z[:, None] + self._rays[1]
         w = pc[:, 3]
-        ix = np.clip(W / 2 * pc[:, 0] / w + W / 2, 0, W - 1).astype(np.int64)
-        iy = np.clip(H / 2 * pc[:, 1] / w + H / 2, 0, H - 1).astype(np.int64)
-        return ix, iy, SHADOW_BIAS - (pc[:, 2] + w) / 2
+        IX[todo] = np.clip(W / 2 * pc[:, 0] / w + W / 2, 0, W - 1).astype(np.int64)
+        IY[todo] = np.clip(H / 2 * pc[:, 1] / w + H / 2, 0, H - 1).astype(np.int64)
+        TH[todo] = SHADOW_BIAS - (pc[:, 2] + w) / 2
+        depth[todo] = zbuf[todo]
+        drawn = np.flatnonzero(zbuf < 1.0)
+        return IX[drawn], IY[drawn], TH[drawn]
 
     # ------------------------------------------------------------------ end
     def close(self) -> None:
