@@ -198,8 +198,6 @@ def test_the_floor_from_its_layer_is_the_floor_drawn_with_the_rest(setup_config)
                 assert why == "taken"
                 _assert_same(taken, with_robot)
                 layered.append(pic._from_layer)
-                # drawn without the floor, which is out of the copy meanwhile
-                assert (pic.copy.floor is None) == pic._from_layer
         assert pic.layered == sum(layered) and layered[:3] == [True] * 3
         assert np.any(np.isin(with_robot.segmentation, [w.floor]))
         w.remove_objects()
@@ -208,10 +206,6 @@ def test_the_floor_from_its_layer_is_the_floor_drawn_with_the_rest(setup_config)
         taken, why, with_robot = _frames(cam)
         assert why == "taken" and not pic._from_layer
         _assert_same(taken, with_robot)
-        # the floor loaded again before the object, as the world has them
-        c = pic.copy.client
-        order = [c.getBodyUniqueId(i) for i in range(c.getNumBodies())]
-        assert order.index(pic.copy.floor) < order.index(pic.copy.objects["spice_jar"].body)
     finally:
         w.close()
 

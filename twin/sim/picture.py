@@ -39,18 +39,16 @@ up against a conservative map of the robot's values, grown by ``SHADOW_MARGIN_PX
   the largest value drawn.
 
 **The floor from a layer.**  The floor (a plane 200 m across) fills every pixel of the camera's
-that the table leaves and most of the shadow map, and drawing it is about half of the copy's
-render.  It lies below everything: in the shadow map it is the nearest shape only where no other
-is, and a point above it that looks such a pixel up is lit with it as without it (its threshold
-is above the floor's own there, and the floor is lit), so it shades nothing but itself.  The copy
-draws the frame with the floor taken out of it (``_floor_in_copy``) and takes the floor's pixels
-from a layer (``_FloorLayer``): the copy's table, floor and housing drawn without the objects
-(they are taken out of the copy for it and put back), once per camera pose, light and table, the
-second time a frame of them is asked for.  Where the layer shows the floor and no object is
-nearer there, the floor is the frame's, as long as no object shades it: each object's hull (as
-the links') must clear every floor point's threshold wherever it falls in the shadow map.
-Otherwise, and where an object and the floor tie in depth (which of the two wins a tie depends on
-the order they are drawn in), the copy draws the floor with the rest.
+that the table leaves, and drawing it is about a quarter of the copy's render.  It lies below
+everything and shades nothing.  The copy draws the frame with the floor transparent (the colour
+pass skips it; the shadow pass, which draws every shape whatever its alpha, still has it, as in
+the frame) and takes the floor's pixels from a layer (``_FloorLayer``): the copy's table, floor
+and housing drawn without the objects (they are taken out of the copy for it and put back), once
+per camera pose, light and table, the second time a frame of them is asked for.  Where the layer
+shows the floor and no object is nearer there, the floor is the frame's, as long as no object
+shades it: each object's hull (as the links') must clear every floor point's threshold wherever
+it falls in the shadow map.  Otherwise, and where an object and the floor tie in depth (which of
+the two wins a tie depends on the order they are drawn in), the copy draws the floor with the rest.
 
 Otherwise, or where the copy cannot follow the world (a body the world does not track, an
 object with joints, a robot link without a visual box, the robot within ``FAR_CLEARANCE`` of
@@ -327,6 +325,8 @@ class RobotlessPicture:
         self._seen: tuple = ()                                  # ``_seen_points``' lookups, per pixel
         self._layer: _FloorLayer | None = None                  # ``_floor_layer``'s, for its key
         self._layer_asked: tuple | None = None                  # the key of the last frame without one
+        self._floor_shown: tuple = (None, True)                 # (the copy's floor body, drawn)
+        self._floor_rgb: tuple = (None, [])                     # (the copy's floor body, its colour)
         self._object_hulls: dict[str, np.ndarray] = {}          # copy's object -> hull (link frame)
         self.taken = 0
         self.layered = 0                                        # of those, the floor from the layer
@@ -377,13 +377,11 @@ class RobotlessPicture:
             if from_layer:
                 use = layer.floor & ~(on & (zbuf < layer.zbuf))
                 rgba = np.where(use[..., None], layer.rgba, rgba)
-                zbuf = np.where(use, layer.zbuf, zbuf)
+                zbuf, seg = np.where(use, layer.zbuf, zbuf), np.where(use, cp.floor, seg)
         if not from_layer:
             rgba, zbuf, seg = self._draw(camera, light, floor=True)
         self._from_layer = from_layer
-        ids = {cp.table: self.world.table}
-        if cp.floor is not None:
-            ids[cp.floor] = self.world.floor
+        ids = {cp.table: self.world.table, cp.floor: self.world.floor}
         if cp.camera_body is not None:
             ids[cp.camera_body] = self.world.camera_body
         for name, o in cp.objects.items():
@@ -391,15 +389,18 @@ class RobotlessPicture:
         lookup = np.full(max(ids) + 2, -1, dtype=np.int32)        # the last entry: nothing drawn (-1)
         for mine, theirs in ids.items():
             lookup[mine] = theirs
-        seg = lookup[seg]
-        return rgba, zbuf, np.where(use, self.world.floor, seg) if from_layer else seg
+        return rgba, zbuf, lookup[seg]
 
     def _draw(self, camera: SimCamera, light: dict, floor: bool = True) -> tuple:
-        """The copy's frame as ``getCameraImage`` draws it, with the floor or without it (out
-        of the copy, ``_floor_in_copy``): (rgba (H, W, 4) uint8, z-buffer (H, W) float32,
-        segmentation (H, W) int32, the copy's ids)."""
-        self._floor_in_copy(floor)
-        intr, c = camera.intrinsics, self.copy.client
+        """The copy's frame as ``getCameraImage`` draws it, with the floor or without it:
+        (rgba (H, W, 4) uint8, z-buffer (H, W) float32, segmentation (H, W) int32, the copy's ids)."""
+        intr, c, body = camera.intrinsics, self.copy.client, self.copy.floor
+        if self._floor_shown != (body, floor):
+            if self._floor_rgb[0] != body:
+                self._floor_rgb = (body, [float(x) for x in c.getVisualShapeData(body)[0][7][:3]])
+            # transparent: the colour pass skips it (the shadow pass draws it all the same)
+            c.changeVisualShape(body, -1, rgbaColor=self._floor_rgb[1] + [1.0 if floor else 0.0])
+            self._floor_shown = (body, floor)
         _, _, rgba, zbuf, seg = c.getCameraImage(
             intr.width, intr.height, viewMatrix=view_matrix(camera.T_world_camera),
             projectionMatrix=camera._proj, renderer=camera.renderer, **light)
@@ -408,23 +409,6 @@ class RobotlessPicture:
                 np.asarray(seg, dtype=np.int32).reshape(H, W))
 
     # ------------------------------------------------------------------ the floor
-    def _floor_in_copy(self, present: bool) -> None:
-        """The copy's floor loaded (``present``) or taken out.  Loaded again, it comes before the
-        objects, as in the world: of two shapes at one depth the one drawn first keeps the pixel,
-        and an object can lie on the floor, so they are taken out and put back after it (the
-        table is drawn before it either way; the housing is nowhere near it)."""
-        cp = self.copy
-        if (cp.floor is not None) == present:
-            return
-        if not present:
-            cp.client.removeBody(cp.floor)
-            cp.floor = None
-            return
-        for name in reversed(list(cp.objects)):
-            self._remove(name)
-        cp._load_floor()
-        self._sync()
-
     def _floor_layer(self, camera: SimCamera, light: dict) -> _FloorLayer | None:
         """The layer for this camera pose, light and table: drawn the second time a frame of
         them is asked for (a layout's light that lasts one frame costs no extra render); None
@@ -440,7 +424,6 @@ class RobotlessPicture:
             return None
         # The objects out of the copy (last first: they are the last bodies it draws, and the
         # others keep their order), the layer drawn, the objects put back as the world has them.
-        self._floor_in_copy(True)
         for name in reversed(list(cp.objects)):
             self._remove(name)
         try:
@@ -515,6 +498,7 @@ class RobotlessPicture:
             else:
                 cp.clear_distractors()
             self._table_version = w._table_version
+            self._floor_shown = (None, True)            # the copy's floor loaded anew, drawn
         if w.camera_body is not None and cp.camera_body is None:
             cp.camera_body = cp._make_camera_housing(w.camera_mount)
         for name in list(cp.objects):
