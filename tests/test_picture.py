@@ -3,6 +3,7 @@ the robot in the scene, and every frame the robot shows in, or shades, rendered 
 import dataclasses
 
 import numpy as np
+import pybullet as pb
 import pytest
 
 from twin.config import ConfigError, SceneConfig
@@ -259,6 +260,57 @@ def test_a_layer_drawn_beside_a_shading_object_or_a_two_coloured_one_keeps_neith
         w.close()
 
 
+class _Slab:
+    """A thin box of one colour, for objects that tie in depth."""
+
+    def __init__(self, name, rgba):
+        self.name, self.rgba = name, rgba
+
+    def create(self, client, position, quat):
+        half = [0.05, 0.05, 0.01]
+        vis = client.createVisualShape(pb.GEOM_BOX, halfExtents=half, rgbaColor=self.rgba)
+        col = client.createCollisionShape(pb.GEOM_BOX, halfExtents=half)
+        return client.createMultiBody(0, col, vis, list(position), list(quat))
+
+
+def test_objects_tied_in_depth_keep_the_worlds_order_in_whole_and_layered_frames(setup_config):
+    """Two slabs at one pose tie in depth at every pixel, and the one drawn first keeps each: the
+    copy must draw its objects in the world's order.  A jar shading the floor sends a frame to
+    the whole draw, the jar moved onto the table brings the floor's pixels back from the layer:
+    every frame the frame with the robot."""
+    w, cam = _scene(setup_config)
+    pic = cam.picture
+    try:
+        cam.render(noise=False)
+        cam.render(noise=False)                         # the layer drawn
+        w.add_object(_Slab("red", [0.9, 0.1, 0.1, 1.0]), (0.7, -0.1), 0.0)
+        w.add_object(load_object_set("set1").get("spice_jar"), (0.3, -0.85), 0.3)     # shades the floor
+        w.add_object(_Slab("blue", [0.1, 0.1, 0.9, 1.0]), (0.7, -0.1), 0.0)
+        w.settle()
+        on_table = (w.T_world_base @ [0.7, -0.1, w.table_top_z + 0.01, 1.0])[:3].tolist()
+
+        def slabs_tied():
+            for name in ("red", "blue"):
+                w.client.resetBasePositionAndOrientation(w.objects[name].body, on_table, [0, 0, 0, 1])
+
+        slabs_tied()
+        layered = []
+        for move_jar in (False, True, False):
+            if move_jar:
+                jar = (w.T_world_base @ [0.6, 0.15, w.table_top_z + 0.06, 1.0])[:3].tolist()
+                w.client.resetBasePositionAndOrientation(w.objects["spice_jar"].body, jar, [0, 0, 0, 1])
+                w.settle(0.5)
+                slabs_tied()
+            taken, why, with_robot = _frames(cam)
+            assert why == "taken"
+            _assert_same(taken, with_robot)
+            layered.append(pic._from_layer)
+        assert layered == [False, True, True]
+        assert all(np.isin(w.objects[n].body, with_robot.segmentation) for n in ("red", "blue"))   # tied
+    finally:
+        w.close()
+
+
 def test_the_copy_follows_layouts_objects_and_their_removal(setup_config):
     """Distractors (a table rebuilt, a texture, a light of their own), objects placed and
     removed, the table cleared again: each frame the same as with the robot in the scene."""
@@ -321,6 +373,13 @@ def test_the_lookups_kept_from_frame_to_frame_are_those_worked_out_afresh(scene)
         for a, b in zip(kept, fresh):
             assert a.dtype == b.dtype and np.array_equal(a, b)
         assert len(kept[0]) == int((z < 1.0).sum())
+    # another light: nothing kept from the one before
+    other = pic._light_clip(cam, dict(light, lightDirection=[0.3, -0.6, 1.0]))
+    kept = pic._seen_points(cam, other, zbuf)
+    pic._rays_key = None
+    fresh = pic._seen_points(cam, other, zbuf)
+    assert all(np.array_equal(a, b) for a, b in zip(kept, fresh))
+    assert not np.array_equal(kept[2], pic._seen_points(cam, clip_of, zbuf)[2])
 
 
 def test_the_mirrored_shapes_draw_the_faces_turned_away(scene):

@@ -131,13 +131,24 @@ def test_a_mask_is_one_render_at_its_scale_on_its_own_client(twin, setup_config,
         assert not in_view & hidden, hidden
 
 
+def _look_at(eye, target) -> np.ndarray:
+    """The optical frame (x right, y down, z forward) at ``eye`` looking at ``target`` (base frame, m)."""
+    eye, target = np.asarray(eye, dtype=float), np.asarray(target, dtype=float)
+    z = (target - eye) / np.linalg.norm(target - eye)
+    x = np.cross(z, [0.0, 0.0, 1.0])
+    x /= np.linalg.norm(x)
+    return tf.make(np.stack([x, np.cross(z, x), z], axis=1), eye)
+
+
 def test_the_links_fixed_to_the_base_are_rendered_once_per_camera_pose(twin, setup_config, monkeypatch):
     """At the design mount with both arms at neutral, out of view, only the torso is left shown
     (its hull reaches into the view, its pixels do not): it is rendered at the first frame and
-    then known to draw nothing from that camera pose, so the next mask is empty without a render,
-    as a render makes it; a camera moved is rendered again."""
+    then known to draw nothing from that camera pose, so the next mask is empty without a render.
+    From in front of the robot, where the torso and the pedestal are all that is in view and they
+    draw, each frame is rendered.  Every mask is the one a mask that always renders gives."""
     w, kin, intr, exact, default = twin
-    m = RobotMask(setup_config.robot)
+    m, always = RobotMask(setup_config.robot), RobotMask(setup_config.robot)
+    always._fixed = frozenset()                     # never takes the shortcut
     try:
         for arm in w.robot_config.arms.values():
             w.reset_joints(arm.joints, arm.neutral)
@@ -150,11 +161,19 @@ def test_the_links_fixed_to_the_base_are_rendered_once_per_camera_pose(twin, set
         shown = {l for l, s in m._shown.items() if s}
         assert shown and shown <= m._fixed and len(calls) == 1
         assert not first.any() and np.array_equal(first, second) and second.shape == (intr.height, intr.width)
-        assert not default.render(joints, T, intr).any() and not robot_pixels(w, intr, T).any()
-        m.render(joints, moved(T), intr)
-        assert len(calls) == 2
+        assert np.array_equal(second, always.render(joints, T, intr)) and not robot_pixels(w, intr, T).any()
+        front = _look_at((1.2, 0.0, -0.3), (0.0, 0.0, -0.5))
+        for _ in range(2):
+            mask = m.render(joints, front, intr)
+            assert {l for l, s in m._shown.items() if s} <= m._fixed and mask.any()
+            assert np.array_equal(mask, always.render(joints, front, intr))
+        assert len(calls) == 3
+        for camera in (moved(T), T):
+            assert np.array_equal(m.render(joints, camera, intr), always.render(joints, camera, intr))
+        assert len(calls) == 4                      # the moved camera rendered, the mount known again
     finally:
         m.close()
+        always.close()
 
 
 def test_joints_are_checked(twin, setup_config):

@@ -208,7 +208,8 @@ class RobotMask:
         self._bounds = _VISUAL_BOUNDS[key]
         shapes: dict[int, list] = {}
         for v in c.getVisualShapeData(body):
-            shapes.setdefault(v[1], []).append(v)
+            if v[1] != -1:      # the base's pose here is its inertia's, not the frame its shapes are in
+                shapes.setdefault(v[1], []).append(v)
         self._hulls = link_hulls(key, shapes)
         # the links on no movable joint (the pedestal, the torso): still in the camera's view
         # wherever the camera is fixed to the base
