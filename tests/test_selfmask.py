@@ -131,15 +131,6 @@ def test_a_mask_is_one_render_at_its_scale_on_its_own_client(twin, setup_config,
         assert not in_view & hidden, hidden
 
 
-def _look_at(eye, target) -> np.ndarray:
-    """The optical frame (x right, y down, z forward) at ``eye`` looking at ``target`` (base frame, m)."""
-    eye, target = np.asarray(eye, dtype=float), np.asarray(target, dtype=float)
-    z = (target - eye) / np.linalg.norm(target - eye)
-    x = np.cross(z, [0.0, 0.0, 1.0])
-    x /= np.linalg.norm(x)
-    return tf.make(np.stack([x, np.cross(z, x), z], axis=1), eye)
-
-
 def test_the_links_fixed_to_the_base_are_rendered_once_per_camera_pose(twin, setup_config, monkeypatch):
     """At the design mount with both arms at neutral, out of view, only the torso is left shown
     (its hull reaches into the view, its pixels do not): it is rendered at the first frame and
@@ -162,7 +153,7 @@ def test_the_links_fixed_to_the_base_are_rendered_once_per_camera_pose(twin, set
         assert shown and shown <= m._fixed and len(calls) == 1
         assert not first.any() and np.array_equal(first, second) and second.shape == (intr.height, intr.width)
         assert np.array_equal(second, always.render(joints, T, intr)) and not robot_pixels(w, intr, T).any()
-        front = _look_at((1.2, 0.0, -0.3), (0.0, 0.0, -0.5))
+        front = tf.look_at((1.2, 0.0, -0.3), (0.0, 0.0, -0.5))
         for _ in range(2):
             mask = m.render(joints, front, intr)
             assert {l for l, s in m._shown.items() if s} <= m._fixed and mask.any()

@@ -41,18 +41,6 @@ LOCAL_REACH = (0.02, 5.0)
 LOCAL_ROUNDS = 10
 
 
-def _joint_motion(axis: np.ndarray, q: np.ndarray, prismatic: bool) -> np.ndarray:
-    """(N, 4, 4): a joint's motion by each of ``q`` (N, rad or m): a turn about the unit ``axis``
-    or a slide of ``q`` times ``axis``."""
-    M = np.broadcast_to(np.eye(4), (len(q), 4, 4)).copy()
-    if prismatic:
-        M[:, :3, 3] = q[:, None] * axis
-        return M
-    K = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-    M[:, :3, :3] += np.sin(q)[:, None, None] * K + (1.0 - np.cos(q))[:, None, None] * (K @ K)   # Rodrigues
-    return M
-
-
 class Kinematics:
     """FK / IK for ``arm`` of the robot described by ``robot``.
 
@@ -146,7 +134,7 @@ class Kinematics:
         for T_origin, axis, k, prismatic in self._tcp_chain:
             T = T @ T_origin
             if k is not None:
-                T = T @ _joint_motion(axis, Q[:, k], prismatic)
+                T = T @ tf.joint_motion(axis, Q[:, k], prismatic)
         return T[:, :3, 3].copy()
 
     @functools.cached_property
@@ -169,15 +157,13 @@ class Kinematics:
             rpy = [float(v) for v in (o.get("rpy", "0 0 0") if o is not None else "0 0 0").split()]
             axis = np.array([float(v) for v in (a.get("xyz") if a is not None else "1 0 0").split()])
             name, kind, T_origin = j.get("name"), j.get("type"), tf.from_xyz_rpy(xyz, rpy)
-            if kind in ("revolute", "continuous"):      # PyBullet turns about the unit axis; a
-                axis = axis / np.linalg.norm(axis)      # prismatic joint slides by q times the axis
             if kind == "fixed":
                 out.append((T_origin, axis, None, False))
             elif name in self.arm.joints:
                 out.append((T_origin, axis, self.arm.joints.index(name), kind == "prismatic"))
             else:
                 q = self.client.getJointState(self.body, self.joint_index[name])[0]
-                out.append((T_origin @ _joint_motion(axis, np.array([q]), kind == "prismatic")[0], axis, None, False))
+                out.append((T_origin @ tf.joint_motion(axis, q, kind == "prismatic")[0], axis, None, False))
         return out
 
     @bullet.errors_as(KinematicsError)

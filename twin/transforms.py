@@ -60,6 +60,19 @@ def look_at(eye, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
     return make(np.stack([x, y, z], axis=1), eye)
 
 
+def joint_motion(axis, q, prismatic: bool = False) -> np.ndarray:
+    """(N, 4, 4): a joint's motion by each of ``q`` (N,: rad, or m for a prismatic joint) as
+    PyBullet moves it: a turn about ``axis`` made unit, or a slide of ``q`` times ``axis`` as it
+    is given."""
+    axis, q = np.asarray(axis, dtype=float), np.atleast_1d(np.asarray(q, dtype=float))
+    M = np.broadcast_to(np.eye(4), (len(q), 4, 4)).copy()
+    if prismatic:
+        M[:, :3, 3] = q[:, None] * axis
+    else:
+        M[:, :3, :3] = Rotation.from_rotvec(q[:, None] * (axis / np.linalg.norm(axis))).as_matrix()
+    return M
+
+
 def rotation_error_deg(R_a: np.ndarray, R_b: np.ndarray) -> float:
     """Angle (degrees) of the rotation taking ``R_b`` to ``R_a``."""
     c = (np.trace(R_a.T @ R_b) - 1.0) / 2.0

@@ -273,13 +273,8 @@ def weld_joints(source: str | Path, positions: dict[str, float], out_dir: str | 
         if kind not in ("revolute", "continuous", "prismatic"):
             raise ValueError(f"{source}: weld_joints: joint {name!r} is {kind}, not revolute, continuous or prismatic")
         a = j.find("axis")
-        axis = np.array([float(v) for v in (a.get("xyz") if a is not None else "1 0 0").split()])
-        motion = np.eye(4)
-        if kind == "prismatic":                 # as PyBullet slides it: q times the axis
-            motion[:3, 3] = axis * q
-        else:                                   # and turns it: about the unit axis
-            motion[:3, :3] = Rotation.from_rotvec(axis / np.linalg.norm(axis) * q).as_matrix()
-        _set_origin(j, _origin(j) @ motion)
+        axis = [float(v) for v in (a.get("xyz") if a is not None else "1 0 0").split()]
+        _set_origin(j, _origin(j) @ tf.joint_motion(axis, q, kind == "prismatic")[0])
         j.set("type", "fixed")
         for tag in ("axis", "limit", "dynamics", "mimic", "safety_controller", "calibration"):
             for el in j.findall(tag):

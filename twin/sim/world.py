@@ -727,16 +727,11 @@ class World:
         joint the torque that holds it where it is against gravity (what its motor would apply)."""
         idx = [self.joint_index[n] for n in names]
         efforts = np.array([s[3] for s in self.client.getJointStates(self.robot, idx)], dtype=float)
-        welded = [n for n in names if n in self.welded]
-        if welded:
-            holding = dict(zip(welded, self.gravity_torques(welded, [self.welded[n] for n in welded])))
+        still = {n: self.welded.get(n, self._frozen.get(n)) for n in names
+                 if n in self.welded or n in self._frozen}
+        if still:                   # at the whole robot's pose now (a thawed arm beside may move)
+            holding = dict(zip(still, self.gravity_torques(list(still), list(still.values()))))
             efforts = np.array([holding.get(n, e) for n, e in zip(names, efforts)])
-        frozen = [n for n in names if n in self._frozen]
-        if frozen:                  # at the whole robot's pose now (a thawed arm beside may move)
-            holding = dict(zip(frozen, self.gravity_torques(frozen, [self._frozen[n] for n in frozen])))
-            for i, n in enumerate(names):
-                if n in holding:
-                    efforts[i] = holding[n]
         return efforts
 
     def hold_joints(self, names, positions, forces, velocities=None):
