@@ -45,6 +45,11 @@ NUMPY_FEATURES = "X86_V3"
 OPENCV_UP_TO_AVX2 = {"SSE", "SSE2", "SSE3", "SSSE3", "SSE4.1", "POPCNT", "SSE4.2", "AVX", "FP16", "AVX2", "FMA3"}
 
 
+#: the environment variables ``capped_env`` sets (a run's record keeps those it ran under)
+SWITCHES = ("ATEN_CPU_CAPABILITY", "ONEDNN_MAX_CPU_ISA", "MKL_ENABLE_INSTRUCTIONS", "OPENBLAS_CORETYPE",
+            "NPY_ENABLE_CPU_FEATURES", "OPENCV_CPU_DISABLE", "GLIBC_TUNABLES")
+
+
 def cpu_flags() -> set[str]:
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():

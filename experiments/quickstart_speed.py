@@ -29,6 +29,7 @@ import tempfile
 from pathlib import Path
 from typing import Optional
 
+from experiments import avx2_only
 from experiments import headline as hl
 
 KERNEL = Path("twin") / "nets" / "_kernels"
@@ -108,7 +109,8 @@ def main(argv: Optional[list[str]] = None) -> int:
               "quickstart": "python " + " ".join(QUICKSTART) + f" --trials-per-object {args.trials_per_object}"
                             + (" --no-bf16" if args.no_bf16 else ""),
               "machine": hl.machine(),
-              "environment": {k: os.environ[k] for k in ("ATEN_CPU_CAPABILITY", "OMP_NUM_THREADS") if k in os.environ},
+              "network_precision": "fp32" if args.no_bf16 else hl.machine()["precision"],
+              "environment": {k: os.environ[k] for k in (*avx2_only.SWITCHES, "OMP_NUM_THREADS") if k in os.environ},
               "base": rev.stdout.strip(), "here": hl.commit(args.out), "started": hl.now(), "runs": []}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     failed = 0

@@ -11,7 +11,7 @@ pytestmark = pytest.mark.skipif(not {"avx2", "fma"} <= avx2_only.cpu_flags(), re
 
 
 def test_the_capped_environment_sets_every_librarys_switch():
-    env = avx2_only.capped_env({"GLIBC_TUNABLES": "glibc.malloc.check=0"})
+    env = avx2_only.capped_env({"GLIBC_TUNABLES": "glibc.malloc.check=0"})   # from an environment of one variable
     assert env["ATEN_CPU_CAPABILITY"] == "avx2" and env["ONEDNN_MAX_CPU_ISA"] == "AVX2"
     assert env["MKL_ENABLE_INSTRUCTIONS"] == "AVX2" and env["OPENBLAS_CORETYPE"] == "Haswell"
     assert env["NPY_ENABLE_CPU_FEATURES"] in (avx2_only.NUMPY_FEATURES, avx2_only.NUMPY_FEATURES_OLD)
@@ -19,6 +19,9 @@ def test_the_capped_environment_sets_every_librarys_switch():
     assert env["GLIBC_TUNABLES"].startswith("glibc.malloc.check=0:glibc.cpu.hwcaps=-AVX512F")
     for feature in env.get("OPENCV_CPU_DISABLE", "").split(","):
         assert feature not in avx2_only.OPENCV_UP_TO_AVX2
+    # what a run's record keeps (experiments.quickstart_speed) is every variable it sets
+    assert set(env) <= set(avx2_only.SWITCHES)
+    assert set(avx2_only.SWITCHES) - {"OPENCV_CPU_DISABLE"} <= set(env)   # OpenCV's: where it dispatches above AVX2
 
 
 def test_every_library_reports_avx2_or_below_with_the_caps():
