@@ -12,7 +12,7 @@ from twin.executive import AttemptResult, BaseGrasp
 from twin.objects import load_object_set
 from twin.outcomes import OUTCOMES, Outcome
 from twin.sim import clutter
-from twin.sim.stage import AttemptEffect, ClutterJudge, ClutterStage, round_rng
+from twin.sim.stage import AttemptEffect, ClutterStage, round_rng
 from twin.sim.world import World
 from twin.trial import ClutterPlan, main, run_rounds
 

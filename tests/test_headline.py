@@ -1,7 +1,6 @@
 """experiments.headline: the steps' records, skipping and resuming, and the generated table, on
 fake command outputs (no simulation); the real quick steps are marked slow."""
 import json
-from pathlib import Path
 
 import pytest
 

@@ -1,7 +1,6 @@
 """The object-centred crop: table plane from depth alone, the object's box, and its use by the
 dataset, training / evaluation metadata and the grasp detector."""
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest

@@ -106,7 +106,7 @@ def test_an_arm_out_of_view_whose_shadow_is_seen_is_drawn_with_the_robot(scene, 
 def test_every_frame_taken_over_random_arm_poses_is_the_frame_with_the_robot(scene, arm_at, setup_config):
     arm = setup_config.robot.arm(setup_config.robot.default_arm)
     lo, hi = np.array([l.lower for l in arm.limits]), np.array([l.upper for l in arm.limits])
-    rng, w, cam = np.random.default_rng(11), *scene
+    rng, (_, cam) = np.random.default_rng(11), scene
     why = []
     for _ in range(8):
         arm_at(np.clip(np.array(arm.neutral) + rng.normal(0.0, 0.6, len(lo)), lo, hi))

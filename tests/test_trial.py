@@ -7,7 +7,6 @@ import pytest
 from twin import paths
 from twin import transforms as tf
 from twin.camera import project, robust_depth
-from twin.config import DEFAULT_GUARD_FORCE
 from twin.grasp_geometry import image_to_table_grasp, table_to_image_grasp
 from twin.nets import build, checkpoint
 from twin.objects import load_object_set

@@ -176,7 +176,7 @@ def plan_path(arm: ArmConfig, waypoints, speed_scale: float = 1.0, dt: float = 1
     s_knots = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(W, axis=0), axis=1))])
     L = s_knots[-1]
     spline = CubicSpline(s_knots, W, axis=0, bc_type="natural")
-    d1, d2, d3 = spline.derivative(1), spline.derivative(2), spline.derivative(3)
+    d1, d2 = spline.derivative(1), spline.derivative(2)
     ss = np.linspace(0, L, 200)
     m1 = np.max(np.abs(d1(ss)), axis=0) + 1e-9
     v, a, j = _limits(arm, speed_scale)

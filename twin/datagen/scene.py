@@ -23,7 +23,7 @@ from twin.fidelity import Fidelity
 from twin.sim.camera import SimCamera
 from twin.config import DepthNoise, Intrinsics, RobotConfig, load_extrinsics, load_intrinsics
 from twin import paths
-from twin.datagen.gripper import AttemptConfig, FreeGripper
+from twin.datagen.gripper import AttemptConfig, FreeGripper, Outcome
 from twin.datagen.objects import SceneObject
 from twin.grasp_geometry import crop_intrinsics
 from twin.perception.crop import workspace_crop
@@ -293,7 +293,7 @@ class GenerationScene:
                                    self.attempt_config, fidelity=self.fidelity)
         self._state = self.client.saveState()
 
-    def try_grasp(self, grasp, target: str | None = None) -> "Outcome":
+    def try_grasp(self, grasp, target: str | None = None) -> Outcome:
         """Run one attempt on the object ``target`` (default: the first) from the snapshot taken
         by ``add_gripper``; the scene's other objects are its neighbours."""
         self.client.restoreState(stateId=self._state)

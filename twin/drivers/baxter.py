@@ -1116,16 +1116,16 @@ class BaxterDriver(Driver):
         pushed = False
         with self._guard(f"closing the {arm} gripper"):
             self._configure(arm, pct, min(self.options.holding_force, pct))
-            abort = None
+            stop_when = None
             if stop_force is not None:
                 guard = ForceGuard(stop_force, self._guard_settings())
                 read = self._wrench_reader(side, guard, check_age=True)
 
-                def abort() -> bool:
+                def stop_when() -> bool:
                     nonlocal pushed
                     pushed = read()
                     return pushed
-            self._go(arm, 0.0, "close", fault_on_timeout=False, abort=abort)
+            self._go(arm, 0.0, "close", fault_on_timeout=False, abort=stop_when)
             if pushed:
                 log.info("the %s gripper stopped: contact force above stop_force %g N", arm, stop_force)
                 self._gripper_do(arm, "stop", None, lambda s: s.moving != STATE_TRUE)
