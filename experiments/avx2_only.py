@@ -12,19 +12,22 @@ of the AVX2 code.  Each library has its own switch; this sets all of them for th
   MKL ``MKL_ENABLE_INSTRUCTIONS=AVX2``;
 * numpy: ``NPY_ENABLE_CPU_FEATURES`` (its dispatch targets up to AVX2); OpenBLAS
   ``OPENBLAS_CORETYPE=Haswell``;
-* OpenCV: ``OPENCV_CPU_DISABLE`` for every dispatched feature above AVX2 it reports here;
+* OpenCV: ``OPENCV_CPU_DISABLE`` for every dispatched feature above AVX2 it reports here, and
+  its bundled Intel IPP ``OPENCV_IPP=avx2`` (resize, morphology, filters, colour conversion);
 * glibc's string and memory functions: ``GLIBC_TUNABLES=glibc.cpu.hwcaps=-AVX512F,...``.
 
-MKL and OpenBLAS are capped but not read back (neither says which path it took); the twin's
-networks run on the sparse kernel and oneDNN.  The sparse kernel is AVX2 code whatever the CPU; PyBullet picks no code path at run time.  What
+MKL is capped but not read back (on an AMD CPU it names no path); OpenBLAS is read back where
+numpy's own copy can be found.  The twin's own bf16 choice follows the cap
+(``twin.perception.precision.bf16_available``: fp32), as it would on the AVX2-only CPU.  The sparse kernel is AVX2 code whatever the CPU; PyBullet picks no code path at run time.  What
 cannot be capped is the CPU itself: its clock, caches and cores are what they are, so a figure
 taken this way is the AVX2 code on this CPU, not on a Zen 3.
 
 ``--check`` starts a Python with these settings and reads back what each library says it uses,
 printing one line each; exit code 0 when every one is at AVX2 or below, 1 when one is not (a
-library whose switch this version ignores), 2 when this CPU has no AVX2.  Running a command
-checks first (``--quiet``: no lines unless a check fails) and then replaces this process by it,
-its exit code the command's.
+library whose switch this version ignores), 2 on bad usage, on a CPU without AVX2 or where the
+check cannot be made (torch or numpy missing).  Running a command checks first (``--quiet``: no
+lines unless a check fails) and then replaces this process by it, its exit code the command's
+(127 where it cannot be started).
 """
 from __future__ import annotations
 
@@ -47,7 +50,9 @@ OPENCV_UP_TO_AVX2 = {"SSE", "SSE2", "SSE3", "SSSE3", "SSE4.1", "POPCNT", "SSE4.2
 
 #: the environment variables ``capped_env`` sets (a run's record keeps those it ran under)
 SWITCHES = ("ATEN_CPU_CAPABILITY", "ONEDNN_MAX_CPU_ISA", "MKL_ENABLE_INSTRUCTIONS", "OPENBLAS_CORETYPE",
-            "NPY_ENABLE_CPU_FEATURES", "OPENCV_CPU_DISABLE", "GLIBC_TUNABLES")
+            "NPY_ENABLE_CPU_FEATURES", "OPENCV_CPU_DISABLE", "OPENCV_IPP", "GLIBC_TUNABLES")
+#: OpenBLAS's names of its AVX-512 kernels
+OPENBLAS_AVX512 = ("SkylakeX", "Cooperlake", "SapphireRapids")
 
 
 def cpu_flags() -> set[str]:
@@ -66,7 +71,8 @@ def _opencv_dispatched() -> list[str]:
         import cv2
     except ImportError:
         return []
-    return [f.lstrip("*").rstrip("?") for f in cv2.getCPUFeaturesLine().split() if f.startswith("*")]
+    # "*NAME?": dispatched on, but not on this CPU (or already disabled)
+    return [f.lstrip("*") for f in cv2.getCPUFeaturesLine().split() if f.startswith("*") and not f.endswith("?")]
 
 
 def _numpy_features() -> str:
@@ -81,13 +87,22 @@ def capped_env(env: Optional[dict] = None) -> dict:
     env = dict(os.environ if env is None else env)
     env.update({"ATEN_CPU_CAPABILITY": "avx2", "ONEDNN_MAX_CPU_ISA": "AVX2",
                 "MKL_ENABLE_INSTRUCTIONS": "AVX2", "OPENBLAS_CORETYPE": "Haswell",
-                "NPY_ENABLE_CPU_FEATURES": _numpy_features()})
+                "NPY_ENABLE_CPU_FEATURES": _numpy_features(), "OPENCV_IPP": "avx2"})
     above = [f for f in _opencv_dispatched() if f not in OPENCV_UP_TO_AVX2]
     if above:
         env["OPENCV_CPU_DISABLE"] = ",".join(above)
-    hwcaps = "glibc.cpu.hwcaps=" + ",".join(f"-{f}" for f in GLIBC_OFF)
-    env["GLIBC_TUNABLES"] = ":".join(t for t in (env.get("GLIBC_TUNABLES"), hwcaps) if t)
+    env["GLIBC_TUNABLES"] = _with_hwcaps_off(env.get("GLIBC_TUNABLES", ""))
     return env
+
+
+def _with_hwcaps_off(tunables: str) -> str:
+    """``GLIBC_TUNABLES`` with ``GLIBC_OFF`` added to its ``glibc.cpu.hwcaps`` (one list: of two
+    ``hwcaps`` entries glibc keeps the last)."""
+    parts = [t for t in tunables.split(":") if t]
+    hwcaps = [t for t in parts if t.startswith("glibc.cpu.hwcaps=")]
+    given = [f for t in hwcaps for f in t.split("=", 1)[1].split(",") if f]
+    off = given + [f"-{f}" for f in GLIBC_OFF if f"-{f}" not in given]
+    return ":".join([t for t in parts if t not in hwcaps] + ["glibc.cpu.hwcaps=" + ",".join(off)])
 
 
 # What the capped Python reports: one entry per library, (what it uses, at or below AVX2?).
@@ -101,8 +116,9 @@ r = subprocess.run([sys.executable, "-c", "import torch; m = torch.channels_last
                     "x = torch.rand(4, 32, 64, 64).contiguous(memory_format=m); "
                     "torch.nn.Conv2d(32, 32, 3).to(memory_format=m)(x)"], env=dict(os.environ, ONEDNN_VERBOSE="1"),
                    capture_output=True, text=True)
-isa = next((l.split("isa:", 1)[1].strip() for l in r.stdout.splitlines() if ",isa:" in l), "not reported")
-out["oneDNN"] = (isa, "512" not in isa and "AMX" not in isa)
+isa = next((l.split("isa:", 1)[1].strip() for l in r.stdout.splitlines() if ",isa:" in l), None)
+out["oneDNN"] = (isa or f"not reported (exit {r.returncode})", isa is not None and isa.startswith("Intel AVX2")
+                 and not any(s in isa for s in ("512", "AMX", "DL Boost")))
 import numpy as np
 try:
     from numpy._core._multiarray_umath import __cpu_dispatch__ as targets, __cpu_features__ as feats
@@ -115,8 +131,23 @@ try:
     line = cv2.getCPUFeaturesLine()
     on = [f.lstrip("*") for f in line.split() if f.startswith("*") and not f.endswith("?")]
     out["OpenCV"] = (line, not any("512" in f or "VNNI" in f for f in on))
+    ipp = cv2.ipp.getIppVersion() if cv2.ipp.useIPP() else "off"
+    out["OpenCV IPP"] = (ipp, "512" not in ipp and "(k0)" not in ipp)
 except ImportError:
     out["OpenCV"] = ("not installed", True)
+import ctypes, glob
+libs = glob.glob(os.path.join(os.path.dirname(np.__file__) + ".libs", "*openblas*.so*"))
+core = None
+for lib in libs:
+    for name in ("scipy_openblas_get_corename64_", "scipy_openblas_get_corename", "openblas_get_corename64_",
+                 "openblas_get_corename"):
+        fn = getattr(ctypes.CDLL(lib), name, None)
+        if fn is not None:
+            fn.restype = ctypes.c_char_p
+            core = fn().decode()
+            break
+out["OpenBLAS"] = (core or "not read back (no copy of its own in numpy)",
+                   core is None or core not in OPENBLAS_AVX512)
 ld = "/lib64/ld-linux-x86-64.so.2"
 if os.path.exists(ld):
     r = subprocess.run([ld, "--list-diagnostics"], capture_output=True, text=True)
@@ -129,14 +160,18 @@ if os.path.exists(ld):
     except ValueError:
         out["glibc"] = ("hwcaps not reported", True)
 print(json.dumps(out))
-"""
+""".replace("OPENBLAS_AVX512", repr(OPENBLAS_AVX512))
+
+
+class CheckError(RuntimeError):
+    """The check could not be made (a library it reads, torch or numpy, is missing or failed)."""
 
 
 def check(env: dict) -> dict[str, tuple[str, bool]]:
     """What each library reports in a Python started with ``env``: {library: (what, capped)}."""
     r = subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True, text=True)
     if r.returncode != 0:
-        raise RuntimeError(f"the check's Python failed (exit {r.returncode}): {r.stderr.strip()[-500:]}")
+        raise CheckError(f"the check's Python failed (exit {r.returncode}): {r.stderr.strip()[-500:]}")
     return {k: (str(v[0]), bool(v[1])) for k, v in json.loads(r.stdout.strip().splitlines()[-1]).items()}
 
 
@@ -152,16 +187,20 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Optional[list[str]] = None) -> int:
     args = build_parser().parse_args(argv)
     command = args.command[1:] if args.command[:1] == ["--"] else args.command
-    if not args.check and not command:
-        print("avx2_only: give a command after --, or --check", file=sys.stderr)
+    if args.check == bool(command):
+        print("avx2_only: give a command after --, or --check alone", file=sys.stderr)
         return 2
     flags = cpu_flags()
     if flags and not {"avx2", "fma"} <= flags:
         print("avx2_only: this CPU has no AVX2/FMA: nothing to cap, and the AVX2 code cannot run here",
               file=sys.stderr)
         return 2
-    env = capped_env()
-    seen = check(env)
+    try:
+        env = capped_env()
+        seen = check(env)
+    except (ImportError, CheckError) as exc:
+        print(f"avx2_only: cannot check the caps: {exc}", file=sys.stderr)
+        return 2
     failed = [k for k, (_, ok) in seen.items() if not ok]
     if args.check or failed or not args.quiet:
         for k, (what, ok) in seen.items():
@@ -177,7 +216,7 @@ def main(argv: Optional[list[str]] = None) -> int:
         os.execvpe(command[0], command, env)
     except OSError as exc:
         print(f"avx2_only: cannot run {command[0]!r}: {exc}", file=sys.stderr)
-        return 2
+        return 127
 
 
 if __name__ == "__main__":

@@ -268,16 +268,33 @@ def test_output_tail_and_q_head_init():
     (set(), "AMX", True, "AMX-BF16"),                  # torch's own reading of the CPU
     ({"avx2", "avx512f", "amx_tile"}, "AVX512", False, "no AMX/AVX512-BF16"),
     ({"avx2", "fma"}, "AVX2", False, "no AMX/AVX512-BF16"),
+    ({"avx2", "avx512f", "avx512_bf16"}, "AVX2", False, "capped below AVX-512"),   # ATEN_CPU_CAPABILITY=avx2
+    ({"avx2", "amx_bf16", "amx_tile"}, "DEFAULT", False, "capped below AVX-512"),
 ])
 def test_bf16_helper_says_why(monkeypatch, flags, capability, bf16, names):
     from twin.perception import precision
 
+    monkeypatch.delenv("ONEDNN_MAX_CPU_ISA", raising=False)
+    monkeypatch.delenv("DNNL_MAX_CPU_ISA", raising=False)
     monkeypatch.setattr(precision, "_cpu_flags", lambda: set(flags))
     monkeypatch.setattr(torch.backends.cpu, "get_cpu_capability", lambda: capability)
     p = bf16_available("cpu")
     assert isinstance(p, Precision) and p.bf16 is bf16
     assert names in p.reason and f"capability {capability}" in p.reason, p.reason
     assert ("fp32" in p.reason) is not bf16, p.reason
+
+
+@pytest.mark.parametrize("isa,bf16", [("AVX2", False), ("avx2", False), ("AVX512_CORE_BF16", True),
+                                      ("AVX512_CORE_AMX", True), ("ALL", True)])
+def test_bf16_helper_honours_a_cap_on_onednn(monkeypatch, isa, bf16):
+    from twin.perception import precision
+
+    monkeypatch.setattr(precision, "_cpu_flags", lambda: {"avx2", "avx512f", "avx512_bf16"})
+    monkeypatch.setattr(torch.backends.cpu, "get_cpu_capability", lambda: "AVX512")
+    monkeypatch.setenv("ONEDNN_MAX_CPU_ISA", isa)
+    p = bf16_available("cpu")
+    assert p.bf16 is bf16, p.reason
+    assert (f"oneDNN capped at {isa}" in p.reason) is not bf16, p.reason
 
 
 def test_bf16_helper_reads_the_flags_of_this_cpu(monkeypatch):
@@ -291,7 +308,10 @@ def test_bf16_helper_reads_the_flags_of_this_cpu(monkeypatch):
     line = next((ln for ln in text.splitlines() if ln.startswith("flags")), None)
     assert flags == (set(line.split(":", 1)[1].split()) if line else set())
     capability = torch.backends.cpu.get_cpu_capability()
-    expected = "amx_bf16" in flags or "avx512_bf16" in flags or "AMX" in capability.upper()
+    expected = ("amx_bf16" in flags or "avx512_bf16" in flags or "AMX" in capability.upper()) \
+        and capability.upper() not in precision.CAPPED_CAPABILITIES
+    monkeypatch.delenv("ONEDNN_MAX_CPU_ISA", raising=False)
+    monkeypatch.delenv("DNNL_MAX_CPU_ISA", raising=False)
     assert bf16_available("cpu").bf16 is expected
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
     assert bf16_available("cuda") == Precision(False, "CUDA bf16 not supported; using fp32")

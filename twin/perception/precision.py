@@ -28,6 +28,10 @@ class Precision:
     reason: str
 
 
+#: torch CPU capabilities below AVX-512 (on a CPU with AVX-512, one of them means a cap is set)
+CAPPED_CAPABILITIES = ("DEFAULT", "NO AVX", "AVX2")
+
+
 def _cpu_flags() -> set:
     try:
         with open("/proc/cpuinfo") as f:
@@ -45,7 +49,9 @@ def bf16_available(device: str = "cpu") -> Precision:
     CPU: yes with AMX-BF16 (oneDNN's bf16 convolutions run several times faster than fp32) or
     AVX512-BF16, judged from the CPU flags (``/proc/cpuinfo``, what ``lscpu`` shows) and
     ``torch.backends.cpu.get_cpu_capability()``; without them bf16 is emulated and slower than
-    fp32. CUDA: ``torch.cuda.is_bf16_supported()``.
+    fp32.  A cap on the SIMD torch or oneDNN may use (``ATEN_CPU_CAPABILITY=avx2``,
+    ``ONEDNN_MAX_CPU_ISA=AVX2``: the CPU run as an AVX2-only one, ``experiments.avx2_only``) makes
+    the flags moot: fp32.  CUDA: ``torch.cuda.is_bf16_supported()``.
     """
     if str(device).startswith("cuda"):
         if torch.cuda.is_available() and torch.cuda.is_bf16_supported():
@@ -56,6 +62,13 @@ def bf16_available(device: str = "cpu") -> Precision:
     except Exception:  # older torch
         capability = "unknown"
     flags = _cpu_flags()
+    onednn = os.environ.get("ONEDNN_MAX_CPU_ISA") or os.environ.get("DNNL_MAX_CPU_ISA")
+    if capability.upper() in CAPPED_CAPABILITIES and {"amx_bf16", "avx512_bf16"} & flags:
+        return Precision(False, f"torch's CPU kernels capped below AVX-512 (capability {capability}): "
+                                "bf16 would be emulated, using fp32")
+    if onednn and onednn.upper() != "ALL" and not any(s in onednn.upper() for s in ("AVX512", "AMX")):
+        return Precision(False, f"oneDNN capped at {onednn} (capability {capability}): bf16 would be "
+                                "emulated, using fp32")
     if "amx_bf16" in flags or "AMX" in capability.upper():
         return Precision(True, f"CPU has AMX-BF16 (torch CPU capability {capability})")
     if "avx512_bf16" in flags:
