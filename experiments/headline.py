@@ -54,6 +54,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Optional
 
+from experiments import avx2_only
+
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_OUT = ROOT / "experiments" / "results" / "headline"
 QUICK_OUT = ROOT / "experiments" / "results" / "headline-quick"
@@ -355,15 +357,26 @@ def machine_now() -> dict:
     except AttributeError:
         cores = os.cpu_count()
     prec = bf16_available("cpu")
-    return {"cpu_model": model, "cores": cores, "simd": sparse_kernel.cpu_simd(), "torch": torch.__version__,
-            "precision": "bf16" if prec.bf16 else "fp32", "precision_reason": prec.reason}
+    m = {"cpu_model": model, "cores": cores, "simd": sparse_kernel.cpu_simd(), "torch": torch.__version__,
+         "precision": "bf16" if prec.bf16 else "fp32", "precision_reason": prec.reason}
+    caps = {k: os.environ[k] for k in avx2_only.SWITCHES if k in os.environ}
+    if caps:                               # run under ``experiments.avx2_only`` (or some of its caps)
+        m["simd_caps"] = caps
+    return m
 
 
 def machine_line(m: dict) -> str:
     if not m:
         return "-"
-    return f"{m.get('cpu_model', '?')}, {m.get('cores', '?')} cores, {m.get('simd', '?')}, " \
+    caps = m.get("simd_caps") or {}
+    simd = m.get('simd', '?') + (" (every library held to AVX2)" if set(caps) >= set(_ALL_CAPS) else
+                                 f" (capped: {', '.join(sorted(caps))})" if caps else "")
+    return f"{m.get('cpu_model', '?')}, {m.get('cores', '?')} cores, {simd}, " \
            f"torch {m.get('torch', '?')}, {m.get('precision', '?')}"
+
+
+#: the caps ``experiments.avx2_only`` always sets (OpenCV's feature list only where it dispatches above AVX2)
+_ALL_CAPS = tuple(k for k in avx2_only.SWITCHES if k != "OPENCV_CPU_DISABLE")
 
 
 def commit(out: Optional[Path] = None) -> str:

@@ -239,6 +239,16 @@ def test_machine_commit_and_formats():
     assert headline.duration(3725) == "1 h 02 min" and headline.duration(75) == "1 min 15 s"
 
 
+def test_the_machine_line_says_when_the_libraries_were_held_to_avx2():
+    from experiments import avx2_only
+
+    m = {"cpu_model": "AMD EPYC", "cores": 2, "simd": "AVX2", "torch": "2.13.0+cpu", "precision": "fp32"}
+    assert headline.machine_line(m) == "AMD EPYC, 2 cores, AVX2, torch 2.13.0+cpu, fp32"
+    caps = {k: v for k, v in avx2_only.capped_env({}).items()}
+    assert "every library held to AVX2" in headline.machine_line(dict(m, simd_caps=caps))
+    assert "(capped: ATEN_CPU_CAPABILITY)" in headline.machine_line(dict(m, simd_caps={"ATEN_CPU_CAPABILITY": "avx2"}))
+
+
 @pytest.mark.slow
 def test_quick_steps_run_for_real(tmp_path):
     """The tiny set1 trial and the faults report in the twin, run as the command runs them."""
