@@ -7,7 +7,7 @@ driver:
   rate_hz: 100
 executive:
   guard_force: 15
-  touch_retries: 2
+  touch_retries: 3
   second_tries: 1
   recoveries:
     touch_reaim: true
@@ -15,6 +15,9 @@ executive:
     side_push: true
     next_candidate: true
     look_again: true
+    turn_after_empty_close: true
+  shake_amplitude: 0.02
+  shake_moves: 4
 camera:
   type: sim
   intrinsics: /work/main/calibration/d435.yaml
@@ -32,3 +35,9 @@ workspace:
   - 0.6
 scene:
   finger_stiffness: 30000.0
+  freeze_parked: true
+  weld_parked: true
+  merge_fixed_links: true
+  robotless_picture: true
+fidelity:
+  profile: baxter
