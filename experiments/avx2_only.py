@@ -36,8 +36,9 @@ import json
 import os
 import subprocess
 import sys
-from pathlib import Path
 from typing import Optional
+
+from twin.machine import cpu_flags
 
 #: glibc's names of the CPU features above x86-64-v3 that its string functions dispatch on
 GLIBC_OFF = ("AVX512F", "AVX512VL", "AVX512BW", "AVX512DQ", "AVX512CD", "AVX_VNNI")
@@ -53,16 +54,6 @@ SWITCHES = ("ATEN_CPU_CAPABILITY", "ONEDNN_MAX_CPU_ISA", "MKL_ENABLE_INSTRUCTION
             "NPY_ENABLE_CPU_FEATURES", "OPENCV_CPU_DISABLE", "OPENCV_IPP", "GLIBC_TUNABLES")
 #: OpenBLAS's names of its AVX-512 kernels
 OPENBLAS_AVX512 = ("SkylakeX", "Cooperlake", "SapphireRapids")
-
-
-def cpu_flags() -> set[str]:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("flags"):
-                return set(line.split(":", 1)[1].split())
-    except OSError:
-        pass
-    return set()
 
 
 def _opencv_dispatched() -> list[str]:

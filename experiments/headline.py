@@ -334,21 +334,14 @@ def machine() -> dict:
 def machine_now() -> dict:
     import torch
 
+    from twin.machine import cpu_fields
     from twin.nets import sparse_kernel
     from twin.perception.precision import bf16_available
 
-    info: dict[str, str] = {}
-    try:
-        for line in open("/proc/cpuinfo"):
-            key, _, value = line.partition(":")
-            key = key.strip()
-            if key in ("model name", "cpu family", "model") and key not in info:
-                info[key] = value.strip()
-            if not line.strip() and info:
-                break                      # the first processor's block
-    except OSError:
+    info = cpu_fields()
+    if not info:
         import platform
-        info["model name"] = platform.processor() or "unknown"
+        info = {"model name": platform.processor() or "unknown"}
     model = info.get("model name", "unknown")
     if "cpu family" in info:               # a virtual CPU's name can be as short as "AMD EPYC"
         model += f" (family {info['cpu family']}, model {info.get('model', '?')})"

@@ -54,7 +54,7 @@ PACKAGES = ("twin", "calibration", "experiments")
 #: (layer, its modules), lowest rank first: a module's rank is its layer's index.  A name
 #: ending in ``.*`` is that package and everything in it; any other name is one module.
 LAYERS = (
-    ("core", ("twin", "twin.config", "twin.validation", "twin.paths", "twin.transforms", "twin.camera",
+    ("core", ("twin", "twin.config", "twin.validation", "twin.paths", "twin.machine", "twin.transforms", "twin.camera",
               "twin.grasp", "twin.grasp_geometry", "twin.finger_clearance", "twin.safety", "twin.watchdog",
               "twin.trajectory", "twin.outcomes", "twin.objects", "twin.fidelity", "twin.shapes", "twin.cluster")),
     ("kinematics", ("twin.bullet", "twin.ik", "twin.hulls", "twin.selfmask")),

@@ -8,6 +8,7 @@ Core (rank 0; pure: no scene, no robot, no network, no PyBullet):
     config          typed robot / camera / setup configuration from YAML
     validation      the one checker of values read from users' files
     paths           where the repository's data and installed packages are
+    machine         what this machine's CPU is and offers (its model, its flags)
     transforms      rigid transforms named by their frames
     camera          D435 camera model: frames, project / deproject, depth noise
     grasp           grasp rectangles and the rectangle metric

@@ -32,7 +32,7 @@ from typing import Callable, Dict, List, Optional
 
 import torch
 
-from twin import nets
+from twin import machine, nets
 from twin.nets import sparse_kernel
 from twin.nets.tta import TTA_MODES, with_tta
 from twin.perception.precision import autocast, bf16_available, inference_model
@@ -364,13 +364,7 @@ def run_bench(k: float = 0.1, runs: int = 30, train_steps: int = 6,
 
 def cpu_model() -> str:
     """The CPU's model name (``/proc/cpuinfo``), or the platform's processor string."""
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
+    return machine.cpu_model(platform.processor() or "unknown")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -374,12 +374,9 @@ def machine_record() -> dict:
     import platform
     from importlib import metadata
 
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next((ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")), cpu)
-    except OSError:
-        pass
+    from twin.machine import cpu_model
+
+    cpu = cpu_model(platform.processor() or platform.machine())
     versions = {}
     for name in ("numpy", "scipy", "pybullet", "opencv-python-headless"):
         try:

@@ -29,6 +29,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from twin.machine import cpu_flags
+
 log = logging.getLogger(__name__)
 
 KERNEL_NAME = "_spconv"
@@ -41,16 +43,6 @@ def cpu_simd() -> str:
         return torch.backends.cpu.get_cpu_capability()
     except Exception:  # noqa: BLE001 - older torch
         return "unknown"
-
-
-def _cpu_flags() -> set[str]:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("flags"):
-                return set(line.split(":", 1)[1].split())
-    except OSError:
-        pass
-    return set()
 
 
 @dataclass
@@ -82,7 +74,7 @@ def kernel() -> Kernel:
     global _KERNEL
     if _KERNEL is not None:
         return _KERNEL
-    flags = _cpu_flags()
+    flags = cpu_flags()
     path = _library_path()
     if flags and not {"avx2", "fma"} <= flags:
         k = Kernel(None, "this CPU has no AVX2/FMA: sparse models run on the dense kernels")

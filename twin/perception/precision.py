@@ -15,6 +15,7 @@ from pathlib import Path
 import torch
 
 from twin import nets
+from twin.machine import cpu_flags as _cpu_flags, cpu_model
 
 if TYPE_CHECKING:
     from twin.nets.sparse_kernel import KernelPlan
@@ -30,17 +31,6 @@ class Precision:
 
 #: torch CPU capabilities below AVX-512 (on a CPU with AVX-512, one of them means a cap is set)
 CAPPED_CAPABILITIES = ("DEFAULT", "NO AVX", "AVX2")
-
-
-def _cpu_flags() -> set:
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("flags"):
-                    return set(line.split(":", 1)[1].split())
-    except OSError:
-        pass
-    return set()
 
 
 def bf16_available(device: str = "cpu") -> Precision:
@@ -94,14 +84,7 @@ def plan_key(model: torch.nn.Module, input_size: int, sparse_kernel: bool) -> st
     for name, t in sorted(model.state_dict().items()):
         h.update(name.encode())
         h.update(t.detach().cpu().contiguous().numpy().tobytes())
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    cpu = cpu_model(platform.processor() or platform.machine())
     parts = [h.hexdigest()[:16], str(input_size), cpu, sk.cpu_simd(), torch.__version__,
              str(torch.get_num_threads()), "sparse" if sparse_kernel and sk.kernel().available else "dense"]
     return "|".join(parts)

@@ -1,0 +1,40 @@
+"""``twin.machine``: the first processor's fields, flags and model name from ``/proc/cpuinfo``."""
+from twin import machine
+
+CPUINFO = """processor\t: 0
+vendor_id\t: AuthenticAMD
+cpu family\t: 25
+model name\t: AMD EPYC 7B13
+flags\t\t: fpu sse2 avx2 fma
+bugs\t\t: sysret_ss_attrs
+
+processor\t: 1
+model name\t: another one
+flags\t\t: fpu avx512f
+"""
+
+
+def _reading(monkeypatch, path):
+    monkeypatch.setattr(machine, "CPUINFO", path)
+    machine.cpu_fields.cache_clear()
+
+
+def test_the_first_processors_fields_flags_and_model(tmp_path, monkeypatch):
+    f = tmp_path / "cpuinfo"
+    f.write_text(CPUINFO)
+    _reading(monkeypatch, f)
+    try:
+        assert machine.cpu_fields()["cpu family"] == "25"
+        assert machine.cpu_flags() == {"fpu", "sse2", "avx2", "fma"}
+        assert machine.cpu_model() == "AMD EPYC 7B13"
+    finally:
+        machine.cpu_fields.cache_clear()
+
+
+def test_no_cpuinfo_gives_nothing_and_the_default(tmp_path, monkeypatch):
+    _reading(monkeypatch, tmp_path / "missing")
+    try:
+        assert machine.cpu_fields() == {} and machine.cpu_flags() == set()
+        assert machine.cpu_model() is None and machine.cpu_model("x86_64") == "x86_64"
+    finally:
+        machine.cpu_fields.cache_clear()
