@@ -185,3 +185,23 @@ def test_bad_settings_are_refused(setup_config):
         RobotMask(setup_config.robot, dilate_px=-1)
     with pytest.raises(ValueError, match="scale"):
         RobotMask(setup_config.robot, scale=0)
+
+
+def test_a_masks_robot_gives_the_bounds_by_name_without_loading_another(setup_config, monkeypatch):
+    from twin import selfmask
+
+    monkeypatch.setattr(selfmask, "_VISUAL_BOUNDS", {})
+    monkeypatch.setattr(selfmask, "_LINK_NAMES", {})
+    with RobotMask(setup_config.robot) as mask:
+        by_index = selfmask.link_visual_bounds(setup_config.robot)
+        assert by_index is mask._bounds
+
+        def no_second_load(*args, **kwargs):
+            raise AssertionError("the URDF was loaded again for its bounds or link names")
+
+        monkeypatch.setattr(selfmask, "Kinematics", no_second_load)
+        by_name = selfmask.link_visual_bounds(setup_config.robot, by_name=True)
+    names = {-1: "base", **{i: n for n, i in mask._kinematics.link_index.items()}}
+    assert set(by_name) == {names[i] for i in by_index}
+    for i, corners in by_index.items():
+        assert by_name[names[i]] is corners and corners.shape == (8, 3)

@@ -146,21 +146,30 @@ def _measure_visual_bounds(c, body: int, links: list[int], reach: float = 1.2, d
 def link_visual_bounds(robot: RobotConfig, by_name: bool = False) -> dict:
     """Each link's visual bounding box (8, 3 corners, m, in its own frame; ``_measure_visual_bounds``)
     of ``robot``'s URDF, by link index (``by_name``: by link name, the base link ``"base"``):
-    measured once per process (on a kinematic copy of its own), shared with every ``RobotMask``."""
+    measured once per process (on a kinematic copy of its own, or the first ``RobotMask``'s),
+    shared with every ``RobotMask``."""
     key = str(robot.urdf_file())
-    if key not in _VISUAL_BOUNDS or (by_name and key not in _LINK_NAMES):
+    if key not in _VISUAL_BOUNDS or key not in _LINK_NAMES:
         kin = Kinematics(robot, visuals=True)
         try:
-            c, body = kin.client, kin.body
-            if key not in _VISUAL_BOUNDS:
-                _VISUAL_BOUNDS[key] = _measure_visual_bounds(c, body, sorted({v[1] for v in c.getVisualShapeData(body)}))
-            _LINK_NAMES[key] = {-1: c.getBodyInfo(body)[0].decode(), **{i: n for n, i in kin.link_index.items()}}
+            _measured(key, kin)
         finally:
             kin.close()
     bounds = _VISUAL_BOUNDS[key]
     if not by_name:
         return bounds
     return {_LINK_NAMES[key][i]: corners for i, corners in bounds.items()}
+
+
+def _measured(key: str, kin: Kinematics) -> dict[int, np.ndarray]:
+    """The visual bounds and link names of the URDF ``key`` loaded in ``kin`` (its robot alone),
+    measured there unless they already were."""
+    c, body = kin.client, kin.body
+    if key not in _VISUAL_BOUNDS:
+        _VISUAL_BOUNDS[key] = _measure_visual_bounds(c, body, sorted({v[1] for v in c.getVisualShapeData(body)}))
+    if key not in _LINK_NAMES:
+        _LINK_NAMES[key] = {-1: c.getBodyInfo(body)[0].decode(), **{i: n for n, i in kin.link_index.items()}}
+    return _VISUAL_BOUNDS[key]
 
 
 class RobotMask:
@@ -203,9 +212,7 @@ class RobotMask:
                         cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * self.dilate_px + 1,) * 2))
         self._links = sorted({v[1] for v in c.getVisualShapeData(body)})   # links with a visual shape
         key = str(robot.urdf_file())
-        if key not in _VISUAL_BOUNDS:
-            _VISUAL_BOUNDS[key] = _measure_visual_bounds(c, body, self._links)
-        self._bounds = _VISUAL_BOUNDS[key]
+        self._bounds = _measured(key, self._kinematics)
         shapes: dict[int, list] = {}
         for v in c.getVisualShapeData(body):
             if v[1] != -1:      # the base's pose here is its inertia's, not the frame its shapes are in
