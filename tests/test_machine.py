@@ -1,4 +1,6 @@
 """``twin.machine``: the first processor's fields, flags and model name from ``/proc/cpuinfo``."""
+import pytest
+
 from twin import machine
 
 CPUINFO = """processor\t: 0
@@ -36,5 +38,19 @@ def test_no_cpuinfo_gives_nothing_and_the_default(tmp_path, monkeypatch):
     try:
         assert machine.cpu_fields() == {} and machine.cpu_flags() == set()
         assert machine.cpu_model() is None and machine.cpu_model("x86_64") == "x86_64"
+    finally:
+        machine.cpu_fields.cache_clear()
+
+
+def test_the_fields_are_read_once_and_cannot_be_changed_by_a_caller(tmp_path, monkeypatch):
+    f = tmp_path / "cpuinfo"
+    f.write_text(CPUINFO)
+    _reading(monkeypatch, f)
+    try:
+        fields = machine.cpu_fields()
+        f.write_text("model name\t: changed\n")
+        assert machine.cpu_model() == "AMD EPYC 7B13"     # the first reading is kept
+        with pytest.raises(TypeError):
+            fields["model name"] = "changed"       # shared by every caller: read-only
     finally:
         machine.cpu_fields.cache_clear()

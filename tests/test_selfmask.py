@@ -205,3 +205,10 @@ def test_a_masks_robot_gives_the_bounds_by_name_without_loading_another(setup_co
     assert set(by_name) == {names[i] for i in by_index}
     for i, corners in by_index.items():
         assert by_name[names[i]] is corners and corners.shape == (8, 3)
+    # measured on a copy of its own (no mask first), the same boxes to the bit
+    monkeypatch.undo()
+    monkeypatch.setattr(selfmask, "_VISUAL_BOUNDS", {})
+    monkeypatch.setattr(selfmask, "_LINK_NAMES", {})
+    alone = selfmask.link_visual_bounds(setup_config.robot)
+    assert alone.keys() == by_index.keys()
+    assert all(np.array_equal(alone[i], by_index[i]) for i in alone)

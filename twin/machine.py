@@ -4,18 +4,21 @@ from __future__ import annotations
 
 import functools
 from pathlib import Path
+from types import MappingProxyType
+from typing import Mapping
 
 CPUINFO = Path("/proc/cpuinfo")
 
 
 @functools.lru_cache(maxsize=1)
-def cpu_fields() -> dict[str, str]:
-    """The first processor's ``key: value`` fields (``model name``, ``cpu family``, ``flags``, ...)."""
+def cpu_fields() -> Mapping[str, str]:
+    """The first processor's ``key: value`` fields (``model name``, ``cpu family``, ``flags``, ...),
+    read once per process (read-only: every caller shares them)."""
     fields: dict[str, str] = {}
     try:
         text = CPUINFO.read_text()
     except OSError:
-        return fields
+        return MappingProxyType(fields)
     for line in text.splitlines():
         if not line.strip():
             if fields:
@@ -24,7 +27,7 @@ def cpu_fields() -> dict[str, str]:
         key, sep, value = line.partition(":")
         if sep and key.strip() not in fields:
             fields[key.strip()] = value.strip()
-    return fields
+    return MappingProxyType(fields)
 
 
 def cpu_flags() -> set[str]:
